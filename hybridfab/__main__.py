@@ -1,0 +1,5 @@
+import sys
+
+from hybridfab.cli import main
+
+sys.exit(main())

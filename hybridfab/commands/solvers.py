@@ -1,0 +1,27 @@
+"""``hybridfab solvers [--json]``: the registered solvers, one line each."""
+
+from __future__ import annotations
+
+import json
+
+
+def register(sub) -> None:
+    p = sub.add_parser("solvers", help="list the registered solvers",
+                       description="List every registered solver: stage, name, kind, and "
+                                   "whether its backend is installed.")
+    p.add_argument("--json", action="store_true", help="print a JSON list")
+    p.add_argument("--stage", help="only this stage")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from solvers import describe_all
+
+    rows = [r for r in describe_all() if args.stage is None or r["stage"] == args.stage]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    for r in rows:
+        avail = "installed" if r["available"] else "missing: " + ",".join(r["requires"])
+        print(f"{r['stage']:<11} {r['name']:<14} {r['kind']:<10} {avail:<12} {r['description']}")
+    return 0

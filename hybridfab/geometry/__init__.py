@@ -1,0 +1,1 @@
+"""Stateless geometry over numpy arrays; all tolerances in :mod:`hybridfab.geometry.tolerances`."""

@@ -1,0 +1,201 @@
+"""Machine profiles (TOML): bed and axes, motion limits, extrusion, head collision geometry,
+G-code start/end code, the subtractive head's kinematics and the DNC link.
+
+Coordinates are millimetres in the bed frame: origin at the bed's front-left corner, X to the
+right, Y to the back, Z up from the bed surface. Collision boxes are relative to the nozzle
+tip; ``z_min_mm`` is the height of a box's lowest point above the tip.
+
+Two profiles ship in ``hybridfab/profiles/``: ``desktop`` and ``hybrid-gantry`` (the thesis
+machine). ``load_machine(name_or_path)`` accepts either a shipped name or a path to a TOML file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from hybridfab.config import from_dict, load_toml
+from hybridfab.errors import UserError
+
+PROFILE_DIR = Path(__file__).parent / "profiles"
+
+
+@dataclass(frozen=True)
+class Bed:
+    x_mm: float
+    y_mm: float
+    z_mm: float  # maximum print height
+
+
+@dataclass(frozen=True)
+class Axes:
+    """Soft limits of the tool tip in the bed frame (may exceed the bed for parking/purge)."""
+
+    x_min_mm: float = 0.0
+    x_max_mm: float | None = None  # default: the bed size
+    y_min_mm: float = 0.0
+    y_max_mm: float | None = None
+    z_min_mm: float = 0.0
+    z_max_mm: float | None = None
+
+
+@dataclass(frozen=True)
+class AxisValues:
+    x: float
+    y: float
+    z: float
+    e: float = 0.0
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.x, self.y, self.z, self.e)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Per-axis limits and planner settings (PrusaSlicer's / Marlin's names in comments)."""
+
+    max_feed_mm_s: AxisValues                   # machine_max_feedrate_{x,y,z,e}
+    max_accel_mm_s2: AxisValues                 # machine_max_acceleration_{x,y,z,e}
+    accel_print_mm_s2: float = 1500.0           # machine_max_acceleration_extruding
+    accel_travel_mm_s2: float = 1500.0          # machine_max_acceleration_travel
+    accel_retract_mm_s2: float = 1500.0         # machine_max_acceleration_retracting
+    jerk_mm_s: AxisValues = AxisValues(10.0, 10.0, 0.2, 2.5)  # machine_max_jerk_*
+    corner_model: Literal["jerk", "junction_deviation", "klipper"] = "jerk"
+    junction_deviation_mm: float = 0.013
+    square_corner_velocity_mm_s: float = 5.0
+    minimum_cruise_ratio: float = 0.5
+    travel_speed_mm_s: float = 150.0
+    min_travel_rate_mm_s: float = 0.0
+    min_extruding_rate_mm_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Extrusion:
+    nozzle_diameter_mm: float = 0.4
+    filament_diameter_mm: float = 1.75
+
+
+@dataclass(frozen=True)
+class Cooling:
+    min_layer_time_s: float = 5.0      # slowdown_below_layer_time
+    min_print_speed_mm_s: float = 10.0  # min_print_speed
+
+
+@dataclass(frozen=True)
+class HeadBox:
+    """A part of the print head as an axis-aligned box relative to the nozzle tip.
+
+    x/y extents in mm relative to the tip; ``spans_x`` means the box covers the whole X axis
+    (a gantry beam). ``z_min_mm`` is the height of its lowest point above the tip: the box can
+    hit a printed part whose top is more than ``z_min_mm`` above the current nozzle height.
+    """
+
+    name: str
+    z_min_mm: float
+    x_min_mm: float = 0.0
+    x_max_mm: float = 0.0
+    y_min_mm: float = 0.0
+    y_max_mm: float = 0.0
+    spans_x: bool = False
+
+    def __post_init__(self):
+        if self.y_max_mm < self.y_min_mm or (not self.spans_x and self.x_max_mm < self.x_min_mm):
+            raise ValueError(f"head box {self.name!r} has max below min")
+        if self.z_min_mm < 0:
+            raise ValueError(f"head box {self.name!r} has z_min_mm below the nozzle tip")
+
+
+@dataclass(frozen=True)
+class Head:
+    boxes: tuple[HeadBox, ...] = ()
+
+
+@dataclass(frozen=True)
+class GCodeSettings:
+    flavor: Literal["marlin", "klipper", "reprap"] = "marlin"
+    start: str = ""
+    end: str = ""
+    relative_e: bool = False
+
+
+@dataclass(frozen=True)
+class Subtractive:
+    """The 5-axis subtractive head (thesis §4.3): X, Y, Z, then θz about Z, then θy about Y,
+    then the tool-tip offset. ``rotary_axes`` names the G-code words for (θy, θz)."""
+
+    tool_offset_mm: tuple[float, float, float] = (0.0, 100.0, 120.0)
+    rotary_axes: tuple[str, str] = ("B", "C")
+    tilt_max_deg: float = 90.0                 # |θy| limit (reachable normals within this of +Z)
+    c_min_deg: float = -36000.0                # θz travel (unwound)
+    c_max_deg: float = 36000.0
+    c_modulo: bool = False                     # controller wraps θz to [0, 360)
+    frame_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # subtractive vs additive frame
+    feed_carve_mm_min: float = 600.0
+    feed_plunge_mm_min: float = 200.0
+    feed_travel_mm_min: float = 3000.0
+    safe_height_mm: float = 5.0                # lift above the surface for transitions
+    spindle_rpm: float = 12000.0
+
+
+@dataclass(frozen=True)
+class DNC:
+    protocol: Literal["marlin", "grbl", "buffered"] = "marlin"
+    baud: int = 115200
+    rx_buffer_bytes: int = 128
+    command_queue: int = 4
+    checksum_every_line: bool = False
+    queue_query: str = "M400"                  # buffered protocol: command that asks the queue length
+    queue_reply: str = r"queue:(\d+)"          # regex with one group: instructions queued
+    queue_low: int = 8
+    queue_size: int = 16
+
+
+@dataclass(frozen=True)
+class Machine:
+    name: str
+    bed: Bed
+    motion: Motion
+    description: str = ""
+    axes: Axes = Axes()
+    extrusion: Extrusion = Extrusion()
+    cooling: Cooling = Cooling()
+    head: Head = Head()
+    gcode: GCodeSettings = GCodeSettings()
+    subtractive: Subtractive | None = None
+    dnc: DNC = DNC()
+    source: str = field(default="", compare=False)
+
+    @property
+    def limits(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        """((xmin, xmax), (ymin, ymax), (zmin, zmax)) soft limits of the tool tip, mm."""
+        a = self.axes
+        return ((a.x_min_mm, self.bed.x_mm if a.x_max_mm is None else a.x_max_mm),
+                (a.y_min_mm, self.bed.y_mm if a.y_max_mm is None else a.y_max_mm),
+                (a.z_min_mm, self.bed.z_mm if a.z_max_mm is None else a.z_max_mm))
+
+    @property
+    def gantry_clearance_mm(self) -> float:
+        """Height above the tip of the lowest box that spans the whole X axis (inf if none)."""
+        zs = [b.z_min_mm for b in self.head.boxes if b.spans_x]
+        return min(zs) if zs else float("inf")
+
+
+def shipped_profiles() -> list[str]:
+    return sorted(p.stem for p in PROFILE_DIR.glob("*.toml"))
+
+
+def load_machine(name_or_path: str | Path) -> Machine:
+    """A shipped profile by name (``desktop``, ``hybrid-gantry``) or a profile TOML by path."""
+    p = Path(name_or_path)
+    if p.suffix != ".toml" and not p.exists():
+        cand = PROFILE_DIR / f"{name_or_path}.toml"
+        if not cand.is_file():
+            raise UserError(f"unknown machine {str(name_or_path)!r}; shipped profiles: "
+                            f"{', '.join(shipped_profiles())}, or give a path to a profile TOML")
+        p = cand
+    data = load_toml(p, "machine profile")
+    data.setdefault("name", p.stem)
+    m = from_dict(Machine, data, f"machine profile {p.name}")
+    object.__setattr__(m, "source", str(p))
+    return m

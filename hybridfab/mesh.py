@@ -1,0 +1,121 @@
+"""Loading meshes (STL binary/ASCII, OBJ, 3MF) with validation and clear errors.
+
+``load_mesh(path)`` returns a :class:`LoadedMesh`: the trimesh mesh in millimetres plus the
+warnings raised while checking it (not watertight, normals fixed, suspicious size...). Errors
+that make the file unusable raise :class:`~hybridfab.errors.UserError` with one line naming
+the file.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hybridfab.errors import UserError
+
+SUPPORTED = (".stl", ".obj", ".3mf", ".ply", ".off")
+
+#: a part narrower or wider than these is almost surely in the wrong unit
+MIN_EXTENT_MM = 0.5
+MAX_EXTENT_MM = 3000.0
+
+
+@dataclass
+class LoadedMesh:
+    mesh: object          # trimesh.Trimesh
+    path: Path
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.path.stem
+
+
+def _as_single_mesh(loaded, path: Path):
+    import trimesh
+
+    if isinstance(loaded, trimesh.Scene):
+        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] \
+            if hasattr(loaded, "dump") else list(loaded.geometry.values())
+        if not geoms:
+            raise UserError(f"{path}: the file holds no triangle mesh")
+        return trimesh.util.concatenate(geoms)
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise UserError(f"{path}: the file holds no triangle mesh (got {type(loaded).__name__})")
+    return loaded
+
+
+def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True) -> LoadedMesh:
+    """Load and validate a mesh file.
+
+    path : STL, OBJ, 3MF (PLY, OFF also accepted)
+    scale : uniform factor applied after loading (e.g. 25.4 for a file in inches)
+    process : merge duplicate vertices (turn off to keep a cut mesh's seams open)
+    """
+    import trimesh
+
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"mesh file {str(p)!r} not found")
+    if p.suffix.lower() not in SUPPORTED:
+        raise UserError(f"{p}: unsupported mesh format {p.suffix!r}; use one of {', '.join(SUPPORTED)}")
+    if p.stat().st_size == 0:
+        raise UserError(f"{p}: the file is empty")
+    if not (np.isfinite(scale) and scale > 0):
+        raise UserError(f"{p}: scale must be a positive number, got {scale!r}")
+    logging.getLogger("trimesh").setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            loaded = trimesh.load(str(p), force=None, process=process)
+    except UserError:
+        raise
+    except Exception as exc:  # trimesh raises many types on garbage input
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise UserError(f"{p}: cannot read mesh ({msg[:120]})") from None
+    mesh = _as_single_mesh(loaded, p)
+    return validate(mesh, p, scale=scale)
+
+
+def validate(mesh, path: Path, *, scale: float = 1.0) -> LoadedMesh:
+    """Check a mesh for the problems that break slicing and planning; fix what is safe to fix."""
+    out: list[str] = []
+    v = np.asarray(mesh.vertices, dtype=float)
+    if len(mesh.faces) == 0 or len(v) == 0:
+        raise UserError(f"{path}: the mesh has no triangles")
+    if not np.all(np.isfinite(v)):
+        raise UserError(f"{path}: the mesh has NaN or infinite vertex coordinates")
+    if scale != 1.0:
+        mesh.apply_scale(scale)
+    extent = mesh.extents
+    if float(np.max(extent)) <= 0:
+        raise UserError(f"{path}: the mesh has zero size")
+    if float(np.max(extent)) < MIN_EXTENT_MM:
+        raise UserError(f"{path}: the part is only {np.max(extent):.3g} mm wide; it is probably in "
+                        f"metres or inches (give scale = 1000 or 25.4)")
+    if float(np.max(extent)) > MAX_EXTENT_MM:
+        raise UserError(f"{path}: the part is {np.max(extent):.4g} mm wide; it is probably in "
+                        f"micrometres or a wrong unit (give a scale such as 0.001)")
+    areas = mesh.area_faces
+    degenerate = int(np.sum(areas <= 1e-12))
+    if degenerate:
+        mesh.update_faces(areas > 1e-12)
+        mesh.remove_unreferenced_vertices()
+        out.append(f"{degenerate} degenerate (zero-area) triangles removed")
+    if not mesh.is_watertight:
+        out.append("the mesh is not watertight: volume, support and slicing are approximate "
+                   "(open sections are closed where possible)")
+    else:
+        if mesh.volume < 0:
+            mesh.invert()
+            out.append("inverted normals fixed (the mesh was inside out)")
+        elif not mesh.is_winding_consistent:
+            mesh.fix_normals()
+            out.append("inconsistent face winding fixed")
+        if abs(mesh.volume) < 1e-9:
+            raise UserError(f"{path}: the mesh encloses no volume")
+    return LoadedMesh(mesh=mesh, path=Path(path), warnings=out)

@@ -1,0 +1,133 @@
+"""The one call shape: ``solver.solve(problem, options) -> Result``.
+
+:class:`Solver` implements ``solve`` once for everyone: it checks the problem type, times the
+whole call, turns a crash into an ``ERROR`` result, recomputes the objective with the problem,
+and refuses to call a solution with violations feasible. Subclasses implement ``_solve`` and
+return a :class:`Raw`; heuristics report incumbents through :class:`Context`.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from formulations.errors import InvalidProblem, Unsupported
+from solvers.options import SolveOptions
+from solvers.result import Result, Status, StopReason
+
+
+@dataclass
+class Raw:
+    """What a solver's ``_solve`` hands back; the base class builds the Result from it."""
+
+    status: Status
+    solution: Any = None
+    bound: float | None = None
+    stop_reason: str = ""
+    log: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+class Context:
+    """Per-solve helpers: the deadline, a seeded RNG, and the incumbent history."""
+
+    def __init__(self, options: SolveOptions):
+        self.options = options
+        self.t0 = time.perf_counter()
+        self.deadline = self.t0 + options.time_limit_s
+        self.rng = np.random.default_rng(options.seed)
+        self.history: list[tuple[float, float]] = []
+        self.log_lines: list[str] = []
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def time_left(self) -> float:
+        return self.deadline - time.perf_counter()
+
+    def expired(self) -> bool:
+        return time.perf_counter() >= self.deadline
+
+    def improve(self, objective: float) -> None:
+        """Record a new incumbent objective (kept only if it improves)."""
+        objective = float(objective)
+        if not self.history or objective < self.history[-1][1]:
+            self.history.append((self.elapsed(), objective))
+
+    def log(self, line: str) -> None:
+        self.log_lines.append(line)
+
+
+class Solver:
+    """Base class of every registered solver.
+
+    Class attributes (capabilities, read by the registry and the conformance tests):
+
+    exact : bool -- builds a model and proves bounds (True) or searches heuristically.
+    problems : tuple of problem classes this solver accepts.
+    supports_costs : tuple of str -- cost/metric names it can encode; ``"callable"`` if it
+        accepts arbitrary callables (heuristics do: they only need ``objective``).
+    requires : tuple of str -- importable modules its backend needs.
+    deterministic : bool -- same seed (and threads=1) gives the same answer.
+    """
+
+    stage: ClassVar[str] = ""
+    name: ClassVar[str] = ""
+    exact: ClassVar[bool] = False
+    problems: ClassVar[tuple] = ()
+    supports_costs: ClassVar[tuple] = ("callable",)
+    requires: ClassVar[tuple] = ()
+    deterministic: ClassVar[bool] = True
+
+    @classmethod
+    def accepts(cls, problem: Any) -> bool:
+        return not cls.problems or isinstance(problem, cls.problems)
+
+    def solve(self, problem: Any, options: SolveOptions | None = None) -> Result:
+        options = SolveOptions() if options is None else options
+        if not isinstance(options, SolveOptions):
+            raise TypeError(f"options must be a SolveOptions, got {type(options).__name__}")
+        if not self.accepts(problem):
+            names = ", ".join(p.__name__ for p in self.problems)
+            raise Unsupported(f"solver {self.stage}/{self.name} accepts {names}, "
+                              f"not {type(problem).__name__}")
+        ctx = Context(options)
+        try:
+            raw = self._solve(problem, options, ctx)
+        except (Unsupported, InvalidProblem):
+            raise
+        except Exception as exc:  # a crash inside a backend is a Result, not an exception
+            return Result(self.stage, self.name, Status.ERROR, wall_time_s=ctx.elapsed(),
+                          stop_reason=StopReason.ERROR, options=options.to_dict(),
+                          log="\n".join(ctx.log_lines + [f"{type(exc).__name__}: {exc}",
+                                                        traceback.format_exc()]),
+                          history=tuple(ctx.history))
+        return self._finish(problem, options, ctx, raw)
+
+    def _finish(self, problem, options, ctx: Context, raw: Raw) -> Result:
+        status, objective, extra = raw.status, None, dict(raw.extra)
+        if raw.solution is not None:
+            violations = problem.violations(raw.solution)
+            if violations:
+                extra["violations"] = violations[:20]
+                if status.has_solution:
+                    status = Status.NO_SOLUTION
+            else:
+                objective = float(problem.objective(raw.solution))
+        elif status.has_solution:
+            status = Status.NO_SOLUTION
+        bound = None if raw.bound is None else float(raw.bound)
+        if status == Status.OPTIMAL and bound is None:
+            bound = objective  # an optimality proof is a bound equal to the objective
+        log = "\n".join(ctx.log_lines + ([raw.log] if raw.log else []))
+        return Result(self.stage, self.name, status, objective=objective, bound=bound,
+                      wall_time_s=ctx.elapsed(), solution=raw.solution,
+                      stop_reason=raw.stop_reason, history=tuple(ctx.history),
+                      log=log, options=options.to_dict(), extra=extra)
+
+    def _solve(self, problem: Any, options: SolveOptions, ctx: Context) -> Raw:
+        raise NotImplementedError  # abstract: every registered solver overrides it

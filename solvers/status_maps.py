@@ -1,0 +1,29 @@
+"""Backend status -> :class:`Status`, one table per adapter (see STYLE.md)."""
+
+from __future__ import annotations
+
+from solvers.result import Status
+
+
+def cpsat_status(code) -> Status:
+    from ortools.sat.python import cp_model
+
+    return {
+        cp_model.OPTIMAL: Status.OPTIMAL,
+        cp_model.FEASIBLE: Status.FEASIBLE,
+        cp_model.INFEASIBLE: Status.INFEASIBLE,
+        cp_model.UNKNOWN: Status.NO_SOLUTION,
+        cp_model.MODEL_INVALID: Status.ERROR,
+    }.get(code, Status.ERROR)
+
+
+def ipopt_status(return_status: str) -> Status:
+    if return_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        return Status.OPTIMAL
+    if return_status in ("Infeasible_Problem_Detected",):
+        return Status.INFEASIBLE
+    if return_status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded",
+                         "Maximum_WallTime_Exceeded", "Restoration_Failed",
+                         "Search_Direction_Becomes_Too_Small"):
+        return Status.FEASIBLE
+    return Status.ERROR
