@@ -83,3 +83,30 @@ def sparse_to_casadi(M: sp.spmatrix):
     M.sort_indices()
     sparsity = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
     return ca.DM(sparsity, M.data.tolist())
+
+
+def backend_options(options, defaults: dict) -> dict:
+    """The solver's backend options merged over ``defaults``; an unknown key raises at once."""
+    from solvers.options import InvalidOptions
+
+    unknown = sorted(set(options.backend) - set(defaults))
+    if unknown:
+        raise InvalidOptions(f"unknown backend option(s) {unknown}; valid: {sorted(defaults)}")
+    out = dict(defaults)
+    out.update(options.backend)
+    return out
+
+
+def start_uv(problem: FlattenProblem, init: str) -> tuple[np.ndarray, str]:
+    """A flip-free start when one exists: ``lscm``, ``tutte`` or ``auto`` (LSCM if it has no
+    flip, else the Tutte embedding when the patch has a single boundary loop)."""
+    if init not in ("auto", "lscm", "tutte"):
+        from solvers.options import InvalidOptions
+
+        raise InvalidOptions(f"unknown init {init!r}; valid: ['auto', 'lscm', 'tutte']")
+    if init == "tutte":
+        return tutte_uv(problem), "tutte"
+    uv = lscm_uv(problem)
+    if init == "lscm" or problem.flips(uv) == 0 or problem.n_holes:
+        return uv, "lscm"
+    return tutte_uv(problem), "tutte"
