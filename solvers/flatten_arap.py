@@ -50,7 +50,7 @@ def arap_refine(problem: FlattenProblem, uv0: np.ndarray, ctx, *, max_iterations
     energy, co, si = arap_energy(Gx, Gy, area, uv)
     ctx.improve(energy)
     stop, it = StopReason.ITERATIONS, 0
-    for it in range(1, max_iterations + 1):
+    while it < max_iterations:
         if ctx.expired():
             stop = StopReason.TIME_LIMIT
             break
@@ -72,6 +72,7 @@ def arap_refine(problem: FlattenProblem, uv0: np.ndarray, ctx, *, max_iterations
             break
         new_energy, co, si = arap_energy(Gx, Gy, area, cand)
         uv, flips = cand, cand_flips
+        it += 1
         done = energy - new_energy <= rel_tol * max(energy, 1e-300)
         energy = new_energy
         ctx.improve(energy)
