@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from formulations.flatten import FlattenProblem, distortion
@@ -73,16 +72,6 @@ def answer(problem: FlattenProblem, uv: np.ndarray, stop_reason: str, *, status:
     if out["flips"]:
         log = (log + "\n" if log else "") + f"{out['flips']} flipped or collapsed triangles"
     return Raw(status=status, solution=uv, stop_reason=stop_reason, extra=out, log=log)
-
-
-def sparse_to_casadi(M: sp.spmatrix):
-    """A scipy sparse matrix as a casadi DM with the same sparsity (no densification)."""
-    import casadi as ca
-
-    M = sp.csc_matrix(M)
-    M.sort_indices()
-    sparsity = ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist())
-    return ca.DM(sparsity, M.data.tolist())
 
 
 def backend_options(options, defaults: dict) -> dict:
