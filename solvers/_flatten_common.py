@@ -56,7 +56,7 @@ def tutte_uv(problem: FlattenProblem) -> np.ndarray:
     if len(inner):
         Lii = L[inner][:, inner].tocsc()
         rhs = -(L[inner][:, loop] @ uv[loop])
-        lu = spla.splu(Lii)
+        lu = spla.splu(Lii, permc_spec="MMD_AT_PLUS_A")
         uv[inner] = np.stack([lu.solve(rhs[:, 0]), lu.solve(rhs[:, 1])], axis=1)
     return orient_and_scale(problem, uv)
 
@@ -87,15 +87,13 @@ def backend_options(options, defaults: dict) -> dict:
 
 
 def start_uv(problem: FlattenProblem, init: str) -> tuple[np.ndarray, str]:
-    """A flip-free start when one exists: ``lscm``, ``tutte`` or ``auto`` (LSCM if it has no
-    flip, else the Tutte embedding when the patch has a single boundary loop)."""
+    """A flip-free start when one exists: ``lscm``, ``tutte`` or ``auto`` (the Tutte embedding for
+    a disk: flip-free by construction and one n × n factorisation, cheaper than LSCM's 2n × 2n;
+    LSCM for a patch with holes, where Tutte's theorem does not apply)."""
     if init not in ("auto", "lscm", "tutte"):
         from solvers.options import InvalidOptions
 
         raise InvalidOptions(f"unknown init {init!r}; valid: ['auto', 'lscm', 'tutte']")
-    if init == "tutte":
+    if init == "tutte" or (init == "auto" and not problem.n_holes):
         return tutte_uv(problem), "tutte"
-    uv = lscm_uv(problem)
-    if init == "lscm" or problem.flips(uv) == 0 or problem.n_holes:
-        return uv, "lscm"
-    return tutte_uv(problem), "tutte"
+    return lscm_uv(problem), "lscm"

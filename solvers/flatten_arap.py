@@ -2,11 +2,13 @@
 
 Local step: the closest rotation to each triangle's Jacobian (closed form in 2D). Global step:
 one sparse solve with the cotangent Laplacian, factorised once (``splu``) and reused by every
-iteration. Starts from a flip-free map (LSCM when it has no flip, else the Tutte embedding).
+iteration, until the energy drops by less than ``rel_tol`` (relative) in one iteration. Starts
+from a flip-free map: the Tutte embedding for a disk, LSCM for a patch with holes.
 A step guard keeps the map flip-free: if a global step would flip a triangle that was not
 flipped, the step is shortened along the segment (the global energy is convex for fixed
 rotations, so the shortened step still does not increase it). ARAP keeps the true size: no
-rescaling.
+rescaling. The same guard keeps every boundary loop a simple polygon if it was one at the start
+(flip-free is only local: without it, ARAP can fold a notch of the boundary over the patch).
 """
 
 from __future__ import annotations
@@ -17,12 +19,13 @@ import scipy.sparse.linalg as spla
 from formulations.flatten import FlattenProblem
 from formulations.flatten import operators as ops
 from formulations.flatten import topology as topo
+from formulations.flatten.metrics import boundary_is_simple
 from solvers._flatten_common import answer, backend_options, start_uv
 from solvers.base import Solver
 from solvers.registry import register
 from solvers.result import StopReason
 
-DEFAULTS = {"init": "auto", "max_iterations": 500, "rel_tol": 1e-7}
+DEFAULTS = {"init": "auto", "max_iterations": 500, "rel_tol": 1e-5}
 
 
 def arap_energy(Gx, Gy, area, uv) -> tuple[float, np.ndarray, np.ndarray]:
@@ -36,17 +39,18 @@ def arap_energy(Gx, Gy, area, uv) -> tuple[float, np.ndarray, np.ndarray]:
 
 
 def arap_refine(problem: FlattenProblem, uv0: np.ndarray, ctx, *, max_iterations: int = 500,
-                rel_tol: float = 1e-7) -> tuple[np.ndarray, str, int, float]:
+                rel_tol: float = 1e-5) -> tuple[np.ndarray, str, int, float]:
     """Local/global ARAP from ``uv0``; returns (uv, stop_reason, iterations, energy)."""
     L, Gx, Gy, area = ops.cotan_laplacian(problem.vertices, problem.faces)
     n = problem.n
     pin = int(problem.boundary[0][0])
     free = np.setdiff1d(np.arange(n), [pin])
-    lu = spla.splu(L[free][:, free].tocsc())
+    lu = spla.splu(L[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A")  # symmetric: fill-in ~0.6x COLAMD
     Lfp = L[free][:, [pin]]
     GxT, GyT = (Gx.T @ _diag(area)).tocsr(), (Gy.T @ _diag(area)).tocsr()
     uv = np.array(uv0, dtype=float, copy=True)
     flips = topo.signed_areas_2d(uv, problem.faces) <= 0
+    loops = [loop for loop in problem.boundary if boundary_is_simple(uv, loop)]   # keep these simple
     energy, co, si = arap_energy(Gx, Gy, area, uv)
     ctx.improve(energy)
     stop, it = StopReason.ITERATIONS, 0
@@ -56,12 +60,12 @@ def arap_refine(problem: FlattenProblem, uv0: np.ndarray, ctx, *, max_iterations
             break
         rhs = np.stack([GxT @ co - GyT @ si, GxT @ si + GyT @ co], axis=1)
         new = uv.copy()
-        new[free] = np.stack([lu.solve(rhs[free, k] - Lfp @ uv[[pin], k]) for k in range(2)], axis=1)
+        new[free] = lu.solve(np.ascontiguousarray(rhs[free] - Lfp @ uv[[pin]]))
         t = 1.0
         while True:
             cand = uv + t * (new - uv)
             cand_flips = topo.signed_areas_2d(cand, problem.faces) <= 0
-            if not np.any(cand_flips & ~flips):
+            if not np.any(cand_flips & ~flips) and all(boundary_is_simple(cand, lp) for lp in loops):
                 break
             t *= 0.5
             if t < 1e-6:

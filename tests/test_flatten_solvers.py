@@ -1,7 +1,10 @@
 """Flatten solvers: conformance over the registry and issue 6's "What must hold"."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+import trimesh
 
 from formulations.errors import Unsupported
 from formulations.flatten import DEFAULT_CHAIN, FlattenProblem, distortion
@@ -145,3 +148,19 @@ def test_arap_from_tutte_is_flip_free_and_close_to_arap_from_lscm():
     b = get_solver("flatten", "arap").solve(HEMISPHERE, SolveOptions(backend={"init": "lscm"}))
     assert a.extra["flips"] == 0 and b.extra["flips"] == 0
     assert a.extra["arap_energy"] == pytest.approx(b.extra["arap_energy"], rel=0.05)
+
+
+MOAI = Path(__file__).parent / "data" / "flatten" / "moai.stl"
+
+
+@pytest.mark.parametrize("direction", [(0, 17, 45), (16, 0, 45)], ids=["front", "side"])
+def test_real_scan_patch_is_flip_free_simple_and_true_to_scale(direction):
+    mesh = trimesh.load(MOAI)
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    center = v[np.argmin(np.linalg.norm(v - np.asarray(direction, float), axis=1))]
+    p = FlattenProblem(*M.cut_patch(v, f, center, 10.0))
+    res, _ = solve_with_chain("flatten", list(DEFAULT_CHAIN), p, SolveOptions(time_limit_s=5))
+    d = distortion(p.vertices, p.faces, res.solution)
+    # the front patch has a notch ARAP folds over the patch unless its boundary guard holds
+    assert res.status.has_solution and d["flips"] == 0 and d["boundary_simple"], d
+    assert abs(d["scale"] - 1) < 0.01

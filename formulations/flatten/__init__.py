@@ -2,7 +2,7 @@
 
 ``FlattenProblem`` (the formulation), ``distortion`` (the frozen metrics), test patches in
 :mod:`formulations.flatten.meshes`, and ``DEFAULT_CHAIN``: the solver chain the CLI and the
-pipeline use when none is named (ARAP from a flip-free start, LSCM as the fallback).
+pipeline use when none is named (ARAP from a flip-free Tutte start, LSCM as the fallback).
 """
 
 from formulations.flatten.metrics import distortion, face_area_error

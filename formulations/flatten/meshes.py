@@ -94,3 +94,40 @@ def octahedron(radius_mm: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     f = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
                   [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]], dtype=np.int64)
     return v * radius_mm, f
+
+
+def cut_patch(vertices: np.ndarray, faces: np.ndarray, center, radius_mm: float,
+              max_repairs: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """A disk-like patch of a mesh: the faces edge-connected to the one nearest ``center`` whose
+    centroids lie within ``radius_mm`` of it; faces at non-manifold vertices (two fans meeting at
+    a point) are dropped until none is left. Returns the reindexed (vertices, faces)."""
+    from collections import deque
+
+    from formulations.flatten.topology import boundary_edges_directed, face_adjacency
+
+    v, f = np.asarray(vertices, dtype=float), np.asarray(faces, dtype=np.int64)
+    centroids = v[f].mean(axis=1)
+    inside = np.linalg.norm(centroids - np.asarray(center, dtype=float), axis=1) <= radius_mm
+    for _ in range(max_repairs):
+        seed = int(np.argmin(np.where(inside, np.linalg.norm(centroids - center, axis=1), np.inf)))
+        pairs, _ = face_adjacency(f[inside])
+        idx = np.nonzero(inside)[0]
+        nbrs: dict[int, list[int]] = {}
+        for a, b in idx[pairs]:
+            nbrs.setdefault(int(a), []).append(int(b))
+            nbrs.setdefault(int(b), []).append(int(a))
+        keep, queue = {seed}, deque([seed])
+        while queue:
+            for c in nbrs.get(queue.popleft(), []):
+                if c not in keep:
+                    keep.add(c)
+                    queue.append(c)
+        inside = np.zeros(len(f), dtype=bool)
+        inside[list(keep)] = True
+        half = boundary_edges_directed(f[inside])
+        out_deg = np.bincount(half[:, 0], minlength=len(v))
+        bad = np.nonzero(out_deg > 1)[0]
+        if not len(bad):
+            break
+        inside &= ~np.isin(f, bad).any(axis=1)
+    return remove_faces(v, f, inside)

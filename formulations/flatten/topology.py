@@ -18,9 +18,16 @@ def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     f = np.asarray(faces, dtype=np.int64)
     directed = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
-    key = np.sort(directed, axis=1)
-    edges, inverse = np.unique(key, axis=0, return_inverse=True)
+    edges, inverse, _ = _unique_pairs(np.sort(directed, axis=1))
     return edges, inverse.reshape(-1, 3)
+
+
+def _unique_pairs(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """np.unique(pairs, axis=0, return_inverse, return_counts) through one int64 key (much faster)."""
+    base = int(pairs.max()) + 1 if len(pairs) else 1
+    key = pairs[:, 0] * base + pairs[:, 1]
+    uniq, inverse, count = np.unique(key, return_inverse=True, return_counts=True)
+    return np.stack([uniq // base, uniq % base], axis=1), inverse.ravel(), count
 
 
 def edge_face_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -28,8 +35,7 @@ def edge_face_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     f = np.asarray(faces, dtype=np.int64)
     directed = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
     forward = directed[:, 0] < directed[:, 1]
-    edges, inverse = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True)
-    count = np.bincount(inverse, minlength=len(edges))
+    edges, inverse, count = _unique_pairs(np.sort(directed, axis=1))
     fwd = np.bincount(inverse, weights=forward, minlength=len(edges)).astype(np.int64)
     return edges, count, fwd
 
@@ -38,8 +44,7 @@ def boundary_edges_directed(faces: np.ndarray) -> np.ndarray:
     """Boundary half-edges (a -> b) in the direction of their single face, (k, 2) int."""
     f = np.asarray(faces, dtype=np.int64)
     directed = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
-    _, inverse, count = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True,
-                                  return_counts=True)
+    _, inverse, count = _unique_pairs(np.sort(directed, axis=1))
     return directed[count[inverse] == 1]
 
 
@@ -86,9 +91,9 @@ def triangle_areas_3d(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 def signed_areas_2d(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Signed 2D face areas (positive = counter-clockwise), (m,) float, mm^2."""
-    p = uv[faces]
-    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
-    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    u, v = uv[:, 0], uv[:, 1]
+    u0, v0 = u[faces[:, 0]], v[faces[:, 0]]
+    return 0.5 * ((u[faces[:, 1]] - u0) * (v[faces[:, 2]] - v0) - (v[faces[:, 1]] - v0) * (u[faces[:, 2]] - u0))
 
 
 def corner_angles(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
