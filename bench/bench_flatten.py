@@ -47,7 +47,7 @@ def _moai_patch(direction, radius_mm):
 def instances():
     yield "wave20", M.wave(20), 60.0
     yield "hemisphere", M.hemisphere(), 60.0
-    yield "wave161", M.wave(161), 30.0
+    yield "wave161", M.wave(161), 120.0
     yield "moai_front_r10", _moai_patch((0, 17, 45), 10.0), 30.0
     yield "moai_side_r18", _moai_patch((16, 0, 45), 18.0), 30.0
 

@@ -81,7 +81,13 @@ class IpoptFlatten(Solver):
             from solvers.options import InvalidOptions
 
             raise InvalidOptions(f"unknown formulation {form!r}; valid: ['auto', 'lengths', 'coordinates']")
-        wall = max(ctx.time_left() - 0.05, 0.05)
+        wall = ctx.time_left() - 0.05
+        if wall <= 0.05:
+            ctx.log("ipopt: no time left after building the model; returning the start")
+            return answer(problem, uv0, StopReason.TIME_LIMIT,
+                          status=Status.FEASIBLE if start_ok else Status.NO_SOLUTION,
+                          extra={"method": "ipopt", "start": init, "returned_start": True,
+                                 "start_objective": start_obj, "return_status": "not_run"})
         ip = {"tol": float(opts["tol"]), "max_iter": int(opts["max_iter"]), "max_wall_time": wall,
               "print_level": 5 if options.verbose else 0, "sb": "yes", "linear_solver": opts["linear_solver"]}
         solver = ca.nlpsol("flatten", "ipopt", {"x": nlp.x, "f": nlp.f, "g": nlp.g},

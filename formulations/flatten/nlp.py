@@ -20,9 +20,9 @@ Two formulations of the same problem:
 2. positive lengths (eq. 4-15): l_e² ≥ (length_margin · L_e)²;
 3. positive areas (no flip): signed area a_t ≥ area_margin · A_t.
 
-Everything is a sparse SX expression graph (vectorised over edges and faces, sums through
-sparse matrices), so CasADi's Jacobian and Hessian are exact and sparse: no dense matrix of
-the mesh's size is ever formed. Rigid motions are removed by fixing one boundary vertex and
+Both are sparse expression graphs (the lengths model: MX with a mapped scalar corner function;
+the coordinates model: SX vectorised over edges and faces), sums through sparse matrices, so
+CasADi's Jacobian and Hessian are exact and sparse: no dense matrix of the mesh's size is formed. Rigid motions are removed by fixing one boundary vertex and
 the v coordinate of one of its neighbours (variable bounds).
 
 Note: in 2D coordinates the angle sum of a flip-free fan is exactly 2π·k, so constraint 1 is
@@ -47,9 +47,9 @@ from formulations.flatten.problem import FlattenProblem
 class FlattenNlp:
     """The built model: casadi symbols and bounds, ready for ``casadi.nlpsol``."""
 
-    x: object            # casadi.SX (2n,)
-    f: object            # casadi.SX scalar
-    g: object            # casadi.SX (k,)
+    x: object            # casadi.SX or MX: (2n,) coordinates or (E,) lengths
+    f: object            # scalar expression
+    g: object            # (k,) constraint expressions
     lbg: np.ndarray
     ubg: np.ndarray
     lbx: np.ndarray
@@ -160,19 +160,20 @@ def build_nlp_lengths(problem: FlattenProblem, *, length_margin: float = 1e-3,
                           "cannot be written as a CasADi expression (use a heuristic solver)")
     f, n_e = problem.faces, len(problem.edges)
     _, fe = unique_edges(f)
-    x = ca.SX.sym("l", n_e)
+    # MX graph with one scalar corner-angle function mapped over all 3m corners: CasADi derives the
+    # Jacobian/Hessian sparsity from the scalar function, so building scales to 50k-face meshes
+    # (a flat SX graph of the same model takes ~10x longer to hand to IPOPT)
+    x = ca.MX.sym("l", n_e)
     L = problem.lengths_3d
-    r = ca.DM(L) - x
-    obj = ca.sum1(ca.DM(problem.edge_weights) * r * r)
+    obj = ca.sumsqr(ca.DM(np.sqrt(problem.edge_weights)) * (ca.DM(L) - x))
     m = len(f)
     # corner k of face t: adjacent edges fe[t, k] (k -> k+1) and fe[t, k+2] (k+2 -> k), opposite fe[t, k+1]
     adj1 = np.concatenate([fe[:, k] for k in range(3)])
     adj2 = np.concatenate([fe[:, (k + 2) % 3] for k in range(3)])
     opp = np.concatenate([fe[:, (k + 1) % 3] for k in range(3)])
-    a = ca.mtimes(to_casadi(_pick(adj1, n_e)), x)
-    b = ca.mtimes(to_casadi(_pick(adj2, n_e)), x)
-    c = ca.mtimes(to_casadi(_pick(opp, n_e)), x)
-    theta = ca.acos((a * a + b * b - c * c) / (2 * a * b))
+    sa, sb, sc = ca.SX.sym("a"), ca.SX.sym("b"), ca.SX.sym("c")
+    corner = ca.Function("corner_angle", [sa, sb, sc], [ca.acos((sa * sa + sb * sb - sc * sc) / (2 * sa * sb))])
+    theta = corner.map(3 * m)(x[adj1.tolist()].T, x[adj2.tolist()].T, x[opp.tolist()].T).T
     corner_vertex = np.concatenate([f[:, k] for k in range(3)])
     row_of = -np.ones(problem.n, dtype=np.int64)
     row_of[problem.interior] = np.arange(len(problem.interior))
