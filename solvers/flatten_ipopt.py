@@ -11,7 +11,10 @@ itself from a flip-free start). Status: IPOPT's ``return_status`` through
 :func:`solvers.status_maps.ipopt_status` (``Solve_Succeeded`` is a *local* optimum: the
 result's ``extra["optimality"]`` says so). Non-convergence is reported in the status, the stop
 reason and the log. The answer is never worse than the start: if IPOPT ends above the start's
-objective or with a violated constraint, the start is returned and the log says so.
+objective or with a violated constraint, the start is returned and the log says so. The EBF
+energy does not see the boundary: on real scan patches its optimum can fold a boundary notch over
+the patch (flip-free but not injective); with ``keep_boundary_simple`` (default) such an answer
+counts as worse than a start whose boundary was simple.
 """
 
 from __future__ import annotations
@@ -20,13 +23,14 @@ import numpy as np
 
 from formulations.errors import Unsupported
 from formulations.flatten import FlattenProblem
+from formulations.flatten.metrics import boundary_is_simple
 from solvers._flatten_common import answer, backend_options, start_uv
 from solvers.base import Solver
 from solvers.registry import register
 from solvers.result import Status, StopReason
 from solvers.status_maps import ipopt_status
 
-DEFAULTS = {"start": "arap", "formulation": "auto", "angle_sums": False, "triangle_margin": 1e-4, "tol": 1e-9, "max_iter": 3000, "area_margin": 1e-4,
+DEFAULTS = {"start": "arap", "keep_boundary_simple": True, "formulation": "auto", "angle_sums": False, "triangle_margin": 1e-4, "tol": 1e-9, "max_iter": 3000, "area_margin": 1e-4,
             "length_margin": 1e-3, "linear_solver": "mumps"}
 
 _STOP = {"Solve_Succeeded": StopReason.CONVERGED, "Solved_To_Acceptable_Level": StopReason.CONVERGED,
@@ -113,6 +117,12 @@ class IpoptFlatten(Solver):
         log = f"IPOPT {rs} after {extra['iterations']} iterations, max constraint violation {viol:.2e}"
         obj = problem.objective(uv) if np.all(np.isfinite(uv)) else np.inf
         worse = (not np.isfinite(obj)) or obj > start_obj or (start_ok and problem.violations(uv))
+        if not worse and opts["keep_boundary_simple"]:
+            folded = [i for i, lp in enumerate(problem.boundary)
+                      if boundary_is_simple(uv0, lp) and not boundary_is_simple(uv, lp)]
+            if folded:
+                worse = True
+                log += f"; the EBF optimum folds boundary loop {folded[0]} over the patch"
         if worse:
             extra["returned_start"] = True
             log += f"; IPOPT ended at objective {obj:.6g} (start {start_obj:.6g}) or infeasible: returning the start"

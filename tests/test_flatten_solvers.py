@@ -164,3 +164,17 @@ def test_real_scan_patch_is_flip_free_simple_and_true_to_scale(direction):
     # the front patch has a notch ARAP folds over the patch unless its boundary guard holds
     assert res.status.has_solution and d["flips"] == 0 and d["boundary_simple"], d
     assert abs(d["scale"] - 1) < 0.01
+
+
+def test_ipopt_never_returns_a_folded_boundary_by_default():
+    _need("ipopt")
+    mesh = trimesh.load(MOAI)
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    center = v[np.argmin(np.linalg.norm(v - np.array([0.0, 17.0, 45.0]), axis=1))]
+    p = FlattenProblem(*M.cut_patch(v, f, center, 10.0))
+    guarded = get_solver("flatten", "ipopt").solve(p, SolveOptions(time_limit_s=30))
+    assert distortion(p.vertices, p.faces, guarded.solution)["boundary_simple"]
+    raw = get_solver("flatten", "ipopt").solve(p, SolveOptions(time_limit_s=30,
+                                                               backend={"keep_boundary_simple": False}))
+    assert not distortion(p.vertices, p.faces, raw.solution)["boundary_simple"]   # the EBF optimum folds here
+    assert guarded.extra["returned_start"] and "folds boundary loop" in guarded.log
