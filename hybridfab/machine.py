@@ -136,6 +136,10 @@ class Subtractive:
     feed_travel_mm_min: float = 3000.0
     safe_height_mm: float = 5.0                # lift above the surface for transitions
     spindle_rpm: float = 12000.0
+    # travel of the X, Y, Z axes (the carriage reference point, not the tip); None: the tip's
+    # soft limits ([axes]) shifted by -tool_offset_mm, i.e. the travel at theta_y = theta_z = 0
+    joint_min_mm: tuple[float, float, float] | None = None
+    joint_max_mm: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
