@@ -34,6 +34,8 @@ RASTER_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 MODES = ("contours", "edges", "centerline")
 #: a step longer than this (pixels) between consecutive edge pixels is a pen lift (edges mode)
 EDGE_GAP_PX = 1.5
+#: raster outlines are simplified by at least this many pixels (the staircase is not the drawing)
+STAIRCASE_PX = 0.7
 
 
 @dataclass(frozen=True)
@@ -299,8 +301,9 @@ def simplify(poly: np.ndarray, tol: float) -> np.ndarray:
 
 
 def scale_to_width(polys: list, closed: list, width_mm: float, simplify_mm: float, *, flip_y: bool,
-                   mode: str, source: str = "") -> Paths2D:
-    """Scale polylines so that their bounding box is ``width_mm`` wide, centre it, simplify."""
+                   mode: str, source: str = "", min_tol_units: float = 0.0) -> Paths2D:
+    """Scale polylines so that their bounding box is ``width_mm`` wide, centre it, simplify
+    (tolerance ``simplify_mm``, at least ``min_tol_units`` in input units)."""
     if not (np.isfinite(width_mm) and width_mm > 0):
         raise UserError(f"the logo width must be a positive number of mm, got {width_mm}")
     if not polys:
@@ -311,6 +314,7 @@ def scale_to_width(polys: list, closed: list, width_mm: float, simplify_mm: floa
     if w <= 0:
         raise UserError(f"{source or 'the input'}: the inked area has zero width; nothing to scale")
     s = width_mm / w
+    simplify_mm = max(simplify_mm, min_tol_units * s)
     centre = (lo + hi) / 2
     sign = np.array([1.0, -1.0 if flip_y else 1.0])
     out, out_closed = [], []
@@ -340,7 +344,9 @@ def raster_paths(gray: np.ndarray, width_mm: float, *, mode: str = "contours",
         polys, closed = contour_polylines(ink) if mode == "contours" else centerline_polylines(ink)
     if not polys:
         raise UserError(f"{source or 'the image'}: nothing to carve (no outline longer than a pixel)")
-    out = scale_to_width(polys, closed, width_mm, simplify_mm, flip_y=True, mode=mode, source=source)
+    # a tolerance below ~0.7 px would keep the pixel staircase (+4.5 % length on a circle)
+    out = scale_to_width(polys, closed, width_mm, simplify_mm, flip_y=True, mode=mode, source=source,
+                         min_tol_units=STAIRCASE_PX if simplify_mm > 0 else 0.0)
     if mode == "centerline":
         out.notes.append("centre-line (skeleton) mode: strokes followed along their pixel skeleton")
     if mode == "edges":

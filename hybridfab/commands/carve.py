@@ -1,0 +1,90 @@
+"""``hybridfab carve [CARVE.toml] --out DIR [flags]``: carve a logo onto a part's surface."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from hybridfab.cli import positive_float
+
+
+def _xyz(text: str) -> tuple[float, float, float]:
+    try:
+        vals = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected x,y,z in mm, got {text!r}") from None
+    if len(vals) != 3:
+        raise argparse.ArgumentTypeError(f"expected three numbers x,y,z, got {text!r}")
+    return vals
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "carve", help="carve an image or SVG onto the curved surface of a part (5-axis G-code)",
+        description="Map a logo (PNG/JPG/SVG) onto the reachable surface of a part by flattening "
+                    "(or orthogonal projection), with the tool along the surface normal, and write "
+                    "DIR/carve.gcode, DIR/path.csv, DIR/carve.json and DIR/report.html. Give a carve "
+                    "TOML job, flags, or both (flags override the file).")
+    p.add_argument("job", nargs="?", help="carve job TOML (see README, 'Carving')")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--mesh", help="part mesh (STL/OBJ/3MF), coordinates = its pose on the bed")
+    p.add_argument("--image", help="logo: PNG/JPG or SVG")
+    p.add_argument("--width-mm", type=positive_float, help="width of the carved logo (inked bounding box)")
+    p.add_argument("--at", type=_xyz, help="surface point x,y,z under the logo's centre (default: top)")
+    p.add_argument("--angle", type=float, help="in-plane rotation of the logo, degrees CCW from +X")
+    p.add_argument("--depth-mm", type=float, help="groove depth along the tool axis (default 0.3)")
+    p.add_argument("--spacing-mm", type=positive_float, help="path point spacing (default 0.5)")
+    p.add_argument("--projection", choices=("flatten", "orthogonal"), help="mapping used for the G-code")
+    p.add_argument("--flatten-solver", help="flatten solver name or a comma-separated chain")
+    p.add_argument("--machine", help="machine profile name or TOML (default hybrid-gantry)")
+    p.add_argument("--paths", choices=("contours", "edges", "centerline"),
+                   help="raster to paths: outlines (default), the thesis' edge pixels, centre lines")
+    p.add_argument("--threshold", type=float, help="gray level below which a pixel is ink (default Otsu)")
+    p.add_argument("--invert", action="store_true", default=None, help="light ink on a dark background")
+    p.add_argument("--order-solver", help="TSP solver ordering the polylines (default two_opt)")
+    p.add_argument("--feed-mode", choices=("inverse_time", "units_per_minute"),
+                   help="G93 inverse-time (default) or G94 units per minute")
+    p.add_argument("--time-limit", type=positive_float, help="seconds per solver call (default 30)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html and the PNGs")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from hybridfab.config import from_dict
+    from hybridfab.errors import UserError
+    from hybridfab.progress import progress
+    from hybridfab.subtractive.carve import CarveJob, load_job, run_job, write_outputs
+
+    chain = None
+    if args.flatten_solver:
+        names = [n.strip() for n in args.flatten_solver.split(",") if n.strip()]
+        chain = names[0] if len(names) == 1 else names
+    overrides = {"mesh": args.mesh, "image": args.image, "width_mm": args.width_mm, "at": args.at,
+                 "angle_deg": args.angle, "depth_mm": args.depth_mm, "spacing_mm": args.spacing_mm,
+                 "projection": args.projection, "flatten_solver": chain, "machine": args.machine,
+                 "paths": args.paths, "threshold": args.threshold, "invert": args.invert,
+                 "order_solver": args.order_solver, "feed_mode": args.feed_mode,
+                 "time_limit_s": args.time_limit}
+    if args.job:
+        job = load_job(args.job, overrides)
+    else:
+        if not args.mesh or not args.image:
+            raise UserError("give a carve job TOML, or at least --mesh and --image")
+        job = from_dict(CarveJob, {k: v for k, v in overrides.items() if v is not None}, "carve flags")
+    with progress("carving", total=5) as advance:
+        out = run_job(job, progress=advance)
+        files = write_outputs(out, args.out, report=not args.no_report)
+        advance(1, "done")
+    s = out.summary
+    m = s["projection_metrics"]
+
+    def err(name):
+        d = m.get(name, {})
+        return "n/a" if "error" in d else f"mean {d['mean_abs_error_mm']:.2e} / max {d['max_abs_error_mm']:.2e} mm"
+
+    print(f"carve: {s['point_count']} points, carve {s['carve_length_mm']:.1f} mm, pen-up "
+          f"{s['penup_length_mm']:.1f} mm, {s['lifts']} lifts ({s['order_solver']})")
+    print(f"length error at {job.spacing_mm:g} mm spacing: flatten {err('flatten')}; "
+          f"orthogonal {err('orthogonal')}")
+    print(f"wrote {', '.join(str(args.out / f) for f in files.values() if isinstance(f, str))}")
+    return 0

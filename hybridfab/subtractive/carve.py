@@ -1,0 +1,309 @@
+"""The carving job: part mesh + logo -> 5-axis G-code, path CSV, JSON summary and report.
+
+Data flow (DESIGN.md)::
+
+    part mesh (+ pose) + image/SVG -> reachable patch -> flattening -> 2D paths -> ordering (tsp)
+        -> map into the flattened plane -> back to 3D (barycentric) -> tool axis -> IK -> G-code
+
+The job file (TOML) holds the keys of :class:`CarveJob`; paths are relative to the file.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from hybridfab.config import from_dict, load_toml
+from hybridfab.errors import UserError
+
+
+@dataclass(frozen=True)
+class CarveJob:
+    """A carving job (the keys of a carve TOML file)."""
+
+    mesh: str                                    # part mesh (STL/OBJ/3MF), in the part's frame
+    image: str                                   # logo: PNG/JPG (raster) or SVG
+    width_mm: float = 30.0                       # width of what is carved (inked bounding box)
+    machine: str = "hybrid-gantry"               # shipped profile name or a profile TOML path
+    at: tuple[float, float, float] | None = None  # surface point under the logo's centre (part frame)
+    angle_deg: float = 0.0                       # in-plane rotation, CCW seen from outside, from +X
+    depth_mm: float = 0.3                        # groove depth along the tool axis
+    spacing_mm: float = 0.5                      # path point spacing (before splitting at edges)
+    projection: Literal["flatten", "orthogonal"] = "flatten"
+    flatten_solver: str | tuple[str, ...] | None = None   # default: the flatten stage's DEFAULT_CHAIN
+    paths: Literal["contours", "edges", "centerline"] = "contours"
+    threshold: float | None = None               # gray level 1..255 below which a pixel is ink; None: Otsu
+    invert: bool = False                         # light ink on a dark background
+    simplify_mm: float = 0.05                    # Douglas-Peucker tolerance
+    order_solver: str = "two_opt"                # TSP solver for the polyline order
+    feed_mode: Literal["inverse_time", "units_per_minute"] = "inverse_time"
+    patch_radius_mm: float | None = None         # None: 1.5 x the logo's half diagonal + 5 mm; 0: all
+    pose: tuple[tuple[float, float, float, float], ...] | None = None  # 4x4 part pose on the bed
+    mesh_scale: float = 1.0
+    pole_deg: float = 2.0                        # tool axes this close to vertical: theta_z held/ramped
+    ramp_deg: float = 5.0                        # theta_z ramps stay within this cone
+    max_c_rate_deg_mm: float = 5.0               # theta_z rate limit inside the cone, deg per mm
+    time_limit_s: float = 30.0                   # per solver call (flatten, tsp)
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("width_mm", "spacing_mm", "mesh_scale", "time_limit_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise UserError(f"{name} must be a positive number, got {v}")
+        if not (math.isfinite(self.depth_mm) and self.depth_mm >= 0):
+            raise UserError(f"depth_mm must be zero or positive, got {self.depth_mm}")
+        if self.pose is not None and (len(self.pose) != 4 or any(len(r) != 4 for r in self.pose)):
+            raise UserError("pose must be a 4x4 matrix (4 rows of 4 numbers)")
+
+
+def load_job(path: str | Path, overrides: dict | None = None) -> CarveJob:
+    """A carve TOML file (relative paths resolved against its folder), with ``overrides``."""
+    p = Path(path)
+    data = load_toml(p, "carve job")
+    for key in ("mesh", "image"):
+        if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
+            data[key] = str((p.parent / data[key]).resolve())
+    m = data.get("machine")
+    if isinstance(m, str) and m.endswith(".toml") and not Path(m).is_absolute():
+        data["machine"] = str((p.parent / m).resolve())
+    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    return from_dict(CarveJob, data, f"carve job {p.name}")
+
+
+@dataclass
+class Toolpath:
+    """The whole sequence of tool-tip targets: carving points and the transitions between them.
+
+    logo (n, 2), part (n, 3) -- the surface point (carve) or the lifted point (transition) in
+    the part frame; axis (n, 3); tip (n, 3) -- tool-tip target in the machine frame (carve
+    points at depth); kinds (n,) -- how the tool moves into each point; carve (n,) bool.
+    """
+
+    logo: np.ndarray
+    part: np.ndarray
+    axis: np.ndarray
+    tip: np.ndarray
+    axis_machine: np.ndarray
+    kinds: list
+    carve: np.ndarray
+
+
+def build_toolpath(mapped, depth_mm: float, safe_mm: float, pose, frame_offset) -> Toolpath:
+    """Plunge along the tool axis to depth, carve, retract along it, travel over a clearance
+    plane ``safe_mm`` above the patch's top, approach the next start."""
+    from hybridfab.subtractive.kinematics import to_machine_frame
+
+    P, N, L, ids = mapped.points, mapped.normals, mapped.logo, mapped.path
+    Pm, Nm = to_machine_frame(P, N, pose, frame_offset)
+    z_clear = float(Pm[:, 2].max() + safe_mm)
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    ends = np.r_[starts[1:] - 1, len(P) - 1]
+    logo, part, axis, tip, axm, kinds = [], [], [], [], [], []
+
+    def add(lg, pp, ax, tp, axm_, kind):
+        logo.append(lg)
+        part.append(pp)
+        axis.append(ax)
+        tip.append(tp)
+        axm.append(axm_)
+        kinds.append(kind)
+
+    R = np.eye(3) if pose is None else np.asarray(pose, float)[:3, :3]
+    for s, e in zip(starts, ends):
+        up = Pm[s] + safe_mm * Nm[s]
+        up_part = P[s] + safe_mm * N[s]
+        clear = np.array([up[0], up[1], max(z_clear, up[2])])
+        add(L[s], up_part + R.T @ (clear - up), N[s], clear, Nm[s], "clear")
+        add(L[s], up_part, N[s], up, Nm[s], "approach")
+        for i in range(s, e + 1):
+            add(L[i], P[i], N[i], Pm[i] - depth_mm * Nm[i], Nm[i], "plunge" if i == s else "carve")
+        up = Pm[e] + safe_mm * Nm[e]
+        up_part = P[e] + safe_mm * N[e]
+        clear = np.array([up[0], up[1], max(z_clear, up[2])])
+        add(L[e], up_part, N[e], up, Nm[e], "retract")
+        add(L[e], up_part + R.T @ (clear - up), N[e], clear, Nm[e], "clear")
+    kinds_arr = np.array(kinds)
+    return Toolpath(np.array(logo), np.array(part), np.array(axis), np.array(tip), np.array(axm),
+                    kinds, np.isin(kinds_arr, ("plunge", "carve")))
+
+
+def _flatten_chain(job: CarveJob):
+    from formulations.flatten import DEFAULT_CHAIN
+    from solvers import solvers_for
+
+    if job.flatten_solver is None:
+        known = set(solvers_for("flatten"))
+        chain = [n for n in DEFAULT_CHAIN if n in known]
+        if not chain:
+            raise UserError("no flattening solver is registered; install the flatten stage")
+        return chain
+    return [job.flatten_solver] if isinstance(job.flatten_solver, str) else list(job.flatten_solver)
+
+
+@dataclass
+class CarveOutput:
+    summary: dict
+    gcode: str
+    toolpath: Toolpath
+    patch: object
+    ordered: object
+    mapped: dict = field(default_factory=dict)
+    joints: np.ndarray | None = None
+
+
+def run_job(job: CarveJob, progress=None) -> CarveOutput:
+    """Plan the carving (no files written): see :func:`write_outputs`."""
+    from hybridfab.machine import load_machine
+    from hybridfab.mesh import load_mesh
+    from hybridfab.subtractive.gcode import GcodeSettings, move_time_min, write_gcode
+    from hybridfab.subtractive.image import load_paths
+    from hybridfab.subtractive.kinematics import HeadGeometry, check_limits, ik_path
+    from hybridfab.subtractive.ordering import nearest_neighbour, order_paths, order_problem
+    from hybridfab.subtractive.patch import extract_patch, flatten_patch
+    from hybridfab.subtractive.projection import length_errors, project
+
+    step = progress or (lambda *a, **k: None)
+    timings = {}
+    t0 = time.perf_counter()
+    machine = load_machine(job.machine)
+    head = HeadGeometry.from_machine(machine)
+    sub = machine.subtractive
+    loaded = load_mesh(job.mesh, scale=job.mesh_scale)
+    mesh = loaded.mesh
+    timings["load_s"] = time.perf_counter() - t0
+    step(1, "logo -> paths")
+
+    t = time.perf_counter()
+    logo = load_paths(job.image, job.width_mm, mode=job.paths, threshold=job.threshold,
+                      invert=job.invert, simplify_mm=job.simplify_mm)
+    timings["image_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    ordered = order_paths(logo, job.order_solver, time_limit_s=min(job.time_limit_s, 5.0), seed=job.seed)
+    nn = order_problem(logo)
+    nn_penup = float(nn.objective(nearest_neighbour(nn)))
+    timings["order_s"] = time.perf_counter() - t
+    step(1, "patch + flattening")
+
+    t = time.perf_counter()
+    w, h = logo.size_mm
+    radius = job.patch_radius_mm if job.patch_radius_mm is not None else 1.5 * math.hypot(w, h) / 2 + 5.0
+    patch = extract_patch(np.asarray(mesh.vertices), np.asarray(mesh.faces), job.at, sub.tilt_max_deg,
+                          radius or None)
+    patch = flatten_patch(patch, _flatten_chain(job), time_limit_s=job.time_limit_s, seed=job.seed)
+    timings["flatten_s"] = time.perf_counter() - t
+    step(1, "projection")
+
+    t = time.perf_counter()
+    mapped, metrics = {}, {}
+    for method in ("flatten", "orthogonal"):
+        try:
+            mapped[method] = project(ordered.polylines, patch, method, angle_deg=job.angle_deg,
+                                     spacing_mm=job.spacing_mm)
+            metrics[method] = length_errors(mapped[method], job.spacing_mm)
+        except UserError as exc:
+            if method == job.projection:
+                raise
+            metrics[method] = {"method": method, "error": str(exc)}
+    timings["projection_s"] = time.perf_counter() - t
+    step(1, "kinematics + G-code")
+
+    t = time.perf_counter()
+    chosen = mapped[job.projection]
+    tp = build_toolpath(chosen, job.depth_mm, sub.safe_height_mm, job.pose, sub.frame_offset_mm)
+    ik = ik_path(tp.tip, tp.axis_machine, head.offset_mm, pole_deg=job.pole_deg, ramp_deg=job.ramp_deg,
+                 max_rate_deg_mm=job.max_c_rate_deg_mm)
+    b_word, c_word = sub.rotary_axes
+    check_limits(ik.joints, head, names=("X", "Y", "Z", c_word, b_word), tip=tp.tip)
+    settings = GcodeSettings(tuple(sub.rotary_axes), job.feed_mode, sub.feed_carve_mm_min,
+                             sub.feed_plunge_mm_min, sub.spindle_rpm, sub.c_modulo)
+    header = [f"hybridfab carve: {Path(job.image).name} on {Path(job.mesh).name}, machine {machine.name}",
+              f"{job.projection} projection, width {job.width_mm:g} mm, depth {job.depth_mm:g} mm",
+              f"joints: X Y Z of the carriage, {b_word} = theta_y and {c_word} = theta_z in degrees"]
+    gcode = write_gcode(ik.joints, tp.tip, tp.kinds, settings, header)
+    timings["kinematics_gcode_s"] = time.perf_counter() - t
+
+    q = ik.joints
+    dc = np.degrees(np.abs(np.diff(q[:, 3]))) if len(q) > 1 else np.zeros(1)
+    summary = {
+        "mesh": str(job.mesh), "image": str(job.image), "machine": machine.name,
+        "job": {k: v for k, v in asdict(job).items()},
+        "logo": {"mode": logo.mode, "size_mm": list(logo.size_mm), "polylines": len(logo.polylines),
+                 "notes": logo.notes},
+        "point_count": int(len(tp.tip)),
+        "carve_point_count": int(tp.carve.sum()),
+        "carve_length_mm": ordered.carve_mm,
+        "carve_length_3d_mm": metrics[job.projection]["length_3d_mm"],
+        "penup_length_mm": ordered.penup_mm,
+        "penup_nearest_neighbour_mm": nn_penup,
+        "lifts": ordered.lifts,
+        "order_solver": ordered.solver, "order_note": ordered.note, "order_result": ordered.result,
+        "projection": job.projection,
+        "projection_metrics": metrics,
+        "patch": {"faces": int(len(patch.faces)), "vertices": int(len(patch.vertices)),
+                  "placement_point": patch.point.tolist(), "placement_normal": patch.normal.tolist(),
+                  "radius_mm": radius or None, "notes": patch.notes},
+        "flattening": patch.flatten,
+        "ik": {
+            "min": {"X": float(q[:, 0].min()), "Y": float(q[:, 1].min()), "Z": float(q[:, 2].min()),
+                    b_word: float(np.degrees(q[:, 4].min())), c_word: float(np.degrees(q[:, 3].min()))},
+            "max": {"X": float(q[:, 0].max()), "Y": float(q[:, 1].max()), "Z": float(q[:, 2].max()),
+                    b_word: float(np.degrees(q[:, 4].max())), c_word: float(np.degrees(q[:, 3].max()))},
+            "max_c_step_deg": float(dc.max()),
+            "max_axis_error_deg": float(ik.axis_error_deg.max()),
+            "pole_ramps": len(ik.ramps),
+        },
+        "estimated_time_min": move_time_min(tp.tip, tp.kinds, settings, sub.feed_travel_mm_min),
+        "mesh_warnings": loaded.warnings,
+        "timings_s": timings,
+    }
+    return CarveOutput(summary, gcode, tp, patch, ordered, mapped, q)
+
+
+def write_path_csv(path: Path, tp: Toolpath) -> None:
+    """One row per toolpath point: ``u,v,x,y,z,nx,ny,nz,carve`` (part frame, 12 significant digits)."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["u", "v", "x", "y", "z", "nx", "ny", "nz", "carve"])
+        for lg, p, n, c in zip(tp.logo, tp.part, tp.axis, tp.carve):
+            w.writerow([f"{x:.12g}" for x in (*lg, *p, *n)] + [int(c)])
+
+
+def write_outputs(out: CarveOutput, out_dir: Path, *, report: bool = True) -> dict:
+    """Write carve.gcode, path.csv, carve.json and (optionally) report.html + PNGs."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "carve.gcode").write_text(out.gcode)
+    write_path_csv(out_dir / "path.csv", out.toolpath)
+    files = {"gcode": "carve.gcode", "path": "path.csv", "summary": "carve.json"}
+    if report:
+        t = time.perf_counter()
+        from hybridfab.subtractive.plots import write_report
+
+        files.update(write_report(out, out_dir))
+        out.summary["timings_s"]["report_s"] = time.perf_counter() - t
+    out.summary["files"] = files
+    (out_dir / "carve.json").write_text(json.dumps(_jsonable(out.summary), indent=1))
+    return files
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
