@@ -35,6 +35,7 @@ class CycleModel:
     neigh: np.ndarray        # (N, K) int64 candidate lists, sorted by cost
     max_seg: int
     first: int               # where the nearest-neighbour construction starts
+    entry_ok: np.ndarray     # (N,) bool: the construction may enter a pair at this node
 
     @property
     def N(self) -> int:
@@ -58,10 +59,10 @@ def _metric_data(points: np.ndarray, metric):
                       for a in range(n)], dtype=float)
         return np.zeros((0, 2)), ls.MATRIX, M, None, None
     code = ls.METRIC_CODES[metric]
-    X = np.ascontiguousarray(points, dtype=float)
+    X = np.array(points, dtype=float)  # a writable copy: numba types read-only arrays apart
     kd, p = X, 2.0
     if code == ls.GEO:
-        X = np.ascontiguousarray(_geo_radians(points[:, :2]))
+        X = np.array(_geo_radians(points[:, :2]), dtype=float)
         lat, lon = X[:, 0], X[:, 1]
         kd = np.c_[np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)]
     elif code == ls.MANHATTAN:
@@ -88,7 +89,7 @@ def _knn(R: int, k: int, kd_points, kd_p, M) -> np.ndarray:
     return np.argpartition(S, k - 1, axis=1)[:, :k].astype(np.int64)
 
 
-def _finish(X, code, M, R, dcost, partner, nonrev, knn, max_seg, first) -> CycleModel:
+def _finish(X, code, M, R, dcost, partner, nonrev, knn, max_seg, first, entry_ok=None) -> CycleModel:
     N = partner.size
     n_dummy = N - R
     K = knn.shape[1] + n_dummy
@@ -105,7 +106,28 @@ def _finish(X, code, M, R, dcost, partner, nonrev, knn, max_seg, first) -> Cycle
             neigh[a][neigh[a] == p] = -1
     neigh = np.ascontiguousarray(neigh)
     ls.sort_neighbours(neigh, X, code, M, R, dcost)
-    return CycleModel(X, code, M, R, dcost, partner, nonrev, neigh, max_seg, first)
+    if entry_ok is None:
+        entry_ok = np.ones(N, dtype=bool)
+    return CycleModel(X, code, M, R, dcost, partner, nonrev, neigh, max_seg, first, entry_ok)
+
+
+_WARM = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's disk cache) every kernel once per process, on a toy
+    instance, so that JIT time is not charged to the first solve's time limit."""
+    global _WARM
+    if _WARM:
+        return
+    pts = np.random.default_rng(0).random((12, 2))
+    for m in (tour_model(TourProblem(points=pts, closed=False)),
+              order_model(OrderProblem(pts[:6], pts[6:], reversible=np.arange(6) % 2 == 0))):
+        t = ls.nearest_neighbour(m.first, m.neigh, m.partner, m.entry_ok, *m.args())
+        ls.local_search(t, m.neigh, m.partner, m.nonrev, m.max_seg, *m.args())
+        ls.ils(t, 5, 3, np.array([7], dtype=np.uint64), m.neigh, m.partner, m.nonrev, m.max_seg,
+               *m.args())
+    _WARM = True
 
 
 def tour_model(problem: TourProblem, k: int = 10) -> CycleModel:
@@ -113,7 +135,7 @@ def tour_model(problem: TourProblem, k: int = 10) -> CycleModel:
     if problem.points is not None:
         X, code, M, kd, p = _metric_data(problem.points, problem.metric)
     else:
-        X, code, M, kd, p = np.zeros((0, 2)), ls.MATRIX, np.ascontiguousarray(problem.matrix), None, None
+        X, code, M, kd, p = np.zeros((0, 2)), ls.MATRIX, np.array(problem.matrix, dtype=float), None, None
     s, e = problem.start, problem.end
     knn = _knn(n, k, kd, p, M)
     if problem.closed:
@@ -167,12 +189,16 @@ def order_model(problem: OrderProblem, k: int = 8) -> CycleModel:
     if problem.origin is not None:
         dcost[1, :R] = problem.dist(problem.origin[None, :], pts)
     nonrev = np.zeros(N, dtype=bool)
+    entry_ok = np.ones(N, dtype=bool)
     fixed = ~problem.reversible
     if fixed.any():
         nonrev[0:R:2], nonrev[1:R:2] = fixed, fixed
         nonrev[R:] = True
+        # the construction runs F, O, items...: enter non-reversible items at their start
+        entry_ok[1:R:2] = ~fixed
+        entry_ok[R + 1] = False
     knn = _knn(R, k + 1, kd, p, M)  # one more: the partner is dropped from the list
-    return _finish(X, code, M, R, dcost, partner, nonrev, knn, 6, R + 1)
+    return _finish(X, code, M, R, dcost, partner, nonrev, knn, 6, R, entry_ok)
 
 
 def read_order(problem: OrderProblem, m: CycleModel, t: np.ndarray) -> ItemOrder:

@@ -75,8 +75,9 @@ def sort_neighbours(neigh, X, mcode, M, R, dcost):
 
 
 @nb.njit(cache=True)
-def nearest_neighbour(first, neigh, partner, X, mcode, M, R, dcost):
-    """Nearest-neighbour cycle from ``first``; a node's partner always follows it."""
+def nearest_neighbour(first, neigh, partner, entry_ok, X, mcode, M, R, dcost):
+    """Nearest-neighbour cycle from ``first``; a node's partner always follows it, and a pair
+    is only entered at a node with ``entry_ok`` (the start of a non-reversible item)."""
     N = neigh.shape[0]
     tour = np.empty(N, dtype=np.int64)
     unvisited = np.arange(N)  # compact list with swap-remove, so fallback scans shrink
@@ -103,13 +104,15 @@ def nearest_neighbour(first, neigh, partner, X, mcode, M, R, dcost):
         else:
             for k in range(neigh.shape[1]):
                 c = neigh[cur, k]
-                if c >= 0 and where[c] < n_left:
+                if c >= 0 and where[c] < n_left and entry_ok[c]:
                     nxt = c
                     break
             if nxt < 0:
                 bd = np.inf
                 for i in range(n_left):
                     c = unvisited[i]
+                    if not entry_ok[c]:
+                        continue
                     dc = _dist(cur, c, X, mcode, M, R, dcost)
                     if dc < bd:
                         bd, nxt = dc, c

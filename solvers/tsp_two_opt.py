@@ -47,14 +47,13 @@ def run_cycle(m: graph.CycleModel, options, ctx, kicks: int, max_kick_seg: int):
     """NN + local search + ILS on a cycle model until ``kicks`` kicks or the deadline.
 
     Returns (cycle, kicks done); every incumbent length goes to ``ctx.improve``."""
-    t = ls.nearest_neighbour(m.first, m.neigh, m.partner, *m.args())
+    t = ls.nearest_neighbour(m.first, m.neigh, m.partner, m.entry_ok, *m.args())
     ctx.log(f"nearest neighbour: {m.cost(t):.6g}")
     ls.local_search(t, m.neigh, m.partner, m.nonrev, m.max_seg, *m.args())
     length = m.cost(t)
     ctx.log(f"2-opt + Or-opt: {length:.6g}")
     ctx.improve(length)
-    state = np.array([np.uint64(options.seed) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(1)],
-                     dtype=np.uint64)
+    state = np.array([(options.seed * 0x9E3779B97F4A7C15 + 1) % 2**64 or 1], dtype=np.uint64)
     done, batch = 0, 64
     while done < kicks and not ctx.expired():
         b = min(batch, kicks - done)
@@ -80,6 +79,14 @@ class TwoOpt(Solver):
                       "matrix", "callable")
     requires = ("numba", "scipy")
     deterministic = True
+
+    def solve(self, problem, options=None):
+        # JIT compilation (first use in a process; cached on disk by numba) is not search time
+        graph.warm_up()
+        from formulations.tsp.fast import warm_up as fast_warm_up
+
+        fast_warm_up()
+        return super().solve(problem, options)
 
     def _solve(self, problem, options, ctx) -> Raw:
         from formulations.errors import Unsupported

@@ -40,6 +40,20 @@ EXACT_MAX_N = 12
 _SEED = 0x9E3779B97F4A7C15  # fixed: shortest_tour is a pure function of its input
 
 
+_WARM = []
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's disk cache) the kernels now rather than on first use."""
+    if _WARM:
+        return
+    D = np.random.default_rng(0).random((14, 14))
+    shortest_tour(D[:5, :5])
+    shortest_tour(D, closed=True)
+    shortest_tour(D, closed=False)
+    _WARM.append(True)
+
+
 def tour_length(D, tour, closed: bool = True) -> float:
     """Length of ``tour`` under the cost matrix ``D`` (closing arc included when ``closed``)."""
     D = np.asarray(D, dtype=float)

@@ -1,0 +1,198 @@
+"""Heuristic TSP solvers (two_opt, ga, routing, lkh): validity, never below a proven optimum,
+OrderProblem flips, callable metrics, seeded reproducibility, time limits, refusals, crashes."""
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conformance import check_conformance
+
+from formulations.errors import Unsupported
+from formulations.tsp import ItemOrder, OrderProblem, TourProblem
+from formulations.tsp.fast import shortest_tour
+from solvers import SolveOptions, Status, get_solver, is_available, solvers_for
+
+HEURISTICS = solvers_for("tsp", exact=False)
+DATA = Path(__file__).parent / "data" / "tsplib"
+
+
+def _available(name):
+    if not is_available("tsp", name):
+        pytest.skip(f"backend of tsp/{name} not installed")
+
+
+def _pts(n, seed=0):
+    return np.random.default_rng(seed).random((n, 2)) * 100
+
+
+def _optimum(problem):
+    """Exact optimum for small instances (Held-Karp through shortest_tour, n <= 12)."""
+    assert problem.n <= 12
+    return shortest_tour(problem.dist_matrix(), problem.closed, problem.start, problem.end)[1]
+
+
+CASES = {
+    "closed": dict(closed=True),
+    "closed_start": dict(closed=True, start=4),
+    "open": dict(closed=False),
+    "open_start": dict(closed=False, start=2),
+    "open_end": dict(closed=False, end=5),
+    "open_both": dict(closed=False, start=1, end=7),
+}
+
+
+@pytest.mark.parametrize("name", HEURISTICS)
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_valid_and_never_below_optimum_small(name, case):
+    _available(name)
+    p = TourProblem(points=_pts(11, seed=len(case)), **CASES[case])
+    res = check_conformance("tsp", name, p, time_limit_s=1.0, known_optimum=_optimum(p),
+                            check_determinism=False)
+    assert res.bound is None
+
+
+@pytest.mark.parametrize("name", HEURISTICS)
+@pytest.mark.parametrize("case", ["closed", "open", "open_start", "open_both"])
+def test_valid_medium(name, case):
+    _available(name)
+    p = TourProblem(points=_pts(60, seed=3), metric="euc_2d", **CASES[case])
+    res = check_conformance("tsp", name, p, time_limit_s=1.5, check_determinism=name != "lkh")
+    ident = p.objective(np.arange(p.n)) if not p.start and not p.end else np.inf
+    assert res.objective <= ident
+
+
+@pytest.mark.parametrize("name", HEURISTICS)
+def test_callable_metric(name):
+    _available(name)
+
+    def gantry_time(a, b):  # a custom cost: slower y axis
+        return max(abs(a[0] - b[0]), 2.0 * abs(a[1] - b[1]))
+
+    p = TourProblem(points=_pts(40, seed=8), metric=gantry_time)
+    res = get_solver("tsp", name).solve(p, SolveOptions(time_limit_s=1.5))
+    assert res.status.has_solution and p.violations(res.solution) == []
+    assert res.objective == pytest.approx(p.objective(res.solution))
+
+
+@pytest.mark.parametrize("name", HEURISTICS)
+def test_seeded_reproducible(name):
+    _available(name)
+    p = TourProblem(points=_pts(50, seed=11), closed=False)
+    opts = SolveOptions(time_limit_s=20, seed=3,
+                        backend={"ga": {"generations": 40}, "two_opt": {"kicks": 500},
+                                 "routing": {"solution_limit": 200}, "lkh": {"runs": 1}}[name])
+    a = get_solver("tsp", name).solve(p, opts)
+    b = get_solver("tsp", name).solve(p, opts)
+    assert a.stop_reason != "time_limit"
+    assert np.array_equal(a.solution, b.solution) and a.objective == b.objective
+
+
+@pytest.mark.parametrize("name", HEURISTICS)
+def test_time_limit_respected(name):
+    _available(name)
+    p = TourProblem(points=_pts(400, seed=2))
+    res = get_solver("tsp", name).solve(p, SolveOptions(time_limit_s=0.5,
+                                                        backend={"two_opt": {"kicks": 10**7}}.get(name, {})))
+    assert res.wall_time_s < 0.5 + 1.5
+    if res.status.has_solution:
+        assert p.violations(res.solution) == []
+    else:
+        assert res.stop_reason == "time_limit"
+
+
+# -- two_opt specifics -----------------------------------------------------------------------
+def _read_coords(path):
+    """Minimal EUC_2D reader for the tests (the real reader belongs to the CLI side)."""
+    pts, on = [], False
+    for line in path.read_text().splitlines():
+        s = line.strip()
+        if s.startswith("NODE_COORD_SECTION"):
+            on = True
+        elif s.startswith("EOF"):
+            break
+        elif on and s:
+            pts.append([float(x) for x in s.split()[1:3]])
+    return np.array(pts)
+
+
+@pytest.mark.parametrize("name,opt", [("eil51", 426), ("berlin52", 7542), ("kroB100", 22141)])
+def test_two_opt_tsplib_gap(name, opt):
+    path = DATA / f"{name}.tsp"
+    if not path.exists():
+        path = Path("/work/shared/data/tsplib") / f"{name}.tsp"
+    p = TourProblem(points=_read_coords(path), metric="euc_2d")
+    res = get_solver("tsp", "two_opt").solve(p, SolveOptions(time_limit_s=5))
+    assert opt <= res.objective <= 1.03 * opt
+
+
+def test_two_opt_large_open_path_is_linear_memory_and_good():
+    rng = np.random.default_rng(4)
+    p = TourProblem(points=rng.random((5000, 2)) * 1000, closed=False)
+    res = get_solver("tsp", "two_opt").solve(p, SolveOptions(time_limit_s=3, backend={"kicks": 5000}))
+    assert p.violations(res.solution) == []
+    # a random uniform path of n points in a square of side s: about 0.7124 * s * sqrt(n)
+    assert res.objective < 1.1 * 0.7124 * 1000 * np.sqrt(5000)
+
+
+def _polylines(n, seed):
+    """n short random segments (two-ended items), shuffled."""
+    rng = np.random.default_rng(seed)
+    starts = rng.random((n, 2)) * 100
+    ends = starts + rng.normal(scale=5.0, size=(n, 2))
+    return starts, ends
+
+
+def _brute_order(p):
+    best = np.inf
+    for perm in itertools.permutations(range(p.n)):
+        o = np.array(perm)
+        for flips in itertools.product((False, True), repeat=p.n):
+            r = np.array(flips)
+            if np.any(r & ~p.reversible[o]):
+                continue
+            best = min(best, p.objective(ItemOrder(o, r)))
+    return best
+
+
+@pytest.mark.parametrize("n", [1, 3, 6])
+def test_order_problem_optimal_when_tiny(n):
+    s, e = _polylines(n, seed=n)
+    p = OrderProblem(s, e, origin=np.zeros(2), finish=np.array([100.0, 0]))
+    res = get_solver("tsp", "two_opt").solve(p, SolveOptions(time_limit_s=2))
+    assert p.violations(res.solution) == []
+    assert res.objective == pytest.approx(_brute_order(p))
+
+
+@pytest.mark.parametrize("variant", ["free", "origin", "origin_finish", "some_fixed"])
+def test_order_problem_flips_beat_identity(variant):
+    s, e = _polylines(300, seed=7)
+    kw = {}
+    if variant != "free":
+        kw["origin"] = np.array([0.0, 0.0])
+    if variant == "origin_finish":
+        kw["finish"] = np.array([50.0, 50.0])
+    if variant == "some_fixed":
+        kw["reversible"] = np.arange(300) % 3 != 0
+    p = OrderProblem(s, e, **kw)
+    res = get_solver("tsp", "two_opt").solve(p, SolveOptions(time_limit_s=3))
+    assert res.status == Status.FEASIBLE and p.violations(res.solution) == []
+    ident = p.objective(ItemOrder(np.arange(300), np.zeros(300, bool)))
+    assert res.objective < 0.5 * ident
+    if variant == "some_fixed":
+        assert not np.any(res.solution.reversed & ~p.reversible[res.solution.order])
+    else:
+        assert res.solution.reversed.any()  # flips are used
+
+
+def test_order_problem_conformance():
+    s, e = _polylines(40, seed=9)
+    for name in solvers_for("tsp", problem=OrderProblem(s, e)):
+        if is_available("tsp", name):
+            check_conformance("tsp", name, OrderProblem(s, e, origin=np.zeros(2)), time_limit_s=1.5)
+
+
+def test_two_opt_rejects_unknown_backend_option():
+    with pytest.raises(Unsupported, match="kiks"):
+        get_solver("tsp", "two_opt").solve(TourProblem(points=_pts(20)),
+                                           SolveOptions(backend={"kiks": 3}))
