@@ -27,3 +27,21 @@ def ipopt_status(return_status: str) -> Status:
                          "Search_Direction_Becomes_Too_Small"):
         return Status.FEASIBLE
     return Status.ERROR
+
+
+def mpsolver_status(code) -> Status:
+    """OR-Tools linear solver (pywraplp: SCIP, CP-SAT, GLOP...) result status.
+
+    ``FEASIBLE`` and ``NOT_SOLVED`` come back when a limit (time) stopped the search."""
+    from ortools.linear_solver import pywraplp
+
+    S = pywraplp.Solver
+    return {
+        S.OPTIMAL: Status.OPTIMAL,
+        S.FEASIBLE: Status.FEASIBLE,
+        S.INFEASIBLE: Status.INFEASIBLE,
+        S.NOT_SOLVED: Status.NO_SOLUTION,
+        S.UNBOUNDED: Status.ERROR,
+        S.ABNORMAL: Status.ERROR,
+        S.MODEL_INVALID: Status.ERROR,
+    }.get(code, Status.ERROR)
