@@ -62,7 +62,8 @@ def write_gcode(joints: np.ndarray, tip: np.ndarray, kinds: list, settings: Gcod
     step = np.r_[0.0, np.linalg.norm(np.diff(tip, axis=0), axis=1)]
     for i, kind in enumerate(kinds):
         x, y, z = joints[i, :3]
-        words = f"X{_fmt(x)} Y{_fmt(y)} Z{_fmt(z)} {b_word}{_fmt(b_deg[i])} {c_word}{_fmt(c_deg[i])}"
+        words = (f"X{_fmt(x, 5)} Y{_fmt(y, 5)} Z{_fmt(z, 5)} {b_word}{_fmt(b_deg[i], 5)} "
+                 f"{c_word}{_fmt(c_deg[i], 5)}")
         if kind in RAPID_KINDS or i == 0:
             lines.append(f"G0 {words}")
             continue
