@@ -44,7 +44,8 @@ class CarveJob:
     simplify_mm: float = 0.05                    # Douglas-Peucker tolerance
     order_solver: str = "two_opt"                # TSP solver for the polyline order
     feed_mode: Literal["inverse_time", "units_per_minute"] = "inverse_time"
-    patch_radius_mm: float | None = None         # None: 1.5 x the logo's half diagonal + 5 mm; 0: all
+    patch_radius_mm: float | None = None         # None: the logo's half diagonal + 4 mm (widened if
+                                                 # the logo does not fit); 0: the whole reachable part
     pose: tuple[tuple[float, float, float, float], ...] | None = None  # 4x4 part pose on the bed
     mesh_scale: float = 1.0
     pole_deg: float = 2.0                        # tool axes this close to vertical: theta_z held/ramped
@@ -167,7 +168,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     from hybridfab.subtractive.image import load_paths
     from hybridfab.subtractive.kinematics import HeadGeometry, check_limits, ik_path
     from hybridfab.subtractive.ordering import nearest_neighbour, order_paths, order_problem
-    from hybridfab.subtractive.patch import extract_patch, flatten_patch
+    from hybridfab.subtractive.patch import default_radius_mm, extract_patch, flatten_patch
     from hybridfab.subtractive.projection import length_errors, project
 
     step = progress or (lambda *a, **k: None)
@@ -193,26 +194,35 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     step(1, "patch + flattening")
 
     t = time.perf_counter()
-    w, h = logo.size_mm
-    radius = job.patch_radius_mm if job.patch_radius_mm is not None else 1.5 * math.hypot(w, h) / 2 + 5.0
-    patch = extract_patch(np.asarray(mesh.vertices), np.asarray(mesh.faces), job.at, sub.tilt_max_deg,
-                          radius or None)
-    patch = flatten_patch(patch, _flatten_chain(job), time_limit_s=job.time_limit_s, seed=job.seed)
-    timings["flatten_s"] = time.perf_counter() - t
-    step(1, "projection")
-
-    t = time.perf_counter()
-    mapped, metrics = {}, {}
-    for method in ("flatten", "orthogonal"):
+    if job.patch_radius_mm is not None:
+        radii = [job.patch_radius_mm or None]
+    else:
+        r0 = default_radius_mm(logo.size_mm)
+        radii = [r0, 1.5 * r0, None]   # widen the patch if the logo does not fit
+    for k, radius in enumerate(radii):
+        patch = extract_patch(np.asarray(mesh.vertices), np.asarray(mesh.faces), job.at, sub.tilt_max_deg,
+                              radius)
+        t_flat = time.perf_counter()
+        patch = flatten_patch(patch, _flatten_chain(job), time_limit_s=job.time_limit_s, seed=job.seed)
+        timings["flatten_s"] = time.perf_counter() - t_flat
+        step(1, "projection")
+        mapped, metrics = {}, {}
         try:
-            mapped[method] = project(ordered.polylines, patch, method, angle_deg=job.angle_deg,
-                                     spacing_mm=job.spacing_mm)
-            metrics[method] = length_errors(mapped[method], job.spacing_mm)
+            for method in (job.projection, *({"flatten", "orthogonal"} - {job.projection})):
+                try:
+                    mapped[method] = project(ordered.polylines, patch, method, angle_deg=job.angle_deg,
+                                             spacing_mm=job.spacing_mm)
+                    metrics[method] = length_errors(mapped[method], job.spacing_mm)
+                except UserError as exc:
+                    if method == job.projection:
+                        raise
+                    metrics[method] = {"method": method, "error": str(exc)}
         except UserError as exc:
-            if method == job.projection:
-                raise
-            metrics[method] = {"method": method, "error": str(exc)}
-    timings["projection_s"] = time.perf_counter() - t
+            if "does not fit" in str(exc) and k + 1 < len(radii):
+                continue
+            raise
+        break
+    timings["patch_flatten_projection_s"] = time.perf_counter() - t
     step(1, "kinematics + G-code")
 
     t = time.perf_counter()
@@ -249,7 +259,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
         "projection_metrics": metrics,
         "patch": {"faces": int(len(patch.faces)), "vertices": int(len(patch.vertices)),
                   "placement_point": patch.point.tolist(), "placement_normal": patch.normal.tolist(),
-                  "radius_mm": radius or None, "notes": patch.notes},
+                  "radius_mm": radius, "notes": patch.notes},
         "flattening": patch.flatten,
         "ik": {
             "min": {"X": float(q[:, 0].min()), "Y": float(q[:, 1].min()), "Z": float(q[:, 2].min()),

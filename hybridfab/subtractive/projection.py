@@ -104,16 +104,13 @@ def resample(poly: np.ndarray, spacing_mm: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PlaneMesh:
-    """A triangulation in a mapping plane with a KD-tree over its centroids and its edges."""
+    """A triangulation in a mapping plane with a KD-tree over its triangle centroids."""
 
     xy: np.ndarray           # (n, 2)
     faces: np.ndarray        # (m, 3)
     inv: np.ndarray          # (m, 2, 2) inverse of [b - a, c - a]
     valid: np.ndarray        # (m,) bool: non-degenerate in this plane
     tree: object
-    edges: np.ndarray        # (E, 2)
-    edge_tree: object
-    max_edge: float
 
     @classmethod
     def build(cls, xy: np.ndarray, faces: np.ndarray) -> PlaneMesh:
@@ -129,11 +126,7 @@ class PlaneMesh:
         safe = np.where(valid, det, 1.0)
         inv = np.stack([np.stack([m[:, 1, 1], -m[:, 0, 1]], -1),
                         np.stack([-m[:, 1, 0], m[:, 0, 0]], -1)], -2) / safe[:, None, None]
-        e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-        e = np.unique(e, axis=0)
-        mid = (xy[e[:, 0]] + xy[e[:, 1]]) / 2
-        max_edge = float(np.max(np.linalg.norm(xy[e[:, 1]] - xy[e[:, 0]], axis=1)))
-        return cls(xy, faces, inv, valid, cKDTree((a + b + c) / 3), e, cKDTree(mid), max_edge)
+        return cls(xy, faces, inv, valid, cKDTree((a + b + c) / 3))
 
     def barycentric(self, q: np.ndarray, tri: np.ndarray) -> np.ndarray:
         """Barycentric coordinates (..., 3) of points q (..., 2) in triangles tri (...)."""
@@ -150,12 +143,12 @@ class PlaneMesh:
         bary = np.zeros((n, 3))
         todo = np.arange(n)
         m = len(self.faces)
-        for k in (8, 32, 128):
+        for k in (1, 8, 32, 128):
             if not todo.size:
                 break
             kk = min(k, m)
             _, cand = self.tree.query(q[todo], k=kk)
-            cand = cand.reshape(len(todo), kk)
+            cand = np.asarray(cand).reshape(len(todo), kk)
             bc = self.barycentric(q[todo, None, :], cand)
             score = np.where(self.valid[cand], bc.min(-1), -np.inf)
             best = np.argmax(score, axis=1)
@@ -166,40 +159,64 @@ class PlaneMesh:
             todo = todo[~ok]
         return tri, bary
 
-    def split_segments(self, q: np.ndarray, breaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Insert the crossings of each segment q[i] -> q[i+1] with the mesh edges.
+    def split_and_locate(self, q: np.ndarray, breaks: np.ndarray, max_rounds: int = 100):
+        """Insert the crossings of each segment q[i] -> q[i+1] with the triangle edges, and
+        locate every point.
+
+        Segments whose ends lie in different triangles get their crossings with the edges of
+        both end triangles (the exit of one, the entry of the other); the new points are
+        located and the step repeats until every segment lies in one triangle (or two that
+        share the point on their common edge). Vectorised per round; a segment crossing k
+        triangles needs about k / 2 rounds.
 
         q : (N, 2); breaks : (N,) bool -- True where a new polyline starts at i (no segment
-        from i-1). Returns (points (M, 2), index (M,) float: position along the input, i + t).
+        from i-1). Returns (points (M, 2), pos (M,) float position i + t along the input,
+        triangle (M,), barycentric (M, 3)); triangle -1 for points outside the mesh.
         """
-        a, b = q[:-1], q[1:]
-        seg_ok = ~breaks[1:]
-        sid = np.flatnonzero(seg_ok)
-        if not sid.size:
-            return q, np.arange(len(q), dtype=float)
-        mid = (a[sid] + b[sid]) / 2
-        r = np.linalg.norm(b[sid] - a[sid], axis=1) / 2 + self.max_edge / 2 + 1e-9
-        hits = self.edge_tree.query_ball_point(mid, r)
-        counts = np.fromiter((len(h) for h in hits), np.int64, count=len(hits))
-        s_idx = np.repeat(sid, counts)
-        e_idx = np.fromiter((j for h in hits for j in h), np.int64, count=int(counts.sum()))
-        p0, p1 = self.xy[self.edges[e_idx, 0]], self.xy[self.edges[e_idx, 1]]
-        d = b[s_idx] - a[s_idx]
-        e = p1 - p0
-        den = d[:, 0] * e[:, 1] - d[:, 1] * e[:, 0]
-        w = p0 - a[s_idx]
-        par = np.abs(den) > 1e-15
-        dd = np.where(par, den, 1.0)
-        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / dd
-        s = (w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]) / dd
-        hit = par & (t > 1e-9) & (t < 1 - 1e-9) & (s >= -1e-12) & (s <= 1 + 1e-12)
-        pos = np.concatenate([np.arange(len(q), dtype=float), s_idx[hit] + t[hit]])
-        pos = np.unique(np.round(pos, 12))
-        i = np.minimum(np.floor(pos).astype(np.int64), len(q) - 1)
-        frac = pos - i
-        nxt = np.minimum(i + 1, len(q) - 1)
-        pts = q[i] + (q[nxt] - q[i]) * frac[:, None]
-        return pts, pos
+        pts = np.asarray(q, float)
+        pos = np.arange(len(pts), dtype=float)
+        brk = np.asarray(breaks, bool)
+        tri, bary = self.locate(pts)
+        F = self.faces
+        for _ in range(max_rounds):
+            ta, tb = tri[:-1], tri[1:]
+            sid = np.flatnonzero(~brk[1:] & (ta != tb) & (ta >= 0) & (tb >= 0))
+            if not sid.size:
+                break
+            ends = np.concatenate([F[ta[sid]], F[tb[sid]]], axis=1)           # (S, 6)
+            nxt = np.concatenate([F[ta[sid]][:, [1, 2, 0]], F[tb[sid]][:, [1, 2, 0]]], axis=1)
+            p0, p1 = self.xy[ends], self.xy[nxt]                               # (S, 6, 2)
+            a = pts[sid][:, None, :]
+            d = (pts[sid + 1] - pts[sid])[:, None, :]
+            e = p1 - p0
+            den = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
+            w = p0 - a
+            par = np.abs(den) > 1e-15
+            dd = np.where(par, den, 1.0)
+            t = (w[..., 0] * e[..., 1] - w[..., 1] * e[..., 0]) / dd
+            u = (w[..., 0] * d[..., 1] - w[..., 1] * d[..., 0]) / dd
+            hit = par & (t > 1e-9) & (t < 1 - 1e-9) & (u >= -1e-12) & (u <= 1 + 1e-12)
+            rows, cols = np.nonzero(hit)
+            if not rows.size:
+                break
+            i = sid[rows]
+            tt = t[rows, cols]
+            new_pos = pos[i] + tt * (pos[i + 1] - pos[i])
+            new_pts = pts[i] + tt[:, None] * (pts[i + 1] - pts[i])
+            new_pos, first = np.unique(np.round(new_pos, 12), return_index=True)
+            new_pts = new_pts[first]
+            fresh = ~np.isin(new_pos, np.round(pos, 12))
+            if not fresh.any():
+                break
+            new_pos, new_pts = new_pos[fresh], new_pts[fresh]
+            nt, nb = self.locate(new_pts)
+            order = np.argsort(np.concatenate([pos, new_pos]), kind="stable")
+            pos = np.concatenate([pos, new_pos])[order]
+            pts = np.concatenate([pts, new_pts])[order]
+            brk = np.concatenate([brk, np.zeros(len(new_pos), bool)])[order]
+            tri = np.concatenate([tri, nt])[order]
+            bary = np.concatenate([bary, nb])[order]
+        return pts, pos, tri, bary
 
 
 @dataclass(frozen=True)
@@ -231,11 +248,10 @@ def map_paths(polylines: list, patch, plane_xy: np.ndarray, placement: Placement
     logo = np.vstack(pieces)
     q = placement.to_plane(logo)
     breaks = np.r_[True, owner[1:] != owner[:-1]]
-    q2, pos = mesh.split_segments(q, breaks)
+    q2, pos, tri, bary = mesh.split_and_locate(q, breaks)
     idx = np.minimum(np.floor(pos).astype(np.int64), len(q) - 1)
     path = owner[idx]
     logo2 = placement.to_logo(q2)
-    tri, bary = mesh.locate(q2)
     out = tri < 0
     if out.any():
         k = int(np.flatnonzero(out)[0])
