@@ -314,6 +314,7 @@ class Plate:
     relative_e: bool | None = None
     start_position: tuple[float, float, float] | None = None   # imported: where start_lines end
     end_e_register: float | None = None                         # imported: E before end_lines
+    explicit_travels: bool = False   # imported: travels and retractions are all in the paths
     source: str = ""
     warnings: list[str] = field(default_factory=list)
 

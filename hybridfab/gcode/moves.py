@@ -13,6 +13,7 @@ kind              int8        :class:`Kind` (print, travel, retract, unretract, 
 start, end        (n, 3) f8   tool-tip position before / after the move, mm
 de                f8          filament fed by the move, mm (negative: retraction)
 e_total           f8          cumulative ``de`` up to and including the row, mm (no G92 resets)
+e_register        f8          the firmware's logical E register after the row (G92 and mode aware)
 feed_mm_s         f8          commanded feed rate, mm/s
 dwell_s           f8          G4 dwell time, s (0 elsewhere)
 part              int32       index into ``ParsedGCode.objects`` (-1: unlabelled)
@@ -44,7 +45,7 @@ class Kind(enum.IntEnum):
     OTHER = 5       # a timed non-move command: dwell, heating, homing, fan...
 
 
-COLUMNS = ("line", "kind", "start", "end", "de", "e_total", "feed_mm_s", "dwell_s", "part",
+COLUMNS = ("line", "kind", "start", "end", "de", "e_total", "e_register", "feed_mm_s", "dwell_s", "part",
            "layer", "feature", "width_mm", "height_mm", "arc", "code")
 
 
@@ -58,6 +59,7 @@ class MoveTable:
     end: np.ndarray
     de: np.ndarray
     e_total: np.ndarray
+    e_register: np.ndarray
     feed_mm_s: np.ndarray
     dwell_s: np.ndarray
     part: np.ndarray
@@ -97,7 +99,7 @@ class MoveTable:
 
     @classmethod
     def empty(cls) -> MoveTable:
-        return cls.from_lists({c: [] for c in COLUMNS})
+        return cls.from_lists({c: [] for c in COLUMNS if c != "e_total"})
 
     @classmethod
     def from_lists(cls, cols: dict) -> MoveTable:
@@ -111,7 +113,8 @@ class MoveTable:
 
         de = arr("de", float)
         return cls(line=arr("line", np.int32), kind=arr("kind", np.int8), start=pts("start"),
-                   end=pts("end"), de=de, e_total=np.cumsum(de), feed_mm_s=arr("feed_mm_s", float),
+                   end=pts("end"), de=de, e_total=np.cumsum(de),
+                   e_register=arr("e_register", float), feed_mm_s=arr("feed_mm_s", float),
                    dwell_s=arr("dwell_s", float), part=arr("part", np.int32),
                    layer=arr("layer", np.int32), feature=arr("feature", np.int32),
                    width_mm=arr("width_mm", float), height_mm=arr("height_mm", float),

@@ -112,13 +112,13 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
         sets it (M207 S, Klipper ``SET_RETRACTION RETRACT_LENGTH=``)
     """
     lines = source.splitlines() if isinstance(source, str) else [s.rstrip("\r\n") for s in source]
-    cols: dict[str, list] = {c: [] for c in ("line", "kind", "start", "end", "de", "feed_mm_s",
+    cols: dict[str, list] = {c: [] for c in ("line", "kind", "start", "end", "de", "e_register", "feed_mm_s",
                                              "dwell_s", "part", "layer", "feature", "width_mm",
                                              "height_mm", "arc", "code")}
     c_line, c_kind, c_start, c_end = cols["line"], cols["kind"], cols["start"], cols["end"]
     c_de, c_feed, c_dwell, c_part = cols["de"], cols["feed_mm_s"], cols["dwell_s"], cols["part"]
     c_layer, c_feat, c_w, c_h = cols["layer"], cols["feature"], cols["width_mm"], cols["height_mm"]
-    c_arc, c_code = cols["arc"], cols["code"]
+    c_arc, c_code, c_ereg = cols["arc"], cols["code"], cols["e_register"]
 
     warnings: list[GCodeWarning] = []
     objects: list[ObjectLabel] = []
@@ -169,6 +169,7 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
         c_start.append(start)
         c_end.append(end)
         c_de.append(de)
+        c_ereg.append(e_pos)
         c_feed.append(feed * feed_factor)
         c_dwell.append(dwell)
         c_part.append(part)
@@ -330,8 +331,11 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
             continue
         m = _CODE.match(word_u)
         if m is None:
-            _extended(i, raw, code, word_u, warn, commands, add_row, pos, obj, objects)
-            if word_u == "EXCLUDE_OBJECT_START":
+            if word_u == "EXCLUDE_OBJECT_DEFINE":
+                mm = _KLIPPER_NAME.search(code)
+                if mm:
+                    obj(mm.group(1).strip('"'), "klipper", i)
+            elif word_u == "EXCLUDE_OBJECT_START":
                 mm = _KLIPPER_NAME.search(code)
                 if mm:
                     part = obj(mm.group(1).strip('"'), "klipper", i)
@@ -343,6 +347,13 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
                         fw_retract = float(val)
                     elif key.upper() == "UNRETRACT_EXTRA_LENGTH":
                         fw_extra = float(val)
+            elif word_u in KLIPPER_KNOWN:
+                k = len(c_line)
+                add_row(i, Kind.OTHER, tuple(pos), tuple(pos), 0.0, word_u)
+                commands.append(Command(k, i, word_u, {kk.upper(): v for kk, v in
+                                                       re.findall(r"(\w+)=(\S+)", code)}))
+            else:
+                warn(i, raw, f"unknown command {word_u[:40]} (not executed by the model)")
             continue
         cmd = m.group(1) + str(float(m.group(2))).removesuffix(".0")
         if cmd in ("M117", "M118"):
@@ -526,22 +537,6 @@ def _arc(i, raw, cmd, w, pos, off, unit, rel_xyz, tol, warn):
     pts = np.c_[cx + r * np.cos(ang), cy + r * np.sin(ang), sz + (ez - sz) * t]
     pts[-1] = (ex, ey, ez)
     return pts, (ex, ey, ez), (cx, cy, r, sweep)
-
-
-def _extended(i, raw, code, word_u, warn, commands, add_row, pos, obj, objects):
-    """Klipper-style extended commands: keep known ones as OTHER rows, report the rest."""
-    if word_u in ("EXCLUDE_OBJECT_DEFINE",):
-        mm = _KLIPPER_NAME.search(code)
-        if mm:
-            obj(mm.group(1).strip('"'), "klipper", i)
-        return
-    if word_u in ("EXCLUDE_OBJECT_START", "EXCLUDE_OBJECT_END", "SET_RETRACTION"):
-        return
-    if word_u in KLIPPER_KNOWN:
-        params = dict((k.upper(), v) for k, v in re.findall(r"(\w+)=(\S+)", code))
-        commands.append(Command(-1, i, word_u, params))
-        return
-    warn(i, raw, f"unknown command {word_u.split()[0][:40]} (not executed by the model)")
 
 
 def _fill_layer_z(marks: list[LayerMark], moves: MoveTable) -> list[LayerMark]:

@@ -63,6 +63,7 @@ class GCodeEmitter:
         self._width: float | None = None
         self._objects: list[str] = []
         self._m486_named: set[int] = set()
+        self.auto_retract = True     # off for imported plates: their paths carry every retraction
 
     # -- raw output ---------------------------------------------------------------------------
     def raw(self, line: str) -> None:
@@ -159,11 +160,11 @@ class GCodeEmitter:
 
     def retract(self) -> None:
         t = self.travel_settings
-        if t.retract_mm > 0 and self.retracted_mm <= 1e-9:
+        if self.auto_retract and t.retract_mm > 0 and self.retracted_mm <= 1e-9:
             self.move(self.pos, -t.retract_mm, t.retract_speed_mm_s)
 
     def unretract(self) -> None:
-        if self.retracted_mm > 1e-9:
+        if self.auto_retract and self.retracted_mm > 1e-9:
             self.move(self.pos, self.retracted_mm, self.travel_settings.retract_speed_mm_s)
 
     def travel_to(self, xyz) -> None:
@@ -253,6 +254,7 @@ def write_plate(plate: Plate, machine: Machine, *, sequence: list[tuple[int, int
     """G-code for ``plate`` in block order ``sequence`` (default: the plate's own, else layer by
     layer). Start/end code: the plate's (imported) or the machine profile's."""
     em = emitter or emitter_for(machine, relative_e=plate.relative_e)
+    em.auto_retract = not plate.explicit_travels
     seq = sequence if sequence is not None else (plate.sequence or plate.layer_by_layer())
     em.header(header or [])
     imported = bool(plate.start_lines)
