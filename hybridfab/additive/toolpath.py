@@ -227,9 +227,11 @@ class Layer:
     def extruded_mm(self) -> float:
         return sum(i.extruded_mm for i in self.islands)
 
-    def xy_points(self) -> np.ndarray:
-        """(k, 2) float, mm: vertices of every extrusion of the layer."""
-        pts = [p.xyz[:, :2] for p in self.paths() if not p.is_travel]
+    def xy_points(self, *, skirt: bool = False) -> np.ndarray:
+        """(k, 2) float, mm: vertices of every extrusion of the layer (the skirt only if asked:
+        it is one layer high and surrounds other parts too)."""
+        pts = [p.xyz[:, :2] for p in self.paths()
+               if not p.is_travel and (skirt or p.feature is not Feature.SKIRT)]
         return np.vstack(pts) if pts else np.zeros((0, 2))
 
     def nominal_time_s(self) -> float:
@@ -257,7 +259,8 @@ class PartToolpath:
         return max(zs) if zs else 0.0
 
     def footprint(self, n_layers: int | None = None):
-        """Convex hull (shapely Polygon) of everything extruded in the first ``n_layers`` layers."""
+        """Convex hull (shapely Polygon) of everything extruded in the first ``n_layers`` layers
+        (skirt excluded)."""
         import shapely
 
         pts = [lay.xy_points() for lay in self.layers[:n_layers]]
