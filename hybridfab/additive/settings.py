@@ -1,0 +1,103 @@
+"""Slicing settings: the job file's ``[slicing]`` table.
+
+Defaults follow the thesis experiments (0.2 mm layers, 0.4 mm extrusion width, 16.7 % infill)
+and PrusaSlicer's default speeds. Load a table with ``SliceSettings.from_dict(table)`` (strict:
+unknown keys are rejected with a suggestion) and override single values from the command line
+with :func:`apply_overrides` (``["perimeters=3", "infill_density=0.2"]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Literal
+
+from hybridfab.config import from_dict, suggest
+from hybridfab.errors import UserError
+
+
+@dataclass(frozen=True)
+class SliceSettings:
+    layer_height_mm: float = 0.2
+    first_layer_height_mm: float = 0.2
+    extrusion_width_mm: float = 0.4
+    perimeters: int = 2
+    top_layers: int = 3
+    bottom_layers: int = 3
+    infill_density: float = 0.167            # fraction 0-1
+    infill_pattern: Literal["rectilinear", "grid"] = "rectilinear"
+    infill_angle_deg: float = 45.0           # alternates +/- from layer to layer
+    seam: Literal["aligned", "nearest"] = "aligned"
+    perimeter_order: Literal["inside_out", "outside_in"] = "inside_out"
+    skirt_loops: int = 0
+    skirt_distance_mm: float = 3.0
+    brim_width_mm: float = 0.0
+    min_layer_time_s: float | None = None    # None: the machine profile's cooling setting
+    min_print_speed_mm_s: float | None = None
+    retract_length_mm: float = 0.8
+    retract_speed_mm_s: float = 35.0
+    retract_min_travel_mm: float = 2.0
+    z_hop_mm: float = 0.0
+    travel_speed_mm_s: float = 150.0
+    z_travel_speed_mm_s: float = 12.0
+    external_perimeter_speed_mm_s: float = 30.0
+    perimeter_speed_mm_s: float = 60.0
+    solid_infill_speed_mm_s: float = 20.0
+    top_speed_mm_s: float = 15.0
+    bottom_speed_mm_s: float = 20.0
+    sparse_infill_speed_mm_s: float = 80.0
+    skirt_speed_mm_s: float = 30.0
+    first_layer_speed_mm_s: float = 30.0
+    extrusion_multiplier: float = 1.0
+    min_feature_area_mm2: float = 0.01       # islands and fills below this are dropped
+
+    def __post_init__(self):
+        checks = [
+            (self.layer_height_mm > 0, "layer_height_mm must be > 0"),
+            (self.first_layer_height_mm > 0, "first_layer_height_mm must be > 0"),
+            (self.extrusion_width_mm > self.layer_height_mm,
+             "extrusion_width_mm must be larger than layer_height_mm"),
+            (self.perimeters >= 0, "perimeters must be >= 0"),
+            (self.top_layers >= 0 and self.bottom_layers >= 0, "top_layers/bottom_layers must be >= 0"),
+            (0.0 <= self.infill_density <= 1.0, "infill_density is a fraction between 0 and 1"),
+            (self.skirt_loops >= 0 and self.brim_width_mm >= 0, "skirt_loops/brim_width_mm must be >= 0"),
+            (self.retract_length_mm >= 0 and self.z_hop_mm >= 0, "retract_length_mm/z_hop_mm must be >= 0"),
+            (self.extrusion_multiplier > 0, "extrusion_multiplier must be > 0"),
+        ]
+        for name in ("travel_speed_mm_s", "external_perimeter_speed_mm_s", "perimeter_speed_mm_s",
+                     "solid_infill_speed_mm_s", "top_speed_mm_s", "bottom_speed_mm_s",
+                     "sparse_infill_speed_mm_s", "skirt_speed_mm_s", "first_layer_speed_mm_s",
+                     "retract_speed_mm_s", "z_travel_speed_mm_s"):
+            checks.append((getattr(self, name) > 0, f"{name} must be > 0"))
+        for ok, msg in checks:
+            if not ok:
+                raise UserError(f"slicing settings: {msg}")
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "[slicing]") -> SliceSettings:
+        return from_dict(cls, dict(data), where)
+
+    @property
+    def spacing_mm(self) -> float:
+        """Centre distance of touching beads: w − h(1 − π/4) (the bead's equivalent rectangle)."""
+        return self.extrusion_width_mm - self.layer_height_mm * (1 - 3.141592653589793 / 4)
+
+
+def apply_overrides(settings: SliceSettings, pairs: list[str]) -> SliceSettings:
+    """Override settings from ``key=value`` strings (values parsed as TOML scalars)."""
+    import tomllib
+
+    fields = {f.name: f for f in dataclasses.fields(SliceSettings)}
+    data = {f: getattr(settings, f) for f in fields}
+    for pair in pairs:
+        if "=" not in pair:
+            raise UserError(f"--set expects key=value, got {pair!r}")
+        key, text = (s.strip() for s in pair.split("=", 1))
+        if key not in fields:
+            raise UserError(f"unknown setting {key!r}{suggest(key, fields)}")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text           # a bare word: a string (e.g. infill_pattern=grid)
+        data[key] = value
+    return from_dict(SliceSettings, data, "slicing settings")

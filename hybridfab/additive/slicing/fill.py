@@ -1,0 +1,123 @@
+"""Perimeter loops (inward offsets), rectilinear/grid fill lines and their linking into paths."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def polygons(geom) -> list:
+    """The Polygons of a (Multi)Polygon / GeometryCollection, empty ones dropped."""
+    import shapely
+
+    if geom is None or geom.is_empty:
+        return []
+    if isinstance(geom, shapely.Polygon):
+        return [geom]
+    out = []
+    for g in getattr(geom, "geoms", []):
+        out.extend(polygons(g))
+    return out
+
+
+def inset(geom, d_mm: float):
+    """Inward offset by ``d_mm`` with sharp (mitred) corners."""
+    return geom.buffer(-d_mm, join_style="mitre", mitre_limit=3.0) if d_mm > 0 else geom
+
+
+def loops(poly) -> list[np.ndarray]:
+    """Closed rings of a polygon ((k, 2) arrays, first point repeated): exterior, then holes."""
+    rings = [poly.exterior, *poly.interiors]
+    return [np.asarray(r.coords)[:, :2] for r in rings if len(r.coords) >= 4]
+
+
+def seam_start(ring: np.ndarray, rule: str, near: np.ndarray | None) -> np.ndarray:
+    """Rotate a closed ring to start at its seam vertex.
+
+    rule "aligned": the rear-most vertex (max y, then min x), so seams line up from layer to layer;
+    "nearest": the vertex nearest to ``near`` (the nozzle), which shortens travels.
+    """
+    pts = ring[:-1]
+    if rule == "nearest" and near is not None:
+        k = int(np.argmin(np.sum((pts - near[:2]) ** 2, axis=1)))
+    else:
+        k = int(np.lexsort((pts[:, 0], -np.round(pts[:, 1], 3)))[0])
+    pts = np.roll(pts, -k, axis=0)
+    return np.vstack([pts, pts[:1]])
+
+
+def fill_lines(region, spacing_mm: float, angle_rad: float, *, phase_mm: float = 0.0) -> list[np.ndarray]:
+    """Parallel lines ``spacing_mm`` apart at ``angle_rad``, clipped to ``region``.
+
+    The line grid is fixed in the plate frame (through the origin, shifted by ``phase_mm``), so
+    the same pattern continues from layer to layer. Returns (2, 2) arrays (start, end).
+    """
+    import shapely
+
+    if region.is_empty or spacing_mm <= 0:
+        return []
+    d = np.array([math.cos(angle_rad), math.sin(angle_rad)])
+    nrm = np.array([-d[1], d[0]])
+    xmin, ymin, xmax, ymax = region.bounds
+    corners = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]])
+    s = corners @ nrm
+    t = corners @ d
+    k0 = math.floor((s.min() - phase_mm) / spacing_mm)
+    k1 = math.ceil((s.max() - phase_mm) / spacing_mm)
+    ks = np.arange(k0, k1 + 1) * spacing_mm + phase_mm
+    if not len(ks):
+        return []
+    a = ks[:, None] * nrm + (t.min() - 1) * d
+    b = ks[:, None] * nrm + (t.max() + 1) * d
+    lines = shapely.linestrings(np.stack([a, b], axis=1))
+    clipped = shapely.intersection(lines, region)
+    out = []
+    for g in clipped:
+        for seg in getattr(g, "geoms", [g]):
+            if isinstance(seg, shapely.LineString) and not seg.is_empty:
+                c = np.asarray(seg.coords)[:, :2]
+                if len(c) >= 2 and np.hypot(*(c[-1] - c[0])) > 1e-6:
+                    out.append(c[[0, -1]])
+    return out
+
+
+def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
+               start: np.ndarray | None = None) -> list[np.ndarray]:
+    """Chain segments into few polylines: greedy nearest end, joined by a connector when the
+    connector is short and stays inside ``region`` (else a new polyline starts).
+
+    segments : list of (2, 2) arrays; returns a list of (k, 2) polylines
+    """
+    import shapely
+    from shapely.prepared import prep
+
+    if not segments:
+        return []
+    seg = np.array(segments)              # (n, 2, 2)
+    n = len(seg)
+    used = np.zeros(n, bool)
+    inside = prep(region.buffer(1e-3))
+    pos = seg[0, 0] if start is None else np.asarray(start[:2], float)
+    out: list[list[np.ndarray]] = []
+    cur: list[np.ndarray] | None = None
+    for _ in range(n):
+        free = np.flatnonzero(~used)
+        d0 = np.sum((seg[free, 0] - pos) ** 2, axis=1)
+        d1 = np.sum((seg[free, 1] - pos) ** 2, axis=1)
+        j0, j1 = int(np.argmin(d0)), int(np.argmin(d1))
+        if d0[j0] <= d1[j1]:
+            k, a, b = free[j0], seg[free[j0], 0], seg[free[j0], 1]
+            dist = math.sqrt(d0[j0])
+        else:
+            k, a, b = free[j1], seg[free[j1], 1], seg[free[j1], 0]
+            dist = math.sqrt(d1[j1])
+        used[k] = True
+        if cur is not None and dist <= max_link_mm and inside.contains(shapely.LineString([pos, a])):
+            cur.append(a)
+            cur.append(b)
+        else:
+            cur = [a, b]
+            out.append(cur)
+        pos = b
+    return [np.array(c) for c in out]

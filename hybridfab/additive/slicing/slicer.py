@@ -1,0 +1,297 @@
+"""The built-in slicer: a mesh → :class:`~hybridfab.additive.toolpath.PartToolpath`.
+
+Per layer (top at z, cut at mid-layer): islands of the section; N perimeters by inward offsets
+(external perimeter centred half a width inside the outline, the next ones one bead spacing
+apart); solid fill where the part has nothing above or below within ``top_layers`` /
+``bottom_layers``; sparse rectilinear or grid fill elsewhere, the angle alternating per layer and
+the lines linked into few paths; skirt or brim on the first layer. Extrusion per segment comes
+from the bead cross-section (w − h)·h + π(h/2)² over the filament area. Layers faster than the
+minimum layer time are slowed down (not below the minimum print speed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from hybridfab.additive.settings import SliceSettings
+from hybridfab.additive.slicing.fill import fill_lines, inset, link_lines, loops, polygons, seam_start
+from hybridfab.additive.slicing.sections import layer_heights, sections
+from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Path
+from hybridfab.gcode.features import Feature
+from hybridfab.machine import Machine
+
+
+def _speed(settings: SliceSettings, feature: Feature, first: bool) -> float:
+    v = {Feature.EXTERNAL_PERIMETER: settings.external_perimeter_speed_mm_s,
+         Feature.PERIMETER: settings.perimeter_speed_mm_s,
+         Feature.SOLID_INFILL: settings.solid_infill_speed_mm_s,
+         Feature.TOP: settings.top_speed_mm_s,
+         Feature.BOTTOM: settings.bottom_speed_mm_s,
+         Feature.SPARSE_INFILL: settings.sparse_infill_speed_mm_s,
+         Feature.SKIRT: settings.skirt_speed_mm_s,
+         Feature.BRIM: settings.skirt_speed_mm_s}[feature]
+    return min(v, settings.first_layer_speed_mm_s) if first else v
+
+
+class _Builder:
+    """Collects the paths of one island, inserting travels (with retraction when long)."""
+
+    def __init__(self, settings: SliceSettings, machine: Machine, z: float, h: float, first: bool,
+                 pos: np.ndarray | None):
+        self.s, self.m, self.z, self.h, self.first = settings, machine, z, h, first
+        self.paths: list[Path] = []
+        self.pos = pos
+
+    def add(self, xy: np.ndarray, feature: Feature) -> None:
+        if len(xy) < 2:
+            return
+        s = self.s
+        if self.paths:
+            a = self.paths[-1].end
+            b = np.array([xy[0, 0], xy[0, 1], self.z])
+            d = float(np.hypot(*(b[:2] - a[:2])))
+            if d > 1e-6:
+                long = d >= s.retract_min_travel_mm
+                self.paths.append(Path.travel(
+                    np.vstack([a, b]), speed_mm_s=s.travel_speed_mm_s,
+                    retract_mm=s.retract_length_mm if long else 0.0,
+                    retract_speed_mm_s=s.retract_speed_mm_s, z_hop_mm=s.z_hop_mm if long else 0.0,
+                    z_speed_mm_s=s.z_travel_speed_mm_s))
+        self.paths.append(Path.extrusion(
+            xy, self.z, feature=feature, width_mm=s.extrusion_width_mm, height_mm=self.h,
+            speed_mm_s=_speed(s, feature, self.first),
+            filament_diameter_mm=self.m.extrusion.filament_diameter_mm, flow=s.extrusion_multiplier))
+        self.pos = self.paths[-1].end
+
+
+def _union(geoms):
+    import shapely
+
+    geoms = [g for g in geoms if g is not None and not g.is_empty]
+    return shapely.unary_union(geoms) if geoms else shapely.Polygon()
+
+
+def _window_intersection(regions, same, a: int, b: int, cache: dict):
+    """Intersection of regions[a:b]; consecutive equal regions (prismatic parts) are skipped."""
+    import shapely
+
+    key = (a, b)
+    if key not in cache:
+        if b <= a:
+            cache[key] = shapely.Polygon()
+        else:
+            out = regions[a]
+            for j in range(a + 1, b):
+                if not same[j - 1]:
+                    out = out.intersection(regions[j])
+            shapely.prepare(out)
+            cache[key] = out
+    return cache[key]
+
+
+def _same(a, b) -> bool:
+    """Equal sections (prismatic parts), judged by area, bounds and vertex count: cheap, and
+    the sections of different shapes practically never agree on all three."""
+    import shapely
+
+    if a.is_empty or b.is_empty:
+        return a.is_empty and b.is_empty
+    return (abs(a.area - b.area) <= 1e-9 * max(a.area, 1.0)
+            and np.allclose(a.bounds, b.bounds, atol=1e-6)
+            and shapely.get_num_coordinates(a) == shapely.get_num_coordinates(b))
+
+
+def _exposed(fill, core):
+    """The part of ``fill`` not covered by ``core`` (None: nothing covers it)."""
+    import shapely
+
+    if core is None:
+        return fill
+    if core.is_empty:
+        return fill
+    if core.contains(fill):
+        return shapely.Polygon()
+    return fill.difference(core)
+
+
+def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "part",
+               progress=None, cooling: bool = True) -> PartToolpath:
+    """Slice a trimesh mesh (in bed coordinates, z ≥ 0) into a :class:`PartToolpath`.
+
+    progress : optional callable ``advance(n)`` called once per layer
+    cooling : apply the minimum layer time to each layer as if the part were printed alone
+    """
+    import shapely
+
+    s = settings
+    w, sp = s.extrusion_width_mm, s.spacing_mm
+    z0 = float(mesh.bounds[0][2])
+    if z0 < -1e-6:
+        raise ValueError(f"{name}: mesh below the bed (z min {z0:.3f} mm)")
+    tops = layer_heights(float(mesh.bounds[1][2]), s.layer_height_mm, s.first_layer_height_mm)
+    hs = np.diff(np.r_[0.0, tops])
+    regions, warnings = sections(mesh, tops - hs / 2)
+    regions = [r if r.area >= s.min_feature_area_mm2 else shapely.Polygon() for r in regions]
+    n = len(regions)
+    for r in regions:
+        shapely.prepare(r)
+    same = [_same(regions[j], regions[j + 1]) for j in range(n - 1)]
+    cache: dict = {}
+    part = PartToolpath(name=name, layers=[], warnings=list(warnings))
+    thin = 0
+    angle0 = math.radians(s.infill_angle_deg)
+    pos = None
+    for i in range(n):
+        z, h = float(tops[i]), float(hs[i])
+        first = i == 0
+        region = regions[i]
+        below = (_window_intersection(regions, same, i - s.bottom_layers, i, cache)
+                 if i >= s.bottom_layers and s.bottom_layers > 0 else None if s.bottom_layers else False)
+        above = (_window_intersection(regions, same, i + 1, i + 1 + s.top_layers, cache)
+                 if i + s.top_layers < n and s.top_layers > 0 else None if s.top_layers else False)
+        under = regions[i - 1] if i > 0 else None
+        over = regions[i + 1] if i + 1 < n else None
+        angle = angle0 if i % 2 == 0 else -angle0
+        islands: list[Island] = []
+        if first and s.skirt_loops > 0 and not region.is_empty:
+            b = _Builder(s, machine, z, h, first, pos)
+            hull = region.convex_hull
+            for k in range(s.skirt_loops):
+                ring = hull.buffer(s.skirt_distance_mm + w / 2 + k * sp, join_style="round")
+                for lp in loops(ring)[:1]:
+                    b.add(seam_start(lp, s.seam, b.pos), Feature.SKIRT)
+            islands.append(Island(b.paths))
+            pos = b.pos
+        # islands in nearest-neighbour order from the nozzle
+        polys = polygons(region)
+        order = []
+        while polys:
+            if pos is None:
+                k = 0
+            else:
+                k = int(np.argmin([p.exterior.distance(shapely.Point(pos[:2])) for p in polys]))
+            order.append(polys.pop(k))
+        for poly in order:
+            b = _Builder(s, machine, z, h, first, pos)
+            if first and s.brim_width_mm > 0:
+                for k in reversed(range(max(1, int(round(s.brim_width_mm / sp))))):
+                    ring = poly.buffer(w / 2 + k * sp, join_style="round")
+                    for lp in loops(polygons(ring)[0])[:1]:
+                        b.add(seam_start(lp, s.seam, b.pos), Feature.BRIM)
+            shells = []
+            inner = poly
+            for k in range(s.perimeters):
+                g = inset(poly, w / 2 + k * sp)
+                if g.is_empty or g.area < s.min_feature_area_mm2:
+                    if k < 2:
+                        thin += 1
+                    break
+                shells.append((k, g))
+                inner = g
+            seq = shells if s.perimeter_order == "outside_in" else shells[::-1]
+            for k, g in seq:
+                feat = Feature.EXTERNAL_PERIMETER if k == 0 else Feature.PERIMETER
+                for pg in polygons(g):
+                    for lp in loops(pg):
+                        b.add(seam_start(lp, s.seam, b.pos), feat)
+            if s.perimeters == 0:
+                fill_solid, fill_sparse = inset(poly, sp / 2), inset(poly, sp / 2)
+            elif len(shells) == s.perimeters:
+                fill_solid, fill_sparse = inset(inner, sp), inset(inner, sp / 2)
+            else:
+                fill_solid = fill_sparse = shapely.Polygon()
+            _fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle, first, i)
+            if b.paths:
+                islands.append(Island(b.paths, outline=poly))
+                pos = b.pos
+        layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
+        if cooling:
+            layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
+                                         else machine.cooling.min_layer_time_s,
+                                         s.min_print_speed_mm_s if s.min_print_speed_mm_s is not None
+                                         else machine.cooling.min_print_speed_mm_s)
+        part.layers.append(layer)
+        if progress:
+            progress(1)
+    if thin:
+        part.warnings.append(f"{thin} islands are thinner than two extrusion widths: printed with "
+                             f"fewer perimeters and no infill")
+    return part
+
+
+def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
+          angle: float, first: bool, i: int) -> None:
+    """Solid (top / bottom / internal) and sparse fill of one island."""
+    import shapely
+
+    if fill_sparse.is_empty:
+        return
+    sp = s.spacing_mm
+    min_area = max(s.min_feature_area_mm2, sp * sp)
+    # below/above: the region common to the next k layers; None: fewer than k layers there
+    # (all solid); False: no solid layers asked for
+    ex_below = shapely.Polygon() if below is False else _exposed(fill_solid, below)
+    ex_above = shapely.Polygon() if above is False else _exposed(fill_solid, above)
+    solid_zone = _union([ex_below, ex_above])
+    if solid_zone.is_empty:
+        top = bottom = rest = solid_zone
+    else:
+        top = _exposed(fill_solid, over) if above is not False else shapely.Polygon()
+        bottom = _exposed(fill_solid, under) if below is not False else shapely.Polygon()
+        bottom = bottom.difference(top) if not top.is_empty else bottom
+        covered = _union([top, bottom])
+        rest = solid_zone.difference(covered) if not covered.is_empty else solid_zone
+    sparse = fill_sparse.difference(solid_zone.buffer(sp / 2)) if not solid_zone.is_empty else fill_sparse
+    for zone, feat in ((bottom, Feature.BOTTOM), (rest, Feature.SOLID_INFILL), (top, Feature.TOP)):
+        zone = _clean(zone, min_area)
+        if zone.is_empty:
+            continue
+        segs = fill_lines(zone, sp, angle)
+        for pl in link_lines(segs, zone, 2.5 * sp, b.pos):
+            b.add(pl, feat)
+    sparse = _clean(sparse, min_area)
+    if s.infill_density <= 0 or sparse.is_empty:
+        return
+    if s.infill_density >= 0.999:
+        segs = fill_lines(sparse, sp, angle)
+        link = 2.5 * sp
+    elif s.infill_pattern == "grid":
+        gap = 2 * sp / s.infill_density
+        segs = fill_lines(sparse, gap, math.pi / 4) + fill_lines(sparse, gap, -math.pi / 4)
+        link = 0.0          # crossing lines: linking along the outline would cross the other set
+    else:
+        gap = sp / s.infill_density
+        segs = fill_lines(sparse, gap, angle)
+        link = 2.5 * gap
+    for pl in link_lines(segs, sparse, link, b.pos):
+        b.add(pl, Feature.SPARSE_INFILL)
+
+
+def _clean(g, min_area: float):
+    import shapely
+
+    return shapely.MultiPolygon([p for p in polygons(g) if p.area >= min_area])
+
+
+def apply_min_layer_time(layer: Layer, min_layer_time_s: float, min_print_speed_mm_s: float,
+                         other_time_s: float = 0.0) -> Layer:
+    """Slow the extrusions of ``layer`` so that it lasts at least ``min_layer_time_s``.
+
+    other_time_s : time spent elsewhere between two passes over this part (other parts of a
+        layer-by-layer plate), which counts towards the cooling time
+    Returns a new layer (the input is not changed) if a slowdown applies, else the same layer.
+    """
+    if min_layer_time_s <= 0:
+        return layer
+    t_extr = sum(p.nominal_time_s for p in layer.paths() if not p.is_travel)
+    t_other = sum(p.nominal_time_s for p in layer.paths() if p.is_travel) + other_time_s
+    need = min_layer_time_s - t_other
+    if t_extr <= 0 or t_extr >= need:
+        return layer
+    factor = t_extr / need
+    islands = [Island([p if p.is_travel else p.with_speed_factor(factor, min_print_speed_mm_s)
+                       for p in isl.paths], isl.outline) for isl in layer.islands]
+    return replace(layer, islands=islands)
