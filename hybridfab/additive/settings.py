@@ -77,6 +77,15 @@ class SliceSettings:
     def from_dict(cls, data: dict, where: str = "[slicing]") -> SliceSettings:
         return from_dict(cls, dict(data), where)
 
+    def travel_settings(self):
+        """The writer's travel settings (retraction, Z-hop, speeds) from these settings."""
+        from hybridfab.gcode.writer import TravelSettings
+
+        return TravelSettings(speed_mm_s=self.travel_speed_mm_s, retract_mm=self.retract_length_mm,
+                              retract_speed_mm_s=self.retract_speed_mm_s,
+                              retract_min_travel_mm=self.retract_min_travel_mm, z_hop_mm=self.z_hop_mm,
+                              z_speed_mm_s=self.z_travel_speed_mm_s)
+
     @property
     def spacing_mm(self) -> float:
         """Centre distance of touching beads: w − h(1 − π/4) (the bead's equivalent rectangle)."""

@@ -250,10 +250,11 @@ def emitter_for(machine: Machine, flavor: str | None = None, **kw) -> GCodeEmitt
 
 
 def write_plate(plate: Plate, machine: Machine, *, sequence: list[tuple[int, int]] | None = None,
-                emitter: GCodeEmitter | None = None, header: list[str] | None = None) -> str:
+                emitter: GCodeEmitter | None = None, header: list[str] | None = None,
+                travel: TravelSettings | None = None) -> str:
     """G-code for ``plate`` in block order ``sequence`` (default: the plate's own, else layer by
     layer). Start/end code: the plate's (imported) or the machine profile's."""
-    em = emitter or emitter_for(machine, relative_e=plate.relative_e)
+    em = emitter or emitter_for(machine, relative_e=plate.relative_e, travel=travel)
     em.auto_retract = not plate.explicit_travels
     seq = sequence if sequence is not None else (plate.sequence or plate.layer_by_layer())
     em.header(header or [])

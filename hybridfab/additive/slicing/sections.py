@@ -68,18 +68,19 @@ def _close_open(geom, area, max_gap_mm: float = 2.0):
 
     merged = shapely.line_merge(shapely.unary_union(geom))
     parts = list(getattr(merged, "geoms", [merged]))
-    ends = []
+    ends, bridges = [], []
     for p in parts:
         if isinstance(p, shapely.LineString) and not p.is_ring and len(p.coords) > 1:
-            ends.append(p.coords[0])
-            ends.append(p.coords[-1])
-    if len(ends) < 2:
-        return area
-    ends = np.array(ends)
-    tree = cKDTree(ends)
-    d, j = tree.query(ends, k=2)
-    bridges = [shapely.LineString([ends[i], ends[j[i, 1]]]) for i in range(len(ends))
-               if d[i, 1] <= max_gap_mm]
+            a, b = p.coords[0], p.coords[-1]
+            if np.hypot(a[0] - b[0], a[1] - b[1]) <= max(max_gap_mm, 0.5 * p.length):
+                bridges.append(shapely.LineString([b, a]))     # an open chain closing on itself
+            else:
+                ends += [a, b]
+    if len(ends) >= 2:
+        ends = np.array(ends)
+        d, j = cKDTree(ends).query(ends, k=2)
+        bridges += [shapely.LineString([ends[i], ends[j[i, 1]]]) for i in range(len(ends))
+                    if d[i, 1] <= max_gap_mm]
     if not bridges:
         return area
     lines = shapely.unary_union([geom, *bridges])

@@ -1,0 +1,57 @@
+"""``hybridfab slice PART.stl --out part.gcode``: slice one part into standalone G-code."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("slice", help="slice one part into printable G-code",
+                       description="Slice a mesh with the built-in slicer into a standalone G-code "
+                                   "file (part centred on the bed, start/end code from the machine "
+                                   "profile).")
+    p.add_argument("mesh", help="STL/OBJ/3MF file (millimetres, Z up)")
+    p.add_argument("--out", required=True, help="G-code file to write")
+    p.add_argument("--machine", default="desktop", help="shipped profile name or profile TOML")
+    p.add_argument("--settings", help="TOML file with a [slicing] table")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one slicing setting (repeatable), e.g. --set perimeters=3")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from hybridfab.additive.settings import SliceSettings, apply_overrides
+    from hybridfab.additive.slicing.part import slice_file
+    from hybridfab.additive.toolpath import Plate, filament_area_mm2
+    from hybridfab.config import load_toml
+    from hybridfab.errors import UserError
+    from hybridfab.gcode.writer import write_plate
+    from hybridfab.machine import load_machine
+
+    machine = load_machine(args.machine)
+    settings = SliceSettings()
+    if args.settings:
+        data = load_toml(args.settings, "settings file")
+        table = data.get("slicing", data)
+        if not isinstance(table, dict):
+            raise UserError(f"{args.settings}: [slicing] must be a table")
+        settings = SliceSettings.from_dict(table, f"{args.settings} [slicing]")
+    settings = apply_overrides(settings, args.overrides)
+    part, loaded_warnings = slice_file(args.mesh, settings, machine, quiet=args.quiet)
+    plate = Plate(parts=[part], relative_e=machine.gcode.relative_e)
+    text = write_plate(plate, machine, emitter=None, header=[
+        f"part: {Path(args.mesh).name}", f"machine: {machine.name}",
+        *(f"{k} = {v}" for k, v in vars(settings).items())], travel=settings.travel_settings())
+    out = Path(args.out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+    except OSError as exc:
+        raise UserError(f"cannot write {out}: {exc.strerror}") from None
+    for w in loaded_warnings + part.warnings:
+        print(f"warning: {w}")
+    vol = part.extruded_mm * filament_area_mm2(machine.extrusion.filament_diameter_mm)
+    print(f"{out}: {len(part.layers)} layers, height {part.height_mm:.2f} mm, filament "
+          f"{part.extruded_mm / 1000:.3f} m ({vol / 1000:.2f} cm3)")
+    return 0
