@@ -1,0 +1,50 @@
+"""``hybridfab verify FILE.gcode --machine PROFILE [--parts plan.json] [--json]``."""
+
+from __future__ import annotations
+
+import json
+
+from hybridfab.cli import positive_float
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "verify", help="check G-code for collisions, limits and extrusion sanity",
+        description="Independent verifier: reads any FFF G-code, tracks what has been printed "
+                    "where, and checks every move (soft limits, extrusion inside the bed, head "
+                    "boxes and nozzle against printed parts, extrusion sanity). Prints each "
+                    "violation with its line number; exits 1 if there is any.")
+    p.add_argument("gcode", help="the G-code file")
+    p.add_argument("--machine", default="desktop", help="machine profile name or TOML path")
+    p.add_argument("--parts", help="layout.json or plan.json with part footprints (optional)")
+    p.add_argument("--cell-mm", type=positive_float, default=0.5,
+                   help="height-map resolution in mm (default 0.5)")
+    p.add_argument("--max-violations", type=int, default=200, help="report at most this many")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from hybridfab.errors import UserError
+    from hybridfab.gcode.verify import verify_file
+    from hybridfab.machine import load_machine
+
+    if not Path(args.gcode).is_file():
+        raise UserError(f"G-code file {args.gcode!r} not found")
+    machine = load_machine(args.machine)
+    verdict, parsed = verify_file(args.gcode, machine, parts_path=args.parts, cell_mm=args.cell_mm,
+                                  max_violations=args.max_violations)
+    if args.json:
+        d = verdict.to_dict()
+        d["machine"] = machine.name
+        d["parser_warnings"] = len(parsed.warnings)
+        print(json.dumps(d, indent=1))
+    else:
+        for v in verdict.violations:
+            print(v)
+        if verdict.truncated:
+            print(f"... more violations not shown (limit {args.max_violations})")
+        print(verdict.summary())
+    return 0 if verdict.ok else 1

@@ -1,0 +1,431 @@
+"""An independent G-code verifier: it reads any FFF G-code (ours, PrusaSlicer's, Cura's) and
+checks every move against the machine, without trusting the planner that made it.
+
+What it tracks: a height map of the bed (cells of ``cell_mm``), raised by every extruding move
+to the nozzle height of that move (the top of the bead), in file order. Optionally, part
+footprints from a plan (``layout.json`` / ``plan.json``): once a part has material at height h,
+its whole footprint counts as printed up to h (a part is a prism of its outline, which is what
+the planner assumes, and covers sparse infill the beads miss).
+
+What it checks, each violation with its line number:
+
+``soft_limit``
+    every motion inside the machine's soft limits (``Machine.limits``);
+``outside_bed``
+    every extruding move (purge lines included) inside the bed;
+``head_collision``
+    no head box (``Machine.head.boxes``: heater block, carriage, gantry beam spanning X) swept
+    along a move comes below the printed height of material it passes over;
+``travel_through_part``
+    the nozzle tip itself never moves through printed material;
+``extrusion``
+    extrusion sane: no printing while retracted (retracts balanced by unretracts), no
+    cross-section beyond a few nozzle widths, no retraction longer than ``max_retract_mm``.
+
+Order matters: a move is checked against the material printed by earlier blocks. The file is
+cut into blocks at every change of labelled part, layer or printing height; material printed
+inside the current block is not an obstacle for that block (a nozzle never collides with the
+layer it is printing). The resolution is one cell: features closer than ``cell_mm`` to a box's
+edge are not told apart.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d
+
+from hybridfab.errors import UserError
+from hybridfab.gcode.moves import Kind, ParsedGCode
+from hybridfab.machine import HeadBox, Machine
+
+#: tolerances of the checks (mm)
+LIMIT_TOL_MM = 1e-3
+HEIGHT_TOL_MM = 1e-3
+
+
+@dataclass(frozen=True)
+class Violation:
+    line: int
+    kind: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"line {self.line}: {self.kind}: {self.message}"
+
+
+@dataclass
+class Verdict:
+    """The verifier's answer: ``ok`` when no violation was found."""
+
+    violations: list[Violation] = field(default_factory=list)
+    moves_checked: int = 0
+    blocks: int = 0
+    max_height_mm: float = 0.0
+    truncated: bool = False     # more violations than ``max_violations`` were found
+    counts: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    def to_dict(self) -> dict:
+        return {"ok": self.ok, "moves_checked": self.moves_checked, "blocks": self.blocks,
+                "max_height_mm": self.max_height_mm, "counts": dict(self.counts),
+                "truncated": self.truncated,
+                "violations": [{"line": v.line, "kind": v.kind, "message": v.message}
+                               for v in self.violations]}
+
+    def summary(self) -> str:
+        if self.ok:
+            return (f"OK: {self.moves_checked} moves in {self.blocks} blocks checked, no violation "
+                    f"(printed height up to {self.max_height_mm:.2f} mm)")
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(self.counts.items()))
+        return f"FAILED: {sum(self.counts.values())} violation(s) ({kinds})"
+
+
+@dataclass(frozen=True)
+class PartFootprint:
+    """A part's outline in the bed frame, from a plan. ``polygon : (k, 2) float, mm``."""
+
+    name: str
+    polygon: np.ndarray
+
+
+class _Grid:
+    """The height map and which part raised each cell."""
+
+    def __init__(self, machine: Machine, cell_mm: float):
+        (x0, x1), (y0, y1), _ = machine.limits
+        self.cell = float(cell_mm)
+        self.x0 = min(x0, 0.0) - 1.0
+        self.y0 = min(y0, 0.0) - 1.0
+        self.nx = int(math.ceil((max(x1, machine.bed.x_mm) + 1.0 - self.x0) / self.cell)) + 1
+        self.ny = int(math.ceil((max(y1, machine.bed.y_mm) + 1.0 - self.y0) / self.cell)) + 1
+        self.h = np.zeros((self.ny, self.nx))
+        self.owner = np.full((self.ny, self.nx), -1, dtype=np.int32)
+        self.version = 0
+
+    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ix = np.clip(np.floor((xy[:, 0] - self.x0) / self.cell).astype(np.int64), 0, self.nx - 1)
+        iy = np.clip(np.floor((xy[:, 1] - self.y0) / self.cell).astype(np.int64), 0, self.ny - 1)
+        return iy, ix
+
+    def raise_to(self, xy: np.ndarray, z: np.ndarray, part: np.ndarray) -> None:
+        if not len(xy):
+            return
+        iy, ix = self.cells(xy)
+        order = np.argsort(z, kind="stable")  # the highest write wins in fancy assignment
+        iy, ix, z, part = iy[order], ix[order], z[order], part[order]
+        higher = z > self.h[iy, ix]
+        self.h[iy[higher], ix[higher]] = z[higher]
+        self.owner[iy[higher], ix[higher]] = part[higher]
+        self.version += 1
+
+    def raise_mask(self, mask: np.ndarray, z: float, part: int) -> None:
+        higher = mask & (self.h < z)
+        if np.any(higher):
+            self.h[higher] = z
+            self.owner[higher] = part
+            self.version += 1
+
+    def window(self, lo_mm: float, hi_mm: float) -> tuple[int, int]:
+        """Cell offsets [a, b] whose centres lie within [lo, hi] mm of a point's cell centre."""
+        a = int(math.ceil(lo_mm / self.cell - 1e-9))
+        b = int(math.floor(hi_mm / self.cell + 1e-9))
+        return a, b
+
+
+def _window_max(arr: np.ndarray, a: int, b: int, axis: int) -> np.ndarray:
+    """out[i] = max(arr[i + a .. i + b]) along ``axis``; cells beyond the grid count as 0."""
+    size = b - a + 1
+    if size <= 0:
+        return np.zeros_like(arr)
+    pad = abs(a) + abs(b) + size
+    widths = [(0, 0)] * arr.ndim
+    widths[axis] = (pad, pad)
+    padded = np.pad(arr, widths)
+    # with origin 0, maximum_filter1d's window at j is [j - size//2, j - size//2 + size - 1]
+    full = maximum_filter1d(padded, size=size, axis=axis, mode="constant", cval=0.0)
+    c = pad + a + size // 2
+    idx = [slice(None)] * arr.ndim
+    idx[axis] = slice(c, c + arr.shape[axis])
+    return full[tuple(idx)]
+
+
+def _dilate(grid: _Grid, box: HeadBox) -> np.ndarray:
+    """D[q] = max height under the box when the nozzle is over cell q (1-D over Y for spans_x)."""
+    ya, yb = grid.window(box.y_min_mm, box.y_max_mm)
+    if box.spans_x:
+        rows = grid.h.max(axis=1)
+        return _window_max(rows, ya, yb, axis=0)
+    xa, xb = grid.window(box.x_min_mm, box.x_max_mm)
+    return _window_max(_window_max(grid.h, ya, yb, axis=0), xa, xb, axis=1)
+
+
+def _samples(start: np.ndarray, end: np.ndarray, step: float, max_per_move: int = 20000):
+    """Points along each segment every ``step`` mm: (row index, xy (k, 2), z (k,))."""
+    d = np.linalg.norm(end[:, :2] - start[:, :2], axis=1)
+    k = np.clip(np.ceil(d / step).astype(np.int64) + 1, 2, max_per_move)  # both ends always
+    rows = np.repeat(np.arange(len(start)), k)
+    offs = np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)
+    t = offs / np.maximum(np.repeat(k, k) - 1, 1)
+    p = start[rows] + (end[rows] - start[rows]) * t[:, None]
+    return rows, p[:, :2], p[:, 2]
+
+
+def _blocks(parsed: ParsedGCode) -> np.ndarray:
+    """Block index of every row: a new block at each change of part, layer or print height."""
+    m = parsed.moves
+    n = len(m)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    pz = np.where(m.kind == Kind.PRINT, np.round(m.end[:, 2], 4), np.nan)
+    # carry the last print height forward so travels stay in the block of the print before
+    idx = np.where(~np.isnan(pz), np.arange(n), 0)
+    np.maximum.accumulate(idx, out=idx)
+    zcarry = pz[idx]
+    zcarry[np.isnan(zcarry)] = -1.0
+    change = np.zeros(n, dtype=bool)
+    change[1:] = (m.part[1:] != m.part[:-1]) | (m.layer[1:] != m.layer[:-1]) | \
+                 (zcarry[1:] != zcarry[:-1])
+    return np.cumsum(change)
+
+
+class Verifier:
+    def __init__(self, machine: Machine, *, cell_mm: float = 0.5, max_violations: int = 200,
+                 max_retract_mm: float = 20.0, max_area_factor: float = 8.0):
+        if not cell_mm > 0:
+            raise UserError(f"cell size must be positive, got {cell_mm}")
+        self.machine = machine
+        self.cell_mm = cell_mm
+        self.max_violations = max_violations
+        self.max_retract_mm = max_retract_mm
+        self.max_area_factor = max_area_factor
+
+    # -- the simple per-move checks --------------------------------------------------------------
+    def _limits(self, parsed: ParsedGCode, out: list[Violation]) -> None:
+        m = parsed.moves
+        motion = m.kind != Kind.OTHER
+        names = "XYZ"
+        for axis, (lo, hi) in enumerate(self.machine.limits):
+            v = m.end[:, axis]
+            bad = motion & ((v < lo - LIMIT_TOL_MM) | (v > hi + LIMIT_TOL_MM))
+            for r in np.flatnonzero(bad)[: self.max_violations]:
+                out.append(Violation(int(m.line[r]), "soft_limit",
+                                     f"{names[axis]}={v[r]:.3f} outside the machine's "
+                                     f"{names[axis]} travel [{lo:g}, {hi:g}] mm"))
+        bed = self.machine.bed
+        pr = m.kind == Kind.PRINT
+        for pts in (m.start, m.end):
+            bad = pr & ((pts[:, 0] < -LIMIT_TOL_MM) | (pts[:, 0] > bed.x_mm + LIMIT_TOL_MM) |
+                        (pts[:, 1] < -LIMIT_TOL_MM) | (pts[:, 1] > bed.y_mm + LIMIT_TOL_MM))
+            for r in np.flatnonzero(bad)[: self.max_violations]:
+                out.append(Violation(int(m.line[r]), "outside_bed",
+                                     f"extrusion at X{pts[r, 0]:.3f} Y{pts[r, 1]:.3f} is off the "
+                                     f"{bed.x_mm:g} x {bed.y_mm:g} mm bed"))
+
+    def _extrusion(self, parsed: ParsedGCode, out: list[Violation]) -> None:
+        m = parsed.moves
+        d = self.machine.extrusion
+        fil_area = math.pi * (d.filament_diameter_mm / 2) ** 2
+        max_area = self.max_area_factor * d.nozzle_diameter_mm ** 2
+        pr = m.kind == Kind.PRINT
+        length = m.length_mm
+        with np.errstate(divide="ignore", invalid="ignore"):
+            area = np.where(pr & (length > 1e-6), m.de * fil_area / length, 0.0)
+        for r in np.flatnonzero(area > max_area)[: self.max_violations]:
+            out.append(Violation(int(m.line[r]), "extrusion",
+                                 f"bead cross-section {area[r]:.3f} mm² exceeds {max_area:.3f} mm² "
+                                 f"({self.max_area_factor:g} x nozzle²): over-extrusion"))
+        for r in np.flatnonzero(m.de < -self.max_retract_mm)[: self.max_violations]:
+            out.append(Violation(int(m.line[r]), "extrusion",
+                                 f"retraction of {-m.de[r]:.2f} mm in one move "
+                                 f"(> {self.max_retract_mm:g} mm)"))
+        # retraction state: negative E on non-print rows must be restored before printing
+        pending = 0.0
+        rows = np.flatnonzero((m.de != 0) & (m.kind != Kind.OTHER))
+        kinds, des, lines = m.kind[rows], m.de[rows], m.line[rows]
+        for k, de, line in zip(kinds, des, lines):
+            if k == Kind.PRINT:
+                if pending > 0.05:
+                    out.append(Violation(int(line), "extrusion",
+                                         f"printing while retracted by {pending:.2f} mm "
+                                         f"(retract not balanced by an unretract)"))
+                    if len(out) > 4 * self.max_violations:
+                        return
+                pending = 0.0
+            else:
+                pending = max(pending - de, 0.0)  # over-priming is not a collision risk
+
+    # -- collisions with printed material ------------------------------------------------------
+    def _collisions(self, parsed: ParsedGCode, parts: list[PartFootprint] | None,
+                    out: list[Violation], verdict: Verdict) -> None:
+        m = parsed.moves
+        grid = _Grid(self.machine, self.cell_mm)
+        names = [o.name for o in parsed.objects]
+        part_masks = self._part_masks(grid, parts, names) if parts else {}
+        blocks = _blocks(parsed)
+        verdict.blocks = int(blocks[-1] + 1) if len(blocks) else 0
+        boxes = list(self.machine.head.boxes)
+        tip = HeadBox(name="nozzle tip", z_min_mm=0.0)
+        motion = (m.kind != Kind.OTHER) & (np.linalg.norm(m.end - m.start, axis=1) > 0)
+        step = self.cell_mm / 2
+        bounds = np.flatnonzero(np.diff(blocks)) + 1
+        starts = np.r_[0, bounds]
+        ends = np.r_[bounds, len(m)]
+        cache: dict[str, tuple[int, np.ndarray]] = {}
+        hmax = 0.0
+        reported: set[int] = set()
+        for a, b in zip(starts, ends):
+            sel = np.flatnonzero(motion[a:b]) + a
+            if len(sel) and hmax > 0:
+                zlow = np.minimum(m.start[sel, 2], m.end[sel, 2])
+                for box in [tip] + boxes:
+                    cand = sel[zlow + box.z_min_mm < hmax - HEIGHT_TOL_MM]
+                    if not len(cand):
+                        continue
+                    key = box.name
+                    if key not in cache or cache[key][0] != grid.version:
+                        cache[key] = (grid.version, grid.h if box is tip else _dilate(grid, box))
+                    dmap = cache[key][1]
+                    rows, xy, z = _samples(m.start[cand], m.end[cand], step)
+                    iy, ix = grid.cells(xy)
+                    under = dmap[iy] if box.spans_x else dmap[iy, ix]
+                    hit = under > z + box.z_min_mm + HEIGHT_TOL_MM
+                    if not np.any(hit):
+                        continue
+                    first = {}
+                    for s in np.flatnonzero(hit):
+                        first.setdefault(int(rows[s]), s)
+                    for ri, s in first.items():
+                        r = int(cand[ri])
+                        if r in reported:
+                            continue
+                        reported.add(r)
+                        owner = self._owner_name(grid, box, xy[s], z[s], names, parts)
+                        kind = "travel_through_part" if box is tip else "head_collision"
+                        what = "the nozzle" if box is tip else f"head box {box.name!r} " \
+                            f"({box.z_min_mm:g} mm above the tip)"
+                        out.append(Violation(int(m.line[r]), kind,
+                                             f"{what} at X{xy[s, 0]:.1f} Y{xy[s, 1]:.1f} Z{z[s]:.2f} "
+                                             f"passes over printed material {under[s]:.2f} mm high"
+                                             f"{owner}"))
+                        if len(out) >= 4 * self.max_violations:
+                            verdict.truncated = True
+                            return
+            pr = np.flatnonzero(m.kind[a:b] == Kind.PRINT) + a
+            if len(pr):
+                rows, xy, z = _samples(m.start[pr], m.end[pr], step)
+                part = m.part[pr][rows]
+                grid.raise_to(xy, z, part)
+                for p in np.unique(m.part[pr]):
+                    mask = part_masks.get(int(p))
+                    if mask is not None:
+                        grid.raise_mask(mask, float(m.end[pr][m.part[pr] == p, 2].max()), int(p))
+                hmax = max(hmax, float(grid.h.max()))
+        verdict.max_height_mm = hmax
+
+    @staticmethod
+    def _part_masks(grid: _Grid, parts: list[PartFootprint], names: list[str]) -> dict[int, np.ndarray]:
+        from matplotlib.path import Path as MplPath
+
+        ys = grid.y0 + (np.arange(grid.ny) + 0.5) * grid.cell
+        xs = grid.x0 + (np.arange(grid.nx) + 0.5) * grid.cell
+        cx, cy = np.meshgrid(xs, ys)
+        centres = np.c_[cx.ravel(), cy.ravel()]
+        masks = {}
+        for fp in parts:
+            idx = _match_label(fp.name, names)
+            if idx is None:
+                continue
+            inside = MplPath(fp.polygon).contains_points(centres).reshape(grid.ny, grid.nx)
+            masks[idx] = inside
+        return masks
+
+    @staticmethod
+    def _owner_name(grid: _Grid, box: HeadBox, xy, z, names, parts) -> str:
+        ya, yb = grid.window(box.y_min_mm, box.y_max_mm)
+        iy, ix = grid.cells(np.asarray([xy]))
+        iy, ix = int(iy[0]), int(ix[0])
+        y0, y1 = max(iy + ya, 0), min(iy + yb + 1, grid.ny)
+        if box.spans_x:
+            x0, x1 = 0, grid.nx
+        else:
+            xa, xb = grid.window(box.x_min_mm, box.x_max_mm)
+            x0, x1 = max(ix + xa, 0), min(ix + xb + 1, grid.nx)
+        win = grid.h[y0:y1, x0:x1]
+        if not win.size:
+            return ""
+        j = np.unravel_index(np.argmax(win), win.shape)
+        p = int(grid.owner[y0 + j[0], x0 + j[1]])
+        if 0 <= p < len(names):
+            return f" (part {names[p]!r})"
+        return ""
+
+    def verify(self, parsed: ParsedGCode, parts: list[PartFootprint] | None = None) -> Verdict:
+        verdict = Verdict(moves_checked=int(np.sum(parsed.moves.kind != Kind.OTHER)))
+        out: list[Violation] = []
+        self._limits(parsed, out)
+        self._extrusion(parsed, out)
+        self._collisions(parsed, parts, out, verdict)
+        out.sort(key=lambda v: (v.line, v.kind))
+        counts: dict[str, int] = {}
+        for v in out:
+            counts[v.kind] = counts.get(v.kind, 0) + 1
+        verdict.counts = counts
+        if len(out) > self.max_violations:
+            verdict.truncated = True
+        verdict.violations = out[: self.max_violations]
+        return verdict
+
+
+def _match_label(name: str, labels: list[str]) -> int | None:
+    """Index of the G-code object label that names the plan's part ``name``."""
+    if name in labels:
+        return labels.index(name)
+    for i, lab in enumerate(labels):
+        base = lab.rsplit(" id:", 1)[0]
+        if base == name or lab.replace(" ", "_") == name.replace(" ", "_"):
+            return i
+    return None
+
+
+def load_parts(path: str | Path) -> list[PartFootprint]:
+    """Footprints from a ``layout.json`` or ``plan.json`` (``parts[].name``, ``parts[].footprint``)."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise UserError(f"parts file {str(p)!r} not found") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UserError(f"{p}: not a JSON file ({exc})") from None
+    if isinstance(data, dict) and "layout" in data and "parts" not in data:
+        data = data["layout"]
+    parts = data.get("parts") if isinstance(data, dict) else None
+    if not isinstance(parts, list):
+        raise UserError(f"{p}: expected a 'parts' list with 'name' and 'footprint' per part")
+    out = []
+    for i, part in enumerate(parts):
+        try:
+            poly = np.asarray(part["footprint"], dtype=float)
+            name = str(part.get("label") or part["name"])
+        except (KeyError, TypeError, ValueError):
+            raise UserError(f"{p}: part {i} has no valid 'name' and 'footprint'") from None
+        if poly.ndim != 2 or poly.shape[0] < 3 or poly.shape[1] != 2:
+            raise UserError(f"{p}: part {i} footprint must be a list of at least 3 [x, y] points")
+        out.append(PartFootprint(name, poly))
+    return out
+
+
+def verify_file(path: str | Path, machine: Machine, *, parts_path: str | Path | None = None,
+                **options) -> tuple[Verdict, ParsedGCode]:
+    from hybridfab.gcode.parser import parse_file
+
+    parsed = parse_file(path)
+    parts = load_parts(parts_path) if parts_path else None
+    return Verifier(machine, **options).verify(parsed, parts), parsed
