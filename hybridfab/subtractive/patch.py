@@ -162,7 +162,7 @@ def extract_patch(vertices, faces, at, tilt_max_deg: float, radius_mm: float | N
                   snap_mm: float = 2.0) -> Patch:
     """The reachable patch under ``at`` (None: :func:`default_placement`).
 
-    radius_mm : keep faces with a vertex within this distance of the placement point (None or
+    radius_mm : keep faces that come within this distance of the placement point (None or
     0: the whole reachable component). snap_mm : ``at`` may lie this far off the surface.
     """
     v = np.asarray(vertices, float)
@@ -186,8 +186,14 @@ def extract_patch(vertices, faces, at, tilt_max_deg: float, radius_mm: float | N
                         f"the head reaches {tilt_max_deg:g} deg at most; place the logo elsewhere")
     keep = reach.copy()
     if radius_mm:
-        near = np.linalg.norm(v - point, axis=1) <= radius_mm
-        keep &= near[f].any(axis=1)
+        import trimesh
+
+        cand = np.flatnonzero(reach)
+        closest = trimesh.triangles.closest_point(v[f[cand]], np.broadcast_to(point, (len(cand), 3)))
+        near = np.zeros(len(f), bool)
+        near[cand] = np.linalg.norm(closest - point, axis=1) <= radius_mm
+        keep &= near
+        keep[face] = True
     lab = _components(f, keep)
     keep = lab == lab[face]
     keep = _drop_bowties(f, keep, face)
