@@ -27,3 +27,28 @@ def ipopt_status(return_status: str) -> Status:
                          "Search_Direction_Becomes_Too_Small"):
         return Status.FEASIBLE
     return Status.ERROR
+
+
+def toppra_status(return_code) -> Status:
+    """``TOPPRA.problem_data.return_code`` (a ``ParameterizationReturnCode``)."""
+    name = getattr(return_code, "name", str(return_code))
+    return {
+        "Ok": Status.OPTIMAL,                 # optimal for the discretised path (see the solver)
+        "FailUncontrollable": Status.INFEASIBLE,
+        "ErrShortPath": Status.ERROR,
+        "ErrForwardPassFail": Status.ERROR,
+        "ErrUnknown": Status.ERROR,
+    }.get(name, Status.ERROR)
+
+
+def cvxpy_status(status: str) -> Status:
+    """``cvxpy.Problem.status`` after ``solve()``."""
+    return {
+        "optimal": Status.OPTIMAL,
+        "optimal_inaccurate": Status.FEASIBLE,
+        "infeasible": Status.INFEASIBLE,
+        "infeasible_inaccurate": Status.INFEASIBLE,
+        "unbounded": Status.ERROR,
+        "unbounded_inaccurate": Status.ERROR,
+        "user_limit": Status.NO_SOLUTION,
+    }.get(status, Status.ERROR)
