@@ -5,7 +5,7 @@ cannot be rounded -- all of them when δ = 0 -- split the path into pieces that 
 rest); each piece is parametrised on a grid graded towards the line/arc joints. With δ = 0 every
 piece is one straight segment whose trapezoid switch points are gridpoints, so the result is the
 exact sharp-corner optimum (``stop``). ``options.backend``: ``h0_mm``, ``ratio``, ``h_max_mm``,
-``arc_intervals`` (grid), see :func:`formulations.transition.rounded_pieces`.
+``arc_step_deg`` (grid), see :func:`formulations.transition.rounded_pieces`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from solvers.registry import register
 from solvers.result import Status, StopReason
 from solvers.status_maps import toppra_status
 
-GRID_OPTIONS = ("h0_mm", "ratio", "h_max_mm", "arc_intervals")
+GRID_OPTIONS = ("h0_mm", "ratio", "h_max_mm", "arc_step_deg")
 
 
 def grid_options(backend: dict, solver: str, more: tuple = ()) -> dict:

@@ -192,17 +192,23 @@ def split_pieces(waypoints: np.ndarray, deviation_mm: float) -> list[np.ndarray]
 
 
 def graded_grid(path: LineArcPath, h0_mm: float = 0.005, ratio: float = 1.4, h_max_mm: float = 2.0,
-                arc_intervals: int = 12, extra: np.ndarray | None = None) -> np.ndarray:
+                arc_step_deg: float = 5.0, extra: np.ndarray | None = None) -> np.ndarray:
     """Gridpoints in [0, L]: every joint, lines graded from ``h0_mm`` at both ends by ``ratio`` up to
-    ``h_max_mm`` spacing, ``arc_intervals`` uniform intervals per arc (notes §5: ~240 points
-    for a 3-corner path reach 0.2 % against a fine reference).
+    ``h_max_mm`` spacing, arcs in uniform steps of at most ``arc_step_deg`` (and at least 4)
+    (notes §5: a grid graded towards the joints reaches 0.2 % with ~240 points on a 3-corner
+    path, where a uniform one needs ~700 for 1-3 %).
+
+    The arc step bounds what the limits checked at gridpoints miss between them: an axis'
+    share of the centripetal acceleration peaks at most ``1/cos(step/2)`` above its values at
+    the two ends of an interval (0.1 % at 5°).
 
     extra : arc lengths to include as well (e.g. known switch points of a straight piece)
     """
     pts = [path.joints]
-    for kind, s0, L in zip(path.kind, path.s0, path.elem_length):
+    for kind, s0, L, r in zip(path.kind, path.s0, path.elem_length, path._r):
         if kind == 1:
-            pts.append(s0 + np.linspace(0.0, L, arc_intervals + 1))
+            n_int = max(4, int(np.ceil(np.degrees(L / r) / arc_step_deg)))
+            pts.append(s0 + np.linspace(0.0, L, n_int + 1))
             continue
         steps = []
         h, acc = h0_mm, 0.0

@@ -45,7 +45,7 @@ def _tangent_caps(problem: TransitionProblem, w: np.ndarray) -> np.ndarray:
 
 
 def rounded_pieces(problem: TransitionProblem, h0_mm: float = 0.005, ratio: float = 1.4,
-                   h_max_mm: float = 2.0, arc_intervals: int = 12) -> list[Piece]:
+                   h_max_mm: float = 2.0, arc_step_deg: float = 5.0) -> list[Piece]:
     """The problem's polyline as rounded pieces with graded grids (see :func:`graded_grid`).
 
     A piece that is a single straight line also gets its trapezoid's switch points as
@@ -60,7 +60,7 @@ def rounded_pieces(problem: TransitionProblem, h0_mm: float = 0.005, ratio: floa
                                      problem.path_vmax_mm_s, problem.path_amax_mm_s2)
             d_acc = min(float(v * v / (2 * a)), float(L) / 2)
             extra = np.array([d_acc, float(L) - d_acc])
-        pieces.append(Piece(path, graded_grid(path, h0_mm, ratio, h_max_mm, arc_intervals, extra)))
+        pieces.append(Piece(path, graded_grid(path, h0_mm, ratio, h_max_mm, arc_step_deg, extra)))
     return pieces
 
 
