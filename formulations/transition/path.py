@@ -20,6 +20,8 @@ import numpy as np
 MAX_ROUND_TURN_RAD = np.pi - 1e-3
 #: turns below this (rad) are straight: no arc
 MIN_TURN_RAD = 1e-9
+#: a joint's second gridpoint sits this far before it (mm)
+JOINT_EPS_MM = 1e-8
 
 
 def _unit(d: np.ndarray) -> np.ndarray:
@@ -204,7 +206,9 @@ def graded_grid(path: LineArcPath, h0_mm: float = 0.005, ratio: float = 1.4, h_m
 
     extra : arc lengths to include as well (e.g. known switch points of a straight piece)
     """
-    pts = [path.joints]
+    # a gridpoint just before every joint as well: the limits are checked at gridpoints with
+    # one side's curvature, so each joint gets both (an arc meeting an arc or a line)
+    pts = [path.joints, path.joints[1:-1] - JOINT_EPS_MM]
     for kind, s0, L, r in zip(path.kind, path.s0, path.elem_length, path._r):
         if kind == 1:
             n_int = max(4, int(np.ceil(np.degrees(L / r) / arc_step_deg)))
