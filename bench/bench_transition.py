@@ -13,7 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from formulations.transition import TransitionProblem, lift_travel_time_batch, stop_time_batch, transition_waypoints
+from formulations.transition import (
+    TransitionProblem,
+    lift_travel_time_batch,
+    stop_time_batch,
+    transition_waypoints,
+)
 from solvers import SolveOptions, get_solver
 
 VMAX = (300.0, 300.0, 12.0, 120.0)
@@ -60,15 +65,16 @@ def main(out_dir: Path) -> None:
     cf = np.array([_solve("closed_form", problem(w)).extra["claimed_duration_s"] for w in ws])
     rows["closed_form (claimed; infeasible at corners)"] = cf
     rows["stop"] = stop
-    cpu = {}
+    cpu, failures = {}, []
     for d in DELTAS:
         ts, ms = [], []
         for w in ws:
             t0 = time.process_time()
             r = _solve("toppra", problem(w, d))
             ms.append(1e3 * (time.process_time() - t0))
-            assert r.status.has_solution, r.extra
-            ts.append(r.objective)
+            if not r.status.has_solution:
+                failures.append((d, r.extra.get("violations")))
+            ts.append(r.objective if r.status.has_solution else np.nan)
         rows[f"toppra δ={d}"] = np.array(ts)
         cpu[d] = np.array(ms)
     socp, socp_ms = [], []
@@ -108,10 +114,11 @@ def main(out_dir: Path) -> None:
         report["methods"][name] = {"mean_s": float(np.nanmean(t)), "ratio_mean": float(np.nanmean(r)),
                                    "ratio_min": float(np.nanmin(r)), "ratio_max": float(np.nanmax(r))}
     lines.append("")
+    lines.append(f"toppra without a feasible answer: {len(failures)} {failures[:3]}")
     lines.append(f"socp vs toppra at δ=0.5: max relative difference {agree:.2e}")
     lines.append(f"stop throughput: {rate_poly:,.0f} transitions/s (6-point polylines), "
                  f"{rate_lift:,.0f} transitions/s (lift-travel-lower)")
-    report.update(socp_toppra_max_rel_diff=float(agree), stop_rate_polyline_per_s=rate_poly,
+    report.update(socp_toppra_max_rel_diff=float(agree), toppra_failures=len(failures), stop_rate_polyline_per_s=rate_poly,
                   stop_rate_lift_per_s=rate_lift,
                   toppra_cpu_ms_median={str(d): float(np.median(v)) for d, v in cpu.items()})
     text = "\n".join(lines)

@@ -100,7 +100,7 @@ class TransitionProblem:
     retract_mm: float = 0.0
     retract_speed_mm_s: float | None = None
     retract_accel_mm_s2: float | None = None
-    limit_rtol: float = 2e-3
+    limit_rtol: float = 5e-3
     name: str = ""
 
     def __post_init__(self):

@@ -1,0 +1,342 @@
+"""Print-time estimation: the motion planner of :mod:`hybridfab.gcode.planner` over a move stream.
+
+The core works on plain arrays (:func:`estimate_moves`): per row an XYZE delta, a feed rate,
+a :class:`~hybridfab.gcode.moves.Kind`, a dwell, part and layer labels, and the limit-changing
+commands (M201/M203/M204/M205) keyed by row. :func:`estimate_parsed` adapts a
+:class:`~hybridfab.gcode.moves.ParsedGCode` and reads PrusaSlicer's configuration footer for the
+limits when it is there. The breakdown: printing (extruding moves), travel, inter-part
+transitions (the non-printing moves between printing in one part and printing in another),
+other (dwell, heating) and -- when a minimum layer time is given -- the cooling slowdown: layers
+shorter than it have their printing moves slowed (not below ``min_print_speed_mm_s``) until
+they last that long, as a slicer's cooling logic does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hybridfab.gcode.moves import Kind, ParsedGCode
+from hybridfab.gcode.planner import PlannerLimits, TimeMachine
+
+_AXES = "XYZE"
+#: commands after which the planner stops (PrusaSlicer's simulate_st_synchronize)
+SYNC_CODES = frozenset({"G4", "M400", "M109", "M190", "M191", "M600", "M1", "M0"})
+HEATING_CODES = frozenset({"M109", "M190", "M191"})
+
+
+@dataclass
+class Estimate:
+    """The estimated print time and its breakdown (seconds)."""
+
+    total_s: float
+    print_s: float
+    travel_s: float
+    transition_s: float
+    other_s: float
+    cooling_s: float
+    transitions: int
+    layer_s: list = field(default_factory=list)
+    part_print_s: dict = field(default_factory=dict)
+    row_time_s: np.ndarray | None = None
+    limits_source: str = ""
+    limits: dict = field(default_factory=dict)
+    reference_s: float | None = None       # the producer's own estimate, when the file has one
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in ("total_s", "print_s", "travel_s", "transition_s", "other_s",
+                                            "cooling_s", "transitions", "limits_source", "limits",
+                                            "reference_s")}
+        d["layers"] = len(self.layer_s)
+        d["part_print_s"] = {str(k): v for k, v in self.part_print_s.items()}
+        if self.reference_s:
+            d["vs_reference"] = self.total_s / self.reference_s - 1.0
+        return d
+
+
+def limits_from_machine(machine) -> PlannerLimits:
+    """Planner limits from a :class:`hybridfab.machine.Machine` profile."""
+    m = machine.motion
+    return PlannerLimits(
+        max_feed_mm_s=list(m.max_feed_mm_s.as_tuple()), max_accel_mm_s2=list(m.max_accel_mm_s2.as_tuple()),
+        jerk_mm_s=list(m.jerk_mm_s.as_tuple()), accel_print_mm_s2=m.accel_print_mm_s2,
+        accel_travel_mm_s2=m.accel_travel_mm_s2, accel_retract_mm_s2=m.accel_retract_mm_s2,
+        min_travel_rate_mm_s=m.min_travel_rate_mm_s, min_extruding_rate_mm_s=m.min_extruding_rate_mm_s,
+        corner_model=m.corner_model, junction_deviation_mm=m.junction_deviation_mm,
+        square_corner_velocity_mm_s=m.square_corner_velocity_mm_s, minimum_cruise_ratio=m.minimum_cruise_ratio,
+        cap_print_mm_s2=m.accel_print_mm_s2, cap_travel_mm_s2=m.accel_travel_mm_s2,
+        cap_retract_mm_s2=m.accel_retract_mm_s2)
+
+
+def _first(config: dict, key: str) -> float | None:
+    v = config.get(key)
+    if v is None or v == "":
+        return None
+    try:
+        return float(str(v).split(",")[0])
+    except ValueError:
+        return None
+
+
+def limits_from_prusa_config(config: dict, base: PlannerLimits) -> tuple[PlannerLimits, list[str]]:
+    """Limits from PrusaSlicer's ``; machine_max_...`` footer (normal mode, the first value of each
+    pair); returns the limits and the keys read. ``machine_limits_usage = ignore`` reads nothing."""
+    lim = base.copy()
+    if config.get("machine_limits_usage", "") == "ignore":
+        return lim, []
+    used = []
+
+    def get(key):
+        v = _first(config, key)
+        if v is not None:
+            used.append(key)
+        return v
+
+    for k, ax in enumerate("xyze"):
+        for attr, key in (("max_feed_mm_s", f"machine_max_feedrate_{ax}"),
+                          ("max_accel_mm_s2", f"machine_max_acceleration_{ax}"),
+                          ("jerk_mm_s", f"machine_max_jerk_{ax}")):
+            v = get(key)
+            if v is not None:
+                getattr(lim, attr)[k] = v
+    for attr, cap, key, default in (
+            ("accel_print_mm_s2", "cap_print_mm_s2", "machine_max_acceleration_extruding", 1500.0),
+            ("accel_travel_mm_s2", "cap_travel_mm_s2", "machine_max_acceleration_travel", 1250.0),
+            ("accel_retract_mm_s2", "cap_retract_mm_s2", "machine_max_acceleration_retracting", 1500.0)):
+        v = get(key)
+        if v is not None:
+            setattr(lim, cap, v)
+            setattr(lim, attr, v if v > 0 else default)
+    for attr, key in (("min_travel_rate_mm_s", "machine_min_travel_rate"),
+                      ("min_extruding_rate_mm_s", "machine_min_extruding_rate")):
+        v = get(key)
+        if v is not None:
+            setattr(lim, attr, v)
+    jd = get("machine_max_junction_deviation")
+    if jd is not None and jd > 0:
+        lim.corner_model = "junction_deviation"
+        lim.junction_deviation_mm = jd
+    elif used:
+        lim.corner_model = "jerk"
+    return lim, used
+
+
+def _apply_command(lim: PlannerLimits, code: str, p: dict, *, envelope: bool, mm_min: bool) -> None:
+    """M201/M203/M204/M205 as PrusaSlicer's GCodeProcessor applies them."""
+
+    def capped(value, cap):
+        return value if cap == 0 else min(value, cap)
+
+    if code == "M204":
+        if "S" in p:    # legacy: print and travel; with T also retract
+            lim.accel_print_mm_s2 = capped(p["S"], lim.cap_print_mm_s2)
+            lim.accel_travel_mm_s2 = capped(p["S"], lim.cap_travel_mm_s2 or lim.cap_print_mm_s2)
+            if "T" in p:
+                lim.accel_retract_mm_s2 = capped(p["T"], lim.cap_retract_mm_s2)
+        else:
+            if "P" in p:
+                lim.accel_print_mm_s2 = capped(p["P"], lim.cap_print_mm_s2)
+            if "R" in p:
+                lim.accel_retract_mm_s2 = capped(p["R"], lim.cap_retract_mm_s2)
+            if "T" in p:
+                lim.accel_travel_mm_s2 = capped(p["T"], lim.cap_travel_mm_s2 or lim.cap_print_mm_s2)
+        return
+    if not envelope:
+        return
+    if code == "M201":
+        for k, ax in enumerate(_AXES):
+            if ax in p:
+                lim.max_accel_mm_s2[k] = p[ax]
+    elif code == "M203":
+        for k, ax in enumerate(_AXES):
+            if ax in p:
+                lim.max_feed_mm_s[k] = p[ax] / 60.0 if mm_min else p[ax]
+    elif code == "M205":
+        for k, ax in enumerate(_AXES):
+            if ax in p:
+                lim.jerk_mm_s[k] = p[ax]
+        if "S" in p:
+            lim.min_extruding_rate_mm_s = p["S"]
+        if "T" in p:
+            lim.min_travel_rate_mm_s = p["T"]
+        if "J" in p and p["J"] > 0:
+            lim.corner_model = "junction_deviation"
+            lim.junction_deviation_mm = p["J"]
+
+
+def find_transitions(kind: np.ndarray, part: np.ndarray) -> np.ndarray:
+    """(n,) int: for every row inside an inter-part transition the transition's index, else -1.
+
+    A transition is the run of non-printing rows between a printing row of one part and the next
+    printing row of another (both labelled).
+    """
+    kind = np.asarray(kind)
+    part = np.asarray(part)
+    out = np.full(kind.shape[0], -1, dtype=np.int64)
+    pr = np.flatnonzero(kind == Kind.PRINT)
+    if pr.size < 2:
+        return out
+    a, b = pr[:-1], pr[1:]
+    sel = (part[a] != part[b]) & (part[a] >= 0) & (part[b] >= 0)
+    for t, (i, j) in enumerate(zip(a[sel], b[sel])):
+        out[i + 1:j] = t
+    return out
+
+
+def _cooling(times, kind, layer, feed, min_layer_time_s, min_speed) -> tuple[np.ndarray, float]:
+    """Stretch printing rows of short layers (see the module docstring); new times, added s."""
+    new = times.copy()
+    added = 0.0
+    if min_layer_time_s is None or min_layer_time_s <= 0:
+        return new, 0.0
+    for lay in np.unique(layer[layer >= 0]):
+        rows = np.flatnonzero(layer == lay)
+        T = float(times[rows].sum())
+        if T >= min_layer_time_s:
+            continue
+        pr = rows[kind[rows] == Kind.PRINT]
+        if pr.size == 0:
+            continue
+        p = times[pr]
+        kmax = np.maximum(1.0, feed[pr] / max(min_speed, 1e-9))
+        need = min_layer_time_s - (T - p.sum())
+
+        def stretched(k):
+            return float(np.sum(p * np.minimum(k, kmax)))
+
+        lo, hi = 1.0, float(kmax.max())
+        if stretched(hi) <= need:
+            k = hi
+        else:
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if stretched(mid) < need else (lo, mid)
+            k = hi
+        new[pr] = p * np.minimum(k, kmax)
+        added += float(new[pr].sum() - p.sum())
+    return new, added
+
+
+def estimate_moves(delta: np.ndarray, feed_mm_s: np.ndarray, kind: np.ndarray, limits: PlannerLimits, *,
+                   dwell_s: np.ndarray | None = None, part: np.ndarray | None = None,
+                   layer: np.ndarray | None = None, codes: np.ndarray | None = None,
+                   commands: dict | None = None, envelope: bool = True, mm_min_feeds: bool = False,
+                   heating_s: float = 0.0, min_layer_time_s: float | None = None,
+                   min_print_speed_mm_s: float = 10.0, lookahead: str = "prusaslicer25") -> Estimate:
+    """Estimate the time of a move stream.
+
+    delta : (n, 4) float, mm -- XYZE change of every row (0 for command rows)
+    feed_mm_s : (n,) float -- commanded feed rate
+    kind : (n,) int -- :class:`Kind` (PRINT, TRAVEL, RETRACT, UNRETRACT, Z_MOVE, OTHER)
+    dwell_s : (n,) float -- dwell of G4 rows;  part, layer : (n,) int labels (-1: none)
+    codes : (n,) object -- the command word of each row ("G1", "M109", ...)
+    commands : {row: [(code, params), ...]} -- limit-changing commands, applied before the row
+    envelope : apply M201/M203/M205 (PrusaSlicer only does with machine_limits_usage =
+        emit_to_gcode); M204 always applies
+    heating_s : time added per heat-and-wait command (M109/M190): the planner cannot know it
+    min_layer_time_s, min_print_speed_mm_s : simulate the cooling slowdown (None: off)
+    """
+    d = np.asarray(delta, dtype=float)
+    n = d.shape[0]
+    kind = np.asarray(kind)
+    feed = np.asarray(feed_mm_s, dtype=float)
+    dwell = np.zeros(n) if dwell_s is None else np.asarray(dwell_s, dtype=float)
+    part = np.full(n, -1) if part is None else np.asarray(part)
+    layer = np.full(n, -1) if layer is None else np.asarray(layer)
+    codes = np.full(n, "G1", dtype=object) if codes is None else np.asarray(codes, dtype=object)
+    commands = commands or {}
+    tm = TimeMachine(limits.copy(), lookahead=lookahead)
+    other = np.zeros(n)
+    travel_type = (d[:, 3] <= 0) & np.any(d[:, :3] != 0, axis=1)
+    dl = d.tolist()
+    for i in range(n):
+        for code, params in commands.get(i, ()):
+            _apply_command(tm.limits, code, params, envelope=envelope, mm_min=mm_min_feeds)
+        k = kind[i]
+        if k == Kind.OTHER:
+            code = codes[i]
+            if code == "G28" and any(dl[i][:3]):
+                tm.add_move(i, tuple(dl[i]), float(feed[i]), True)
+                continue
+            extra = float(dwell[i]) + (heating_s if code in HEATING_CODES else 0.0)
+            if code in SYNC_CODES or extra > 0:
+                tm.synchronize()
+                other[i] += extra
+            continue
+        tm.add_move(i, tuple(dl[i]), float(feed[i]), bool(travel_type[i]))
+    tm.synchronize()
+    times = np.zeros(n)
+    for r, t in tm.times.items():
+        times[r] += t
+    times, cooling = _cooling(times, kind, layer, feed, min_layer_time_s, min_print_speed_mm_s)
+    trans = find_transitions(kind, part)
+    is_print = kind == Kind.PRINT
+    in_trans = trans >= 0
+    move = kind != Kind.OTHER
+    layer_s = [float(times[layer == lay].sum() + other[layer == lay].sum())
+               for lay in range(int(layer.max()) + 1)] if n and layer.max() >= 0 else []
+    parts = {int(p): float(times[is_print & (part == p)].sum()) for p in np.unique(part[is_print])}
+    total = float(times.sum() + other.sum())
+    return Estimate(
+        total_s=total, print_s=float(times[is_print].sum()) - cooling,
+        travel_s=float(times[move & ~is_print & ~in_trans].sum()),
+        transition_s=float(times[move & ~is_print & in_trans].sum()),
+        other_s=float(other.sum() + times[~move].sum()), cooling_s=cooling,
+        transitions=int(trans.max() + 1) if n and trans.max() >= 0 else 0,
+        layer_s=layer_s, part_print_s=parts, row_time_s=times + other)
+
+
+def estimate_parsed(parsed: ParsedGCode, machine=None, *, use_file_limits: bool = True, heating_s: float = 0.0,
+                    cooling: bool = False, lookahead: str | None = None) -> Estimate:
+    """Estimate a parsed G-code program.
+
+    Limits: PrusaSlicer's configuration footer when the file has one (and ``use_file_limits``),
+    else ``machine``'s profile (the ``desktop`` profile when None). M201/M203/M204/M205 in the
+    file apply as PrusaSlicer applies them. ``cooling`` simulates the minimum layer time of the
+    machine profile (a slicer's G-code already carries it in its feed rates).
+    """
+    from hybridfab.machine import load_machine
+
+    machine = load_machine("desktop") if machine is None else machine
+    base = limits_from_machine(machine)
+    source = f"machine profile {machine.name}"
+    config = parsed.config or {}
+    envelope = True
+    if use_file_limits and config:
+        lim, used = limits_from_prusa_config(config, base)
+        if used:
+            base = lim
+            source = f"the file's PrusaSlicer configuration ({len(used)} machine_* keys)"
+        usage = config.get("machine_limits_usage", "")
+        envelope = usage in ("emit_to_gcode", "")
+    m = parsed.moves
+    d = np.zeros((len(m), 4))
+    d[:, :3] = m.end - m.start
+    d[:, 3] = m.de
+    commands: dict = {}
+    for c in parsed.commands:
+        if c.code in ("M201", "M203", "M204", "M205"):
+            commands.setdefault(int(c.row), []).append((c.code, dict(c.params)))
+    flavor = config.get("gcode_flavor", "")
+    if lookahead is None:
+        lookahead = "prusaslicer25" if parsed.producer == "prusaslicer" else "marlin"
+    est = estimate_moves(d, m.feed_mm_s, m.kind, base, dwell_s=m.dwell_s, part=m.part, layer=m.layer,
+                         codes=m.code, commands=commands, envelope=envelope,
+                         mm_min_feeds=flavor in ("reprap", "reprapfirmware"), heating_s=heating_s,
+                         min_layer_time_s=machine.cooling.min_layer_time_s if cooling else None,
+                         min_print_speed_mm_s=machine.cooling.min_print_speed_mm_s, lookahead=lookahead)
+    est.limits_source = source
+    est.limits = {"max_feed_mm_s": base.max_feed_mm_s, "max_accel_mm_s2": base.max_accel_mm_s2,
+                  "jerk_mm_s": base.jerk_mm_s, "accel_print_mm_s2": base.accel_print_mm_s2,
+                  "accel_travel_mm_s2": base.accel_travel_mm_s2, "accel_retract_mm_s2": base.accel_retract_mm_s2,
+                  "corner_model": base.corner_model, "lookahead": lookahead}
+    est.reference_s = parsed.estimated_time_s
+    return est
+
+
+def estimate_file(path, machine=None, **options) -> Estimate:
+    """Parse and estimate a G-code file (see :func:`estimate_parsed`)."""
+    from hybridfab.gcode.parser import parse_file
+
+    return estimate_parsed(parse_file(path), machine, **options)
