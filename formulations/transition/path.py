@@ -20,8 +20,6 @@ import numpy as np
 MAX_ROUND_TURN_RAD = np.pi - 1e-3
 #: turns below this (rad) are straight: no arc
 MIN_TURN_RAD = 1e-9
-#: a joint's second gridpoint sits this far before it (mm)
-JOINT_EPS_MM = 1e-8
 
 
 def _unit(d: np.ndarray) -> np.ndarray:
@@ -137,20 +135,18 @@ class LineArcPath:
         """(k+1,) float, mm -- arc lengths where elements meet (curvature jumps), ends included."""
         return np.r_[self.s0, self.length]
 
-    def __call__(self, s, order: int = 0) -> np.ndarray:
+    def __call__(self, s, order: int = 0, side: str = "right") -> np.ndarray:
         """Position (order 0), unit tangent (1) or curvature vector (2) at arc lengths ``s``.
 
         s : float or (m,) float, mm -> (3,) or (m, 3)
+        side : at a joint, the element that starts there ("right") or ends there ("left");
+            the curvature jumps at joints, so limits must hold with both
         """
         scalar = np.ndim(s) == 0
         ss = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.length)
-        idx = np.clip(np.searchsorted(self.s0, ss, side="right") - 1, 0, len(self.s0) - 1)
+        how = {"right": "right", "left": "left"}[side]
+        idx = np.clip(np.searchsorted(self.s0, ss, side=how) - 1, 0, len(self.s0) - 1)
         ds = ss - self.s0[idx]
-        # at a line/arc joint take the arc's side: its curvature constrains the joint (a
-        # conservative choice for the grid interval on the line side, exact on the arc side)
-        prev_arc = (ds <= 1e-12) & (idx > 0) & (self.kind[idx] == 0) & (self.kind[np.maximum(idx - 1, 0)] == 1)
-        idx = np.where(prev_arc, idx - 1, idx)
-        ds = np.where(prev_arc, self.elem_length[idx], ds)
         out = np.empty((ss.size, 3))
         line = self.kind[idx] == 0
         li = idx[line]
@@ -206,9 +202,7 @@ def graded_grid(path: LineArcPath, h0_mm: float = 0.005, ratio: float = 1.4, h_m
 
     extra : arc lengths to include as well (e.g. known switch points of a straight piece)
     """
-    # a gridpoint just before every joint as well: the limits are checked at gridpoints with
-    # one side's curvature, so each joint gets both (an arc meeting an arc or a line)
-    pts = [path.joints, path.joints[1:-1] - JOINT_EPS_MM]
+    pts = [path.joints]
     for kind, s0, L, r in zip(path.kind, path.s0, path.elem_length, path._r):
         if kind == 1:
             n_int = max(4, int(np.ceil(np.degrees(L / r) / arc_step_deg)))

@@ -42,11 +42,22 @@ def segment_limits(delta: np.ndarray, vmax: np.ndarray, amax: np.ndarray,
     vmax, amax : (k,) float -- per-axis limits, mm/s and mm/s^2
     returns length (...,) mm, v (...,) mm/s, a (...,) mm/s^2 (inf where length is 0)
     """
-    d = np.asarray(delta, dtype=float)
-    length = np.linalg.norm(d, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        unit = np.where(length[..., None] > 0, d / np.where(length > 0, length, 1.0)[..., None], 0.0)
-    return length, axis_limited(unit, vmax, path_vmax), axis_limited(unit, amax, path_amax)
+    d = np.abs(np.asarray(delta, dtype=float))
+    length = np.sqrt(np.einsum("...k,...k->...", d, d))
+    nz = d > 0
+    # x |u_k| <= lim_k with u = d / L  <=>  x <= L lim_k / |d_k|: no unit vectors needed
+    inv = np.divide(1.0, d, out=np.full(d.shape, np.inf), where=nz)
+    v = length * np.min(inv * np.asarray(vmax, dtype=float), axis=-1)
+    a = length * np.min(inv * np.asarray(amax, dtype=float), axis=-1)
+    zero = length == 0
+    if np.any(zero):
+        v = np.where(zero, np.inf, v)
+        a = np.where(zero, np.inf, a)
+    if path_vmax is not None:
+        v = np.minimum(v, path_vmax)
+    if path_amax is not None:
+        a = np.minimum(a, path_amax)
+    return length, v, a
 
 
 def rest_to_rest_time(length, v, a) -> np.ndarray:

@@ -23,9 +23,11 @@ class Piece:
     path: LineArcPath
     grid: np.ndarray
 
-    def derivatives(self) -> tuple[np.ndarray, np.ndarray]:
-        """q'(s_i), q''(s_i) at the gridpoints: (N+1, 3) each (unit tangent, curvature vector)."""
-        return self.path(self.grid, 1), self.path(self.grid, 2)
+    def derivatives(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q'(s_i) (N+1, 3) and the curvature vectors q''(s_i) on both sides of every gridpoint,
+        (N+1, 3) each (they differ at line/arc joints; the limits must hold with both)."""
+        g = self.grid
+        return self.path(g, 1), self.path(g, 2, side="left"), self.path(g, 2, side="right")
 
 
 def _tangent_caps(problem: TransitionProblem, w: np.ndarray) -> np.ndarray:

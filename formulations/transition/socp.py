@@ -8,7 +8,8 @@ acceleration ``q'_k s̈ + q''_k ṡ^2`` -- linear in (a, b):
 
 - velocity   ``q'_k(s_i)^2 b_i <= vmax_k^2`` (and ``b_i <= v_path^2``)
 - acceleration ``|q'_k(s_j) a_i + q''_k(s_j) b_j| <= amax_k`` for j = i and i+1 (the same
-  interpolation discretisation TOPPRA uses), and ``|a_i| <= a_path``
+  interpolation discretisation TOPPRA uses) with the curvature of both sides of a joint, and
+  ``|a_i| <= a_path``
 - ``b_0 = b_N = 0`` and ``a`` are substituted, so the only variables are the interior ``b`` and
   the cone variables ``c``
 - time ``T = sum_i 2 Δs_i / (sqrt(b_i) + sqrt(b_{i+1}))``: with ``c_i <= sqrt(b_i)`` (a second
@@ -56,7 +57,7 @@ def build_socp(problem: TransitionProblem, pieces: list[Piece]):
         g = np.asarray(piece.grid, dtype=float)
         ds = np.diff(g)
         n = g.size
-        qd, qdd = piece.derivatives()
+        qd, qdd_l, qdd_r = piece.derivatives()
         # b = 0 at both ends is substituted, and a_i = (b_{i+1} - b_i) / (2 Δs_i) eliminated:
         # no equality constraints, which keeps the interior-point iterations well conditioned
         b_in = cp.Variable(n - 2, nonneg=True)
@@ -73,8 +74,9 @@ def build_socp(problem: TransitionProblem, pieces: list[Piece]):
         cons.append(b_in <= vb[1:-1])
         for k in range(3):
             for side in (slice(None, -1), slice(1, None)):
-                cons.append(cp.abs(cp.multiply(qd[side, k], a) + cp.multiply(qdd[side, k], b[side]))
-                            <= amax[k])
+                for qdd in (qdd_l, qdd_r):
+                    cons.append(cp.abs(cp.multiply(qd[side, k], a) + cp.multiply(qdd[side, k], b[side]))
+                                <= amax[k])
         time_terms.append(cp.sum(cp.multiply(2 * ds, cp.inv_pos(c[:-1] + c[1:]))))
         bs.append(b)
         as_.append(a)
