@@ -47,8 +47,9 @@ def segment_limits(delta: np.ndarray, vmax: np.ndarray, amax: np.ndarray,
     nz = d > 0
     # x |u_k| <= lim_k with u = d / L  <=>  x <= L lim_k / |d_k|: no unit vectors needed
     inv = np.divide(1.0, d, out=np.full(d.shape, np.inf), where=nz)
-    v = length * np.min(inv * np.asarray(vmax, dtype=float), axis=-1)
-    a = length * np.min(inv * np.asarray(amax, dtype=float), axis=-1)
+    with np.errstate(invalid="ignore"):      # 0 * inf for zero-length moves, replaced below
+        v = length * np.min(inv * np.asarray(vmax, dtype=float), axis=-1)
+        a = length * np.min(inv * np.asarray(amax, dtype=float), axis=-1)
     zero = length == 0
     if np.any(zero):
         v = np.where(zero, np.inf, v)

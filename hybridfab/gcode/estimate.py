@@ -202,7 +202,7 @@ def _cooling(times, kind, layer, feed, min_layer_time_s, min_speed) -> tuple[np.
         kmax = np.maximum(1.0, feed[pr] / max(min_speed, 1e-9))
         need = min_layer_time_s - (T - p.sum())
 
-        def stretched(k):
+        def stretched(k, p=p, kmax=kmax):
             return float(np.sum(p * np.minimum(k, kmax)))
 
         lo, hi = 1.0, float(kmax.max())

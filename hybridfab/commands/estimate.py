@@ -1,0 +1,63 @@
+"""``hybridfab estimate FILE.gcode [--machine PROFILE] [--json]``: print time and its breakdown."""
+
+from __future__ import annotations
+
+import json
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "estimate", help="estimate the print time of a G-code file",
+        description="Estimate how long a G-code program takes: a look-ahead motion planner with the "
+                    "machine's limits (PrusaSlicer's configuration footer when the file has one), "
+                    "broken down into printing, travel, inter-part transitions, dwell/heating and "
+                    "the cooling slowdown.")
+    p.add_argument("file", help="G-code file")
+    p.add_argument("--machine", default="desktop", help="machine profile name or TOML path (default desktop)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--profile-limits", action="store_true",
+                   help="use the machine profile's limits even if the file carries PrusaSlicer's")
+    p.add_argument("--cooling", action="store_true",
+                   help="simulate the profile's minimum layer time (slicers already apply it)")
+    p.add_argument("--heating-s", type=float, default=0.0, metavar="S",
+                   help="time to add per heat-and-wait command (M109/M190), default 0")
+    p.set_defaults(func=run)
+
+
+def _hms(t: float) -> str:
+    t = int(round(t))
+    h, rest = divmod(t, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h}h {m:02d}m {s:02d}s" if h else f"{m}m {s:02d}s"
+
+
+def run(args) -> int:
+    from hybridfab.errors import UserError
+    from hybridfab.gcode.estimate import estimate_parsed
+    from hybridfab.gcode.parser import parse_file
+    from hybridfab.machine import load_machine
+
+    if args.heating_s < 0:
+        raise UserError(f"--heating-s must be >= 0, got {args.heating_s}")
+    machine = load_machine(args.machine)
+    parsed = parse_file(args.file)
+    est = estimate_parsed(parsed, machine, use_file_limits=not args.profile_limits,
+                          heating_s=args.heating_s, cooling=args.cooling)
+    if args.json:
+        d = est.to_dict()
+        d["file"] = str(args.file)
+        d["machine"] = machine.name
+        print(json.dumps(d, indent=1))
+        return 0
+    print(f"{args.file}: {_hms(est.total_s)} ({est.total_s:.1f} s)")
+    rows = [("printing", est.print_s), ("travel", est.travel_s),
+            (f"inter-part transitions ({est.transitions})", est.transition_s),
+            ("dwell / heating", est.other_s), ("cooling slowdown", est.cooling_s)]
+    for name, v in rows:
+        share = 100.0 * v / est.total_s if est.total_s else 0.0
+        print(f"  {name:<34} {v:10.1f} s  {share:5.1f} %")
+    print(f"  limits: {est.limits_source}; corner model {est.limits['corner_model']}")
+    if est.reference_s:
+        print(f"  the file's own estimate: {_hms(est.reference_s)} "
+              f"({100.0 * (est.total_s / est.reference_s - 1):+.2f} %)")
+    return 0
