@@ -190,7 +190,7 @@ def split_pieces(waypoints: np.ndarray, deviation_mm: float) -> list[np.ndarray]
 
 
 def graded_grid(path: LineArcPath, h0_mm: float = 0.005, ratio: float = 1.4, h_max_mm: float = 2.0,
-                arc_step_deg: float = 5.0, extra: np.ndarray | None = None) -> np.ndarray:
+                arc_step_deg: float = 2.5, extra: np.ndarray | None = None) -> np.ndarray:
     """Gridpoints in [0, L]: every joint, lines graded from ``h0_mm`` at both ends by ``ratio`` up to
     ``h_max_mm`` spacing, arcs in uniform steps of at most ``arc_step_deg`` (and at least 4)
     (notes §5: a grid graded towards the joints reaches 0.2 % with ~240 points on a 3-corner
@@ -198,7 +198,8 @@ def graded_grid(path: LineArcPath, h0_mm: float = 0.005, ratio: float = 1.4, h_m
 
     The arc step bounds what the limits checked at gridpoints miss between them: an axis'
     share of the centripetal acceleration peaks at most ``1/cos(step/2)`` above its values at
-    the two ends of an interval (0.1 % at 5°).
+    the two ends of an interval (0.02 % at 2.5°); so does an axis velocity that mixes a turning
+    tangent with a changing path speed (0.5 % seen at 5°, hence 2.5°).
 
     extra : arc lengths to include as well (e.g. known switch points of a straight piece)
     """

@@ -47,7 +47,7 @@ def _tangent_caps(problem: TransitionProblem, w: np.ndarray) -> np.ndarray:
 
 
 def rounded_pieces(problem: TransitionProblem, h0_mm: float = 0.005, ratio: float = 1.4,
-                   h_max_mm: float = 2.0, arc_step_deg: float = 5.0) -> list[Piece]:
+                   h_max_mm: float = 2.0, arc_step_deg: float = 2.5) -> list[Piece]:
     """The problem's polyline as rounded pieces with graded grids (see :func:`graded_grid`).
 
     A piece that is a single straight line also gets its trapezoid's switch points as
