@@ -218,3 +218,18 @@ def test_toppra_and_socp_agree_and_stay_safe(delta):
 def test_toppra_rejects_unknown_backend_option():
     res = get_solver("transition", "toppra").solve(CORNERED, SolveOptions(backend={"h0": 1}))
     assert res.status == Status.ERROR and "unknown backend option(s) ['h0']" in res.log
+
+
+def test_machine_adapter_matches_solver():
+    from hybridfab.additive.transitions import stop_times, transition_problem
+    from hybridfab.machine import load_machine
+
+    m = load_machine("desktop")
+    p = transition_problem(m, [10, 10, 5], [200, 150, 5], 25.0, deviation_mm=0.5)
+    stop = solve("stop", p)
+    assert stop.status.has_solution
+    assert stop_times(m, [[10, 10, 5]], [[200, 150, 5]], 25.0)[0] == pytest.approx(stop.objective, rel=1e-12)
+    tp = solve("toppra", p)
+    assert tp.status.has_solution and tp.objective <= stop.objective * (1 + 1e-6)
+    # desktop: 150 mm/s travel, 1500 mm/s^2, Z 12 mm/s
+    assert np.max(tp.solution.speed_mm_s) <= 150 * (1 + p.limit_rtol)
