@@ -91,13 +91,16 @@ def main(out_dir: Path) -> None:
     rng = np.random.default_rng(0)
     B = 200_000
     w6 = rng.uniform(0, 200, (B, 6, 3))
-    t0 = time.perf_counter()
-    stop_time_batch(w6, VMAX[:3], AMAX[:3], 150.0, 1500.0)
-    rate_poly = B / (time.perf_counter() - t0)
     s, e = rng.uniform(0, 200, (B, 3)), rng.uniform(0, 200, (B, 3))
-    t0 = time.perf_counter()
-    lift_travel_time_batch(s, e, 20.0, VMAX[:3], AMAX[:3], 150.0, 1500.0)
-    rate_lift = B / (time.perf_counter() - t0)
+    best_poly = best_lift = np.inf
+    for _ in range(5):   # best of 5: the machine is shared, the slowest runs measure the others
+        t0 = time.perf_counter()
+        stop_time_batch(w6, VMAX[:3], AMAX[:3], 150.0, 1500.0)
+        best_poly = min(best_poly, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        lift_travel_time_batch(s, e, 20.0, VMAX[:3], AMAX[:3], 150.0, 1500.0)
+        best_lift = min(best_lift, time.perf_counter() - t0)
+    rate_poly, rate_lift = B / best_poly, B / best_lift
 
     lines = ["| method | mean T [s] | T/STOP mean | min | max | cpu ms median / p90 |", "|---|---|---|---|---|---|"]
     report = {"n": len(ws), "seed": 0, "methods": {}}
