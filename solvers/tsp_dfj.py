@@ -18,7 +18,10 @@ from __future__ import annotations
 import math
 
 from formulations.tsp.dfj import (
+                                  add_blossom_cut,
+                                  add_cut,
                                   add_subtour_cut,
+                                  blossoms,
                                   build_dfj,
                                   components,
                                   integer_edges,
@@ -50,7 +53,7 @@ def _succ_of(model, data):
     if model.directed:
         for i, j in chosen:
             succ[i] = j
-        return succ
+        return succ if np.array_equal(np.sort(succ), np.arange(data.n_nodes)) else None
     whole = successors_from_edges(data, chosen)
     if whole is not None:
         return whole
@@ -58,6 +61,8 @@ def _succ_of(model, data):
     for i, j in chosen:
         nbr[i].append(j)
         nbr[j].append(i)
+    if any(len(v) != 2 for v in nbr):
+        return None  # not a 2-regular graph: the backend's values are not a solution
     for s in range(data.n_nodes):  # orient each subtour
         if succ[s] >= 0:
             continue
@@ -113,23 +118,31 @@ class DfjTsp(Solver):
                 vals = lp.values()
                 comps = components(data.n_nodes, vals)
                 sets = comps if len(comps) > 1 else min_cut_sets(data.n_nodes, vals)
-                if not sets:
+                combs = blossoms(data.n_nodes, vals) if len(comps) == 1 else []
+                if not sets and not combs:
                     break
                 for s in sets:
                     add_subtour_cut(lp, s)
+                for handle, teeth in combs:
+                    add_blossom_cut(lp, handle, teeth)
                 rounds += 1
             cuts = list(lp.cuts)
             ctx.log(f"dfj: LP phase {rounds} rounds, {len(cuts)} cuts, LP bound {best_bound:.6g}")
 
-        mip = build_dfj(data, backend=opts["mip"], integer=True)
-        for s in cuts:
-            add_subtour_cut(mip, s)
+        def new_mip(cut_list):
+            m = build_dfj(data, backend=opts["mip"], integer=True)
+            for c in cut_list:
+                add_cut(m, c)
+            if data.integer and m.solver.SolverVersion().startswith("SCIP"):
+                # integer costs: a gap below 1 already proves the integer optimum
+                m.solver.SetSolverSpecificParametersAsString("limits/absgap = 0.999\n")
+            return m
+
+        mip = new_mip(cuts)
         params = pywraplp.MPSolverParameters()
         params.SetDoubleParam(params.RELATIVE_MIP_GAP, float(options.rel_gap))
-        if data.integer and mip.solver.SolverVersion().startswith("SCIP"):
-            # integer costs: a gap below 1 already proves the integer optimum
-            mip.solver.SetSolverSpecificParametersAsString("limits/absgap = 0.999\n")
-        status, stop, rounds = Status.NO_SOLUTION, StopReason.TIME_LIMIT, 0
+        status, stop, rounds, retried = Status.NO_SOLUTION, StopReason.TIME_LIMIT, 0, False
+        ok = (pywraplp.Solver.OPTIMAL, pywraplp.Solver.FEASIBLE)
         while True:
             left = ctx.time_left() - DECODE_MARGIN_S
             if left <= 0:
@@ -140,18 +153,24 @@ class DfjTsp(Solver):
                 mip.solver.SetHint(list(hint), list(hint.values()))
             code = mip.solver.Solve(params)
             rounds += 1
+            succ = _succ_of(mip, data) if code in ok else None
+            if code in ok and succ is None or code == pywraplp.Solver.ABNORMAL:
+                if retried:
+                    stop = StopReason.ERROR
+                    break
+                # SCIP re-solves of a modified model have been seen to fail ("No memory");
+                # a fresh model with the same cuts is the same relaxation
+                ctx.log(f"dfj: backend failed in round {rounds}; rebuilding the model once")
+                mip, retried = new_mip(list(mip.cuts)), True
+                continue
             if code == pywraplp.Solver.INFEASIBLE:
                 status, stop = Status.INFEASIBLE, StopReason.PROVEN
                 break
-            if code not in (pywraplp.Solver.OPTIMAL, pywraplp.Solver.FEASIBLE):
-                bb = mip.solver.Objective().BestBound() if code == pywraplp.Solver.NOT_SOLVED else -math.inf
-                if math.isfinite(bb):
-                    best_bound = max(best_bound, bb)
+            if code not in ok:  # NOT_SOLVED: the time limit came first
                 break
             bb = mip.solver.Objective().BestBound()
-            if math.isfinite(bb):
+            if math.isfinite(bb):  # the relaxation's bound is a bound of the TSP
                 best_bound = max(best_bound, bb)
-            succ = _succ_of(mip, data)
             cyc = cycles_of(succ)
             if len(cyc) == 1:
                 offer(succ)
@@ -162,10 +181,10 @@ class DfjTsp(Solver):
                 break
             offer(patch_subtours(data, succ))
             if code != pywraplp.Solver.OPTIMAL:
-                break  # the relaxation ran out of time: its subtours are not worth cutting
+                break  # the relaxation ran out of time
             for c in cyc:
                 add_subtour_cut(mip, c)
-        ctx.log(f"dfj: {rounds} MIP rounds, {len(mip.cuts)} subtour cuts in all")
+        ctx.log(f"dfj: {rounds} MIP rounds, {len(mip.cuts)} cuts in all")
         bound = None
         if math.isfinite(best_bound):
             bound = integer_bound(best_bound, data)
@@ -173,6 +192,8 @@ class DfjTsp(Solver):
                 bound = min(bound, inc_cost)  # numerical noise of the backend, never above the tour
         if status == Status.INFEASIBLE:
             return Raw(Status.INFEASIBLE, stop_reason=stop, extra={"rounds": rounds})
+        if incumbent is None and stop == StopReason.ERROR:
+            return Raw(Status.ERROR, stop_reason=stop, extra={"rounds": rounds})
         if incumbent is None:
             return Raw(Status.NO_SOLUTION, bound=bound, stop_reason=stop, extra={"rounds": rounds})
         if status != Status.OPTIMAL:

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from formulations.tsp.model_data import ArcData
 
 
@@ -141,3 +139,41 @@ def integer_edges(model: DfjModel) -> list[tuple[int, int]]:
     """Edges (or arcs) whose variable is 1 in the current solution."""
     return [k for k, v in model.values().items() if v > 0.5]
 
+
+
+def blossoms(n_nodes: int, values: dict, eps: float = 1e-6) -> list[tuple[list[int], list[tuple[int, int]]]]:
+    """Violated 2-matching (blossom) inequalities of a fractional solution, by the classic
+    heuristic: each connected component H of the fractional edges (eps < x_e < 1 - eps) whose
+    edges at 1 leaving H (the teeth T) are odd in number (>= 3) and pairwise disjoint gives
+    ``x(E(H)) + x(T) <= |H| + (|T| - 1) / 2``, violated by 1/2. Valid for every tour (each is a
+    2-matching); symmetric models only. Returns (handle, teeth) pairs."""
+    frac = {k: v for k, v in values.items() if eps < v < 1 - eps}
+    ones = [k for k, v in values.items() if v >= 1 - eps]
+    out = []
+    touched = {v for e in frac for v in e}
+    for comp in components(n_nodes, frac, eps):
+        if len(comp) < 3 or comp[0] not in touched:
+            continue
+        h = set(comp)
+        teeth = [e for e in ones if (e[0] in h) != (e[1] in h)]
+        ends = [v for e in teeth for v in e]
+        if len(teeth) >= 3 and len(teeth) % 2 == 1 and len(set(ends)) == len(ends):
+            out.append((sorted(h), teeth))
+    return out
+
+
+def add_blossom_cut(model: DfjModel, handle, teeth) -> None:
+    """``x(E(H)) + sum_{e in T} x_e <= |H| + (|T| - 1) / 2`` (see :func:`blossoms`)."""
+    h = set(handle)
+    terms = [var for (i, j), var in model.x.items() if i in h and j in h]
+    terms += [model.x[e] for e in teeth]
+    model.solver.Add(model.solver.Sum(terms) <= len(h) + (len(teeth) - 1) // 2)
+    model.cuts.append(("blossom", tuple(sorted(h)), tuple(teeth)))
+
+
+def add_cut(model: DfjModel, cut) -> None:
+    """Re-add a cut recorded in another model's ``cuts`` (subtour set or blossom)."""
+    if cut and cut[0] == "blossom":
+        add_blossom_cut(model, cut[1], cut[2])
+    else:
+        add_subtour_cut(model, cut)
