@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from formulations.errors import InvalidProblem, Unsupported
-from solvers.options import SolveOptions
+from solvers.options import InvalidOptions, SolveOptions
 from solvers.result import Result, Status, StopReason
 
 
@@ -98,7 +98,7 @@ class Solver:
         ctx = Context(options)
         try:
             raw = self._solve(problem, options, ctx)
-        except (Unsupported, InvalidProblem):
+        except (Unsupported, InvalidProblem, InvalidOptions):  # bad input, not a crash
             raise
         except Exception as exc:  # a crash inside a backend is a Result, not an exception
             return Result(self.stage, self.name, Status.ERROR, wall_time_s=ctx.elapsed(),
