@@ -7,7 +7,15 @@ from formulations.errors import Unsupported
 from formulations.flatten import DEFAULT_CHAIN, FlattenProblem, distortion
 from formulations.flatten import meshes as M
 from formulations.flatten.topology import angle_sums
-from solvers import SolveOptions, Status, get_solver, is_available, solve_with_chain, solvers_for
+from solvers import (
+    InvalidOptions,
+    SolveOptions,
+    Status,
+    get_solver,
+    is_available,
+    solve_with_chain,
+    solvers_for,
+)
 from tests.conformance import check_conformance
 
 SMALL = FlattenProblem(*M.wave(7, amplitude=0.15), name="wave7")
@@ -135,9 +143,9 @@ def test_heuristics_accept_a_custom_cost():
 
 
 def test_unknown_backend_option_is_refused():
-    res = get_solver("flatten", "arap").solve(SMALL, SolveOptions(backend={"iters": 3}))
-    assert res.status == Status.ERROR and res.solution is None   # the base class turns it into a Result
-    assert "unknown backend option(s) ['iters']" in res.log and "max_iterations" in res.log
+    # a misspelt option is the caller's error, raised at once (not a backend crash Result)
+    with pytest.raises(InvalidOptions, match=r"unknown backend option\(s\) \['iters'\].*max_iterations"):
+        get_solver("flatten", "arap").solve(SMALL, SolveOptions(backend={"iters": 3}))
 
 
 def test_arap_from_tutte_is_flip_free_and_close_to_arap_from_lscm():

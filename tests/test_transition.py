@@ -22,7 +22,7 @@ from formulations.transition import (
     transition_waypoints,
 )
 from formulations.transition.problem import _point_polyline_distance
-from solvers import SolveOptions, Status, get_solver, is_available, solvers_for
+from solvers import InvalidOptions, SolveOptions, Status, get_solver, is_available, solvers_for
 from tests.conformance import check_conformance
 
 VMAX = (300.0, 300.0, 12.0, 120.0)
@@ -216,8 +216,8 @@ def test_toppra_and_socp_agree_and_stay_safe(delta):
 
 
 def test_toppra_rejects_unknown_backend_option():
-    res = get_solver("transition", "toppra").solve(CORNERED, SolveOptions(backend={"h0": 1}))
-    assert res.status == Status.ERROR and "unknown backend option(s) ['h0']" in res.log
+    with pytest.raises(InvalidOptions, match=r"unknown backend option\(s\) \['h0'\]"):
+        get_solver("transition", "toppra").solve(CORNERED, SolveOptions(backend={"h0": 1}))
 
 
 def test_machine_adapter_matches_solver():
