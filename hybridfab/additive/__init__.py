@@ -1,0 +1,1 @@
+"""The additive side: orientation, footprints, collision regions, strategy, layout."""

@@ -1,0 +1,205 @@
+"""Job files (TOML): the parts, the machine, and one table per pipeline stage.
+
+A job is a :class:`Job` dataclass composed of one dataclass per section, so that a later stage
+adds its section as one more field (``slicing: SlicingSection = SlicingSection()``) and the
+strict loader (:func:`hybridfab.config.from_dict`) accepts it, with "did you mean" suggestions for
+unknown keys everywhere. Mesh and machine paths are relative to the job file.
+
+Minimal job::
+
+    machine = "desktop"            # a shipped profile name, or a path to a profile TOML
+    [[parts]]
+    mesh = "tower101.stl"          # relative to the job file
+    copies = 2                     # default 1
+    orient = "keep"                # "auto" (default) | "keep" | [rx, ry, rz] in degrees
+    scale = 1.0                    # default 1
+    [layout]
+    strategy = "auto"              # "auto" | "layer" | "band" | "sequential"
+    solver = ["cpsat", "ga"]       # a name or a fallback chain, for the pack stage
+    time_limit_s = 30              # per stage: the pack stage here; [orient] has its own
+    spacing_mm = 6                 # least gap between parts on top of what the head requires
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from hybridfab.config import from_dict, load_toml
+from hybridfab.errors import UserError
+
+Chain = str | tuple[str, ...]
+
+STRATEGIES = ("auto", "layer", "band", "sequential")
+PACK_METRICS = ("euclidean", "manhattan", "chebyshev", "time")
+ORIENT_OBJECTIVES = ("robust", "thesis", "support", "contact", "height")
+
+
+@dataclass(frozen=True)
+class PartSpec:
+    """One ``[[parts]]`` entry. ``mesh`` is resolved to an absolute path by :func:`load_job`."""
+
+    mesh: str
+    copies: int = 1
+    orient: str | tuple[float, float, float] = "auto"   # "auto" | "keep" | (rx, ry, rz) degrees
+    scale: float = 1.0
+    name: str = ""                 # default: the mesh file's stem
+
+    def __post_init__(self):
+        if self.copies < 1:
+            raise ValueError(f"copies must be at least 1, got {self.copies}")
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"scale must be a positive number, got {self.scale}")
+        if isinstance(self.orient, str) and self.orient not in ("auto", "keep"):
+            close = difflib.get_close_matches(self.orient, ["auto", "keep"], n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ValueError(f"orient must be \"auto\", \"keep\" or [rx, ry, rz] in degrees, "
+                             f"got {self.orient!r}{hint}")
+        if isinstance(self.orient, tuple) and not all(math.isfinite(a) for a in self.orient):
+            raise ValueError(f"orient angles must be finite, got {list(self.orient)}")
+
+    @property
+    def label(self) -> str:
+        return self.name or Path(self.mesh).stem
+
+
+def _check_chain(chain: Chain, what: str) -> None:
+    names = (chain,) if isinstance(chain, str) else chain
+    if not names or any(not n for n in names):
+        raise ValueError(f"{what} must be a solver name or a non-empty list of names")
+
+
+def _check_time(t: float) -> None:
+    if not (math.isfinite(t) and t > 0):
+        raise ValueError(f"time_limit_s must be a positive number of seconds, got {t}")
+
+
+@dataclass(frozen=True)
+class LayoutSection:
+    """``[layout]``: strategy, and the pack stage's solver chain, time limit and cost."""
+
+    strategy: Literal["auto", "layer", "band", "sequential"] = "auto"
+    solver: Chain = ("cpsat", "decomp")
+    time_limit_s: float = 30.0
+    spacing_mm: float = 6.0        # least gap between parts on top of what the head requires
+    margin_mm: float = 3.0         # least distance from a part's collision region to the bed edge
+    metric: Literal["euclidean", "manhattan", "chebyshev", "time"] = "chebyshev"
+    grid_mm: float = 1.0           # resolution of exact (CP-SAT) models
+    z_clearance_mm: float = 1.0    # vertical safety under a head box (band height, sequential)
+    layer_height_mm: float = 0.2   # for the strategy time estimate only
+    seed: int = 0
+
+    def __post_init__(self):
+        _check_chain(self.solver, "solver")
+        _check_time(self.time_limit_s)
+        for name in ("spacing_mm", "margin_mm", "z_clearance_mm"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {v}")
+        for name in ("grid_mm", "layer_height_mm"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v}")
+
+    @property
+    def chain(self) -> tuple[str, ...]:
+        return (self.solver,) if isinstance(self.solver, str) else tuple(self.solver)
+
+
+@dataclass(frozen=True)
+class OrientSection:
+    """``[orient]``: the orient stage's solver chain, time limit and objective."""
+
+    solver: Chain = "sampled"
+    time_limit_s: float = 5.0
+    objective: Literal["robust", "thesis", "support", "contact", "height"] = "robust"
+    critical_angle_deg: float = 45.0   # overhangs flatter than this (from horizontal) need support
+    margin_deg: float = 10.0           # robust objective: safety margin on the critical angle
+    min_contact_mm2: float | None = None  # robust objective: least bed contact (default: automatic)
+    seed: int = 0
+
+    def __post_init__(self):
+        _check_chain(self.solver, "solver")
+        _check_time(self.time_limit_s)
+        if not (0 < self.critical_angle_deg < 90):
+            raise ValueError(f"critical_angle_deg must be in (0, 90), got {self.critical_angle_deg}")
+        if not (0 <= self.margin_deg < 90 - self.critical_angle_deg + 1e-9):
+            raise ValueError(f"margin_deg must be in [0, {90 - self.critical_angle_deg:g}], "
+                             f"got {self.margin_deg}")
+        if self.min_contact_mm2 is not None and self.min_contact_mm2 < 0:
+            raise ValueError(f"min_contact_mm2 must be >= 0, got {self.min_contact_mm2}")
+
+    @property
+    def chain(self) -> tuple[str, ...]:
+        return (self.solver,) if isinstance(self.solver, str) else tuple(self.solver)
+
+
+@dataclass(frozen=True)
+class Job:
+    """A whole job file. Add a section as one field with a default."""
+
+    parts: tuple[PartSpec, ...]
+    machine: str = "desktop"
+    layout: LayoutSection = LayoutSection()
+    orient: OrientSection = OrientSection()
+    path: str = field(default="", compare=False, metadata={"config": False})
+
+    @property
+    def base_dir(self) -> Path:
+        return Path(self.path).parent if self.path else Path.cwd()
+
+    def load_machine(self):
+        from hybridfab.machine import load_machine
+
+        return load_machine(self.machine)
+
+    def replace(self, **changes) -> Job:
+        return dataclasses.replace(self, **changes)
+
+
+def _resolve(base: Path, value: str) -> Path:
+    p = Path(value).expanduser()
+    return p if p.is_absolute() else (base / p)
+
+
+def _looks_like_path(machine: str) -> bool:
+    return machine.endswith(".toml") or "/" in machine or "\\" in machine
+
+
+def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
+    """Build a :class:`Job` from a TOML table; paths are resolved against ``path``'s folder."""
+    where = Path(path).name if path else "job"
+    if "path" in data:
+        raise UserError(f"unknown key 'path' in {where}; valid keys: "
+                        f"{', '.join(f.name for f in dataclasses.fields(Job) if f.name != 'path')}")
+    if "parts" not in data:
+        raise UserError(f"{where}: no [[parts]]; add at least one [[parts]] table with a mesh")
+    if not isinstance(data["parts"], list) or not data["parts"]:
+        raise UserError(f"{where}: 'parts' must be a non-empty list of [[parts]] tables")
+    job = from_dict(Job, data, where)
+    base = Path(path).resolve().parent if path else Path.cwd()
+    parts = []
+    for i, part in enumerate(job.parts):
+        mesh = _resolve(base, part.mesh)
+        if not mesh.is_file():
+            raise UserError(f"{where}: parts[{i}].mesh {part.mesh!r} not found "
+                            f"(looked for {mesh}; paths are relative to the job file)")
+        parts.append(dataclasses.replace(part, mesh=str(mesh)))
+    machine = job.machine
+    if _looks_like_path(machine):
+        mp = _resolve(base, machine)
+        if not mp.is_file():
+            raise UserError(f"{where}: machine profile {machine!r} not found (looked for {mp})")
+        machine = str(mp)
+    return dataclasses.replace(job, parts=tuple(parts), machine=machine,
+                               path=str(Path(path).resolve()) if path else "")
+
+
+def load_job(path: str | Path) -> Job:
+    """Read and validate a job file."""
+    data = load_toml(path, "job file")
+    return job_from_dict(data, path)
