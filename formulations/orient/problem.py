@@ -1,0 +1,276 @@
+"""The orient stage: choose the up direction of a part (thesis §3.2; yaw is the footprint's).
+
+Decision: ``up : (3,) float`` -- the direction, in the mesh's own frame, that becomes the bed's
++Z (any non-zero vector; it is normalised). The rotation is the shortest one taking ``up`` to
++Z (:func:`rotation_to_up`); the part then rests on the bed at its lowest point.
+
+Terms (all computed for a batch of directions by :meth:`OrientProblem.terms`):
+
+``overhang_mm2``
+    the thesis' literal objective: area of faces whose slope from the horizontal is below the
+    critical angle (normal within ``critical_angle_deg`` of straight down), every face counted,
+    even one lying on the bed. Exploitable: a search tilts faces just past the limit and
+    balances the part on an edge or a vertex, with no bed contact.
+``support_mm3``
+    estimated support volume: projected area times height above the bed of every overhanging
+    face not on the bed (supports landing on the part itself are over-counted).
+``robust_support_mm3``
+    the same with an angle safety margin: faces up to ``critical + margin`` are weighted by a
+    ramp that reaches 1 at the critical angle, so that "just inside the limit" is not free.
+``contact_mm2``
+    projected area of the down-facing faces within ``contact_gap_mm`` of the bed (about a first
+    layer) and within ``contact_angle_deg`` of flat: what the first layer sticks to.
+``height_mm``
+    height of the part above the bed (print time grows with it).
+
+Objectives: ``"robust"`` (default) = robust support + a large penalty when the contact area is
+below ``min_contact_mm2`` + a small height term; ``"thesis"`` = ``overhang_mm2``; ``"support"``
+= ``support_mm3``; ``"contact"`` = ``-contact_mm2``; ``"height"`` = ``height_mm``; or any
+callable ``cost(problem, up) -> float``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from formulations.base import frozen_array
+from formulations.errors import InvalidProblem
+
+OBJECTIVES = ("robust", "thesis", "support", "contact", "height")
+
+#: weight of the height term in the robust objective, times total area (mm^2 * mm = mm^3)
+HEIGHT_WEIGHT = 2e-3
+#: automatic contact requirement: this many mm^2, at most half the best face-down contact
+DEFAULT_MIN_CONTACT_MM2 = 50.0
+
+
+def unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def rotation_to_up(up) -> np.ndarray:
+    """(3, 3) rotation R with R @ unit(up) = +Z, the shortest such (no added yaw)."""
+    u = unit(np.asarray(up, dtype=float).reshape(3))
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(np.dot(u, z))
+    if c > 1 - 1e-12:
+        return np.eye(3)
+    if c < -1 + 1e-12:  # upside down: half a turn about X
+        return np.diag([1.0, -1.0, -1.0])
+    axis = np.cross(u, z)
+    s = np.linalg.norm(axis)
+    k = axis / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """(n, 3) nearly uniform unit vectors (golden-angle spiral), starting at +Z."""
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    r = np.sqrt(np.clip(1 - z * z, 0, None))
+    phi = np.pi * (3 - np.sqrt(5)) * i
+    return np.c_[r * np.cos(phi), r * np.sin(phi), z]
+
+
+def cluster_normals(normals, areas, bin_deg: float = 2.0):
+    """Area-weighted clusters of face normals: (k, 3) mean directions and (k,) areas, largest first.
+
+    Normals are binned on a grid of about ``bin_deg``; faces of one flat region fall in one bin
+    whatever pose the file came in (within the bin size).
+    """
+    n = unit(np.asarray(normals, float))
+    a = np.asarray(areas, float)
+    q = np.round(n / np.deg2rad(bin_deg)).astype(np.int64)
+    _, inv = np.unique(q, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    k = int(inv.max()) + 1 if len(inv) else 0
+    sums = np.zeros((k, 3))
+    np.add.at(sums, inv, n * a[:, None])
+    tot = np.bincount(inv, weights=a, minlength=k)
+    order = np.argsort(-tot, kind="stable")
+    return unit(sums[order]), tot[order]
+
+
+@dataclass(frozen=True)
+class OrientProblem:
+    """Choose the up direction of one part.
+
+    vertices : (v, 3) float, mm;  faces : (f, 3) int
+    objective : one of OBJECTIVES or a callable ``cost(problem, up) -> float``
+    critical_angle_deg : overhangs flatter than this (from the horizontal) need support
+    margin_deg : robust objective's safety margin on the critical angle
+    min_contact_mm2 : robust objective's least bed contact; None = min(50, half the best
+        contact of the face-normal candidates), so that a part without a flat face is not
+        asked for the impossible
+    """
+
+    stage: ClassVar[str] = "orient"
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    objective_name: str | Callable = "robust"
+    critical_angle_deg: float = 45.0
+    margin_deg: float = 10.0
+    min_contact_mm2: float | None = None
+    contact_angle_deg: float = 30.0
+    contact_gap_mm: float = 0.3
+    name: str = ""
+    # derived, filled in __post_init__
+    normals: np.ndarray = field(init=False, repr=False, compare=False)
+    areas: np.ndarray = field(init=False, repr=False, compare=False)
+    centroids: np.ndarray = field(init=False, repr=False, compare=False)
+    hull_points: np.ndarray = field(init=False, repr=False, compare=False)
+    contact_required_mm2: float = field(init=False, compare=False)
+
+    def __post_init__(self):
+        v = frozen_array(self.vertices, float, 2, "vertices")
+        f = frozen_array(self.faces, np.int64, 2, "faces")
+        if v.shape[1] != 3 or f.shape[1] != 3:
+            raise InvalidProblem(f"vertices must be (v, 3) and faces (f, 3), got {v.shape}, {f.shape}")
+        if len(f) == 0:
+            raise InvalidProblem("the mesh has no faces")
+        if f.min() < 0 or f.max() >= len(v):
+            raise InvalidProblem("faces reference vertices that do not exist")
+        if not callable(self.objective_name) and self.objective_name not in OBJECTIVES:
+            raise InvalidProblem(f"unknown orient objective {self.objective_name!r}; "
+                                 f"known: {list(OBJECTIVES)} or a callable")
+        if not (0 < self.critical_angle_deg < 90):
+            raise InvalidProblem(f"critical angle must be in (0, 90) degrees, got {self.critical_angle_deg}")
+        if not (0 <= self.margin_deg and self.critical_angle_deg + self.margin_deg <= 90):
+            raise InvalidProblem(f"margin {self.margin_deg} deg is outside [0, 90 - critical angle]")
+        tri = v[f]
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        dbl = np.linalg.norm(cross, axis=1)
+        keep = dbl > 1e-12
+        if not np.any(keep):
+            raise InvalidProblem("every face of the mesh has zero area")
+        normals = cross[keep] / dbl[keep, None]
+        areas = dbl[keep] / 2
+        cents = tri[keep].mean(axis=1)
+        hull = _hull_points(v)
+        for name, arr in (("normals", normals), ("areas", areas), ("centroids", cents),
+                          ("hull_points", hull)):
+            arr = np.ascontiguousarray(arr)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+        object.__setattr__(self, "contact_required_mm2", 0.0)
+        req = self.min_contact_mm2
+        if req is None:
+            best = max(float(self.terms(u)["contact_mm2"][0]) for u in self.candidate_directions())
+            req = min(DEFAULT_MIN_CONTACT_MM2, 0.5 * best)
+        object.__setattr__(self, "contact_required_mm2", float(req))
+
+    # -- data ---------------------------------------------------------------------------------
+    @property
+    def total_area_mm2(self) -> float:
+        return float(self.areas.sum())
+
+    @property
+    def size_mm(self) -> float:
+        return float(np.linalg.norm(np.ptp(self.hull_points, axis=0)))
+
+    def candidate_directions(self, n_clusters: int = 24) -> np.ndarray:
+        """Up directions that put a large flat region of the mesh (or of its hull) on the bed."""
+        dirs, _ = cluster_normals(self.normals, self.areas)
+        out = [-dirs[:n_clusters]]
+        hp = self.hull_points
+        if len(hp) >= 4:
+            try:
+                from scipy.spatial import ConvexHull
+
+                h = ConvexHull(hp)
+                hn = h.equations[:, :3]
+                tri = hp[h.simplices]
+                ha = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / 2
+                hd, _ = cluster_normals(hn, ha)
+                out.append(-hd[:n_clusters])
+            except Exception:  # a flat or degenerate hull: the mesh clusters are enough
+                pass
+        return np.vstack(out)
+
+    # -- evaluation -----------------------------------------------------------------------------
+    def terms(self, ups) -> dict[str, np.ndarray]:
+        """Every term for a batch of up directions ``ups : (k, 3)``; each value is (k,)."""
+        U = unit(np.atleast_2d(np.asarray(ups, dtype=float)))
+        down_cos = -(self.normals @ U.T)                          # (f, k)
+        hz = self.hull_points @ U.T                               # (h, k)
+        zmin = hz.min(axis=0)
+        height = hz.max(axis=0) - zmin
+        zc = self.centroids @ U.T - zmin                          # (f, k) face height above bed
+        a = self.areas[:, None]
+        c_crit = np.cos(np.deg2rad(self.critical_angle_deg))
+        c_marg = np.cos(np.deg2rad(self.critical_angle_deg + self.margin_deg))
+        on_bed = (down_cos >= np.cos(np.deg2rad(self.contact_angle_deg))) & (zc <= self.contact_gap_mm)
+        over = down_cos > c_crit
+        overhang = np.sum(a * over, axis=0)
+        proj = a * np.clip(down_cos, 0, None) * zc                 # support column volume per face
+        support = np.sum(np.where(over & ~on_bed, proj, 0.0), axis=0)
+        if self.margin_deg > 0:
+            ramp = np.clip((down_cos - c_marg) / (c_crit - c_marg), 0.0, 1.0)
+        else:
+            ramp = over.astype(float)
+        robust = np.sum(np.where(on_bed, 0.0, proj * ramp), axis=0)
+        contact = np.sum(np.where(on_bed, a * down_cos, 0.0), axis=0)
+        return {"overhang_mm2": overhang, "support_mm3": support, "robust_support_mm3": robust,
+                "contact_mm2": contact, "height_mm": height}
+
+    def evaluate_many(self, ups) -> np.ndarray:
+        """Objective for a batch of up directions (k, 3) -> (k,)."""
+        ups = np.atleast_2d(np.asarray(ups, dtype=float))
+        if callable(self.objective_name):
+            return np.array([float(self.objective_name(self, u)) for u in ups])
+        t = self.terms(ups)
+        name = self.objective_name
+        if name == "thesis":
+            return t["overhang_mm2"]
+        if name == "support":
+            return t["support_mm3"]
+        if name == "contact":
+            return -t["contact_mm2"]
+        if name == "height":
+            return t["height_mm"]
+        req = self.contact_required_mm2
+        deficit = np.clip(req - t["contact_mm2"], 0, None) / req if req > 0 else 0.0
+        big = self.total_area_mm2 * self.size_mm  # more than any support volume of this part
+        return (t["robust_support_mm3"] + big * deficit
+                + HEIGHT_WEIGHT * self.total_area_mm2 * t["height_mm"])
+
+    def objective(self, up) -> float:
+        return float(self.evaluate_many(np.asarray(up, dtype=float).reshape(1, 3))[0])
+
+    def violations(self, up) -> list[str]:
+        try:
+            u = np.asarray(up, dtype=float)
+        except (TypeError, ValueError):
+            return ["the up direction is not numeric"]
+        if u.shape != (3,):
+            return [f"the up direction must have 3 components, got shape {u.shape}"]
+        if not np.all(np.isfinite(u)):
+            return ["the up direction has a NaN or infinite component"]
+        if np.linalg.norm(u) < 1e-12:
+            return ["the up direction is the zero vector"]
+        return []
+
+
+def _hull_points(v: np.ndarray) -> np.ndarray:
+    """Vertices of the convex hull (all vertices when Qhull refuses a flat input)."""
+    try:
+        from scipy.spatial import ConvexHull
+
+        keys = np.floor(v / 1e-6).astype(np.int64)
+        _, idx = np.unique(keys, axis=0, return_index=True)
+        pts = v[np.sort(idx)]
+        if len(pts) < 4:
+            return pts
+        return pts[ConvexHull(pts).vertices]
+    except Exception:  # flat (2-D) meshes: heights over all vertices are still exact
+        return v

@@ -1,0 +1,51 @@
+"""Orientation by multistart Nelder-Mead on the sphere (``orient/nelder_mead``).
+
+A continuous search only: it starts from the file's pose and from ``starts - 1`` directions
+spread over the sphere (Fibonacci points), and runs scipy's Nelder-Mead from each. It does not look at the mesh's faces, so with the robust
+objective (whose contact requirement is a step) it can miss exact face-down poses that the
+``sampled`` solver finds; it is here as the continuous baseline to compare against.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formulations.orient.problem import OrientProblem, fibonacci_sphere, unit
+from solvers._orient_common import refine
+from solvers.base import Raw, Solver
+from solvers.registry import register
+from solvers.result import Status, StopReason
+
+
+@register("orient", "nelder_mead")
+class NelderMeadOrient(Solver):
+    """multistart Nelder-Mead over the sphere of up directions"""
+
+    exact = False
+    problems = (OrientProblem,)
+    supports_costs = ("callable",)
+    requires = ("scipy",)
+    deterministic = True
+
+    def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
+        n_starts = int(options.backend.get("starts", 14))
+        max_evals = int(options.backend.get("max_evals", 150))
+        starts = [np.array([0.0, 0.0, 1.0])] + list(fibonacci_sphere(n_starts - 1))
+        best_u, best_v = None, np.inf
+        evals = 0
+        stop = StopReason.CONVERGED
+        i = 0
+        while i < len(starts):
+            if ctx.expired():
+                stop = StopReason.TIME_LIMIT
+                break
+            u, v, ne = refine(problem, starts[i], ctx, max_evals=max_evals, step_rad=0.3)
+            evals += ne
+            if v < best_v - 1e-9 * max(1.0, abs(best_v)) or best_u is None:
+                best_u, best_v = unit(u), v
+                ctx.improve(v)
+            i += 1
+        if best_u is None:
+            best_u = np.array([0.0, 0.0, 1.0])
+        return Raw(Status.FEASIBLE, solution=np.asarray(best_u, float), stop_reason=stop,
+                   extra={"evaluations": evals, "starts": i})

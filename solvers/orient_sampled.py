@@ -1,0 +1,57 @@
+"""Orientation by candidate directions + local refinement (``orient/sampled``).
+
+Candidates: the up directions that put each large flat region of the mesh, or of its convex
+hull, on the bed (area-clustered face normals), then a Fibonacci sampling of the sphere, and
+the pose the file came in. All are scored at once (vectorised); the best few are refined by
+scipy's Nelder-Mead on the sphere. The face-normal candidates make the answer independent of
+the pose the file came in; the sphere sampling covers parts without flat faces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formulations.orient.problem import OrientProblem, fibonacci_sphere, unit
+from solvers._orient_common import refine
+from solvers.base import Raw, Solver
+from solvers.registry import register
+from solvers.result import Status, StopReason
+
+
+@register("orient", "sampled")
+class SampledOrient(Solver):
+    """candidate directions (face-normal clusters + sphere) and Nelder-Mead refinement"""
+
+    exact = False
+    problems = (OrientProblem,)
+    supports_costs = ("callable",)
+    requires = ("scipy",)
+    deterministic = True
+
+    def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
+        be = options.backend
+        n_sphere = int(be.get("sphere_samples", 250))
+        n_refine = int(be.get("refine", 3))
+        cands = np.vstack([[0.0, 0.0, 1.0], problem.candidate_directions(), fibonacci_sphere(n_sphere)])
+        cands = unit(cands)
+        # small batches: the (faces x batch) temporaries of big meshes thrash the cache
+        chunk = max(1, 100_000 // len(problem.normals))
+        vals = np.concatenate([problem.evaluate_many(cands[i:i + chunk])
+                               for i in range(0, len(cands), chunk)])
+        order = np.argsort(vals, kind="stable")
+        best_u, best_v = cands[order[0]], float(vals[order[0]])
+        ctx.improve(best_v)
+        evals = len(cands)
+        stop = StopReason.CONVERGED
+        for k in order[:n_refine]:
+            if ctx.expired():
+                stop = StopReason.TIME_LIMIT
+                break
+            u, v, ne = refine(problem, cands[k], ctx, max_evals=80)
+            evals += ne
+            # keep a refined pose only when strictly better: ties keep the flat-face candidate
+            if v < best_v - 1e-9 * max(1.0, abs(best_v)):
+                best_u, best_v = u, v
+                ctx.improve(v)
+        return Raw(Status.FEASIBLE, solution=np.asarray(best_u, float), stop_reason=stop,
+                   extra={"evaluations": evals, "candidates": len(cands)})
