@@ -59,6 +59,10 @@ class CpSatPack(Solver):
         p.num_workers = max(1, options.threads)
         p.random_seed = options.seed
         p.relative_gap_limit = options.rel_gap
+        # the disjunction + span cuts bound anything only through the LP: full strength for
+        # small instances (proofs); beyond, the LP slows the search more than it helps
+        if problem.n <= 6:
+            p.linearization_level = 2
         lines: list[str] = []
         if options.verbose:
             p.log_search_progress = True

@@ -117,6 +117,17 @@ def build_pack_cpsat(problem: PackProblem, grid_mm: float = 1.0, *, hint=None,
         yi.append(model.NewFixedSizeIntervalVar(sy, int(wy[i]), f"iy{i}"))
     # no overlap (eq. 3-4, 3-5)
     model.AddNoOverlap2D(xi, yi)
+    # the same no-overlap as explicit disjunctions (redundant): branching on a side per pair
+    # lets the LP relaxation, with the span cut below, bound each case tightly
+    if fixed_tour is None and n <= 12:
+        for i in range(n):
+            for j in range(i + 1, n):
+                sides = [model.NewBoolVar(f"s{i}_{j}_{k}") for k in range(4)]
+                model.AddBoolOr(sides)
+                model.Add(pm.sx[i] + int(wx[i]) <= pm.sx[j]).OnlyEnforceIf(sides[0])
+                model.Add(pm.sx[j] + int(wx[j]) <= pm.sx[i]).OnlyEnforceIf(sides[1])
+                model.Add(pm.sy[i] + int(wy[i]) <= pm.sy[j]).OnlyEnforceIf(sides[2])
+                model.Add(pm.sy[j] + int(wy[j]) <= pm.sy[i]).OnlyEnforceIf(sides[3])
     # identical rectangles are interchangeable: order them (valid, the tour cost is symmetric)
     for i in range(n):
         for j in range(i + 1, n):
