@@ -1,0 +1,287 @@
+"""Plate layout (thesis steps I-IV): meshes -> orientation -> footprint -> collision regions ->
+strategy -> packing. ``plan_layout(job)`` returns a :class:`Layout`; the ``layout`` command and
+the print-plan stage both call it.
+
+Frames: the bed frame of :mod:`hybridfab.machine` (origin at the front-left corner, X right,
+Y back, Z up). Each placed copy carries the 4 x 4 transform taking its source mesh's file
+coordinates (before ``scale``) to the bed frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from formulations.pack import PackProblem, TourCost, TransitionTime
+from hybridfab.additive.chain import solve_chain
+from hybridfab.additive.collision import collision_rect
+from hybridfab.additive.footprint import Footprint, convex_hull_2d, footprint, min_area_rect
+from hybridfab.additive.orient import orient_part, orient_problem
+from hybridfab.additive.strategy import StrategyChoice, choose_strategy
+from hybridfab.errors import UserError
+from hybridfab.job import Job
+from hybridfab.machine import Machine
+from hybridfab.mesh import load_mesh
+from solvers import Result, SolveOptions
+
+
+@dataclass
+class PreparedPart:
+    """One ``[[parts]]`` entry after loading, orientation and footprint (shared by its copies)."""
+
+    label: str
+    path: str
+    mesh: object                   # trimesh, scaled, in file orientation
+    scale: float
+    rotation: np.ndarray           # (3, 3): orientation then yaw
+    z_min_mm: float                # lowest point after rotation
+    height_mm: float
+    fp: Footprint                  # in the rotated frame
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class PlacedPart:
+    name: str
+    mesh: str
+    copy: int
+    spec: int                      # index of the [[parts]] entry
+    transform: np.ndarray          # (4, 4) source (file) coordinates -> bed frame
+    footprint: np.ndarray          # (k, 2) outline in the bed frame
+    min_rect: tuple[float, float, float, float]
+    collision_rect: tuple[float, float, float, float]
+    height_mm: float
+
+    def to_dict(self) -> dict:
+        def box(r):
+            return dict(zip(("xmin", "ymin", "xmax", "ymax"), (float(v) for v in r)))
+
+        return {"name": self.name, "mesh": self.mesh, "copy": self.copy,
+                "transform": np.round(self.transform, 12).tolist(),
+                "footprint": np.round(self.footprint, 6).tolist(),
+                "min_rect": box(self.min_rect), "collision_rect": box(self.collision_rect),
+                "height_mm": self.height_mm}
+
+
+@dataclass
+class Layout:
+    machine: Machine
+    strategy: StrategyChoice
+    parts: list[PlacedPart]
+    prepared: list[PreparedPart]
+    results: list[Result]
+    result_parts: list[str]        # the part each Result concerns ("" for the pack stage)
+    tour: list[int]                # visiting order of the parts (indices into ``parts``)
+    pack_problem: PackProblem | None = None
+    pack_result: Result | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        res = []
+        for r, part in zip(self.results, self.result_parts):
+            d = r.to_dict()
+            if part:
+                d["part"] = part
+            res.append(d)
+        return {"bed": {"x_mm": self.machine.bed.x_mm, "y_mm": self.machine.bed.y_mm,
+                        "z_mm": self.machine.bed.z_mm},
+                "machine": self.machine.name,
+                "strategy": self.strategy.to_dict(),
+                "parts": [p.to_dict() for p in self.parts],
+                "tour": list(self.tour),
+                "tour_cost": None if self.pack_result is None else self.pack_result.objective,
+                "results": res,
+                "warnings": self.warnings}
+
+    def placed_meshes(self) -> list[tuple[str, object]]:
+        """(name, trimesh in the bed frame) per placed copy."""
+        out = []
+        for p in self.parts:
+            prep = self.prepared[p.spec]
+            m = prep.mesh.copy()
+            s = np.eye(4)
+            s[:3, :3] /= prep.scale          # the loaded mesh is already scaled
+            m.apply_transform(p.transform @ s)
+            out.append((f"{p.name}-{p.copy}", m))
+        return out
+
+
+def _rotz(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def _fits(size, usable) -> bool:
+    return bool(size[0] <= usable[0] + 1e-9 and size[1] <= usable[1] + 1e-9)
+
+
+def _fits_somehow(mesh, usable, z_max) -> bool:
+    """Whether any candidate orientation (flat faces, axes, sphere samples) fits the bed."""
+    from formulations.orient import fibonacci_sphere, rotation_to_up
+    from formulations.orient.problem import OrientProblem
+
+    p = OrientProblem(np.asarray(mesh.vertices), np.asarray(mesh.faces), min_contact_mm2=0.0)
+    dirs = np.vstack([p.candidate_directions(), np.eye(3), -np.eye(3), fibonacci_sphere(200)])
+    for u in dirs:
+        v = p.hull_points @ rotation_to_up(u).T
+        if np.ptp(v[:, 2]) > z_max + 1e-9:
+            continue
+        r = min_area_rect(v[:, :2])
+        size = sorted([r.width_mm, r.height_mm])
+        if size[0] <= min(usable) + 1e-9 and size[1] <= max(usable) + 1e-9:
+            return True
+    return False
+
+
+def prepare_part(spec, job: Job, machine: Machine, results: list, result_parts: list) -> PreparedPart:
+    lm = load_mesh(spec.mesh, scale=spec.scale)
+    R, attempts = orient_part(lm.mesh, spec.orient, job.orient, spec.label)
+    for r in attempts:
+        results.append(r)
+        result_parts.append(spec.label)
+    v = np.asarray(lm.mesh.vertices) @ R.T
+    fp = footprint(v)
+    rot = _rotz(fp.yaw_rad) @ R
+    m = job.layout.margin_mm
+    usable = np.array([machine.bed.x_mm - 2 * m, machine.bed.y_mm - 2 * m])
+    if not _fits(fp.size, usable) and _fits(fp.size[::-1], usable):
+        rot = _rotz(np.pi / 2) @ rot       # a quarter turn lets it fit
+        fp = footprint(np.asarray(lm.mesh.vertices) @ rot.T)
+        rot = _rotz(fp.yaw_rad) @ rot
+    vb = np.asarray(lm.mesh.vertices) @ rot.T
+    z_min = float(vb[:, 2].min())
+    height = float(vb[:, 2].max() - z_min)
+    fp = Footprint(outline=convex_hull_2d(vb[:, :2]), rect_min=vb[:, :2].min(0),
+                   rect_max=vb[:, :2].max(0), yaw_rad=0.0)
+    if not _fits(fp.size, usable) or height > machine.bed.z_mm + 1e-9:
+        bed = f"{machine.bed.x_mm:g} x {machine.bed.y_mm:g} x {machine.bed.z_mm:g} mm bed"
+        what = (f"part {spec.label!r} ({fp.size[0]:.1f} x {fp.size[1]:.1f} x {height:.1f} mm as "
+                f"oriented) does not fit the {bed} of machine {machine.name!r} (margin {m:g} mm)")
+        if _fits_somehow(lm.mesh, usable, machine.bed.z_mm):
+            raise UserError(f"{what}; another orientation fits: set orient = \"auto\" or other angles")
+        raise UserError(f"{what}, in any orientation: scale it down or use a bigger machine")
+    return PreparedPart(label=spec.label, path=spec.mesh, mesh=lm.mesh, scale=spec.scale, rotation=rot,
+                        z_min_mm=z_min, height_mm=height, fp=fp, warnings=list(lm.warnings))
+
+
+def pack_cost(job: Job, machine: Machine):
+    metric = job.layout.metric
+    if metric == "time":
+        mo = machine.motion
+        v = (min(mo.travel_speed_mm_s, mo.max_feed_mm_s.x), min(mo.travel_speed_mm_s, mo.max_feed_mm_s.y))
+        a = (min(mo.accel_travel_mm_s2, mo.max_accel_mm_s2.x), min(mo.accel_travel_mm_s2, mo.max_accel_mm_s2.y))
+        return TourCost(TransitionTime(v, a))
+    return TourCost(metric)
+
+
+def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1) -> Layout:
+    """Run orientation, footprints, strategy and packing for a job; see the module doc."""
+    advance = progress or (lambda n=1, description=None: None)
+    machine = job.load_machine()
+    results: list[Result] = []
+    result_parts: list[str] = []
+    prepared = []
+    for spec in job.parts:
+        advance(0, f"orienting {spec.label}")
+        prepared.append(prepare_part(spec, job, machine, results, result_parts))
+        advance(1)
+    inst = [(i, k) for i, spec in enumerate(job.parts) for k in range(1, spec.copies + 1)]
+    names = [f"{prepared[i].label} #{k}" for i, k in inst]
+    heights = np.array([prepared[i].height_mm for i, _ in inst])
+    sizes = np.array([prepared[i].fp.size for i, _ in inst])
+    lay = job.layout
+    choices = choose_strategy(lay.strategy, heights, sizes, machine, spacing_mm=lay.spacing_mm,
+                              z_clearance_mm=lay.z_clearance_mm, layer_height_mm=lay.layer_height_mm,
+                              names=names)
+    cost = pack_cost(job, machine)
+    m = lay.margin_mm
+    tried = []
+    advance(0, "packing")
+    for choice in choices:
+        grow = np.asarray(choice.growth_mm) + lay.spacing_mm / 2
+        csizes = sizes + 2 * grow
+        # the part (not its region) keeps the margin: widen the packing bed by the growth
+        bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
+        offset = np.array([m, m]) - grow
+        problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
+        opts = SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads)
+        if len(inst) == 1:
+            chosen, attempts = _single(problem, opts), []
+            attempts = [chosen]
+        else:
+            chosen, attempts = solve_chain("pack", lay.chain, problem, opts)
+        results.extend(attempts)
+        result_parts.extend([""] * len(attempts))
+        if chosen.status.has_solution:
+            advance(1)
+            return _assemble(job, machine, choice, prepared, inst, names, problem, chosen, offset,
+                             grow, results, result_parts)
+        why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
+        tried.append(f"{choice.name}: {chosen.status.value} ({why})")
+    raise UserError(f"the {len(inst)} parts do not fit on the {machine.bed.x_mm:g} x {machine.bed.y_mm:g} mm "
+                    f"bed with spacing {lay.spacing_mm:g} mm and margin {m:g} mm: " + "; ".join(tried))
+
+
+def _single(problem: PackProblem, opts) -> Result:
+    """One part: centre it on the bed (no tour to optimise)."""
+    from solvers.base import Raw, Solver
+
+    class _Centre(Solver):
+        stage, name = "pack", "centre"
+
+        def _solve(self, p, options, ctx):
+            from solvers.result import Status
+
+            return Raw(Status.OPTIMAL, solution=np.array([p.bed_mm]) / 2, bound=0.0, stop_reason="proven")
+
+    return _Centre().solve(problem, opts)
+
+
+def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset, grow,
+              results, result_parts) -> Layout:
+    centres = np.asarray(res.solution) + offset
+    parts = []
+    for n_idx, ((i, k), name) in enumerate(zip(inst, names)):
+        prep = prepared[i]
+        rc = (prep.fp.rect_min + prep.fp.rect_max) / 2
+        shift = centres[n_idx] - rc
+        M = np.eye(4)
+        M[:3, :3] = prep.rotation * prep.scale
+        M[:3, 3] = [shift[0], shift[1], -prep.z_min_mm]
+        rmin = prep.fp.rect_min + shift
+        rmax = prep.fp.rect_max + shift
+        cmin, cmax = collision_rect(rmin, rmax, np.asarray(choice.growth_mm), job.layout.spacing_mm)
+        parts.append(PlacedPart(name=prep.label, mesh=prep.path, copy=k, spec=i, transform=M,
+                                footprint=prep.fp.outline + shift,
+                                min_rect=(*rmin.tolist(), *rmax.tolist()),
+                                collision_rect=(*cmin.tolist(), *cmax.tolist()),
+                                height_mm=prep.height_mm))
+    tour = list(range(len(parts)))
+    if isinstance(problem.cost_fn, TourCost) and len(parts) > 1:
+        tour = [int(t) for t in problem.cost_fn.tour(res.solution)[0]]
+    warnings = [f"{p.label}: {w}" for p in prepared for w in p.warnings]
+    return Layout(machine=machine, strategy=choice, parts=parts, prepared=prepared, results=results,
+                  result_parts=result_parts, tour=tour, pack_problem=problem, pack_result=res,
+                  warnings=warnings)
+
+
+def write_plate(layout: Layout, out_dir: Path) -> tuple[Path, Path]:
+    """DIR/plate.3mf (one object per copy, placed) and DIR/plate.stl (all copies merged)."""
+    import trimesh
+
+    out_dir = Path(out_dir)
+    meshes = layout.placed_meshes()
+    scene = trimesh.Scene()
+    for name, m in meshes:
+        scene.add_geometry(m, geom_name=name, node_name=name)
+    p3 = out_dir / "plate.3mf"
+    p3.write_bytes(scene.export(file_type="3mf"))
+    ps = out_dir / "plate.stl"
+    trimesh.util.concatenate([m for _, m in meshes]).export(ps)
+    return p3, ps
+
+
+__all__ = ["Layout", "PlacedPart", "orient_problem", "plan_layout", "write_plate"]
