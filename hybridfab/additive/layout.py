@@ -244,7 +244,7 @@ def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset,
               results, result_parts) -> Layout:
     centres = np.asarray(res.solution) + offset
     parts = []
-    for n_idx, ((i, k), name) in enumerate(zip(inst, names)):
+    for n_idx, (i, k) in enumerate(inst):
         prep = prepared[i]
         rc = (prep.fp.rect_min + prep.fp.rect_max) / 2
         shift = centres[n_idx] - rc

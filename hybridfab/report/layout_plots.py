@@ -29,7 +29,7 @@ def plot_layout(layout, path: str | Path) -> Path:
     ax.add_patch(Rectangle((0, 0), bed.x_mm, bed.y_mm, fill=False, lw=2, color="black"))
     cmap = plt.get_cmap("tab10")
     centres = []
-    for k, p in enumerate(layout.parts):
+    for p in layout.parts:
         col = cmap(p.spec % 10)
         ax.add_patch(Polygon(p.footprint, closed=True, alpha=0.45, color=col))
         x0, y0, x1, y1 = p.min_rect
