@@ -1,0 +1,204 @@
+"""Strategy, collision regions, plan_layout and the ``hybridfab layout`` command."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybridfab.additive.collision import collision_rect, head_growth_mm, reaching_boxes
+from hybridfab.additive.layout import plan_layout
+from hybridfab.additive.strategy import choose_strategy, evaluate_strategies
+from hybridfab.cli import main
+from hybridfab.errors import UserError
+from hybridfab.job import load_job
+from hybridfab.machine import HeadBox, load_machine
+
+DATA = Path(__file__).parent / "data" / "layout"
+DESKTOP = load_machine("desktop")
+GANTRY = load_machine("hybrid-gantry")
+
+
+def test_band_height_and_growth_from_head_geometry():
+    # desktop: extruder box (+-20 mm, from the tip) and gantry at 20 mm -> 19 mm bands with
+    # a 1 mm clearance, regions grown by half the extruder's reach (10 mm)
+    s = evaluate_strategies([100, 100], [[34, 34], [34, 34]], DESKTOP, spacing_mm=6)
+    band = s["band"]
+    assert band.band_height_mm == 19 and band.growth_mm == (10, 10) and band.boxes == ("extruder",)
+    assert band.band_heights_mm[:2] == (19, 38) and band.band_heights_mm[-1] == 100
+    assert s["layer"].growth_mm == (0, 0)
+    assert "tower" not in s["sequential"] and "100.0 mm tall" in s["sequential"]
+    # the gantry machine: bands under the carriage (39 mm, heater grows) or under the gantry
+    # (119 mm, heater and carriage grow); tall parts prefer fewer bands if they fit
+    g = evaluate_strategies([300, 300], [[50, 50], [50, 50]], GANTRY, spacing_mm=6)["band"]
+    assert g.band_height_mm in (39, 119)
+    assert g.growth_mm == ((7.5, 7.5) if g.band_height_mm == 39 else (30, 22.5))
+
+
+def test_auto_prefers_sequential_for_short_parts_and_says_why():
+    (c, *rest) = choose_strategy("auto", [10, 12, 15], [[20, 20]] * 3, DESKTOP, spacing_mm=6)
+    assert c.name == "sequential" and c.order == (0, 1, 2)
+    assert "least estimated" in c.reason and "layer" in c.reason and "band" in c.reason
+    assert c.estimate_s <= min(r.estimate_s for r in rest)
+    # the tallest may exceed the gantry clearance: it is printed last
+    c2 = choose_strategy("sequential", [10, 150], [[20, 20]] * 2, DESKTOP, spacing_mm=6)[0]
+    assert c2.order == (0, 1) and c2.growth_mm == (10, 10)
+
+
+def test_infeasible_requests_name_the_part_and_the_limit():
+    with pytest.raises(UserError, match=r"strategy 'sequential' is impossible.*gantry clearance 20 mm.*"
+                                        r"tower #1 is 100.0 mm tall"):
+        choose_strategy("sequential", [100, 100], [[34, 34]] * 2, DESKTOP, spacing_mm=6,
+                        names=["tower #1", "tower #2"])
+    with pytest.raises(UserError, match="giant is 300.0 mm tall, above the 210 mm build height"):
+        choose_strategy("layer", [300], [[10, 10]], DESKTOP, spacing_mm=6, names=["giant"])
+
+
+@st.composite
+def head_boxes(draw):
+    x0, x1 = sorted(draw(st.lists(st.floats(-80, 80), min_size=2, max_size=2)))
+    y0, y1 = sorted(draw(st.lists(st.floats(-80, 80), min_size=2, max_size=2)))
+    return HeadBox("b", z_min_mm=draw(st.floats(0, 100)), x_min_mm=x0, x_max_mm=x1,
+                   y_min_mm=y0, y_max_mm=y1)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(head_boxes(), min_size=1, max_size=4), st.floats(0, 10),
+       st.tuples(st.floats(0, 100), st.floats(0, 100)), st.tuples(st.floats(0, 100), st.floats(0, 100)))
+def test_collision_regions_keep_every_box_clear(boxes, spacing, pa, pb):
+    """Disjoint regions => the nozzle anywhere over one part keeps every reaching box off the
+    other, whichever is printed first (symmetric regions)."""
+    g = head_growth_mm(boxes)
+    size = np.array([10.0, 10.0])
+    a0, a1 = collision_rect(np.array(pa), np.array(pa) + size, g, spacing)
+    b0, b1 = collision_rect(np.array(pb), np.array(pb) + size, g, spacing)
+    if np.any(a1 <= b0) or np.any(b1 <= a0):          # regions disjoint
+        for box in boxes:
+            for p, q in ((pa, pb), (pb, pa)):          # nozzle over p, the other part at q
+                lo = np.array(p) + [box.x_min_mm, box.y_min_mm]
+                hi = np.array(p) + size + [box.x_max_mm, box.y_max_mm]
+                q0, q1 = np.array(q), np.array(q) + size
+                sep = np.maximum(q0 - hi, lo - q1)
+                assert np.max(sep) >= spacing - 1e-6
+    assert reaching_boxes(boxes, 1000.0) == boxes
+
+
+def _job(tmp_path, body, meshes=("tower101.stl",)):
+    for m in meshes:
+        shutil.copy(DATA / m, tmp_path / m)
+    p = tmp_path / "job.toml"
+    p.write_text(body)
+    return p
+
+
+TWO_TOWERS = """machine = "desktop"
+[[parts]]
+mesh = "tower101.stl"
+copies = 2
+orient = "keep"
+[layout]
+solver = ["cpsat", "decomp"]
+time_limit_s = 3
+spacing_mm = 6
+"""
+
+
+def test_layout_command_writes_every_output(tmp_path):
+    job = _job(tmp_path, TWO_TOWERS)
+    out = tmp_path / "out"
+    assert main(["layout", str(job), "--out", str(out), "--quiet"]) == 0
+    d = json.loads((out / "layout.json").read_text())
+    assert d["bed"]["x_mm"] == 250 and d["bed"]["y_mm"] == 210
+    assert d["strategy"]["name"] == "band" and d["strategy"]["band_heights_mm"][0] == 19
+    assert "gantry clearance" in d["strategy"]["reason"]
+    assert {r["stage"] for r in d["results"]} == {"pack"}
+    src = trimesh.load(tmp_path / "tower101.stl")
+    rects = []
+    for p in d["parts"]:
+        assert set(p) >= {"name", "mesh", "copy", "transform", "footprint", "min_rect", "collision_rect"}
+        M = np.array(p["transform"])
+        v = trimesh.transform_points(src.vertices, M)
+        r = p["min_rect"]
+        # the transform takes the file to the bed: on the bed, inside its own rectangle
+        assert v[:, 2].min() == pytest.approx(0, abs=1e-9)
+        assert v[:, 0].min() == pytest.approx(r["xmin"], abs=1e-6)
+        assert v[:, 1].max() == pytest.approx(r["ymax"], abs=1e-6)
+        assert 3 - 1e-6 <= r["xmin"] and r["xmax"] <= 247 + 1e-6
+        c = p["collision_rect"]
+        assert c["xmin"] == pytest.approx(r["xmin"] - 13) and c["ymax"] == pytest.approx(r["ymax"] + 13)
+        rects.append(c)
+    a, b = rects
+    assert a["xmax"] <= b["xmin"] + 1e-6 or b["xmax"] <= a["xmin"] + 1e-6 or \
+        a["ymax"] <= b["ymin"] + 1e-6 or b["ymax"] <= a["ymin"] + 1e-6
+    plate = trimesh.load(out / "plate.3mf")
+    assert len(plate.geometry) == 2
+    stl = trimesh.load(out / "plate.stl")
+    assert stl.volume == pytest.approx(2 * src.volume, rel=1e-6)
+    for f in ("layout.png", "convergence.png"):
+        assert (out / f).stat().st_size > 1000
+
+
+def test_plan_layout_orients_and_uses_chain(tmp_path):
+    flipped = trimesh.load(DATA / "penholder.stl")
+    flipped.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0]))
+    flipped.export(tmp_path / "cup_down.stl")
+    job = _job(tmp_path, """machine = "desktop"
+[[parts]]
+mesh = "cup_down.stl"
+[[parts]]
+mesh = "pawn.stl"
+copies = 2
+orient = [0, 0, 30]
+[layout]
+solver = ["cpsat", "ga"]
+metric = "euclidean"
+time_limit_s = 1.5
+[orient]
+time_limit_s = 3
+""", meshes=("pawn.stl",))
+    lay = plan_layout(load_job(job))
+    stages = [(r.stage, r.solver) for r in lay.results]
+    # cpsat cannot encode a euclidean tour: skipped, the chain goes on to ga
+    assert ("orient", "sampled") in stages and ("pack", "ga") in stages and ("pack", "cpsat") not in stages
+    # the upside-down pen holder is turned open side up (up = file's -Z)
+    cup = lay.parts[0]
+    assert cup.transform[2, 2] == pytest.approx(-1, abs=1e-6)
+    assert len(lay.parts) == 3 and lay.pack_result.status.has_solution
+    assert sorted(lay.tour) == [0, 1, 2]
+
+
+def test_part_larger_than_the_bed(tmp_path):
+    trimesh.creation.box((300, 300, 300)).export(tmp_path / "huge.stl")
+    job = _job(tmp_path, 'machine = "desktop"\n[[parts]]\nmesh = "huge.stl"\n', meshes=())
+    with pytest.raises(UserError, match=r"part 'huge' .* does not fit the 250 x 210 x 210 mm bed of "
+                                        r"machine 'desktop'.*in any orientation"):
+        plan_layout(load_job(job))
+    trimesh.creation.box((240, 20, 20)).export(tmp_path / "long.stl")
+    job = _job(tmp_path, 'machine = "desktop"\n[[parts]]\nmesh = "long.stl"\norient = [0, 90, 0]\n', meshes=())
+    with pytest.raises(UserError, match="another orientation fits"):
+        plan_layout(load_job(job))
+
+
+def test_too_many_parts_and_bad_meshes(tmp_path):
+    job = _job(tmp_path, TWO_TOWERS.replace("copies = 2", "copies = 40"))
+    with pytest.raises(UserError, match="40 parts do not fit"):
+        plan_layout(load_job(job))
+    (tmp_path / "bad.stl").write_bytes(b"solid x\nfacet nonsense\n" * 3)
+    job = _job(tmp_path, 'machine = "desktop"\n[[parts]]\nmesh = "bad.stl"\n', meshes=())
+    with pytest.raises(UserError, match="bad.stl"):
+        plan_layout(load_job(job))
+    trimesh.creation.box((0.02, 0.02, 0.02)).export(tmp_path / "tiny.stl")
+    job = _job(tmp_path, 'machine = "desktop"\n[[parts]]\nmesh = "tiny.stl"\n', meshes=())
+    with pytest.raises(UserError, match="metres or inches"):
+        plan_layout(load_job(job))
+
+
+def test_cli_error_is_one_line(tmp_path, capsys):
+    job = _job(tmp_path, TWO_TOWERS.replace('solver = ["cpsat", "decomp"]', 'solver = "cpsatt"'))
+    assert main(["layout", str(job), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no solver 'cpsatt' for stage 'pack'" in err
