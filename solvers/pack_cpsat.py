@@ -71,13 +71,18 @@ class CpSatPack(Solver):
         for k, v in be.items():
             setattr(p, k, v)
 
+        cont = continuous_bound(problem)
+
         class _Cb(cp_model.CpSolverSolutionCallback):
             def on_solution_callback(self_cb):
-                ctx.improve(self_cb.ObjectiveValue() * pm.objective_scale)
+                v = self_cb.ObjectiveValue() * pm.objective_scale
+                ctx.improve(v)
+                # an answer on the continuous bound is optimal for the real problem: stop
+                if v <= cont * (1 + 1e-9) + 1e-9:
+                    self_cb.StopSearch()
 
         code = solver.Solve(pm.model, _Cb())
         status = cpsat_status(code)
-        cont = continuous_bound(problem)
         extra = {"grid_mm": grid, "model_exact": pm.exact, "model_objective_mm": None,
                  "model_bound_mm": None, "tsp_cut_mm": pm.tour_lb_mm, "continuous_bound": cont,
                  "conflicts": solver.NumConflicts(), "branches": solver.NumBranches()}
