@@ -100,6 +100,9 @@ def validate(mesh, path: Path, *, scale: float = 1.0) -> LoadedMesh:
     if float(np.max(extent)) > MAX_EXTENT_MM:
         raise UserError(f"{path}: the part is {np.max(extent):.4g} mm wide; it is probably in "
                         f"micrometres or a wrong unit (give a scale such as 0.001)")
+    centred = v * scale - (v * scale).mean(axis=0)
+    if len(v) < 4 or np.linalg.svd(centred, compute_uv=False)[2] <= 1e-9 * float(np.max(extent)):
+        raise UserError(f"{path}: the mesh is flat (all vertices in one plane): it encloses no volume")
     areas = mesh.area_faces
     degenerate = int(np.sum(areas <= 1e-12))
     if degenerate:

@@ -202,3 +202,39 @@ def test_cli_error_is_one_line(tmp_path, capsys):
     assert main(["layout", str(job), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no solver 'cpsatt' for stage 'pack'" in err
+
+
+def _bad_mesh(tmp_path, name, content: bytes | None = None, mesh=None):
+    p = tmp_path / name
+    if mesh is not None:
+        mesh.export(p)
+    else:
+        p.write_bytes(content)
+    return _job(tmp_path, f'machine = "desktop"\n[[parts]]\nmesh = "{name}"\norient = "keep"\n', meshes=())
+
+
+@pytest.mark.parametrize("name,content,msg", [
+    ("empty.stl", b"", "the file is empty"),
+    ("trunc.stl", b"\x00" * 80 + (500).to_bytes(4, "little") + b"\x00" * 100, "trunc.stl"),
+    ("nan.obj", b"v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "nan.obj"),
+    ("flat.obj", b"v 0 0 0\nv 10 0 0\nv 0 10 0\nv 10 10 0\nf 1 2 3\nf 2 4 3\n", "flat.obj: the mesh is flat"),
+    ("part.step", b"ISO-10303-21;", "unsupported mesh format"),
+])
+def test_bad_meshes_each_with_its_message(tmp_path, name, content, msg):
+    job = _bad_mesh(tmp_path, name, content)
+    with pytest.raises(UserError, match=msg):
+        plan_layout(load_job(job))
+
+
+def test_mesh_warnings_reach_the_layout(tmp_path):
+    box = trimesh.creation.box((20, 20, 20))
+    box.invert()
+    job = _bad_mesh(tmp_path, "inside_out.stl", mesh=box)
+    lay = plan_layout(load_job(job))
+    assert any("inverted normals fixed" in w for w in lay.warnings)
+    open_box = trimesh.creation.box((20, 20, 20))
+    open_box.update_faces(np.arange(len(open_box.faces)) != 0)
+    job = _bad_mesh(tmp_path, "open.stl", mesh=open_box)
+    lay = plan_layout(load_job(job))
+    assert any("not watertight" in w for w in lay.warnings)
+    assert lay.to_dict()["warnings"] == lay.warnings
