@@ -34,10 +34,7 @@ class SampledOrient(Solver):
         n_refine = int(be.get("refine", 3))
         cands = np.vstack([[0.0, 0.0, 1.0], problem.candidate_directions(), fibonacci_sphere(n_sphere)])
         cands = unit(cands)
-        # small batches: the (faces x batch) temporaries of big meshes thrash the cache
-        chunk = max(1, 100_000 // len(problem.normals))
-        vals = np.concatenate([problem.evaluate_many(cands[i:i + chunk])
-                               for i in range(0, len(cands), chunk)])
+        vals = problem.evaluate_many(cands)
         order = np.argsort(vals, kind="stable")
         best_u, best_v = cands[order[0]], float(vals[order[0]])
         ctx.improve(best_v)

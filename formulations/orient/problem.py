@@ -127,6 +127,7 @@ class OrientProblem:
     areas: np.ndarray = field(init=False, repr=False, compare=False)
     centroids: np.ndarray = field(init=False, repr=False, compare=False)
     hull_points: np.ndarray = field(init=False, repr=False, compare=False)
+    candidates: np.ndarray = field(init=False, repr=False, compare=False)
     contact_required_mm2: float = field(init=False, compare=False)
 
     def __post_init__(self):
@@ -162,10 +163,13 @@ class OrientProblem:
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
+        cands = self.candidate_directions()
+        cands.setflags(write=False)
+        object.__setattr__(self, "candidates", cands)
         object.__setattr__(self, "contact_required_mm2", 0.0)
         req = self.min_contact_mm2
         if req is None:
-            best = max(float(self.terms(u)["contact_mm2"][0]) for u in self.candidate_directions())
+            best = float(self.terms(cands)["contact_mm2"].max())
             req = min(DEFAULT_MIN_CONTACT_MM2, 0.5 * best)
         object.__setattr__(self, "contact_required_mm2", float(req))
 
@@ -179,7 +183,10 @@ class OrientProblem:
         return float(np.linalg.norm(np.ptp(self.hull_points, axis=0)))
 
     def candidate_directions(self, n_clusters: int = 24) -> np.ndarray:
-        """Up directions that put a large flat region of the mesh (or of its hull) on the bed."""
+        """Up directions that put a large flat region of the mesh (or of its hull) on the bed
+        (computed once for the default ``n_clusters``: see :attr:`candidates`)."""
+        if n_clusters == 24 and getattr(self, "candidates", None) is not None:
+            return self.candidates
         dirs, _ = cluster_normals(self.normals, self.areas)
         out = [-dirs[:n_clusters]]
         hp = self.hull_points
@@ -201,27 +208,34 @@ class OrientProblem:
     def terms(self, ups) -> dict[str, np.ndarray]:
         """Every term for a batch of up directions ``ups : (k, 3)``; each value is (k,)."""
         U = unit(np.atleast_2d(np.asarray(ups, dtype=float)))
-        down_cos = -(self.normals @ U.T)                          # (f, k)
-        hz = self.hull_points @ U.T                               # (h, k)
-        zmin = hz.min(axis=0)
-        height = hz.max(axis=0) - zmin
-        zc = self.centroids @ U.T - zmin                          # (f, k) face height above bed
-        a = self.areas[:, None]
         c_crit = np.cos(np.deg2rad(self.critical_angle_deg))
         c_marg = np.cos(np.deg2rad(self.critical_angle_deg + self.margin_deg))
-        on_bed = (down_cos >= np.cos(np.deg2rad(self.contact_angle_deg))) & (zc <= self.contact_gap_mm)
-        over = down_cos > c_crit
-        overhang = np.sum(a * over, axis=0)
-        proj = a * np.clip(down_cos, 0, None) * zc                 # support column volume per face
-        support = np.sum(np.where(over & ~on_bed, proj, 0.0), axis=0)
-        if self.margin_deg > 0:
-            ramp = np.clip((down_cos - c_marg) / (c_crit - c_marg), 0.0, 1.0)
-        else:
-            ramp = over.astype(float)
-        robust = np.sum(np.where(on_bed, 0.0, proj * ramp), axis=0)
-        contact = np.sum(np.where(on_bed, a * down_cos, 0.0), axis=0)
-        return {"overhang_mm2": overhang, "support_mm3": support, "robust_support_mm3": robust,
-                "contact_mm2": contact, "height_mm": height}
+        c_bed = np.cos(np.deg2rad(self.contact_angle_deg))
+        # only faces facing down steeply enough matter to any term: work on that subset
+        c_any = min(c_crit, c_marg, c_bed)
+        out = {k: np.zeros(len(U)) for k in ("overhang_mm2", "support_mm3", "robust_support_mm3",
+                                             "contact_mm2", "height_mm")}
+        for k, u in enumerate(U):
+            hz = self.hull_points @ u
+            zmin = hz.min()
+            out["height_mm"][k] = hz.max() - zmin
+            down = -(self.normals @ u)
+            idx = np.flatnonzero(down >= c_any)
+            dc = down[idx]
+            a = self.areas[idx]
+            zc = self.centroids[idx] @ u - zmin                    # face height above the bed
+            on_bed = (dc >= c_bed) & (zc <= self.contact_gap_mm)
+            over = dc > c_crit
+            proj = a * dc * zc                                      # support column volume
+            if self.margin_deg > 0:
+                ramp = np.clip((dc - c_marg) / (c_crit - c_marg), 0.0, 1.0)
+            else:
+                ramp = over.astype(float)
+            out["overhang_mm2"][k] = np.sum(a[over])
+            out["support_mm3"][k] = np.sum(proj[over & ~on_bed])
+            out["robust_support_mm3"][k] = np.sum((proj * ramp)[~on_bed])
+            out["contact_mm2"][k] = np.sum((a * dc)[on_bed])
+        return out
 
     def evaluate_many(self, ups) -> np.ndarray:
         """Objective for a batch of up directions (k, 3) -> (k,)."""
