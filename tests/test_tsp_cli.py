@@ -98,3 +98,14 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys, case, fragment):
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("hybridfab: error: ")
     assert fragment in err and "Traceback" not in err
+
+
+def test_demo_writes_a_small_benchmark(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--time-limit", "1"]) == 0
+    out = capsys.readouterr().out
+    for name in ("tsp.json", "tsp.md", "tsp.png", "berlin52_tour.json", "berlin52_tour.png"):
+        assert (tmp_path / name).is_file() and str(tmp_path / name) in out
+    rows = json.loads((tmp_path / "tsp.json").read_text())
+    assert {r["solver"] for r in rows} == set(solvers_for("tsp", available_only=True))
+    best = json.loads((tmp_path / "berlin52_tour.json").read_text())
+    assert read_tsplib(BERLIN).objective(best["tour"]) == best["objective"] >= 7542

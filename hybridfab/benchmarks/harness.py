@@ -45,7 +45,7 @@ def _row(stage: str, inst: Instance, seed: int, d: dict) -> dict:
 
 
 def run_one(stage: str, inst: Instance, solver: str, seed: int, *, time_limit_s: float,
-            threads: int = 1, backend: dict | None = None) -> dict:
+            threads: int = 1, backend: dict | None = None, include_solution: bool = False) -> dict:
     """Solve one instance once; a solver that refuses the instance gives an ``error`` row."""
     opts = SolveOptions(time_limit_s=time_limit_s, seed=seed, threads=threads,
                         backend=dict((backend or {}).get(solver, {})))
@@ -56,14 +56,15 @@ def run_one(stage: str, inst: Instance, solver: str, seed: int, *, time_limit_s:
             "stage": stage, "solver": solver, "status": "error", "objective": None, "bound": None,
             "gap": None, "wall_time_s": 0.0, "stop_reason": "unsupported", "history": [],
             "options": opts.to_dict(), "extra": {}, "message": str(exc).splitlines()[0]})
-    return _row(stage, inst, seed, res.to_dict())
+    return _row(stage, inst, seed, res.to_dict(include_solution=include_solution))
 
 
 def run_benchmark(stage: str, instances: Sequence[Instance], solvers: Sequence[str], *,
                   time_limit_s: float, seeds: Sequence[int] = (0,), threads: int = 1,
-                  backend: dict | None = None,
+                  backend: dict | None = None, include_solution: bool = False,
                   on_run: Callable[[dict], None] | None = None) -> list[dict]:
-    """Every instance x solver x seed; ``backend`` maps a solver name to its backend options.
+    """Every instance x solver x seed; ``backend`` maps a solver name to its backend options;
+    ``include_solution`` keeps each run's solution in its row (``"solution"``).
 
     ``on_run(row)`` is called after each run (progress bars, printing).
     """
@@ -74,7 +75,7 @@ def run_benchmark(stage: str, instances: Sequence[Instance], solvers: Sequence[s
         for name in solvers:
             for seed in seeds:
                 row = run_one(stage, inst, name, seed, time_limit_s=time_limit_s, threads=threads,
-                              backend=backend)
+                              backend=backend, include_solution=include_solution)
                 rows.append(row)
                 if on_run is not None:
                     on_run(row)
@@ -188,11 +189,13 @@ def markdown(stage: str, rows: Sequence[dict], title: str | None = None) -> str:
 
 
 def write_reports(stage: str, rows: Sequence[dict], out_dir, *, title: str | None = None,
-                  plot: bool = True) -> dict[str, Path]:
-    """Write ``<stage>.json``, append ``results.jsonl``, write ``<stage>.md`` and ``<stage>.png``."""
+                  plot: bool = True, name: str | None = None) -> dict[str, Path]:
+    """Write ``<name>.json``, append ``results.jsonl``, write ``<name>.md`` and ``<name>.png``
+    (``name`` defaults to the stage; benchmarks of one stage use their own names)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = {"json": out / f"{stage}.json", "jsonl": out / "results.jsonl", "md": out / f"{stage}.md"}
+    stem = name or stage
+    paths = {"json": out / f"{stem}.json", "jsonl": out / "results.jsonl", "md": out / f"{stem}.md"}
     paths["json"].write_text(json.dumps(list(rows), indent=1) + "\n")
     with paths["jsonl"].open("a") as fh:
         for r in rows:
@@ -201,5 +204,5 @@ def write_reports(stage: str, rows: Sequence[dict], out_dir, *, title: str | Non
     if plot:
         from hybridfab.benchmarks.plot import plot_gap_vs_time
 
-        paths["png"] = plot_gap_vs_time(stage, rows, references(rows), out / f"{stage}.png")
+        paths["png"] = plot_gap_vs_time(stage, rows, references(rows), out / f"{stem}.png")
     return paths
