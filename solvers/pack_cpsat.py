@@ -9,6 +9,8 @@ parameter name (passed through).
 
 from __future__ import annotations
 
+import numpy as np
+
 from formulations.pack.costs import tour_lower_bound
 from formulations.pack.cpsat import build_pack_cpsat, metric_of
 from formulations.pack.problem import PackProblem
@@ -92,8 +94,14 @@ class CpSatPack(Solver):
             return Raw(Status.NO_SOLUTION, stop_reason="grid", extra=extra,
                        log="infeasible on the grid (sizes rounded up); try a finer grid_mm")
         if not status.has_solution:
-            return Raw(status, stop_reason=StopReason.TIME_LIMIT if code == cp_model.UNKNOWN
-                       else StopReason.ERROR, extra=extra, log="\n".join(lines))
+            stop = StopReason.TIME_LIMIT if code == cp_model.UNKNOWN else StopReason.ERROR
+            if code == cp_model.UNKNOWN and hint is not None and not problem.violations(hint):
+                # out of time before a first solution: the start it was given is still an answer
+                extra["returned_start"] = True
+                return Raw(Status.FEASIBLE, solution=np.asarray(hint, float), bound=min(cont, problem.objective(hint)),
+                           stop_reason=stop, extra=extra,
+                           log="CP-SAT found no solution in time; returning its bottom-left start")
+            return Raw(status, stop_reason=stop, extra=extra, log="\n".join(lines))
         centres = pm.centres(solver)
         model_obj = solver.ObjectiveValue() * pm.objective_scale
         model_bound = solver.BestObjectiveBound() * pm.objective_scale
