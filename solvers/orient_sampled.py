@@ -30,8 +30,9 @@ class SampledOrient(Solver):
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
         be = options.backend
-        n_sphere = int(be.get("sphere_samples", 250))
-        n_refine = int(be.get("refine", 3))
+        big = len(problem.normals) > 10_000   # fewer samples: the face candidates carry big meshes
+        n_sphere = int(be.get("sphere_samples", 150 if big else 250))
+        n_refine = int(be.get("refine", 2 if big else 3))
         cands = np.vstack([[0.0, 0.0, 1.0], problem.candidate_directions(), fibonacci_sphere(n_sphere)])
         cands = unit(cands)
         vals = problem.evaluate_many(cands)
