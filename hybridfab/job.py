@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from hybridfab.additive.plan_settings import PlanSettings
+from hybridfab.additive.settings import SliceSettings
 from hybridfab.config import from_dict, load_toml
 from hybridfab.errors import UserError
 
@@ -146,6 +148,8 @@ class Job:
     machine: str = "desktop"
     layout: LayoutSection = LayoutSection()
     orient: OrientSection = OrientSection()
+    slicing: SliceSettings = SliceSettings()
+    plan: PlanSettings = PlanSettings()
     path: str = field(default="", compare=False, metadata={"config": False})
 
     @property

@@ -1,0 +1,390 @@
+"""The print plan end to end: layout -> slicing -> sequencing -> transitions -> G-code -> verify.
+
+:func:`run_plan` runs a job file's pipeline and writes ``DIR/plate.gcode``, ``DIR/plan.json``
+and ``DIR/report.html``; :func:`run_resequence` starts from an external slicer's multi-part
+G-code instead (same toolpaths, re-ordered with safe moves). Both go through :func:`plan_plate`,
+which times every part's layers once, builds a :class:`~hybridfab.additive.sequence.Schedule` per
+feasible strategy (and band height), picks the requested one or -- for ``auto`` -- the least
+total time, writes it and verifies it with the independent verifier.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hybridfab.additive.layer_timing import time_part
+from hybridfab.additive.plan_settings import PlanSettings
+from hybridfab.additive.sequence import Schedule, build_schedule, strategy_options
+from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Plate
+from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
+from hybridfab.errors import UserError
+from hybridfab.machine import Machine
+
+
+@dataclass
+class PlanOutcome:
+    schedule: Schedule
+    candidates: dict               # label -> Schedule or reason (str)
+    gcode: str
+    verdict: object | None
+    estimate: dict | None
+    results: list = field(default_factory=list)
+    result_parts: list = field(default_factory=list)
+    stage_s: dict = field(default_factory=dict)
+    reason: str = ""
+
+
+def order_islands(part: PartToolpath) -> PartToolpath:
+    """Islands of every layer in TSP order (open path from where the previous layer ended)."""
+    from formulations.tsp.fast import shortest_tour
+
+    pos = None
+    for lay in part.layers:
+        isl = [i for i in lay.islands if i.paths]
+        if len(isl) >= 2:
+            starts = np.array([i.start[:2] for i in isl])
+            ends = np.array([i.end[:2] for i in isl])
+            src = np.vstack([pos[:2] if pos is not None else starts[0], ends])
+            D = np.zeros((len(isl) + 1,) * 2)
+            D[:, 1:] = np.linalg.norm(src[:, None] - starts[None], axis=2)
+            np.fill_diagonal(D, 0.0)
+            tour, _ = shortest_tour(D, closed=False, start=0)
+            lay.islands = [isl[int(t) - 1] for t in tour if t != 0]
+        if lay.islands and lay.islands[-1].paths:
+            pos = lay.islands[-1].end
+    return part
+
+
+def move_settings(plan: PlanSettings, slicing=None, machine: Machine | None = None) -> MoveSettings:
+    kw = {}
+    if slicing is not None:
+        kw = dict(travel_speed_mm_s=slicing.travel_speed_mm_s, retract_mm=slicing.retract_length_mm,
+                  retract_speed_mm_s=slicing.retract_speed_mm_s,
+                  retract_min_travel_mm=slicing.retract_min_travel_mm)
+    elif machine is not None:
+        kw = dict(travel_speed_mm_s=machine.motion.travel_speed_mm_s)
+    return MoveSettings(z_hop_mm=plan.z_hop_mm, xy_margin_mm=plan.xy_margin_mm, **kw)
+
+
+def _fmt_min(s: float) -> str:
+    return f"{s / 60:.2f} min"
+
+
+def header_lines(s: Schedule, machine: Machine, reason: str) -> list[str]:
+    return [f"machine: {machine.name}", f"strategy: {s.label}", f"reason: {reason}",
+            f"band heights (mm): {', '.join(f'{t:.2f}' for t in s.band_tops_mm) or '-'}",
+            f"estimated print time: {_fmt_min(s.print_s)}", f"cooling slowdown: {_fmt_min(s.cooling_s)}",
+            f"travel between layers of a part: {_fmt_min(s.travel_s)}",
+            f"inter-part transitions: {s.transitions}, {_fmt_min(s.transition_s)}",
+            f"estimated total time: {_fmt_min(s.total_s)}"]
+
+
+def _shaped_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: PlanSettings, results):
+    """toppra on every inter-part move: {item: [(xyz, feed), ...]} (moves it fails on stay sharp)."""
+    from formulations.transition import TransitionProblem
+    from formulations.transition.path import dedupe
+    from solvers import SolveOptions, get_solver
+
+    mo = machine.motion
+    solver = get_solver("transition", "toppra")
+    dev = min(plan.deviation_mm, plan.z_hop_mm / 2)
+    out = {}
+    best = None
+    for i in np.flatnonzero(schedule.inter):
+        W = dedupe(schedule.waypoints[i])
+        if len(W) < 2:
+            continue
+        prob = TransitionProblem(W, np.array(mo.max_feed_mm_s.as_tuple()), np.array(mo.max_accel_mm_s2.as_tuple()),
+                                 path_vmax_mm_s=ms.travel_speed_mm_s, path_amax_mm_s2=mo.accel_travel_mm_s2,
+                                 deviation_mm=dev, z_safe_mm=float(W[:, 2].max()), lift_radius_mm=2 * dev + 1e-3,
+                                 retract_mm=ms.retract_mm, retract_speed_mm_s=ms.retract_speed_mm_s)
+        res = solver.solve(prob, SolveOptions(time_limit_s=plan.time_limit_s))
+        if not res.status.has_solution:
+            continue
+        q = np.asarray(res.solution.q_mm)
+        t = np.asarray(res.solution.t_s)
+        moving = np.r_[True, np.linalg.norm(np.diff(q[:, :3], axis=0), axis=1) > 1e-6]
+        q, t = q[moving], t[moving]
+        seg = [(q[m, :3], float(np.linalg.norm(q[m, :3] - q[m - 1, :3]) / max(t[m] - t[m - 1], 1e-9)))
+               for m in range(1, len(q))]
+        out[int(i)] = seg
+        schedule.move_s[i] = res.objective
+        if best is None or res.objective > best.objective:
+            best = res
+    if best is not None:
+        results.append(best)
+    schedule.transition_s = float(schedule.move_s[schedule.inter].sum())
+    return out
+
+
+def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
+               *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
+               z_clearance_mm: float = 1.0, advance=None, stage_s=None) -> PlanOutcome:
+    """Time, sequence, write and verify a plate; see the module doc."""
+    advance = advance or (lambda n=1, description=None: None)
+    stage_s = {} if stage_s is None else stage_s
+    t0 = time.perf_counter()
+    advance(0, "timing layers")
+    timings = [time_part(p, machine, travel_speed_mm_s=ms.travel_speed_mm_s) for p in plate.parts]
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    stage_s["timing"] = time.perf_counter() - t0
+    advance(1)
+    t0 = time.perf_counter()
+    clearance = Clearance(footprints, machine, ms.xy_margin_mm)
+    bboxes = np.array([f.bounds for f in footprints])
+    opts = strategy_options(bboxes, heights_mm, machine, names=names, z_clearance_mm=z_clearance_mm,
+                            band_height_mm=band_height_mm, divisors=plan.band_divisors,
+                            xy_margin_mm=ms.xy_margin_mm)
+    wanted = list(opts) if (requested == "auto" or compare) else [requested]
+    if requested != "auto" and isinstance(opts.get(requested), str):
+        raise UserError(f"strategy {requested!r} is impossible on this plate: {opts[requested]}")
+    candidates: dict = {}
+    advance(0, "sequencing")
+    for name in wanted:
+        o = opts[name]
+        if isinstance(o, str):
+            candidates[name] = o
+            continue
+        for dz in o:
+            s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
+                               cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm)
+            candidates[s.label] = s
+    feasible = [s for s in candidates.values() if isinstance(s, Schedule)]
+    pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested]
+    chosen = min(pool, key=lambda s: s.total_s)
+    comp = "; ".join(f"{k} {v.total_s / 60:.2f} min" if isinstance(v, Schedule) else f"{k}: impossible"
+                     for k, v in candidates.items())
+    reason = (f"{'auto: least estimated total time' if requested == 'auto' else 'requested'} "
+              f"({comp})")
+    if plan.tsp_solver and len(set(chosen.band)) <= 40:
+        # the chosen order once more through the TSP stage (a Result per band of 3+ parts)
+        again = build_schedule(timings, z, clearance, machine, ms, strategy=chosen.strategy,
+                               band_height_mm=chosen.band_height_mm, cooling=plan.cooling,
+                               tsp_solver=plan.tsp_solver, time_limit_s=plan.time_limit_s, heights_mm=heights_mm)
+        if again.total_s <= chosen.total_s + 1e-9:
+            chosen = candidates[chosen.label] = again
+    stage_s["sequencing"] = time.perf_counter() - t0
+    advance(1)
+    results = list(chosen.results)
+    t0 = time.perf_counter()
+    advance(0, "transitions")
+    shaped = _shaped_moves(chosen, machine, ms, plan, results) if plan.transition_solver == "toppra" else None
+    results.append(_stop_result(chosen, machine, ms))
+    stage_s["transitions"] = time.perf_counter() - t0
+    advance(1)
+    t0 = time.perf_counter()
+    advance(0, "writing G-code")
+    from hybridfab.gcode.plan_writer import write_schedule
+
+    text = write_schedule(plate, chosen, machine, MoveTimer(machine, ms), flavor=plan.flavor,
+                          header=header_lines(chosen, machine, reason), label_objects=plan.label_objects,
+                          shaped=shaped)
+    stage_s["gcode"] = time.perf_counter() - t0
+    advance(1)
+    verdict, est = None, None
+    if plan.verify or plan.estimate:
+        from hybridfab.gcode.parser import parse_gcode
+
+        parsed = parse_gcode(text)
+        if plan.verify:
+            t0 = time.perf_counter()
+            advance(0, "verifying")
+            verdict = verify_plan(parsed, machine, footprints, names)
+            stage_s["verify"] = time.perf_counter() - t0
+        if plan.estimate:
+            from hybridfab.gcode.estimate import estimate_parsed
+
+            t0 = time.perf_counter()
+            e = estimate_parsed(parsed, machine, use_file_limits=False)
+            est = {"total_s": e.total_s, "print_s": e.print_s, "travel_s": e.travel_s,
+                   "transition_s": e.transition_s, "transitions": e.transitions,
+                   "plan_total_s": chosen.total_s, "relative_difference": e.total_s / chosen.total_s - 1.0
+                   if chosen.total_s > 0 else 0.0}
+            stage_s["estimate"] = time.perf_counter() - t0
+    advance(1)
+    return PlanOutcome(chosen, candidates, text, verdict, est, results, [""] * len(results), stage_s, reason)
+
+
+def _stop_result(s: Schedule, machine: Machine, ms: MoveSettings):
+    """The transition stage's Result for the longest inter-part move (``stop``)."""
+    from formulations.transition import TransitionProblem
+    from formulations.transition.path import dedupe
+    from solvers import SolveOptions, get_solver
+
+    idx = np.flatnonzero(s.inter) if s.inter.any() else np.flatnonzero([w is not None for w in s.waypoints])
+    if not len(idx):
+        idx = np.array([0])
+    i = int(idx[np.argmax(s.move_s[idx])])
+    W = s.waypoints[i] if s.waypoints[i] is not None else np.array([[0, 0, 0], [1, 0, 0.0]])
+    mo = machine.motion
+    prob = TransitionProblem(dedupe(W) if len(dedupe(W)) >= 2 else np.array([[0, 0, 0], [1e-3, 0, 0.0]]),
+                             np.array(mo.max_feed_mm_s.as_tuple()), np.array(mo.max_accel_mm_s2.as_tuple()),
+                             path_vmax_mm_s=ms.travel_speed_mm_s, path_amax_mm_s2=mo.accel_travel_mm_s2,
+                             retract_mm=ms.retract_mm, retract_speed_mm_s=ms.retract_speed_mm_s,
+                             name=f"longest move (item {i})")
+    return get_solver("transition", "stop").solve(prob, SolveOptions(time_limit_s=1.0))
+
+
+def verify_plan(parsed, machine: Machine, footprints, names):
+    from hybridfab.gcode.verify import PartFootprint, Verifier
+
+    parts = [PartFootprint(n, np.asarray(f.exterior.coords)[:-1]) for n, f in zip(names, footprints)
+             if not f.is_empty and f.geom_type == "Polygon"]
+    return Verifier(machine).verify(parsed, parts)
+
+
+# -- job files ---------------------------------------------------------------------------------
+def slice_layout(layout, slicing, machine: Machine, advance=None) -> Plate:
+    """Slice every placed part (copies of one [[parts]] entry are sliced once and moved)."""
+    from hybridfab.additive.slicing import slice_mesh
+
+    advance = advance or (lambda n=1, description=None: None)
+    meshes = layout.placed_meshes()
+    done: dict[int, tuple[PartToolpath, np.ndarray]] = {}
+    parts = []
+    for p, (name, mesh) in zip(layout.parts, meshes):
+        if p.spec in done:
+            base, T0 = done[p.spec]
+            d = p.transform[:3, 3] - T0[:3, 3]
+            tp = base.translated(float(d[0]), float(d[1]))
+            tp.name = name
+        else:
+            advance(0, f"slicing {name}")
+            tp = order_islands(slice_mesh(mesh, slicing, machine, name=name, cooling=False))
+            done[p.spec] = (tp, p.transform)
+        parts.append(tp)
+    return Plate(parts=parts, source="slicer")
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+def plan_dict(outcome: PlanOutcome, machine: Machine, names, footprints, plate: Plate, layout=None,
+              source: str = "") -> dict:
+    s = outcome.schedule
+    parts = []
+    for k, (n, f) in enumerate(zip(names, footprints)):
+        parts.append({"name": n, "footprint": np.round(np.asarray(f.exterior.coords)[:-1], 4).tolist()
+                      if f.geom_type == "Polygon" else [], "height_mm": plate.parts[k].height_mm,
+                      "time_s": s.part_s[k], "extruded_mm": plate.parts[k].extruded_mm,
+                      "layers": len(plate.parts[k].layers)})
+    comparison = {}
+    for k, v in outcome.candidates.items():
+        comparison[k] = v.summary() if isinstance(v, Schedule) else {"infeasible": v}
+    results = []
+    if layout is not None:
+        for r, part in zip(layout.results, layout.result_parts):
+            d = r.to_dict()
+            if part:
+                d["part"] = part
+            results.append(d)
+    results.extend(r.to_dict() for r in outcome.results)
+    return {
+        "source": source, "machine": machine.name,
+        "bed": {"x_mm": machine.bed.x_mm, "y_mm": machine.bed.y_mm},
+        "strategy": {"name": s.strategy, "label": s.label, "band_height_mm": s.band_height_mm,
+                     "band_heights_mm": s.band_tops_mm, "reason": outcome.reason,
+                     "layout": layout.strategy.to_dict() if layout is not None else None},
+        "band_heights_mm": s.band_tops_mm,
+        "print_time_s": s.print_s, "cooling_s": s.cooling_s, "travel_s": s.travel_s,
+        "transition_time_s": s.transition_s, "transitions": s.transitions, "total_time_s": s.total_s,
+        "parts": parts, "comparison": comparison, "results": results,
+        "verdict": outcome.verdict.to_dict() if outcome.verdict is not None else None,
+        "estimate": outcome.estimate, "stage_time_s": outcome.stage_s,
+        "layout": layout.to_dict() if layout is not None else None,
+    }
+
+
+def _write_outputs(out_dir: Path, outcome: PlanOutcome, data: dict, plate: Plate, machine: Machine,
+                   footprints, names, layout=None) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "plate.gcode").write_text(outcome.gcode)
+    (out_dir / "plan.json").write_text(json.dumps(data, indent=1, default=_json_default))
+    from hybridfab.report.plan_report import write_report
+
+    write_report(out_dir / "report.html", data, outcome, plate, machine, footprints, names, layout)
+
+
+def _mkdir(out_dir) -> Path:
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from None
+    return out
+
+
+def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dict:
+    """The whole pipeline for a job; returns the plan.json dict."""
+    from hybridfab.additive.layout import plan_layout
+    from hybridfab.progress import progress
+
+    out = _mkdir(out_dir)
+    machine = job.load_machine()
+    stage_s: dict = {}
+    requested = job.plan.strategy or job.layout.strategy
+    with progress("layout", total=len(job.parts) + 1, quiet=quiet) as adv:
+        t0 = time.perf_counter()
+        layout = plan_layout(job, progress=adv)
+        stage_s["layout"] = time.perf_counter() - t0
+    with progress("slicing", total=len(layout.parts), quiet=quiet) as adv:
+        t0 = time.perf_counter()
+        plate = slice_layout(layout, job.slicing, machine, adv)
+        stage_s["slicing"] = time.perf_counter() - t0
+    import shapely
+
+    names = [tp.name for tp in plate.parts]
+    footprints = [shapely.Polygon(p.footprint) for p in layout.parts]
+    heights = [tp.height_mm for tp in plate.parts]
+    ms = move_settings(job.plan, job.slicing)
+    with progress("plan", total=6, quiet=quiet) as adv:
+        outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
+                             compare=compare, band_height_mm=layout.strategy.band_height_mm,
+                             z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s)
+    data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
+    _write_outputs(out, outcome, data, plate, machine, footprints, names, layout)
+    return data
+
+
+def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "band", plan: PlanSettings | None = None,
+                   compare: bool = False, quiet: bool = False) -> dict:
+    """Re-order an external slicer's multi-part G-code; returns the plan.json dict."""
+    from hybridfab.additive.gcode_import import import_gcode
+    from hybridfab.progress import progress
+
+    plan = plan or PlanSettings()
+    out = _mkdir(out_dir)
+    p = Path(gcode_path)
+    if not p.is_file():
+        raise UserError(f"G-code file {str(p)!r} not found")
+    stage_s: dict = {}
+    t0 = time.perf_counter()
+    plate = import_gcode(p)
+    stage_s["import"] = time.perf_counter() - t0
+    plate.parts = [part for part in plate.parts if part.extruded_mm > 0]
+    if len(plate.parts) < 1:
+        raise UserError(f"{p}: no printed part found")
+    plate.sequence = None
+    names = [part.name for part in plate.parts]
+    footprints = [part.footprint() for part in plate.parts]
+    heights = [part.height_mm for part in plate.parts]
+    ms = move_settings(plan, None, machine)
+    with progress("resequence", total=6, quiet=quiet) as adv:
+        outcome = plan_plate(plate, machine, footprints, names, heights, plan, ms, requested=strategy,
+                             compare=compare, advance=adv, stage_s=stage_s)
+    data = plan_dict(outcome, machine, names, footprints, plate, None, source=str(p))
+    _write_outputs(out, outcome, data, plate, machine, footprints, names, None)
+    return data
+
+
+__all__ = ["Island", "Layer", "PlanOutcome", "plan_plate", "run_plan", "run_resequence", "slice_layout"]

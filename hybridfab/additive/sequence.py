@@ -1,0 +1,292 @@
+"""Sequencing (thesis §3.4): blocks of (part, layer range), their order, and the time it takes.
+
+Strategies:
+
+``layer``
+    every height is a band one layer thick: all parts print their layer at that height;
+``band``
+    each part prints a range of layers (a band of height ``dz``) before the next part; ``dz`` is
+    at most the head's clearance (the gantry beam's height above the tip, minus a vertical
+    safety), and the scheduler also tries ``dz / m`` for the ``band_divisors`` m: shorter bands
+    mean more moves but longer pauses between a small part's layers, i.e. less cooling slowdown;
+``sequential``
+    one part after another (every part but the last below the gantry clearance).
+
+Within a band the order of the parts is an open TSP path over the blocks, starting where the
+previous band ended (so the direction alternates by itself where that helps): the TSP stage's
+solver for bands of 3+ parts when there are few bands, the fast exact/ILS path
+(:func:`formulations.tsp.fast.shortest_tour`) otherwise. Arc costs: rest-to-rest XY travel time.
+
+Cooling is modelled honestly: a part's layer may only start ``min_layer_time_s`` after its
+previous layer started (everything printed in between counts); otherwise the previous layer is
+slowed (printing rows at most down to the minimum print speed) -- this is what costs the band
+strategy on small parts, and the total time counts it. ``auto`` picks the least total time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formulations.transition import rest_to_rest_time
+from formulations.tsp.fast import shortest_tour
+from hybridfab.additive.collision import reaching_boxes
+from hybridfab.additive.layer_timing import LayerTiming
+from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer, move_waypoints
+from hybridfab.machine import Machine
+
+STRATEGIES = ("layer", "band", "sequential")
+
+
+@dataclass
+class Schedule:
+    """A complete print order with its moves and times.
+
+    sequence : (part, layer) in print order;  band : band index of each item
+    waypoints : per item the (4, 3) move into it (None for the first);  retract : per item
+    move_s : per item the move's time, s;  inter : per item whether the move changes part
+    factor : {(part, layer): cooling slowdown factor > 1}
+    """
+
+    strategy: str
+    band_height_mm: float | None
+    band_tops_mm: list[float]
+    sequence: list[tuple[int, int]]
+    band: list[int]
+    waypoints: list
+    retract: np.ndarray
+    move_s: np.ndarray
+    inter: np.ndarray
+    factor: dict
+    print_s: float
+    cooling_s: float
+    travel_s: float
+    transition_s: float
+    transitions: int
+    part_s: list[float]
+    results: list = field(default_factory=list)
+
+    @property
+    def total_s(self) -> float:
+        return self.print_s + self.cooling_s + self.travel_s + self.transition_s
+
+    @property
+    def label(self) -> str:
+        if self.strategy == "band" and self.band_height_mm is not None:
+            return f"band {self.band_height_mm:.3g} mm"
+        return self.strategy
+
+    def summary(self) -> dict:
+        return {"strategy": self.strategy, "label": self.label, "band_height_mm": self.band_height_mm,
+                "band_heights_mm": [round(t, 4) for t in self.band_tops_mm],
+                "print_s": self.print_s, "cooling_s": self.cooling_s, "travel_s": self.travel_s,
+                "transition_s": self.transition_s, "transitions": self.transitions,
+                "total_s": self.total_s, "blocks": int(1 + np.count_nonzero(np.diff(
+                    [k for k, _ in self.sequence]) != 0)) if self.sequence else 0}
+
+
+# -- feasibility from the geometry ---------------------------------------------------------------
+def _separated(bboxes: np.ndarray, boxes, margin_mm: float, names) -> str:
+    """'' if every pair of parts is farther apart than every given head box reaches, else why."""
+    if not boxes:
+        return ""
+    rx = max(max(abs(b.x_min_mm), abs(b.x_max_mm)) for b in boxes) + margin_mm
+    ry = max(max(abs(b.y_min_mm), abs(b.y_max_mm)) for b in boxes) + margin_mm
+    n = len(bboxes)
+    for i in range(n):
+        for j in range(i + 1, n):
+            a, b = bboxes[i], bboxes[j]
+            gx = max(b[0] - a[2], a[0] - b[2])
+            gy = max(b[1] - a[3], a[1] - b[3])
+            if gx <= rx and gy <= ry:
+                return (f"{names[i]} and {names[j]} are only {max(gx, gy):.1f} mm apart; head box "
+                        f"{'/'.join(b.name for b in boxes)} reaches {max(rx, ry):.1f} mm")
+    return ""
+
+
+def strategy_options(bboxes, heights_mm, machine: Machine, *, names, z_clearance_mm: float = 1.0,
+                     band_height_mm: float | None = None, divisors=(1, 2, 3),
+                     xy_margin_mm: float = 1.0, min_band_mm: float = 0.0) -> dict:
+    """name -> list of band heights (None for layer/sequential) to try, or a string saying why not."""
+    H = np.asarray(heights_mm, dtype=float)
+    bb = np.asarray(bboxes, dtype=float)
+    out: dict = {"layer": [None]}
+    n = len(H)
+    gantry = machine.gantry_clearance_mm
+    dz_max = gantry - z_clearance_mm if np.isfinite(gantry) else float(machine.bed.z_mm)
+    if band_height_mm is not None:
+        dz_max = min(dz_max, band_height_mm)
+    if dz_max <= 0:
+        out["band"] = f"the gantry clearance {gantry:g} mm leaves no room for a band"
+    else:
+        why = _separated(bb, reaching_boxes(machine.head.boxes, dz_max, z_clearance_mm), xy_margin_mm, names)
+        cands = sorted({round(dz_max / d, 6) for d in divisors if dz_max / d > max(min_band_mm, 0.0)},
+                       reverse=True)
+        out["band"] = f"parts too close for bands: {why}" if why else cands
+    if n == 0:
+        out["sequential"] = "no parts"
+        return out
+    order = np.argsort(H, kind="stable")
+    limit = gantry - z_clearance_mm
+    earlier = order[:-1]
+    tall = [int(i) for i in earlier if H[i] > limit + 1e-9]
+    if tall:
+        i = max(tall, key=lambda k: H[k])
+        out["sequential"] = (f"every part but the last must stay below the gantry clearance {gantry:g} mm "
+                             f"- {z_clearance_mm:g} mm; {names[i]} is {H[i]:.1f} mm tall")
+    else:
+        top = float(H[earlier].max()) if len(earlier) else 0.0
+        why = _separated(bb, reaching_boxes(machine.head.boxes, top, z_clearance_mm), xy_margin_mm, names)
+        out["sequential"] = f"parts too close for one by one: {why}" if why else [None]
+    return out
+
+
+# -- ordering ------------------------------------------------------------------------------------
+class _Orderer:
+    def __init__(self, timer: MoveTimer, tsp_solver: str | None, time_limit_s: float):
+        self.v = timer.path_v
+        self.a = timer.path_a
+        self.tsp_solver = tsp_solver
+        self.time_limit_s = time_limit_s
+        self.results: list = []
+
+    def order(self, starts: np.ndarray, ends: np.ndarray, cur, use_stage: bool) -> list[int]:
+        m = len(starts)
+        if m <= 1:
+            return list(range(m))
+        pts_from = np.vstack([cur[:2] if cur is not None else starts[0, :2], ends[:, :2]])
+        d = np.linalg.norm(pts_from[:, None, :] - starts[None, :, :2], axis=2)
+        D = np.zeros((m + 1, m + 1))
+        D[:, 1:] = rest_to_rest_time(d, self.v, self.a)
+        np.fill_diagonal(D, 0.0)
+        if use_stage and m >= 3 and self.tsp_solver:
+            from formulations.tsp import TourProblem
+            from solvers import SolveOptions, get_solver
+
+            res = get_solver("tsp", self.tsp_solver).solve(
+                TourProblem(matrix=D, closed=False, start=0, name=f"band order ({m} parts)"),
+                SolveOptions(time_limit_s=self.time_limit_s, seed=0))
+            self.results.append(res)
+            if res.status.has_solution:
+                tour = [int(t) for t in res.solution]
+                return [t - 1 for t in tour if t != 0]
+        tour, _ = shortest_tour(D, closed=False, start=0)
+        return [int(t) - 1 for t in tour if t != 0]
+
+
+def _bands(z: list[np.ndarray], live: list[np.ndarray], strategy: str, dz: float | None, order=None):
+    """Bands as lists of blocks (part, [layer indices])."""
+    n = len(z)
+    if strategy == "sequential":
+        return [[(k, list(np.flatnonzero(live[k])))] for k in order]
+    if strategy == "layer":
+        keys = sorted({round(float(v), 4) for k in range(n) for v in z[k][live[k]]})
+        where = {key: i for i, key in enumerate(keys)}
+        bands: list = [[] for _ in keys]
+        for k in range(n):
+            groups: dict = {}
+            for j in np.flatnonzero(live[k]):
+                groups.setdefault(where[round(float(z[k][j]), 4)], []).append(int(j))
+            for b, js in groups.items():
+                bands[b].append((k, js))
+        return bands
+    top = max(float(zz[lv].max()) for zz, lv in zip(z, live) if lv.any())
+    n_b = int(np.ceil(top / dz - 1e-9))
+    bands = [[] for _ in range(n_b)]
+    for k in range(n):
+        idx = np.flatnonzero(live[k])
+        b_of = np.clip(np.ceil(z[k][idx] / dz - 1e-6).astype(int) - 1, 0, n_b - 1)
+        for b in np.unique(b_of):
+            bands[b].append((k, [int(j) for j in idx[b_of == b]]))
+    return [b for b in bands if b]
+
+
+def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], clearance: Clearance,
+                   machine: Machine, settings: MoveSettings, *, strategy: str,
+                   band_height_mm: float | None = None, cooling: bool = True,
+                   min_layer_time_s: float | None = None, tsp_solver: str | None = None,
+                   time_limit_s: float = 2.0, start=None, heights_mm=None) -> Schedule:
+    """Order the layers of every part by ``strategy`` and time the result (see the module doc)."""
+    n = len(timings)
+    timer = MoveTimer(machine, settings)
+    live = [np.array([np.isfinite(t.start[0]) for t in tk], dtype=bool) for tk in timings]
+    z = [np.asarray(zk, dtype=float) for zk in z]
+    order = None
+    if strategy == "sequential":
+        H = np.asarray(heights_mm if heights_mm is not None else [zk.max() if len(zk) else 0 for zk in z])
+        order = list(np.argsort(H, kind="stable"))
+    bands = _bands(z, live, strategy, band_height_mm, order)
+    orderer = _Orderer(timer, tsp_solver, time_limit_s)
+    use_stage = len(bands) <= 40
+    seq: list[tuple[int, int]] = []
+    band_of: list[int] = []
+    cur = None if start is None else np.asarray(start, dtype=float)
+    for b, blocks in enumerate(bands):
+        if strategy == "sequential":
+            idx = [0]
+        else:
+            starts = np.array([timings[k][js[0]].start for k, js in blocks])
+            ends = np.array([timings[k][js[-1]].end for k, js in blocks])
+            idx = orderer.order(starts, ends, cur, use_stage)
+        for i in idx:
+            k, js = blocks[i]
+            seq.extend((k, j) for j in js)
+            band_of.extend([b] * len(js))
+            cur = timings[k][js[-1]].end
+    # pass 1: moves (heights depend on the order only)
+    H = np.zeros(n)
+    W = np.zeros((len(seq), 4, 3))
+    retract = np.zeros(len(seq), dtype=bool)
+    inter = np.zeros(len(seq), dtype=bool)
+    has_move = np.zeros(len(seq), dtype=bool)
+    prev = None if start is None else (None, np.asarray(start, dtype=float))
+    for i, (k, j) in enumerate(seq):
+        q = timings[k][j].start
+        if prev is not None:
+            kp, p = prev
+            same = kp == k
+            req = clearance.required_mm(p, q, H, settings.z_hop_mm if not same else 0.0,
+                                        skip=k if same else None)
+            if same:     # the own part only needs the nozzle above its last layer
+                req = max(req, H[k])
+            W[i] = move_waypoints(p, q, max(req, p[2], q[2]))
+            has_move[i] = True
+            retract[i] = (not same) or np.hypot(*(q[:2] - p[:2])) >= settings.retract_min_travel_mm
+            inter[i] = kp is not None and not same
+        H[k] = max(H[k], z[k][j])
+        prev = (k, timings[k][j].end)
+    move_s = np.zeros(len(seq))
+    if has_move.any():
+        move_s[has_move] = timer.times(W[has_move], retract[has_move])
+    # pass 2: cooling, with the times known
+    t_min = machine.cooling.min_layer_time_s if min_layer_time_s is None else min_layer_time_s
+    clock = 0.0
+    last: dict[int, tuple[int, float]] = {}
+    factor: dict = {}
+    cooling_s = 0.0
+    part_s = [0.0] * n
+    for i, (k, j) in enumerate(seq):
+        clock += move_s[i]
+        if cooling and t_min > 0 and k in last:
+            jp, t0 = last[k]
+            gap = clock - t0
+            if gap < t_min:
+                f, added = timings[k][jp].stretch(t_min - gap)
+                if added > 0:
+                    factor[(k, jp)] = f
+                    clock += added
+                    cooling_s += added
+                    part_s[k] += added
+        last[k] = (j, clock)
+        clock += timings[k][j].time_s
+        part_s[k] += timings[k][j].time_s
+    print_s = float(sum(timings[k][j].time_s for k, j in seq))
+    return Schedule(strategy=strategy, band_height_mm=band_height_mm,
+                    band_tops_mm=[float(max(z[k][j] for k, js in bl for j in js)) for bl in bands]
+                    if strategy != "layer" else [],
+                    sequence=seq, band=band_of, waypoints=[W[i] if has_move[i] else None for i in range(len(seq))],
+                    retract=retract, move_s=move_s, inter=inter, factor=factor, print_s=print_s,
+                    cooling_s=cooling_s, travel_s=float(move_s[~inter].sum()),
+                    transition_s=float(move_s[inter].sum()), transitions=int(inter.sum()),
+                    part_s=part_s, results=orderer.results)

@@ -1,0 +1,166 @@
+"""``report.html`` of a print plan: self-contained HTML, every image an embedded base64 PNG.
+
+Sections: the layout (top view, thesis Fig. 5.1-4), the toolpath with printing in blue and the
+moves between parts in red (Fig. 5.1-9), the printing / transition / total time of every
+strategy evaluated (Tables 10 and 12), solver convergence, and the verifier's verdict.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from hybridfab.report.layout_plots import _plt
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    _plt().close(fig)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _img(b64: str, alt: str) -> str:
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}" style="max-width:100%">'
+
+
+def _layout_png(layout, machine, footprints, names) -> str:
+    if layout is not None:
+        from hybridfab.report.layout_plots import plot_layout
+
+        with tempfile.TemporaryDirectory() as d:
+            p = Path(d) / "layout.png"
+            plot_layout(layout, p)
+            return base64.b64encode(p.read_bytes()).decode("ascii")
+    from matplotlib.patches import Polygon, Rectangle
+
+    plt = _plt()
+    bed = machine.bed
+    fig, ax = plt.subplots(figsize=(7, 7 * bed.y_mm / bed.x_mm + 0.5))
+    ax.add_patch(Rectangle((0, 0), bed.x_mm, bed.y_mm, fill=False, lw=2))
+    for k, (f, n) in enumerate(zip(footprints, names)):
+        if f.geom_type == "Polygon":
+            ax.add_patch(Polygon(np.asarray(f.exterior.coords), alpha=0.5, color=plt.get_cmap("tab10")(k % 10)))
+            c = f.centroid
+            ax.text(c.x, c.y, n, ha="center", va="center", fontsize=7)
+    ax.set_xlim(0, bed.x_mm)
+    ax.set_ylim(0, bed.y_mm)
+    ax.set_aspect("equal")
+    ax.set_title("parts on the bed (footprints from the G-code)")
+    return _png(fig)
+
+
+def _toolpath_png(plate, schedule, max_points: int = 150_000) -> str:
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    plt = _plt()
+    fig = plt.figure(figsize=(8, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    n_pts = sum(len(p.xyz) for part in plate.parts for lay in part.layers for p in lay.paths() if not p.is_travel)
+    step = max(1, int(np.ceil(n_pts / max_points)))
+    segs = []
+    for part in plate.parts:
+        for j, lay in enumerate(part.layers):
+            if j % step:
+                continue
+            for p in lay.paths():
+                if not p.is_travel and len(p.xyz) > 1:
+                    segs.append(np.stack([p.xyz[:-1], p.xyz[1:]], axis=1))
+    if segs:
+        ax.add_collection(Line3DCollection(np.vstack(segs), colors="tab:blue", linewidths=0.3))
+    red = [np.stack([W[:-1], W[1:]], axis=1) for W, inter in zip(schedule.waypoints, schedule.inter)
+           if W is not None and inter]
+    if red:
+        ax.add_collection(Line3DCollection(np.vstack(red), colors="red", linewidths=0.6))
+    pts = np.vstack([s.reshape(-1, 3) for s in segs + red]) if (segs or red) else np.zeros((1, 3))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(0, max(hi[2], 1.0))
+    ax.set_xlabel("X (mm)")
+    ax.set_ylabel("Y (mm)")
+    ax.set_zlabel("Z (mm)")
+    ax.set_title(f"{schedule.label}: printing (blue{'' if step == 1 else f', every {step}th layer'}), "
+                 f"{schedule.transitions} moves between parts (red)", fontsize=9)
+    return _png(fig)
+
+
+def _convergence_png(results) -> str | None:
+    plt = _plt()
+    drawn = [r for r in results if len(np.asarray(r.history, dtype=float).reshape(-1, 2)) > 0]
+    if not drawn:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r in drawn:
+        h = np.asarray(r.history, dtype=float).reshape(-1, 2)
+        v = h[:, 1] / h[0, 1] if h[0, 1] else h[:, 1]
+        ax.step(np.r_[h[:, 0], r.wall_time_s], np.r_[v, v[-1]], where="post", label=f"{r.stage}/{r.solver}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("best objective / first")
+    ax.set_title("solver convergence (each normalised by its first incumbent)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _table(comparison: dict, chosen: str) -> str:
+    rows = ["<tr><th>strategy</th><th>printing (min)</th><th>cooling slowdown (min)</th>"
+            "<th>layer moves (min)</th><th>inter-part transitions</th><th>transition (min)</th>"
+            "<th>transition share</th><th>total (min)</th></tr>"]
+    for k, v in comparison.items():
+        if "infeasible" in v:
+            rows.append(f"<tr><td>{html.escape(k)}</td><td colspan=7>impossible: {html.escape(v['infeasible'])}</td></tr>")
+            continue
+        mark = " <b>(chosen)</b>" if k == chosen else ""
+        share = v["transition_s"] / v["total_s"] if v["total_s"] else 0.0
+        rows.append(f"<tr><td>{html.escape(k)}{mark}</td><td>{v['print_s'] / 60:.2f}</td>"
+                    f"<td>{v['cooling_s'] / 60:.2f}</td><td>{v['travel_s'] / 60:.2f}</td>"
+                    f"<td>{v['transitions']}</td><td>{v['transition_s'] / 60:.3f}</td>"
+                    f"<td>{100 * share:.2f} %</td><td>{v['total_s'] / 60:.2f}</td></tr>")
+    return "<table>" + "".join(rows) + "</table>"
+
+
+def write_report(path, data: dict, outcome, plate, machine, footprints, names, layout=None) -> Path:
+    results = list(layout.results if layout is not None else []) + list(outcome.results)
+    s = outcome.schedule
+    v = data.get("verdict")
+    verdict = "not run" if v is None else ("OK: no violation" if v["ok"] else
+                                           f"FAILED: {len(v['violations'])} violation(s)")
+    vlist = "" if not v or v["ok"] else "<ul>" + "".join(
+        f"<li>line {x['line']}: {html.escape(x['kind'])}: {html.escape(x['message'])}</li>"
+        for x in v["violations"][:50]) + "</ul>"
+    conv = _convergence_png(results)
+    parts = "".join(f"<tr><td>{html.escape(p['name'])}</td><td>{p['height_mm']:.1f}</td><td>{p['layers']}</td>"
+                    f"<td>{p['time_s'] / 60:.2f}</td><td>{p['extruded_mm']:.0f}</td></tr>" for p in data["parts"])
+    res_rows = "".join(f"<tr><td>{html.escape(r.stage)}</td><td>{html.escape(r.solver)}</td><td>{r.status}</td>"
+                       f"<td>{'-' if r.objective is None else f'{r.objective:.6g}'}</td>"
+                       f"<td>{'-' if r.bound is None else f'{r.bound:.6g}'}</td><td>{r.wall_time_s:.3f}</td></tr>"
+                       for r in results)
+    est = data.get("estimate")
+    est_s = "" if not est else (f"<p>Estimator on the written G-code: {est['total_s'] / 60:.2f} min "
+                                f"({100 * est['relative_difference']:+.2f} % against the plan's "
+                                f"{est['plan_total_s'] / 60:.2f} min).</p>")
+    doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>hybridfab print plan</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}td:first-child{{text-align:left}}</style></head><body>
+<h1>Print plan</h1>
+<p>Machine <b>{html.escape(machine.name)}</b>, {len(plate.parts)} parts, strategy <b>{html.escape(s.label)}</b>.
+{html.escape(outcome.reason)}</p>
+<p>Printing {s.print_s / 60:.2f} min, cooling slowdown {s.cooling_s / 60:.2f} min, moves between layers of a part
+{s.travel_s / 60:.2f} min, {s.transitions} inter-part transitions {s.transition_s / 60:.3f} min;
+total <b>{s.total_s / 60:.2f} min</b>.</p>{est_s}
+<h2>Strategies (printing / transition / total, as thesis Tables 10 and 12)</h2>{_table(data['comparison'], s.label)}
+<h2>Layout</h2>{_img(_layout_png(layout, machine, footprints, names), 'layout')}
+<h2>Toolpath</h2>{_img(_toolpath_png(plate, s), 'toolpath')}
+<h2>Parts</h2><table><tr><th>part</th><th>height (mm)</th><th>layers</th><th>time (min)</th><th>filament (mm)</th></tr>{parts}</table>
+<h2>Solver results</h2><table><tr><th>stage</th><th>solver</th><th>status</th><th>objective</th><th>bound</th><th>time (s)</th></tr>{res_rows}</table>
+{_img(conv, 'convergence') if conv else '<p>No iterative solver history.</p>'}
+<h2>Verifier</h2><p>{html.escape(verdict)}</p>{vlist}
+</body></html>"""
+    Path(path).write_text(doc)
+    return Path(path)
