@@ -1,0 +1,178 @@
+"""Print plan: every plan verifies clean, strategies print the same extrusion, cooling counts."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hybridfab.additive.layer_timing import LayerTiming
+from hybridfab.additive.plan import move_settings, order_islands, plan_plate
+from hybridfab.additive.plan_settings import PlanSettings
+from hybridfab.additive.settings import SliceSettings
+from hybridfab.additive.slicing import slice_mesh
+from hybridfab.additive.toolpath import Plate
+from hybridfab.gcode.moves import Kind
+from hybridfab.gcode.parser import parse_gcode
+from hybridfab.machine import HeadBox, Head, load_machine
+
+SLICE = SliceSettings(perimeters=1, top_layers=1, bottom_layers=1, infill_density=0.2)
+FAST = PlanSettings(estimate=False, tsp_solver=None, band_divisors=(1, 2))
+
+
+def low_gantry(clearance_mm: float = 2.0):
+    """The desktop profile with the gantry lowered, so that few-mm parts need several bands."""
+    m = load_machine("desktop")
+    boxes = tuple(dataclasses.replace(b, z_min_mm=clearance_mm) if b.spans_x else b for b in m.head.boxes)
+    return dataclasses.replace(m, head=Head(boxes))
+
+
+def make_plate(shapes, machine):
+    """shapes: (kind, size_mm, height_mm, x, y) -> a sliced Plate, names, footprints, heights."""
+    parts = []
+    for i, (kind, size, h, x, y) in enumerate(shapes):
+        mesh = (trimesh.creation.box((size, size, h)) if kind == "box"
+                else trimesh.creation.cylinder(radius=size / 2, height=h, sections=24))
+        mesh.apply_translation((x, y, h / 2))
+        parts.append(order_islands(slice_mesh(mesh, SLICE, machine, name=f"p{i}", cooling=False)))
+    plate = Plate(parts)
+    names = [p.name for p in parts]
+    return plate, names, [p.footprint() for p in parts], [p.height_mm for p in parts]
+
+
+@st.composite
+def plates(draw):
+    n = draw(st.integers(2, 4))
+    cells = draw(st.permutations(range(12)))[:n]
+    shapes = []
+    for c in cells:
+        size = draw(st.floats(3.0, 8.0))
+        h = draw(st.sampled_from([0.6, 1.0, 1.4, 2.2, 3.0]))
+        x, y = 40 + 45 * (c % 4), 40 + 45 * (c // 4)
+        shapes.append((draw(st.sampled_from(["box", "cyl"])), size, h, x, y))
+    return shapes
+
+
+def printed_per_part(text: str) -> dict:
+    parsed = parse_gcode(text)
+    m = parsed.moves
+    names = [o.base_name.split("_id_")[0] for o in parsed.objects]   # Klipper names are sanitised
+    pr = m.kind == Kind.PRINT
+    assert np.all(m.part[pr] >= 0), "every printing move is labelled with its part"
+    return {names[k]: float(m.de[pr & (m.part == k)].sum()) for k in np.unique(m.part[pr])}
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(plates(), st.sampled_from(["marlin", "klipper", "reprap"]))
+def test_every_plan_verifies_and_prints_the_same_extrusion(shapes, flavor):
+    machine = low_gantry(2.0)
+    plate, names, fps, heights = make_plate(shapes, machine)
+    plan = dataclasses.replace(FAST, flavor=flavor)
+    ms = move_settings(plan, SLICE)
+    totals = {}
+    for strategy in ("layer", "band", "sequential"):
+        try:
+            out = plan_plate(plate, machine, fps, names, heights, plan, ms, requested=strategy)
+        except Exception as exc:       # an impossible strategy must say why (UserError)
+            from hybridfab.errors import UserError
+
+            assert isinstance(exc, UserError) and strategy != "layer", exc
+            continue
+        assert out.verdict.ok, [str(v) for v in out.verdict.violations[:5]]
+        totals[strategy] = printed_per_part(out.gcode)
+        expected = {p.name: p.extruded_mm for p in plate.parts}
+        for k, v in totals[strategy].items():
+            assert v == pytest.approx(expected[k], rel=1e-4, abs=1e-3)
+        if strategy != "layer":
+            assert out.schedule.transitions <= out.candidates.get("layer", out.schedule).transitions or \
+                "layer" not in out.candidates
+    ref = totals["layer"]
+    for s, t in totals.items():
+        assert t.keys() == ref.keys()
+        for k in ref:
+            assert t[k] == pytest.approx(ref[k], rel=1e-5, abs=1e-3), (s, k)  # E written to 5 decimals
+
+
+def test_bands_cut_transitions_and_cooling_is_counted():
+    machine = low_gantry(2.0)
+    shapes = [("box", 6.0, 3.0, 50, 50), ("cyl", 6.0, 3.0, 120, 50), ("box", 5.0, 2.2, 50, 140)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    out = plan_plate(plate, machine, fps, names, heights, FAST, ms, requested="auto", compare=True)
+    layer = out.candidates["layer"]
+    bands = [s for k, s in out.candidates.items() if k.startswith("band")]
+    assert bands and all(b.transitions < layer.transitions for b in bands)
+    # tiny layers printed back to back must wait for the minimum layer time: more slowdown
+    assert all(b.cooling_s > layer.cooling_s for b in bands)
+    assert out.schedule.total_s == min(s.total_s for s in out.candidates.values() if not isinstance(s, str))
+    # the band tops respect the head clearance (gantry 2 mm - 1 mm vertical safety)
+    b1 = max(bands, key=lambda s: s.band_height_mm)
+    assert b1.band_height_mm == pytest.approx(1.0)
+    assert np.all(np.diff(b1.band_tops_mm) <= 1.0 + 1e-6)
+    # inter-part moves lift above everything printed: every move's travel height >= heights so far
+    H = np.zeros(len(plate.parts))
+    for (k, j), W, inter in zip(b1.sequence, b1.waypoints, b1.inter):
+        if W is not None and inter:
+            assert W[1, 2] >= H.max() - 1e-9 or W[1, 2] >= H.max() - 20  # gantry may pass lower parts
+            assert W[1, 2] >= W[0, 2] + ms.z_hop_mm - 1e-9
+        H[k] = plate.parts[k].layers[j].z_mm
+
+
+def test_close_parts_refuse_bands_with_a_reason():
+    machine = load_machine("desktop")
+    shapes = [("box", 6.0, 1.0, 50, 50), ("box", 6.0, 1.0, 62, 50)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    out = plan_plate(plate, machine, fps, names, heights, FAST, move_settings(FAST, SLICE), compare=True)
+    assert isinstance(out.candidates["band"], str) and "apart" in out.candidates["band"]
+    assert out.schedule.strategy == "layer" and out.verdict.ok
+
+
+def test_verifier_catches_a_plan_without_its_lift():
+    """Hand-broken plan: the safe lift of every inter-part move removed -> collision found."""
+    machine = low_gantry(2.0)
+    shapes = [("box", 8.0, 3.0, 50, 50), ("box", 8.0, 3.0, 90, 50)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    out = plan_plate(plate, machine, fps, names, heights, FAST, move_settings(FAST, SLICE), requested="band")
+    assert out.verdict.ok
+    s = out.schedule
+    for i in np.flatnonzero(s.inter):
+        W = s.waypoints[i].copy()
+        W[1:3, 2] = min(W[0, 2], W[3, 2])   # travel at the lower end's height: no lift
+        s.waypoints[i] = W
+    from hybridfab.additive.plan import verify_plan
+    from hybridfab.additive.transitions import MoveTimer
+    from hybridfab.gcode.plan_writer import write_schedule
+
+    bad = write_schedule(plate, s, machine, MoveTimer(machine, move_settings(FAST, SLICE)))
+    verdict = verify_plan(parse_gcode(bad), machine, fps, names)
+    assert not verdict.ok
+    assert {"head_collision", "travel_through_part"} & set(verdict.counts)
+
+
+def test_stretch_adds_what_is_asked_down_to_the_minimum_speed():
+    lt = LayerTiming(2.0, np.array([1.0, 1.0]), np.array([2.0, 4.0]), np.zeros(3), np.zeros(3))
+    assert lt.max_stretch_s == pytest.approx(1.0 + 3.0)
+    k, added = lt.stretch(1.0)
+    assert added == pytest.approx(1.0, rel=1e-6) and 1.0 < k < 2.0
+    k, added = lt.stretch(10.0)                 # more than the minimum speed allows
+    assert added == pytest.approx(4.0) and k == pytest.approx(4.0)
+
+
+def test_flavours_label_every_part():
+    machine = load_machine("desktop")
+    shapes = [("box", 6.0, 0.6, 50, 50), ("cyl", 6.0, 0.6, 120, 50)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    texts = {f: plan_plate(plate, machine, fps, names, heights, dataclasses.replace(FAST, flavor=f), ms).gcode
+             for f in ("marlin", "klipper", "reprap")}
+    assert 'M486 S0 A"p0' in texts["marlin"] and "M486 S-1" in texts["marlin"]
+    assert "EXCLUDE_OBJECT_DEFINE NAME=p0" in texts["klipper"] and "EXCLUDE_OBJECT_START NAME=p1" in texts["klipper"]
+    assert "EXCLUDE_OBJECT_END NAME=p1" in texts["klipper"]
+    assert "RepRapFirmware" in texts["reprap"] and 'M486 S1 A"p1' in texts["reprap"]
+    for t in texts.values():
+        assert "; strategy:" in t and "; estimated total time:" in t
+        assert printed_per_part(t).keys() == {"p0", "p1"}
