@@ -18,7 +18,7 @@ from hybridfab.additive.slicing import slice_mesh
 from hybridfab.additive.toolpath import Plate
 from hybridfab.gcode.moves import Kind
 from hybridfab.gcode.parser import parse_gcode
-from hybridfab.machine import HeadBox, Head, load_machine
+from hybridfab.machine import Head, load_machine
 
 SLICE = SliceSettings(perimeters=1, top_layers=1, bottom_layers=1, infill_density=0.2)
 FAST = PlanSettings(estimate=False, tsp_solver=None, band_divisors=(1, 2))

@@ -1,0 +1,143 @@
+"""Print-plan benchmark: inter-part transitions, their time and the total time with cooling,
+layer-by-layer vs band vs sequential, on plates of 2, 5 and 16 parts on the desktop bed
+(250 x 210 mm, 20 mm gantry clearance); our slicing, and ``resequence`` of PrusaSlicer's
+layer-by-layer G-code of the same placed parts where ``prusa-slicer`` is installed.
+
+Transition time is counted move by move with the ``stop`` model (rest-to-rest trapezoids at the
+desktop's 150 mm/s travel and 1500 mm/s² in XY, 12 mm/s in Z), as the planner counts it.
+
+    PYTHONPATH=$PWD python bench/bench_plan.py [out_dir]
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+EX = ROOT / "examples" / "plan"
+
+PLATES = {
+    "2 towers": """machine = "desktop"
+[[parts]]
+mesh = "{ex}/tower101.stl"
+copies = 2
+orient = "keep"
+[layout]
+solver = ["cpsat", "decomp"]
+time_limit_s = 5
+[slicing]
+layer_height_mm = 0.25
+first_layer_height_mm = 0.25
+""",
+    "5 parts": (EX / "five_parts.toml").read_text().replace('mesh = "', 'mesh = "{ex}/'),
+    "16 parts": """machine = "desktop"
+[[parts]]
+mesh = "{ex}/tower101.stl"
+orient = "keep"
+scale = 0.4
+copies = 6
+[[parts]]
+mesh = "{ex}/B2.stl"
+orient = "keep"
+copies = 5
+[[parts]]
+mesh = "{ex}/pawn.stl"
+orient = "keep"
+copies = 5
+[layout]
+solver = ["decomp", "ga"]
+time_limit_s = 10
+spacing_mm = 3
+[slicing]
+layer_height_mm = 0.25
+first_layer_height_mm = 0.25
+""",
+}
+
+PRUSA = ["--export-gcode", "--gcode-label-objects", "--layer-height", "0.25", "--first-layer-height", "0.25",
+         "--perimeters", "2", "--top-solid-layers", "3", "--bottom-solid-layers", "3", "--fill-density", "17%",
+         "--travel-speed", "150", "--bed-shape", "0x0,250x0,250x210,0x210", "--dont-arrange",
+         "--skirts", "0"]
+
+
+def _row(plate: str, source: str, data: dict, plan_s: float) -> list[dict]:
+    rows = []
+    for label, v in data["comparison"].items():
+        if "infeasible" in v:
+            rows.append({"plate": plate, "source": source, "strategy": label, "infeasible": v["infeasible"]})
+            continue
+        rows.append({"plate": plate, "source": source, "strategy": label, "transitions": v["transitions"],
+                     "transition_s": v["transition_s"], "print_s": v["print_s"], "cooling_s": v["cooling_s"],
+                     "total_s": v["total_s"], "chosen": label == data["strategy"]["label"]})
+    rows.append({"plate": plate, "source": source, "strategy": "(plan)", "verified": data["verdict"]["ok"],
+                 "planning_s": plan_s, "chosen_label": data["strategy"]["label"]})
+    return rows
+
+
+def main(out_dir: Path) -> None:
+    from hybridfab.additive.layout import plan_layout, write_plate
+    from hybridfab.additive.plan import run_plan, run_resequence
+    from hybridfab.additive.plan_settings import PlanSettings
+    from hybridfab.job import load_job
+    from hybridfab.machine import load_machine
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    machine = load_machine("desktop")
+    prusa = shutil.which("prusa-slicer")
+    for name, text in PLATES.items():
+        tag = name.replace(" ", "_")
+        with tempfile.TemporaryDirectory() as td:
+            jp = Path(td) / "job.toml"
+            jp.write_text(text.format(ex=EX))
+            job = load_job(jp)
+            t0 = time.perf_counter()
+            data = run_plan(job, out_dir / tag / "ours", compare=True, quiet=True)
+            plan_s = time.perf_counter() - t0
+            rows += _row(name, "ours", data, plan_s)
+            if prusa:
+                layout = plan_layout(job)
+                p3, _ = write_plate(layout, Path(td))
+                g = Path(td) / "prusa.gcode"
+                t0 = time.perf_counter()
+                r = subprocess.run([prusa, *PRUSA, "--output", str(g), str(p3)], capture_output=True, text=True)
+                prusa_s = time.perf_counter() - t0
+                if r.returncode != 0 or not g.is_file():
+                    rows.append({"plate": name, "source": "prusaslicer", "error": (r.stderr or r.stdout)[-300:]})
+                    continue
+                t0 = time.perf_counter()
+                d2 = run_resequence(g, machine, out_dir / tag / "prusa", strategy="auto", compare=True, quiet=True,
+                                    plan=PlanSettings(estimate=False))
+                rows += _row(name, "resequence(prusaslicer)", d2, time.perf_counter() - t0)
+                rows.append({"plate": name, "source": "prusaslicer", "strategy": "(slicing)", "prusa_slicing_s": prusa_s})
+    (out_dir / "bench_plan.json").write_text(json.dumps(rows, indent=1))
+    lines = ["| plate | source | strategy | transitions | transition (min) | printing (min) | cooling (min) | total (min) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "transitions" in r:
+            lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']}{' *' if r['chosen'] else ''} | "
+                         f"{r['transitions']} | {r['transition_s'] / 60:.3f} | {r['print_s'] / 60:.2f} | "
+                         f"{r['cooling_s'] / 60:.2f} | {r['total_s'] / 60:.2f} |")
+        elif "infeasible" in r:
+            lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']} | impossible: {r['infeasible'][:80]} ||||| ")
+        elif "planning_s" in r:
+            lines.append(f"| {r['plate']} | {r['source']} | plan: {r['chosen_label']}, verified "
+                         f"{'OK' if r['verified'] else 'FAILED'}, planning {r['planning_s']:.1f} s ||||||")
+        elif "prusa_slicing_s" in r:
+            lines.append(f"| {r['plate']} | prusaslicer | slicing {r['prusa_slicing_s']:.1f} s ||||||")
+        else:
+            lines.append(f"| {r['plate']} | {r.get('source')} | error {r.get('error', '')[:80]} ||||||")
+    md = "\n".join(lines)
+    (out_dir / "bench_plan.md").write_text(md + "\n")
+    print(md)
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "out" / "bench" / "plan")
