@@ -176,3 +176,16 @@ def test_flavours_label_every_part():
     for t in texts.values():
         assert "; strategy:" in t and "; estimated total time:" in t
         assert printed_per_part(t).keys() == {"p0", "p1"}
+
+
+def test_toppra_moves_verify_and_beat_stop():
+    machine = low_gantry(2.0)
+    shapes = [("box", 8.0, 3.0, 50, 50), ("cyl", 8.0, 3.0, 120, 80), ("box", 6.0, 2.2, 60, 150)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    out = {}
+    for ts in ("stop", "toppra"):
+        plan = dataclasses.replace(FAST, transition_solver=ts)
+        out[ts] = plan_plate(plate, machine, fps, names, heights, plan, move_settings(plan, SLICE), requested="band")
+        assert out[ts].verdict.ok, [str(v) for v in out[ts].verdict.violations[:3]]
+    assert out["toppra"].schedule.transition_s < out["stop"].schedule.transition_s
+    assert any(r.solver == "toppra" for r in out["toppra"].results)

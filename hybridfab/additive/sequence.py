@@ -14,7 +14,7 @@ Strategies:
 
 Within a band the order of the parts is an open TSP path over the blocks, starting where the
 previous band ended (so the direction alternates by itself where that helps): the TSP stage's
-solver for bands of 3+ parts when there are few bands, the fast exact/ILS path
+solver when the chosen plan has few bands, the fast exact/ILS path
 (:func:`formulations.tsp.fast.shortest_tour`) otherwise. Arc costs: rest-to-rest XY travel time.
 
 Cooling is modelled honestly: a part's layer may only start ``min_layer_time_s`` after its
@@ -160,7 +160,7 @@ class _Orderer:
         D = np.zeros((m + 1, m + 1))
         D[:, 1:] = rest_to_rest_time(d, self.v, self.a)
         np.fill_diagonal(D, 0.0)
-        if use_stage and m >= 3 and self.tsp_solver:
+        if use_stage and m >= 2 and self.tsp_solver:
             from formulations.tsp import TourProblem
             from solvers import SolveOptions, get_solver
 
