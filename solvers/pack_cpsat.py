@@ -9,6 +9,8 @@ parameter name (passed through).
 
 from __future__ import annotations
 
+import numpy as np
+
 from formulations.pack.costs import tour_lower_bound
 from formulations.pack.cpsat import build_pack_cpsat, metric_of
 from formulations.pack.problem import PackProblem
@@ -71,13 +73,18 @@ class CpSatPack(Solver):
         for k, v in be.items():
             setattr(p, k, v)
 
+        cont = continuous_bound(problem)
+
         class _Cb(cp_model.CpSolverSolutionCallback):
             def on_solution_callback(self_cb):
-                ctx.improve(self_cb.ObjectiveValue() * pm.objective_scale)
+                v = self_cb.ObjectiveValue() * pm.objective_scale
+                ctx.improve(v)
+                # an answer on the continuous bound is optimal for the real problem: stop
+                if v <= cont * (1 + 1e-9) + 1e-9:
+                    self_cb.StopSearch()
 
         code = solver.Solve(pm.model, _Cb())
         status = cpsat_status(code)
-        cont = continuous_bound(problem)
         extra = {"grid_mm": grid, "model_exact": pm.exact, "model_objective_mm": None,
                  "model_bound_mm": None, "tsp_cut_mm": pm.tour_lb_mm, "continuous_bound": cont,
                  "conflicts": solver.NumConflicts(), "branches": solver.NumBranches()}
@@ -87,8 +94,14 @@ class CpSatPack(Solver):
             return Raw(Status.NO_SOLUTION, stop_reason="grid", extra=extra,
                        log="infeasible on the grid (sizes rounded up); try a finer grid_mm")
         if not status.has_solution:
-            return Raw(status, stop_reason=StopReason.TIME_LIMIT if code == cp_model.UNKNOWN
-                       else StopReason.ERROR, extra=extra, log="\n".join(lines))
+            stop = StopReason.TIME_LIMIT if code == cp_model.UNKNOWN else StopReason.ERROR
+            if code == cp_model.UNKNOWN and hint is not None and not problem.violations(hint):
+                # out of time before a first solution: the start it was given is still an answer
+                extra["returned_start"] = True
+                return Raw(Status.FEASIBLE, solution=np.asarray(hint, float), bound=min(cont, problem.objective(hint)),
+                           stop_reason=stop, extra=extra,
+                           log="CP-SAT found no solution in time; returning its bottom-left start")
+            return Raw(status, stop_reason=stop, extra=extra, log="\n".join(lines))
         centres = pm.centres(solver)
         model_obj = solver.ObjectiveValue() * pm.objective_scale
         model_bound = solver.BestObjectiveBound() * pm.objective_scale
