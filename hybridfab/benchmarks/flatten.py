@@ -12,11 +12,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from hybridfab.benchmarks.harness import Instance
 
 from formulations.errors import InvalidProblem
 from formulations.flatten import FlattenProblem
 from formulations.flatten import meshes as M
+from hybridfab.benchmarks.harness import Instance
 from hybridfab.errors import UserError
 
 STAGE = "flatten"
