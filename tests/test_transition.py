@@ -93,11 +93,14 @@ def test_stop_batch_matches_solver_and_lift_travel():
 def test_stop_batch_throughput():
     rng = np.random.default_rng(0)
     w = rng.uniform(0, 200, (100_000, 6, 3))
-    t0 = time.perf_counter()
-    out = stop_time_batch(w, VMAX[:3], AMAX[:3], 150.0, 1500.0)
-    elapsed = time.perf_counter() - t0
+    elapsed = []
+    for _ in range(3):  # best of three: a loaded CI machine must not fail a vectorisation check
+        t0 = time.perf_counter()
+        out = stop_time_batch(w, VMAX[:3], AMAX[:3], 150.0, 1500.0)
+        elapsed.append(time.perf_counter() - t0)
     assert out.shape == (100_000,) and np.all(out > 0)
-    assert elapsed < 5.0, f"100k transitions took {elapsed:.2f} s"
+    # a per-transition Python loop takes well over 5 s here; the real figure is in bench/
+    assert min(elapsed) < 5.0, f"100k transitions took {min(elapsed):.2f} s"
 
 
 # -- the rounded path ---------------------------------------------------------------------------

@@ -19,7 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formulations.transition import retract_time, segment_limits, stop_time_batch
+from formulations.transition import (
+    TransitionProblem,
+    lift_travel_time_batch,
+    retract_time,
+    segment_limits,
+    stop_time_batch,
+    transition_waypoints,
+)
 from hybridfab.machine import HeadBox, Machine
 
 
@@ -102,10 +109,8 @@ class MoveTimer:
         self.path_v = settings.travel_speed_mm_s
         self.path_a = mo.accel_travel_mm_s2
         self.settings = settings
-        e_v = min(settings.retract_speed_mm_s, mo.max_feed_mm_s.e)
-        e_a = min(mo.accel_retract_mm_s2, mo.max_accel_mm_s2.e)
-        self.retract_pair_s = 2 * retract_time(settings.retract_mm, e_v, e_a) if settings.retract_mm > 0 else 0.0
-        self.retract_speed_mm_s = e_v
+        self.retract_pair_s = retract_pair_s(machine, settings.retract_mm, settings.retract_speed_mm_s)
+        self.retract_speed_mm_s = min(settings.retract_speed_mm_s, mo.max_feed_mm_s.e)
 
     def times(self, waypoints: np.ndarray, retract: np.ndarray) -> np.ndarray:
         """(B,) s for (B, n, 3) waypoints; ``retract`` (B,) bool adds the retract/unretract pair."""
@@ -118,3 +123,61 @@ class MoveTimer:
         """(n - 1,) cruise speed of each segment (the feed rate to write), mm/s."""
         _, v, _ = segment_limits(np.diff(waypoints, axis=0), self.vmax, self.amax, self.path_v, self.path_a)
         return np.where(np.isfinite(v), v, self.path_v)
+
+
+# -- the transition stage with a machine's limits filled in (one move, or many at once) --
+
+def motion_limits(machine) -> dict:
+    """Per-axis limits (X, Y, Z, E) and the travel caps of a machine profile."""
+    m = machine.motion
+    return {"vmax_mm_s": np.array(m.max_feed_mm_s.as_tuple(), dtype=float),
+            "amax_mm_s2": np.array(m.max_accel_mm_s2.as_tuple(), dtype=float),
+            "path_vmax_mm_s": float(m.travel_speed_mm_s),
+            "path_amax_mm_s2": float(m.accel_travel_mm_s2)}
+
+
+def transition_problem(machine, start, end, z_safe_mm: float | None, *, via=None, deviation_mm: float = 0.0,
+                       retract_mm: float = 0.8, retract_speed_mm_s: float | None = 35.0,
+                       lift_radius_mm: float = 5.0, name: str = "") -> TransitionProblem:
+    """The transition ``start -> (lift) -> via... -> (lower) -> end`` on ``machine``.
+
+    start, end : (3,) float, mm;  z_safe_mm : travel height (None: no lift)
+    via : (k, 2) XY or (k, 3) XYZ corners;  deviation_mm : δ for rounded solvers (toppra, socp)
+    """
+    lim = motion_limits(machine)
+    return TransitionProblem(
+        transition_waypoints(start, end, z_safe_mm, via), lim["vmax_mm_s"], lim["amax_mm_s2"],
+        path_vmax_mm_s=lim["path_vmax_mm_s"], path_amax_mm_s2=lim["path_amax_mm_s2"],
+        deviation_mm=deviation_mm, z_safe_mm=z_safe_mm, lift_radius_mm=lift_radius_mm,
+        retract_mm=retract_mm, retract_speed_mm_s=retract_speed_mm_s,
+        retract_accel_mm_s2=machine.motion.accel_retract_mm_s2, name=name)
+
+
+def retract_pair_s(machine, retract_mm: float = 0.8, retract_speed_mm_s: float = 35.0) -> float:
+    """Time of one retract plus one unretract at rest, s."""
+    m = machine.motion
+    if retract_mm <= 0:
+        return 0.0
+    v = min(m.max_feed_mm_s.e, retract_speed_mm_s)
+    a = min(m.max_accel_mm_s2.e, m.accel_retract_mm_s2)
+    return 2.0 * retract_time(retract_mm, v, a)
+
+
+def stop_times(machine, starts, ends, z_safe_mm, *, retract_mm: float = 0.8,
+               retract_speed_mm_s: float = 35.0) -> np.ndarray:
+    """``stop`` times of many lift-travel-lower transitions, s.
+
+    starts, ends : (B, 3) float, mm;  z_safe_mm : float or (B,)  ->  (B,) float, s
+    """
+    lim = motion_limits(machine)
+    return lift_travel_time_batch(starts, ends, z_safe_mm, lim["vmax_mm_s"][:3], lim["amax_mm_s2"][:3],
+                                  lim["path_vmax_mm_s"], lim["path_amax_mm_s2"],
+                                  extra_s=retract_pair_s(machine, retract_mm, retract_speed_mm_s))
+
+
+def stop_times_polylines(machine, waypoints, *, retract_mm: float = 0.8,
+                         retract_speed_mm_s: float = 35.0) -> np.ndarray:
+    """``stop`` times of (B, n, 3) padded polylines (see ``stop_time_batch``), s."""
+    lim = motion_limits(machine)
+    return stop_time_batch(waypoints, lim["vmax_mm_s"][:3], lim["amax_mm_s2"][:3], lim["path_vmax_mm_s"],
+                           lim["path_amax_mm_s2"], extra_s=retract_pair_s(machine, retract_mm, retract_speed_mm_s))
