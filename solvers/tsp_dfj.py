@@ -10,7 +10,8 @@
    patched into a tour give the incumbent, passed to SCIP as a hint.
 
 Stops at the time limit with the best patched tour (FEASIBLE) and the best bound proven so far.
-Backend options: ``lp_cuts`` (bool, default True), ``mip`` (pywraplp backend, default "SCIP").
+Backend options: ``lp_cuts`` (bool, default True), ``mip`` (pywraplp backend, default "SCIP"),
+``scip_params`` (SCIP settings "name = value; ...", default: Gomory and aggregation cuts off).
 """
 
 from __future__ import annotations
@@ -38,10 +39,15 @@ from solvers._tsp_exact import (
                                 patch_subtours,
 )
 from solvers.base import Raw, Solver
+from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
-_DEFAULTS = {"lp_cuts": True, "mip": "SCIP"}
+# SCIP's Gomory and aggregation (c-MIR) cuts cost more than they help once the LP phase has
+# added subtour and blossom cuts: measured CPU time to prove pr76 drops from 18.5 s to 9.2 s,
+# kroB100 from 5.3 s to 4.3 s (zero-half cuts, by contrast, help pr76 and stay on)
+_SCIP_PARAMS = "separating/gomory/freq = -1; separating/aggregation/freq = -1"
+_DEFAULTS = {"lp_cuts": True, "mip": "SCIP", "scip_params": _SCIP_PARAMS}
 
 
 def _succ_of(model, data):
@@ -133,9 +139,12 @@ class DfjTsp(Solver):
             m = build_dfj(data, backend=opts["mip"], integer=True)
             for c in cut_list:
                 add_cut(m, c)
-            if data.integer and m.solver.SolverVersion().startswith("SCIP"):
-                # integer costs: a gap below 1 already proves the integer optimum
-                m.solver.SetSolverSpecificParametersAsString("limits/absgap = 0.999\n")
+            if m.solver.SolverVersion().startswith("SCIP"):
+                text = opts["scip_params"].replace(";", "\n")
+                if data.integer:  # integer costs: a gap below 1 already proves the integer optimum
+                    text += "\nlimits/absgap = 0.999"
+                if not m.solver.SetSolverSpecificParametersAsString(text + "\n"):
+                    raise InvalidOptions(f"tsp/dfj: SCIP rejected the parameters {opts['scip_params']!r}")
             return m
 
         mip = new_mip(cuts)
