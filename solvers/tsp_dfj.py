@@ -47,6 +47,8 @@ from solvers.result import Status, StopReason
 # added subtour and blossom cuts: measured CPU time to prove pr76 drops from 18.5 s to 9.2 s,
 # kroB100 from 5.3 s to 4.3 s (zero-half cuts, by contrast, help pr76 and stay on)
 _SCIP_PARAMS = "separating/gomory/freq = -1; separating/aggregation/freq = -1"
+#: subtour cuts added per LP round (the smallest sets: fewest terms, usually the most useful)
+_MAX_CUTS_PER_ROUND = 60
 _DEFAULTS = {"lp_cuts": True, "mip": "SCIP", "scip_params": _SCIP_PARAMS}
 
 
@@ -123,7 +125,9 @@ class DfjTsp(Solver):
                 best_bound = max(best_bound, lp.solver.Objective().Value())
                 vals = lp.values()
                 comps = components(data.n_nodes, vals)
-                sets = comps if len(comps) > 1 else min_cut_sets(data.n_nodes, vals)
+                sets = comps if len(comps) > 1 else min_cut_sets(
+                    data.n_nodes, vals, deadline=ctx.deadline - 0.3 * options.time_limit_s)
+                sets = sorted(sets, key=len)[:_MAX_CUTS_PER_ROUND]
                 combs = blossoms(data.n_nodes, vals) if len(comps) == 1 else []
                 if not sets and not combs:
                     break
@@ -138,6 +142,8 @@ class DfjTsp(Solver):
         def new_mip(cut_list):
             m = build_dfj(data, backend=opts["mip"], integer=True)
             for c in cut_list:
+                if ctx.expired():
+                    break  # a weaker relaxation is still a relaxation; the loop will stop anyway
                 add_cut(m, c)
             if m.solver.SolverVersion().startswith("SCIP"):
                 text = opts["scip_params"].replace(";", "\n")

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from formulations.tsp.model_data import ArcData
 
 
@@ -84,10 +86,28 @@ def add_subtour_cut(model: DfjModel, nodes) -> None:
         s = sorted(set(range(n)) - set(s))
         if len(s) < 2:
             return
-    inside = set(s)
-    terms = [var for (i, j), var in model.x.items() if i in inside and j in inside]
-    model.solver.Add(model.solver.Sum(terms) <= len(s) - 1)
+    _add_le(model, _inner_terms(model, s), len(s) - 1)
     model.cuts.append(tuple(s))
+
+
+def _add_le(model: DfjModel, variables: list, rhs: float) -> None:
+    """``sum(variables) <= rhs`` through the coefficient API (faster than building a Sum)."""
+    ct = model.solver.Constraint(-model.solver.infinity(), float(rhs))
+    for var in variables:
+        ct.SetCoefficient(var, 1.0)
+
+
+def _inner_terms(model: DfjModel, nodes: list[int]) -> list:
+    """Variables of the edges (arcs) with both ends in ``nodes``, by pairs: O(|S|^2), not O(E)."""
+    x = model.x
+    out = []
+    for a, i in enumerate(nodes):
+        for j in nodes[a + 1:]:
+            for key in ((i, j), (j, i)) if model.directed else ((min(i, j), max(i, j)),):
+                var = x.get(key)
+                if var is not None:
+                    out.append(var)
+    return out
 
 
 def components(n_nodes: int, values: dict, eps: float = 1e-6) -> list[list[int]]:
@@ -111,27 +131,50 @@ def components(n_nodes: int, values: dict, eps: float = 1e-6) -> list[list[int]]
     return list(groups.values())
 
 
-def min_cut_sets(n_nodes: int, values: dict, eps: float = 1e-6, tol: float = 1e-4) -> list[list[int]]:
+def min_cut_sets(n_nodes: int, values: dict, eps: float = 1e-6, tol: float = 1e-4,
+                 deadline: float | None = None) -> list[list[int]]:
     """Node sets S of a connected fractional support graph whose cut value is below 2 (for
-    symmetric models: a violated subtour cut ``x(delta(S)) >= 2``), via a Gomory-Hu tree."""
-    import networkx as nx
+    symmetric models: a violated subtour cut ``x(delta(S)) >= 2``).
 
-    g = nx.Graph()
-    g.add_nodes_from(range(n_nodes))
-    for (i, j), v in values.items():
-        if v > eps:
-            w = g[i][j]["capacity"] + v if g.has_edge(i, j) else v
-            g.add_edge(i, j, capacity=w)
-    if not nx.is_connected(g):
+    Gusfield's Gomory-Hu tree: n - 1 maximum flows (scipy, capacities scaled to integers),
+    each giving the minimum cut between a node and its current tree parent. Stops early at
+    ``deadline`` (a ``time.perf_counter()`` value) with the cuts found so far.
+    """
+    import time
+
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import breadth_first_order, maximum_flow
+
+    keys = [k for k, v in values.items() if v > eps]
+    if not keys:
+        return []
+    if len(components(n_nodes, {k: 1.0 for k in keys})) > 1:
         return components(n_nodes, values, eps)
-    tree = nx.gomory_hu_tree(g)
-    out = []
-    for u, v, w in list(tree.edges(data="weight")):
-        if w < 2.0 - tol:
-            t = tree.copy()
-            t.remove_edge(u, v)
-            side = nx.node_connected_component(t, u)
-            out.append(sorted(side))
+    scale = 1e6
+    i = np.array([a for a, _ in keys])
+    j = np.array([b for _, b in keys])
+    cap = np.rint(np.array([values[k] for k in keys]) * scale).astype(np.int32)
+    graph = sp.csr_matrix((np.r_[cap, cap], (np.r_[i, j], np.r_[j, i])), shape=(n_nodes, n_nodes))
+    graph.sum_duplicates()
+    parent = np.zeros(n_nodes, dtype=np.int64)
+    seen, out = set(), []
+    for s in range(1, n_nodes):
+        if deadline is not None and time.perf_counter() > deadline:
+            break
+        t = int(parent[s])
+        res = maximum_flow(graph, s, t)
+        residual = (graph - res.flow).tocsr()
+        residual.data[residual.data < 0] = 0
+        residual.eliminate_zeros()
+        side = np.zeros(n_nodes, bool)
+        side[breadth_first_order(residual, s, directed=True, return_predecessors=False)] = True
+        later = np.arange(n_nodes) > s
+        parent[later & side & (parent == t)] = s
+        if res.flow_value / scale < 2.0 - tol:
+            cut = frozenset(np.flatnonzero(side if not side[0] else ~side).tolist())
+            if cut not in seen:
+                seen.add(cut)
+                out.append(sorted(cut))
     return out
 
 
@@ -165,9 +208,8 @@ def blossoms(n_nodes: int, values: dict, eps: float = 1e-6) -> list[tuple[list[i
 def add_blossom_cut(model: DfjModel, handle, teeth) -> None:
     """``x(E(H)) + sum_{e in T} x_e <= |H| + (|T| - 1) / 2`` (see :func:`blossoms`)."""
     h = set(handle)
-    terms = [var for (i, j), var in model.x.items() if i in h and j in h]
-    terms += [model.x[e] for e in teeth]
-    model.solver.Add(model.solver.Sum(terms) <= len(h) + (len(teeth) - 1) // 2)
+    terms = _inner_terms(model, sorted(h)) + [model.x[e] for e in teeth]
+    _add_le(model, terms, len(h) + (len(teeth) - 1) // 2)
     model.cuts.append(("blossom", tuple(sorted(h)), tuple(teeth)))
 
 
