@@ -3,7 +3,8 @@
 Common options map to CP-SAT parameters: ``threads`` -> ``num_workers``, ``seed`` ->
 ``random_seed``, ``rel_gap`` -> ``relative_gap_limit``, ``time_limit_s`` -> ``max_time_in_seconds``
 (minus the time already spent building). ``options.backend`` entries are CP-SAT parameters
-set as they are (e.g. ``{"linearization_level": 2}``); a name CP-SAT does not know is an error.
+set as they are after those (e.g. ``{"num_workers": 8, "linearization_level": 1}``), except that
+the time limit always holds; a name CP-SAT does not know is an error.
 The search starts from a nearest-neighbour tour (a hint). The log is captured through
 ``log_callback`` (never printed).
 """
@@ -49,15 +50,20 @@ class CircuitTsp(Solver):
             ctx.improve(problem.objective(tour_from_successors(data, start)))
         solver = cp_model.CpSolver()
         prm = solver.parameters
-        for key, value in {**_DEFAULT_PARAMS, **options.backend}.items():
-            if not hasattr(prm, key):
-                raise InvalidOptions(f"tsp/circuit: {key!r} is not a CP-SAT parameter")
-            setattr(prm, key, value)
-        prm.max_time_in_seconds = max(ctx.time_left() - DECODE_MARGIN_S, 0.01)
         prm.num_workers = options.threads
         prm.random_seed = options.seed
         prm.relative_gap_limit = float(options.rel_gap)
         prm.log_search_progress = bool(options.verbose)
+        for key, value in {**_DEFAULT_PARAMS, **options.backend}.items():  # backend entries win
+            if not hasattr(prm, key):
+                raise InvalidOptions(f"tsp/circuit: {key!r} is not a CP-SAT parameter")
+            try:
+                setattr(prm, key, value)
+            except (TypeError, ValueError) as exc:
+                raise InvalidOptions(f"tsp/circuit: CP-SAT parameter {key}={value!r} has the wrong type "
+                                     f"({str(exc).splitlines()[0] or type(exc).__name__})") from None
+        budget = max(ctx.time_left() - DECODE_MARGIN_S, 0.01)  # the time limit always holds
+        prm.max_time_in_seconds = min(prm.max_time_in_seconds, budget)
         prm.log_to_stdout = False
         lines: list[str] = []
         solver.log_callback = lines.append
