@@ -8,8 +8,10 @@ import math
 
 import numpy as np
 
-from formulations.tsp.model_data import ArcData, cycles_of
+from formulations.tsp.model_data import ArcData, cycles_of, tour_from_successors
+from solvers.base import Raw
 from solvers.options import InvalidOptions
+from solvers.result import Status, StopReason
 
 #: time kept back from a backend's limit for decoding and building the Result, s
 DECODE_MARGIN_S = 0.05
@@ -115,3 +117,12 @@ def nearest_neighbour(data: ArcData) -> np.ndarray | None:
 def cycle_cost(data: ArcData, succ) -> float:
     succ = np.asarray(succ)
     return float(np.sum(data.cost[np.arange(data.n_nodes), succ]))
+
+
+def start_only(data: ArcData, succ) -> Raw:
+    """The answer of an exact solver that ran out of time before its model was built: the
+    nearest-neighbour start tour (FEASIBLE, no bound) or nothing."""
+    if succ is None:
+        return Raw(Status.NO_SOLUTION, stop_reason=StopReason.TIME_LIMIT)
+    return Raw(Status.FEASIBLE, solution=tour_from_successors(data, succ), stop_reason=StopReason.TIME_LIMIT,
+               extra={"model_built": False})

@@ -14,9 +14,10 @@ from __future__ import annotations
 import math
 
 from formulations.tsp.circuit import add_tour_hint, build_circuit
-from formulations.tsp.model_data import arc_data, tour_from_successors
+from formulations.tsp.model_data import BuildTimeout, arc_data, tour_from_successors
 from formulations.tsp.problem import TourProblem
 from solvers._tsp_exact import DECODE_MARGIN_S, nearest_neighbour
+from solvers._tsp_exact import start_only as _start_only
 from solvers.base import Raw, Solver
 from solvers.options import InvalidOptions
 from solvers.registry import register
@@ -43,11 +44,15 @@ class CircuitTsp(Solver):
         from ortools.sat.python import cp_model
 
         data = arc_data(problem, max_nodes=self.max_nodes, model="circuit")
-        m = build_circuit(data)
         start = nearest_neighbour(data)
         if start is not None:
-            add_tour_hint(m, start)
             ctx.improve(problem.objective(tour_from_successors(data, start)))
+        try:
+            m = build_circuit(data, deadline=ctx.deadline - DECODE_MARGIN_S)
+        except BuildTimeout:  # no time to build: the start tour is all there is
+            return _start_only(data, start)
+        if start is not None:
+            add_tour_hint(m, start)
         solver = cp_model.CpSolver()
         prm = solver.parameters
         prm.num_workers = options.threads

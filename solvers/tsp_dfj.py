@@ -28,7 +28,13 @@ from formulations.tsp.dfj import (
                                   integer_edges,
                                   min_cut_sets,
 )
-from formulations.tsp.model_data import arc_data, cycles_of, successors_from_edges, tour_from_successors
+from formulations.tsp.model_data import (
+                                         BuildTimeout,
+                                         arc_data,
+                                         cycles_of,
+                                         successors_from_edges,
+                                         tour_from_successors,
+)
 from formulations.tsp.problem import TourProblem
 from solvers._tsp_exact import (
                                 DECODE_MARGIN_S,
@@ -115,8 +121,13 @@ class DfjTsp(Solver):
 
         offer(nearest_neighbour(data))
         cuts: list = []
+        lp = None
         if opts["lp_cuts"] and data.symmetric and data.n_nodes >= 3:
-            lp = build_dfj(data, backend="GLOP", integer=False)
+            try:
+                lp = build_dfj(data, backend="GLOP", integer=False, deadline=ctx.deadline)
+            except BuildTimeout:
+                ctx.log("dfj: no time left to build the LP")
+        if lp is not None:
             rounds = 0
             while ctx.time_left() > 0.3 * options.time_limit_s:
                 lp.solver.SetTimeLimit(int(1000 * max(ctx.time_left(), 0.01)))
@@ -140,7 +151,11 @@ class DfjTsp(Solver):
             ctx.log(f"dfj: LP phase {rounds} rounds, {len(cuts)} cuts, LP bound {best_bound:.6g}")
 
         def new_mip(cut_list):
-            m = build_dfj(data, backend=opts["mip"], integer=True)
+            try:
+                m = build_dfj(data, backend=opts["mip"], integer=True, deadline=ctx.deadline)
+            except BuildTimeout:
+                ctx.log("dfj: no time left to build the MIP")
+                return None
             for c in cut_list:
                 if ctx.expired():
                     break  # a weaker relaxation is still a relaxation; the loop will stop anyway
@@ -158,7 +173,7 @@ class DfjTsp(Solver):
         params.SetDoubleParam(params.RELATIVE_MIP_GAP, float(options.rel_gap))
         status, stop, rounds, retried = Status.NO_SOLUTION, StopReason.TIME_LIMIT, 0, False
         ok = (pywraplp.Solver.OPTIMAL, pywraplp.Solver.FEASIBLE)
-        while True:
+        while mip is not None:
             left = ctx.time_left() - DECODE_MARGIN_S
             if left <= 0:
                 break
@@ -199,7 +214,8 @@ class DfjTsp(Solver):
                 break  # the relaxation ran out of time
             for c in cyc:
                 add_subtour_cut(mip, c)
-        ctx.log(f"dfj: {rounds} MIP rounds, {len(mip.cuts)} cuts in all")
+        n_cuts = len(mip.cuts) if mip is not None else len(cuts)
+        ctx.log(f"dfj: {rounds} MIP rounds, {n_cuts} cuts in all")
         bound = None
         if math.isfinite(best_bound):
             bound = integer_bound(best_bound, data)
@@ -216,7 +232,7 @@ class DfjTsp(Solver):
             if bound is not None and inc_cost - bound <= max(options.rel_gap, 1e-9) * abs(inc_cost):
                 status, stop = Status.OPTIMAL, StopReason.GAP  # the bound closed the gap anyway
         return Raw(status, solution=tour_from_successors(data, incumbent), bound=bound,
-                   stop_reason=stop, extra={"rounds": rounds, "cuts": len(mip.cuts),
+                   stop_reason=stop, extra={"rounds": rounds, "cuts": n_cuts,
                                             "symmetric": data.symmetric})
 
 

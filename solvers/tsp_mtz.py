@@ -12,10 +12,10 @@ import math
 
 import numpy as np
 
-from formulations.tsp.model_data import arc_data, tour_from_successors
+from formulations.tsp.model_data import BuildTimeout, arc_data, tour_from_successors
 from formulations.tsp.mtz import BACKENDS, build_mtz
 from formulations.tsp.problem import TourProblem
-from solvers._tsp_exact import DECODE_MARGIN_S, backend_options, integer_bound, nearest_neighbour
+from solvers._tsp_exact import DECODE_MARGIN_S, backend_options, integer_bound, nearest_neighbour, start_only
 from solvers.base import Raw, Solver
 from solvers.options import InvalidOptions
 from solvers.registry import register
@@ -45,12 +45,15 @@ class MtzTsp(Solver):
         if backend is None:
             raise InvalidOptions(f"tsp/mtz: backend {opts['backend']!r} is not one of {sorted(BACKENDS)}")
         data = arc_data(problem, max_nodes=self.max_nodes, model="mtz")
-        m = build_mtz(data, backend)
+        start = nearest_neighbour(data)
+        try:
+            m = build_mtz(data, backend, deadline=ctx.deadline - DECODE_MARGIN_S)
+        except BuildTimeout:  # no time to build: the start tour is all there is
+            return start_only(data, start)
         s = m.solver
         left = ctx.time_left() - DECODE_MARGIN_S
         if left <= 0:
-            return Raw(Status.NO_SOLUTION, stop_reason=StopReason.TIME_LIMIT)
-        start = nearest_neighbour(data)
+            return start_only(data, start)
         if start is not None:  # a feasible start, so that a short time limit still has a tour
             order = tour_from_successors(data, start)
             pos = {int(v): k + 1 for k, v in enumerate(order)}

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formulations.tsp.model_data import ArcData, floor_scaled_costs
+from formulations.tsp.model_data import ArcData, floor_scaled_costs, until
 
 
 @dataclass
@@ -26,14 +26,16 @@ class CircuitModel:
     data: ArcData
 
 
-def build_circuit(data: ArcData) -> CircuitModel:
+def build_circuit(data: ArcData, deadline: float | None = None) -> CircuitModel:
+    """The model over ``data``; raises BuildTimeout past ``deadline`` (perf_counter)."""
     from ortools.sat.python import cp_model
 
     int_cost, scale = floor_scaled_costs(data)
     model = cp_model.CpModel()
-    x = {(i, j): model.NewBoolVar(f"x_{i}_{j}") for i, j in data.arcs()}
+    x = {(i, j): model.NewBoolVar(f"x_{i}_{j}") for i, j in until(data.arcs(), deadline)}
     model.AddCircuit([(i, j, lit) for (i, j), lit in x.items()])
-    model.Minimize(sum(int(int_cost[i, j]) * lit for (i, j), lit in x.items() if int_cost[i, j] != 0))
+    weighted = [(lit, int(int_cost[i, j])) for (i, j), lit in x.items() if int_cost[i, j] != 0]
+    model.Minimize(cp_model.LinearExpr.WeightedSum([v for v, _ in weighted], [c for _, c in weighted]))
     return CircuitModel(model=model, x=x, int_cost=int_cost, scale=scale, data=data)
 
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from formulations.tsp.model_data import ArcData
+from formulations.tsp.model_data import ArcData, until
 
 
 @dataclass
@@ -38,8 +38,9 @@ class DfjModel:
 
 
 def build_dfj(data: ArcData, *, backend: str = "SCIP", integer: bool = True,
-              directed: bool | None = None) -> DfjModel:
-    """Degree constraints and objective; ``integer=False`` gives the LP relaxation (GLOP)."""
+              directed: bool | None = None, deadline: float | None = None) -> DfjModel:
+    """Degree constraints and objective; ``integer=False`` gives the LP relaxation (GLOP).
+    Raises BuildTimeout past ``deadline`` (a perf_counter value)."""
     from ortools.linear_solver import pywraplp
 
     if directed is None:
@@ -49,7 +50,7 @@ def build_dfj(data: ArcData, *, backend: str = "SCIP", integer: bool = True,
         raise RuntimeError(f"OR-Tools linear solver backend {backend!r} is not available")
     pairs = data.arcs() if directed else data.edges()
     make = solver.BoolVar if integer else (lambda name: solver.NumVar(0.0, 1.0, name))
-    x = {(i, j): make(f"x_{i}_{j}") for i, j in pairs}
+    x = {(i, j): make(f"x_{i}_{j}") for i, j in until(pairs, deadline)}
     if directed:
         out_arcs: list[list] = [[] for _ in range(data.n_nodes)]
         in_arcs: list[list] = [[] for _ in range(data.n_nodes)]
@@ -69,7 +70,7 @@ def build_dfj(data: ArcData, *, backend: str = "SCIP", integer: bool = True,
         for e in data.forced_edges():
             x[e].SetLb(1.0)
     obj = solver.Objective()
-    for (i, j), var in x.items():
+    for (i, j), var in until(x.items(), deadline):
         obj.SetCoefficient(var, float(data.cost[i, j]))
     obj.SetMinimization()
     return DfjModel(solver=solver, x=x, directed=directed, data=data)

@@ -190,3 +190,21 @@ def cycles_of(succ) -> list[list[int]]:
             v = int(succ[v])
         out.append(cyc)
     return out
+
+
+class BuildTimeout(Exception):
+    """A builder passed its ``deadline`` (a ``time.perf_counter()`` value) before finishing."""
+
+
+def until(items, deadline: float | None, every: int = 2048):
+    """Iterate ``items``, raising :class:`BuildTimeout` once ``deadline`` has passed (checked
+    every ``every`` items), so that building a large model honours a solver's time limit."""
+    if deadline is None:
+        yield from items
+        return
+    import time
+
+    for k, item in enumerate(items):
+        if k % every == 0 and time.perf_counter() > deadline:
+            raise BuildTimeout(f"model building passed its deadline after {k} items")
+        yield item

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formulations.tsp.model_data import ArcData, floor_scaled_costs
+from formulations.tsp.model_data import ArcData, floor_scaled_costs, until
 
 #: option value -> pywraplp solver id
 BACKENDS = {"scip": "SCIP", "cp-sat": "CP_SAT"}
@@ -42,7 +42,8 @@ class MtzModel:
     data: ArcData
 
 
-def build_mtz(data: ArcData, backend: str = "scip") -> MtzModel:
+def build_mtz(data: ArcData, backend: str = "scip", deadline: float | None = None) -> MtzModel:
+    """The model over ``data``; raises BuildTimeout past ``deadline`` (perf_counter)."""
     from ortools.linear_solver import pywraplp
 
     solver = pywraplp.Solver.CreateSolver(BACKENDS[backend])
@@ -55,7 +56,7 @@ def build_mtz(data: ArcData, backend: str = "scip") -> MtzModel:
     big_n = data.n_nodes
     root = data.dummy if data.dummy is not None else 0
     # variables
-    x = {(i, j): solver.BoolVar(f"x_{i}_{j}") for i, j in data.arcs()}
+    x = {(i, j): solver.BoolVar(f"x_{i}_{j}") for i, j in until(data.arcs(), deadline)}
     u = {i: solver.IntVar(1, big_n - 1, f"u_{i}") for i in range(big_n) if i != root}
     # constraints
     out_arcs: list[list] = [[] for _ in range(big_n)]
@@ -66,7 +67,7 @@ def build_mtz(data: ArcData, backend: str = "scip") -> MtzModel:
     for v in range(big_n):
         solver.Add(solver.Sum(out_arcs[v]) == 1)   # (3-9)
         solver.Add(solver.Sum(in_arcs[v]) == 1)    # (3-10)
-    for (i, j), var in x.items():
+    for (i, j), var in until(x.items(), deadline):
         if i != root and j != root:
             solver.Add(u[i] - u[j] + big_n * var <= big_n - 1)  # (3-11)
     # objective
