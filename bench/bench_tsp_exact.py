@@ -24,7 +24,7 @@ def main(out_dir: Path) -> None:
     out_dir = Path(out_dir)
     tsplib = [load_instance(str(DATA / f"{name}.tsp")) for name in TARGETS_S]
     rows = run_benchmark("tsp", tsplib, ["dfj", "circuit"], time_limit_s=LIMIT_S, on_run=_print)
-    rows += run_benchmark("tsp", tsplib[:2], ["mtz"], time_limit_s=30.0, on_run=_print)
+    rows += run_benchmark("tsp", tsplib, ["mtz"], time_limit_s=30.0, on_run=_print)
     small = [load_instance(f"random:{n}:{s}") for n in (8, 16, 24) for s in (0, 1)]
     rows += run_benchmark("tsp", small, ["dfj", "circuit", "mtz"], time_limit_s=10.0, on_run=_print)
     write_reports("tsp", rows, out_dir, title="Exact TSP solvers (dfj, circuit, mtz)", name="tsp_exact")
