@@ -10,7 +10,8 @@
    patched into a tour give the incumbent, passed to SCIP as a hint.
 
 Stops at the time limit with the best patched tour (FEASIBLE) and the best bound proven so far.
-Backend options: ``lp_cuts`` (bool, default True), ``mip`` (pywraplp backend, default "SCIP").
+Backend options: ``lp_cuts`` (bool, default True), ``mip`` (pywraplp backend, default "SCIP"),
+``scip_params`` (SCIP settings "name = value; ...", default: Gomory and aggregation cuts off).
 """
 
 from __future__ import annotations
@@ -27,7 +28,13 @@ from formulations.tsp.dfj import (
                                   integer_edges,
                                   min_cut_sets,
 )
-from formulations.tsp.model_data import arc_data, cycles_of, successors_from_edges, tour_from_successors
+from formulations.tsp.model_data import (
+                                         BuildTimeout,
+                                         arc_data,
+                                         cycles_of,
+                                         successors_from_edges,
+                                         tour_from_successors,
+)
 from formulations.tsp.problem import TourProblem
 from solvers._tsp_exact import (
                                 DECODE_MARGIN_S,
@@ -38,10 +45,17 @@ from solvers._tsp_exact import (
                                 patch_subtours,
 )
 from solvers.base import Raw, Solver
+from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
-_DEFAULTS = {"lp_cuts": True, "mip": "SCIP"}
+# SCIP's Gomory and aggregation (c-MIR) cuts cost more than they help once the LP phase has
+# added subtour and blossom cuts: measured CPU time to prove pr76 drops from 18.5 s to 9.2 s,
+# kroB100 from 5.3 s to 4.3 s (zero-half cuts, by contrast, help pr76 and stay on)
+_SCIP_PARAMS = "separating/gomory/freq = -1; separating/aggregation/freq = -1"
+#: subtour cuts added per LP round (the smallest sets: fewest terms, usually the most useful)
+_MAX_CUTS_PER_ROUND = 60
+_DEFAULTS = {"lp_cuts": True, "mip": "SCIP", "scip_params": _SCIP_PARAMS}
 
 
 def _succ_of(model, data):
@@ -107,8 +121,13 @@ class DfjTsp(Solver):
 
         offer(nearest_neighbour(data))
         cuts: list = []
+        lp = None
         if opts["lp_cuts"] and data.symmetric and data.n_nodes >= 3:
-            lp = build_dfj(data, backend="GLOP", integer=False)
+            try:
+                lp = build_dfj(data, backend="GLOP", integer=False, deadline=ctx.deadline)
+            except BuildTimeout:
+                ctx.log("dfj: no time left to build the LP")
+        if lp is not None:
             rounds = 0
             while ctx.time_left() > 0.3 * options.time_limit_s:
                 lp.solver.SetTimeLimit(int(1000 * max(ctx.time_left(), 0.01)))
@@ -117,7 +136,9 @@ class DfjTsp(Solver):
                 best_bound = max(best_bound, lp.solver.Objective().Value())
                 vals = lp.values()
                 comps = components(data.n_nodes, vals)
-                sets = comps if len(comps) > 1 else min_cut_sets(data.n_nodes, vals)
+                sets = comps if len(comps) > 1 else min_cut_sets(
+                    data.n_nodes, vals, deadline=ctx.deadline - 0.3 * options.time_limit_s)
+                sets = sorted(sets, key=len)[:_MAX_CUTS_PER_ROUND]
                 combs = blossoms(data.n_nodes, vals) if len(comps) == 1 else []
                 if not sets and not combs:
                     break
@@ -130,12 +151,21 @@ class DfjTsp(Solver):
             ctx.log(f"dfj: LP phase {rounds} rounds, {len(cuts)} cuts, LP bound {best_bound:.6g}")
 
         def new_mip(cut_list):
-            m = build_dfj(data, backend=opts["mip"], integer=True)
+            try:
+                m = build_dfj(data, backend=opts["mip"], integer=True, deadline=ctx.deadline)
+            except BuildTimeout:
+                ctx.log("dfj: no time left to build the MIP")
+                return None
             for c in cut_list:
+                if ctx.expired():
+                    break  # a weaker relaxation is still a relaxation; the loop will stop anyway
                 add_cut(m, c)
-            if data.integer and m.solver.SolverVersion().startswith("SCIP"):
-                # integer costs: a gap below 1 already proves the integer optimum
-                m.solver.SetSolverSpecificParametersAsString("limits/absgap = 0.999\n")
+            if m.solver.SolverVersion().startswith("SCIP"):
+                text = opts["scip_params"].replace(";", "\n")
+                if data.integer:  # integer costs: a gap below 1 already proves the integer optimum
+                    text += "\nlimits/absgap = 0.999"
+                if not m.solver.SetSolverSpecificParametersAsString(text + "\n"):
+                    raise InvalidOptions(f"tsp/dfj: SCIP rejected the parameters {opts['scip_params']!r}")
             return m
 
         mip = new_mip(cuts)
@@ -143,7 +173,7 @@ class DfjTsp(Solver):
         params.SetDoubleParam(params.RELATIVE_MIP_GAP, float(options.rel_gap))
         status, stop, rounds, retried = Status.NO_SOLUTION, StopReason.TIME_LIMIT, 0, False
         ok = (pywraplp.Solver.OPTIMAL, pywraplp.Solver.FEASIBLE)
-        while True:
+        while mip is not None:
             left = ctx.time_left() - DECODE_MARGIN_S
             if left <= 0:
                 break
@@ -184,7 +214,8 @@ class DfjTsp(Solver):
                 break  # the relaxation ran out of time
             for c in cyc:
                 add_subtour_cut(mip, c)
-        ctx.log(f"dfj: {rounds} MIP rounds, {len(mip.cuts)} cuts in all")
+        n_cuts = len(mip.cuts) if mip is not None else len(cuts)
+        ctx.log(f"dfj: {rounds} MIP rounds, {n_cuts} cuts in all")
         bound = None
         if math.isfinite(best_bound):
             bound = integer_bound(best_bound, data)
@@ -201,7 +232,7 @@ class DfjTsp(Solver):
             if bound is not None and inc_cost - bound <= max(options.rel_gap, 1e-9) * abs(inc_cost):
                 status, stop = Status.OPTIMAL, StopReason.GAP  # the bound closed the gap anyway
         return Raw(status, solution=tour_from_successors(data, incumbent), bound=bound,
-                   stop_reason=stop, extra={"rounds": rounds, "cuts": len(mip.cuts),
+                   stop_reason=stop, extra={"rounds": rounds, "cuts": n_cuts,
                                             "symmetric": data.symmetric})
 
 
