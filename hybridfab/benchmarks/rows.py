@@ -1,0 +1,146 @@
+"""Rows of a sweep: one per (stage, instance, solver, options, seed, repetition).
+
+:func:`plan_rows` expands a study into :class:`Task` records (plain, picklable data); the
+executor runs :func:`run_task` wherever it likes and gets back one JSON-ready row, straight
+from ``Result.to_dict()`` plus the instance name, its known optimum, the cost name and the
+row key. The key is a hash of what defines the row (never of where or when it ran), so a
+resumed sweep skips finished rows and two executors produce the same keys.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from hybridfab.benchmarks.study import InstanceSpec, Study, build_instance, instance_specs
+
+#: fields a row always has (the report relies on them)
+ROW_FIELDS = ("key", "study", "stage", "instance", "size", "cost", "solver", "label", "exact", "seed",
+              "rep", "status", "objective", "bound", "gap", "optimum", "wall_time_s", "stop_reason",
+              "history", "options", "extra", "error")
+
+#: fields that depend on the machine's speed or load, not on the sweep's definition
+TIME_FIELDS = ("wall_time_s", "history")
+
+
+@dataclass(frozen=True)
+class Task:
+    key: str
+    study: str
+    instance: InstanceSpec
+    solver: str
+    label: str
+    options: dict = field(default_factory=dict)
+    rep: int = 0
+
+
+def row_key(stage: str, instance: dict, solver: str, label: str, options: dict, seed: int, rep: int) -> str:
+    blob = json.dumps({"stage": stage, "instance": instance, "solver": solver, "label": label,
+                       "options": options, "seed": seed, "rep": rep}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def plan_rows(study: Study) -> list[Task]:
+    """Every row of the study, in a stable order (stage, instance, solver, seed, repetition)."""
+    tasks = []
+    specs = instance_specs(study)
+    for spec in specs:
+        for s in study.solvers:
+            if s.stage != spec.stage:
+                continue
+            for seed in study.study.seeds:
+                opts = {"time_limit_s": float(study.time_limit_s(spec.stage)), "seed": int(seed),
+                        "threads": int(study.threads(spec.stage)), "rel_gap": float(s.rel_gap),
+                        "verbose": bool(s.verbose), "backend": dict(s.backend)}
+                for rep in range(study.study.repetitions):
+                    key = row_key(spec.stage, spec.identity(), s.name, s.display, opts, int(seed), rep)
+                    tasks.append(Task(key, study.study.name, spec, s.name, s.display, opts, rep))
+    return tasks
+
+
+_CACHE: dict[InstanceSpec, Any] = {}
+_WARM: set[tuple[str, str]] = set()
+
+
+def warm_up(stage: str, solver: str) -> None:
+    """Solve the stage's tiny warm-up instance once in this process (result discarded)."""
+    from hybridfab.benchmarks.generators import WARM_UP, get_generator
+    from solvers import SolveOptions, get_solver
+
+    if (stage, solver) in _WARM:
+        return
+    _WARM.add((stage, solver))
+    name, params = WARM_UP[stage]
+    try:
+        problem = get_generator(stage, name, "warm-up")(0, **params).problem
+        get_solver(stage, solver).solve(problem, SolveOptions(time_limit_s=2.0))
+    except Exception:  # the real row will report whatever goes wrong
+        pass
+
+
+def _instance(spec: InstanceSpec):
+    inst = _CACHE.get(spec)
+    if inst is None:
+        if len(_CACHE) > 32:
+            _CACHE.clear()
+        inst = _CACHE[spec] = build_instance(spec)
+    return inst
+
+
+def _base_row(task: Task) -> dict:
+    spec = task.instance
+    return {"key": task.key, "study": task.study, "stage": spec.stage, "instance": spec.name,
+            "cost": spec.cost or "", "solver": task.solver, "label": task.label,
+            "seed": task.options.get("seed", 0), "rep": task.rep}
+
+
+def error_row(task: Task, message: str, stop_reason: str = "error", wall_time_s: float = 0.0) -> dict:
+    """A row for a run that produced no Result (bad options, missing backend, worker lost)."""
+    return {**_base_row(task), "size": None, "exact": None, "status": "error", "objective": None,
+            "bound": None, "gap": None, "optimum": None, "wall_time_s": wall_time_s,
+            "stop_reason": stop_reason, "history": [], "options": task.options, "extra": {},
+            "error": message.strip().splitlines()[0][:300] if message.strip() else stop_reason}
+
+
+def run_task(task: Task) -> dict:
+    """Solve one row (in any process) and return it as a JSON-ready dict."""
+    from formulations.errors import InvalidProblem, Unsupported
+    from solvers import InvalidOptions, SolveOptions, get_solver, is_available, solver_class
+    from solvers.result import _jsonable
+
+    threads = str(task.options.get("threads", 1))
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, threads)
+    stage = task.instance.stage
+    cls = solver_class(stage, task.solver)
+    if not is_available(cls):
+        return error_row(task, f"backend not installed: {', '.join(cls.requires)}", "unavailable")
+    warm_up(stage, task.solver)
+    try:
+        inst = _instance(task.instance)
+        opts = SolveOptions.from_dict(task.options)
+        result = get_solver(stage, task.solver).solve(inst.problem, opts)
+    except (Unsupported, InvalidProblem, InvalidOptions, TypeError, ValueError) as exc:
+        return error_row(task, f"{type(exc).__name__}: {exc}", "unsupported"
+                         if isinstance(exc, Unsupported) else "error")
+    row = result.to_dict()
+    error = ""
+    if result.status.value == "error":
+        lines = [ln for ln in result.log.splitlines() if ln.strip() and not ln.startswith(("Traceback", " "))]
+        error = lines[0][:300] if lines else "error"
+    row.update(_base_row(task))
+    row.update({"size": inst.size, "exact": bool(cls.exact), "optimum": _jsonable(inst.optimum),
+                "options": task.options, "error": error})
+    return {k: row.get(k) for k in ROW_FIELDS}
+
+
+def comparable(row: dict) -> dict:
+    """The row without its time-dependent fields (what must match across executors)."""
+    return {k: v for k, v in row.items() if k not in TIME_FIELDS}
+
+
+def task_to_dict(task: Task) -> dict:
+    return asdict(task)

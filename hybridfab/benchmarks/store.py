@@ -1,0 +1,107 @@
+"""The results file: JSON lines, appended one row at a time, read back tolerantly.
+
+A sweep killed mid-write leaves at most one partial last line; :func:`read_rows` skips lines
+that do not parse (and counts them), and :class:`RowWriter` starts a fresh line before
+appending, so resuming never glues a new row onto a broken one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from hybridfab.errors import UserError
+
+RESULTS_NAME = "results.jsonl"
+
+
+def results_path(path: str | Path) -> Path:
+    """``DIR/results.jsonl`` for a sweep directory, or the file itself."""
+    p = Path(path)
+    return p / RESULTS_NAME if p.is_dir() or not p.suffix else p
+
+
+def read_rows(path: str | Path) -> tuple[list[dict], int]:
+    """(rows, number of unreadable lines); a missing file is no rows."""
+    p = results_path(path)
+    if not p.is_file():
+        return [], 0
+    rows, bad = [], 0
+    with p.open(encoding="utf-8") as fh:
+        for line in fh:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                row = json.loads(line)
+            except ValueError:
+                bad += 1
+                continue
+            if isinstance(row, dict):
+                rows.append(row)
+            else:
+                bad += 1
+    return rows, bad
+
+
+def finished_keys(path: str | Path) -> set[str]:
+    rows, _ = read_rows(path)
+    return {r["key"] for r in rows if r.get("key")}
+
+
+class RowWriter:
+    """Append rows to a JSON-lines file, flushed and fsync'ed row by row."""
+
+    def __init__(self, path: str | Path):
+        self.path = results_path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        needs_newline = self.path.is_file() and self.path.stat().st_size > 0 and \
+            self.path.read_bytes()[-1:] != b"\n"
+        self.fh = self.path.open("a", encoding="utf-8")
+        if needs_newline:
+            self.fh.write("\n")
+        self.count = 0
+
+    def write(self, row: dict) -> None:
+        self.fh.write(json.dumps(row, sort_keys=True, allow_nan=False) + "\n")
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+        self.count += 1
+
+    def close(self) -> None:
+        self.fh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def write_parquet(rows: list[dict], path: str | Path) -> Path | None:
+    """Columnar copy of the rows (nested fields as JSON text); None when pyarrow is missing."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return None
+    if not rows:
+        return None
+    cols: dict[str, list] = {}
+    keys = sorted({k for r in rows for k in r})
+    for k in keys:
+        vals = [r.get(k) for r in rows]
+        if any(isinstance(v, (dict, list)) for v in vals):
+            vals = [None if v is None else json.dumps(v, sort_keys=True) for v in vals]
+        elif any(isinstance(v, float) for v in vals) and all(v is None or isinstance(v, (int, float))
+                                                             for v in vals):
+            vals = [None if v is None else float(v) for v in vals]
+        cols[k] = vals
+    try:
+        table = pa.table(cols)
+    except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
+        raise UserError(f"cannot write {path}: {exc}") from None
+    out = Path(path)
+    pq.write_table(table, out)
+    return out

@@ -1,0 +1,289 @@
+"""The benchmark study file (TOML): what to run, loaded strictly.
+
+```toml
+[study]
+name = "smoke"
+time_limit_s = 1.0        # the same wall-clock budget for every solver (per row)
+threads = 1               # the same thread count for every solver
+seeds = [0, 1]            # solver seeds (SolveOptions.seed); one row per seed
+repetitions = 1           # rows per (instance, solver, seed): timing repeats
+
+[stages.tsp]              # optional per-stage overrides (still the same for every solver)
+time_limit_s = 2.0
+
+[[instances]]             # an instance set: a generator with seeds, or files / globs
+stage = "tsp"
+generator = "random_points"
+params = { n = 12, distribution = "clustered" }
+seeds = [0, 1, 2]         # generator seeds: one instance each
+cost = "mypkg.costs:gantry_time"   # optional custom cost, reported by this name
+
+[[instances]]
+stage = "tsp"
+files = ["../../tests/data/tsplib/eil51.tsp"]   # relative to the study file; globs allowed
+
+[[solvers]]
+stage = "tsp"
+name = "two_opt"
+label = "two_opt-200"     # optional; distinguishes one solver with several option sets
+rel_gap = 0.0
+backend = { kicks = 200 }
+```
+
+Every table is checked against its dataclass (:func:`hybridfab.config.from_dict`): an unknown
+key, stage, solver or generator is a one-line :class:`~hybridfab.errors.UserError` with a
+suggestion.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import importlib
+import inspect
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hybridfab.benchmarks import generators as gen
+from hybridfab.config import from_dict, load_toml, suggest
+from hybridfab.errors import UserError
+
+TOP_KEYS = ("study", "stages", "instances", "solvers")
+
+
+@dataclass(frozen=True)
+class StudyHeader:
+    name: str = "study"
+    description: str = ""
+    time_limit_s: float = 10.0
+    threads: int = 1
+    seeds: tuple[int, ...] = (0,)
+    repetitions: int = 1
+
+
+@dataclass(frozen=True)
+class StageSettings:
+    time_limit_s: float | None = None
+    threads: int | None = None
+
+
+@dataclass(frozen=True)
+class InstanceSet:
+    stage: str
+    generator: str = ""
+    files: tuple[str, ...] = ()
+    params: dict[str, Any] = field(default_factory=dict)
+    seeds: tuple[int, ...] = (0,)
+    name: str = ""
+    cost: str = ""
+
+
+@dataclass(frozen=True)
+class SolverEntry:
+    stage: str
+    name: str
+    label: str = ""
+    rel_gap: float = 0.0
+    verbose: bool = False
+    backend: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def display(self) -> str:
+        return self.label or self.name
+
+
+@dataclass(frozen=True)
+class Study:
+    study: StudyHeader = field(default_factory=StudyHeader)
+    stages: dict[str, StageSettings] = field(default_factory=dict)
+    instances: tuple[InstanceSet, ...] = ()
+    solvers: tuple[SolverEntry, ...] = ()
+    # filled by load_study: where the file is, and its hash
+    path: str = field(default="", compare=False)
+    sha256: str = field(default="", compare=False)
+
+    def time_limit_s(self, stage: str) -> float:
+        s = self.stages.get(stage)
+        return s.time_limit_s if s and s.time_limit_s is not None else self.study.time_limit_s
+
+    def threads(self, stage: str) -> int:
+        s = self.stages.get(stage)
+        return s.threads if s and s.threads is not None else self.study.threads
+
+    @property
+    def base_dir(self) -> Path:
+        return Path(self.path).resolve().parent if self.path else Path.cwd()
+
+    @property
+    def used_stages(self) -> list[str]:
+        return sorted({i.stage for i in self.instances} | {s.stage for s in self.solvers})
+
+
+@dataclass(frozen=True)
+class InstanceSpec:
+    """How to rebuild one instance anywhere (a worker process, a Dask worker): plain data only."""
+
+    stage: str
+    name: str
+    generator: str = ""
+    file: str = ""
+    params: tuple = ()          # sorted (key, value) pairs
+    seed: int = 0
+    cost: str = ""
+    base_dir: str = ""
+    file_sha256: str = ""
+
+    def identity(self) -> dict:
+        """What makes the instance what it is (not where the study file lives)."""
+        return {"stage": self.stage, "name": self.name, "generator": self.generator,
+                "file": Path(self.file).name if self.file else "", "file_sha256": self.file_sha256,
+                "params": [list(p) for p in self.params], "seed": self.seed, "cost": self.cost}
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def resolve_cost(spec: str, base_dir: str | Path, where: str = "cost"):
+    """Import the callable named ``"module:function"`` (the study's folder is importable)."""
+    if ":" not in spec:
+        raise UserError(f"{where}: a custom cost is named 'module:function', got {spec!r}")
+    mod_name, _, attr = spec.partition(":")
+    base = str(Path(base_dir).resolve())
+    if base not in sys.path:
+        sys.path.insert(0, base)
+    try:
+        mod = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise UserError(f"{where}: cannot import module {mod_name!r} ({exc})") from None
+    fn = getattr(mod, attr, None)
+    if fn is None or not callable(fn):
+        raise UserError(f"{where}: {mod_name!r} has no callable {attr!r}")
+    return fn
+
+
+def _params_label(params: dict) -> str:
+    parts = [f"{k}{v}" for k, v in sorted(params.items()) if isinstance(v, (int, float, str, bool))]
+    return "-".join(str(p).replace(" ", "") for p in parts)
+
+
+def _expand_files(patterns, base_dir: Path, where: str) -> list[Path]:
+    out: list[Path] = []
+    for pat in patterns:
+        full = pat if Path(pat).is_absolute() else str(base_dir / pat)
+        hits = sorted(glob.glob(full, recursive=True))
+        if not hits:
+            raise UserError(f"{where}: no file matches {pat!r} (relative to {base_dir})")
+        out.extend(Path(h).resolve() for h in hits)
+    return out
+
+
+def instance_specs(study: Study) -> list[InstanceSpec]:
+    """Every instance of the study, in file order; names unique per stage."""
+    specs: list[InstanceSpec] = []
+    base = study.base_dir
+    for k, s in enumerate(study.instances):
+        where = f"[[instances]] #{k + 1} (stage {s.stage!r})"
+        gen._check_stage(s.stage, where)
+        if bool(s.generator) == bool(s.files):
+            raise UserError(f"{where}: give either generator = \"...\" or files = [...] (exactly one)")
+        cost_suffix = f"@{s.cost}" if s.cost else ""
+        params = tuple(sorted(s.params.items()))
+        if s.generator:
+            fn = gen.get_generator(s.stage, s.generator, where)
+            gen.check_params(fn, s.params, f"{where}.params")
+            if s.cost and "cost" not in inspect.signature(fn).parameters:
+                raise UserError(f"{where}: generator {s.generator!r} takes no custom cost")
+            prefix = s.name or "-".join(x for x in (s.generator, _params_label(s.params)) if x)
+            for seed in s.seeds:
+                specs.append(InstanceSpec(s.stage, f"{prefix}-s{seed}{cost_suffix}", generator=s.generator,
+                                          params=params, seed=int(seed), cost=s.cost, base_dir=str(base)))
+        else:
+            for p in _expand_files(s.files, base, where):
+                fn = gen.get_loader(s.stage, str(p), where)
+                gen.check_params(fn, s.params, f"{where}.params")
+                if s.cost and "cost" not in inspect.signature(fn).parameters:
+                    raise UserError(f"{where}: {p.name} files of stage {s.stage!r} take no custom cost")
+                name = (f"{s.name}-" if s.name else "") + p.name.split(".")[0] + cost_suffix
+                specs.append(InstanceSpec(s.stage, name, file=str(p), params=params, cost=s.cost,
+                                          base_dir=str(base), file_sha256=file_sha256(p)))
+    seen: dict[tuple, int] = {}
+    for sp in specs:
+        key = (sp.stage, sp.name)
+        if key in seen:
+            raise UserError(f"instance name {sp.name!r} appears twice for stage {sp.stage!r}; "
+                            "give the instance sets distinct name = \"...\"")
+        seen[key] = 1
+    return specs
+
+
+def build_instance(spec: InstanceSpec) -> gen.Instance:
+    """Rebuild the instance from its spec (deterministic: same spec, same problem)."""
+    where = f"instance {spec.name!r}"
+    kwargs = dict(spec.params)
+    if spec.cost:
+        kwargs["cost"] = resolve_cost(spec.cost, spec.base_dir, f"{where}: cost")
+    if spec.generator:
+        inst = gen.get_generator(spec.stage, spec.generator, where)(spec.seed, **kwargs)
+    else:
+        inst = gen.get_loader(spec.stage, spec.file, where)(spec.file, **kwargs)
+    return gen.Instance(spec.name, inst.problem, inst.size, inst.optimum)
+
+
+def _check_solvers(study: Study) -> None:
+    from solvers import UnknownSolver, solver_class
+
+    labels: set[tuple[str, str]] = set()
+    for k, s in enumerate(study.solvers):
+        where = f"[[solvers]] #{k + 1}"
+        gen._check_stage(s.stage, where)
+        try:
+            solver_class(s.stage, s.name)
+        except UnknownSolver as exc:
+            raise UserError(f"{where}: {exc}") from None
+        if (s.stage, s.display) in labels:
+            raise UserError(f"{where}: solver {s.display!r} appears twice for stage {s.stage!r}; "
+                            "give one a label = \"...\"")
+        labels.add((s.stage, s.display))
+        if not (0.0 <= s.rel_gap < 1.0):
+            raise UserError(f"{where}.rel_gap must be in [0, 1), got {s.rel_gap}")
+
+
+def parse_study(data: dict, path: str = "", sha256: str = "") -> Study:
+    where = Path(path).name if path else "study"
+    for key in ("path", "sha256"):
+        if key in data:
+            raise UserError(f"unknown key {key!r} in {where}{suggest(key, TOP_KEYS)}")
+    study = from_dict(Study, data, where)
+    study = Study(study.study, study.stages, study.instances, study.solvers, path=path, sha256=sha256)
+    h = study.study
+    if h.time_limit_s <= 0:
+        raise UserError(f"{where}: [study].time_limit_s must be > 0, got {h.time_limit_s}")
+    if h.threads < 1 or h.repetitions < 1 or not h.seeds:
+        raise UserError(f"{where}: [study] needs threads >= 1, repetitions >= 1 and at least one seed")
+    for st, settings in study.stages.items():
+        gen._check_stage(st, f"[stages.{st}]")
+        if settings.time_limit_s is not None and settings.time_limit_s <= 0:
+            raise UserError(f"[stages.{st}].time_limit_s must be > 0")
+    if not study.instances:
+        raise UserError(f"{where}: no [[instances]] given")
+    _check_solvers(study)
+    with_inst = {i.stage for i in study.instances}
+    with_solv = {s.stage for s in study.solvers}
+    for st in sorted(with_inst ^ with_solv):
+        what = "instances but no solvers" if st in with_inst else "solvers but no instances"
+        raise UserError(f"{where}: stage {st!r} has {what}")
+    return study
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and check a study file (one-line UserError on any mistake)."""
+    p = Path(path)
+    data = load_toml(p, "study file")
+    return parse_study(data, str(p.resolve()), file_sha256(p))
