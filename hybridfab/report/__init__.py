@@ -1,0 +1,1 @@
+"""Reports and plots (matplotlib is imported inside the functions)."""
