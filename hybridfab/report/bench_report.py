@@ -15,7 +15,7 @@ import json
 import time
 from pathlib import Path
 
-from hybridfab.benchmarks.store import read_rows, results_path
+from hybridfab.benchmarks.study.store import read_rows, results_path
 from hybridfab.errors import UserError
 from hybridfab.report.bench_analysis import STATUSES, StageReport, analyse
 

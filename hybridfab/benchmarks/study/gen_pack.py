@@ -10,7 +10,7 @@ import json
 
 import numpy as np
 
-from hybridfab.benchmarks.generators import Instance, file_loader, generator
+from hybridfab.benchmarks.study.generators import Instance, file_loader, generator
 from hybridfab.errors import UserError
 
 

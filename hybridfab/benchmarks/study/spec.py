@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hybridfab.benchmarks import generators as gen
+from hybridfab.benchmarks.study import generators as gen
 from hybridfab.config import from_dict, load_toml, suggest
 from hybridfab.errors import UserError
 

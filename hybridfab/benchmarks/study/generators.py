@@ -76,7 +76,7 @@ def _load_all() -> None:
         return
     _LOADED = True
     for mod in STAGE_MODULES.values():
-        importlib.import_module(f"hybridfab.benchmarks.{mod}")
+        importlib.import_module(f"hybridfab.benchmarks.study.{mod}")
 
 
 def known_stages() -> list[str]:

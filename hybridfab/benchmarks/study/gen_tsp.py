@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from formulations.tsp import TourProblem
-from hybridfab.benchmarks.generators import Instance, file_loader, generator
+from hybridfab.benchmarks.study.generators import Instance, file_loader, generator
 from hybridfab.errors import UserError
 
 

@@ -1,6 +1,6 @@
 """Run a study: plan its rows, skip the finished ones, run the rest, append as they finish.
 
-``run_study(study, out_dir)`` writes ``out_dir/results.jsonl`` (one JSON row per run, appended),
+``run_sweep(study, out_dir)`` writes ``out_dir/results.jsonl`` (one JSON row per run, appended),
 ``out_dir/study.json`` (the study's hash, the machine and versions, every run of the sweep) and a
 copy of the study file, and at the end ``out_dir/results.parquet`` when pyarrow is installed.
 Re-running the same command after an interruption runs only the rows whose key is missing.
@@ -14,11 +14,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from hybridfab.benchmarks.environment import environment
-from hybridfab.benchmarks.executors import EXECUTORS, run_dask, run_local
-from hybridfab.benchmarks.rows import plan_rows
-from hybridfab.benchmarks.store import RowWriter, finished_keys, read_rows, results_path, write_parquet
-from hybridfab.benchmarks.study import Study, load_study
+from hybridfab.benchmarks.study.environment import environment
+from hybridfab.benchmarks.study.executors import EXECUTORS, run_dask, run_local
+from hybridfab.benchmarks.study.rows import plan_rows
+from hybridfab.benchmarks.study.store import RowWriter, finished_keys, read_rows, results_path, write_parquet
+from hybridfab.benchmarks.study.spec import Study, load_study
 from hybridfab.errors import UserError
 from hybridfab.progress import progress
 
@@ -31,6 +31,7 @@ class SweepSummary:
     skipped: int
     ran: int
     wall_time_s: float
+    errors: int
     results: Path
 
 
@@ -57,7 +58,7 @@ def _write_sidecar(out: Path, study: Study, executor: str, scheduler: str | None
         shutil.copyfile(study.path, out / "study.toml")
 
 
-def run_study(study: Study | str | Path, out_dir: str | Path, *, executor: str = "local",
+def run_sweep(study: Study | str | Path, out_dir: str | Path, *, executor: str = "local",
               scheduler: str | None = None, workers: int | None = None, max_rows: int | None = None,
               quiet: bool = False) -> SweepSummary:
     """Run every missing row of ``study``; ``max_rows`` stops after that many new rows."""
@@ -78,11 +79,14 @@ def run_study(study: Study | str | Path, out_dir: str | Path, *, executor: str =
         todo = todo[:max(0, max_rows)]
     _write_sidecar(out, study, executor, scheduler, len(tasks))
     threads = max((int(t.options["threads"]) for t in todo), default=1)
+    errors = 0
     with RowWriter(out) as writer, progress(f"bench {study.study.name}", len(todo), quiet=quiet) as advance:
         def on_row(row: dict) -> None:
             if row["key"] in done:  # a duplicate (a retried task): keep the first
                 return
+            nonlocal errors
             done.add(row["key"])
+            errors += row.get("status") == "error"
             writer.write(row)
             advance(1)
 
@@ -93,4 +97,4 @@ def run_study(study: Study | str | Path, out_dir: str | Path, *, executor: str =
         ran = writer.count
     rows, _ = read_rows(out)
     write_parquet(rows, out / "results.parquet")
-    return SweepSummary(len(tasks), skipped, ran, time.perf_counter() - t0, results_path(out))
+    return SweepSummary(len(tasks), skipped, ran, time.perf_counter() - t0, errors, results_path(out))

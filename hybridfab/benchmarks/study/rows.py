@@ -15,7 +15,7 @@ import os
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from hybridfab.benchmarks.study import InstanceSpec, Study, build_instance, instance_specs
+from hybridfab.benchmarks.study.spec import InstanceSpec, Study, build_instance, instance_specs
 
 #: fields a row always has (the report relies on them)
 ROW_FIELDS = ("key", "study", "stage", "instance", "size", "cost", "solver", "label", "exact", "seed",
@@ -67,7 +67,7 @@ _WARM: set[tuple[str, str]] = set()
 
 def warm_up(stage: str, solver: str) -> None:
     """Solve the stage's tiny warm-up instance once in this process (result discarded)."""
-    from hybridfab.benchmarks.generators import WARM_UP, get_generator
+    from hybridfab.benchmarks.study.generators import WARM_UP, get_generator
     from solvers import SolveOptions, get_solver
 
     if (stage, solver) in _WARM:

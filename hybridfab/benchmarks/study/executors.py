@@ -1,6 +1,6 @@
 """Where the rows run: a process pool on this machine, or a Dask cluster.
 
-Both take the planned :class:`~hybridfab.benchmarks.rows.Task` list and call ``on_row(row)``
+Both take the planned :class:`~hybridfab.benchmarks.study.rows.Task` list and call ``on_row(row)``
 in the calling process as each row finishes (so one writer appends to the results file).
 Row content never depends on the executor: a task carries everything it needs (the instance
 spec, the options with the seed and thread count) and is rebuilt and solved in the worker.
@@ -15,7 +15,7 @@ from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
-from hybridfab.benchmarks.rows import Task, error_row, run_task
+from hybridfab.benchmarks.study.rows import Task, error_row, run_task
 from hybridfab.errors import UserError
 
 EXECUTORS = ("local", "dask")

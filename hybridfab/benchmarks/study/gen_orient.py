@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridfab.benchmarks.generators import Instance, file_loader, generator
+from hybridfab.benchmarks.study.generators import Instance, file_loader, generator
 from hybridfab.errors import UserError
 
 SHAPES = ("box", "cylinder", "cone", "capsule", "icosphere", "annulus")

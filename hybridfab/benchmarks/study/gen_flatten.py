@@ -11,7 +11,7 @@ import numpy as np
 
 from formulations.flatten import FlattenProblem
 from formulations.flatten import meshes as shapes
-from hybridfab.benchmarks.generators import Instance, file_loader, generator
+from hybridfab.benchmarks.study.generators import Instance, file_loader, generator
 from hybridfab.errors import UserError
 
 
