@@ -45,10 +45,11 @@ def _row(stage: str, inst: Instance, seed: int, d: dict) -> dict:
 
 
 def run_one(stage: str, inst: Instance, solver: str, seed: int, *, time_limit_s: float,
-            threads: int = 1, backend: dict | None = None, include_solution: bool = False) -> dict:
+            threads: int = 1, backend: dict | None = None, include_solution: bool = False,
+            rel_gap: float = 0.0, verbose: bool = False, include_log: bool = False) -> dict:
     """Solve one instance once; a solver that refuses the instance gives an ``error`` row."""
-    opts = SolveOptions(time_limit_s=time_limit_s, seed=seed, threads=threads,
-                        backend=dict((backend or {}).get(solver, {})))
+    opts = SolveOptions(time_limit_s=time_limit_s, seed=seed, threads=threads, rel_gap=rel_gap,
+                        verbose=verbose, backend=dict((backend or {}).get(solver, {})))
     try:
         res = get_solver(stage, solver).solve(inst.problem, opts)
     except (Unsupported, InvalidProblem) as exc:
@@ -56,7 +57,7 @@ def run_one(stage: str, inst: Instance, solver: str, seed: int, *, time_limit_s:
             "stage": stage, "solver": solver, "status": "error", "objective": None, "bound": None,
             "gap": None, "wall_time_s": 0.0, "stop_reason": "unsupported", "history": [],
             "options": opts.to_dict(), "extra": {}, "message": str(exc).splitlines()[0]})
-    return _row(stage, inst, seed, res.to_dict(include_solution=include_solution))
+    return _row(stage, inst, seed, res.to_dict(include_solution=include_solution, include_log=include_log))
 
 
 def run_benchmark(stage: str, instances: Sequence[Instance], solvers: Sequence[str], *,

@@ -31,6 +31,14 @@ def register(sub) -> None:
     p.add_argument("--threads", type=int, default=1, help="backend threads (default 1)")
     p.add_argument("--out", default="out/bench", metavar="DIR", help="output folder (default out/bench)")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    g = p.add_argument_group("study file options (hybridfab bench STUDY.toml --out DIR)")
+    g.add_argument("--executor", choices=["local", "dask"], default="local",
+                   help="study: run rows in a local process pool (default) or on a Dask cluster")
+    g.add_argument("--scheduler", metavar="URL",
+                   help="study: Dask scheduler address (tcp://HOST:8786); without it, --executor dask "
+                        "starts a LocalCluster on loopback")
+    g.add_argument("--workers", type=int, metavar="N",
+                   help="study: concurrent rows (default: cores / threads per row)")
     for stage, mod in stages.items():
         if hasattr(mod, "add_arguments"):
             mod.add_arguments(p.add_argument_group(f"{stage} options"))
@@ -43,7 +51,8 @@ def run(args) -> int:
 
     stages = stage_modules()
     if args.target not in stages:
-        if Path(args.target).is_file() and importlib.util.find_spec("hybridfab.benchmarks.study"):
+        if (args.target.endswith(".toml") or Path(args.target).is_file()) and \
+                importlib.util.find_spec("hybridfab.benchmarks.study"):
             return importlib.import_module("hybridfab.benchmarks.study").run_study(args)
         raise UserError(f"unknown benchmark stage {args.target!r}; known stages: {', '.join(stages)}")
     return run_stage(stages[args.target], args)

@@ -85,7 +85,7 @@ class Cell:
 
     @property
     def errors(self) -> list[str]:
-        return sorted({r.get("error") or r.get("stop_reason") or "" for r in self.rows
+        return sorted({r.get("message") or r.get("stop_reason") or "" for r in self.rows
                        if r.get("status") == "error"} - {""})
 
 
@@ -151,10 +151,19 @@ class StageReport:
                 "geomean_time_s": math.exp(statistics.fmean(math.log(t) for t in times)) if times else None}
 
 
+def _is_exact(stage: str, solver: str) -> bool | None:
+    from solvers import UnknownSolver, solver_class
+
+    try:
+        return bool(solver_class(stage, solver).exact)
+    except UnknownSolver:
+        return None
+
+
 def _reference(rows: list[dict]) -> Reference:
     objs = [r["objective"] for r in rows if r.get("status") in HAS_SOLUTION and r.get("objective") is not None]
     best = min(objs) if objs else None
-    optima = [r["optimum"] for r in rows if r.get("optimum") is not None]
+    optima = [r["known_optimum"] for r in rows if r.get("known_optimum") is not None]
     if optima:
         return Reference(float(optima[0]), "optimum", best)
     bounds = [r["bound"] for r in rows if r.get("bound") is not None and r.get("exact")]
@@ -174,6 +183,8 @@ def analyse(rows: list[dict], tol: float = 1e-3) -> list[StageReport]:
         r = dict(r)
         r.setdefault("label", r.get("solver", "?"))
         r.setdefault("instance", "?")
+        if r.get("exact") is None:  # rows of `hybridfab bench STAGE` carry no kind: ask the registry
+            r["exact"] = _is_exact(r.get("stage", ""), r.get("solver", ""))
         by_stage[r.get("stage", "?")].append(r)
     order = [s for s in STAGE_ORDER if s in by_stage] + sorted(s for s in by_stage if s not in STAGE_ORDER)
     out = []

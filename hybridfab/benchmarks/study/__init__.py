@@ -19,7 +19,10 @@ def run_study(args) -> int:
     """CLI adapter: ``args.target`` is the study file; ``args.out``, ``args.executor``,
     ``args.scheduler``, ``args.workers`` (the last three optional)."""
     from hybridfab.benchmarks.study.sweep import run_sweep
+    from hybridfab.errors import UserError
 
+    if getattr(args, "workers", None) is not None and args.workers < 1:
+        raise UserError(f"--workers must be at least 1, got {args.workers}")
     executor = getattr(args, "executor", None) or "local"
     summary = run_sweep(args.target, args.out, executor=executor, scheduler=getattr(args, "scheduler", None),
                         workers=getattr(args, "workers", None), max_rows=getattr(args, "max_rows", None))

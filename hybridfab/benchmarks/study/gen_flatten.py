@@ -11,7 +11,8 @@ import numpy as np
 
 from formulations.flatten import FlattenProblem
 from formulations.flatten import meshes as shapes
-from hybridfab.benchmarks.study.generators import Instance, file_loader, generator
+from hybridfab.benchmarks.harness import Instance
+from hybridfab.benchmarks.study.generators import file_loader, generator
 from hybridfab.errors import UserError
 
 

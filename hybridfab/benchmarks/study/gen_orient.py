@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridfab.benchmarks.study.generators import Instance, file_loader, generator
+from hybridfab.benchmarks.harness import Instance
+from hybridfab.benchmarks.study.generators import file_loader, generator
 from hybridfab.errors import UserError
 
 SHAPES = ("box", "cylinder", "cone", "capsule", "icosphere", "annulus")

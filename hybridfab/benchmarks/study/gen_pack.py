@@ -10,7 +10,8 @@ import json
 
 import numpy as np
 
-from hybridfab.benchmarks.study.generators import Instance, file_loader, generator
+from hybridfab.benchmarks.harness import Instance
+from hybridfab.benchmarks.study.generators import file_loader, generator
 from hybridfab.errors import UserError
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from formulations.tsp import TourProblem
-from hybridfab.benchmarks.study.generators import Instance, file_loader, generator
+from hybridfab.benchmarks.harness import Instance
+from hybridfab.benchmarks.study.generators import file_loader, generator
 from hybridfab.errors import UserError
 
 
@@ -46,4 +47,4 @@ def tsplib_file(path: str, closed: bool = True, cost=None) -> Instance:
         if p.points is None:
             raise UserError(f"{path}: a custom cost needs coordinates, the file gives a matrix")
         return Instance("", TourProblem(points=p.points, metric=cost, closed=closed), size=p.n)
-    return Instance("", p, size=p.n, optimum=p.optimum)
+    return Instance("", p, size=p.n, known_optimum=p.optimum)

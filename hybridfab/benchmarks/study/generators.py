@@ -2,7 +2,8 @@
 
 A study names its instances either by generator (``generator = "random_points"`` with
 ``params`` and ``seeds``) or by files (paths or globs). Generators are plain functions
-``fn(seed, **params) -> Instance`` registered with :func:`generator`; file loaders are
+``fn(seed, **params) -> Instance`` (the harness's :class:`~hybridfab.benchmarks.harness.Instance`;
+``size`` is the stage's natural count) registered with :func:`generator`; file loaders are
 ``fn(path, **params) -> Instance`` registered with :func:`file_loader` for a set of suffixes.
 The per-stage modules (``gen_tsp``, ``gen_pack``, ...) register themselves when first needed,
 so a study is reproducible from its file alone: the same generator, parameters and seed always
@@ -14,8 +15,6 @@ from __future__ import annotations
 import importlib
 import inspect
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
 
 from hybridfab.config import suggest
 from hybridfab.errors import UserError
@@ -33,20 +32,6 @@ WARM_UP = {"tsp": ("random_points", {"n": 6}), "pack": ("random_rectangles", {"n
 _GENERATORS: dict[str, dict[str, Callable]] = {}
 _LOADERS: dict[str, dict[str, Callable]] = {}
 _LOADED = False
-
-
-@dataclass(frozen=True)
-class Instance:
-    """One benchmark instance: the problem plus what a report needs to know about it.
-
-    size : int -- nodes, rectangles, vertices, faces or waypoints (the stage's natural count)
-    optimum : float or None -- known optimal objective (TSPLIB optima, closed-form cases)
-    """
-
-    name: str
-    problem: Any
-    size: int = 0
-    optimum: float | None = None
 
 
 def generator(stage: str, name: str):

@@ -19,8 +19,8 @@ from hybridfab.benchmarks.study.spec import InstanceSpec, Study, build_instance,
 
 #: fields a row always has (the report relies on them)
 ROW_FIELDS = ("key", "study", "stage", "instance", "size", "cost", "solver", "label", "exact", "seed",
-              "rep", "status", "objective", "bound", "gap", "optimum", "wall_time_s", "stop_reason",
-              "history", "options", "extra", "error")
+              "rep", "status", "objective", "bound", "gap", "known_optimum", "wall_time_s", "stop_reason",
+              "history", "options", "extra", "message")
 
 #: fields that depend on the machine's speed or load, not on the sweep's definition
 TIME_FIELDS = ("wall_time_s", "history")
@@ -100,40 +100,39 @@ def _base_row(task: Task) -> dict:
 def error_row(task: Task, message: str, stop_reason: str = "error", wall_time_s: float = 0.0) -> dict:
     """A row for a run that produced no Result (bad options, missing backend, worker lost)."""
     return {**_base_row(task), "size": None, "exact": None, "status": "error", "objective": None,
-            "bound": None, "gap": None, "optimum": None, "wall_time_s": wall_time_s,
+            "bound": None, "gap": None, "known_optimum": None, "wall_time_s": wall_time_s,
             "stop_reason": stop_reason, "history": [], "options": task.options, "extra": {},
-            "error": message.strip().splitlines()[0][:300] if message.strip() else stop_reason}
+            "message": message.strip().splitlines()[0][:300] if message.strip() else stop_reason}
 
 
 def run_task(task: Task) -> dict:
-    """Solve one row (in any process) and return it as a JSON-ready dict."""
-    from formulations.errors import InvalidProblem, Unsupported
-    from solvers import InvalidOptions, SolveOptions, get_solver, is_available, solver_class
-    from solvers.result import _jsonable
+    """Solve one row (in any process) with the harness's ``run_one``; a JSON-ready dict."""
+    from hybridfab.benchmarks.harness import run_one
+    from solvers import InvalidOptions, is_available, solver_class
 
-    threads = str(task.options.get("threads", 1))
+    threads = int(task.options.get("threads", 1))
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, threads)
+        os.environ.setdefault(var, str(threads))
     stage = task.instance.stage
     cls = solver_class(stage, task.solver)
     if not is_available(cls):
         return error_row(task, f"backend not installed: {', '.join(cls.requires)}", "unavailable")
     warm_up(stage, task.solver)
+    o = task.options
     try:
         inst = _instance(task.instance)
-        opts = SolveOptions.from_dict(task.options)
-        result = get_solver(stage, task.solver).solve(inst.problem, opts)
-    except (Unsupported, InvalidProblem, InvalidOptions, TypeError, ValueError) as exc:
-        return error_row(task, f"{type(exc).__name__}: {exc}", "unsupported"
-                         if isinstance(exc, Unsupported) else "error")
-    row = result.to_dict()
-    error = ""
-    if result.status.value == "error":
-        lines = [ln for ln in result.log.splitlines() if ln.strip() and not ln.startswith(("Traceback", " "))]
-        error = lines[0][:300] if lines else "error"
+        row = run_one(stage, inst, task.solver, int(o["seed"]), time_limit_s=float(o["time_limit_s"]),
+                      threads=threads, backend={task.solver: dict(o.get("backend", {}))},
+                      rel_gap=float(o.get("rel_gap", 0.0)), verbose=bool(o.get("verbose", False)),
+                      include_log=True)
+    except (InvalidOptions, TypeError, ValueError) as exc:  # bad backend options, a bad instance
+        return error_row(task, f"{type(exc).__name__}: {exc}")
+    log = row.pop("log", "") or ""
+    if row.get("status") == "error" and not row.get("message"):
+        lines = [ln for ln in log.splitlines() if ln.strip() and not ln.startswith(("Traceback", " "))]
+        row["message"] = lines[0][:300] if lines else (row.get("stop_reason") or "error")
     row.update(_base_row(task))
-    row.update({"size": inst.size, "exact": bool(cls.exact), "optimum": _jsonable(inst.optimum),
-                "options": task.options, "error": error})
+    row.update({"exact": bool(cls.exact), "options": task.options})
     return {k: row.get(k) for k in ROW_FIELDS}
 
 

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hybridfab.benchmarks.harness import Instance
 from hybridfab.benchmarks.study import generators as gen
 from hybridfab.config import from_dict, load_toml, suggest
 from hybridfab.errors import UserError
@@ -223,7 +224,7 @@ def instance_specs(study: Study) -> list[InstanceSpec]:
     return specs
 
 
-def build_instance(spec: InstanceSpec) -> gen.Instance:
+def build_instance(spec: InstanceSpec) -> Instance:
     """Rebuild the instance from its spec (deterministic: same spec, same problem)."""
     where = f"instance {spec.name!r}"
     kwargs = dict(spec.params)
@@ -233,7 +234,7 @@ def build_instance(spec: InstanceSpec) -> gen.Instance:
         inst = gen.get_generator(spec.stage, spec.generator, where)(spec.seed, **kwargs)
     else:
         inst = gen.get_loader(spec.stage, spec.file, where)(spec.file, **kwargs)
-    return gen.Instance(spec.name, inst.problem, inst.size, inst.optimum)
+    return Instance(spec.name, inst.problem, known_optimum=inst.known_optimum, size=inst.size)
 
 
 def _check_solvers(study: Study) -> None:

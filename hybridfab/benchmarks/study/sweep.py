@@ -17,8 +17,8 @@ from pathlib import Path
 from hybridfab.benchmarks.study.environment import environment
 from hybridfab.benchmarks.study.executors import EXECUTORS, run_dask, run_local
 from hybridfab.benchmarks.study.rows import plan_rows
-from hybridfab.benchmarks.study.store import RowWriter, finished_keys, read_rows, results_path, write_parquet
 from hybridfab.benchmarks.study.spec import Study, load_study
+from hybridfab.benchmarks.study.store import RowWriter, finished_keys, read_rows, results_path, write_parquet
 from hybridfab.errors import UserError
 from hybridfab.progress import progress
 
