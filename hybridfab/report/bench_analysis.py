@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 STAGE_ORDER = ("tsp", "pack", "orient", "flatten", "transition")
 STATUSES = ("optimal", "feasible", "no_solution", "infeasible", "error")
 HAS_SOLUTION = ("optimal", "feasible")
+#: relative differences below this are floating-point noise (scaled integer costs, grids): shown as 0
+NOISE_GAP = 1e-9
 
 
 def natural_key(text: str):
@@ -36,7 +38,8 @@ def rel_gap(objective, ref) -> float | None:
         return 0.0
     if ref == 0:
         return None
-    return (objective - ref) / abs(ref)
+    g = (objective - ref) / abs(ref)
+    return 0.0 if abs(g) < NOISE_GAP else g
 
 
 def status_label(row: dict) -> str:

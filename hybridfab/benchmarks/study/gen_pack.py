@@ -25,7 +25,7 @@ def _problem(sizes, bed_mm, margin_mm, cost):
 @generator("pack", "random_rectangles")
 def random_rectangles(seed: int, n: int = 8, min_mm: float = 10.0, max_mm: float = 50.0,
                       bed_mm: tuple = (250.0, 210.0), margin_mm: float = 0.0, max_fill: float = 0.5,
-                      metric: str = "euclidean", cost=None) -> Instance:
+                      metric: str = "chebyshev", cost=None) -> Instance:
     """n rectangles with sides uniform in [min_mm, max_mm], shrunk so they cover <= max_fill of the bed."""
     if n < 1:
         raise UserError(f"random rectangles need n >= 1, got {n}")
@@ -44,7 +44,7 @@ def random_rectangles(seed: int, n: int = 8, min_mm: float = 10.0, max_mm: float
 
 
 @file_loader("pack", (".json",))
-def rectangles_file(path: str, metric: str = "euclidean", cost=None) -> Instance:
+def rectangles_file(path: str, metric: str = "chebyshev", cost=None) -> Instance:
     """A JSON rectangle set: sizes, optional bed_mm and margin_mm."""
     try:
         data = json.loads(open(path, encoding="utf-8").read())

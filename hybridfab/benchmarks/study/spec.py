@@ -237,6 +237,18 @@ def build_instance(spec: InstanceSpec) -> Instance:
     return Instance(spec.name, inst.problem, known_optimum=inst.known_optimum, size=inst.size)
 
 
+def _check_instances(study: Study) -> None:
+    """Build every instance once so that a bad parameter fails before any row runs."""
+    from formulations.errors import InvalidProblem, Unsupported
+
+    for spec in instance_specs(study):
+        try:
+            build_instance(spec)
+        except (InvalidProblem, Unsupported, TypeError, ValueError) as exc:
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise UserError(f"instance {spec.name!r} (stage {spec.stage}): {msg}") from None
+
+
 def _check_solvers(study: Study) -> None:
     from solvers import UnknownSolver, solver_class
 
@@ -275,6 +287,7 @@ def parse_study(data: dict, path: str = "", sha256: str = "") -> Study:
     if not study.instances:
         raise UserError(f"{where}: no [[instances]] given")
     _check_solvers(study)
+    _check_instances(study)
     with_inst = {i.stage for i in study.instances}
     with_solv = {s.stage for s in study.solvers}
     for st in sorted(with_inst ^ with_solv):
