@@ -51,7 +51,7 @@ def plan_rows(study: Study) -> list[Task]:
         for s in study.solvers:
             if s.stage != spec.stage:
                 continue
-            for seed in study.study.seeds:
+            for seed in study.seeds(spec.stage):
                 opts = {"time_limit_s": float(study.time_limit_s(spec.stage)), "seed": int(seed),
                         "threads": int(study.threads(spec.stage)), "rel_gap": float(s.rel_gap),
                         "verbose": bool(s.verbose), "backend": dict(s.backend)}

@@ -9,7 +9,7 @@ seeds = [0, 1]            # solver seeds (SolveOptions.seed); one row per seed
 repetitions = 1           # rows per (instance, solver, seed): timing repeats
 
 [stages.tsp]              # optional per-stage overrides (still the same for every solver)
-time_limit_s = 2.0
+time_limit_s = 2.0        # also: threads, seeds
 
 [[instances]]             # an instance set: a generator with seeds, or files / globs
 stage = "tsp"
@@ -68,6 +68,7 @@ class StudyHeader:
 class StageSettings:
     time_limit_s: float | None = None
     threads: int | None = None
+    seeds: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,10 @@ class Study:
     def time_limit_s(self, stage: str) -> float:
         s = self.stages.get(stage)
         return s.time_limit_s if s and s.time_limit_s is not None else self.study.time_limit_s
+
+    def seeds(self, stage: str) -> tuple[int, ...]:
+        s = self.stages.get(stage)
+        return s.seeds if s and s.seeds else self.study.seeds
 
     def threads(self, stage: str) -> int:
         s = self.stages.get(stage)

@@ -51,7 +51,7 @@ def _write_sidecar(out: Path, study: Study, executor: str, scheduler: str | None
            "study_file": Path(study.path).name if study.path else "", "study_sha256": study.sha256,
            "time_limit_s": {s: study.time_limit_s(s) for s in study.used_stages},
            "threads": {s: study.threads(s) for s in study.used_stages},
-           "seeds": list(study.study.seeds), "repetitions": study.study.repetitions,
+           "seeds": {s: list(study.seeds(s)) for s in study.used_stages}, "repetitions": study.study.repetitions,
            **env, "runs": runs}
     path.write_text(json.dumps(doc, indent=1, sort_keys=True))
     if study.path:
