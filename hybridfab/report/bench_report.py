@@ -87,7 +87,8 @@ def _tables(sr: StageReport) -> dict[str, tuple[list[str], list[list[str]]]]:
     for lab in sr.labels:
         s = sr.summary(lab)
         c = s["counts"]
-        summ.append([lab, s["kind"], str(s["runs"]), str(c.get("optimal", 0) + c.get("optimal†", 0)),
+        opt = str(c.get("optimal", 0)) + (f" + {c['optimal†']}†" if c.get("optimal†") else "")
+        summ.append([lab, s["kind"], str(s["runs"]), opt,
                      *(str(c.get(k, 0)) for k in STATUSES[1:]), f"{s['solved']}/{s['runs']}",
                      _pct(s["median_gap"]), _pct(s["max_gap"]), _f(s["geomean_time_s"], ".3g")])
     piv_h = ["instance", *sr.labels]
