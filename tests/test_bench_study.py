@@ -109,6 +109,25 @@ def test_dask_local_cluster_gives_the_same_rows(sweep_file, local_rows, tmp_path
     assert by_key(dask_rows) == by_key(local_rows)
 
 
+@pytest.mark.slow
+def test_dask_scheduler_address_and_threads_resource(sweep_file, local_rows, tmp_path):
+    distributed = pytest.importorskip("dask.distributed", reason="dask.distributed not installed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                                  dashboard_address=None, resources={"threads": 1}) as cluster:
+        out = tmp_path / "sched"
+        code = main(["bench", str(sweep_file), "--out", str(out), "--executor", "dask",
+                     "--scheduler", cluster.scheduler_address])
+        assert code == 0
+    rows, _ = read_rows(out)
+    assert by_key(rows) == by_key(local_rows)
+    assert json.loads((out / "study.json").read_text())["runs"][-1]["scheduler"] == cluster.scheduler_address
+
+
+def test_scheduler_needs_dask_executor(sweep_file, tmp_path, capsys):
+    assert main(["bench", str(sweep_file), "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "--scheduler needs --executor dask" in capsys.readouterr().err
+
+
 def test_interrupted_sweep_resumes_missing_rows_only(sweep_file, local_rows, tmp_path):
     out = tmp_path / "resume"
     first = run_sweep(sweep_file, out, workers=1, max_rows=5, quiet=True)

@@ -48,7 +48,11 @@ def run_local(tasks: list[Task], on_row: Callable[[dict], None], *, workers: int
             not_done = set(futures)
             broken = False
             while not_done:
-                done, not_done = wait(not_done, return_when=FIRST_COMPLETED)
+                try:
+                    done, not_done = wait(not_done, return_when=FIRST_COMPLETED)
+                except KeyboardInterrupt:  # keep the rows written so far; drop the queue at once
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
                 for fut in done:
                     task = futures[fut]
                     try:

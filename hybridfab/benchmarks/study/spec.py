@@ -199,6 +199,8 @@ def instance_specs(study: Study) -> list[InstanceSpec]:
         gen._check_stage(s.stage, where)
         if bool(s.generator) == bool(s.files):
             raise UserError(f"{where}: give either generator = \"...\" or files = [...] (exactly one)")
+        if s.files and tuple(s.seeds) != (0,):
+            raise UserError(f"{where}: seeds apply to generators; a file is one instance (drop seeds)")
         cost_suffix = f"@{s.cost}" if s.cost else ""
         params = tuple(sorted(s.params.items()))
         if s.generator:
