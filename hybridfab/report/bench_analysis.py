@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 STAGE_ORDER = ("tsp", "pack", "orient", "flatten", "transition")
 STATUSES = ("optimal", "feasible", "no_solution", "infeasible", "error")
 HAS_SOLUTION = ("optimal", "feasible")
-#: relative differences below this are floating-point noise (scaled integer costs, grids): shown as 0
-NOISE_GAP = 1e-9
+#: relative differences below this are numerical noise (CP-SAT's costs scaled to integers, grids): shown as 0
+NOISE_GAP = 1e-7
 
 
 def natural_key(text: str):

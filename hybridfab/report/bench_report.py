@@ -31,6 +31,8 @@ FAIRNESS = [
     "Failed, timed-out and unsupported runs stay in the tables (status counts and notes).",
     "Each worker solves a tiny warm-up instance per solver before its first timed row, so backend "
     "imports and JIT compilation are not timed.",
+    "Rows that stop on their time limit (stop reason `time_limit`) depend on the machine's speed and "
+    "load; rows that stop by their own rule are reproducible from the study file and seed.",
 ]
 
 
