@@ -3,7 +3,8 @@
 Common options map to CP-SAT parameters: ``threads`` -> ``num_workers``, ``seed`` ->
 ``random_seed``, ``rel_gap`` -> ``relative_gap_limit``, ``time_limit_s`` -> ``max_time_in_seconds``
 (minus the time already spent building). ``options.backend`` entries are CP-SAT parameters
-set as they are (e.g. ``{"linearization_level": 2}``); a name CP-SAT does not know is an error.
+set as they are after those (e.g. ``{"num_workers": 8, "linearization_level": 1}``), except that
+the time limit always holds; a name CP-SAT does not know is an error.
 The search starts from a nearest-neighbour tour (a hint). The log is captured through
 ``log_callback`` (never printed).
 """
@@ -13,9 +14,10 @@ from __future__ import annotations
 import math
 
 from formulations.tsp.circuit import add_tour_hint, build_circuit
-from formulations.tsp.model_data import arc_data, tour_from_successors
+from formulations.tsp.model_data import BuildTimeout, arc_data, tour_from_successors
 from formulations.tsp.problem import TourProblem
 from solvers._tsp_exact import DECODE_MARGIN_S, nearest_neighbour
+from solvers._tsp_exact import start_only as _start_only
 from solvers.base import Raw, Solver
 from solvers.options import InvalidOptions
 from solvers.registry import register
@@ -42,22 +44,31 @@ class CircuitTsp(Solver):
         from ortools.sat.python import cp_model
 
         data = arc_data(problem, max_nodes=self.max_nodes, model="circuit")
-        m = build_circuit(data)
         start = nearest_neighbour(data)
         if start is not None:
-            add_tour_hint(m, start)
             ctx.improve(problem.objective(tour_from_successors(data, start)))
+        try:
+            m = build_circuit(data, deadline=ctx.deadline - DECODE_MARGIN_S)
+        except BuildTimeout:  # no time to build: the start tour is all there is
+            return _start_only(data, start)
+        if start is not None:
+            add_tour_hint(m, start)
         solver = cp_model.CpSolver()
         prm = solver.parameters
-        for key, value in {**_DEFAULT_PARAMS, **options.backend}.items():
-            if not hasattr(prm, key):
-                raise InvalidOptions(f"tsp/circuit: {key!r} is not a CP-SAT parameter")
-            setattr(prm, key, value)
-        prm.max_time_in_seconds = max(ctx.time_left() - DECODE_MARGIN_S, 0.01)
         prm.num_workers = options.threads
         prm.random_seed = options.seed
         prm.relative_gap_limit = float(options.rel_gap)
         prm.log_search_progress = bool(options.verbose)
+        for key, value in {**_DEFAULT_PARAMS, **options.backend}.items():  # backend entries win
+            if not hasattr(prm, key):
+                raise InvalidOptions(f"tsp/circuit: {key!r} is not a CP-SAT parameter")
+            try:
+                setattr(prm, key, value)
+            except (TypeError, ValueError) as exc:
+                raise InvalidOptions(f"tsp/circuit: CP-SAT parameter {key}={value!r} has the wrong type "
+                                     f"({str(exc).splitlines()[0] or type(exc).__name__})") from None
+        budget = max(ctx.time_left() - DECODE_MARGIN_S, 0.01)  # the time limit always holds
+        prm.max_time_in_seconds = min(prm.max_time_in_seconds, budget)
         prm.log_to_stdout = False
         lines: list[str] = []
         solver.log_callback = lines.append
