@@ -172,7 +172,7 @@ def _reference(rows: list[dict]) -> Reference:
     bounds = [r["bound"] for r in rows if r.get("bound") is not None and r.get("exact")]
     if bounds:
         b = max(bounds)
-        violated = best is not None and best < b - 1e-9 * max(1.0, abs(b))
+        violated = best is not None and best < b - NOISE_GAP * max(abs(b), 1e-12)
         return Reference(b, "bound", best, violated)
     if best is not None:
         return Reference(best, "best found", best)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 from hybridfab.benchmarks.study.spec import InstanceSpec, Study, build_instance, instance_specs
@@ -139,7 +139,3 @@ def run_task(task: Task) -> dict:
 def comparable(row: dict) -> dict:
     """The row without its time-dependent fields (what must match across executors)."""
     return {k: v for k, v in row.items() if k not in TIME_FIELDS}
-
-
-def task_to_dict(task: Task) -> dict:
-    return asdict(task)
