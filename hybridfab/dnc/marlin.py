@@ -1,0 +1,361 @@
+"""The Marlin (RepRap) line protocol: numbered, checksummed lines, resends, ADVANCED_OK flow control.
+
+Flow control. Every line is numbered and checksummed, on every transport. The lines the
+controller has not acknowledged are in its command queue (at most ``command_queue`` of them,
+the oldest) or in its receive ring; the rest must fit the ring (``rx_buffer_bytes``, less room
+kept for a prod). A larger window overflows the ring; Marlin drops the bytes and may execute a
+fragment without a line number, hence without a checksum. With ADVANCED_OK every ``ok N<n>``
+says which line it acknowledges, so lines up to ``n`` leave the window and a lost ``ok`` costs
+nothing. With plain ``ok`` the window pops the oldest line per ``ok`` and an ``M105`` every
+``sync_every_lines`` lines resynchronises it (its ``ok T:`` proves everything sent before it was
+processed).
+
+Recovery. A lost ``ok`` is recovered by a prod (``M105``; numbered when the controller demands
+checksums on every line), never by sending a line again: Marlin 2.1 drops a repeat of either of
+its last two line numbers silently, so a rewind deadlocks. Lines really missing are found by the
+controller's own line-number check, which asks for them. A resend request outside the history,
+for a line already acknowledged, or for the same line again and again aborts the job. The end of
+the job is confirmed by a numbered ``M105``: once the controller accepts it, every line before it
+was accepted too.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import deque
+from dataclasses import dataclass
+
+from hybridfab.dnc.framing import frame_marlin
+from hybridfab.dnc.session import Session, StreamAbort
+
+_RESEND = re.compile(r"^(?:resend|rs)\s*[:\s]\s*n?\s*:?\s*(\d+)", re.I)
+_OK_N = re.compile(r"\bN(-?\d+)")
+_ADV = re.compile(r"\bP\d+\s+B\d+")
+_LAST_LINE = re.compile(r"last\s*line\s*:?\s*(\d+)", re.I)
+_EXPECTED = re.compile(r"expected\s+line\s*:?\s*(\d+)", re.I)
+_EXECUTED = re.compile(r"echo:\s*executed\s+N(\d+)", re.I)
+_FATAL = re.compile(r"halted|kill\(\)|maxtemp|mintemp|thermal runaway|printer stopped", re.I)
+PROD = "M105"
+
+
+@dataclass
+class _Entry:
+    n: int | None          # line number; None: an un-numbered prod
+    index: int | None      # job line; None: prod, sentinel, M110
+    nbytes: int
+    m105: bool = False
+    sentinel: bool = False
+
+
+class MarlinProtocol:
+    name = "marlin"
+
+    def __init__(self, s: Session):
+        self.s = s
+        self.cfg = s.cfg
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self.out: deque[_Entry] = deque()
+        self.history: dict[int, _Entry] = {}
+        self.history_data: dict[int, bytes] = {}
+        self.hist_order: deque[int] = deque()
+        self.next_n = 1
+        self.resend_queue: deque[int] = deque()
+        self.after_resend = False
+        self.stale_n: int | None = None
+        self.stale_budget = 0
+        self.last_resend_n: int | None = None
+        self.same_resend = 0
+        self.max_acked_n = 0
+        self.err_expect: int | None = None
+        self.err_expect_t = 0.0
+        self.since_sync = 0
+        self.end_phase = False
+        self.confirmed = False
+        now = self.s.clock()
+        self.last_progress = now
+        self.last_prod = now
+        self.prods_unanswered = 0
+        self.advanced = self.cfg.advanced_ok
+        self.started = False
+
+    # ---- lifecycle ----------------------------------------------------------------------------
+    def is_banner(self, line: str) -> bool:
+        return line.strip() == "start"
+
+    def start(self, index: int, read) -> None:
+        """Wait for the controller to settle, then ``M110`` so the next line is N1."""
+        self._reset_state()
+        self.s.next_index = index
+        settle(self.s, read, self.is_banner)
+        data = frame_marlin(0, "M110 N0")
+        t_end = self.s.clock() + 5 * self.cfg.handshake_s
+        while True:
+            self.s.send(data)
+            t_retry = self.s.clock() + self.cfg.handshake_s
+            while self.s.clock() < t_retry:
+                for line in read():
+                    low = line.strip()
+                    if low.startswith("ok"):
+                        if self.advanced is None:
+                            self.advanced = bool(_ADV.search(low)) and bool(_OK_N.search(low))
+                        self.started = True
+                        self.last_progress = self.last_prod = self.s.clock()
+                        self.s.log(f"connected: Marlin protocol, {'ADVANCED_OK' if self.advanced else 'plain ok'}")
+                        return
+            if self.s.clock() > t_end:
+                raise StreamAbort("the controller does not answer M110 (wrong port, baud rate or protocol?)")
+
+    def on_reset(self) -> None:
+        self.out.clear()
+        self.resend_queue.clear()
+
+    def on_reconnect(self) -> None:
+        """Terminate any half-sent line, then prod: the line-number check finds what was lost."""
+        self.s.send(b"\n")
+        self.last_progress = self.s.clock()
+        self._prod(self.s.clock(), count=False)
+
+    def quick_stop(self) -> None:
+        self.s.send(b"M410\n")     # emergency parser: acts on receipt, empties the planner
+
+    def done(self) -> bool:
+        return self.confirmed and not self.resend_queue
+
+    def resume_point(self) -> tuple[int, bool]:
+        return self.s.executed_index + 1, self.s.executed_known
+
+    # ---- sending ------------------------------------------------------------------------------
+    def _prod_bytes(self) -> int:
+        return 16 if self.cfg.checksum_every_line else len(PROD) + 1
+
+    def _can_send(self, nbytes: int, reserve: int | None = None) -> bool:
+        q = self.cfg.command_queue
+        if len(self.out) < q:
+            return True
+        if reserve is None:
+            reserve = 2 * self._prod_bytes() + 1
+        rx = nbytes
+        for i, e in enumerate(self.out):
+            if i >= q:
+                rx += e.nbytes
+        return rx <= self.cfg.rx_buffer_bytes - reserve
+
+    def _remember(self, entry: _Entry, data: bytes) -> None:
+        self.history[entry.n] = entry
+        self.history_data[entry.n] = data
+        self.hist_order.append(entry.n)
+        while len(self.hist_order) > self.cfg.history_lines:
+            old = self.hist_order.popleft()
+            self.history.pop(old, None)
+            self.history_data.pop(old, None)
+
+    def _send_numbered(self, command: str, index: int | None, *, sentinel: bool = False) -> None:
+        n = self.next_n
+        data = frame_marlin(n, command)
+        entry = _Entry(n, index, len(data), command == PROD, sentinel)
+        self._remember(entry, data)
+        self.next_n += 1
+        self.out.append(entry)
+        self.s.send(data)
+
+    def pump(self) -> None:
+        s = self.s
+        while True:
+            if self.resend_queue:
+                n = self.resend_queue[0]
+                data = self.history_data[n]
+                if not self._can_send(len(data)):
+                    return
+                self.resend_queue.popleft()
+                self.out.append(self.history[n])
+                s.stats.resent_lines += 1
+                s.send(data)
+                continue
+            end = len(s.job) if not s.stopping else s.next_index
+            if s.next_index < end:
+                cmd = s.job[s.next_index]
+                if not self._can_send(len(cmd) + 12 + len(str(self.next_n))):
+                    return
+                self._send_numbered(cmd, s.next_index)
+                s.next_index += 1
+                self.since_sync += 1
+                if self.cfg.sync_every_lines and not self.advanced and self.since_sync >= self.cfg.sync_every_lines \
+                        and self._can_send(self._prod_bytes()):
+                    self.since_sync = 0
+                    s.stats.syncs += 1
+                    self._send_prod()
+                continue
+            if not self.end_phase:
+                self.end_phase = True
+                self._send_numbered(PROD, None, sentinel=True)
+            return
+
+    def _send_prod(self, numbered: bool = False) -> None:
+        if numbered or self.cfg.checksum_every_line:
+            self._send_numbered(PROD, None, sentinel=self.end_phase)
+        else:
+            self.out.append(_Entry(None, None, len(PROD) + 1, True))
+            self.s.send(f"{PROD}\n".encode())
+
+    def _prod(self, now: float, count: bool = True) -> None:
+        self.prods_unanswered += 1
+        if self.prods_unanswered > self.cfg.max_prods:
+            raise StreamAbort(f"the controller has not answered {self.cfg.max_prods} prods "
+                              f"({self.cfg.quiet_s:g} s apart); last line acknowledged: "
+                              f"{self.s.acked_index + 1}")
+        if count:
+            self.s.stats.timeouts += 1
+        self.last_prod = now
+        self._send_prod(numbered=self.end_phase)
+
+    def tick(self, now: float) -> None:
+        if self.err_expect is not None and now - self.err_expect_t > 0.2:
+            self._resend(self.err_expect, now)
+        waiting = bool(self.out) or (self.end_phase and not self.confirmed)
+        if waiting and now - self.last_progress > self.cfg.quiet_s and now - self.last_prod > self.cfg.quiet_s:
+            self._prod(now)
+
+    # ---- receiving ----------------------------------------------------------------------------
+    def on_line(self, line: str, now: float) -> None:
+        low = line.strip()
+        if not low:
+            return
+        head = low[:2].lower()
+        if head == "ok":
+            if self.err_expect is not None:
+                self._resend(self.err_expect, now)
+            self._on_ok(low, now)
+            return
+        m = _RESEND.match(low)
+        if m:
+            self.err_expect = None
+            self._resend(int(m.group(1)), now)
+            return
+        lower = low.lower()
+        if lower.startswith(("error", "!!")):
+            self._on_error(low, now)
+            return
+        if self.err_expect is not None:
+            self._resend(self.err_expect, now)
+        if "busy:" in lower:
+            self.s.stats.busy += 1
+            self.last_progress = now
+            return
+        m = _EXECUTED.match(low)
+        if m:
+            entry = self.history.get(int(m.group(1)))
+            if entry is not None and entry.index is not None:
+                self.s.executed(entry.index)
+            return
+        if lower == "wait" and self.out:
+            self.last_progress = min(self.last_progress, now - self.cfg.quiet_s - 1)
+            return
+        if lower.startswith("//action:"):
+            self.s.log(f"controller: {low}")
+        self.s.stats.ignored_lines += 1
+
+    def _progress(self, now: float) -> None:
+        self.last_progress = now
+        self.prods_unanswered = 0
+
+    def _pop_through(self, pred) -> bool:
+        """Pop entries up to and including the oldest one matching ``pred``; False if none matches."""
+        if not any(pred(e) for e in self.out):
+            return False
+        while self.out:
+            e = self.out.popleft()
+            self._acked(e)
+            if pred(e):
+                return True
+        return True
+
+    def _acked(self, e: _Entry) -> None:
+        self.s.acked(e.index)
+        if e.n is not None and e.n > self.max_acked_n and self.advanced:
+            self.max_acked_n = e.n
+
+    def _on_ok(self, low: str, now: float) -> None:
+        self._progress(now)
+        if self.after_resend:
+            # the ok after a resend request acknowledges the rejected line, not a processed one
+            self.after_resend = False
+            return
+        has_t = "T:" in low
+        if self.advanced:
+            m = _OK_N.search(low)
+            if m and not has_t:
+                n = int(m.group(1))
+                if self._pop_through(lambda e: e.n == n):
+                    self.max_acked_n = max(self.max_acked_n, n)
+                return
+        if has_t:
+            first = next((e for e in self.out if e.m105), None)
+            self._pop_through(lambda e: e.m105)
+            if self.end_phase and first is not None and first.sentinel:
+                # only a numbered M105 can have answered: it was accepted, so was every line before
+                while self.out:
+                    self._acked(self.out.popleft())
+                self.confirmed = True
+            return
+        if self.advanced:
+            self._pop_through(lambda e: e.n is None)
+        elif self.out:
+            self._acked(self.out.popleft())
+
+    def _on_error(self, low: str, now: float) -> None:
+        self.s.stats.errors += 1
+        self._progress(now)
+        if _FATAL.search(low):
+            raise StreamAbort(f"controller error: {low}")
+        m = _EXPECTED.search(low)
+        if m:
+            self.err_expect = int(m.group(1))
+        else:
+            m = _LAST_LINE.search(low)
+            if m:
+                self.err_expect = int(m.group(1)) + 1
+        self.err_expect_t = now
+
+    def _resend(self, n: int, now: float) -> None:
+        s = self.s
+        self.err_expect = None
+        self.after_resend = True
+        self._progress(now)
+        s.stats.resend_requests += 1
+        if self.stale_n == n and self.stale_budget > 0:
+            # caused by a line sent before we handled the first request for n
+            self.stale_budget -= 1
+            s.stats.stale_resends += 1
+            return
+        if n > self.next_n or (n < self.next_n and n not in self.history):
+            lo = self.hist_order[0] if self.hist_order else self.next_n
+            raise StreamAbort(f"the controller asks to resend line N{n}, outside the history "
+                              f"(N{lo}..N{self.next_n - 1}); stopping instead of guessing")
+        if self.advanced and n <= self.max_acked_n:
+            raise StreamAbort(f"the controller asks to resend line N{n}, which it already acknowledged "
+                              f"(its line counter went back: reset or noise); stopping")
+        if n == self.last_resend_n:
+            self.same_resend += 1
+            if self.same_resend >= self.cfg.max_same_resend:
+                raise StreamAbort(f"the controller keeps requesting line N{n} "
+                                  f"({self.same_resend} times in a row); communication is stuck")
+        else:
+            self.last_resend_n, self.same_resend = n, 1
+        self.out = deque(e for e in self.out if e.n is None or e.n < n)
+        self.resend_queue = deque(range(n, self.next_n))
+        self.stale_n = n
+        self.stale_budget = max(0, self.next_n - n - 1)
+
+
+def settle(s: Session, read, is_banner) -> None:
+    """Read until the controller has been silent for ``settle_s`` (a boot banner ends)."""
+    t0 = s.clock()
+    last = t0
+    while True:
+        now = s.clock()
+        if now - last >= s.cfg.settle_s or now - t0 >= s.cfg.boot_wait_s:
+            return
+        if read():
+            last = s.clock()
