@@ -98,8 +98,8 @@ class BufferedProtocol:
         if q < self.cfg.queue_low and not s.stopping:
             k = min(self.cfg.queue_size - q, len(s.job) - s.next_index)
             if k > 0:
-                s.send(b"".join(frame_plain(c) for c in s.job[s.next_index:s.next_index + k]))
                 s.next_index += k
+                s.send(b"".join(frame_plain(c) for c in s.job[s.next_index - k:s.next_index]))
             self.next_query = now
         else:
             self.next_query = now + self.cfg.poll_s

@@ -128,14 +128,16 @@ class MarlinProtocol:
 
     # ---- sending ------------------------------------------------------------------------------
     def _prod_bytes(self) -> int:
-        return 16 if self.cfg.checksum_every_line else len(PROD) + 1
+        if self.cfg.checksum_every_line or self.cfg.numbered_prods:
+            return 12 + len(str(self.next_n))
+        return len(PROD) + 1
 
     def _can_send(self, nbytes: int, reserve: int | None = None) -> bool:
         q = self.cfg.command_queue
         if len(self.out) < q:
             return True
         if reserve is None:
-            reserve = 2 * self._prod_bytes() + 1
+            reserve = self._prod_bytes() + 1     # room for a prod and a newline after a reconnect
         rx = nbytes
         for i, e in enumerate(self.out):
             if i >= q:
@@ -178,14 +180,15 @@ class MarlinProtocol:
                 cmd = s.job[s.next_index]
                 if not self._can_send(len(cmd) + 12 + len(str(self.next_n))):
                     return
-                self._send_numbered(cmd, s.next_index)
-                s.next_index += 1
+                s.next_index += 1          # before writing: a write that fails may still have reached it
+                self._send_numbered(cmd, s.next_index - 1)
                 self.since_sync += 1
                 if self.cfg.sync_every_lines and not self.advanced and self.since_sync >= self.cfg.sync_every_lines \
-                        and self._can_send(self._prod_bytes()):
+                        and self._can_send(12 + len(str(self.next_n))):
                     self.since_sync = 0
                     s.stats.syncs += 1
-                    self._send_prod()
+                    # numbered: an un-numbered line damaged on the wire runs unchecked ("M105" -> "M1")
+                    self._send_prod(numbered=True)
                 continue
             if not self.end_phase:
                 self.end_phase = True
@@ -193,7 +196,7 @@ class MarlinProtocol:
             return
 
     def _send_prod(self, numbered: bool = False) -> None:
-        if numbered or self.cfg.checksum_every_line:
+        if numbered or self.cfg.checksum_every_line or self.cfg.numbered_prods:
             self._send_numbered(PROD, None, sentinel=self.end_phase)
         else:
             self.out.append(_Entry(None, None, len(PROD) + 1, True))
@@ -272,9 +275,8 @@ class MarlinProtocol:
         return True
 
     def _acked(self, e: _Entry) -> None:
+        # max_acked_n moves only on an explicit "ok N<n>": a prod's answer also clears lines lost on the way
         self.s.acked(e.index)
-        if e.n is not None and e.n > self.max_acked_n and self.advanced:
-            self.max_acked_n = e.n
 
     def _on_ok(self, low: str, now: float) -> None:
         self._progress(now)

@@ -22,6 +22,7 @@ class StreamConfig:
     rx_buffer_bytes: int = 128
     command_queue: int = 4
     checksum_every_line: bool = False  # the controller rejects un-numbered lines: prods are numbered too
+    numbered_prods: bool = False       # number lost-ok prods too (an un-numbered line runs unchecked)
     advanced_ok: bool | None = None    # None: detect from the first ok
     quiet_s: float = 2.5               # no ok/busy this long with lines in flight: prod (lost ok)
     sync_every_lines: int = 64         # plain ok: an M105 sync every this many lines (0: never)
