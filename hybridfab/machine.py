@@ -149,6 +149,9 @@ class DNC:
     queue_reply: str = r"queue:(\d+)"          # regex with one group: instructions queued
     queue_low: int = 8
     queue_size: int = 16
+    advanced_ok: bool | None = None            # Marlin ADVANCED_OK; unset: detected from the first ok
+    quiet_s: float = 2.5                       # no ok/busy this long with lines in flight: prod (lost ok)
+    history_lines: int = 1000                  # sent lines kept for resend requests
 
 
 @dataclass(frozen=True)

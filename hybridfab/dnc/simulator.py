@@ -299,6 +299,8 @@ class ControllerSim:
         del self.rx[: i + 1]
         text = raw.decode("latin-1").split(";", 1)[0].strip(" ")
         if not text:
+            if self.cfg.protocol == "grbl":
+                self._send(b"ok")          # GRBL answers an empty line with ok
             return True
         if self.cfg.protocol == "grbl":
             return self._grbl_take(text)
