@@ -54,7 +54,10 @@ class GrblProtocol:
         self.out.clear()
         self.in_rx = 0
         self.s.next_index = index
-        settle(self.s, read, self.is_banner)
+        alarms = [line.strip() for line in settle(self.s, read, self.is_banner) if line.startswith("ALARM")]
+        if alarms:
+            raise StreamAbort(f"controller in alarm after its reset ({alarms[-1]}): position lost; home ($H), "
+                              f"then resume with --resume or --from-line")
         self.s.send(b"\n")   # GRBL answers an empty line with ok: proves the link and the protocol
         t_end = self.s.clock() + 5 * self.cfg.handshake_s
         while self.s.clock() < t_end:

@@ -45,6 +45,7 @@ class _Entry:
     nbytes: int
     m105: bool = False
     sentinel: bool = False
+    quiet: bool = False    # a prod after a quiet period
 
 
 class MarlinProtocol:
@@ -195,11 +196,17 @@ class MarlinProtocol:
                 self._send_numbered(PROD, None, sentinel=True)
             return
 
-    def _send_prod(self, numbered: bool = False) -> None:
+    def _send_prod(self, numbered: bool = False, quiet: bool = False) -> None:
+        if quiet:
+            # an earlier prod still unanswered after a quiet period was processed (its ok lost) or
+            # lost; keeping it would shrink the window for good. At most one prod is then
+            # unaccounted for, and the receive-buffer reserve holds one.
+            self.out = deque(e for e in self.out if not e.quiet)
         if numbered or self.cfg.checksum_every_line or self.cfg.numbered_prods:
             self._send_numbered(PROD, None, sentinel=self.end_phase)
+            self.out[-1].quiet = quiet
         else:
-            self.out.append(_Entry(None, None, len(PROD) + 1, True))
+            self.out.append(_Entry(None, None, len(PROD) + 1, True, quiet=quiet))
             self.s.send(f"{PROD}\n".encode())
 
     def _prod(self, now: float, count: bool = True) -> None:
@@ -211,7 +218,7 @@ class MarlinProtocol:
         if count:
             self.s.stats.timeouts += 1
         self.last_prod = now
-        self._send_prod(numbered=self.end_phase)
+        self._send_prod(numbered=self.end_phase, quiet=True)
 
     def tick(self, now: float) -> None:
         if self.err_expect is not None and now - self.err_expect_t > 0.2:
@@ -351,13 +358,16 @@ class MarlinProtocol:
         self.stale_budget = max(0, self.next_n - n - 1)
 
 
-def settle(s: Session, read, is_banner) -> None:
-    """Read until the controller has been silent for ``settle_s`` (a boot banner ends)."""
+def settle(s: Session, read, is_banner) -> list[str]:
+    """Read until the controller has been silent for ``settle_s`` (a boot banner ends); the lines seen."""
     t0 = s.clock()
     last = t0
+    seen: list[str] = []
     while True:
         now = s.clock()
         if now - last >= s.cfg.settle_s or now - t0 >= s.cfg.boot_wait_s:
-            return
-        if read():
+            return seen
+        lines = read()
+        if lines:
+            seen += lines
             last = s.clock()

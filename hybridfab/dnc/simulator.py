@@ -97,6 +97,7 @@ class SimStats:
     errors: int = 0
     silent_duplicates: int = 0
     rx_dropped_bytes: int = 0
+    rx_max_bytes: int = 0         # highest receive-ring fill seen
     oks_sent: int = 0
     oks_dropped: int = 0
     resets: int = 0
@@ -258,6 +259,8 @@ class ControllerSim:
                     return
             self.rx += data[:space]
             data = data[space:]
+            if len(self.rx) > self.stats.rx_max_bytes:
+                self.stats.rx_max_bytes = len(self.rx)
         self._service()
 
     # ---- main loop ----------------------------------------------------------------------------
