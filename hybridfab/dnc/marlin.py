@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import re
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from hybridfab.dnc.framing import frame_marlin
 from hybridfab.dnc.session import Session, StreamAbort
@@ -36,6 +36,8 @@ _EXPECTED = re.compile(r"expected\s+line\s*:?\s*(\d+)", re.I)
 _EXECUTED = re.compile(r"echo:\s*executed\s+N(\d+)", re.I)
 _FATAL = re.compile(r"halted|kill\(\)|maxtemp|mintemp|thermal runaway|printer stopped", re.I)
 PROD = "M105"
+# commands that may keep a controller without host keepalive silent for long (OctoPrint's list)
+LONG_RUNNING = re.compile(r"^(G4|G28|G29|G30|G32|M0|M1|M109|M190|M191|M303|M400|M600)\b", re.I)
 
 
 @dataclass
@@ -46,6 +48,7 @@ class _Entry:
     m105: bool = False
     sentinel: bool = False
     quiet: bool = False    # a prod after a quiet period
+    seq: int = 0           # send order (a re-sent line gets a new one)
 
 
 class MarlinProtocol:
@@ -58,6 +61,10 @@ class MarlinProtocol:
 
     def _reset_state(self) -> None:
         self.out: deque[_Entry] = deque()
+        # lines rejected by a resend request that may still be on the wire or in the ring: they take
+        # ring space until the controller has read them (a stale request each, or a later line read)
+        self.doomed: deque[_Entry] = deque()
+        self.seq = 0
         self.history: dict[int, _Entry] = {}
         self.history_data: dict[int, bytes] = {}
         self.hist_order: deque[int] = deque()
@@ -110,6 +117,7 @@ class MarlinProtocol:
 
     def on_reset(self) -> None:
         self.out.clear()
+        self.doomed.clear()
         self.resend_queue.clear()
 
     def on_reconnect(self) -> None:
@@ -139,7 +147,7 @@ class MarlinProtocol:
             return True
         if reserve is None:
             reserve = self._prod_bytes() + 1     # room for a prod and a newline after a reconnect
-        rx = nbytes
+        rx = nbytes + sum(e.nbytes for e in self.doomed)
         for i, e in enumerate(self.out):
             if i >= q:
                 rx += e.nbytes
@@ -160,8 +168,13 @@ class MarlinProtocol:
         entry = _Entry(n, index, len(data), command == PROD, sentinel)
         self._remember(entry, data)
         self.next_n += 1
-        self.out.append(entry)
+        self._push(entry)
         self.s.send(data)
+
+    def _push(self, entry: _Entry) -> None:
+        self.seq += 1
+        entry.seq = self.seq
+        self.out.append(entry)
 
     def pump(self) -> None:
         s = self.s
@@ -172,7 +185,7 @@ class MarlinProtocol:
                 if not self._can_send(len(data)):
                     return
                 self.resend_queue.popleft()
-                self.out.append(self.history[n])
+                self._push(replace(self.history[n]))
                 s.stats.resent_lines += 1
                 s.send(data)
                 continue
@@ -196,25 +209,28 @@ class MarlinProtocol:
                 self._send_numbered(PROD, None, sentinel=True)
             return
 
-    def _send_prod(self, numbered: bool = False, quiet: bool = False) -> None:
+    def _send_prod(self, numbered: bool = False, quiet: bool = False) -> bool:
         if quiet:
-            # an earlier prod still unanswered after a quiet period was processed (its ok lost) or
-            # lost; keeping it would shrink the window for good. At most one prod is then
-            # unaccounted for, and the receive-buffer reserve holds one.
-            self.out = deque(e for e in self.out if not e.quiet)
+            # An earlier prod still unanswered after a second, longer quiet period was processed
+            # (its ok lost) or lost on the way: forget it, or the window shrinks for good. Not while
+            # a long-running command is in flight: the controller may simply not be reading.
+            if not any(e.index is not None and LONG_RUNNING.match(self.s.job[e.index]) for e in self.out):
+                self.out = deque(e for e in self.out if not e.quiet)
+            if not self._can_send(self._prod_bytes(), reserve=0):
+                return False
         if numbered or self.cfg.checksum_every_line or self.cfg.numbered_prods:
             self._send_numbered(PROD, None, sentinel=self.end_phase)
             self.out[-1].quiet = quiet
         else:
-            self.out.append(_Entry(None, None, len(PROD) + 1, True, quiet=quiet))
+            self._push(_Entry(None, None, len(PROD) + 1, True, quiet=quiet))
             self.s.send(f"{PROD}\n".encode())
+        return True
 
     def _prod(self, now: float, count: bool = True) -> None:
         self.prods_unanswered += 1
         if self.prods_unanswered > self.cfg.max_prods:
-            raise StreamAbort(f"the controller has not answered {self.cfg.max_prods} prods "
-                              f"({self.cfg.quiet_s:g} s apart); last line acknowledged: "
-                              f"{self.s.acked_index + 1}")
+            raise StreamAbort(f"the controller has not answered for {now - self.last_progress:.0f} s "
+                              f"({self.cfg.max_prods} prods); last line acknowledged: {self.s.acked_index + 1}")
         if count:
             self.s.stats.timeouts += 1
         self.last_prod = now
@@ -224,7 +240,9 @@ class MarlinProtocol:
         if self.err_expect is not None and now - self.err_expect_t > 0.2:
             self._resend(self.err_expect, now)
         waiting = bool(self.out) or (self.end_phase and not self.confirmed)
-        if waiting and now - self.last_progress > self.cfg.quiet_s and now - self.last_prod > self.cfg.quiet_s:
+        # back off: quiet_s, 2x, 4x, then every 4x while nothing answers
+        interval = self.cfg.quiet_s * min(4, 2 ** max(0, self.prods_unanswered - 1))
+        if waiting and now - self.last_progress > self.cfg.quiet_s and now - self.last_prod > interval:
             self._prod(now)
 
     # ---- receiving ----------------------------------------------------------------------------
@@ -284,6 +302,8 @@ class MarlinProtocol:
     def _acked(self, e: _Entry) -> None:
         # max_acked_n moves only on an explicit "ok N<n>": a prod's answer also clears lines lost on the way
         self.s.acked(e.index)
+        if self.doomed and e.seq > self.doomed[-1].seq:
+            self.doomed.clear()            # the controller read a line sent after all of them
 
     def _on_ok(self, low: str, now: float) -> None:
         self._progress(now)
@@ -337,6 +357,8 @@ class MarlinProtocol:
             # caused by a line sent before we handled the first request for n
             self.stale_budget -= 1
             s.stats.stale_resends += 1
+            if self.doomed:
+                self.doomed.popleft()
             return
         if n > self.next_n or (n < self.next_n and n not in self.history):
             lo = self.hist_order[0] if self.hist_order else self.next_n
@@ -352,6 +374,7 @@ class MarlinProtocol:
                                   f"({self.same_resend} times in a row); communication is stuck")
         else:
             self.last_resend_n, self.same_resend = n, 1
+        self.doomed.extend(e for e in self.out if e.n is not None and e.n >= n)
         self.out = deque(e for e in self.out if e.n is None or e.n < n)
         self.resend_queue = deque(range(n, self.next_n))
         self.stale_n = n
