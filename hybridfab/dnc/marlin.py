@@ -49,6 +49,8 @@ class _Entry:
     sentinel: bool = False
     quiet: bool = False    # a prod after a quiet period
     seq: int = 0           # send order (a re-sent line gets a new one)
+    doomed: bool = False   # rejected by a resend request, may still be on the wire, in the ring or
+    #                        (damaged into an un-numbered line) in the queue, where it earns an ok
 
 
 class MarlinProtocol:
@@ -61,9 +63,6 @@ class MarlinProtocol:
 
     def _reset_state(self) -> None:
         self.out: deque[_Entry] = deque()
-        # lines rejected by a resend request that may still be on the wire or in the ring: they take
-        # ring space until the controller has read them (a stale request each, or a later line read)
-        self.doomed: deque[_Entry] = deque()
         self.seq = 0
         self.history: dict[int, _Entry] = {}
         self.history_data: dict[int, bytes] = {}
@@ -117,7 +116,6 @@ class MarlinProtocol:
 
     def on_reset(self) -> None:
         self.out.clear()
-        self.doomed.clear()
         self.resend_queue.clear()
 
     def on_reconnect(self) -> None:
@@ -147,7 +145,7 @@ class MarlinProtocol:
             return True
         if reserve is None:
             reserve = self._prod_bytes() + 1     # room for a prod and a newline after a reconnect
-        rx = nbytes + sum(e.nbytes for e in self.doomed)
+        rx = nbytes
         for i, e in enumerate(self.out):
             if i >= q:
                 rx += e.nbytes
@@ -302,8 +300,6 @@ class MarlinProtocol:
     def _acked(self, e: _Entry) -> None:
         # max_acked_n moves only on an explicit "ok N<n>": a prod's answer also clears lines lost on the way
         self.s.acked(e.index)
-        if self.doomed and e.seq > self.doomed[-1].seq:
-            self.doomed.clear()            # the controller read a line sent after all of them
 
     def _on_ok(self, low: str, now: float) -> None:
         self._progress(now)
@@ -316,7 +312,7 @@ class MarlinProtocol:
             m = _OK_N.search(low)
             if m and not has_t:
                 n = int(m.group(1))
-                if self._pop_through(lambda e: e.n == n):
+                if self._pop_through(lambda e: e.n == n and not e.doomed):
                     self.max_acked_n = max(self.max_acked_n, n)
                 return
         if has_t:
@@ -357,8 +353,10 @@ class MarlinProtocol:
             # caused by a line sent before we handled the first request for n
             self.stale_budget -= 1
             s.stats.stale_resends += 1
-            if self.doomed:
-                self.doomed.popleft()
+            for i, e in enumerate(self.out):
+                if e.doomed:
+                    del self.out[i]        # the stale request was that line being read and rejected
+                    break
             return
         if n > self.next_n or (n < self.next_n and n not in self.history):
             lo = self.hist_order[0] if self.hist_order else self.next_n
@@ -374,8 +372,10 @@ class MarlinProtocol:
                                   f"({self.same_resend} times in a row); communication is stuck")
         else:
             self.last_resend_n, self.same_resend = n, 1
-        self.doomed.extend(e for e in self.out if e.n is not None and e.n >= n)
-        self.out = deque(e for e in self.out if e.n is None or e.n < n)
+        # rejected lines keep their place (and their ring space) until an ok, a stale request or a
+        # later line's ok shows the controller has read them
+        self.out = deque(replace(e, doomed=True, index=None, m105=False, sentinel=False, quiet=False)
+                         if e.n is not None and e.n >= n and not e.doomed else e for e in self.out)
         self.resend_queue = deque(range(n, self.next_n))
         self.stale_n = n
         self.stale_budget = max(0, self.next_n - n - 1)
