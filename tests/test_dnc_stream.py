@@ -7,7 +7,15 @@ from dataclasses import replace
 
 import pytest
 
-from hybridfab.dnc import ControllerSim, Faults, SimConfig, SimServer, StreamConfig, executed_job_lines, stream_job
+from hybridfab.dnc import (
+    ControllerSim,
+    Faults,
+    SimConfig,
+    SimServer,
+    StreamConfig,
+    executed_job_lines,
+    stream_job,
+)
 
 N = 10_000
 FAST = StreamConfig(settle_s=0.05, quiet_s=0.3, handshake_s=0.3, reconnect_max_s=15, drain_wait_s=5)

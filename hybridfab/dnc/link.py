@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import select
+import socket
 import time
 
 import serial
@@ -35,6 +36,10 @@ class Link:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkLost(f"cannot open {self.url}: {exc}") from None
         self._buf.clear()
+        sock = getattr(self.ser, "_socket", None)
+        if sock is not None:
+            # pyserial leaves Nagle on: small lines would wait for the peer's delayed ack (~40 ms)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         try:
             self._fd = self.ser.fileno()
         except Exception:  # loop:// and other handlers without a descriptor

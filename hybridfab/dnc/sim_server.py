@@ -122,10 +122,14 @@ class SimServer:
                 if t is not None:
                     timeout = min(timeout, max(0.0, t - now))
             wfds = [self._data_fd()] if self._pending_out and self._data_fd() is not None else []
+            r = []
             try:
-                r, w, _ = select.select(fds, wfds, [], timeout) if fds else ([], [], time.sleep(timeout))
-            except (OSError, ValueError):
-                r, w = [], []
+                if fds:
+                    r = select.select(fds, wfds, [], timeout)[0]
+                else:
+                    time.sleep(timeout)
+            except (OSError, ValueError):   # a descriptor closed by a disconnect fault
+                r = []
             now = self.now()
             for fd in r:
                 self._on_readable(fd, now)

@@ -491,6 +491,9 @@ class ControllerSim:
             if body == "$X":
                 self._send(b"ok")
             return True
+        if re.search(r"[^A-Z0-9 .\-]", body.upper().replace("$", "")) or re.search(r"[ABCDEHOQUVW]", body.upper()[1:]):
+            self._send(b"error:20")                # a word GRBL does not support
+            return True
         if not _WORD.match(body) or "*" in body:
             self._send(b"error:20" if _WORD.match(body) is None and body[:1].isalpha() else b"error:2")
             return True

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from hybridfab.dnc.buffered import BufferedProtocol
 from hybridfab.dnc.checkpoint import Checkpoint, job_digest
@@ -27,6 +27,7 @@ from hybridfab.dnc.grbl import GrblProtocol
 from hybridfab.dnc.link import Link, LinkLost
 from hybridfab.dnc.marlin import MarlinProtocol
 from hybridfab.dnc.session import Session, StreamAbort, StreamConfig, StreamStats
+from hybridfab.errors import UserError
 
 PROTOCOLS = {"marlin": MarlinProtocol, "grbl": GrblProtocol, "buffered": BufferedProtocol}
 
@@ -60,18 +61,22 @@ class Streamer:
         if cfg is None:
             cfg = StreamConfig()
         if cfg.protocol not in PROTOCOLS:
-            raise StreamAbort(f"unknown protocol {cfg.protocol!r}; known: {', '.join(PROTOCOLS)}")
+            raise UserError(f"unknown protocol {cfg.protocol!r}; known: {', '.join(PROTOCOLS)}")
         self.events: list[str] = []
         self._log = log
         self.link = Link(port, cfg.baud)
         self.s = Session(job, cfg, self.link, self.log)
-        self.proto = PROTOCOLS[cfg.protocol](self.s)
+        try:
+            self.proto = PROTOCOLS[cfg.protocol](self.s)
+        except StreamAbort as exc:            # a configuration the protocol cannot use
+            raise UserError(str(exc)) from None
         self.confirm = confirm or (lambda msg, idx, exact: idx if exact else None)
         self.progress = progress
         self.stop = stop or threading.Event()
         self.cp_path = Path(checkpoint) if checkpoint else None
         self.cp = Checkpoint(job_name, job_digest(job), len(job))
         self._cp_t = 0.0
+        self._after_reset: tuple[int, bool] | None = None
 
     def log(self, msg: str) -> None:
         self.events.append(msg)
@@ -131,6 +136,7 @@ class Streamer:
         self._save("reset", exact, msg)
         choice = self.confirm(msg, idx, exact)
         if choice is None:
+            self._after_reset = (idx, exact)     # the planner was lost: this point stays valid
             raise StreamAbort(msg + "; stopped (resume with --resume, or --from-line N)")
         self.log(f"resuming from line {choice + 1}")
         s.executed_index = min(s.executed_index, choice - 1)
@@ -182,10 +188,12 @@ class Streamer:
                     if now - self._cp_t > s.cfg.checkpoint_every_s:
                         self._cp_t = now
                         self._save("running", False)
-            self._drain()
-            if s.stopping:
+            if not s.stopping:
+                self._drain()
+            else:
                 status = "stopped"
-                message = f"stopped after line {s.next_index} of {len(s.job)}"
+                message = (f"stopped after line {s.next_index} of {len(s.job)} "
+                           f"(last reported executed: {s.executed_index + 1})")
         except StreamAbort as exc:
             status, message = "failed", str(exc)
         except KeyboardInterrupt:
@@ -203,6 +211,8 @@ class Streamer:
             resume, exact = len(s.job), True
         elif status == "stopped" and not isinstance(self.proto, GrblProtocol):
             resume, exact = s.next_index, True     # every line sent was accepted and will run
+        elif self._after_reset is not None:
+            resume, exact = self._after_reset
         else:
             resume, exact = s.executed_index + 1, False
         self.s.executed_index = max(s.executed_index, resume - 1) if exact else s.executed_index

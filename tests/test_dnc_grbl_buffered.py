@@ -1,0 +1,111 @@
+"""GRBL character counting, status, hold and reset; the thesis' buffered query scheme."""
+
+import threading
+import time
+
+import pytest
+
+from hybridfab.dnc import (
+    ControllerSim,
+    Faults,
+    SimConfig,
+    SimServer,
+    StreamConfig,
+    executed_job_lines,
+    stream_job,
+)
+from hybridfab.dnc.simulator import _GRBL_REALTIME
+from hybridfab.errors import UserError
+
+pytestmark = pytest.mark.timeout(60)
+GRBL = StreamConfig(protocol="grbl", settle_s=0.05, quiet_s=0.3, handshake_s=0.3, drain_wait_s=5)
+GRBL_SIM = SimConfig(protocol="grbl", command_queue=1, move_s=0.0002)
+
+
+def job(n):
+    return [f"G1 X{i % 500 * 0.2:.1f} Y{i // 500} F6000" for i in range(n)]
+
+
+@pytest.mark.parametrize("listen", ["pty", "socket://127.0.0.1:0"])
+def test_grbl_character_counting_never_overflows(listen):
+    lines = job(5000)
+    sim = ControllerSim(GRBL_SIM)
+    with SimServer(sim, listen) as server:
+        r = stream_job(lines, server.url, GRBL)
+    ex = executed_job_lines(sim)
+    assert r.status == "completed", r.message
+    assert ex.lines == lines
+    assert sim.stats.rx_dropped_bytes == 0 and 60 < sim.stats.rx_max_bytes <= 127
+    assert r.executed_index == len(lines) - 1          # from Ln: in the status reports
+
+
+def test_grbl_lost_oks_recovered_from_status_report():
+    lines = job(3000)
+    sim = ControllerSim(GRBL_SIM, Faults(seed=1, drop_ok_rate=0.01))
+    with SimServer(sim, "pty") as server:
+        r = stream_job(lines, server.url, GRBL)
+    assert r.status == "completed", r.message
+    assert executed_job_lines(sim).lines == lines
+    assert sim.stats.oks_dropped > 10 and r.stats.timeouts > 0
+
+
+def test_grbl_error_stops_with_the_line_and_a_feed_hold():
+    lines = job(400)
+    lines[250] = "G1 X1 Q5"                      # GRBL answers error:20 for an unsupported word
+    sim = ControllerSim(GRBL_SIM)
+    with SimServer(sim, "pty") as server:
+        r = stream_job(lines, server.url, GRBL)
+        time.sleep(0.05)
+    assert r.status == "failed" and "line 251" in r.message and "error:" in r.message
+    assert sim._hold                              # feed hold reached the controller
+
+
+def test_grbl_stop_request_holds_feed_and_reports():
+    lines = job(4000)
+    stop = threading.Event()
+    sim = ControllerSim(SimConfig(protocol="grbl", command_queue=1, move_s=0.001))
+    with SimServer(sim, "pty") as server:
+        threading.Timer(0.8, stop.set).start()
+        r = stream_job(lines, server.url, GRBL, stop=stop)
+        time.sleep(0.05)
+    assert r.status == "stopped" and sim._hold
+    assert 0 < len(executed_job_lines(sim).lines) < len(lines)
+
+
+def test_grbl_reset_mid_job_stops_safely_in_alarm():
+    sim = ControllerSim(GRBL_SIM, Faults(reset_after_moves=1000))
+    with SimServer(sim, "pty") as server:
+        r = stream_job(job(3000), server.url, GRBL, confirm=lambda msg, idx, exact: idx)
+    assert r.status == "failed" and "alarm" in r.message.lower()
+    assert r.stats.resets == 1 and not r.resume_exact
+
+
+def test_grbl_realtime_bytes_are_not_buffered():
+    sim = ControllerSim(GRBL_SIM)
+    sim.receive(b"G1 X1 F100\n?", 0.0)
+    out = sim.take_output().decode().splitlines()
+    # the status report jumps ahead of the line's own ok: real-time bytes act on receipt
+    assert out[0].startswith("<Idle|") and "Bf:16,128" in out[0] and out[1] == "ok"
+    assert {0x3F, 0x21, 0x7E, 0x18} == _GRBL_REALTIME
+
+
+@pytest.mark.parametrize("listen", ["pty", "socket://127.0.0.1:0"])
+def test_buffered_query_scheme_keeps_the_queue_filled(listen):
+    lines = job(3000)
+    sim_cfg = SimConfig(protocol="buffered", move_s=0.0005, queue_query="Q?", queue_reply="queue={n}")
+    cfg = StreamConfig(protocol="buffered", settle_s=0.05, quiet_s=0.3, queue_query="Q?",
+                       queue_reply=r"queue=(\d+)", queue_low=8, queue_size=16)
+    sim = ControllerSim(sim_cfg)
+    with SimServer(sim, listen) as server:
+        t0 = time.monotonic()
+        r = stream_job(lines, server.url, cfg)
+        wall = time.monotonic() - t0
+    assert r.status == "completed", r.message
+    assert executed_job_lines(sim).lines == lines and sim.stats.rx_dropped_bytes == 0
+    assert wall < 3000 * 0.0005 * 1.5 + 1.0        # the queue never ran dry for long
+
+
+def test_buffered_bad_reply_pattern_is_refused():
+    cfg = StreamConfig(protocol="buffered", queue_reply="queue:\\d+")
+    with pytest.raises(UserError, match="exactly one group"):
+        stream_job(job(10), "loop://", cfg)
