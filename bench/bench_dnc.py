@@ -47,7 +47,7 @@ class Controller:
         time.sleep(0.3)
 
     def executed(self) -> list[dict]:
-        self.proc.send_signal(signal.SIGINT)
+        self.proc.send_signal(signal.SIGTERM)
         self.proc.wait(30)
         data = json.loads(self.log.read_text())
         self.log.unlink()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import time
 
@@ -42,6 +43,12 @@ def run(args) -> int:
                     disconnect_after=args.disconnect_after, disconnect_s=args.disconnect_s)
     sim = ControllerSim(cfg, faults)
     server = SimServer(sim, args.listen, latency_s=args.latency_ms / 1000, link=args.link)
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    # also when started in the background, where SIGINT arrives ignored
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     print(server.url, flush=True)
     print(f"simulated {args.protocol} controller on {server.url} (Ctrl-C to stop)", file=sys.stderr)
     server.start()

@@ -51,6 +51,8 @@ class _Entry:
     seq: int = 0           # send order (a re-sent line gets a new one)
     doomed: bool = False   # rejected by a resend request, may still be on the wire, in the ring or
     #                        (damaged into an un-numbered line) in the queue, where it earns an ok
+    doomed_t: float = -1.0  # when; the requested line itself (doomed_t < 0) waits for an ok
+    sent_t: float = 0.0
 
 
 class MarlinProtocol:
@@ -64,6 +66,7 @@ class MarlinProtocol:
     def _reset_state(self) -> None:
         self.out: deque[_Entry] = deque()
         self.seq = 0
+        self.rtt = deque([0.05], maxlen=32)   # send-to-ok times (an overestimate of the round trip)
         self.history: dict[int, _Entry] = {}
         self.history_data: dict[int, bytes] = {}
         self.hist_order: deque[int] = deque()
@@ -172,10 +175,18 @@ class MarlinProtocol:
     def _push(self, entry: _Entry) -> None:
         self.seq += 1
         entry.seq = self.seq
+        entry.sent_t = self.s.clock()
         self.out.append(entry)
+
+    def _expire_doomed(self, now: float) -> None:
+        """Rejected lines that were on the wire have arrived (and been dropped) after a round trip."""
+        limit = now - (2 * max(self.rtt) + 0.01)
+        if any(e.doomed and 0 <= e.doomed_t < limit for e in self.out):
+            self.out = deque(e for e in self.out if not (e.doomed and 0 <= e.doomed_t < limit))
 
     def pump(self) -> None:
         s = self.s
+        self._expire_doomed(s.clock())
         while True:
             if self.resend_queue:
                 n = self.resend_queue[0]
@@ -292,14 +303,16 @@ class MarlinProtocol:
             return False
         while self.out:
             e = self.out.popleft()
-            self._acked(e)
+            self._acked(e, sample=pred(e) and e.n is not None)
             if pred(e):
                 return True
         return True
 
-    def _acked(self, e: _Entry) -> None:
+    def _acked(self, e: _Entry, sample: bool = False) -> None:
         # max_acked_n moves only on an explicit "ok N<n>": a prod's answer also clears lines lost on the way
         self.s.acked(e.index)
+        if sample and not e.doomed:
+            self.rtt.append(self.s.clock() - e.sent_t)
 
     def _on_ok(self, low: str, now: float) -> None:
         self._progress(now)
@@ -327,7 +340,7 @@ class MarlinProtocol:
         if self.advanced:
             self._pop_through(lambda e: e.n is None)
         elif self.out:
-            self._acked(self.out.popleft())
+            self._acked(self.out.popleft(), sample=True)
 
     def _on_error(self, low: str, now: float) -> None:
         self.s.stats.errors += 1
@@ -374,7 +387,8 @@ class MarlinProtocol:
             self.last_resend_n, self.same_resend = n, 1
         # rejected lines keep their place (and their ring space) until an ok, a stale request or a
         # later line's ok shows the controller has read them
-        self.out = deque(replace(e, doomed=True, index=None, m105=False, sentinel=False, quiet=False)
+        self.out = deque(replace(e, doomed=True, index=None, m105=False, sentinel=False, quiet=False,
+                                 doomed_t=-1.0 if e.n == n else now)
                          if e.n is not None and e.n >= n and not e.doomed else e for e in self.out)
         self.resend_queue = deque(range(n, self.next_n))
         self.stale_n = n

@@ -196,6 +196,8 @@ class Streamer:
                            f"(last reported executed: {s.executed_index + 1})")
         except StreamAbort as exc:
             status, message = "failed", str(exc)
+        except LinkLost as exc:               # lost while connecting or after a reset
+            status, message = "failed", f"link lost: {exc}"
         except KeyboardInterrupt:
             status, message = "failed", "interrupted again: quick stop sent, position of the last lines unknown"
             try:

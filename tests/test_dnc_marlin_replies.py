@@ -1,0 +1,152 @@
+"""The Marlin protocol's reply handling, line by line, against a recording link (no controller)."""
+
+import pytest
+
+from hybridfab.dnc.marlin import MarlinProtocol
+from hybridfab.dnc.session import Session, StreamAbort, StreamConfig
+
+pytestmark = pytest.mark.timeout(10)
+
+
+class RecordingLink:
+    def __init__(self):
+        self.sent = []
+
+    def write(self, data):
+        self.sent.append(data.decode())
+
+
+def make(advanced=False, n=40, **cfg):
+    s = Session([f"G1 X{i}" for i in range(n)], StreamConfig(advanced_ok=advanced, sync_every_lines=0, **cfg),
+                RecordingLink())
+    t = [0.0]
+    s.clock = lambda: t[0]
+    p = MarlinProtocol(s)
+    p.started = True
+    return s, p, t
+
+
+def numbers(sent):
+    return [int(x.split()[0][1:]) for x in sent if x.startswith("N")]
+
+
+def test_window_is_queue_plus_ring():
+    s, p, _ = make()
+    p.pump()
+    sent = s.link.sent
+    # 4 lines may sit in the command queue; the rest must fit 128 bytes less the prod reserve (6)
+    beyond = sum(len(x) for x in sent[4:])
+    assert len(sent) >= 6 and beyond <= 122 and beyond + len(sent[len(sent) - 1]) > 122 - len(sent[-1])
+
+
+@pytest.mark.parametrize("request_line", ["Resend: 3", "Resend:3", "rs N3", "rs 3"])
+def test_resend_variants_resend_from_history(request_line):
+    s, p, t = make()
+    p.pump()
+    first = len(s.link.sent)
+    p.on_line("ok", t[0])
+    p.on_line("ok", t[0])
+    p.on_line("Error:checksum mismatch, Last Line: 2", t[0])
+    p.on_line(request_line, t[0])
+    p.on_line("ok", t[0])                 # 2.1/1.1: the ok of the rejected line, not of a processed one
+    t[0] += 0.5                           # lines rejected on the wire have arrived by now
+    p.pump()
+    resent = numbers(s.link.sent[first:])
+    assert resent[:3] == [3, 4, 5]
+    assert s.stats.resend_requests == 1
+
+
+def test_error_without_resend_or_ok_is_recovered_from_last_line():
+    s, p, t = make()
+    p.pump()
+    first = len(s.link.sent)
+    p.on_line("Error:Line Number is not Last Line Number+1, Last Line: 4", t[0])
+    t[0] += 0.3
+    p.tick(t[0])
+    t[0] += 0.5
+    p.pump()
+    assert numbers(s.link.sent[first:])[0] == 5
+
+
+def test_expected_line_variant():
+    s, p, t = make()
+    p.pump()
+    first = len(s.link.sent)
+    p.on_line("Error: expected line 2 got 4", t[0])
+    p.on_line("ok", t[0])
+    t[0] += 0.5
+    p.pump()
+    assert numbers(s.link.sent[first:])[0] == 2
+
+
+def test_stale_resends_are_ignored_and_repeats_abort():
+    s, p, t = make()
+    p.pump()
+    in_flight = len(s.link.sent)
+    p.on_line("Resend: 2", t[0])
+    for _ in range(in_flight - 2):      # echoes caused by the lines already on the wire
+        p.on_line("Resend: 2", t[0])
+    assert s.stats.stale_resends == in_flight - 2
+    # every genuine request may be echoed once per line then in flight; ten genuine ones in a row abort
+    with pytest.raises(StreamAbort, match="keeps requesting line N2 \\(10 times"):
+        for _ in range(200):
+            t[0] += 0.5
+            p.pump()
+            p.on_line("Resend: 2", t[0])
+
+
+def test_resend_outside_history_and_already_acknowledged_abort():
+    s, p, t = make(history_lines=3)
+    p.pump()
+    with pytest.raises(StreamAbort, match="outside the history"):
+        p.on_line("Resend: 1", t[0])
+    s, p, t = make(advanced=True)
+    p.pump()
+    p.on_line("ok N3 P14 B1", t[0])
+    with pytest.raises(StreamAbort, match="already acknowledged"):
+        p.on_line("Resend: 2", t[0])
+
+
+def test_lost_ok_is_prodded_never_rewound_and_busy_holds_the_timeout():
+    s, p, t = make(quiet_s=1.0)
+    p.pump()
+    before = list(s.link.sent)
+    t[0] = 0.9
+    p.on_line("echo:busy: processing", t[0])
+    t[0] = 1.5
+    p.tick(t[0])
+    assert s.link.sent == before                       # busy keeps the controller alive
+    t[0] = 3.0
+    p.tick(t[0])
+    assert s.link.sent[len(before):] == ["M105\n"]     # a prod, not a line sent again
+    assert s.stats.timeouts == 1
+    p.on_line("ok T:21.0 /0.0 B:20.0 /0.0", t[0])      # its answer clears the window
+    assert not p.out
+
+
+def test_advanced_ok_resynchronises_from_n():
+    s, p, t = make(advanced=True)
+    p.pump()
+    n_sent = len(p.out)
+    p.on_line("ok N5 P10 B0", t[0])                   # oks for 1..4 were lost: no matter
+    assert len(p.out) == n_sent - 5 and s.acked_index == 4
+
+
+def test_unsolicited_lines_are_ignored():
+    s, p, t = make()
+    p.pump()
+    n = len(p.out)
+    for line in ["echo:Unknown command", " T:20.0 /0.0", "wait", "//action:pause", "\ufffd\ufffdgarbage", "start?"]:
+        p.on_line(line, t[0])
+    assert len(p.out) == n and s.stats.resend_requests == 0
+
+
+def test_end_of_job_is_confirmed_by_a_numbered_m105():
+    s, p, t = make(n=3)
+    p.pump()
+    assert s.link.sent[-1].startswith("N4 M105*")
+    for _ in range(3):
+        p.on_line("ok", t[0])
+    assert not p.done()
+    p.on_line("ok T:21.0 /0.0", t[0])
+    assert p.done()
