@@ -127,7 +127,9 @@ def run_case(host: str, n: int, latency_ms: float, faults: bool, advanced: bool,
     ideal = n * move_ms / 1000
     res.update(check(lines, executed))
     res.update(host=host, lines=n, latency_ms=latency_ms, faults="1% corrupt + 1% lost ok" if faults else "none",
-               advanced_ok=advanced, ideal_s=ideal, efficiency=ideal / res["wall_s"] if res["wall_s"] else 0.0)
+               advanced_ok=advanced, ideal_s=ideal,
+               efficiency=ideal / res["wall_s"] if res["wall_s"] and res["exact"] and res["status"] == "completed"
+               else 0.0)
     return res
 
 

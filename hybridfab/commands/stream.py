@@ -89,6 +89,18 @@ def _start_index(args, job, cp_path) -> int:
     return choice
 
 
+def _estimate_s(args) -> float | None:
+    """The job's time estimate (hybridfab.gcode.estimate) for the ETA; None when unavailable."""
+    try:
+        from hybridfab.gcode.estimate import estimate_file
+        from hybridfab.machine import load_machine
+
+        est = estimate_file(args.gcode, load_machine(args.machine) if args.machine else None)
+        return float(est.total_s) if est.total_s and est.total_s > 0 else None
+    except Exception:  # the estimate is a nicety: a file it cannot read still streams
+        return None
+
+
 def _dry_run(args, job, cfg, start) -> int:
     from hybridfab.dnc.framing import frame_marlin, frame_plain
 
@@ -99,6 +111,9 @@ def _dry_run(args, job, cfg, start) -> int:
     if longest > cfg.rx_buffer_bytes - 8:
         raise UserError(f"a line of {longest} bytes does not fit the controller's {cfg.rx_buffer_bytes}-byte "
                         f"receive buffer; shorten it")
+    est = _estimate_s(args)
+    if est is not None:
+        print(f"estimated job time {est / 60:.1f} min (hybridfab.gcode.estimate)")
     for f in framed[start:start + 3]:
         print("  " + f.decode().rstrip())
     return 0
@@ -135,13 +150,15 @@ def run(args) -> int:
     old = signal.signal(signal.SIGINT, on_sigint)
     t0 = time.monotonic()
     state = {"done": start}
+    est_s = _estimate_s(args)
     try:
         with progress(f"streaming {len(job)} lines", total=len(job)) as advance:
             advance(start)
 
             def on_progress(done, total):
                 rate = (done - start) / max(1e-6, time.monotonic() - t0)
-                advance(done - state["done"], description=f"{done}/{total} lines {rate:.0f}/s")
+                eta = f" job ETA {est_s * (1 - done / total) / 60:.1f} min" if est_s else ""
+                advance(done - state["done"], description=f"{done}/{total} lines {rate:.0f}/s{eta}")
                 state["done"] = done
 
             streamer = Streamer(job, args.port, cfg, confirm=confirm, stop=stop, checkpoint=cp_path,
