@@ -113,7 +113,8 @@ def _dry_run(args, job, cfg, start) -> int:
                         f"receive buffer; shorten it")
     est = _estimate_s(args)
     if est is not None:
-        print(f"estimated job time {est / 60:.1f} min (hybridfab.gcode.estimate)")
+        shown = f"{est:.0f} s" if est < 120 else f"{est / 60:.1f} min"
+        print(f"estimated job time {shown} (hybridfab.gcode.estimate)")
     for f in framed[start:start + 3]:
         print("  " + f.decode().rstrip())
     return 0
