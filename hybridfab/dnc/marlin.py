@@ -137,9 +137,11 @@ class MarlinProtocol:
         return self.s.executed_index + 1, self.s.executed_known
 
     # ---- sending ------------------------------------------------------------------------------
-    def _prod_bytes(self) -> int:
-        if self.cfg.checksum_every_line or self.cfg.numbered_prods:
-            return 12 + len(str(self.next_n))
+    def _prod_bytes(self, numbered: bool | None = None) -> int:
+        if numbered is None:
+            numbered = self.cfg.checksum_every_line or self.cfg.numbered_prods
+        if numbered:
+            return len(str(self.next_n)) + 11      # "N<n> M105*<cs>\n"
         return len(PROD) + 1
 
     def _can_send(self, nbytes: int, reserve: int | None = None) -> bool:
@@ -147,7 +149,8 @@ class MarlinProtocol:
         if len(self.out) < q:
             return True
         if reserve is None:
-            reserve = self._prod_bytes() + 1     # room for a prod and a newline after a reconnect
+            # room for one prod (numbered, as at the end of the job) and a newline after a reconnect
+            reserve = self._prod_bytes(numbered=True) + 1
         rx = nbytes
         for i, e in enumerate(self.out):
             if i >= q:
@@ -207,13 +210,13 @@ class MarlinProtocol:
                 self._send_numbered(cmd, s.next_index - 1)
                 self.since_sync += 1
                 if self.cfg.sync_every_lines and not self.advanced and self.since_sync >= self.cfg.sync_every_lines \
-                        and self._can_send(12 + len(str(self.next_n))):
+                        and self._can_send(self._prod_bytes(numbered=True)):
                     self.since_sync = 0
                     s.stats.syncs += 1
                     # numbered: an un-numbered line damaged on the wire runs unchecked ("M105" -> "M1")
                     self._send_prod(numbered=True)
                 continue
-            if not self.end_phase:
+            if not self.end_phase and self._can_send(self._prod_bytes(numbered=True)):
                 self.end_phase = True
                 self._send_numbered(PROD, None, sentinel=True)
             return
@@ -225,9 +228,10 @@ class MarlinProtocol:
             # a long-running command is in flight: the controller may simply not be reading.
             if not any(e.index is not None and LONG_RUNNING.match(self.s.job[e.index]) for e in self.out):
                 self.out = deque(e for e in self.out if not e.quiet)
-            if not self._can_send(self._prod_bytes(), reserve=0):
-                return False
-        if numbered or self.cfg.checksum_every_line or self.cfg.numbered_prods:
+        numbered = numbered or self.cfg.checksum_every_line or self.cfg.numbered_prods
+        if quiet and not self._can_send(self._prod_bytes(numbered), reserve=0):
+            return False
+        if numbered:
             self._send_numbered(PROD, None, sentinel=self.end_phase)
             self.out[-1].quiet = quiet
         else:
