@@ -17,10 +17,18 @@ from hybridfab import __version__
 from hybridfab.errors import USER_ERRORS
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with the CLI's one-line errors: ``hybridfab: error: ...`` and exit code 2 (no
+    usage dump); sub-command parsers inherit the class."""
+
+    def error(self, message: str):
+        self.exit(2, f"hybridfab: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     import hybridfab.commands as commands
 
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="hybridfab",
         description="Plan and drive a hybrid additive + subtractive machine.")
     parser.add_argument("--version", action="version", version=f"hybridfab {__version__}")
@@ -61,6 +69,28 @@ def positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not (v > 0 and v < float("inf")):
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0 (for durations that may be zero)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be zero or a positive number, got {text}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (for counts: threads, seeds, limits)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
     return v
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from hybridfab.cli import non_negative_float
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -19,7 +21,7 @@ def register(sub) -> None:
                    help="use the machine profile's limits even if the file carries PrusaSlicer's")
     p.add_argument("--cooling", action="store_true",
                    help="simulate the profile's minimum layer time (slicers already apply it)")
-    p.add_argument("--heating-s", type=float, default=0.0, metavar="S",
+    p.add_argument("--heating-s", type=non_negative_float, default=0.0, metavar="S",
                    help="time to add per heat-and-wait command (M109/M190), default 0")
     p.set_defaults(func=run)
 
@@ -32,13 +34,10 @@ def _hms(t: float) -> str:
 
 
 def run(args) -> int:
-    from hybridfab.errors import UserError
     from hybridfab.gcode.estimate import estimate_parsed
     from hybridfab.gcode.parser import parse_file
     from hybridfab.machine import load_machine
 
-    if args.heating_s < 0:
-        raise UserError(f"--heating-s must be >= 0, got {args.heating_s}")
     machine = load_machine(args.machine)
     parsed = parse_file(args.file)
     est = estimate_parsed(parsed, machine, use_file_limits=not args.profile_limits,

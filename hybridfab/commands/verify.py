@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from hybridfab.cli import positive_float
+from hybridfab.cli import positive_float, positive_int
 
 
 def register(sub) -> None:
@@ -19,7 +19,7 @@ def register(sub) -> None:
     p.add_argument("--parts", help="layout.json or plan.json with part footprints (optional)")
     p.add_argument("--cell-mm", type=positive_float, default=0.5,
                    help="height-map resolution in mm (default 0.5)")
-    p.add_argument("--max-violations", type=int, default=200, help="report at most this many")
+    p.add_argument("--max-violations", type=positive_int, default=200, help="report at most this many")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
