@@ -65,10 +65,18 @@ def parse_file(path: str | Path, **options) -> ParsedGCode:
     if not p.is_file():
         raise UserError(f"G-code file {str(p)!r} not found")
     try:
-        text = p.read_text(encoding="utf-8", errors="replace")
+        raw = p.read_bytes()
     except OSError as exc:
         raise UserError(f"{p}: cannot read ({exc.strerror})") from None
-    return parse_gcode(text, **options)
+    if not raw.strip():
+        raise UserError(f"{p}: the file is empty; give a G-code file")
+    text = raw.decode("utf-8", errors="replace")
+    if b"\0" in raw[:65536] or text[:65536].count("\ufffd") > 0.01 * min(len(text), 65536):
+        raise UserError(f"{p}: not a text G-code file (binary data); give a G-code file")
+    parsed = parse_gcode(text, **options)
+    if not np.any(parsed.moves.kind != Kind.OTHER):
+        raise UserError(f"{p}: no G0/G1/G2/G3 move and no extrusion in the file; is it G-code?")
+    return parsed
 
 
 def parse_duration(text: str) -> float | None:
