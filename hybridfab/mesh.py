@@ -67,6 +67,12 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True) -> 
         raise UserError(f"{p}: the file is empty")
     if not (np.isfinite(scale) and scale > 0):
         raise UserError(f"{p}: scale must be a positive number, got {scale!r}")
+    if p.suffix.lower() == ".stl":
+        _check_stl(p)
+    elif p.suffix.lower() in (".obj", ".off"):
+        with p.open("rb") as fh:
+            if b"\0" in fh.read(4096):
+                raise UserError(f"{p}: not a text {p.suffix[1:].upper()} file (binary data)")
     logging.getLogger("trimesh").setLevel(logging.ERROR)
     try:
         with warnings.catch_warnings():
@@ -74,11 +80,30 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True) -> 
             loaded = trimesh.load(str(p), force=None, process=process)
     except UserError:
         raise
+    except ImportError as exc:   # a missing optional reader of trimesh: say which
+        raise UserError(f"{p}: cannot read mesh: trimesh needs the Python module {exc.name!r} "
+                        f"for this file; install it or convert the file to binary STL") from None
     except Exception as exc:  # trimesh raises many types on garbage input
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UserError(f"{p}: cannot read mesh ({msg[:120]})") from None
     mesh = _as_single_mesh(loaded, p)
     return validate(mesh, p, scale=scale)
+
+
+def _check_stl(p: Path) -> None:
+    """An STL is binary (84-byte header + 50 bytes per triangle, the count at byte 80) or ASCII
+    (``solid ...``); anything else is truncated or not an STL (checked as trimesh decides)."""
+    size = p.stat().st_size
+    with p.open("rb") as fh:
+        head = fh.read(1024)
+    if size >= 84 and 84 + 50 * int.from_bytes(head[80:84], "little") == size:
+        return
+    if head.lstrip().lower().startswith(b"solid") and b"\0" not in head:
+        return
+    if size >= 84 and b"\0" in head:
+        raise UserError(f"{p}: a binary STL whose size ({size} bytes) does not match its triangle "
+                        f"count: the file is truncated or not an STL")
+    raise UserError(f"{p}: not an STL file (neither binary STL nor ASCII 'solid ...')")
 
 
 def validate(mesh, path: Path, *, scale: float = 1.0) -> LoadedMesh:
