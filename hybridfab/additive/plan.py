@@ -24,6 +24,7 @@ from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Plate
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
+from hybridfab.output import output_dir
 
 
 @dataclass
@@ -315,21 +316,12 @@ def _write_outputs(out_dir: Path, outcome: PlanOutcome, data: dict, plate: Plate
     write_report(out_dir / "report.html", data, outcome, plate, machine, footprints, names, layout)
 
 
-def _mkdir(out_dir) -> Path:
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from None
-    return out
-
-
 def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dict:
     """The whole pipeline for a job; returns the plan.json dict."""
     from hybridfab.additive.layout import plan_layout
     from hybridfab.progress import progress
 
-    out = _mkdir(out_dir)
+    out = output_dir(out_dir)
     machine = job.load_machine()
     stage_s: dict = {}
     requested = job.plan.strategy or job.layout.strategy
@@ -363,7 +355,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     from hybridfab.progress import progress
 
     plan = plan or PlanSettings()
-    out = _mkdir(out_dir)
+    out = output_dir(out_dir)
     p = Path(gcode_path)
     if not p.is_file():
         raise UserError(f"G-code file {str(p)!r} not found")

@@ -52,6 +52,7 @@ def run(args) -> int:
 def run_stage(mod, args) -> int:
     from hybridfab.benchmarks.harness import run_benchmark, write_reports
     from hybridfab.errors import UserError
+    from hybridfab.output import output_dir
     from hybridfab.progress import progress
     from solvers import solvers_for
 
@@ -65,6 +66,7 @@ def run_stage(mod, args) -> int:
     if not specs:
         raise UserError(f"no instances: give --instances FILE... for stage {stage}")
     instances = mod.load_instances(specs, args)
+    output_dir(args.out)   # fail now, not after the runs
     if args.solvers:
         names = [s.strip() for s in args.solvers.split(",") if s.strip()]
     else:

@@ -7,7 +7,6 @@ DIR/plate.3mf and DIR/plate.stl.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 
 def register(sub) -> None:
@@ -27,17 +26,14 @@ def run(args) -> int:
     from hybridfab.additive.layout import plan_layout, write_plate
     from hybridfab.errors import UserError
     from hybridfab.job import load_job
+    from hybridfab.output import output_dir
     from hybridfab.progress import progress
     from hybridfab.report.layout_plots import plot_convergence, plot_layout
 
     job = load_job(args.job)
     if args.threads < 1:
         raise UserError(f"--threads must be at least 1, got {args.threads}")
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from None
+    out = output_dir(args.out)
     with progress("layout", total=len(job.parts) + 2, quiet=args.quiet) as advance:
         layout = plan_layout(job, progress=advance, threads=args.threads)
         advance(0, "writing outputs")

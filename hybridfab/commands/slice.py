@@ -28,7 +28,9 @@ def run(args) -> int:
     from hybridfab.errors import UserError
     from hybridfab.gcode.writer import write_plate
     from hybridfab.machine import load_machine
+    from hybridfab.output import output_file, write_text
 
+    output_file(args.out)   # fail before slicing, not after
     machine = load_machine(args.machine)
     settings = SliceSettings()
     if args.settings:
@@ -43,12 +45,7 @@ def run(args) -> int:
     text = write_plate(plate, machine, emitter=None, header=[
         f"part: {Path(args.mesh).name}", f"machine: {machine.name}",
         *(f"{k} = {v}" for k, v in vars(settings).items())], travel=settings.travel_settings())
-    out = Path(args.out)
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text)
-    except OSError as exc:
-        raise UserError(f"cannot write {out}: {exc.strerror}") from None
+    out = write_text(args.out, text)
     for w in loaded_warnings + part.warnings:
         print(f"warning: {w}")
     vol = part.extruded_mm * filament_area_mm2(machine.extrusion.filament_diameter_mm)
