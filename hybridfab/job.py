@@ -199,8 +199,25 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
         if not mp.is_file():
             raise UserError(f"{where}: machine profile {machine!r} not found (looked for {mp})")
         machine = str(mp)
+    _check_solver_names(job, where)
     return dataclasses.replace(job, parts=tuple(parts), machine=machine,
                                path=str(Path(path).resolve()) if path else "")
+
+
+def _check_solver_names(job: Job, where: str) -> None:
+    """Every solver a job names must be registered, even one a small job never runs (a single
+    part skips packing): a misspelt name is an error at load time, not silently ignored."""
+    from solvers import UnknownSolver, solver_class
+
+    tsp = (job.plan.tsp_solver,) if job.plan.tsp_solver else ()
+    for stage, names, key in (("pack", job.layout.chain, "layout.solver"),
+                              ("orient", job.orient.chain, "orient.solver"),
+                              ("tsp", tsp, "plan.tsp_solver")):
+        for name in names:
+            try:
+                solver_class(stage, name)
+            except UnknownSolver as exc:
+                raise UserError(f"{where}: {key}: {exc}") from None
 
 
 def load_job(path: str | Path) -> Job:

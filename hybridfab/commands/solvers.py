@@ -15,9 +15,14 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from hybridfab.errors import UserError
     from solvers import describe_all
 
-    rows = [r for r in describe_all() if args.stage is None or r["stage"] == args.stage]
+    rows = describe_all()
+    stages = sorted({r["stage"] for r in rows})
+    if args.stage is not None and args.stage not in stages:
+        raise UserError(f"unknown stage {args.stage!r}; known stages: {', '.join(stages)}")
+    rows = [r for r in rows if args.stage is None or r["stage"] == args.stage]
     if args.json:
         print(json.dumps(rows, indent=1))
         return 0
