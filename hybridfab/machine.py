@@ -11,6 +11,7 @@ machine). ``load_machine(name_or_path)`` accepts either a shipped name or a path
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -21,11 +22,27 @@ from hybridfab.errors import UserError
 PROFILE_DIR = Path(__file__).parent / "profiles"
 
 
+def _require(obj, names, *, positive: bool) -> None:
+    """Each named field of ``obj`` must be a finite number > 0 (``positive``) or >= 0; None is
+    allowed (an optional value left to its default)."""
+    for name in names:
+        v = getattr(obj, name)
+        if v is None:
+            continue
+        ok = (v > 0 if positive else v >= 0) and v < math.inf   # NaN fails both
+        if not ok:
+            raise ValueError(f"{name} must be a {'positive' if positive else 'non-negative'} "
+                             f"number, got {v}")
+
+
 @dataclass(frozen=True)
 class Bed:
     x_mm: float
     y_mm: float
     z_mm: float  # maximum print height
+
+    def __post_init__(self):
+        _require(self, ("x_mm", "y_mm", "z_mm"), positive=True)
 
 
 @dataclass(frozen=True)
@@ -39,6 +56,14 @@ class Axes:
     z_min_mm: float = 0.0
     z_max_mm: float | None = None
 
+    def __post_init__(self):
+        for ax in "xyz":
+            lo, hi = getattr(self, f"{ax}_min_mm"), getattr(self, f"{ax}_max_mm")
+            if not math.isfinite(lo) or (hi is not None and not math.isfinite(hi)):
+                raise ValueError(f"{ax} limits must be finite numbers, got {lo}, {hi}")
+            if hi is not None and hi <= lo:
+                raise ValueError(f"{ax}_max_mm ({hi}) must be above {ax}_min_mm ({lo})")
+
 
 @dataclass(frozen=True)
 class AxisValues:
@@ -46,6 +71,9 @@ class AxisValues:
     y: float
     z: float
     e: float = 0.0
+
+    def __post_init__(self):
+        _require(self, ("x", "y", "z", "e"), positive=False)
 
     def as_tuple(self) -> tuple[float, float, float, float]:
         return (self.x, self.y, self.z, self.e)
@@ -69,17 +97,36 @@ class Motion:
     min_travel_rate_mm_s: float = 0.0
     min_extruding_rate_mm_s: float = 0.0
 
+    def __post_init__(self):
+        for table in ("max_feed_mm_s", "max_accel_mm_s2"):
+            for ax, v in zip("xyze", getattr(self, table).as_tuple()):
+                if not v > 0:
+                    raise ValueError(f"{table}.{ax} must be a positive number, got {v}"
+                                     + (" (give e, the extruder's limit)" if ax == "e" else ""))
+        _require(self, ("accel_print_mm_s2", "accel_travel_mm_s2", "accel_retract_mm_s2",
+                        "travel_speed_mm_s"), positive=True)
+        _require(self, ("junction_deviation_mm", "square_corner_velocity_mm_s", "min_travel_rate_mm_s",
+                        "min_extruding_rate_mm_s"), positive=False)
+        if not 0 <= self.minimum_cruise_ratio < 1:
+            raise ValueError(f"minimum_cruise_ratio must be in [0, 1), got {self.minimum_cruise_ratio}")
+
 
 @dataclass(frozen=True)
 class Extrusion:
     nozzle_diameter_mm: float = 0.4
     filament_diameter_mm: float = 1.75
 
+    def __post_init__(self):
+        _require(self, ("nozzle_diameter_mm", "filament_diameter_mm"), positive=True)
+
 
 @dataclass(frozen=True)
 class Cooling:
     min_layer_time_s: float = 5.0      # slowdown_below_layer_time
     min_print_speed_mm_s: float = 10.0  # min_print_speed
+
+    def __post_init__(self):
+        _require(self, ("min_layer_time_s", "min_print_speed_mm_s"), positive=False)
 
 
 @dataclass(frozen=True)
@@ -100,6 +147,9 @@ class HeadBox:
     spans_x: bool = False
 
     def __post_init__(self):
+        if not all(math.isfinite(v) for v in (self.z_min_mm, self.x_min_mm, self.x_max_mm,
+                                               self.y_min_mm, self.y_max_mm)):
+            raise ValueError(f"head box {self.name!r} has a non-finite coordinate")
         if self.y_max_mm < self.y_min_mm or (not self.spans_x and self.x_max_mm < self.x_min_mm):
             raise ValueError(f"head box {self.name!r} has max below min")
         if self.z_min_mm < 0:
@@ -141,6 +191,17 @@ class Subtractive:
     joint_min_mm: tuple[float, float, float] | None = None
     joint_max_mm: tuple[float, float, float] | None = None
 
+    def __post_init__(self):
+        _require(self, ("feed_carve_mm_min", "feed_plunge_mm_min", "feed_travel_mm_min"), positive=True)
+        _require(self, ("safe_height_mm", "spindle_rpm"), positive=False)
+        if not 0 < self.tilt_max_deg <= 180:
+            raise ValueError(f"tilt_max_deg must be in (0, 180], got {self.tilt_max_deg}")
+        if not self.c_min_deg < self.c_max_deg:
+            raise ValueError(f"c_min_deg ({self.c_min_deg}) must be below c_max_deg ({self.c_max_deg})")
+        vecs = [self.tool_offset_mm, self.frame_offset_mm, self.joint_min_mm or (), self.joint_max_mm or ()]
+        if not all(math.isfinite(v) for vec in vecs for v in vec):
+            raise ValueError("tool_offset_mm, frame_offset_mm and the joint limits must be finite")
+
 
 @dataclass(frozen=True)
 class DNC:
@@ -153,6 +214,10 @@ class DNC:
     queue_reply: str = r"queue:(\d+)"          # regex with one group: instructions queued
     queue_low: int = 8
     queue_size: int = 16
+
+    def __post_init__(self):
+        _require(self, ("baud", "rx_buffer_bytes", "command_queue", "queue_size"), positive=True)
+        _require(self, ("queue_low",), positive=False)
 
 
 @dataclass(frozen=True)
