@@ -52,6 +52,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from hybridfab.config import from_dict
     from hybridfab.errors import UserError
+    from hybridfab.output import output_dir
     from hybridfab.progress import progress
     from hybridfab.subtractive.carve import CarveJob, load_job, run_job, write_outputs
 
@@ -71,6 +72,7 @@ def run(args) -> int:
         if not args.mesh or not args.image:
             raise UserError("give a carve job TOML, or at least --mesh and --image")
         job = from_dict(CarveJob, {k: v for k, v in overrides.items() if v is not None}, "carve flags")
+    output_dir(args.out)   # fail before the work, not after it
     with progress("carving", total=5) as advance:
         out = run_job(job, progress=advance)
         files = write_outputs(out, args.out, report=not args.no_report)

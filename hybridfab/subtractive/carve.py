@@ -61,8 +61,15 @@ class CarveJob:
                 raise UserError(f"{name} must be a positive number, got {v}")
         if not (math.isfinite(self.depth_mm) and self.depth_mm >= 0):
             raise UserError(f"depth_mm must be zero or positive, got {self.depth_mm}")
+        for name in ("angle_deg", "pole_deg", "ramp_deg", "max_c_rate_deg_mm"):
+            if not math.isfinite(getattr(self, name)):
+                raise UserError(f"{name} must be a finite number, got {getattr(self, name)}")
+        if self.at is not None and not all(math.isfinite(c) for c in self.at):
+            raise UserError(f"at must be three finite numbers x, y, z in mm, got {list(self.at)}")
         if self.pose is not None and (len(self.pose) != 4 or any(len(r) != 4 for r in self.pose)):
             raise UserError("pose must be a 4x4 matrix (4 rows of 4 numbers)")
+        if self.pose is not None and not all(math.isfinite(c) for r in self.pose for c in r):
+            raise UserError("pose must hold finite numbers only")
 
 
 def load_job(path: str | Path, overrides: dict | None = None) -> CarveJob:
@@ -149,6 +156,21 @@ def _flatten_chain(job: CarveJob):
     return [job.flatten_solver] if isinstance(job.flatten_solver, str) else list(job.flatten_solver)
 
 
+def _check_solver_names(job: CarveJob) -> None:
+    """Misspelt solver names fail before any work (the ordering would otherwise fall back to
+    nearest neighbour quietly, and the flattening fail only after the patch is built)."""
+    from solvers import UnknownSolver, solver_class
+
+    checks = [("tsp", job.order_solver, "order_solver")] if job.order_solver != "nearest_neighbour" else []
+    if job.flatten_solver is not None:
+        checks += [("flatten", n, "flatten_solver") for n in _flatten_chain(job)]
+    for stage, name, key in checks:
+        try:
+            solver_class(stage, name)
+        except UnknownSolver as exc:
+            raise UserError(f"{key}: {exc}") from None
+
+
 @dataclass
 class CarveOutput:
     summary: dict
@@ -172,6 +194,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     from hybridfab.subtractive.projection import length_errors, project
 
     step = progress or (lambda *a, **k: None)
+    _check_solver_names(job)
     timings = {}
     t0 = time.perf_counter()
     machine = load_machine(job.machine)
@@ -288,7 +311,9 @@ def write_path_csv(path: Path, tp: Toolpath) -> None:
 
 def write_outputs(out: CarveOutput, out_dir: Path, *, report: bool = True) -> dict:
     """Write carve.gcode, path.csv, carve.json and (optionally) report.html + PNGs."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    from hybridfab.output import output_dir
+
+    out_dir = output_dir(out_dir)
     (out_dir / "carve.gcode").write_text(out.gcode)
     write_path_csv(out_dir / "path.csv", out.toolpath)
     files = {"gcode": "carve.gcode", "path": "path.csv", "summary": "carve.json"}
