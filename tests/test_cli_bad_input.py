@@ -1,0 +1,307 @@
+"""Bad input for every command: one line ``hybridfab: error: ...`` on stderr, exit code 2, no
+traceback. Each case fails before any long work, so the whole file runs in seconds.
+
+Placeholders in the argument lists: ``{d}`` is a folder of bad files made by the ``bad`` fixture,
+``{ex}`` the repository's ``examples`` folder, ``{gc}`` a real G-code file from the tests' data.
+"""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import pytest
+
+from hybridfab.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+EX = ROOT / "examples"
+GCODE = ROOT / "tests" / "data" / "gcode" / "prusa_pawn_estimate.gcode"
+DESKTOP = (ROOT / "hybridfab" / "profiles" / "desktop.toml").read_text()
+
+
+def _job(mesh: str, extra: str = "") -> str:
+    return f'machine = "desktop"\n[[parts]]\nmesh = "{mesh}"\n{extra}'
+
+
+def _carve(extra: str) -> str:
+    return f'mesh = "{EX}/carve/dome.stl"\nimage = "{EX}/carve/logo.png"\n{extra}'
+
+
+def _profile(old: str, new: str) -> str:
+    assert old in DESKTOP
+    return DESKTOP.replace(old, new, 1)
+
+
+PAWN = str(EX / "layout" / "pawn.stl")
+
+TEXT_FILES = {
+    "empty.stl": "", "empty.gcode": "", "empty.toml": "", "empty.png": "", "empty.svg": "",
+    "empty.tsp": "", "hello.txt": "hello\n",
+    "no_moves.gcode": "; only comments\nM104 S200\nM109 S200\n",
+    "ascii_no_facets.stl": "solid x\nfacet normal 0 0 1\n garbage\n",
+    "blank.svg": '<svg xmlns="http://www.w3.org/2000/svg" width="10" height="10"></svg>',
+    # jobs
+    "missing_mesh.toml": _job("missing.stl"),
+    "dir_mesh.toml": _job("adir.stl"),
+    "junk_mesh.toml": _job("junk.stl"),
+    "key_typo.toml": _job(PAWN, "copys = 2\n"),
+    "zero_copies.toml": _job(PAWN, "copies = 0\n"),
+    "nan_scale.toml": _job(PAWN, "scale = nan\n"),
+    "bad_orient.toml": _job(PAWN, 'orient = "sideways"\n'),
+    "table_typo.toml": _job(PAWN, '[layuot]\nstrategy = "auto"\n'),
+    "bad_strategy.toml": _job(PAWN, '[layout]\nstrategy = "diagonal"\n'),
+    "neg_time.toml": _job(PAWN, "[layout]\ntime_limit_s = -1\n"),
+    "nan_time.toml": _job(PAWN, "[layout]\ntime_limit_s = nan\n"),
+    "neg_spacing.toml": _job(PAWN, "[layout]\nspacing_mm = -5\n"),
+    "pack_solver.toml": _job(PAWN, '[layout]\nsolver = "nosuch"\n'),
+    "orient_solver.toml": _job(PAWN, '[orient]\nsolver = "nosuch"\n'),
+    "tsp_solver.toml": _job(PAWN, '[plan]\ntsp_solver = "nosuch"\n'),
+    "slicing_typo.toml": _job(PAWN, "[slicing]\nperimetres = 3\n"),
+    "bad_flavor.toml": _job(PAWN, '[plan]\nflavor = "sailfish"\n'),
+    "unknown_machine.toml": _job(PAWN).replace('"desktop"', '"nosuch"'),
+    "missing_profile.toml": _job(PAWN).replace('"desktop"', '"nope/profile.toml"'),
+    "parts_not_list.toml": 'machine = "desktop"\nparts = 3\n',
+    # machine profiles
+    "p_key_typo.toml": _profile("[bed]\n", "[bed]\nbedd = 3\n"),
+    "p_neg_bed.toml": _profile("x_mm = 250", "x_mm = -250"),
+    "p_nan_bed.toml": _profile("x_mm = 250", "x_mm = nan"),
+    "p_zero_feed.toml": _profile("max_feed_mm_s = { x = 500", "max_feed_mm_s = { x = 0"),
+    "p_no_e_feed.toml": _profile(", e = 120 }", " }"),
+    "p_neg_accel.toml": _profile("accel_print_mm_s2 = 1500", "accel_print_mm_s2 = -1500"),
+    "p_neg_nozzle.toml": _profile("nozzle_diameter_mm = 0.4", "nozzle_diameter_mm = -0.4"),
+    "p_neg_cooling.toml": _profile("min_layer_time_s = 5", "min_layer_time_s = -5"),
+    "p_corner_model.toml": _profile('corner_model = "jerk"', 'corner_model = "jerky"'),
+    "p_bad_axes.toml": _profile("x_max_mm = 250", "x_max_mm = -5"),
+    "p_neg_baud.toml": _profile("baud = 115200", "baud = -1"),
+    # carve jobs
+    "c_key_typo.toml": _carve("widht_mm = 3\n"),
+    "c_missing_mesh.toml": _carve("").replace(f"{EX}/carve/dome.stl", "missing.stl"),
+    "c_missing_image.toml": _carve("").replace(f"{EX}/carve/logo.png", "missing.png"),
+    "c_no_mesh.toml": f'image = "{EX}/carve/logo.png"\n',
+    "c_pose_shape.toml": _carve("pose = [[1,0,0],[0,1,0]]\n"),
+    "c_pose_nan.toml": _carve("pose = [[1,0,0,nan],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n"),
+    "c_pose_scaled.toml": _carve("pose = [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n"),
+    "c_flatten_solver.toml": _carve('flatten_solver = "nosuch"\n'),
+    "c_order_solver.toml": _carve('order_solver = "nosuch"\n'),
+    "c_no_head.toml": _carve('machine = "desktop"\n'),
+    "c_threshold.toml": _carve("threshold = 300\n"),
+    "c_layout_missing.toml": _carve('[part]\nlayout = "nope.json"\nname = "x"\n'),
+}
+
+
+@pytest.fixture(scope="module")
+def bad(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("bad")
+    rng = random.Random(0)
+    junk = bytes([0x80, 0x00]) + bytes(rng.randrange(256) for _ in range(1998))
+    for name in ("junk.stl", "junk.obj", "junk.3mf", "junk.gcode", "junk.toml", "junk.png", "junk.svg",
+                 "junk.tsp", "junk.json"):
+        (d / name).write_bytes(junk)
+    (d / "truncated.stl").write_bytes((EX / "layout" / "pawn.stl").read_bytes()[:5000])
+    for name, text in TEXT_FILES.items():
+        (d / name).write_text(text)
+    for name in ("adir.stl", "adir.gcode", "adir.toml", "adir.png"):
+        (d / name).mkdir()
+    (d / "a_file").write_text("x")
+    return d
+
+
+CARVE = ["carve", "--mesh", "{ex}/carve/dome.stl", "--image", "{ex}/carve/logo.png"]
+
+CASES = {
+    # tsp
+    "tsp missing file": ["tsp", "{d}/nope.tsp"],
+    "tsp empty file": ["tsp", "{d}/empty.tsp"],
+    "tsp binary junk": ["tsp", "{d}/junk.tsp"],
+    "tsp directory": ["tsp", "{d}/adir.stl"],
+    "tsp not tsplib": ["tsp", "{d}/hello.txt"],
+    "tsp unknown solver": ["tsp", "{ex}/tsp/berlin52.tsp", "--solver", "nosuch"],
+    "tsp zero time": ["tsp", "{ex}/tsp/berlin52.tsp", "--time-limit", "0"],
+    "tsp nan time": ["tsp", "{ex}/tsp/berlin52.tsp", "--time-limit", "nan"],
+    "tsp zero threads": ["tsp", "{ex}/tsp/berlin52.tsp", "--threads", "0"],
+    "tsp word for seed": ["tsp", "{ex}/tsp/berlin52.tsp", "--seed", "abc"],
+    # layout (and the job loader)
+    "layout missing job": ["layout", "{d}/nope.toml", "--out", "{d}/o"],
+    "layout empty job": ["layout", "{d}/empty.toml", "--out", "{d}/o"],
+    "layout binary job": ["layout", "{d}/junk.toml", "--out", "{d}/o"],
+    "layout job is a dir": ["layout", "{d}/adir.toml", "--out", "{d}/o"],
+    "layout missing mesh": ["layout", "{d}/missing_mesh.toml", "--out", "{d}/o"],
+    "layout mesh is a dir": ["layout", "{d}/dir_mesh.toml", "--out", "{d}/o"],
+    "layout junk mesh": ["layout", "{d}/junk_mesh.toml", "--out", "{d}/o"],
+    "layout key typo": ["layout", "{d}/key_typo.toml", "--out", "{d}/o"],
+    "layout zero copies": ["layout", "{d}/zero_copies.toml", "--out", "{d}/o"],
+    "layout nan scale": ["layout", "{d}/nan_scale.toml", "--out", "{d}/o"],
+    "layout bad orient": ["layout", "{d}/bad_orient.toml", "--out", "{d}/o"],
+    "layout table typo": ["layout", "{d}/table_typo.toml", "--out", "{d}/o"],
+    "layout bad strategy": ["layout", "{d}/bad_strategy.toml", "--out", "{d}/o"],
+    "layout negative time": ["layout", "{d}/neg_time.toml", "--out", "{d}/o"],
+    "layout nan time": ["layout", "{d}/nan_time.toml", "--out", "{d}/o"],
+    "layout negative spacing": ["layout", "{d}/neg_spacing.toml", "--out", "{d}/o"],
+    "layout unknown pack solver": ["layout", "{d}/pack_solver.toml", "--out", "{d}/o"],
+    "layout unknown orient solver": ["layout", "{d}/orient_solver.toml", "--out", "{d}/o"],
+    "layout slicing typo": ["layout", "{d}/slicing_typo.toml", "--out", "{d}/o"],
+    "layout unknown machine": ["layout", "{d}/unknown_machine.toml", "--out", "{d}/o"],
+    "layout missing profile": ["layout", "{d}/missing_profile.toml", "--out", "{d}/o"],
+    "layout parts not a list": ["layout", "{d}/parts_not_list.toml", "--out", "{d}/o"],
+    "layout out is a file": ["layout", "{ex}/layout/two_towers.toml", "--out", "{d}/a_file"],
+    "layout out under a file": ["layout", "{ex}/layout/two_towers.toml", "--out", "{d}/a_file/o"],
+    "layout zero threads": ["layout", "{ex}/layout/two_towers.toml", "--out", "{d}/o", "--threads", "0"],
+    # plan / resequence / demo
+    "plan missing job": ["plan", "{d}/nope.toml", "--out", "{d}/o"],
+    "plan unknown tsp solver": ["plan", "{d}/tsp_solver.toml", "--out", "{d}/o"],
+    "plan bad flavor": ["plan", "{d}/bad_flavor.toml", "--out", "{d}/o"],
+    "plan bad strategy flag": ["plan", "{ex}/layout/two_towers.toml", "--out", "{d}/o", "--strategy", "x"],
+    "plan out is a file": ["plan", "{ex}/layout/two_towers.toml", "--out", "{d}/a_file"],
+    "plan missing --out": ["plan", "{ex}/layout/two_towers.toml"],
+    "resequence missing file": ["resequence", "{d}/nope.gcode", "--out", "{d}/o"],
+    "resequence empty file": ["resequence", "{d}/empty.gcode", "--out", "{d}/o"],
+    "resequence binary junk": ["resequence", "{d}/junk.gcode", "--out", "{d}/o"],
+    "resequence an STL": ["resequence", "{ex}/layout/pawn.stl", "--out", "{d}/o"],
+    "resequence unknown machine": ["resequence", "{gc}", "--machine", "nosuch", "--out", "{d}/o"],
+    "resequence out is a file": ["resequence", "{gc}", "--out", "{d}/a_file"],
+    "demo out is a file": ["demo", "--out", "{d}/a_file"],
+    # slice (and the mesh loader, the machine-profile loader)
+    "slice missing mesh": ["slice", "{d}/nope.stl", "--out", "{d}/o.gcode"],
+    "slice empty mesh": ["slice", "{d}/empty.stl", "--out", "{d}/o.gcode"],
+    "slice binary junk stl": ["slice", "{d}/junk.stl", "--out", "{d}/o.gcode"],
+    "slice truncated stl": ["slice", "{d}/truncated.stl", "--out", "{d}/o.gcode"],
+    "slice ascii stl without facets": ["slice", "{d}/ascii_no_facets.stl", "--out", "{d}/o.gcode"],
+    "slice binary junk obj": ["slice", "{d}/junk.obj", "--out", "{d}/o.gcode"],
+    "slice binary junk 3mf": ["slice", "{d}/junk.3mf", "--out", "{d}/o.gcode"],
+    "slice mesh is a dir": ["slice", "{d}/adir.stl", "--out", "{d}/o.gcode"],
+    "slice wrong extension": ["slice", "{d}/hello.txt", "--out", "{d}/o.gcode"],
+    "slice unknown machine": ["slice", PAWN, "--out", "{d}/o.gcode", "--machine", "nosuch"],
+    "slice binary profile": ["slice", PAWN, "--out", "{d}/o.gcode", "--machine", "{d}/junk.toml"],
+    "slice empty profile": ["slice", PAWN, "--out", "{d}/o.gcode", "--machine", "{d}/empty.toml"],
+    "slice unknown setting": ["slice", PAWN, "--out", "{d}/o.gcode", "--set", "perimetres=3"],
+    "slice negative setting": ["slice", PAWN, "--out", "{d}/o.gcode", "--set", "perimeters=-1"],
+    "slice nan setting": ["slice", PAWN, "--out", "{d}/o.gcode", "--set", "layer_height_mm=nan"],
+    "slice zero setting": ["slice", PAWN, "--out", "{d}/o.gcode", "--set", "layer_height_mm=0"],
+    "slice malformed --set": ["slice", PAWN, "--out", "{d}/o.gcode", "--set", "nokey"],
+    "slice missing settings": ["slice", PAWN, "--out", "{d}/o.gcode", "--settings", "{d}/nope.toml"],
+    "slice out is a dir": ["slice", PAWN, "--out", "{d}/adir.gcode"],
+    "slice out under a file": ["slice", PAWN, "--out", "{d}/a_file/o.gcode"],
+    # machine profile values
+    **{f"profile {name[2:-5].replace('_', ' ')}": ["slice", PAWN, "--out", "{d}/o.gcode", "--machine",
+                                                   "{d}/" + name]
+       for name in TEXT_FILES if name.startswith("p_")},
+    # estimate / verify (and the G-code parser)
+    "estimate missing file": ["estimate", "{d}/nope.gcode"],
+    "estimate empty file": ["estimate", "{d}/empty.gcode"],
+    "estimate binary junk": ["estimate", "{d}/junk.gcode"],
+    "estimate no moves": ["estimate", "{d}/no_moves.gcode"],
+    "estimate a directory": ["estimate", "{d}/adir.gcode"],
+    "estimate an STL": ["estimate", "{ex}/layout/pawn.stl"],
+    "estimate unknown machine": ["estimate", "{gc}", "--machine", "nosuch"],
+    "estimate nan heating": ["estimate", "{gc}", "--heating-s", "nan"],
+    "estimate negative heating": ["estimate", "{gc}", "--heating-s", "-1"],
+    "verify missing file": ["verify", "{d}/nope.gcode"],
+    "verify empty file": ["verify", "{d}/empty.gcode"],
+    "verify binary junk": ["verify", "{d}/junk.gcode"],
+    "verify an STL": ["verify", "{ex}/layout/pawn.stl"],
+    "verify missing parts": ["verify", "{gc}", "--parts", "{d}/nope.json"],
+    "verify binary parts": ["verify", "{gc}", "--parts", "{d}/junk.json"],
+    "verify zero cell": ["verify", "{gc}", "--cell-mm", "0"],
+    "verify negative max violations": ["verify", "{gc}", "--max-violations", "-1"],
+    "verify unknown machine": ["verify", "{gc}", "--machine", "nosuch"],
+    # bench / solvers
+    "bench unknown stage": ["bench", "nosuch"],
+    "bench missing instance": ["bench", "tsp", "--instances", "{d}/nope.tsp"],
+    "bench junk instance": ["bench", "tsp", "--instances", "{d}/junk.tsp"],
+    "bench bad random spec": ["bench", "tsp", "--instances", "random:x"],
+    "bench zero random": ["bench", "tsp", "--instances", "random:0"],
+    "bench unknown solver": ["bench", "tsp", "--instances", "random:5", "--solvers", "nosuch"],
+    "bench nan time": ["bench", "tsp", "--instances", "random:5", "--time-limit", "nan"],
+    "bench zero seeds": ["bench", "tsp", "--instances", "random:5", "--seeds", "0"],
+    "bench out is a file": ["bench", "tsp", "--instances", "random:5", "--out", "{d}/a_file"],
+    "bench pack bad spec": ["bench", "pack", "--instances", "{d}/junk.stl"],
+    "bench orient junk mesh": ["bench", "orient", "--instances", "{d}/junk.stl"],
+    "solvers unknown stage": ["solvers", "--stage", "nosuch"],
+    "unknown command": ["nosuch"],
+    # carve
+    "carve missing job": ["carve", "{d}/nope.toml", "--out", "{d}/o"],
+    "carve binary job": ["carve", "{d}/junk.toml", "--out", "{d}/o"],
+    "carve empty job": ["carve", "{d}/empty.toml", "--out", "{d}/o"],
+    "carve no job no flags": ["carve", "--out", "{d}/o"],
+    "carve key typo": ["carve", "{d}/c_key_typo.toml", "--out", "{d}/o"],
+    "carve missing mesh": ["carve", "{d}/c_missing_mesh.toml", "--out", "{d}/o"],
+    "carve missing image": ["carve", "{d}/c_missing_image.toml", "--out", "{d}/o"],
+    "carve no mesh key": ["carve", "{d}/c_no_mesh.toml", "--out", "{d}/o"],
+    "carve pose shape": ["carve", "{d}/c_pose_shape.toml", "--out", "{d}/o"],
+    "carve pose nan": ["carve", "{d}/c_pose_nan.toml", "--out", "{d}/o"],
+    "carve pose not rigid": ["carve", "{d}/c_pose_scaled.toml", "--out", "{d}/o"],
+    "carve unknown flatten solver": ["carve", "{d}/c_flatten_solver.toml", "--out", "{d}/o"],
+    "carve unknown order solver": ["carve", "{d}/c_order_solver.toml", "--out", "{d}/o"],
+    "carve machine without head": ["carve", "{d}/c_no_head.toml", "--out", "{d}/o"],
+    "carve threshold out of range": ["carve", "{d}/c_threshold.toml", "--out", "{d}/o"],
+    "carve layout file missing": ["carve", "{d}/c_layout_missing.toml", "--out", "{d}/o"],
+    "carve junk png": ["carve", "--mesh", "{ex}/carve/dome.stl", "--image", "{d}/junk.png", "--out", "{d}/o"],
+    "carve empty png": ["carve", "--mesh", "{ex}/carve/dome.stl", "--image", "{d}/empty.png", "--out", "{d}/o"],
+    "carve junk svg": ["carve", "--mesh", "{ex}/carve/dome.stl", "--image", "{d}/junk.svg", "--out", "{d}/o"],
+    "carve empty svg": ["carve", "--mesh", "{ex}/carve/dome.stl", "--image", "{d}/empty.svg", "--out", "{d}/o"],
+    "carve blank svg": ["carve", "--mesh", "{ex}/carve/dome.stl", "--image", "{d}/blank.svg", "--out", "{d}/o"],
+    "carve image wrong extension": ["carve", "--mesh", "{ex}/carve/dome.stl", "--image", "{d}/hello.txt",
+                                    "--out", "{d}/o"],
+    "carve image is a dir": ["carve", "--mesh", "{ex}/carve/dome.stl", "--image", "{d}/adir.png",
+                             "--out", "{d}/o"],
+    "carve junk mesh": ["carve", "--mesh", "{d}/junk.stl", "--image", "{ex}/carve/logo.png", "--out", "{d}/o"],
+    "carve zero width": [*CARVE, "--width-mm", "0", "--out", "{d}/o"],
+    "carve nan width": [*CARVE, "--width-mm", "nan", "--out", "{d}/o"],
+    "carve negative depth": [*CARVE, "--depth-mm", "-1", "--out", "{d}/o"],
+    "carve nan angle": [*CARVE, "--angle", "nan", "--out", "{d}/o"],
+    "carve two numbers for at": [*CARVE, "--at", "1,2", "--out", "{d}/o"],
+    "carve nan in at": [*CARVE, "--at", "nan,1,2", "--out", "{d}/o"],
+    "carve nan threshold": [*CARVE, "--threshold", "nan", "--out", "{d}/o"],
+    "carve zero spacing": [*CARVE, "--spacing-mm", "0", "--out", "{d}/o"],
+    "carve unknown flatten flag": [*CARVE, "--flatten-solver", "nosuch", "--out", "{d}/o"],
+    "carve unknown order flag": [*CARVE, "--order-solver", "nosuch", "--out", "{d}/o"],
+    "carve unknown machine": [*CARVE, "--machine", "nosuch", "--out", "{d}/o"],
+    "carve out is a file": [*CARVE, "--out", "{d}/a_file"],
+    "carve part without layout": [*CARVE, "--part", "tower", "--out", "{d}/o"],
+    "carve missing layout": [*CARVE, "--layout", "{d}/nope.json", "--part", "tower", "--out", "{d}/o"],
+    "carve binary layout": [*CARVE, "--layout", "{d}/junk.json", "--part", "tower", "--out", "{d}/o"],
+    "carve layout is a toml": [*CARVE, "--layout", "{d}/key_typo.toml", "--part", "tower", "--out", "{d}/o"],
+}
+
+
+def run_cli(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:   # argparse errors exit from inside parse_args
+        return exc.code
+
+
+@pytest.mark.parametrize("argv", list(CASES.values()), ids=list(CASES))
+def test_bad_input_is_one_line_exit_2(argv, bad, capsys):
+    args = [a.format(d=bad, ex=EX, gc=GCODE) for a in argv]
+    code = run_cli(args)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert code == 2, f"exit code {code}, stderr: {err!r}"
+    assert len(lines) == 1, f"expected one line on stderr, got: {err!r}"
+    assert lines[0].startswith("hybridfab: error: ") and len(lines[0]) > len("hybridfab: error: ") + 10
+
+
+def test_internal_errors_still_show_a_traceback(monkeypatch):
+    """cli.main maps only user errors to exit code 2: a genuine bug must propagate."""
+    import hybridfab.commands.solvers as cmd
+
+    def boom(args):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(cmd, "run", boom)
+    with pytest.raises(ZeroDivisionError):
+        main(["solvers"])
+
+
+def test_argparse_errors_name_the_command_help(capsys):
+    assert run_cli(["verify", "x.gcode", "--cell-mm", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("hybridfab: error: argument --cell-mm") and "hybridfab verify --help" in err
+
+
+def test_help_still_exits_0(capsys):
+    assert run_cli(["carve", "--help"]) == 0
+    assert "--out" in capsys.readouterr().out
