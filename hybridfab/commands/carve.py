@@ -27,7 +27,12 @@ def register(sub) -> None:
                     "TOML job, flags, or both (flags override the file).")
     p.add_argument("job", nargs="?", help="carve job TOML (see README, 'Carving')")
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--mesh", help="part mesh (STL/OBJ/3MF), coordinates = its pose on the bed")
+    p.add_argument("--mesh", help="part mesh (STL/OBJ/3MF); without --layout its coordinates are its "
+                                  "place on the bed")
+    p.add_argument("--layout", metavar="FILE",
+                   help="layout.json or plan.json of the print job: the part's pose (and mesh) on the bed")
+    p.add_argument("--part", metavar="NAME[#COPY]",
+                   help="the placed part of --layout to carve, e.g. tower#2 (default: the file's only part)")
     p.add_argument("--image", help="logo: PNG/JPG or SVG")
     p.add_argument("--width-mm", type=positive_float, help="width of the carved logo (inked bounding box)")
     p.add_argument("--at", type=_xyz, help="surface point x,y,z under the logo's centre (default: top)")
@@ -55,6 +60,7 @@ def run(args) -> int:
     from hybridfab.output import output_dir
     from hybridfab.progress import progress
     from hybridfab.subtractive.carve import CarveJob, load_job, run_job, write_outputs
+    from hybridfab.subtractive.placement import parse_part_spec
 
     chain = None
     if args.flatten_solver:
@@ -66,11 +72,21 @@ def run(args) -> int:
                  "paths": args.paths, "threshold": args.threshold, "invert": args.invert,
                  "order_solver": args.order_solver, "feed_mode": args.feed_mode,
                  "time_limit_s": args.time_limit}
+    if args.layout or args.part:
+        part = {"layout": str(Path(args.layout).resolve())} if args.layout else {}
+        if args.part:
+            name, copy = parse_part_spec(args.part)
+            part.update({"name": name, "copy": copy})
+        overrides["part"] = part
     if args.job:
         job = load_job(args.job, overrides)
+        if job.part is not None and not job.part.layout:
+            raise UserError("--part needs --layout FILE (or [part] layout = ... in the job)")
     else:
-        if not args.mesh or not args.image:
-            raise UserError("give a carve job TOML, or at least --mesh and --image")
+        if args.part and not args.layout:
+            raise UserError("--part needs --layout FILE (the layout.json or plan.json the part is placed in)")
+        if not (args.mesh or args.layout) or not args.image:
+            raise UserError("give a carve job TOML, or --image with --mesh or --layout")
         job = from_dict(CarveJob, {k: v for k, v in overrides.items() if v is not None}, "carve flags")
     output_dir(args.out)   # fail before the work, not after it
     with progress("carving", total=5) as advance:

@@ -25,11 +25,21 @@ from hybridfab.errors import UserError
 
 
 @dataclass(frozen=True)
+class PartRef:
+    """``[part]``: a placed part of the print job, whose pose (and mesh, scale) carving uses."""
+
+    layout: str                                  # layout.json or plan.json (hybridfab layout / plan)
+    name: str = ""                               # the part's name; "": the file's only part
+    copy: int | None = None                      # 1, 2...; None: the part's only copy
+
+
+@dataclass(frozen=True)
 class CarveJob:
     """A carving job (the keys of a carve TOML file)."""
 
-    mesh: str                                    # part mesh (STL/OBJ/3MF), in the part's frame
-    image: str                                   # logo: PNG/JPG (raster) or SVG
+    mesh: str = ""                               # part mesh (STL/OBJ/3MF), in the part's frame;
+                                                 # default with [part]: the layout's mesh
+    image: str = ""                              # logo: PNG/JPG (raster) or SVG (required)
     width_mm: float = 30.0                       # width of what is carved (inked bounding box)
     machine: str = "hybrid-gantry"               # shipped profile name or a profile TOML path
     at: tuple[float, float, float] | None = None  # surface point under the logo's centre (part frame)
@@ -47,6 +57,7 @@ class CarveJob:
     patch_radius_mm: float | None = None         # None: the logo's half diagonal + 4 mm (widened if
                                                  # the logo does not fit); 0: the whole reachable part
     pose: tuple[tuple[float, float, float, float], ...] | None = None  # 4x4 part pose on the bed
+    part: PartRef | None = None                  # pose, mesh and scale from the print layout
     mesh_scale: float = 1.0
     pole_deg: float = 2.0                        # tool axes this close to vertical: theta_z held/ramped
     ramp_deg: float = 5.0                        # theta_z ramps stay within this cone
@@ -55,6 +66,11 @@ class CarveJob:
     seed: int = 0
 
     def __post_init__(self):
+        if not self.image:
+            raise UserError("no image: give image = \"logo.png\" (PNG/JPG or SVG) or --image")
+        if not self.mesh and self.part is None:
+            raise UserError("no part: give mesh = \"part.stl\" (or --mesh), or a placed part of a "
+                            "layout ([part] layout/name, or --layout FILE --part NAME)")
         for name in ("width_mm", "spacing_mm", "mesh_scale", "time_limit_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -82,8 +98,32 @@ def load_job(path: str | Path, overrides: dict | None = None) -> CarveJob:
     m = data.get("machine")
     if isinstance(m, str) and m.endswith(".toml") and not Path(m).is_absolute():
         data["machine"] = str((p.parent / m).resolve())
-    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    part = data.get("part")
+    if isinstance(part, dict) and isinstance(part.get("layout"), str) and not Path(part["layout"]).is_absolute():
+        data["part"] = {**part, "layout": str((p.parent / part["layout"]).resolve())}
+    over = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if isinstance(over.get("part"), dict) and isinstance(data.get("part"), dict):
+        over["part"] = {**data["part"], **over["part"]}   # --part alone keeps the file's layout
+    data.update(over)
     return from_dict(CarveJob, data, f"carve job {p.name}")
+
+
+def resolve_placement(job: CarveJob):
+    """(job with mesh, mesh_scale and pose from its ``[part]``, the PlacedPart or None)."""
+    import dataclasses
+
+    from hybridfab.subtractive.placement import read_placed_part
+
+    if job.part is None:
+        return job, None
+    if job.pose is not None:
+        raise UserError("give either pose or a placed part ([part] / --layout), not both")
+    placed = read_placed_part(job.part.layout, job.part.name, job.part.copy)
+    if job.mesh_scale != 1.0 and abs(job.mesh_scale - placed.scale) > 1e-9 * placed.scale:
+        raise UserError(f"mesh_scale = {job.mesh_scale:g} but {placed.label} was laid out at scale "
+                        f"{placed.scale:g}; drop mesh_scale (the layout's scale is used)")
+    pose = tuple(tuple(float(v) for v in row) for row in placed.pose)
+    return dataclasses.replace(job, mesh=job.mesh or placed.mesh, mesh_scale=placed.scale, pose=pose), placed
 
 
 @dataclass
@@ -156,6 +196,45 @@ def _flatten_chain(job: CarveJob):
     return [job.flatten_solver] if isinstance(job.flatten_solver, str) else list(job.flatten_solver)
 
 
+class _BedFrame:
+    """The part's rigid pose on the bed (identity when None): part frame <-> bed frame."""
+
+    def __init__(self, pose):
+        m = np.eye(4) if pose is None else np.asarray(pose, float)
+        if m.shape != (4, 4):
+            raise UserError(f"the part pose must be a 4x4 matrix, got shape {m.shape}")
+        r = m[:3, :3]
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+            raise UserError("the part pose is not a rigid transform (rotation + translation)")
+        self.r, self.t, self.identity = r, m[:3, 3], pose is None
+
+    def to_bed(self, pts):
+        return pts if self.identity else pts @ self.r.T + self.t
+
+    def back_points(self, pts):
+        return pts if self.identity else (pts - self.t) @ self.r
+
+    def back_dirs(self, dirs):
+        return dirs if self.identity else dirs @ self.r
+
+    def back(self, tp: Toolpath) -> Toolpath:
+        import dataclasses
+
+        return dataclasses.replace(tp, part=self.back_points(tp.part), axis=self.back_dirs(tp.axis))
+
+    def back_mapped(self, m):
+        import dataclasses
+
+        return dataclasses.replace(m, points=self.back_points(m.points), normals=self.back_dirs(m.normals))
+
+    def back_patch(self, p):
+        from hybridfab.subtractive.patch import Patch
+
+        return Patch(self.back_points(p.vertices), p.faces, self.back_dirs(p.normals), p.mesh_faces,
+                     self.back_points(p.point[None])[0], p.face, self.back_dirs(p.normal[None])[0], p.uv,
+                     p.flatten, list(p.notes))
+
+
 def _check_solver_names(job: CarveJob) -> None:
     """Misspelt solver names fail before any work (the ordering would otherwise fall back to
     nearest neighbour quietly, and the flattening fail only after the patch is built)."""
@@ -200,8 +279,14 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     machine = load_machine(job.machine)
     head = HeadGeometry.from_machine(machine)
     sub = machine.subtractive
+    job, placed = resolve_placement(job)
     loaded = load_mesh(job.mesh, scale=job.mesh_scale)
     mesh = loaded.mesh
+    # Reachability, the default placement and the orthogonal drop are about the machine's +Z, so
+    # the surface work happens in the bed frame; the outputs go back to the part frame below.
+    frame = _BedFrame(job.pose)
+    vertices_bed = frame.to_bed(np.asarray(mesh.vertices, float))
+    at_bed = None if job.at is None else frame.to_bed(np.asarray(job.at, float)[None])[0]
     timings["load_s"] = time.perf_counter() - t0
     step(1, "logo -> paths")
 
@@ -223,8 +308,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
         r0 = default_radius_mm(logo.size_mm)
         radii = [r0, 1.5 * r0, None]   # widen the patch if the logo does not fit
     for k, radius in enumerate(radii):
-        patch = extract_patch(np.asarray(mesh.vertices), np.asarray(mesh.faces), job.at, sub.tilt_max_deg,
-                              radius)
+        patch = extract_patch(vertices_bed, np.asarray(mesh.faces), at_bed, sub.tilt_max_deg, radius)
         t_flat = time.perf_counter()
         patch = flatten_patch(patch, _flatten_chain(job), time_limit_s=job.time_limit_s, seed=job.seed)
         timings["flatten_s"] = time.perf_counter() - t_flat
@@ -250,7 +334,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
 
     t = time.perf_counter()
     chosen = mapped[job.projection]
-    tp = build_toolpath(chosen, job.depth_mm, sub.safe_height_mm, job.pose, sub.frame_offset_mm)
+    tp = build_toolpath(chosen, job.depth_mm, sub.safe_height_mm, None, sub.frame_offset_mm)
     ik = ik_path(tp.tip, tp.axis_machine, head.offset_mm, pole_deg=job.pole_deg, ramp_deg=job.ramp_deg,
                  max_rate_deg_mm=job.max_c_rate_deg_mm)
     b_word, c_word = sub.rotary_axes
@@ -263,6 +347,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     gcode = write_gcode(ik.joints, tp.tip, tp.kinds, settings, header)
     timings["kinematics_gcode_s"] = time.perf_counter() - t
 
+    tp, patch, mapped = frame.back(tp), frame.back_patch(patch), {k: frame.back_mapped(v) for k, v in mapped.items()}
     q = ik.joints
     dc = np.degrees(np.abs(np.diff(q[:, 3]))) if len(q) > 1 else np.zeros(1)
     summary = {
@@ -295,6 +380,9 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
         },
         "estimated_time_min": move_time_min(tp.tip, tp.kinds, settings, sub.feed_travel_mm_min),
         "mesh_warnings": loaded.warnings,
+        "placement": None if placed is None else {
+            "source": placed.source, "part": placed.label, "scale": placed.scale,
+            "pose": placed.pose.tolist()},
         "timings_s": timings,
     }
     return CarveOutput(summary, gcode, tp, patch, ordered, mapped, q)
