@@ -12,7 +12,7 @@ def register(sub) -> None:
                                    "profile).")
     p.add_argument("mesh", help="STL/OBJ/3MF file (millimetres, Z up)")
     p.add_argument("--out", required=True, help="G-code file to write")
-    p.add_argument("--machine", default="desktop", help="shipped profile name or profile TOML")
+    p.add_argument("--machine", default="desktop", help="shipped profile name or profile TOML (default desktop)")
     p.add_argument("--settings", help="TOML file with a [slicing] table")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one slicing setting (repeatable), e.g. --set perimeters=3")
