@@ -200,13 +200,10 @@ class _BedFrame:
     """The part's rigid pose on the bed (identity when None): part frame <-> bed frame."""
 
     def __init__(self, pose):
-        m = np.eye(4) if pose is None else np.asarray(pose, float)
-        if m.shape != (4, 4):
-            raise UserError(f"the part pose must be a 4x4 matrix, got shape {m.shape}")
-        r = m[:3, :3]
-        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
-            raise UserError("the part pose is not a rigid transform (rotation + translation)")
-        self.r, self.t, self.identity = r, m[:3, 3], pose is None
+        from hybridfab.subtractive.kinematics import rigid_pose
+
+        self.r, self.t = rigid_pose(pose)
+        self.identity = pose is None
 
     def to_bed(self, pts):
         return pts if self.identity else pts @ self.r.T + self.t

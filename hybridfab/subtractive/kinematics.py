@@ -270,6 +270,17 @@ def check_limits(joints: np.ndarray, head: HeadGeometry, names=("X", "Y", "Z", "
                     f"tilt range {math.degrees(head.tilt_max_rad):.1f} deg")
 
 
+def rigid_pose(pose=None) -> tuple[np.ndarray, np.ndarray]:
+    """(R (3, 3), t (3,)) of a rigid 4x4 part pose (identity when None); a UserError otherwise."""
+    P = np.eye(4) if pose is None else np.asarray(pose, float)
+    if P.shape != (4, 4):
+        raise UserError(f"the part pose must be a 4x4 matrix, got shape {P.shape}")
+    R = P[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise UserError("the part pose is not a rigid transform (rotation + translation)")
+    return R, P[:3, 3]
+
+
 def to_machine_frame(points, normals, pose=None, frame_offset_mm=(0.0, 0.0, 0.0)):
     """Part frame -> subtractive machine frame: ``frame_offset + pose . p``.
 
@@ -277,12 +288,7 @@ def to_machine_frame(points, normals, pose=None, frame_offset_mm=(0.0, 0.0, 0.0)
     print layout; identity when None); frame_offset_mm : (3,) the subtractive frame's origin
     relative to the additive one (profile). Returns (points, normals) in the machine frame.
     """
-    P = np.eye(4) if pose is None else np.asarray(pose, float)
-    if P.shape != (4, 4):
-        raise UserError(f"the part pose must be a 4x4 matrix, got shape {P.shape}")
-    R = P[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise UserError("the part pose is not a rigid transform (rotation + translation)")
-    pts = np.asarray(points, float) @ R.T + P[:3, 3] + np.asarray(frame_offset_mm, float)
+    R, t = rigid_pose(pose)
+    pts = np.asarray(points, float) @ R.T + t + np.asarray(frame_offset_mm, float)
     nrm = np.asarray(normals, float) @ R.T
     return pts, nrm
