@@ -79,6 +79,13 @@ def parse_file(path: str | Path, **options) -> ParsedGCode:
     return parsed
 
 
+def _e_step(e_mm: float, relative: bool, e_pos: float) -> tuple[float, float]:
+    """(extruded length, new E position) for an E word of ``e_mm`` (already in mm)."""
+    if relative:
+        return e_mm, e_pos + e_mm
+    return e_mm - e_pos, e_mm
+
+
 def parse_duration(text: str) -> float | None:
     """Seconds from PrusaSlicer's ``1d 2h 3m 4s`` format; None if it does not fit."""
     m = _TIME.fullmatch(text.strip())
@@ -323,12 +330,7 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
             de = 0.0
             v = w.get("E")
             if v is not None:
-                if rel_xyz or rel_e:
-                    de = v * unit
-                    e_pos += de
-                else:
-                    de = v * unit - e_pos
-                    e_pos = v * unit
+                de, e_pos = _e_step(v * unit, rel_xyz or rel_e, e_pos)
                 de *= flow_factor
                 if rel_e_first is None and de > 0:
                     rel_e_first = rel_xyz or rel_e
@@ -406,12 +408,7 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
             de = 0.0
             v = w.get("E")
             if v is not None:
-                if rel_xyz or rel_e:
-                    de = v * unit
-                    e_pos += de
-                else:
-                    de = v * unit - e_pos
-                    e_pos = v * unit
+                de, e_pos = _e_step(v * unit, rel_xyz or rel_e, e_pos)
                 de *= flow_factor
             start = tuple(pos)
             seg = np.linalg.norm(np.diff(np.vstack([start, pts]), axis=0), axis=1)
