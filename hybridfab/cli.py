@@ -61,37 +61,30 @@ def main(argv: list[str] | None = None) -> int:
     return int(code or 0)
 
 
+def _number(text: str, kind, ok, expected: str):
+    try:
+        v = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {'a whole number' if kind is int else 'a number'}") \
+            from None
+    if not (ok(v) and v < float("inf")):   # NaN fails every comparison
+        raise argparse.ArgumentTypeError(f"must be {expected}, got {text}")
+    return v
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0 (for time limits, sizes)."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (v > 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
+    return _number(text, float, lambda v: v > 0, "a positive number")
 
 
 def non_negative_float(text: str) -> float:
     """argparse type: a finite number >= 0 (for durations that may be zero)."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (v >= 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be zero or a positive number, got {text}")
-    return v
+    return _number(text, float, lambda v: v >= 0, "zero or a positive number")
 
 
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1 (for counts: threads, seeds, limits)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
-    return v
+    return _number(text, int, lambda v: v >= 1, "at least 1")
 
 
 if __name__ == "__main__":  # pragma: no cover
