@@ -49,20 +49,24 @@ def _load(path: str, scale: float):
 
 def write_obj(path: str | Path, uv, faces) -> Path:
     """OBJ with vertices (u, v, 0) in mm and 1-based faces."""
-    out = Path(path)
+    from hybridfab.output import write_text
+
     lines = [f"# hybridfab flatten: {len(uv)} vertices (u v 0, mm), {len(faces)} faces"]
     lines += [f"v {u:.9g} {v:.9g} 0" for u, v in uv]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
-    out.write_text("\n".join(lines) + "\n")
-    return out
+    return write_text(path, "\n".join(lines) + "\n")
 
 
 def run(args) -> int:
     from formulations.errors import InvalidProblem
     from formulations.flatten import DEFAULT_CHAIN, FlattenProblem, distortion
     from hybridfab.errors import UserError
+    from hybridfab.output import output_file
     from solvers import SolveOptions, solve_with_chain
 
+    for target in (args.out, args.plot):
+        if target:
+            output_file(target)   # fail before flattening, not after
     vertices, faces, warnings = _load(args.mesh, args.scale)
     try:
         problem = FlattenProblem(vertices, faces, weights=args.weights, name=Path(args.mesh).stem)
