@@ -20,6 +20,12 @@ def run(args) -> int:
 
     if not (0 <= args.tol < 1):
         raise UserError(f"--tol must be in [0, 1), got {args.tol}")
+    from hybridfab.benchmarks.study.store import read_rows, results_path
+
     paths = write_report(args.results, args.out, tol=args.tol)
+    _, bad = read_rows(args.results)
+    if bad:
+        print(f"warning: {bad} unreadable line(s) of {results_path(args.results)} skipped (an interrupted "
+              f"write?); the report says so too")
     print(f"wrote {paths['md']} and {paths['html']}")
     return 0

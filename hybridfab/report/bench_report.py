@@ -55,7 +55,9 @@ def load_results(path: str | Path) -> tuple[list[dict], dict, int]:
         raise UserError(f"no results file at {p}; run `hybridfab bench STUDY.toml --out DIR` first")
     rows, bad = read_rows(p)
     if not rows:
-        raise UserError(f"{p} holds no rows")
+        raise UserError(f"{p} holds no rows" if not bad else
+                        f"{p} holds no rows: none of its {bad} lines is a JSON object; give the results.jsonl "
+                        f"of `hybridfab bench`")
     side = p.parent / "study.json"
     meta = {}
     if side.is_file():
@@ -152,11 +154,11 @@ th{background:#f0f0f0}tr:nth-child(even){background:#fafafa}img{max-width:48%;ma
 
 def write_report(results: str | Path, out_dir: str | Path, *, tol: float = 1e-3) -> dict[str, Path]:
     """Write report.md, report.html and the plots; return their paths."""
+    from hybridfab.output import output_dir
     from hybridfab.report.bench_plots import plot_gap_time, plot_profile
 
     rows, meta, bad = load_results(results)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(out_dir)
     stages = analyse(rows, tol=tol)
     head = _header(meta, rows, bad, results_path(results))
     title = f"Benchmark report: {head[0][1]}"

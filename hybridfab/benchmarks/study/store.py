@@ -28,7 +28,7 @@ def read_rows(path: str | Path) -> tuple[list[dict], int]:
     if not p.is_file():
         return [], 0
     rows, bad = [], 0
-    with p.open(encoding="utf-8") as fh:
+    with p.open(encoding="utf-8", errors="replace") as fh:   # binary junk: unreadable lines, counted
         for line in fh:
             line = line.strip()
             if not line:
