@@ -104,6 +104,15 @@ def bad(tmp_path_factory) -> Path:
     for name in ("adir.stl", "adir.gcode", "adir.toml", "adir.png"):
         (d / name).mkdir()
     (d / "a_file").write_text("x")
+    (d / "results.jsonl").write_text('{"stage": "tsp", "instance": "a", "solver": "two_opt", "seed": 0, '
+                                     '"status": "feasible", "objective": 1.0, "wall_time_s": 0.1}\n')
+    import numpy as np
+    import trimesh
+
+    x, y = np.meshgrid(np.linspace(0, 20, 6), np.linspace(0, 20, 6))
+    verts = np.c_[x.ravel(), y.ravel(), 0.02 * (x.ravel() - 10) ** 2]
+    faces = [[a, a + 1, a + 7] for a in range(30) if a % 6 < 5] + [[a, a + 7, a + 6] for a in range(30) if a % 6 < 5]
+    trimesh.Trimesh(verts, faces, process=False).export(d / "patch.obj")
     return d
 
 
@@ -219,6 +228,26 @@ CASES = {
     "bench orient junk mesh": ["bench", "orient", "--instances", "{d}/junk.stl"],
     "solvers unknown stage": ["solvers", "--stage", "nosuch"],
     "unknown command": ["nosuch"],
+    # flatten
+    "flatten missing mesh": ["flatten", "{d}/nope.obj"],
+    "flatten binary junk obj": ["flatten", "{d}/junk.obj"],
+    "flatten empty stl": ["flatten", "{d}/empty.stl"],
+    "flatten closed surface": ["flatten", "{ex}/layout/pawn.stl"],
+    "flatten unknown solver": ["flatten", "{d}/patch.obj", "--solver", "nosuch"],
+    "flatten nan time": ["flatten", "{d}/patch.obj", "--time-limit", "nan"],
+    "flatten zero scale": ["flatten", "{d}/patch.obj", "--scale", "0"],
+    "flatten unknown weights": ["flatten", "{d}/patch.obj", "--weights", "heavy"],
+    "flatten out is a dir": ["flatten", "{d}/patch.obj", "--out", "{d}/adir.stl"],
+    "flatten out under a file": ["flatten", "{d}/patch.obj", "--out", "{d}/a_file/flat.obj"],
+    "flatten plot under a file": ["flatten", "{d}/patch.obj", "--plot", "{d}/a_file/p.png"],
+    # report
+    "report missing results": ["report", "{d}/nope.jsonl", "--out", "{d}/o"],
+    "report empty results": ["report", "{d}/empty.gcode", "--out", "{d}/o"],
+    "report binary results": ["report", "{d}/junk.gcode", "--out", "{d}/o"],
+    "report nan tol": ["report", "{d}/results.jsonl", "--out", "{d}/o", "--tol", "nan"],
+    "report out is a file": ["report", "{d}/results.jsonl", "--out", "{d}/a_file"],
+    "bench binary study": ["bench", "{d}/junk.toml"],
+    "bench empty study": ["bench", "{d}/empty.toml"],
     # carve
     "carve missing job": ["carve", "{d}/nope.toml", "--out", "{d}/o"],
     "carve binary job": ["carve", "{d}/junk.toml", "--out", "{d}/o"],
