@@ -65,10 +65,25 @@ def parse_file(path: str | Path, **options) -> ParsedGCode:
     if not p.is_file():
         raise UserError(f"G-code file {str(p)!r} not found")
     try:
-        text = p.read_text(encoding="utf-8", errors="replace")
+        raw = p.read_bytes()
     except OSError as exc:
         raise UserError(f"{p}: cannot read ({exc.strerror})") from None
-    return parse_gcode(text, **options)
+    if not raw.strip():
+        raise UserError(f"{p}: the file is empty; give a G-code file")
+    text = raw.decode("utf-8", errors="replace")
+    if b"\0" in raw[:65536] or text[:65536].count("\ufffd") > 0.01 * min(len(text), 65536):
+        raise UserError(f"{p}: not a text G-code file (binary data); give a G-code file")
+    parsed = parse_gcode(text, **options)
+    if not np.any(parsed.moves.kind != Kind.OTHER):
+        raise UserError(f"{p}: no G0/G1/G2/G3 move and no extrusion in the file; is it G-code?")
+    return parsed
+
+
+def _e_step(e_mm: float, relative: bool, e_pos: float) -> tuple[float, float]:
+    """(extruded length, new E position) for an E word of ``e_mm`` (already in mm)."""
+    if relative:
+        return e_mm, e_pos + e_mm
+    return e_mm - e_pos, e_mm
 
 
 def parse_duration(text: str) -> float | None:
@@ -315,12 +330,7 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
             de = 0.0
             v = w.get("E")
             if v is not None:
-                if rel_xyz or rel_e:
-                    de = v * unit
-                    e_pos += de
-                else:
-                    de = v * unit - e_pos
-                    e_pos = v * unit
+                de, e_pos = _e_step(v * unit, rel_xyz or rel_e, e_pos)
                 de *= flow_factor
                 if rel_e_first is None and de > 0:
                     rel_e_first = rel_xyz or rel_e
@@ -398,12 +408,7 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
             de = 0.0
             v = w.get("E")
             if v is not None:
-                if rel_xyz or rel_e:
-                    de = v * unit
-                    e_pos += de
-                else:
-                    de = v * unit - e_pos
-                    e_pos = v * unit
+                de, e_pos = _e_step(v * unit, rel_xyz or rel_e, e_pos)
                 de *= flow_factor
             start = tuple(pos)
             seg = np.linalg.norm(np.diff(np.vstack([start, pts]), axis=0), axis=1)
