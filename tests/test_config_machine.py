@@ -30,8 +30,8 @@ x_mm = 200
 y_mm = 200
 z_mm = 200
 [motion]
-max_feed_mm_s = { x = 100, y = 100, z = 10 }
-max_accel_mm_s2 = { x = 1000, y = 1000, z = 100 }
+max_feed_mm_s = { x = 100, y = 100, z = 10, e = 50 }
+max_accel_mm_s2 = { x = 1000, y = 1000, z = 100, e = 1000 }
 """
 
 
