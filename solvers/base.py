@@ -8,6 +8,7 @@ return a :class:`Raw`; heuristics report incumbents through :class:`Context`.
 
 from __future__ import annotations
 
+import abc
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -62,7 +63,7 @@ class Context:
         self.log_lines.append(line)
 
 
-class Solver:
+class Solver(abc.ABC):
     """Base class of every registered solver.
 
     Class attributes (capabilities, read by the registry and the conformance tests):
@@ -129,5 +130,6 @@ class Solver:
                       stop_reason=raw.stop_reason, history=tuple(ctx.history),
                       log=log, options=options.to_dict(), extra=extra)
 
+    @abc.abstractmethod
     def _solve(self, problem: Any, options: SolveOptions, ctx: Context) -> Raw:
-        raise NotImplementedError  # abstract: every registered solver overrides it
+        """Solve ``problem`` within ``options.time_limit_s``; report incumbents via ``ctx``."""

@@ -133,3 +133,11 @@ def test_fallback_chain(dummy_stage):
     assert chosen.solver == "always" and [a.solver for a in attempts] == ["never", "always"]
     with pytest.raises(UnknownSolver):
         solve_with_chain("dummy", ["never", "typo"], _tiny())
+
+
+def test_a_solver_without_solve_cannot_be_built():
+    class Incomplete(Solver):
+        pass
+
+    with pytest.raises(TypeError, match="abstract"):
+        Incomplete()
