@@ -248,6 +248,7 @@ CASES = {
     "report out is a file": ["report", "{d}/results.jsonl", "--out", "{d}/a_file"],
     "bench binary study": ["bench", "{d}/junk.toml"],
     "bench empty study": ["bench", "{d}/empty.toml"],
+    "bench study out is a file": ["bench", "{ex}/bench/smoke.toml", "--out", "{d}/a_file"],
     # carve
     "carve missing job": ["carve", "{d}/nope.toml", "--out", "{d}/o"],
     "carve binary job": ["carve", "{d}/junk.toml", "--out", "{d}/o"],

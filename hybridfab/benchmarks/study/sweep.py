@@ -68,8 +68,9 @@ def run_sweep(study: Study | str | Path, out_dir: str | Path, *, executor: str =
         raise UserError(f"unknown executor {executor!r}; known: {', '.join(EXECUTORS)}")
     if scheduler and executor != "dask":
         raise UserError("--scheduler needs --executor dask")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    from hybridfab.output import output_dir
+
+    out = output_dir(out_dir)
     t0 = time.perf_counter()
     tasks = plan_rows(study)
     done = finished_keys(out)
