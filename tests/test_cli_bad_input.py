@@ -335,3 +335,15 @@ def test_argparse_errors_name_the_command_help(capsys):
 def test_help_still_exits_0(capsys):
     assert run_cli(["carve", "--help"]) == 0
     assert "--out" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", ["estimate", "verify"])
+def test_lines_the_parser_does_not_understand_are_reported(command, tmp_path, capsys):
+    """Nothing silently dropped: a G-code line the model leaves out is named on stderr."""
+    f = tmp_path / "odd.gcode"
+    f.write_text("G21\nG90\nG1 X10 Y10 F3000\nM999\nG1 X20 Y20 E1\nG1 Xabc\n")
+    assert run_cli([command, str(f)]) == 0
+    err = capsys.readouterr().err
+    assert "2 line(s) not understood" in err and "line 4" in err and "line 6" in err
+    assert run_cli([command, str(GCODE)]) == 0
+    assert "not understood" not in capsys.readouterr().err

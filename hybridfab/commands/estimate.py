@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 from hybridfab.cli import non_negative_float
 
@@ -35,17 +36,20 @@ def _hms(t: float) -> str:
 
 def run(args) -> int:
     from hybridfab.gcode.estimate import estimate_parsed
-    from hybridfab.gcode.parser import parse_file
+    from hybridfab.gcode.parser import parse_file, warning_lines
     from hybridfab.machine import load_machine
 
     machine = load_machine(args.machine)
     parsed = parse_file(args.file)
     est = estimate_parsed(parsed, machine, use_file_limits=not args.profile_limits,
                           heating_s=args.heating_s, cooling=args.cooling)
+    for line in warning_lines(parsed, args.file):
+        print(line, file=sys.stderr)
     if args.json:
         d = est.to_dict()
         d["file"] = str(args.file)
         d["machine"] = machine.name
+        d["parser_warnings"] = len(parsed.warnings)
         print(json.dumps(d, indent=1))
         return 0
     print(f"{args.file}: {_hms(est.total_s)} ({est.total_s:.1f} s)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 from hybridfab.cli import positive_float, positive_int
 
@@ -28,6 +29,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from hybridfab.errors import UserError
+    from hybridfab.gcode.parser import warning_lines
     from hybridfab.gcode.verify import verify_file
     from hybridfab.machine import load_machine
 
@@ -36,6 +38,8 @@ def run(args) -> int:
     machine = load_machine(args.machine)
     verdict, parsed = verify_file(args.gcode, machine, parts_path=args.parts, cell_mm=args.cell_mm,
                                   max_violations=args.max_violations)
+    for line in warning_lines(parsed, args.gcode):
+        print(line, file=sys.stderr)
     if args.json:
         d = verdict.to_dict()
         d["machine"] = machine.name

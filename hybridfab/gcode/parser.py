@@ -79,6 +79,19 @@ def parse_file(path: str | Path, **options) -> ParsedGCode:
     return parsed
 
 
+def warning_lines(parsed: ParsedGCode, path, limit: int = 3) -> list[str]:
+    """What a command prints about the lines the parser did not understand: nothing when it
+    understood everything, else a count and the first ``limit`` of them (with line numbers)."""
+    w = parsed.warnings
+    if not w:
+        return []
+    out = [f"warning: {path}: {len(w)} line(s) not understood, left out:"]
+    out += [f"  {x}" for x in w[:limit]]
+    if len(w) > limit:
+        out.append(f"  ... and {len(w) - limit} more")
+    return out
+
+
 def _e_step(e_mm: float, relative: bool, e_pos: float) -> tuple[float, float]:
     """(extruded length, new E position) for an E word of ``e_mm`` (already in mm)."""
     if relative:
