@@ -344,6 +344,8 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,
                              z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s)
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
+    data["warnings"] = (list(layout.warnings) + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
+                        + list(plate.warnings))
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout)
     return data
 
@@ -363,9 +365,11 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     t0 = time.perf_counter()
     plate = import_gcode(p)
     stage_s["import"] = time.perf_counter() - t0
+    dropped = [part.name for part in plate.parts if part.extruded_mm <= 0]
     plate.parts = [part for part in plate.parts if part.extruded_mm > 0]
     if len(plate.parts) < 1:
         raise UserError(f"{p}: no printed part found")
+    warnings = list(plate.warnings) + [f"{n}: no extrusion, left out of the plan" for n in dropped]
     plate.sequence = None
     names = [part.name for part in plate.parts]
     footprints = [part.footprint() for part in plate.parts]
@@ -375,6 +379,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
         outcome = plan_plate(plate, machine, footprints, names, heights, plan, ms, requested=strategy,
                              compare=compare, advance=adv, stage_s=stage_s)
     data = plan_dict(outcome, machine, names, footprints, plate, None, source=str(p))
+    data["warnings"] = warnings + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
     _write_outputs(out, outcome, data, plate, machine, footprints, names, None)
     return data
 

@@ -27,6 +27,10 @@ def summary_lines(data: dict, out) -> list[str]:
              f"printing {data['print_time_s'] / 60:.2f} min, cooling slowdown {data['cooling_s'] / 60:.2f} min, "
              f"{data['transitions']} inter-part transitions {data['transition_time_s'] / 60:.3f} min, "
              f"total {data['total_time_s'] / 60:.2f} min"]
+    warnings = data.get("warnings") or []
+    lines += [f"warning: {w}" for w in warnings[:5]]
+    if len(warnings) > 5:
+        lines.append(f"... and {len(warnings) - 5} more warnings in {out}/plan.json")
     v = data.get("verdict")
     if v is not None:
         lines.append("verifier: " + ("OK, no violation" if v["ok"] else

@@ -1,0 +1,23 @@
+"""Nothing silently dropped: the warnings of the plan's stages (mesh checks, slicing) reach the
+user (printed by ``hybridfab plan`` and kept in plan.json)."""
+
+import json
+
+import trimesh
+
+from hybridfab.cli import main
+
+
+def test_plan_reports_mesh_and_slicing_warnings(tmp_path, capsys):
+    box = trimesh.creation.box([10, 10, 4])
+    box.apply_translation([0, 0, 2])
+    box.update_faces([i for i in range(len(box.faces)) if i != 0])   # one triangle missing: open mesh
+    box.export(tmp_path / "open.stl")
+    (tmp_path / "job.toml").write_text('machine = "desktop"\n[[parts]]\nmesh = "open.stl"\norient = "keep"\n'
+                                       '[plan]\ntsp_solver = ""\n')
+    assert main(["plan", str(tmp_path / "job.toml"), "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "warning: open: the mesh is not watertight" in out
+    assert "warning: open-1:" in out and "open outlines" in out
+    data = json.loads((tmp_path / "out" / "plan.json").read_text())
+    assert any("not watertight" in w for w in data["warnings"])
