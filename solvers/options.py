@@ -38,8 +38,9 @@ class SolveOptions:
         t = self.time_limit_s
         if not isinstance(t, (int, float)) or math.isnan(t) or t <= 0:
             raise InvalidOptions(f"time limit must be a positive number of seconds, got {t!r}")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
-            raise InvalidOptions(f"seed must be an integer, got {self.seed!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise InvalidOptions(f"seed must be an integer >= 0 (numpy's generators take no negative "
+                                 f"seed), got {self.seed!r}")
         if not isinstance(self.threads, int) or self.threads < 1:
             raise InvalidOptions(f"threads must be an integer >= 1, got {self.threads!r}")
         if not (0.0 <= float(self.rel_gap) < 1.0):

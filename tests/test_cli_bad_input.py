@@ -130,6 +130,7 @@ CASES = {
     "tsp nan time": ["tsp", "{ex}/tsp/berlin52.tsp", "--time-limit", "nan"],
     "tsp zero threads": ["tsp", "{ex}/tsp/berlin52.tsp", "--threads", "0"],
     "tsp word for seed": ["tsp", "{ex}/tsp/berlin52.tsp", "--seed", "abc"],
+    "tsp negative seed": ["tsp", "{ex}/tsp/berlin52.tsp", "--seed", "-1"],
     # layout (and the job loader)
     "layout missing job": ["layout", "{d}/nope.toml", "--out", "{d}/o"],
     "layout empty job": ["layout", "{d}/empty.toml", "--out", "{d}/o"],
