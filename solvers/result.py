@@ -89,25 +89,29 @@ class Result:
             "stage": self.stage,
             "solver": self.solver,
             "status": self.status.value,
-            "objective": _jsonable(self.objective),
-            "bound": _jsonable(self.bound),
-            "gap": _jsonable(self.gap),
+            "objective": jsonable(self.objective),
+            "bound": jsonable(self.bound),
+            "gap": jsonable(self.gap),
             "wall_time_s": self.wall_time_s,
             "stop_reason": self.stop_reason,
-            "history": [[float(t), _jsonable(v)] for t, v in self.history],
-            "options": _jsonable(self.options),
-            "extra": _jsonable(self.extra),
+            "history": [[float(t), jsonable(v)] for t, v in self.history],
+            "options": jsonable(self.options),
+            "extra": jsonable(self.extra),
         }
         if include_solution:
-            d["solution"] = _jsonable(self.solution)
+            d["solution"] = jsonable(self.solution)
         if include_log:
             d["log"] = self.log
         return d
 
 
-def _jsonable(x):
+def jsonable(x):
+    """``x`` as plain JSON values: numpy scalars and arrays, enums, dataclasses, ``to_dict()``
+    objects; non-finite floats become None; anything else its repr."""
     if x is None or isinstance(x, (bool, str)):
         return x
+    if isinstance(x, np.bool_):
+        return bool(x)
     if isinstance(x, enum.Enum):
         return x.value
     if isinstance(x, (np.integer,)):
@@ -118,15 +122,15 @@ def _jsonable(x):
     if isinstance(x, int):
         return x
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist())
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if hasattr(x, "to_dict"):
-        return _jsonable(x.to_dict())
+        return jsonable(x.to_dict())
     if hasattr(x, "__dataclass_fields__"):
-        return {k: _jsonable(getattr(x, k)) for k in x.__dataclass_fields__}
+        return {k: jsonable(getattr(x, k)) for k in x.__dataclass_fields__}
     if callable(x):
         return getattr(x, "__name__", repr(x))
     return repr(x)

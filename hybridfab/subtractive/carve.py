@@ -22,6 +22,7 @@ import numpy as np
 
 from hybridfab.config import from_dict, load_toml
 from hybridfab.errors import UserError
+from solvers.result import jsonable
 
 
 @dataclass(frozen=True)
@@ -409,21 +410,5 @@ def write_outputs(out: CarveOutput, out_dir: Path, *, report: bool = True) -> di
         files.update(write_report(out, out_dir))
         out.summary["timings_s"]["report_s"] = time.perf_counter() - t
     out.summary["files"] = files
-    (out_dir / "carve.json").write_text(json.dumps(_jsonable(out.summary), indent=1))
+    (out_dir / "carve.json").write_text(json.dumps(jsonable(out.summary), indent=1))
     return files
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
