@@ -79,6 +79,12 @@ class AxisValues:
         return (self.x, self.y, self.z, self.e)
 
 
+#: the extruder's limits when a profile gives none (PrusaSlicer's machine_max_feedrate_e and
+#: machine_max_acceleration_e defaults)
+DEFAULT_E_FEED_MM_S = 120.0
+DEFAULT_E_ACCEL_MM_S2 = 5000.0
+
+
 @dataclass(frozen=True)
 class Motion:
     """Per-axis limits and planner settings (PrusaSlicer's / Marlin's names in comments)."""
@@ -98,11 +104,13 @@ class Motion:
     min_extruding_rate_mm_s: float = 0.0
 
     def __post_init__(self):
-        for table in ("max_feed_mm_s", "max_accel_mm_s2"):
-            for ax, v in zip("xyze", getattr(self, table).as_tuple()):
+        for table, e_default in (("max_feed_mm_s", DEFAULT_E_FEED_MM_S), ("max_accel_mm_s2", DEFAULT_E_ACCEL_MM_S2)):
+            vals = getattr(self, table)
+            for ax, v in zip("xyz", vals.as_tuple()):
                 if not v > 0:
-                    raise ValueError(f"{table}.{ax} must be a positive number, got {v}"
-                                     + (" (give e, the extruder's limit)" if ax == "e" else ""))
+                    raise ValueError(f"{table}.{ax} must be a positive number, got {v}")
+            if vals.e == 0:   # not given: the extruder's limit defaults to PrusaSlicer's
+                object.__setattr__(self, table, AxisValues(vals.x, vals.y, vals.z, e_default))
         _require(self, ("accel_print_mm_s2", "accel_travel_mm_s2", "accel_retract_mm_s2",
                         "travel_speed_mm_s"), positive=True)
         _require(self, ("junction_deviation_mm", "square_corner_velocity_mm_s", "min_travel_rate_mm_s",

@@ -67,7 +67,7 @@ TEXT_FILES = {
     "p_neg_bed.toml": _profile("x_mm = 250", "x_mm = -250"),
     "p_nan_bed.toml": _profile("x_mm = 250", "x_mm = nan"),
     "p_zero_feed.toml": _profile("max_feed_mm_s = { x = 500", "max_feed_mm_s = { x = 0"),
-    "p_no_e_feed.toml": _profile(", e = 120 }", " }"),
+    "p_zero_accel_z.toml": _profile("z = 500, e = 10000 }", "z = 0, e = 10000 }"),
     "p_neg_accel.toml": _profile("accel_print_mm_s2 = 1500", "accel_print_mm_s2 = -1500"),
     "p_neg_nozzle.toml": _profile("nozzle_diameter_mm = 0.4", "nozzle_diameter_mm = -0.4"),
     "p_neg_cooling.toml": _profile("min_layer_time_s = 5", "min_layer_time_s = -5"),
@@ -331,6 +331,15 @@ def test_argparse_errors_name_the_command_help(capsys):
     assert run_cli(["verify", "x.gcode", "--cell-mm", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("hybridfab: error: argument --cell-mm") and "hybridfab verify --help" in err
+
+
+def test_profile_without_extruder_limits_gets_defaults(tmp_path):
+    from hybridfab.machine import DEFAULT_E_ACCEL_MM_S2, DEFAULT_E_FEED_MM_S, load_machine
+
+    p = tmp_path / "m.toml"
+    p.write_text(DESKTOP.replace(", e = 120 }", " }").replace(", e = 10000 }", " }"))
+    m = load_machine(p)
+    assert (m.motion.max_feed_mm_s.e, m.motion.max_accel_mm_s2.e) == (DEFAULT_E_FEED_MM_S, DEFAULT_E_ACCEL_MM_S2)
 
 
 def test_help_still_exits_0(capsys):
