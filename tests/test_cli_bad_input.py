@@ -250,6 +250,13 @@ CASES = {
     "bench binary study": ["bench", "{d}/junk.toml"],
     "bench empty study": ["bench", "{d}/empty.toml"],
     "bench study out is a file": ["bench", "{ex}/bench/smoke.toml", "--out", "{d}/a_file"],
+    # stream (checks that need no controller)
+    "stream missing file": ["stream", "{d}/nope.gcode", "--dry-run"],
+    "stream empty file": ["stream", "{d}/empty.gcode", "--dry-run"],
+    "stream binary junk": ["stream", "{d}/junk.gcode", "--dry-run"],
+    "stream zero baud": ["stream", "{gc}", "--dry-run", "--baud", "0"],
+    "stream line outside the job": ["stream", "{gc}", "--dry-run", "--from-line", "0"],
+    "stream no port": ["stream", "{gc}"],
     # carve
     "carve missing job": ["carve", "{d}/nope.toml", "--out", "{d}/o"],
     "carve binary job": ["carve", "{d}/junk.toml", "--out", "{d}/o"],

@@ -8,7 +8,7 @@ import sys
 import threading
 import time
 
-from hybridfab.cli import positive_float
+from hybridfab.cli import positive_float, positive_int
 from hybridfab.errors import UserError
 
 
@@ -20,7 +20,7 @@ def register(sub) -> None:
                     "report, resend handling, lost-ok recovery, reconnect and resume after a reset.")
     p.add_argument("gcode", metavar="FILE.gcode")
     p.add_argument("--port", help="serial device or pyserial URL (/dev/ttyUSB0, socket://host:port)")
-    p.add_argument("--baud", type=int, help="baud rate (default: the machine profile's, 115200)")
+    p.add_argument("--baud", type=positive_int, help="baud rate (default: the machine profile's, 115200)")
     p.add_argument("--protocol", choices=["marlin", "grbl", "buffered"], help="default: the profile's")
     p.add_argument("--machine", help="machine profile name or TOML path for the [dnc] settings")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint file")

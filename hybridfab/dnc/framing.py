@@ -63,14 +63,10 @@ def job_lines(text: str) -> list[str]:
 
 
 def load_job(path: str | Path) -> list[str]:
+    from hybridfab.gcode.parser import read_gcode_text
+
     p = Path(path)
-    if not p.is_file():
-        raise UserError(f"G-code file {str(p)!r} not found")
-    try:
-        text = p.read_text(encoding="utf-8", errors="replace")
-    except OSError as exc:
-        raise UserError(f"cannot read {str(p)!r}: {exc.strerror}") from None
-    lines = job_lines(text)
+    lines = job_lines(read_gcode_text(p))
     if not lines:
         raise UserError(f"{str(p)!r} contains no G-code commands")
     return lines

@@ -59,8 +59,8 @@ SET_GCODE_OFFSET RESPOND M486 SET_PRINT_STATS_INFO CLEAR_PAUSE PAUSE RESUME SAVE
 RESTORE_GCODE_STATE
 """.split())
 
-def parse_file(path: str | Path, **options) -> ParsedGCode:
-    """Parse a G-code file (see :func:`parse_gcode` for the options)."""
+def read_gcode_text(path: str | Path) -> str:
+    """The text of a G-code file; a UserError when it is missing, empty or binary."""
     p = Path(path)
     if not p.is_file():
         raise UserError(f"G-code file {str(p)!r} not found")
@@ -73,7 +73,13 @@ def parse_file(path: str | Path, **options) -> ParsedGCode:
     text = raw.decode("utf-8", errors="replace")
     if b"\0" in raw[:65536] or text[:65536].count("\ufffd") > 0.01 * min(len(text), 65536):
         raise UserError(f"{p}: not a text G-code file (binary data); give a G-code file")
-    parsed = parse_gcode(text, **options)
+    return text
+
+
+def parse_file(path: str | Path, **options) -> ParsedGCode:
+    """Parse a G-code file (see :func:`parse_gcode` for the options)."""
+    p = Path(path)
+    parsed = parse_gcode(read_gcode_text(p), **options)
     if not np.any(parsed.moves.kind != Kind.OTHER):
         raise UserError(f"{p}: no G0/G1/G2/G3 move and no extrusion in the file; is it G-code?")
     return parsed
