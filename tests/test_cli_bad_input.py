@@ -67,7 +67,7 @@ TEXT_FILES = {
     "p_neg_bed.toml": _profile("x_mm = 250", "x_mm = -250"),
     "p_nan_bed.toml": _profile("x_mm = 250", "x_mm = nan"),
     "p_zero_feed.toml": _profile("max_feed_mm_s = { x = 500", "max_feed_mm_s = { x = 0"),
-    "p_no_e_feed.toml": _profile(", e = 120 }", " }"),
+    "p_zero_accel_z.toml": _profile("z = 500, e = 10000 }", "z = 0, e = 10000 }"),
     "p_neg_accel.toml": _profile("accel_print_mm_s2 = 1500", "accel_print_mm_s2 = -1500"),
     "p_neg_nozzle.toml": _profile("nozzle_diameter_mm = 0.4", "nozzle_diameter_mm = -0.4"),
     "p_neg_cooling.toml": _profile("min_layer_time_s = 5", "min_layer_time_s = -5"),
@@ -130,6 +130,7 @@ CASES = {
     "tsp nan time": ["tsp", "{ex}/tsp/berlin52.tsp", "--time-limit", "nan"],
     "tsp zero threads": ["tsp", "{ex}/tsp/berlin52.tsp", "--threads", "0"],
     "tsp word for seed": ["tsp", "{ex}/tsp/berlin52.tsp", "--seed", "abc"],
+    "tsp negative seed": ["tsp", "{ex}/tsp/berlin52.tsp", "--seed", "-1"],
     # layout (and the job loader)
     "layout missing job": ["layout", "{d}/nope.toml", "--out", "{d}/o"],
     "layout empty job": ["layout", "{d}/empty.toml", "--out", "{d}/o"],
@@ -248,6 +249,14 @@ CASES = {
     "report out is a file": ["report", "{d}/results.jsonl", "--out", "{d}/a_file"],
     "bench binary study": ["bench", "{d}/junk.toml"],
     "bench empty study": ["bench", "{d}/empty.toml"],
+    "bench study out is a file": ["bench", "{ex}/bench/smoke.toml", "--out", "{d}/a_file"],
+    # stream (checks that need no controller)
+    "stream missing file": ["stream", "{d}/nope.gcode", "--dry-run"],
+    "stream empty file": ["stream", "{d}/empty.gcode", "--dry-run"],
+    "stream binary junk": ["stream", "{d}/junk.gcode", "--dry-run"],
+    "stream zero baud": ["stream", "{gc}", "--dry-run", "--baud", "0"],
+    "stream line outside the job": ["stream", "{gc}", "--dry-run", "--from-line", "0"],
+    "stream no port": ["stream", "{gc}"],
     # carve
     "carve missing job": ["carve", "{d}/nope.toml", "--out", "{d}/o"],
     "carve binary job": ["carve", "{d}/junk.toml", "--out", "{d}/o"],
@@ -331,6 +340,27 @@ def test_argparse_errors_name_the_command_help(capsys):
     assert err.startswith("hybridfab: error: argument --cell-mm") and "hybridfab verify --help" in err
 
 
+def test_profile_without_extruder_limits_gets_defaults(tmp_path):
+    from hybridfab.machine import DEFAULT_E_ACCEL_MM_S2, DEFAULT_E_FEED_MM_S, load_machine
+
+    p = tmp_path / "m.toml"
+    p.write_text(DESKTOP.replace(", e = 120 }", " }").replace(", e = 10000 }", " }"))
+    m = load_machine(p)
+    assert (m.motion.max_feed_mm_s.e, m.motion.max_accel_mm_s2.e) == (DEFAULT_E_FEED_MM_S, DEFAULT_E_ACCEL_MM_S2)
+
+
 def test_help_still_exits_0(capsys):
     assert run_cli(["carve", "--help"]) == 0
     assert "--out" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", ["estimate", "verify"])
+def test_lines_the_parser_does_not_understand_are_reported(command, tmp_path, capsys):
+    """Nothing silently dropped: a G-code line the model leaves out is named on stderr."""
+    f = tmp_path / "odd.gcode"
+    f.write_text("G21\nG90\nG1 X10 Y10 F3000\nM999\nG1 X20 Y20 E1\nG1 Xabc\n")
+    assert run_cli([command, str(f)]) == 0
+    err = capsys.readouterr().err
+    assert "2 line(s) not understood" in err and "line 4" in err and "line 6" in err
+    assert run_cli([command, str(GCODE)]) == 0
+    assert "not understood" not in capsys.readouterr().err

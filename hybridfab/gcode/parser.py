@@ -59,8 +59,8 @@ SET_GCODE_OFFSET RESPOND M486 SET_PRINT_STATS_INFO CLEAR_PAUSE PAUSE RESUME SAVE
 RESTORE_GCODE_STATE
 """.split())
 
-def parse_file(path: str | Path, **options) -> ParsedGCode:
-    """Parse a G-code file (see :func:`parse_gcode` for the options)."""
+def read_gcode_text(path: str | Path) -> str:
+    """The text of a G-code file; a UserError when it is missing, empty or binary."""
     p = Path(path)
     if not p.is_file():
         raise UserError(f"G-code file {str(p)!r} not found")
@@ -73,10 +73,29 @@ def parse_file(path: str | Path, **options) -> ParsedGCode:
     text = raw.decode("utf-8", errors="replace")
     if b"\0" in raw[:65536] or text[:65536].count("\ufffd") > 0.01 * min(len(text), 65536):
         raise UserError(f"{p}: not a text G-code file (binary data); give a G-code file")
-    parsed = parse_gcode(text, **options)
+    return text
+
+
+def parse_file(path: str | Path, **options) -> ParsedGCode:
+    """Parse a G-code file (see :func:`parse_gcode` for the options)."""
+    p = Path(path)
+    parsed = parse_gcode(read_gcode_text(p), **options)
     if not np.any(parsed.moves.kind != Kind.OTHER):
         raise UserError(f"{p}: no G0/G1/G2/G3 move and no extrusion in the file; is it G-code?")
     return parsed
+
+
+def warning_lines(parsed: ParsedGCode, path, limit: int = 3) -> list[str]:
+    """What a command prints about the lines the parser did not understand: nothing when it
+    understood everything, else a count and the first ``limit`` of them (with line numbers)."""
+    w = parsed.warnings
+    if not w:
+        return []
+    out = [f"warning: {path}: {len(w)} line(s) not understood, left out:"]
+    out += [f"  {x}" for x in w[:limit]]
+    if len(w) > limit:
+        out.append(f"  ... and {len(w) - limit} more")
+    return out
 
 
 def _e_step(e_mm: float, relative: bool, e_pos: float) -> tuple[float, float]:
