@@ -8,8 +8,8 @@ inequalities (positive areas); the answer is laid out exactly by ripple unfoldin
 and positive-area inequalities (the angle sums, degenerate in coordinates, are implied and
 checked at the answer; ``angle_sums: True`` adds them). IPOPT starts from the best available map (``arap`` by default,
 itself from a flip-free start). Status: IPOPT's ``return_status`` through
-:func:`solvers.status_maps.ipopt_status` (``Solve_Succeeded`` is a *local* optimum: the
-result's ``extra["optimality"]`` says so). Non-convergence is reported in the status, the stop
+:func:`solvers.status_maps.ipopt_status` (``Solve_Succeeded`` is a *local* optimum, so the
+status is ``feasible`` with stop reason ``converged``, never ``optimal``; ``extra["optimality"]`` says so). Non-convergence is reported in the status, the stop
 reason and the log. The answer is never worse than the start: if IPOPT ends above the start's
 objective or with a violated constraint, the start is returned and the log says so. The EBF
 energy does not see the boundary: on real scan patches its optimum can fold a boundary notch over

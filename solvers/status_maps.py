@@ -18,8 +18,10 @@ def cpsat_status(code) -> Status:
 
 
 def ipopt_status(return_status: str) -> Status:
+    """IPOPT on a nonconvex NLP certifies a *local* KKT point, which proves nothing about the
+    global optimum: success maps to FEASIBLE (stop reason ``converged``), never OPTIMAL."""
     if return_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-        return Status.OPTIMAL
+        return Status.FEASIBLE
     if return_status in ("Infeasible_Problem_Detected",):
         return Status.INFEASIBLE
     if return_status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded",
