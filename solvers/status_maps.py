@@ -27,3 +27,18 @@ def ipopt_status(return_status: str) -> Status:
                          "Search_Direction_Becomes_Too_Small"):
         return Status.FEASIBLE
     return Status.ERROR
+
+
+def routing_status(code, has_solution: bool) -> Status:
+    """OR-Tools routing: a solution is FEASIBLE (GLS proves nothing); none is NO_SOLUTION,
+    except ROUTING_INVALID (a model error) and ROUTING_INFEASIBLE (proven)."""
+    from ortools.constraint_solver import routing_enums_pb2
+
+    st = routing_enums_pb2.RoutingSearchStatus
+    if has_solution:
+        return Status.FEASIBLE
+    if code == st.ROUTING_INVALID:
+        return Status.ERROR
+    if code == st.ROUTING_INFEASIBLE:
+        return Status.INFEASIBLE
+    return Status.NO_SOLUTION

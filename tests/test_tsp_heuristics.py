@@ -196,3 +196,67 @@ def test_two_opt_rejects_unknown_backend_option():
     with pytest.raises(Unsupported, match="kiks"):
         get_solver("tsp", "two_opt").solve(TourProblem(points=_pts(20)),
                                            SolveOptions(backend={"kiks": 3}))
+
+
+# -- routing and lkh specifics ---------------------------------------------------------------
+def test_routing_refuses_too_large_instance():
+    from solvers.tsp_routing import MAX_ROUTING_NODES
+
+    p = TourProblem(points=_pts(MAX_ROUTING_NODES + 1))
+    with pytest.raises(Unsupported, match="limited to"):
+        get_solver("tsp", "routing").solve(p, SolveOptions(time_limit_s=1))
+
+
+def test_child_process_outcomes():
+    import math
+    import os
+    import time
+
+    from solvers._child import run_in_child
+
+    assert run_in_child(math.hypot, (3.0, 4.0), 30).value == 5.0
+    assert run_in_child(os.abort, (), 30).kind == "crash"
+    err = run_in_child(math.sqrt, (-1.0,), 30)
+    assert err.kind == "error" and "ValueError" in err.message
+    slow = run_in_child(time.sleep, (30,), 0.5)
+    assert slow.kind == "timeout" and slow.wall_s < 10
+
+
+def test_lkh_native_crash_is_caught():
+    _available("lkh")
+    from solvers._child import run_in_child
+    from solvers.tsp_lkh import lkh_solve
+
+    # elkai's LKH dies on a FIXED_EDGES_SECTION (why tsp/lkh uses dummy costs instead)
+    pts = _pts(20)
+    rows = "\n".join(f"{i + 1} {x:.3f} {y:.3f}" for i, (x, y) in enumerate(pts))
+    text = (f"TYPE : TSP\nDIMENSION : 20\nEDGE_WEIGHT_TYPE : EUC_2D\nNODE_COORD_SECTION\n{rows}\n"
+            "FIXED_EDGES_SECTION\n1 2\n-1\nEOF\n")
+    out = run_in_child(lkh_solve, ("PROBLEM_FILE = :stdin:\nRUNS = 1\nTRACE_LEVEL = 0\n", text), 30)
+    assert out.kind in ("crash", "error")
+
+
+def test_lkh_crash_becomes_error_result(monkeypatch):
+    _available("lkh")
+    import os
+
+    import solvers.tsp_lkh as lkh_mod
+    from solvers._child import run_in_child
+
+    monkeypatch.setattr(lkh_mod, "run_in_child", lambda fn, args, timeout_s: run_in_child(os.abort, (), 30))
+    res = get_solver("tsp", "lkh").solve(TourProblem(points=_pts(30)), SolveOptions(time_limit_s=5))
+    assert res.status == Status.ERROR and "crash" in res.log and res.solution is None
+
+
+def test_lkh_killed_at_deadline_is_no_solution(monkeypatch):
+    _available("lkh")
+    import time
+
+    import solvers.tsp_lkh as lkh_mod
+    from solvers._child import run_in_child
+
+    monkeypatch.setattr(lkh_mod, "run_in_child",
+                        lambda fn, args, timeout_s: run_in_child(time.sleep, (60,), timeout_s))
+    res = get_solver("tsp", "lkh").solve(TourProblem(points=_pts(30)), SolveOptions(time_limit_s=1))
+    assert res.status == Status.NO_SOLUTION and res.stop_reason == "time_limit"
+    assert res.wall_time_s < 1 + 1.5
