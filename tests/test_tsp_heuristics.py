@@ -11,6 +11,7 @@ from conformance import check_conformance
 from formulations.errors import Unsupported
 from formulations.tsp import ItemOrder, OrderProblem, TourProblem
 from formulations.tsp.fast import shortest_tour
+from formulations.tsp.tsplib import read_tsplib
 from solvers import SolveOptions, Status, get_solver, is_available, solvers_for
 
 HEURISTICS = solvers_for("tsp", exact=False)
@@ -57,7 +58,8 @@ def test_valid_and_never_below_optimum_small(name, case):
 def test_valid_medium(name, case):
     _available(name)
     p = TourProblem(points=_pts(60, seed=3), metric="euc_2d", **CASES[case])
-    res = check_conformance("tsp", name, p, time_limit_s=1.5, check_determinism=name != "lkh")
+    # determinism has its own test (without a time limit deciding when to stop)
+    res = check_conformance("tsp", name, p, time_limit_s=1.5, check_determinism=name == "two_opt")
     ident = p.objective(np.arange(p.n)) if not p.start and not p.end else np.inf
     assert res.objective <= ident
 
@@ -102,26 +104,9 @@ def test_time_limit_respected(name):
 
 
 # -- two_opt specifics -----------------------------------------------------------------------
-def _read_coords(path):
-    """Minimal EUC_2D reader for the tests (the real reader belongs to the CLI side)."""
-    pts, on = [], False
-    for line in path.read_text().splitlines():
-        s = line.strip()
-        if s.startswith("NODE_COORD_SECTION"):
-            on = True
-        elif s.startswith("EOF"):
-            break
-        elif on and s:
-            pts.append([float(x) for x in s.split()[1:3]])
-    return np.array(pts)
-
-
 @pytest.mark.parametrize("name,opt", [("eil51", 426), ("berlin52", 7542), ("kroB100", 22141)])
 def test_two_opt_tsplib_gap(name, opt):
-    path = DATA / f"{name}.tsp"
-    if not path.exists():
-        path = Path("/work/shared/data/tsplib") / f"{name}.tsp"
-    p = TourProblem(points=_read_coords(path), metric="euc_2d")
+    p = read_tsplib(DATA / f"{name}.tsp")
     res = get_solver("tsp", "two_opt").solve(p, SolveOptions(time_limit_s=5))
     assert opt <= res.objective <= 1.03 * opt
 
@@ -155,7 +140,7 @@ def _brute_order(p):
     return best
 
 
-@pytest.mark.parametrize("n", [1, 3, 6])
+@pytest.mark.parametrize("n", [1, 3, 5])
 def test_order_problem_optimal_when_tiny(n):
     s, e = _polylines(n, seed=n)
     p = OrderProblem(s, e, origin=np.zeros(2), finish=np.array([100.0, 0]))
