@@ -15,6 +15,11 @@ Two encodings of the instance:
   could save, so the dummy sits next to the fixed ends); asymmetric costs as ATSP.
   (elkai's LKH crashes on FIXED_EDGES_SECTION, hence the dummy costs.)
 
+LKH's own TIME_LIMIT (which starts after its preprocessing) is set to 90 % of the budget
+minus 1 s (60 % above 2,000 nodes), so that it usually returns its best tour before the child
+is killed. Above 2,000 nodes the candidate sets come from
+POPMUSIC with a short ascent (INITIAL_PERIOD 100): the default ascent is quadratic.
+
 Backend keys: ``runs`` (LKH RUNS, default 1), ``max_trials`` (default n), ``params`` (a dict
 of extra LKH parameters, e.g. {"MAX_CANDIDATES": 5}).
 """
@@ -106,10 +111,13 @@ class LkhTSP(Solver):
             return Raw(Status.FEASIBLE, solution=tour, stop_reason=StopReason.CONVERGED)
         s, e = problem.start, problem.end
         runs = int(options.backend.get("runs", 1))
+        # LKH's TIME_LIMIT starts after its preprocessing (the ascent), which takes a good part
+        # of the budget on large instances: keep a share of the budget for it
+        search_s = max(0.1, (ctx.time_left() - 1.0) * (0.6 if n > 2000 else 0.9))
         params = {"RUNS": runs, "SEED": options.seed + 1, "TRACE_LEVEL": 0,
                   "MAX_TRIALS": int(options.backend.get("max_trials", n)),
-                  "TIME_LIMIT": max(0.1, ctx.time_left() - 1.0)}
-        if n > 5000:  # the default subgradient ascent is quadratic: shorten it
+                  "TIME_LIMIT": round(search_s, 3), "TOTAL_TIME_LIMIT": round(search_s, 3)}
+        if n > 2000:  # the default subgradient ascent is quadratic: shorten it
             params.update({"INITIAL_PERIOD": 100, "CANDIDATE_SET_TYPE": "POPMUSIC"})
         params.update(options.backend.get("params", {}))
         kind = None
@@ -170,5 +178,5 @@ class LkhTSP(Solver):
         else:
             tour = _cut(problem, cyc)
         ctx.improve(problem.objective(tour))
-        stop = StopReason.TIME_LIMIT if out.wall_s >= params["TIME_LIMIT"] else StopReason.ITERATIONS
+        stop = StopReason.TIME_LIMIT if out.wall_s >= params["TOTAL_TIME_LIMIT"] else StopReason.ITERATIONS
         return Raw(Status.FEASIBLE, solution=tour, stop_reason=stop, extra={"lkh_wall_s": out.wall_s})
