@@ -30,8 +30,8 @@ DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "tsplib"
 TSPLIB = ["eil51", "berlin52", "pr76", "kroB100", "lin105", "ch130", "d198", "lin318", "pr439",
           "u724", "vm1084", "d1655"]
 # (solver, time limit s, largest n it is run on)
-TSPLIB_SOLVERS = [("two_opt", 2.0, 10**9), ("routing", 10.0, 1100), ("ga", 10.0, 200),
-                  ("lkh", 30.0, 10**9)]
+TSPLIB_SOLVERS = [("two_opt", 2.0, 10**9), ("routing", 10.0, 1100), ("ga", 10.0, 130),
+                  ("lkh", 60.0, 10**9)]
 
 
 def _run(name, problem, opts):
@@ -121,9 +121,12 @@ def bench_large(rows, quick):
         p = TourProblem(points=drawing_points(n), closed=False, name=f"drawing{n}")
         ref = None
         if is_available("tsp", "lkh"):
-            lim = 60.0 if quick else (120.0 if n <= 5000 else 300.0)
-            res, mem = _run("lkh", p, SolveOptions(time_limit_s=lim,
-                                                   backend={"runs": 1, "max_trials": 10**6}))
+            # LKH's TIME_LIMIT is CPU time after preprocessing; the wall budget leaves room
+            # for a loaded machine
+            cpu = 20 if quick else (60 if n <= 5000 else 120)
+            res, mem = _run("lkh", p, SolveOptions(
+                time_limit_s=6 * cpu, backend={"runs": 1, "max_trials": 10**6,
+                                               "params": {"TIME_LIMIT": cpu, "TOTAL_TIME_LIMIT": 2 * cpu}}))
             ref = res.objective
             rows.append(_row("large", p.name, n, res, ref, mem))
             print(f"  {p.name:11s} lkh      obj {res.objective}  {res.wall_time_s:.1f}s  (reference)", flush=True)

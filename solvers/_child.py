@@ -7,6 +7,7 @@ by killing the child.
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 import time
 import traceback
 from dataclasses import dataclass
@@ -21,7 +22,11 @@ class ChildOutcome:
     wall_s: float = 0.0
 
 
-def _child_main(conn, fn, args):
+def _child_main(conn, fn, args, timeout_s):
+    # SIGALRM's default action ends the process even inside native code that holds the GIL:
+    # the child cannot outlive a parent that was killed before it could kill the child
+    if hasattr(signal, "alarm"):
+        signal.alarm(int(timeout_s) + 10)
     try:
         conn.send(("ok", fn(*args)))
     except BaseException as exc:  # report everything; the parent decides
@@ -34,7 +39,7 @@ def run_in_child(fn, args: tuple, timeout_s: float) -> ChildOutcome:
     """``fn(*args)`` in a fresh process; killed after ``timeout_s`` seconds."""
     ctx = mp.get_context("spawn")
     recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child_main, args=(send, fn, args), daemon=True)
+    proc = ctx.Process(target=_child_main, args=(send, fn, args, timeout_s), daemon=True)
     t0 = time.perf_counter()
     proc.start()
     send.close()

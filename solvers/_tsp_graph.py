@@ -20,7 +20,7 @@ from formulations.tsp.metrics import _geo_radians
 from solvers import _tsp_ls as ls
 
 #: a callable metric is evaluated into a full matrix, so it is limited to this many nodes
-MAX_CALLABLE_NODES = 3000
+MAX_CALLABLE_NODES = 2000
 
 
 @dataclass

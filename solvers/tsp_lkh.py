@@ -15,9 +15,9 @@ Two encodings of the instance:
   could save, so the dummy sits next to the fixed ends); asymmetric costs as ATSP.
   (elkai's LKH crashes on FIXED_EDGES_SECTION, hence the dummy costs.)
 
-LKH's own TIME_LIMIT (which starts after its preprocessing) is set to 90 % of the budget
-minus 1 s (60 % above 2,000 nodes), so that it usually returns its best tour before the child
-is killed. Above 2,000 nodes the candidate sets come from
+LKH's own TIME_LIMIT (CPU seconds, counted after its preprocessing) is set to 80 % of the
+budget minus 1 s (50 % above 1,000 nodes), so that it usually returns its best tour before
+the child is killed (on a loaded machine CPU time runs slower than the wall clock). Above 2,000 nodes the candidate sets come from
 POPMUSIC with a short ascent (INITIAL_PERIOD 100): the default ascent is quadratic.
 
 Backend keys: ``runs`` (LKH RUNS, default 1), ``max_trials`` (default n), ``params`` (a dict
@@ -113,7 +113,7 @@ class LkhTSP(Solver):
         runs = int(options.backend.get("runs", 1))
         # LKH's TIME_LIMIT starts after its preprocessing (the ascent), which takes a good part
         # of the budget on large instances: keep a share of the budget for it
-        search_s = max(0.1, (ctx.time_left() - 1.0) * (0.6 if n > 2000 else 0.9))
+        search_s = max(0.1, (ctx.time_left() - 1.0) * (0.5 if n > 1000 else 0.8))
         params = {"RUNS": runs, "SEED": options.seed + 1, "TRACE_LEVEL": 0,
                   "MAX_TRIALS": int(options.backend.get("max_trials", n)),
                   "TIME_LIMIT": round(search_s, 3), "TOTAL_TIME_LIMIT": round(search_s, 3)}

@@ -4,7 +4,7 @@ local search (segment-swap kicks) -- the fast heuristic for large instances.
 Costs are computed on the fly from the coordinates (memory linear in n; the candidate lists
 come from scipy's cKDTree), except for an explicit matrix or a callable metric, which is
 evaluated into a matrix (up to ``_tsp_graph.MAX_CALLABLE_NODES`` nodes). Instances of at most
-12 nodes, and asymmetric ones up to 300 nodes, go to :func:`formulations.tsp.fast.shortest_tour`
+12 nodes, and asymmetric ones up to 150 nodes, go to :func:`formulations.tsp.fast.shortest_tour`
 (exact Held-Karp up to 12 nodes). Also orders two-ended items (:class:`OrderProblem`) with
 direction flips, origin and finish.
 
@@ -30,7 +30,7 @@ from solvers.registry import register
 from solvers.result import Status, StopReason
 
 _KNOWN_KEYS = {"kicks", "neighbours", "max_kick_seg"}
-_ASYM_DENSE_MAX = 300
+_ASYM_DENSE_MAX = 150
 
 
 def _is_symmetric(problem: TourProblem) -> bool:

@@ -245,3 +245,26 @@ def test_lkh_killed_at_deadline_is_no_solution(monkeypatch):
     res = get_solver("tsp", "lkh").solve(TourProblem(points=_pts(30)), SolveOptions(time_limit_s=1))
     assert res.status == Status.NO_SOLUTION and res.stop_reason == "time_limit"
     assert res.wall_time_s < 1 + 1.5
+
+
+@pytest.mark.parametrize("name", HEURISTICS)
+@pytest.mark.parametrize("closed", [True, False])
+def test_explicit_asymmetric_matrix(name, closed):
+    _available(name)
+    rng = np.random.default_rng(12)
+    M = rng.integers(1, 100, size=(25, 25)).astype(float)
+    np.fill_diagonal(M, 0)
+    p = TourProblem(matrix=M, closed=closed, start=None if closed else 3)
+    res = get_solver("tsp", name).solve(p, SolveOptions(time_limit_s=1.5))
+    assert res.status.has_solution and p.violations(res.solution) == []
+    assert res.objective == p.objective(res.solution)
+
+
+def test_two_opt_large_asymmetric_matrix_uses_kernel():
+    rng = np.random.default_rng(13)
+    pts = rng.random((200, 2)) * 100
+    M = np.sqrt(((pts[:, None] - pts[None]) ** 2).sum(-1)) + rng.random((200, 200))
+    p = TourProblem(matrix=M, closed=False)
+    res = get_solver("tsp", "two_opt").solve(p, SolveOptions(time_limit_s=3))
+    assert p.violations(res.solution) == []
+    assert res.objective < 0.5 * p.objective(np.arange(200))
