@@ -8,7 +8,9 @@ Three parts, each row straight from a Result (plus gap and memory):
 3. 5,000- and 20,000-point open paths sampled along the edges of a drawn image (OpenCV
    drawing -> Canny edges): two_opt against lkh given a long budget (the reference).
 
-Run: ``PYTHONPATH=$PWD python bench/bench_tsp_heuristics.py [out_dir] [--quick]``.
+Run: ``PYTHONPATH=$PWD python bench/bench_tsp_heuristics.py [out_dir] [--quick]
+[--only=small,tsplib,large]`` (the full run takes about 25 min on a loaded 2-core machine,
+mostly the lkh reference on the large paths).
 Writes ``tsp_heuristics.json`` and ``tsp_heuristics.md`` under out_dir.
 """
 
@@ -86,11 +88,13 @@ def bench_small(rows, quick):
         rows.append({"part": "small", "instance": f"random{n}", "n": n, "solver": "fast.shortest_tour",
                      "status": "feasible", "instances": reps,
                      "mean_time_ms": 1e3 * float(np.mean(times)),
+                     "median_time_ms": 1e3 * float(np.median(times)),
                      "p95_time_ms": 1e3 * float(np.percentile(times, 95)),
                      "gap": float(np.mean(gaps)) if gaps else None,
                      "max_gap": float(np.max(gaps)) if gaps else None,
                      "exact": n <= fast.EXACT_MAX_N})
         print(f"  random{n:<3d} shortest_tour mean {rows[-1]['mean_time_ms']:.3f} ms  "
+              f"median {rows[-1]['median_time_ms']:.3f} ms  "
               f"p95 {rows[-1]['p95_time_ms']:.3f} ms  mean gap {_pct(rows[-1]['gap'])}  "
               f"max gap {_pct(rows[-1]['max_gap'])}", flush=True)
 
@@ -156,24 +160,29 @@ def _markdown(rows) -> str:
         out.append(f"| {r['part']} | {r['instance']} | {r['n']} | {r['solver']} | {r['status']} | {obj} | "
                    f"{ref} | {_pct(r['gap'])} | {r['wall_time_s']:.2f} |")
     out += ["", "## fast.shortest_tour on random instances (gap to the exact optimum)", "",
-            "| n | instances | exact DP | mean ms | p95 ms | mean gap | max gap |", "|---|---|---|---|---|---|---|"]
+            "| n | instances | exact DP | mean ms | median ms | p95 ms | mean gap | max gap |",
+            "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["part"] == "small":
             out.append(f"| {r['n']} | {r['instances']} | {r['exact']} | {r['mean_time_ms']:.3f} | "
+                       f"{r.get('median_time_ms', float('nan')):.3f} | "
                        f"{r['p95_time_ms']:.3f} | {_pct(r['gap'])} | {_pct(r['max_gap'])} |")
     return "\n".join(out) + "\n"
 
 
-def main(out_dir: Path, quick: bool = False) -> None:
+def main(out_dir: Path, quick: bool = False, parts=("small", "tsplib", "large")) -> None:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
-    print("fast.shortest_tour, random instances:")
-    bench_small(rows, quick)
-    print("TSPLIB:")
-    bench_tsplib(rows, quick)
-    print("large open paths (drawing edges):")
-    bench_large(rows, quick)
+    if "small" in parts:
+        print("fast.shortest_tour, random instances:")
+        bench_small(rows, quick)
+    if "tsplib" in parts:
+        print("TSPLIB:")
+        bench_tsplib(rows, quick)
+    if "large" in parts:
+        print("large open paths (drawing edges):")
+        bench_large(rows, quick)
     (out_dir / "tsp_heuristics.json").write_text(json.dumps(rows, indent=1))
     md = _markdown(rows)
     (out_dir / "tsp_heuristics.md").write_text(md)
@@ -182,4 +191,6 @@ def main(out_dir: Path, quick: bool = False) -> None:
 
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
-    main(Path(args[0]) if args else Path("out/bench"), quick="--quick" in sys.argv)
+    only = [a[len("--only="):] for a in sys.argv[1:] if a.startswith("--only=")]
+    main(Path(args[0]) if args else Path("out/bench"), quick="--quick" in sys.argv,
+         parts=tuple(only[0].split(",")) if only else ("small", "tsplib", "large"))

@@ -268,3 +268,20 @@ def test_two_opt_large_asymmetric_matrix_uses_kernel():
     res = get_solver("tsp", "two_opt").solve(p, SolveOptions(time_limit_s=3))
     assert p.violations(res.solution) == []
     assert res.objective < 0.5 * p.objective(np.arange(200))
+
+
+_KERNEL_CASES = [(m, 2) for m in ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo")] + [
+    (m, 3) for m in ("euclidean", "manhattan", "chebyshev")]
+
+
+@pytest.mark.parametrize("metric,dim", _KERNEL_CASES)
+def test_two_opt_kernel_costs_match_the_problem(metric, dim):
+    # the numba kernel recomputes every metric on the fly: it must agree with formulations
+    from solvers import _tsp_graph as graph
+    from solvers import _tsp_ls as ls
+
+    pts = np.random.default_rng(21).random((40, dim)) * 60
+    p = TourProblem(points=pts, metric=metric)
+    m = graph.tour_model(p)
+    t = ls.nearest_neighbour(m.first, m.neigh, m.partner, m.entry_ok, *m.args())
+    assert m.cost(t) == pytest.approx(p.objective(graph.read_tour(p, m, t)), rel=1e-12)
