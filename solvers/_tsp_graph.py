@@ -57,6 +57,7 @@ def _metric_data(points: np.ndarray, metric):
                               f"limit of {MAX_CALLABLE_NODES} for this solver")
         M = np.array([[metric(points[a], points[b]) if a != b else 0.0 for b in range(n)]
                       for a in range(n)], dtype=float)
+        M = (M + M.T) / 2  # the kernel's deltas assume symmetry (else moves could cycle)
         return np.zeros((0, 2)), ls.MATRIX, M, None, None
     code = ls.METRIC_CODES[metric]
     X = np.array(points, dtype=float)  # a writable copy: numba types read-only arrays apart
@@ -135,7 +136,9 @@ def tour_model(problem: TourProblem, k: int = 10) -> CycleModel:
     if problem.points is not None:
         X, code, M, kd, p = _metric_data(problem.points, problem.metric)
     else:
-        X, code, M, kd, p = np.zeros((0, 2)), ls.MATRIX, np.array(problem.matrix, dtype=float), None, None
+        M = np.asarray(problem.matrix, dtype=float)
+        M = (M + M.T) / 2  # the kernel's deltas assume symmetry (else moves could cycle)
+        X, code, kd, p = np.zeros((0, 2)), ls.MATRIX, None, None
     s, e = problem.start, problem.end
     knn = _knn(n, k, kd, p, M)
     if problem.closed:

@@ -16,9 +16,10 @@ Two encodings of the instance:
   (elkai's LKH crashes on FIXED_EDGES_SECTION, hence the dummy costs.)
 
 LKH's own TIME_LIMIT (CPU seconds, counted after its preprocessing) is set to 80 % of the
-budget minus 1 s (50 % above 1,000 nodes), so that it usually returns its best tour before
-the child is killed (on a loaded machine CPU time runs slower than the wall clock). Above 2,000 nodes the candidate sets come from
-POPMUSIC with a short ascent (INITIAL_PERIOD 100): the default ascent is quadratic.
+budget minus a margin for the child's start (50 % above 1,000 nodes), so that it usually
+returns its best tour before the child is killed (on a loaded machine CPU time runs slower
+than the wall clock). Above 2,000 nodes the candidate sets come from POPMUSIC with a short
+ascent (INITIAL_PERIOD 100): the default ascent is quadratic.
 
 Backend keys: ``runs`` (LKH RUNS, default 1), ``max_trials`` (default n), ``params`` (a dict
 of extra LKH parameters, e.g. {"MAX_CANDIDATES": 5}).
@@ -113,7 +114,8 @@ class LkhTSP(Solver):
         runs = int(options.backend.get("runs", 1))
         # LKH's TIME_LIMIT starts after its preprocessing (the ascent), which takes a good part
         # of the budget on large instances: keep a share of the budget for it
-        search_s = max(0.1, (ctx.time_left() - 1.0) * (0.5 if n > 1000 else 0.8))
+        left = ctx.time_left()
+        search_s = max(0.1, (left - min(1.0, 0.3 * left)) * (0.5 if n > 1000 else 0.8))
         params = {"RUNS": runs, "SEED": options.seed + 1, "TRACE_LEVEL": 0,
                   "MAX_TRIALS": int(options.backend.get("max_trials", n)),
                   "TIME_LIMIT": round(search_s, 3), "TOTAL_TIME_LIMIT": round(search_s, 3)}
@@ -166,6 +168,11 @@ class LkhTSP(Solver):
         if out.kind != "ok":
             return Raw(Status.ERROR, stop_reason=StopReason.ERROR, log=f"LKH {out.kind}: {out.message}")
         cyc = np.array(out.value, dtype=np.int64)
+        size = n + 1 if dummy else n
+        if cyc.size != size or not np.array_equal(np.sort(cyc), np.arange(size)):
+            # LKH hit its own time limit before it had a tour (it then returns an empty one)
+            return Raw(Status.NO_SOLUTION, stop_reason=StopReason.TIME_LIMIT,
+                       log=f"LKH returned {cyc.size} nodes for {size} (out of time)")
         if dummy:
             k = int(np.flatnonzero(cyc == n)[0])
             path = np.r_[cyc[k + 1:], cyc[:k]]

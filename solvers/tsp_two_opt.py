@@ -5,7 +5,8 @@ Costs are computed on the fly from the coordinates (memory linear in n; the cand
 come from scipy's cKDTree), except for an explicit matrix or a callable metric, which is
 evaluated into a matrix (up to ``_tsp_graph.MAX_CALLABLE_NODES`` nodes). Instances of at most
 12 nodes, and asymmetric ones up to 150 nodes, go to :func:`formulations.tsp.fast.shortest_tour`
-(exact Held-Karp up to 12 nodes). Also orders two-ended items (:class:`OrderProblem`) with
+(exact Held-Karp up to 12 nodes); larger asymmetric ones are searched on their symmetric part
+(D + D^T)/2 and the better direction of the result is kept. Also orders two-ended items (:class:`OrderProblem`) with
 direction flips, origin and finish.
 
 Deterministic: the kick sequence comes from ``options.seed`` and the number of kicks is fixed
@@ -43,16 +44,17 @@ def _is_symmetric(problem: TourProblem) -> bool:
     return True
 
 
-def run_cycle(m: graph.CycleModel, options, ctx, kicks: int, max_kick_seg: int):
+def run_cycle(m: graph.CycleModel, options, ctx, kicks: int, max_kick_seg: int, score):
     """NN + local search + ILS on a cycle model until ``kicks`` kicks or the deadline.
 
-    Returns (cycle, kicks done); every incumbent length goes to ``ctx.improve``."""
+    Returns (cycle, kicks done); ``score(cycle)`` (the problem's objective of the answer read
+    from the cycle) of every incumbent goes to ``ctx.improve``."""
     t = ls.nearest_neighbour(m.first, m.neigh, m.partner, m.entry_ok, *m.args())
     ctx.log(f"nearest neighbour: {m.cost(t):.6g}")
     ls.local_search(t, m.neigh, m.partner, m.nonrev, m.max_seg, *m.args())
     length = m.cost(t)
     ctx.log(f"2-opt + Or-opt: {length:.6g}")
-    ctx.improve(length)
+    ctx.improve(score(t))
     state = np.array([(options.seed * 0x9E3779B97F4A7C15 + 1) % 2**64 or 1], dtype=np.uint64)
     done, batch = 0, 64
     while done < kicks and not ctx.expired():
@@ -64,7 +66,7 @@ def run_cycle(m: graph.CycleModel, options, ctx, kicks: int, max_kick_seg: int):
         # aim at ~50 ms per call, never past the deadline
         rate = b / max(dt, 1e-6)
         batch = int(max(1, min(rate * 0.05, rate * 0.5 * max(ctx.time_left(), 0.0), 4 * b + 64)))
-        ctx.improve(m.cost(t))
+        ctx.improve(score(t))
     ctx.log(f"ILS: {done} kicks")
     return t, done
 
@@ -105,11 +107,27 @@ class TwoOpt(Solver):
             ctx.improve(problem.objective(tour))
             ctx.log("dense path: formulations.tsp.fast.shortest_tour")
             return Raw(Status.FEASIBLE, solution=tour, stop_reason=StopReason.CONVERGED)
-        if not symmetric:
-            ctx.log("asymmetric costs: 2-opt deltas assume symmetry (objective recomputed)")
         k = int(options.backend.get("neighbours", 10))
-        m = graph.tour_model(problem, k=k)
-        return self._search(m, options, ctx, lambda t: graph.read_tour(problem, m, t), problem)
+        if symmetric:
+            m = graph.tour_model(problem, k=k)
+            return self._search(m, options, ctx, lambda t: graph.read_tour(problem, m, t), problem)
+        # asymmetric costs: search the symmetric part (D + D^T) / 2, whose cycle length is the
+        # mean of the two directions, then keep the better direction of the result
+        D = problem.dist_matrix()
+        sym = TourProblem(matrix=(D + D.T) / 2, closed=problem.closed, start=problem.start, end=problem.end)
+        m = graph.tour_model(sym, k=k)
+        ctx.log("asymmetric costs: searching their symmetric part, then the better direction")
+        raw = self._search(m, options, ctx, lambda t: graph.read_tour(sym, m, t), problem)
+        t = raw.solution
+        if problem.closed:
+            alt = np.r_[t[0], t[1:][::-1]]
+        elif problem.start is None and problem.end is None:
+            alt = t[::-1].copy()
+        else:
+            alt = t
+        if problem.objective(alt) < problem.objective(t):
+            raw.solution = alt
+        return raw
 
     def _solve_order(self, problem: OrderProblem, options, ctx) -> Raw:
         n = problem.n
@@ -133,13 +151,14 @@ class TwoOpt(Solver):
         ident = graph.identity_order(problem)
         if problem.objective(ident) < problem.objective(raw.solution):
             raw.solution = ident
+            ctx.improve(problem.objective(ident))
         return raw
 
     def _search(self, m, options, ctx, read, problem) -> Raw:
         n = m.R
         kicks = int(options.backend.get("kicks", min(30 * n, 1_000_000)))
         seg = int(options.backend.get("max_kick_seg", 30))
-        best, done = run_cycle(m, options, ctx, kicks, seg)
+        best, done = run_cycle(m, options, ctx, kicks, seg, lambda t: problem.objective(read(t)))
         sol = read(best)
         stop = StopReason.ITERATIONS if done >= kicks else StopReason.TIME_LIMIT
         return Raw(Status.FEASIBLE, solution=sol, stop_reason=stop,
