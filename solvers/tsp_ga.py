@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from formulations.errors import Unsupported
 from formulations.tsp import TourProblem
 from solvers.base import Raw, Solver
+from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
@@ -58,10 +58,10 @@ class GeneticTSP(Solver):
         cfg = dict(_DEFAULTS)
         unknown = set(options.backend) - set(cfg)
         if unknown:
-            raise Unsupported(f"unknown ga backend option(s) {sorted(unknown)}; valid: {sorted(cfg)}")
+            raise InvalidOptions(f"unknown ga backend option(s) {sorted(unknown)}; valid: {sorted(cfg)}")
         cfg.update(options.backend)
         if cfg["selection"] not in ("tournament", "roulette"):
-            raise Unsupported(f"ga selection must be 'tournament' or 'roulette', got {cfg['selection']!r}")
+            raise InvalidOptions(f"ga selection must be 'tournament' or 'roulette', got {cfg['selection']!r}")
         rng = ctx.rng
         D = problem.dist_matrix()
         n = problem.n

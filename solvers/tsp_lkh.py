@@ -33,6 +33,7 @@ from formulations.errors import Unsupported
 from formulations.tsp import TourProblem
 from solvers._child import run_in_child
 from solvers.base import Raw, Solver
+from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
@@ -105,7 +106,7 @@ class LkhTSP(Solver):
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
         unknown = set(options.backend) - _KEYS
         if unknown:
-            raise Unsupported(f"unknown lkh backend option(s) {sorted(unknown)}; valid: {sorted(_KEYS)}")
+            raise InvalidOptions(f"unknown lkh backend option(s) {sorted(unknown)}; valid: {sorted(_KEYS)}")
         n = problem.n
         if n < 3:
             tour = np.arange(n) if problem.start in (None, 0) else np.array([1, 0])

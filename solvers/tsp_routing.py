@@ -19,6 +19,7 @@ import numpy as np
 from formulations.errors import Unsupported
 from formulations.tsp import TourProblem
 from solvers.base import Raw, Solver
+from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import StopReason
 from solvers.status_maps import routing_status
@@ -50,7 +51,7 @@ class RoutingTSP(Solver):
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
         unknown = set(options.backend) - _KEYS
         if unknown:
-            raise Unsupported(f"unknown routing backend option(s) {sorted(unknown)}; valid: {sorted(_KEYS)}")
+            raise InvalidOptions(f"unknown routing backend option(s) {sorted(unknown)}; valid: {sorted(_KEYS)}")
         n = problem.n
         if n > MAX_ROUTING_NODES:
             raise Unsupported(f"tsp/routing needs all {n}x{n} pairwise costs; it is limited to "

@@ -27,6 +27,7 @@ from formulations.tsp.fast import EXACT_MAX_N, shortest_tour
 from solvers import _tsp_graph as graph
 from solvers import _tsp_ls as ls
 from solvers.base import Raw, Solver
+from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
@@ -91,11 +92,9 @@ class TwoOpt(Solver):
         return super().solve(problem, options)
 
     def _solve(self, problem, options, ctx) -> Raw:
-        from formulations.errors import Unsupported
-
         unknown = set(options.backend) - _KNOWN_KEYS
         if unknown:
-            raise Unsupported(f"unknown two_opt backend option(s) {sorted(unknown)}; "
+            raise InvalidOptions(f"unknown two_opt backend option(s) {sorted(unknown)}; "
                               f"valid: {sorted(_KNOWN_KEYS)}")
         if isinstance(problem, OrderProblem):
             return self._solve_order(problem, options, ctx)

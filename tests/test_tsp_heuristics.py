@@ -13,6 +13,7 @@ from formulations.tsp import ItemOrder, OrderProblem, TourProblem
 from formulations.tsp.fast import shortest_tour
 from formulations.tsp.tsplib import read_tsplib
 from solvers import SolveOptions, Status, get_solver, is_available, solvers_for
+from solvers.options import InvalidOptions
 
 HEURISTICS = solvers_for("tsp", exact=False)
 DATA = Path(__file__).parent / "data" / "tsplib"
@@ -177,10 +178,10 @@ def test_order_problem_conformance():
             check_conformance("tsp", name, OrderProblem(s, e, origin=np.zeros(2)), time_limit_s=1.5)
 
 
-def test_two_opt_rejects_unknown_backend_option():
-    with pytest.raises(Unsupported, match="kiks"):
-        get_solver("tsp", "two_opt").solve(TourProblem(points=_pts(20)),
-                                           SolveOptions(backend={"kiks": 3}))
+@pytest.mark.parametrize("name", HEURISTICS)
+def test_rejects_unknown_backend_option(name):
+    with pytest.raises(InvalidOptions, match="kiks"):
+        get_solver("tsp", name).solve(TourProblem(points=_pts(20)), SolveOptions(backend={"kiks": 3}))
 
 
 # -- routing and lkh specifics ---------------------------------------------------------------
