@@ -190,8 +190,10 @@ def _cooling(times, kind, layer, feed, min_layer_time_s, min_speed) -> tuple[np.
     added = 0.0
     if min_layer_time_s is None or min_layer_time_s <= 0:
         return new, 0.0
-    for lay in np.unique(layer[layer >= 0]):
-        rows = np.flatnonzero(layer == lay)
+    lab = np.flatnonzero(layer >= 0)
+    order = lab[np.argsort(layer[lab], kind="stable")]
+    _, first = np.unique(layer[order], return_index=True)
+    for rows in np.split(order, first[1:]):
         T = float(times[rows].sum())
         if T >= min_layer_time_s:
             continue
@@ -218,43 +220,55 @@ def _cooling(times, kind, layer, feed, min_layer_time_s, min_speed) -> tuple[np.
     return new, added
 
 
-def estimate_moves(delta: np.ndarray, feed_mm_s: np.ndarray, kind: np.ndarray, limits: PlannerLimits, *,
-                   dwell_s: np.ndarray | None = None, part: np.ndarray | None = None,
-                   layer: np.ndarray | None = None, codes: np.ndarray | None = None,
-                   commands: dict | None = None, envelope: bool = True, mm_min_feeds: bool = False,
-                   heating_s: float = 0.0, min_layer_time_s: float | None = None,
-                   min_print_speed_mm_s: float = 10.0, lookahead: str = "prusaslicer25") -> Estimate:
-    """Estimate the time of a move stream.
+def _row_actions(d, kind, dwell, codes, heating_s, travel_type, other):
+    """Per row SKIP / SYNC / MOVE (see the reference loop), travel flags, and the other time."""
+    from hybridfab.gcode.planner_fast import MOVE, SKIP, SYNC
 
-    delta : (n, 4) float, mm -- XYZE change of every row (0 for command rows)
-    feed_mm_s : (n,) float -- commanded feed rate
-    kind : (n,) int -- :class:`Kind` (PRINT, TRAVEL, RETRACT, UNRETRACT, Z_MOVE, OTHER)
-    dwell_s : (n,) float -- dwell of G4 rows;  part, layer : (n,) int labels (-1: none)
-    codes : (n,) object -- the command word of each row ("G1", "M109", ...)
-    commands : {row: [(code, params), ...]} -- limit-changing commands, applied before the row
-    envelope : apply M201/M203/M205 (PrusaSlicer only does with machine_limits_usage =
-        emit_to_gcode); M204 always applies
-    heating_s : time added per heat-and-wait command (M109/M190): the planner cannot know it
-    min_layer_time_s, min_print_speed_mm_s : simulate the cooling slowdown (None: off)
-    """
-    d = np.asarray(delta, dtype=float)
-    n = d.shape[0]
-    kind = np.asarray(kind)
-    feed = np.asarray(feed_mm_s, dtype=float)
-    dwell = np.zeros(n) if dwell_s is None else np.asarray(dwell_s, dtype=float)
-    part = np.full(n, -1) if part is None else np.asarray(part)
-    layer = np.full(n, -1) if layer is None else np.asarray(layer)
-    codes = np.full(n, "G1", dtype=object) if codes is None else np.asarray(codes, dtype=object)
-    commands = commands or {}
+    action = np.full(len(kind), MOVE, dtype=np.int64)
+    travel = travel_type.copy()
+    for i in np.flatnonzero(kind == int(Kind.OTHER)):
+        code = codes[i]
+        if code == "G28" and np.any(d[i, :3] != 0):
+            travel[i] = True
+            continue
+        extra = float(dwell[i]) + (heating_s if code in HEATING_CODES else 0.0)
+        if code in SYNC_CODES or extra > 0:
+            action[i] = SYNC
+            other[i] += extra
+        else:
+            action[i] = SKIP
+    return action, travel
+
+
+def _fast_times(d, feed, kind, dwell, codes, commands, limits, travel_type, other, *, envelope, mm_min,
+                heating_s, lookahead):
+    from hybridfab.gcode.planner_fast import limits_row, plan_times
+
+    n = len(kind)
+    action, travel = _row_actions(d, kind, dwell, codes, heating_s, travel_type, other)
+    lim = limits.copy()
+    table = [limits_row(lim)]
+    changed = []
+    for row in sorted(r for r in commands if 0 <= r < n):
+        for code, params in commands[row]:
+            _apply_command(lim, code, params, envelope=envelope, mm_min=mm_min)
+        changed.append(row)
+        table.append(limits_row(lim))
+    lim_id = np.searchsorted(np.asarray(changed, dtype=np.int64), np.arange(n), side="right")
+    return plan_times(d, feed, action, travel, lim_id, np.array(table), lookahead)
+
+
+def _reference_times(d, feed, kind, dwell, codes, commands, limits, travel_type, other, *, envelope, mm_min,
+                     heating_s, lookahead):
+    n = len(kind)
     tm = TimeMachine(limits.copy(), lookahead=lookahead)
-    other = np.zeros(n)
-    travel_type = (d[:, 3] <= 0) & np.any(d[:, :3] != 0, axis=1)
     dl = d.tolist()
+    kl = kind.tolist()
+    OTHER = int(Kind.OTHER)
     for i in range(n):
         for code, params in commands.get(i, ()):
-            _apply_command(tm.limits, code, params, envelope=envelope, mm_min=mm_min_feeds)
-        k = kind[i]
-        if k == Kind.OTHER:
+            _apply_command(tm.limits, code, params, envelope=envelope, mm_min=mm_min)
+        if kl[i] == OTHER:
             code = codes[i]
             if code == "G28" and any(dl[i][:3]):
                 tm.add_move(i, tuple(dl[i]), float(feed[i]), True)
@@ -269,14 +283,65 @@ def estimate_moves(delta: np.ndarray, feed_mm_s: np.ndarray, kind: np.ndarray, l
     times = np.zeros(n)
     for r, t in tm.times.items():
         times[r] += t
+    return times
+
+
+def estimate_moves(delta: np.ndarray, feed_mm_s: np.ndarray, kind: np.ndarray, limits: PlannerLimits, *,
+                   dwell_s: np.ndarray | None = None, part: np.ndarray | None = None,
+                   layer: np.ndarray | None = None, codes: np.ndarray | None = None,
+                   commands: dict | None = None, envelope: bool = True, mm_min_feeds: bool = False,
+                   heating_s: float = 0.0, min_layer_time_s: float | None = None,
+                   min_print_speed_mm_s: float = 10.0, lookahead: str = "prusaslicer25",
+                   engine: str = "fast") -> Estimate:
+    """Estimate the time of a move stream.
+
+    delta : (n, 4) float, mm -- XYZE change of every row (0 for command rows)
+    feed_mm_s : (n,) float -- commanded feed rate
+    kind : (n,) int -- :class:`Kind` (PRINT, TRAVEL, RETRACT, UNRETRACT, Z_MOVE, OTHER)
+    dwell_s : (n,) float -- dwell of G4 rows;  part, layer : (n,) int labels (-1: none)
+    codes : (n,) object -- the command word of each row ("G1", "M109", ...)
+    commands : {row: [(code, params), ...]} -- limit-changing commands, applied before the row
+    envelope : apply M201/M203/M205 (PrusaSlicer only does with machine_limits_usage =
+        emit_to_gcode); M204 always applies
+    heating_s : time added per heat-and-wait command (M109/M190): the planner cannot know it
+    min_layer_time_s, min_print_speed_mm_s : simulate the cooling slowdown (None: off)
+    engine : "fast" (the compiled planner of :mod:`hybridfab.gcode.planner_fast`) or "reference"
+        (the pure-Python :class:`~hybridfab.gcode.planner.TimeMachine`); both give the same times
+    """
+    d = np.asarray(delta, dtype=float)
+    n = d.shape[0]
+    kind = np.asarray(kind)
+    feed = np.asarray(feed_mm_s, dtype=float)
+    dwell = np.zeros(n) if dwell_s is None else np.asarray(dwell_s, dtype=float)
+    part = np.full(n, -1) if part is None else np.asarray(part)
+    layer = np.full(n, -1) if layer is None else np.asarray(layer)
+    codes = np.full(n, "G1", dtype=object) if codes is None else np.asarray(codes, dtype=object)
+    commands = commands or {}
+    other = np.zeros(n)
+    travel_type = (d[:, 3] <= 0) & np.any(d[:, :3] != 0, axis=1)
+    if engine == "reference":
+        times = _reference_times(d, feed, kind, dwell, codes, commands, limits, travel_type, other,
+                                 envelope=envelope, mm_min=mm_min_feeds, heating_s=heating_s, lookahead=lookahead)
+    elif engine == "fast":
+        times = _fast_times(d, feed, kind, dwell, codes, commands, limits, travel_type, other,
+                            envelope=envelope, mm_min=mm_min_feeds, heating_s=heating_s, lookahead=lookahead)
+    else:
+        raise ValueError(f"unknown engine {engine!r}; known: fast, reference")
     times, cooling = _cooling(times, kind, layer, feed, min_layer_time_s, min_print_speed_mm_s)
     trans = find_transitions(kind, part)
     is_print = kind == Kind.PRINT
     in_trans = trans >= 0
     move = kind != Kind.OTHER
-    layer_s = [float(times[layer == lay].sum() + other[layer == lay].sum())
-               for lay in range(int(layer.max()) + 1)] if n and layer.max() >= 0 else []
-    parts = {int(p): float(times[is_print & (part == p)].sum()) for p in np.unique(part[is_print])}
+    layer_s = []
+    if n and layer.max() >= 0:
+        ok = layer >= 0
+        layer_s = np.bincount(layer[ok], weights=(times + other)[ok], minlength=int(layer.max()) + 1).tolist()
+    parts = {}
+    if is_print.any():
+        pp = part[is_print].astype(np.int64)
+        lo = int(pp.min())
+        sums = np.bincount(pp - lo, weights=times[is_print])
+        parts = {int(p): float(sums[int(p) - lo]) for p in np.unique(pp)}
     total = float(times.sum() + other.sum())
     return Estimate(
         total_s=total, print_s=float(times[is_print].sum()) - cooling,
@@ -288,7 +353,7 @@ def estimate_moves(delta: np.ndarray, feed_mm_s: np.ndarray, kind: np.ndarray, l
 
 
 def estimate_parsed(parsed: ParsedGCode, machine=None, *, use_file_limits: bool = True, heating_s: float = 0.0,
-                    cooling: bool = False, lookahead: str | None = None) -> Estimate:
+                    cooling: bool = False, lookahead: str | None = None, engine: str = "fast") -> Estimate:
     """Estimate a parsed G-code program.
 
     Limits: PrusaSlicer's configuration footer when the file has one (and ``use_file_limits``),
@@ -325,7 +390,8 @@ def estimate_parsed(parsed: ParsedGCode, machine=None, *, use_file_limits: bool 
                          codes=m.code, commands=commands, envelope=envelope,
                          mm_min_feeds=flavor in ("reprap", "reprapfirmware"), heating_s=heating_s,
                          min_layer_time_s=machine.cooling.min_layer_time_s if cooling else None,
-                         min_print_speed_mm_s=machine.cooling.min_print_speed_mm_s, lookahead=lookahead)
+                         min_print_speed_mm_s=machine.cooling.min_print_speed_mm_s, lookahead=lookahead,
+                         engine=engine)
     est.limits_source = source
     est.limits = {"max_feed_mm_s": base.max_feed_mm_s, "max_accel_mm_s2": base.max_accel_mm_s2,
                   "jerk_mm_s": base.jerk_mm_s, "accel_print_mm_s2": base.accel_print_mm_s2,

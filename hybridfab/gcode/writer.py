@@ -31,6 +31,15 @@ def fmt(v: float, decimals: int) -> str:
     return s
 
 
+def fmt_list(values, decimals: int) -> list[str]:
+    """:func:`fmt` of every value of a list (the same strings, faster)."""
+    spec = f".{decimals}f"
+    out = [format(v, spec) for v in values]
+    if decimals > 0:
+        out = [s.rstrip("0").rstrip(".") for s in out]
+    return [s if s not in ("-0", "") else "0" for s in out]
+
+
 @dataclass(frozen=True)
 class TravelSettings:
     """How the emitter fills the gap between two paths that do not touch."""
@@ -203,12 +212,54 @@ class GCodeEmitter:
             if path.label != self._label:
                 self.comment(f"TYPE:{path.label}")
                 self._label = path.label
-        xyz, e, f, w = path.xyz, path.e_mm, path.feed_mm_s, path.width_mm
-        for k in range(path.n_segments):
-            if not path.is_travel and w[k] > 0 and (self._width is None or abs(w[k] - self._width) > 1e-6):
+        self._segments(path)
+
+    def _segments(self, path: Path) -> None:
+        """The path's moves: :meth:`move` per segment, with the numbers formatted in one go."""
+        n = path.n_segments
+        if n == 0:
+            return
+        xyz = path.xyz[1:]
+        cols = [fmt_list(xyz[:, a].tolist(), 3) for a in range(3)]
+        vals = xyz.tolist()
+        e = path.e_mm.tolist()
+        f = path.feed_mm_s.tolist()
+        w = path.width_mm.tolist()
+        cur = [fmt(float(v), 3) if np.isfinite(v) else None for v in self.pos]
+        pos = [float(v) for v in self.pos]
+        lines = self.lines
+        travel = path.is_travel
+        relative = self.relative_e
+        for k in range(n):
+            if not travel and w[k] > 0 and (self._width is None or abs(w[k] - self._width) > 1e-6):
                 self.comment(f"WIDTH:{fmt(w[k], 4)}")
                 self._width = float(w[k])
-            self.move(xyz[k + 1], float(e[k]), float(f[k]))
+            words = ["G1"]
+            for a, ax in enumerate("XYZ"):
+                s = cols[a][k]
+                if cur[a] is None or s != cur[a]:
+                    words.append(ax + s)
+                    cur[a] = s
+                    pos[a] = vals[k][a]
+            de = e[k]
+            if de != 0.0:
+                if relative:
+                    words.append("E" + fmt(de, 5))
+                else:
+                    self.e += de
+                    words.append("E" + fmt(self.e, 5))
+                if de < 0:
+                    self.retracted_mm += -de
+                else:
+                    self.retracted_mm = max(0.0, self.retracted_mm - de)
+            if len(words) == 1:
+                continue
+            fk = f[k]
+            if self.feed_mm_s is None or abs(fk - self.feed_mm_s) > 1e-9:
+                words.append("F" + fmt(fk * 60.0, 3))
+                self.feed_mm_s = fk
+            lines.append(" ".join(words))
+        self.pos[:] = pos
 
 
 class KlipperEmitter(GCodeEmitter):
