@@ -35,6 +35,9 @@ from hybridfab.gcode.moves import (
 )
 
 _CODE = re.compile(r"^([GMT])(\d+(?:\.\d+)?)$")
+# plain ints for the per-line loop (attribute access on an IntEnum class is slow)
+_K_PRINT, _K_TRAVEL, _K_RETRACT, _K_UNRETRACT, _K_Z_MOVE = (int(Kind.PRINT), int(Kind.TRAVEL), int(Kind.RETRACT),
+                                                        int(Kind.UNRETRACT), int(Kind.Z_MOVE))
 _WORD = re.compile(r"([A-Z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
 _PRUSA_OBJ = re.compile(r"^printing object (.*?)(?: id:(\d+) copy (\d+))?\s*$")
 _KLIPPER_NAME = re.compile(r"NAME=(\"[^\"]*\"|\S+)", re.IGNORECASE)
@@ -183,15 +186,15 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
     def classify(start, end, de):
         if de > 1e-9:
             if end[0] != start[0] or end[1] != start[1] or end[2] != start[2]:
-                return Kind.PRINT
-            return Kind.UNRETRACT
+                return _K_PRINT
+            return _K_UNRETRACT
         if de < -1e-9:
-            return Kind.RETRACT
+            return _K_RETRACT
         if end[0] != start[0] or end[1] != start[1]:
-            return Kind.TRAVEL
+            return _K_TRAVEL
         if end[2] != start[2]:
-            return Kind.Z_MOVE
-        return Kind.TRAVEL
+            return _K_Z_MOVE
+        return _K_TRAVEL
 
     def comment(i, raw, text):
         nonlocal producer, estimated, part, layer, feat, width, height, in_config

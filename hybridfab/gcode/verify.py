@@ -247,20 +247,28 @@ class Verifier:
                                  f"retraction of {-m.de[r]:.2f} mm in one move "
                                  f"(> {self.max_retract_mm:g} mm)"))
         # retraction state: negative E on non-print rows must be restored before printing
-        pending = 0.0
+        # (only the first printing row after a run of non-printing rows can be reached retracted)
         rows = np.flatnonzero((m.de != 0) & (m.kind != Kind.OTHER))
-        kinds, des, lines = m.kind[rows], m.de[rows], m.line[rows]
-        for k, de, line in zip(kinds, des, lines):
-            if k == Kind.PRINT:
-                if pending > 0.05:
-                    out.append(Violation(int(line), "extrusion",
-                                         f"printing while retracted by {pending:.2f} mm "
-                                         f"(retract not balanced by an unretract)"))
-                    if len(out) > 4 * self.max_violations:
-                        return
+        is_print = m.kind[rows] == Kind.PRINT
+        des, lines = m.de[rows].tolist(), m.line[rows]
+        pending, last = 0.0, -2
+        checks = []
+        for t in np.flatnonzero(~is_print).tolist():
+            if t != last + 1:              # printing rows lie between: the first one checks
+                if last >= 0:
+                    checks.append((last + 1, pending))
                 pending = 0.0
-            else:
-                pending = max(pending - de, 0.0)  # over-priming is not a collision risk
+            pending = max(pending - des[t], 0.0)  # over-priming is not a collision risk
+            last = t
+        if last >= 0 and last + 1 < len(rows):
+            checks.append((last + 1, pending))
+        for t, pend in checks:
+            if pend > 0.05:
+                out.append(Violation(int(lines[t]), "extrusion",
+                                     f"printing while retracted by {pend:.2f} mm "
+                                     f"(retract not balanced by an unretract)"))
+                if len(out) > 4 * self.max_violations:
+                    return
 
     # -- collisions with printed material ------------------------------------------------------
     def _collisions(self, parsed: ParsedGCode, parts: list[PartFootprint] | None,

@@ -70,13 +70,12 @@ def _toolpath_png(plate, schedule, max_points: int = 150_000) -> str:
                 continue
             for p in lay.paths():
                 if not p.is_travel and len(p.xyz) > 1:
-                    segs.append(np.stack([p.xyz[:-1], p.xyz[1:]], axis=1))
+                    segs.append(p.xyz)        # one polyline per path (not per segment): fast to draw
     if segs:
-        ax.add_collection(Line3DCollection(np.vstack(segs), colors="tab:blue", linewidths=0.3))
-    red = [np.stack([W[:-1], W[1:]], axis=1) for W, inter in zip(schedule.waypoints, schedule.inter)
-           if W is not None and inter]
+        ax.add_collection(Line3DCollection(segs, colors="tab:blue", linewidths=0.3))
+    red = [W for W, inter in zip(schedule.waypoints, schedule.inter) if W is not None and inter]
     if red:
-        ax.add_collection(Line3DCollection(np.vstack(red), colors="red", linewidths=0.6))
+        ax.add_collection(Line3DCollection(red, colors="red", linewidths=0.6))
     pts = np.vstack([s.reshape(-1, 3) for s in segs + red]) if (segs or red) else np.zeros((1, 3))
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     ax.set_xlim(lo[0], hi[0])
