@@ -190,7 +190,9 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     if plan.verify or plan.estimate:
         from hybridfab.gcode.parser import parse_gcode
 
+        t0 = time.perf_counter()
         parsed = parse_gcode(text)
+        stage_s["parse"] = time.perf_counter() - t0
         if plan.verify:
             t0 = time.perf_counter()
             advance(0, "verifying")
@@ -351,8 +353,10 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,
                              z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s)
+    t0 = time.perf_counter()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout)
+    stage_s["outputs"] = time.perf_counter() - t0
     return data
 
 

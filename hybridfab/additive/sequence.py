@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formulations.transition import rest_to_rest_time
-from formulations.tsp.fast import shortest_tour
+from formulations.tsp.fast import shortest_tour, tour_length
 from hybridfab.additive.collision import reaching_boxes
 from hybridfab.additive.layer_timing import LayerTiming
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer, move_waypoints
@@ -151,28 +151,150 @@ class _Orderer:
         self.time_limit_s = time_limit_s
         self.results: list = []
 
-    def order(self, starts: np.ndarray, ends: np.ndarray, cur, use_stage: bool) -> list[int]:
+    def order(self, starts: np.ndarray, ends: np.ndarray, cur, use_stage: bool, *, end: int | None = None,
+              matrix: np.ndarray | None = None) -> tuple[list[int], float]:
+        """(block order, its cost in s): an open path from ``cur`` over the blocks, ending at block
+        ``end`` when given. Arc costs: rest-to-rest XY travel time, or ``matrix`` ((m + 1, m + 1),
+        row 0 from ``cur``)."""
         m = len(starts)
         if m <= 1:
-            return list(range(m))
-        pts_from = np.vstack([cur[:2] if cur is not None else starts[0, :2], ends[:, :2]])
-        d = np.linalg.norm(pts_from[:, None, :] - starts[None, :, :2], axis=2)
-        D = np.zeros((m + 1, m + 1))
-        D[:, 1:] = rest_to_rest_time(d, self.v, self.a)
+            return list(range(m)), 0.0
+        if matrix is None:
+            pts_from = np.vstack([cur[:2] if cur is not None else starts[0, :2], ends[:, :2]])
+            d = np.linalg.norm(pts_from[:, None, :] - starts[None, :, :2], axis=2)
+            D = np.zeros((m + 1, m + 1))
+            D[:, 1:] = rest_to_rest_time(d, self.v, self.a)
+        else:
+            D = np.array(matrix, dtype=float)
         np.fill_diagonal(D, 0.0)
+        e = None if end is None else end + 1
         if use_stage and m >= 2 and self.tsp_solver:
             from formulations.tsp import TourProblem
             from solvers import SolveOptions, get_solver
 
             res = get_solver("tsp", self.tsp_solver).solve(
-                TourProblem(matrix=D, closed=False, start=0, name=f"band order ({m} parts)"),
+                TourProblem(matrix=D, closed=False, start=0, end=e, name=f"band order ({m} parts)"),
                 SolveOptions(time_limit_s=self.time_limit_s, seed=0))
             self.results.append(res)
             if res.status.has_solution:
                 tour = [int(t) for t in res.solution]
-                return [t - 1 for t in tour if t != 0]
-        tour, _ = shortest_tour(D, closed=False, start=0)
-        return [int(t) - 1 for t in tour if t != 0]
+                return [t - 1 for t in tour if t != 0], float(tour_length(D, tour, closed=False))
+        tour, cost = shortest_tour(D, closed=False, start=0, end=e)
+        return [int(t) - 1 for t in tour if t != 0], float(cost)
+
+
+class _BandCosts:
+    """Move times between the blocks of one band (lifts over what stands along the way included).
+
+    Arc i -> j: the ``stop`` time of the safe move from block i's end to block j's start, the
+    other parts of the band taken at their band tops (as if printed already: a safe bound) and
+    j at its height before the band; row 0: from where the previous band ended, every part of
+    the band still at its height before the band.
+    """
+
+    def __init__(self, blocks, timings, z, H_before, clearance: Clearance, timer: MoveTimer, hop_mm: float):
+        self.blocks, self.timings, self.clearance, self.timer, self.hop = blocks, timings, clearance, timer, hop_mm
+        self.parts = [k for k, _ in blocks]
+        self.starts = np.array([timings[k][js[0]].start for k, js in blocks])
+        self.ends = np.array([timings[k][js[-1]].end for k, js in blocks])
+        self.H_before = np.asarray(H_before, dtype=float)
+        m = len(blocks)
+        H_top = self.H_before.copy()
+        for k, js in blocks:
+            H_top[k] = max(H_top[k], float(z[k][js[-1]]))
+        W = np.zeros((m, m, 4, 3))
+        for j in range(m):
+            H = H_top.copy()
+            H[self.parts[j]] = self.H_before[self.parts[j]]
+            for i in range(m):
+                if i != j:
+                    W[i, j] = self._move(self.ends[i], self.starts[j], H)
+        t = timer.times(W.reshape(-1, 4, 3), np.ones(m * m, dtype=bool)).reshape(m, m)
+        np.fill_diagonal(t, 0.0)
+        self.inner = t
+
+    def _move(self, p, q, H) -> np.ndarray:
+        req = self.clearance.required_mm(p, q, H, self.hop)
+        return move_waypoints(p, q, max(req, p[2], q[2]))
+
+    def matrix(self, pos, prev_part) -> np.ndarray:
+        """(m + 1, m + 1) cost matrix with row 0 from ``pos`` (None: the first block's start)."""
+        m = len(self.blocks)
+        D = np.zeros((m + 1, m + 1))
+        D[1:, 1:] = self.inner
+        if pos is None:
+            d = np.linalg.norm(self.starts[:, :2] - self.starts[0, :2], axis=1)
+            D[0, 1:] = rest_to_rest_time(d, self.timer.path_v, self.timer.path_a)
+            return D
+        W = np.array([self._move(pos, q, self.H_before) for q in self.starts])
+        inter = np.array([k != prev_part for k in self.parts])
+        t = self.timer.times(W, inter)
+        same = ~inter
+        if same.any():     # into the part the previous band ended on: its own travel
+            d = np.linalg.norm(self.starts[same, :2] - np.asarray(pos)[:2], axis=1)
+            t[same] = rest_to_rest_time(d, self.timer.path_v, self.timer.path_a)
+        D[0, 1:] = t
+        return D
+
+
+def _band_orders(bands, timings, z, cur, orderer: _Orderer, use_stage: bool, clearance: Clearance,
+                 timer: MoveTimer, hop_mm: float, beam: int = 8) -> list[list[int]]:
+    """Block order of every band, chosen over all bands at once (a dynamic programme on where
+    each band ends): a band ends on a part that goes on in the next band (the band change is
+    then no inter-part move) and its end is where the next band's path starts, so a band's
+    order is chosen for the cost of the following ones too. Arc costs: :class:`_BandCosts`."""
+    n = len(timings)
+    H = np.zeros(n)
+    costs = []
+    for blocks in bands:
+        costs.append(_BandCosts(blocks, timings, z, H, clearance, timer, hop_mm))
+        H = H.copy()
+        for k, js in blocks:
+            H[k] = max(H[k], float(z[k][js[-1]]))
+    # states of band b: end block -> (cost so far, end block of band b - 1, order)
+    history: list[dict] = []
+    states: dict = {None: (0.0, None, None)}
+    for b, blocks in enumerate(bands):
+        bc = costs[b]
+        if b + 1 < len(bands):
+            nxt = {k for k, _ in bands[b + 1]}
+            cands = [i for i, k in enumerate(bc.parts) if k in nxt] or list(range(len(blocks)))
+        else:
+            cands = [None]
+        new: dict = {}
+        for key, (c0, _, _) in sorted(states.items(), key=lambda kv: kv[1][0])[:beam]:
+            if key is None:
+                D = bc.matrix(cur, None)
+            else:
+                kp, jp = bands[b - 1][key]
+                D = bc.matrix(timings[kp][jp[-1]].end, kp)
+            for e in cands:
+                order, c = orderer.order(bc.starts, bc.ends, None, False, end=e, matrix=D)
+                last = order[-1]
+                if last not in new or c0 + c < new[last][0]:
+                    new[last] = (c0 + c, key, order)
+        history.append(new)
+        states = new
+    key = min(states, key=lambda k: states[k][0])
+    out = []
+    for b in range(len(bands) - 1, -1, -1):
+        _, prev, order = history[b][key]
+        out.append(order)
+        key = prev
+    out.reverse()
+    if use_stage and orderer.tsp_solver:
+        # the chosen order once more through the TSP stage, same start and end per band
+        for b, blocks in enumerate(bands):
+            if b == 0:
+                D = costs[0].matrix(cur, None)
+            else:
+                kp, jp = bands[b - 1][out[b - 1][-1]]
+                D = costs[b].matrix(timings[kp][jp[-1]].end, kp)
+            e = out[b][-1] if b + 1 < len(bands) else None
+            order, _ = orderer.order(costs[b].starts, costs[b].ends, None, True, end=e, matrix=D)
+            if sorted(order) == list(range(len(blocks))) and (e is None or order[-1] == e):
+                out[b] = order
+    return out
 
 
 def _bands(z: list[np.ndarray], live: list[np.ndarray], strategy: str, dz: float | None, order=None):
@@ -222,13 +344,18 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
     seq: list[tuple[int, int]] = []
     band_of: list[int] = []
     cur = None if start is None else np.asarray(start, dtype=float)
+    planned = None
+    if strategy == "band" and len(bands) > 1:
+        planned = _band_orders(bands, timings, z, cur, orderer, use_stage, clearance, timer, settings.z_hop_mm)
     for b, blocks in enumerate(bands):
         if strategy == "sequential":
             idx = [0]
+        elif planned is not None:
+            idx = planned[b]
         else:
             starts = np.array([timings[k][js[0]].start for k, js in blocks])
             ends = np.array([timings[k][js[-1]].end for k, js in blocks])
-            idx = orderer.order(starts, ends, cur, use_stage)
+            idx, _ = orderer.order(starts, ends, cur, use_stage)
         for i in idx:
             k, js = blocks[i]
             seq.extend((k, j) for j in js)
