@@ -109,6 +109,23 @@ class _Grid:
         self.h = np.zeros((self.ny, self.nx))
         self.owner = np.full((self.ny, self.nx), -1, dtype=np.int32)
         self.version = 0
+        self._dirty: list[tuple[int, int, int, int, int]] = []   # (version, y0, y1, x0, x1), end exclusive
+        self._mask_boxes: dict[int, tuple] = {}                  # id(mask) -> (mask, its bounding box)
+
+    def _touched(self, iy: np.ndarray, ix: np.ndarray) -> None:
+        self.version += 1
+        self._dirty.append((self.version, int(iy.min()), int(iy.max()) + 1, int(ix.min()), int(ix.max()) + 1))
+
+    def dirty_since(self, version: int) -> tuple[int, int, int, int] | None:
+        """Bounding box (y0, y1, x0, x1; ends exclusive) of the cells raised after ``version``."""
+        import bisect
+
+        k = bisect.bisect_right(self._dirty, (version, math.inf))
+        if k >= len(self._dirty):
+            return None
+        tail = self._dirty[k:]
+        return (min(d[1] for d in tail), max(d[2] for d in tail), min(d[3] for d in tail),
+                max(d[4] for d in tail))
 
     def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ix = np.clip(np.floor((xy[:, 0] - self.x0) / self.cell).astype(np.int64), 0, self.nx - 1)
@@ -122,16 +139,28 @@ class _Grid:
         order = np.argsort(z, kind="stable")  # the highest write wins in fancy assignment
         iy, ix, z, part = iy[order], ix[order], z[order], part[order]
         higher = z > self.h[iy, ix]
+        if not np.any(higher):
+            return
         self.h[iy[higher], ix[higher]] = z[higher]
         self.owner[iy[higher], ix[higher]] = part[higher]
-        self.version += 1
+        self._touched(iy[higher], ix[higher])
 
     def raise_mask(self, mask: np.ndarray, z: float, part: int) -> None:
-        higher = mask & (self.h < z)
+        bb = self._mask_boxes.get(id(mask))
+        if bb is None:
+            iy, ix = np.nonzero(mask)
+            bb = self._mask_boxes[id(mask)] = (mask, (int(iy.min()), int(iy.max()) + 1, int(ix.min()),
+                                                      int(ix.max()) + 1) if len(iy) else None)
+        if bb[1] is None:
+            return
+        y0, y1, x0, x1 = bb[1]
+        h = self.h[y0:y1, x0:x1]
+        higher = mask[y0:y1, x0:x1] & (h < z)
         if np.any(higher):
-            self.h[higher] = z
-            self.owner[higher] = part
-            self.version += 1
+            h[higher] = z
+            self.owner[y0:y1, x0:x1][higher] = part
+            iy, ix = np.nonzero(higher)
+            self._touched(iy + y0, ix + x0)
 
     def window(self, lo_mm: float, hi_mm: float) -> tuple[int, int]:
         """Cell offsets [a, b] whose centres lie within [lo, hi] mm of a point's cell centre."""
@@ -165,6 +194,43 @@ def _dilate(grid: _Grid, box: HeadBox) -> np.ndarray:
         return _window_max(rows, ya, yb, axis=0)
     xa, xb = grid.window(box.x_min_mm, box.x_max_mm)
     return _window_max(_window_max(grid.h, ya, yb, axis=0), xa, xb, axis=1)
+
+
+class _Dilations:
+    """:func:`_dilate` of every head box, kept up to date where the grid was raised since."""
+
+    def __init__(self, grid: _Grid):
+        self.grid = grid
+        self.maps: dict[str, list] = {}
+
+    def get(self, box: HeadBox) -> np.ndarray:
+        g = self.grid
+        ent = self.maps.get(box.name)
+        if ent is None or box.spans_x:      # a spanning box's map is 1-D: cheap to redo
+            if ent is None or ent[0] != g.version:
+                ent = self.maps[box.name] = [g.version, _dilate(g, box)]
+            return ent[1]
+        if ent[0] != g.version:
+            r = g.dirty_since(ent[0])
+            if r is not None:
+                self._update(box, ent[1], r)
+            ent[0] = g.version
+        return ent[1]
+
+    def _update(self, box: HeadBox, dmap: np.ndarray, r) -> None:
+        """Recompute ``dmap`` on the cells whose box window meets the raised box ``r``."""
+        g = self.grid
+        ya, yb = g.window(box.y_min_mm, box.y_max_mm)
+        xa, xb = g.window(box.x_min_mm, box.x_max_mm)
+        y0, y1, x0, x1 = r
+        qy0, qy1 = max(0, y0 - yb), min(g.ny, y1 - ya)     # affected outputs (end exclusive)
+        qx0, qx1 = max(0, x0 - xb), min(g.nx, x1 - xa)
+        if qy0 >= qy1 or qx0 >= qx1:
+            return
+        iy0, iy1 = max(0, qy0 + min(ya, 0)), min(g.ny, qy1 + max(yb, 0))   # their inputs
+        ix0, ix1 = max(0, qx0 + min(xa, 0)), min(g.nx, qx1 + max(xb, 0))
+        sub = _window_max(_window_max(g.h[iy0:iy1, ix0:ix1], ya, yb, axis=0), xa, xb, axis=1)
+        dmap[qy0:qy1, qx0:qx1] = sub[qy0 - iy0:qy1 - iy0, qx0 - ix0:qx1 - ix0]
 
 
 def _samples(start: np.ndarray, end: np.ndarray, step: float, max_per_move: int = 20000):
@@ -286,7 +352,7 @@ class Verifier:
         bounds = np.flatnonzero(np.diff(blocks)) + 1
         starts = np.r_[0, bounds]
         ends = np.r_[bounds, len(m)]
-        cache: dict[str, tuple[int, np.ndarray]] = {}
+        dilations = _Dilations(grid)
         hmax = 0.0
         reported: set[int] = set()
         for a, b in zip(starts, ends):
@@ -297,10 +363,7 @@ class Verifier:
                     cand = sel[zlow + box.z_min_mm < hmax - HEIGHT_TOL_MM]
                     if not len(cand):
                         continue
-                    key = box.name
-                    if key not in cache or cache[key][0] != grid.version:
-                        cache[key] = (grid.version, grid.h if box is tip else _dilate(grid, box))
-                    dmap = cache[key][1]
+                    dmap = grid.h if box is tip else dilations.get(box)
                     rows, xy, z = _samples(m.start[cand], m.end[cand], step)
                     iy, ix = grid.cells(xy)
                     under = dmap[iy] if box.spans_x else dmap[iy, ix]
