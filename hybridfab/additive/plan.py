@@ -241,25 +241,67 @@ def verify_plan(parsed, machine: Machine, footprints, names):
 
 
 # -- job files ---------------------------------------------------------------------------------
-def slice_layout(layout, slicing, machine: Machine, advance=None) -> Plate:
-    """Slice every placed part (copies of one [[parts]] entry are sliced once and moved)."""
+_PENDING: list = []   # what forked slicing workers read (inherited memory, not pickled)
+
+
+def _slice_pending(i: int) -> PartToolpath:
     from hybridfab.additive.slicing import slice_mesh
 
+    mesh, slicing, machine, name = _PENDING[i]
+    return order_islands(slice_mesh(mesh, slicing, machine, name=name, cooling=False))
+
+
+def _slice_all(jobs: list, workers: int) -> list[PartToolpath]:
+    """Slice (mesh, slicing, machine, name) jobs, in forked processes when there are several."""
+    import multiprocessing
+    import os
+
+    global _PENDING
+    workers = min(len(jobs), workers or os.cpu_count() or 1)
+    if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        _PENDING = jobs
+        try:
+            return [_slice_pending(i) for i in range(len(jobs))]
+        finally:
+            _PENDING = []
+    from concurrent.futures import ProcessPoolExecutor
+
+    _PENDING = jobs
+    try:
+        # the biggest meshes first, so that the last one to finish is a small one
+        order = sorted(range(len(jobs)), key=lambda i: -len(jobs[i][0].faces))
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork")) as ex:
+            futures = {i: ex.submit(_slice_pending, i) for i in order}
+            return [futures[i].result() for i in range(len(jobs))]
+    finally:
+        _PENDING = []
+
+
+def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int = 0) -> Plate:
+    """Slice every placed part (copies of one [[parts]] entry are sliced once and moved).
+
+    workers : processes slicing different parts at once (0: one per CPU; 1: no subprocess)
+    """
     advance = advance or (lambda n=1, description=None: None)
     meshes = layout.placed_meshes()
-    done: dict[int, tuple[PartToolpath, np.ndarray]] = {}
+    first: dict[int, int] = {}
+    for i, p in enumerate(layout.parts):
+        first.setdefault(p.spec, i)
+    jobs = [(meshes[i][1], slicing, machine, meshes[i][0]) for i in first.values()]
+    advance(0, f"slicing {len(jobs)} part{'s' if len(jobs) != 1 else ''}")
+    sliced = dict(zip(first, _slice_all(jobs, workers)))
     parts = []
-    for p, (name, mesh) in zip(layout.parts, meshes):
-        if p.spec in done:
-            base, T0 = done[p.spec]
+    for p, (name, _) in zip(layout.parts, meshes):
+        base = sliced[p.spec]
+        if first[p.spec] == len(parts):
+            tp = base
+        else:
+            T0 = layout.parts[first[p.spec]].transform
             d = p.transform[:3, 3] - T0[:3, 3]
             tp = base.translated(float(d[0]), float(d[1]))
             tp.name = name
-        else:
-            advance(0, f"slicing {name}")
-            tp = order_islands(slice_mesh(mesh, slicing, machine, name=name, cooling=False))
-            done[p.spec] = (tp, p.transform)
         parts.append(tp)
+        advance(1)
     return Plate(parts=parts, source="slicer")
 
 
