@@ -90,6 +90,18 @@ def test_every_plan_verifies_and_prints_the_same_extrusion(shapes, flavor):
         if strategy != "layer":
             assert out.schedule.transitions <= out.candidates.get("layer", out.schedule).transitions or \
                 "layer" not in out.candidates
+        if strategy == "band":      # the same bands with cooling groups: written and verified too
+            from hybridfab.additive.plan import verify_plan
+            from hybridfab.additive.transitions import MoveTimer
+            from hybridfab.gcode.plan_writer import write_schedule
+
+            grouped = [c for c in out.candidates.values() if not isinstance(c, str) and c.groups is not None]
+            assert grouped
+            for g in grouped[:1]:
+                text = write_schedule(plate, g, machine, MoveTimer(machine, ms), flavor=flavor)
+                verdict = verify_plan(parse_gcode(text), machine, fps, names)
+                assert verdict.ok, [str(v) for v in verdict.violations[:5]]
+                totals["band, cooling groups"] = printed_per_part(text)
     ref = totals["layer"]
     for s, t in totals.items():
         assert t.keys() == ref.keys()
@@ -104,10 +116,18 @@ def test_bands_cut_transitions_and_cooling_is_counted():
     ms = move_settings(FAST, SLICE)
     out = plan_plate(plate, machine, fps, names, heights, FAST, ms, requested="auto", compare=True)
     layer = out.candidates["layer"]
-    bands = [s for k, s in out.candidates.items() if k.startswith("band")]
+    bands = [s for k, s in out.candidates.items() if k.startswith("band") and s.groups is None]
     assert bands and all(b.transitions < layer.transitions for b in bands)
     # tiny layers printed back to back must wait for the minimum layer time: more slowdown
     assert all(b.cooling_s > layer.cooling_s for b in bands)
+    # ... which the same bands with cooling groups win back by sharing the layers' cooling time
+    grouped = [s for s in out.candidates.values() if not isinstance(s, str) and s.groups is not None]
+    assert len(grouped) == len(bands)
+    for g in grouped:
+        plain = out.candidates[g.label.replace(", cooling groups", "")]
+        assert g.cooling_s < plain.cooling_s and g.total_s < plain.total_s
+        assert sorted(k for band in g.groups for grp in band for k in grp) == \
+            sorted(k for k, _ in {(k, plain.band[i]) for i, (k, _) in enumerate(plain.sequence)})
     assert out.schedule.total_s == min(s.total_s for s in out.candidates.values() if not isinstance(s, str))
     # the band tops respect the head clearance (gantry 2 mm - 1 mm vertical safety)
     b1 = max(bands, key=lambda s: s.band_height_mm)

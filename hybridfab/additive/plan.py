@@ -154,8 +154,14 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
             s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
                                cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm)
             candidates[s.label] = s
+            if name == "band" and plan.cooling and machine.cooling.min_layer_time_s > 0:
+                # the same bands with cooling groups (small parts share their layers' cooling time)
+                s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
+                                   cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True)
+                candidates[s.label] = s
     feasible = [s for s in candidates.values() if isinstance(s, Schedule)]
-    pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested]
+    # a requested strategy means exactly it; auto may also take bands with cooling groups
+    pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested and s.groups is None]
     chosen = min(pool, key=lambda s: s.total_s)
     comp = "; ".join(f"{k} {v.total_s / 60:.2f} min" if isinstance(v, Schedule) else f"{k}: impossible"
                      for k, v in candidates.items())
@@ -165,7 +171,8 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         # the chosen order once more through the TSP stage (a Result per band of 3+ parts)
         again = build_schedule(timings, z, clearance, machine, ms, strategy=chosen.strategy,
                                band_height_mm=chosen.band_height_mm, cooling=plan.cooling,
-                               tsp_solver=plan.tsp_solver, time_limit_s=plan.time_limit_s, heights_mm=heights_mm)
+                               tsp_solver=plan.tsp_solver, time_limit_s=plan.time_limit_s, heights_mm=heights_mm,
+                               groups=chosen.groups is not None)
         if again.total_s <= chosen.total_s + 1e-9:
             chosen = candidates[chosen.label] = again
     stage_s["sequencing"] = time.perf_counter() - t0

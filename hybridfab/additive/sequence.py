@@ -66,6 +66,7 @@ class Schedule:
     transitions: int
     part_s: list[float]
     results: list = field(default_factory=list)
+    groups: list | None = None     # band with cooling groups: per band, the parts of each group
 
     @property
     def total_s(self) -> float:
@@ -74,7 +75,7 @@ class Schedule:
     @property
     def label(self) -> str:
         if self.strategy == "band" and self.band_height_mm is not None:
-            return f"band {self.band_height_mm:.3g} mm"
+            return f"band {self.band_height_mm:.3g} mm" + (", cooling groups" if self.groups is not None else "")
         return self.strategy
 
     def summary(self) -> dict:
@@ -83,7 +84,8 @@ class Schedule:
                 "print_s": self.print_s, "cooling_s": self.cooling_s, "travel_s": self.travel_s,
                 "transition_s": self.transition_s, "transitions": self.transitions,
                 "total_s": self.total_s, "blocks": int(1 + np.count_nonzero(np.diff(
-                    [k for k, _ in self.sequence]) != 0)) if self.sequence else 0}
+                    [k for k, _ in self.sequence]) != 0)) if self.sequence else 0,
+                "cooling_groups": self.groups}
 
 
 # -- feasibility from the geometry ---------------------------------------------------------------
@@ -328,8 +330,12 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
                    machine: Machine, settings: MoveSettings, *, strategy: str,
                    band_height_mm: float | None = None, cooling: bool = True,
                    min_layer_time_s: float | None = None, tsp_solver: str | None = None,
-                   time_limit_s: float = 2.0, start=None, heights_mm=None) -> Schedule:
-    """Order the layers of every part by ``strategy`` and time the result (see the module doc)."""
+                   time_limit_s: float = 2.0, start=None, heights_mm=None, groups: bool = False) -> Schedule:
+    """Order the layers of every part by ``strategy`` and time the result (see the module doc).
+
+    groups : band strategy only -- parts of a band may share their layers' cooling time
+        (:mod:`hybridfab.additive.cooling_groups`)
+    """
     n = len(timings)
     timer = MoveTimer(machine, settings)
     live = [np.array([np.isfinite(t.start[0]) for t in tk], dtype=bool) for tk in timings]
@@ -345,9 +351,16 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
     band_of: list[int] = []
     cur = None if start is None else np.asarray(start, dtype=float)
     planned = None
-    if strategy == "band" and len(bands) > 1:
+    t_min = machine.cooling.min_layer_time_s if min_layer_time_s is None else min_layer_time_s
+    grouping = None
+    if strategy == "band" and groups:
+        from hybridfab.additive.cooling_groups import grouped_sequence
+
+        seq, band_of, grouping = grouped_sequence(bands, timings, z, cur, orderer, timer,
+                                                  t_min if cooling else 0.0, settings.z_hop_mm)
+    elif strategy == "band" and len(bands) > 1:
         planned = _band_orders(bands, timings, z, cur, orderer, use_stage, clearance, timer, settings.z_hop_mm)
-    for b, blocks in enumerate(bands):
+    for b, blocks in enumerate(bands if grouping is None else []):
         if strategy == "sequential":
             idx = [0]
         elif planned is not None:
@@ -387,7 +400,6 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
     if has_move.any():
         move_s[has_move] = timer.times(W[has_move], retract[has_move])
     # pass 2: cooling, with the times known
-    t_min = machine.cooling.min_layer_time_s if min_layer_time_s is None else min_layer_time_s
     clock = 0.0
     last: dict[int, tuple[int, float]] = {}
     factor: dict = {}
@@ -416,4 +428,4 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
                     retract=retract, move_s=move_s, inter=inter, factor=factor, print_s=print_s,
                     cooling_s=cooling_s, travel_s=float(move_s[~inter].sum()),
                     transition_s=float(move_s[inter].sum()), transitions=int(inter.sum()),
-                    part_s=part_s, results=orderer.results)
+                    part_s=part_s, results=orderer.results, groups=grouping)
