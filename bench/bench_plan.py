@@ -117,23 +117,33 @@ def main(out_dir: Path) -> None:
                                     plan=PlanSettings(estimate=False))
                 rows += _row(name, "resequence(prusaslicer)", d2, time.perf_counter() - t0)
                 rows.append({"plate": name, "source": "prusaslicer", "strategy": "(slicing)", "prusa_slicing_s": prusa_s})
+    layer = {(r["plate"], r["source"]): r for r in rows if r.get("strategy") == "layer" and "transitions" in r}
+    for r in rows:
+        ref = layer.get((r["plate"], r.get("source")))
+        if "transitions" in r and ref is not None and ref["transitions"]:
+            r["transitions_vs_layer"] = r["transitions"] / ref["transitions"] - 1.0
+            r["transition_s_vs_layer"] = r["transition_s"] / ref["transition_s"] - 1.0
+            r["total_vs_layer"] = r["total_s"] / ref["total_s"] - 1.0
     (out_dir / "bench_plan.json").write_text(json.dumps(rows, indent=1))
-    lines = ["| plate | source | strategy | transitions | transition (min) | printing (min) | cooling (min) | total (min) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| plate | source | strategy | transitions | transition (min) | printing (min) | cooling (min) | "
+             "total (min) | vs layer: transitions / transition time / total |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "transitions" in r:
+            vs = (f"{100 * r['transitions_vs_layer']:+.1f} % / {100 * r['transition_s_vs_layer']:+.1f} % / "
+                  f"{100 * r['total_vs_layer']:+.2f} %") if "total_vs_layer" in r else ""
             lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']}{' *' if r['chosen'] else ''} | "
                          f"{r['transitions']} | {r['transition_s'] / 60:.3f} | {r['print_s'] / 60:.2f} | "
-                         f"{r['cooling_s'] / 60:.2f} | {r['total_s'] / 60:.2f} |")
+                         f"{r['cooling_s'] / 60:.2f} | {r['total_s'] / 60:.2f} | {vs} |")
         elif "infeasible" in r:
-            lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']} | impossible: {r['infeasible'][:80]} ||||| ")
+            lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']} | impossible: {r['infeasible'][:80]} |||||| ")
         elif "planning_s" in r:
             lines.append(f"| {r['plate']} | {r['source']} | plan: {r['chosen_label']}, verified "
-                         f"{'OK' if r['verified'] else 'FAILED'}, planning {r['planning_s']:.1f} s ||||||")
+                         f"{'OK' if r['verified'] else 'FAILED'}, planning {r['planning_s']:.1f} s |||||||")
         elif "prusa_slicing_s" in r:
-            lines.append(f"| {r['plate']} | prusaslicer | slicing {r['prusa_slicing_s']:.1f} s ||||||")
+            lines.append(f"| {r['plate']} | prusaslicer | slicing {r['prusa_slicing_s']:.1f} s |||||||")
         else:
-            lines.append(f"| {r['plate']} | {r.get('source')} | error {r.get('error', '')[:80]} ||||||")
+            lines.append(f"| {r['plate']} | {r.get('source')} | error {r.get('error', '')[:80]} |||||||")
     md = "\n".join(lines)
     (out_dir / "bench_plan.md").write_text(md + "\n")
     print(md)

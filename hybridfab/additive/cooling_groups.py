@@ -102,8 +102,12 @@ def choose_groups(model: _BandModel) -> list[list[int]]:
     return groups
 
 
-def grouped_sequence(bands, timings, z, cur, orderer, timer: MoveTimer, t_min: float, hop_mm: float):
-    """(sequence, band of each item, groups per band) of the band plan with cooling groups."""
+def grouped_sequence(bands, timings, z, cur, orderer, timer: MoveTimer, t_min: float, hop_mm: float,
+                     planned=None):
+    """(sequence, band of each item, groups per band) of the band plan with cooling groups.
+
+    planned : the plain band plan's block order per band, kept for bands without a group
+    """
     seq: list[tuple[int, int]] = []
     band_of: list[int] = []
     chosen = []
@@ -112,6 +116,13 @@ def grouped_sequence(bands, timings, z, cur, orderer, timer: MoveTimer, t_min: f
         model = _BandModel(blocks, timings, z, timer, t_min, hop_mm)
         groups = choose_groups(model)
         chosen.append([[blocks[i][0] for i in g] for g in groups])
+        if planned is not None and all(len(g) == 1 for g in groups):
+            for i in planned[b]:
+                k, js = blocks[i]
+                seq.extend((k, j) for j in js)
+                band_of.extend([b] * len(js))
+                cur, last_part = timings[k][js[-1]].end, k
+            continue
         nxt = {k for k, _ in bands[b + 1]} if b + 1 < len(bands) else set()
         # first the group holding the part the previous band ended on, last one that goes on
         first = next((g for g in groups if any(blocks[i][0] == last_part for i in g)), None)

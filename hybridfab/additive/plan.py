@@ -158,7 +158,8 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
                 # the same bands with cooling groups (small parts share their layers' cooling time)
                 s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
                                    cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True)
-                candidates[s.label] = s
+                if any(len(g) > 1 for band in s.groups for g in band):    # else: the plain bands
+                    candidates[s.label] = s
     feasible = [s for s in candidates.values() if isinstance(s, Schedule)]
     # a requested strategy means exactly it; auto may also take bands with cooling groups
     pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested and s.groups is None]

@@ -353,13 +353,14 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
     planned = None
     t_min = machine.cooling.min_layer_time_s if min_layer_time_s is None else min_layer_time_s
     grouping = None
+    if strategy == "band" and len(bands) > 1:
+        planned = _band_orders(bands, timings, z, cur, orderer, use_stage and not groups, clearance, timer,
+                               settings.z_hop_mm)
     if strategy == "band" and groups:
         from hybridfab.additive.cooling_groups import grouped_sequence
 
         seq, band_of, grouping = grouped_sequence(bands, timings, z, cur, orderer, timer,
-                                                  t_min if cooling else 0.0, settings.z_hop_mm)
-    elif strategy == "band" and len(bands) > 1:
-        planned = _band_orders(bands, timings, z, cur, orderer, use_stage, clearance, timer, settings.z_hop_mm)
+                                                  t_min if cooling else 0.0, settings.z_hop_mm, planned)
     for b, blocks in enumerate(bands if grouping is None else []):
         if strategy == "sequential":
             idx = [0]
