@@ -37,11 +37,12 @@ def run(args) -> int:
         out = Path(args.out) / name
         print(f"== {name}: {EXAMPLES / (name + '.toml')}")
         data = run_plan(load_job(EXAMPLES / f"{name}.toml"), out, compare=True, quiet=args.quiet)
+        w = max(14, *(len(k) for k in data["comparison"]))
         for k, v in data["comparison"].items():
             if "infeasible" in v:
-                print(f"   {k:14s} impossible: {v['infeasible']}")
+                print(f"   {k:{w}s} impossible: {v['infeasible']}")
             else:
-                print(f"   {k:14s} printing {v['print_s'] / 60:7.2f} min  cooling {v['cooling_s'] / 60:5.2f} min  "
+                print(f"   {k:{w}s} printing {v['print_s'] / 60:7.2f} min  cooling {v['cooling_s'] / 60:5.2f} min  "
                       f"transitions {v['transitions']:5d} / {v['transition_s'] / 60:6.3f} min  "
                       f"total {v['total_s'] / 60:7.2f} min")
         for line in summary_lines(data, out):
