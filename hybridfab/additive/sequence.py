@@ -354,7 +354,7 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
     t_min = machine.cooling.min_layer_time_s if min_layer_time_s is None else min_layer_time_s
     grouping = None
     if strategy == "band" and len(bands) > 1:
-        planned = _band_orders(bands, timings, z, cur, orderer, use_stage and not groups, clearance, timer,
+        planned = _band_orders(bands, timings, z, cur, orderer, use_stage, clearance, timer,
                                settings.z_hop_mm)
     if strategy == "band" and groups:
         from hybridfab.additive.cooling_groups import grouped_sequence
