@@ -209,3 +209,32 @@ def test_toppra_moves_verify_and_beat_stop():
         assert out[ts].verdict.ok, [str(v) for v in out[ts].verdict.violations[:3]]
     assert out["toppra"].schedule.transition_s < out["stop"].schedule.transition_s
     assert any(r.solver == "toppra" for r in out["toppra"].results)
+
+
+def test_band_plan_changes_band_on_a_part_that_goes_on():
+    """A band ends on a part that is printed in the next band too, so the band change is that part's
+    own layer change (not an inter-part move)."""
+    from hybridfab.additive.layer_timing import time_part
+    from hybridfab.additive.sequence import build_schedule
+    from hybridfab.additive.transitions import Clearance
+
+    machine = low_gantry(2.0)
+    # tall, short, tall, short in a row: the nearest-first band order would end on the short one
+    shapes = [("cyl", 6.0, 3.0, 40, 40), ("box", 6.0, 0.8, 85, 40), ("cyl", 6.0, 2.2, 130, 40),
+              ("box", 6.0, 0.8, 175, 40)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    timings = [time_part(p, machine, travel_speed_mm_s=ms.travel_speed_mm_s) for p in plate.parts]
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    s = build_schedule(timings, z, Clearance(fps, machine, ms.xy_margin_mm), machine, ms, strategy="band",
+                       band_height_mm=1.0, heights_mm=heights)
+    bands = np.asarray(s.band)
+    parts = np.array([k for k, _ in s.sequence])
+    for b in range(bands.max()):
+        last = parts[bands == b][-1]
+        first_next = parts[bands == b + 1][0]
+        assert last in set(parts[bands == b + 1]), f"band {b} ends on a part that is done"
+        assert first_next == last
+    # inter-part moves: the blocks of every band but one per band change
+    n_blocks = sum(len(set(parts[bands == b])) for b in range(bands.max() + 1))
+    assert s.transitions == n_blocks - 1 - bands.max()
