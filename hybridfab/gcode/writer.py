@@ -215,51 +215,62 @@ class GCodeEmitter:
         self._segments(path)
 
     def _segments(self, path: Path) -> None:
-        """The path's moves: :meth:`move` per segment, with the numbers formatted in one go."""
+        """The path's moves: what :meth:`move` writes per segment, with the numbers formatted and
+        the changing axes found for the whole path at once."""
+        from itertools import accumulate
+
         n = path.n_segments
         if n == 0:
             return
         xyz = path.xyz[1:]
-        cols = [fmt_list(xyz[:, a].tolist(), 3) for a in range(3)]
-        vals = xyz.tolist()
+        cur = [fmt(float(v), 3) if np.isfinite(v) else None for v in self.pos]
+        cols, words = [], []
+        for a, ax in enumerate("XYZ"):
+            col = fmt_list(xyz[:, a].tolist(), 3)
+            prev = [cur[a], *col[:-1]]
+            words.append([ax + c if c != p else "" for c, p in zip(col, prev)])
+            cols.append(col)
         e = path.e_mm.tolist()
+        if self.relative_e:
+            e_words = ["E" + t for t in fmt_list(e, 5)]
+        else:
+            acc = list(accumulate(e, initial=self.e))[1:]
+            e_words = ["E" + t for t in fmt_list(acc, 5)]
+            self.e = acc[-1]
         f = path.feed_mm_s.tolist()
         w = path.width_mm.tolist()
-        cur = [fmt(float(v), 3) if np.isfinite(v) else None for v in self.pos]
-        pos = [float(v) for v in self.pos]
         lines = self.lines
-        travel = path.is_travel
-        relative = self.relative_e
-        for k in range(n):
-            if not travel and w[k] > 0 and (self._width is None or abs(w[k] - self._width) > 1e-6):
+        check_width = not path.is_travel
+        retracted = self.retracted_mm
+        feed = self.feed_mm_s
+        for k, (wx, wy, wz) in enumerate(zip(*words)):
+            if check_width and w[k] > 0 and (self._width is None or abs(w[k] - self._width) > 1e-6):
                 self.comment(f"WIDTH:{fmt(w[k], 4)}")
                 self._width = float(w[k])
-            words = ["G1"]
-            for a, ax in enumerate("XYZ"):
-                s = cols[a][k]
-                if cur[a] is None or s != cur[a]:
-                    words.append(ax + s)
-                    cur[a] = s
-                    pos[a] = vals[k][a]
             de = e[k]
             if de != 0.0:
-                if relative:
-                    words.append("E" + fmt(de, 5))
-                else:
-                    self.e += de
-                    words.append("E" + fmt(self.e, 5))
                 if de < 0:
-                    self.retracted_mm += -de
+                    retracted += -de
                 else:
-                    self.retracted_mm = max(0.0, self.retracted_mm - de)
-            if len(words) == 1:
+                    retracted = max(0.0, retracted - de)
+                line = "G1" + (" " + wx if wx else "") + (" " + wy if wy else "") + (" " + wz if wz else "") \
+                    + " " + e_words[k]
+            elif wx or wy or wz:
+                line = "G1" + (" " + wx if wx else "") + (" " + wy if wy else "") + (" " + wz if wz else "")
+            else:
                 continue
             fk = f[k]
-            if self.feed_mm_s is None or abs(fk - self.feed_mm_s) > 1e-9:
-                words.append("F" + fmt(fk * 60.0, 3))
-                self.feed_mm_s = fk
-            lines.append(" ".join(words))
-        self.pos[:] = pos
+            if feed is None or abs(fk - feed) > 1e-9:
+                line += " F" + fmt(fk * 60.0, 3)
+                feed = fk
+            lines.append(line)
+        self.retracted_mm = retracted
+        self.feed_mm_s = feed
+        # the position of every axis is its last written value (an unwritten one did not change)
+        for a in range(3):
+            last = next((k for k in range(n - 1, -1, -1) if words[a][k]), None)
+            if last is not None:
+                self.pos[a] = float(xyz[last, a])
 
 
 class KlipperEmitter(GCodeEmitter):
