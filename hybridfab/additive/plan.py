@@ -155,8 +155,15 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
             s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
                                cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm)
             candidates[s.label] = s
+            if name == "band" and plan.cooling and machine.cooling.min_layer_time_s > 0:
+                # the same bands with cooling groups (small parts share their layers' cooling time)
+                s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
+                                   cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True)
+                if any(len(g) > 1 for band in s.groups for g in band):    # else: the plain bands
+                    candidates[s.label] = s
     feasible = [s for s in candidates.values() if isinstance(s, Schedule)]
-    pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested]
+    # a requested strategy means exactly it; auto may also take bands with cooling groups
+    pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested and s.groups is None]
     chosen = min(pool, key=lambda s: s.total_s)
     comp = "; ".join(f"{k} {v.total_s / 60:.2f} min" if isinstance(v, Schedule) else f"{k}: impossible"
                      for k, v in candidates.items())
@@ -166,7 +173,8 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         # the chosen order once more through the TSP stage (a Result per band of 3+ parts)
         again = build_schedule(timings, z, clearance, machine, ms, strategy=chosen.strategy,
                                band_height_mm=chosen.band_height_mm, cooling=plan.cooling,
-                               tsp_solver=plan.tsp_solver, time_limit_s=plan.time_limit_s, heights_mm=heights_mm)
+                               tsp_solver=plan.tsp_solver, time_limit_s=plan.time_limit_s, heights_mm=heights_mm,
+                               groups=chosen.groups is not None)
         if again.total_s <= chosen.total_s + 1e-9:
             chosen = candidates[chosen.label] = again
     stage_s["sequencing"] = time.perf_counter() - t0
@@ -191,7 +199,9 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     if plan.verify or plan.estimate:
         from hybridfab.gcode.parser import parse_gcode
 
+        t0 = time.perf_counter()
         parsed = parse_gcode(text)
+        stage_s["parse"] = time.perf_counter() - t0
         if plan.verify:
             t0 = time.perf_counter()
             advance(0, "verifying")
@@ -240,25 +250,67 @@ def verify_plan(parsed, machine: Machine, footprints, names):
 
 
 # -- job files ---------------------------------------------------------------------------------
-def slice_layout(layout, slicing, machine: Machine, advance=None) -> Plate:
-    """Slice every placed part (copies of one [[parts]] entry are sliced once and moved)."""
+_PENDING: list = []   # what forked slicing workers read (inherited memory, not pickled)
+
+
+def _slice_pending(i: int) -> PartToolpath:
     from hybridfab.additive.slicing import slice_mesh
 
+    mesh, slicing, machine, name = _PENDING[i]
+    return order_islands(slice_mesh(mesh, slicing, machine, name=name, cooling=False))
+
+
+def _slice_all(jobs: list, workers: int) -> list[PartToolpath]:
+    """Slice (mesh, slicing, machine, name) jobs, in forked processes when there are several."""
+    import multiprocessing
+    import os
+
+    global _PENDING
+    workers = min(len(jobs), workers or os.cpu_count() or 1)
+    if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        _PENDING = jobs
+        try:
+            return [_slice_pending(i) for i in range(len(jobs))]
+        finally:
+            _PENDING = []
+    from concurrent.futures import ProcessPoolExecutor
+
+    _PENDING = jobs
+    try:
+        # the biggest meshes first, so that the last one to finish is a small one
+        order = sorted(range(len(jobs)), key=lambda i: -len(jobs[i][0].faces))
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork")) as ex:
+            futures = {i: ex.submit(_slice_pending, i) for i in order}
+            return [futures[i].result() for i in range(len(jobs))]
+    finally:
+        _PENDING = []
+
+
+def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int = 0) -> Plate:
+    """Slice every placed part (copies of one [[parts]] entry are sliced once and moved).
+
+    workers : processes slicing different parts at once (0: one per CPU; 1: no subprocess)
+    """
     advance = advance or (lambda n=1, description=None: None)
     meshes = layout.placed_meshes()
-    done: dict[int, tuple[PartToolpath, np.ndarray]] = {}
+    first: dict[int, int] = {}
+    for i, p in enumerate(layout.parts):
+        first.setdefault(p.spec, i)
+    jobs = [(meshes[i][1], slicing, machine, meshes[i][0]) for i in first.values()]
+    advance(0, f"slicing {len(jobs)} part{'s' if len(jobs) != 1 else ''}")
+    sliced = dict(zip(first, _slice_all(jobs, workers)))
     parts = []
-    for p, (name, mesh) in zip(layout.parts, meshes):
-        if p.spec in done:
-            base, T0 = done[p.spec]
+    for p, (name, _) in zip(layout.parts, meshes):
+        base = sliced[p.spec]
+        if first[p.spec] == len(parts):
+            tp = base
+        else:
+            T0 = layout.parts[first[p.spec]].transform
             d = p.transform[:3, 3] - T0[:3, 3]
             tp = base.translated(float(d[0]), float(d[1]))
             tp.name = name
-        else:
-            advance(0, f"slicing {name}")
-            tp = order_islands(slice_mesh(mesh, slicing, machine, name=name, cooling=False))
-            done[p.spec] = (tp, p.transform)
         parts.append(tp)
+        advance(1)
     return Plate(parts=parts, source="slicer")
 
 
@@ -343,10 +395,12 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,
                              z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s)
+    t0 = time.perf_counter()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
     data["warnings"] = (list(layout.warnings) + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
                         + list(plate.warnings))
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout)
+    stage_s["outputs"] = time.perf_counter() - t0
     return data
 
 

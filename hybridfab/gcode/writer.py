@@ -31,6 +31,15 @@ def fmt(v: float, decimals: int) -> str:
     return s
 
 
+def fmt_list(values, decimals: int) -> list[str]:
+    """:func:`fmt` of every value of a list (the same strings, faster)."""
+    spec = f".{decimals}f"
+    out = [format(v, spec) for v in values]
+    if decimals > 0:
+        out = [s.rstrip("0").rstrip(".") for s in out]
+    return [s if s not in ("-0", "") else "0" for s in out]
+
+
 @dataclass(frozen=True)
 class TravelSettings:
     """How the emitter fills the gap between two paths that do not touch."""
@@ -203,12 +212,65 @@ class GCodeEmitter:
             if path.label != self._label:
                 self.comment(f"TYPE:{path.label}")
                 self._label = path.label
-        xyz, e, f, w = path.xyz, path.e_mm, path.feed_mm_s, path.width_mm
-        for k in range(path.n_segments):
-            if not path.is_travel and w[k] > 0 and (self._width is None or abs(w[k] - self._width) > 1e-6):
+        self._segments(path)
+
+    def _segments(self, path: Path) -> None:
+        """The path's moves: what :meth:`move` writes per segment, with the numbers formatted and
+        the changing axes found for the whole path at once."""
+        from itertools import accumulate
+
+        n = path.n_segments
+        if n == 0:
+            return
+        xyz = path.xyz[1:]
+        cur = [fmt(float(v), 3) if np.isfinite(v) else None for v in self.pos]
+        cols, words = [], []
+        for a, ax in enumerate("XYZ"):
+            col = fmt_list(xyz[:, a].tolist(), 3)
+            prev = [cur[a], *col[:-1]]
+            words.append([ax + c if c != p else "" for c, p in zip(col, prev)])
+            cols.append(col)
+        e = path.e_mm.tolist()
+        if self.relative_e:
+            e_words = ["E" + t for t in fmt_list(e, 5)]
+        else:
+            acc = list(accumulate(e, initial=self.e))[1:]
+            e_words = ["E" + t for t in fmt_list(acc, 5)]
+            self.e = acc[-1]
+        f = path.feed_mm_s.tolist()
+        w = path.width_mm.tolist()
+        lines = self.lines
+        check_width = not path.is_travel
+        retracted = self.retracted_mm
+        feed = self.feed_mm_s
+        for k, (wx, wy, wz) in enumerate(zip(*words)):
+            if check_width and w[k] > 0 and (self._width is None or abs(w[k] - self._width) > 1e-6):
                 self.comment(f"WIDTH:{fmt(w[k], 4)}")
                 self._width = float(w[k])
-            self.move(xyz[k + 1], float(e[k]), float(f[k]))
+            de = e[k]
+            if de != 0.0:
+                if de < 0:
+                    retracted += -de
+                else:
+                    retracted = max(0.0, retracted - de)
+                line = "G1" + (" " + wx if wx else "") + (" " + wy if wy else "") + (" " + wz if wz else "") \
+                    + " " + e_words[k]
+            elif wx or wy or wz:
+                line = "G1" + (" " + wx if wx else "") + (" " + wy if wy else "") + (" " + wz if wz else "")
+            else:
+                continue
+            fk = f[k]
+            if feed is None or abs(fk - feed) > 1e-9:
+                line += " F" + fmt(fk * 60.0, 3)
+                feed = fk
+            lines.append(line)
+        self.retracted_mm = retracted
+        self.feed_mm_s = feed
+        # the position of every axis is its last written value (an unwritten one did not change)
+        for a in range(3):
+            last = next((k for k in range(n - 1, -1, -1) if words[a][k]), None)
+            if last is not None:
+                self.pos[a] = float(xyz[last, a])
 
 
 class KlipperEmitter(GCodeEmitter):
