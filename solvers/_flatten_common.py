@@ -76,14 +76,7 @@ def answer(problem: FlattenProblem, uv: np.ndarray, stop_reason: str, *, status:
 
 def backend_options(options, defaults: dict) -> dict:
     """The solver's backend options merged over ``defaults``; an unknown key raises at once."""
-    from solvers.options import InvalidOptions
-
-    unknown = sorted(set(options.backend) - set(defaults))
-    if unknown:
-        raise InvalidOptions(f"unknown backend option(s) {unknown}; valid: {sorted(defaults)}")
-    out = dict(defaults)
-    out.update(options.backend)
-    return out
+    return options.backend_over(defaults, "flatten")
 
 
 def start_uv(problem: FlattenProblem, init: str) -> tuple[np.ndarray, str]:

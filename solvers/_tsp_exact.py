@@ -10,7 +10,6 @@ import numpy as np
 
 from formulations.tsp.model_data import ArcData, cycles_of, tour_from_successors
 from solvers.base import Raw
-from solvers.options import InvalidOptions
 from solvers.result import Status, StopReason
 
 #: time kept back from a backend's limit for decoding and building the Result, s
@@ -19,10 +18,7 @@ DECODE_MARGIN_S = 0.05
 
 def backend_options(options, known: dict, solver: str) -> dict:
     """``options.backend`` merged over ``known`` defaults; a misspelt key is an error."""
-    unknown = sorted(set(options.backend) - set(known))
-    if unknown:
-        raise InvalidOptions(f"tsp/{solver}: unknown backend option(s) {unknown}; valid: {sorted(known)}")
-    return {**known, **options.backend}
+    return options.backend_over(known, f"tsp/{solver}")
 
 
 def integer_bound(bound: float, data: ArcData) -> float:

@@ -56,6 +56,17 @@ class SolveOptions:
             raise TypeError(f"unknown solve option(s) {unknown}; valid: {sorted(known)}")
         return cls(**data)
 
+    def check_backend(self, valid, solver: str) -> None:
+        """Raise :class:`InvalidOptions` naming ``solver`` if ``backend`` has a key not in ``valid``."""
+        unknown = sorted(set(self.backend) - set(valid))
+        if unknown:
+            raise InvalidOptions(f"{solver}: unknown backend option(s) {unknown}; valid: {sorted(valid)}")
+
+    def backend_over(self, defaults: dict, solver: str) -> dict:
+        """``backend`` merged over ``defaults`` (checked with :meth:`check_backend`)."""
+        self.check_backend(defaults, solver)
+        return {**defaults, **self.backend}
+
     def replace(self, **changes) -> SolveOptions:
         d = asdict(self)
         d.update(changes)

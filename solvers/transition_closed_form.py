@@ -16,7 +16,6 @@ from formulations.transition.path import dedupe
 from formulations.transition.timed import Samples, line_block
 from solvers._transition_common import with_retract
 from solvers.base import Raw, Solver
-from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
@@ -61,10 +60,7 @@ class ClosedFormTransition(Solver):
     deterministic = True
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:
-        unknown = set(options.backend) - {"v_motion_mm_s"}
-        if unknown:
-            raise InvalidOptions(f"closed_form: unknown backend option(s) {sorted(unknown)}; "
-                                 f"known: ['v_motion_mm_s']")
+        options.check_backend({"v_motion_mm_s"}, "transition/closed_form")
         vm0 = float(options.backend.get("v_motion_mm_s", 0.0))
         w = dedupe(problem.waypoints)
         seg = w[1:] - w[:-1]

@@ -55,11 +55,7 @@ class GeneticTSP(Solver):
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
-        cfg = dict(_DEFAULTS)
-        unknown = set(options.backend) - set(cfg)
-        if unknown:
-            raise InvalidOptions(f"unknown ga backend option(s) {sorted(unknown)}; valid: {sorted(cfg)}")
-        cfg.update(options.backend)
+        cfg = options.backend_over(_DEFAULTS, "tsp/ga")
         if cfg["selection"] not in ("tournament", "roulette"):
             raise InvalidOptions(f"ga selection must be 'tournament' or 'roulette', got {cfg['selection']!r}")
         rng = ctx.rng

@@ -33,7 +33,6 @@ from formulations.errors import Unsupported
 from formulations.tsp import TourProblem
 from solvers._child import run_in_child
 from solvers.base import Raw, Solver
-from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
@@ -104,9 +103,7 @@ class LkhTSP(Solver):
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
-        unknown = set(options.backend) - _KEYS
-        if unknown:
-            raise InvalidOptions(f"unknown lkh backend option(s) {sorted(unknown)}; valid: {sorted(_KEYS)}")
+        options.check_backend(_KEYS, "tsp/lkh")
         n = problem.n
         if n < 3:
             tour = np.arange(n) if problem.start in (None, 0) else np.array([1, 0])

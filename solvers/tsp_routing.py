@@ -19,7 +19,6 @@ import numpy as np
 from formulations.errors import Unsupported
 from formulations.tsp import TourProblem
 from solvers.base import Raw, Solver
-from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import StopReason
 from solvers.status_maps import routing_status
@@ -49,9 +48,7 @@ class RoutingTSP(Solver):
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
-        unknown = set(options.backend) - _KEYS
-        if unknown:
-            raise InvalidOptions(f"unknown routing backend option(s) {sorted(unknown)}; valid: {sorted(_KEYS)}")
+        options.check_backend(_KEYS, "tsp/routing")
         n = problem.n
         if n > MAX_ROUTING_NODES:
             raise Unsupported(f"tsp/routing needs all {n}x{n} pairwise costs; it is limited to "

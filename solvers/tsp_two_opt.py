@@ -27,7 +27,6 @@ from formulations.tsp.fast import EXACT_MAX_N, shortest_tour
 from solvers import _tsp_graph as graph
 from solvers import _tsp_ls as ls
 from solvers.base import Raw, Solver
-from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
@@ -92,10 +91,7 @@ class TwoOpt(Solver):
         return super().solve(problem, options)
 
     def _solve(self, problem, options, ctx) -> Raw:
-        unknown = set(options.backend) - _KNOWN_KEYS
-        if unknown:
-            raise InvalidOptions(f"unknown two_opt backend option(s) {sorted(unknown)}; "
-                              f"valid: {sorted(_KNOWN_KEYS)}")
+        options.check_backend(_KNOWN_KEYS, "tsp/two_opt")
         if isinstance(problem, OrderProblem):
             return self._solve_order(problem, options, ctx)
         n = problem.n

@@ -141,3 +141,10 @@ def test_a_solver_without_solve_cannot_be_built():
 
     with pytest.raises(TypeError, match="abstract"):
         Incomplete()
+
+
+def test_backend_options_are_checked_in_one_place():
+    opts = SolveOptions(backend={"kicks": 3})
+    assert opts.backend_over({"kicks": 1, "neighbours": 8}, "tsp/x") == {"kicks": 3, "neighbours": 8}
+    with pytest.raises(InvalidOptions, match=r"tsp/x: unknown backend option\(s\) \['kicks'\]; valid: \['k'\]"):
+        opts.check_backend({"k"}, "tsp/x")
