@@ -18,8 +18,10 @@ def cpsat_status(code) -> Status:
 
 
 def ipopt_status(return_status: str) -> Status:
+    """IPOPT on a nonconvex NLP certifies a *local* KKT point, which proves nothing about the
+    global optimum: success maps to FEASIBLE (stop reason ``converged``), never OPTIMAL."""
     if return_status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-        return Status.OPTIMAL
+        return Status.FEASIBLE
     if return_status in ("Infeasible_Problem_Detected",):
         return Status.INFEASIBLE
     if return_status in ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded",
@@ -70,3 +72,18 @@ def cvxpy_status(status: str) -> Status:
         "unbounded_inaccurate": Status.ERROR,
         "user_limit": Status.NO_SOLUTION,
     }.get(status, Status.ERROR)
+
+
+def routing_status(code, has_solution: bool) -> Status:
+    """OR-Tools routing: a solution is FEASIBLE (GLS proves nothing); none is NO_SOLUTION,
+    except ROUTING_INVALID (a model error) and ROUTING_INFEASIBLE (proven)."""
+    from ortools.constraint_solver import routing_enums_pb2
+
+    st = routing_enums_pb2.RoutingSearchStatus
+    if has_solution:
+        return Status.FEASIBLE
+    if code == st.ROUTING_INVALID:
+        return Status.ERROR
+    if code == st.ROUTING_INFEASIBLE:
+        return Status.INFEASIBLE
+    return Status.NO_SOLUTION

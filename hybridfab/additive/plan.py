@@ -24,6 +24,7 @@ from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Plate
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
+from hybridfab.output import output_dir
 
 
 @dataclass
@@ -367,21 +368,12 @@ def _write_outputs(out_dir: Path, outcome: PlanOutcome, data: dict, plate: Plate
     write_report(out_dir / "report.html", data, outcome, plate, machine, footprints, names, layout)
 
 
-def _mkdir(out_dir) -> Path:
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from None
-    return out
-
-
 def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dict:
     """The whole pipeline for a job; returns the plan.json dict."""
     from hybridfab.additive.layout import plan_layout
     from hybridfab.progress import progress
 
-    out = _mkdir(out_dir)
+    out = output_dir(out_dir)
     machine = job.load_machine()
     stage_s: dict = {}
     requested = job.plan.strategy or job.layout.strategy
@@ -405,6 +397,8 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
                              z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s)
     t0 = time.perf_counter()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
+    data["warnings"] = (list(layout.warnings) + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
+                        + list(plate.warnings))
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout)
     stage_s["outputs"] = time.perf_counter() - t0
     return data
@@ -417,7 +411,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     from hybridfab.progress import progress
 
     plan = plan or PlanSettings()
-    out = _mkdir(out_dir)
+    out = output_dir(out_dir)
     p = Path(gcode_path)
     if not p.is_file():
         raise UserError(f"G-code file {str(p)!r} not found")
@@ -425,9 +419,11 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     t0 = time.perf_counter()
     plate = import_gcode(p)
     stage_s["import"] = time.perf_counter() - t0
+    dropped = [part.name for part in plate.parts if part.extruded_mm <= 0]
     plate.parts = [part for part in plate.parts if part.extruded_mm > 0]
     if len(plate.parts) < 1:
         raise UserError(f"{p}: no printed part found")
+    warnings = list(plate.warnings) + [f"{n}: no extrusion, left out of the plan" for n in dropped]
     plate.sequence = None
     names = [part.name for part in plate.parts]
     footprints = [part.footprint() for part in plate.parts]
@@ -437,6 +433,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
         outcome = plan_plate(plate, machine, footprints, names, heights, plan, ms, requested=strategy,
                              compare=compare, advance=adv, stage_s=stage_s)
     data = plan_dict(outcome, machine, names, footprints, plate, None, source=str(p))
+    data["warnings"] = warnings + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
     _write_outputs(out, outcome, data, plate, machine, footprints, names, None)
     return data
 

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import sys
+
+from hybridfab.cli import non_negative_float
 
 
 def register(sub) -> None:
@@ -19,7 +22,7 @@ def register(sub) -> None:
                    help="use the machine profile's limits even if the file carries PrusaSlicer's")
     p.add_argument("--cooling", action="store_true",
                    help="simulate the profile's minimum layer time (slicers already apply it)")
-    p.add_argument("--heating-s", type=float, default=0.0, metavar="S",
+    p.add_argument("--heating-s", type=non_negative_float, default=0.0, metavar="S",
                    help="time to add per heat-and-wait command (M109/M190), default 0")
     p.set_defaults(func=run)
 
@@ -32,21 +35,21 @@ def _hms(t: float) -> str:
 
 
 def run(args) -> int:
-    from hybridfab.errors import UserError
     from hybridfab.gcode.estimate import estimate_parsed
-    from hybridfab.gcode.parser import parse_file
+    from hybridfab.gcode.parser import parse_file, warning_lines
     from hybridfab.machine import load_machine
 
-    if args.heating_s < 0:
-        raise UserError(f"--heating-s must be >= 0, got {args.heating_s}")
     machine = load_machine(args.machine)
     parsed = parse_file(args.file)
     est = estimate_parsed(parsed, machine, use_file_limits=not args.profile_limits,
                           heating_s=args.heating_s, cooling=args.cooling)
+    for line in warning_lines(parsed, args.file):
+        print(line, file=sys.stderr)
     if args.json:
         d = est.to_dict()
         d["file"] = str(args.file)
         d["machine"] = machine.name
+        d["parser_warnings"] = len(parsed.warnings)
         print(json.dumps(d, indent=1))
         return 0
     print(f"{args.file}: {_hms(est.total_s)} ({est.total_s:.1f} s)")
