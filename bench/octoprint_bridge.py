@@ -1,0 +1,197 @@
+"""OctoPrint's virtual printer (plugin ``virtual_printer``) as a TCP serial peer, for bench_dnc_octoprint.
+
+Run with a Python that has OctoPrint installed (not the project venv)::
+
+    /tmp/octovenv/bin/python bench/octoprint_bridge.py --log exec.json [--set KEY=JSON ...] [--latency-ms 2]
+
+It prints ``socket://127.0.0.1:PORT`` on stdout, accepts one connection, and bridges it to
+``octoprint.plugins.virtual_printer.virtual.VirtualPrinter`` (its ``write()`` / ``readline()``
+serial interface). The printer's settings are the plugin's own defaults
+(``VirtualPrinterPlugin.get_settings_defaults()``) overridden by ``--set`` (e.g.
+``--set resend_ratio=1 --set simulated_errors=[]``). Every move the printer executes (its
+``_performMove``) is logged; on disconnect or SIGTERM the log (JSON: executed moves and what the
+printer received) is written to ``--log``. ``--latency-ms`` delays each direction, like a USB link.
+This file only imports OctoPrint; it is not part of the hybridfab package.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import signal
+import socket
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+
+
+class StubSettings:
+    """The slice of OctoPrint's PluginSettings that VirtualPrinter reads, over a plain dict."""
+
+    def __init__(self, values: dict, basedir: str):
+        self.values = values
+        self.basedir = basedir
+
+    def get(self, path, merged=False):
+        v = self.values
+        for key in path:
+            v = v[key]
+        return copy.deepcopy(v)
+
+    def get_int(self, path):
+        v = self.get(path)
+        return None if v is None else int(v)
+
+    def get_float(self, path):
+        v = self.get(path)
+        return None if v is None else float(v)
+
+    def get_boolean(self, path):
+        return bool(self.get(path))
+
+    def global_get_basefolder(self, name):
+        return self.basedir
+
+
+class _NoPlugins:
+    def get_hooks(self, name):
+        return {}
+
+
+class Delay:
+    """A one-way pipe that delivers each chunk ``latency_s`` after it was put."""
+
+    def __init__(self, latency_s: float, deliver):
+        self.latency_s, self.deliver = latency_s, deliver
+        self.q: deque = deque()
+        self.cv = threading.Condition()
+        threading.Thread(target=self._run, daemon=True).start()
+
+    def put(self, data: bytes) -> None:
+        if self.latency_s <= 0:
+            self.deliver(data)
+            return
+        with self.cv:
+            self.q.append((time.monotonic() + self.latency_s, data))
+            self.cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self.cv:
+                while not self.q:
+                    self.cv.wait()
+                t, data = self.q.popleft()
+            dt = t - time.monotonic()
+            if dt > 0:
+                time.sleep(dt)
+            try:
+                self.deliver(data)
+            except OSError:
+                return
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--log", required=True, help="JSON file written at the end")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                    help="override a virtual_printer setting (value parsed as JSON, else a string)")
+    ap.add_argument("--latency-ms", type=float, default=0.0, help="added delay per direction")
+    a = ap.parse_args(argv)
+
+    from octoprint.plugins import virtual_printer as plugin
+    from octoprint.plugins.virtual_printer import virtual
+
+    values = plugin.VirtualPrinterPlugin().get_settings_defaults()
+    for item in a.set:
+        key, _, raw = item.partition("=")
+        try:
+            values[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            values[key] = raw
+    virtual.plugin_manager = lambda: _NoPlugins()   # no OctoPrint server: no custom_action hooks
+
+    executed: list[dict] = []
+    received = {"lines": 0}
+    t0 = time.monotonic()
+
+    class LoggedPrinter(virtual.VirtualPrinter):
+        def _performMove(self, line):
+            executed.append({"t": time.monotonic() - t0, "text": line.strip()})
+            return super()._performMove(line)
+
+    srv = socket.socket()
+    srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    print(f"socket://127.0.0.1:{srv.getsockname()[1]}", flush=True)
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+
+    def serve() -> None:
+        conn, _ = srv.accept()
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        with tempfile.TemporaryDirectory() as tmp:
+            vp = LoggedPrinter(StubSettings(values, tmp), None, tmp, read_timeout=0.05, write_timeout=30.0)
+            rx_size = int(values["rxBuffer"])
+            to_host = Delay(a.latency_ms / 1000, conn.sendall)
+
+            def write_all(data: bytes) -> None:
+                # the RX queue (rxBuffer bytes) takes what fits and blocks while full (flow control);
+                # a chunk larger than the whole queue would block forever once it is full: slice it
+                while data:
+                    n = vp.write(data[:rx_size])
+                    received["lines"] += data[:n].count(b"\n")
+                    data = data[n:]
+            to_printer = Delay(a.latency_ms / 1000, write_all)
+
+            def host_to_printer() -> None:
+                # VirtualPrinter processes ONE line per write() chunk (the rest of a multi-line
+                # chunk waits for the next write); OctoPrint writes one line per call, and so do we
+                pending = b""
+                while True:
+                    try:
+                        data = conn.recv(4096)
+                    except OSError:
+                        data = b""
+                    if not data:
+                        done.set()
+                        return
+                    pending += data
+                    *lines, pending = pending.split(b"\n")
+                    for line in lines:
+                        to_printer.put(line + b"\n")
+
+            def printer_to_host() -> None:
+                while not done.is_set():
+                    line = vp.readline()
+                    if line:
+                        try:
+                            to_host.put(line if line.endswith(b"\n") else line + b"\n")
+                        except OSError:
+                            done.set()
+                            return
+
+            threading.Thread(target=host_to_printer, daemon=True).start()
+            threading.Thread(target=printer_to_host, daemon=True).start()
+            done.wait()
+            t_end = time.monotonic() + 5.0        # let the queued moves finish before closing
+            while vp.buffered is not None and vp.buffered.unfinished_tasks and time.monotonic() < t_end:
+                time.sleep(0.01)
+            vp.close()
+            conn.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    done.wait()
+    time.sleep(0.3)
+    with open(a.log, "w") as f:
+        json.dump({"executed": executed, "received_lines": received["lines"], "settings": {
+            k: values[k] for k in ("resend_ratio", "simulated_errors", "okBeforeCommandOutput", "brokenResend",
+                                   "forceChecksum", "okFormatString", "rxBuffer", "commandBuffer")}}, f)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
