@@ -22,7 +22,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -112,11 +111,15 @@ def run_case(python: str, name: str, settings: dict, overrides: dict, latency_ms
            "lines": len(lines), "status": r.status, "message": r.message, "wall_s": wall,
            "acked": r.acked_index + 1, "stats": r.stats.as_dict(), "printer_received_lines": data["received_lines"]}
     row.update(check(lines, data["executed"]))
+    # lines the printer itself threw away (resend_ratio asks for the line after the one it drops)
+    row["printer_dropped"] = len(data["ratio_drops"])
+    row["missing_explained"] = row["missing"] <= row["printer_dropped"] and row["duplicated"] == 0 and (
+        row["exact"] or row["executed"] + row["missing"] == n)
     injected = settings.get("resend_ratio", 0) * data["received_lines"] / 100 + len(settings.get("simulated_errors", []))
     row["injected_faults"] = injected
     row["resend_storm"] = r.stats.resent_lines > 10 * max(1.0, injected) + 20
     row["ideal_s"] = n * 0.001
-    row["passed"] = (r.status == "completed" and row["acked"] == len(lines) and row["exact"]
+    row["passed"] = (r.status == "completed" and row["acked"] == len(lines) and row["missing_explained"]
                      and not row["resend_storm"])
     row["efficiency"] = row["ideal_s"] / wall if row["passed"] else 0.0
     return row
@@ -139,16 +142,16 @@ def main(out_dir: Path, quick: bool = False) -> None:
         st = row["stats"]
         print(f"{name[:42]:42} lat {lat:>2} ms  {row['status']:9} wall {row['wall_s']:6.2f} s  "
               f"eff {row['efficiency']:5.1%}  exact {row['exact']!s:5} missing {row['missing']:>3} "
-              f"dup {row['duplicated']:>2}  resends {st['resend_requests']:>3}  resent {st['resent_lines']:>4}  "
+              f"(printer dropped {row['printer_dropped']:>3}) dup {row['duplicated']:>2}  resends {st['resend_requests']:>3}  resent {st['resent_lines']:>4}  "
               f"timeouts {st['timeouts']:>2}  {'' if row['passed'] else 'FAIL: ' + row['message'][:60]}",
               flush=True)
     (out_dir / "bench_dnc_octoprint.json").write_text(json.dumps(rows, indent=1))
-    md = ["| printer option | latency ms/dir | status | wall s | % of ideal | exact | missing | resend req | "
-          "resent lines | prods |", "|---|---|---|---|---|---|---|---|---|---|"]
+    md = ["| printer option | latency ms/dir | status | wall s | % of ideal | exact | missing (dropped by printer) "
+          "| resend req | resent lines | prods |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         st = r["stats"]
         md.append(f"| {r['case']} | {r['latency_ms']:g} | {r['status']} | {r['wall_s']:.2f} | {r['efficiency']:.1%} "
-                  f"| {r['exact']} | {r['missing']} | {st['resend_requests']} | {st['resent_lines']} | {st['timeouts']} |")
+                  f"| {r['exact']} | {r['missing']} ({r['printer_dropped']}) | {st['resend_requests']} | {st['resent_lines']} | {st['timeouts']} |")
     (out_dir / "bench_dnc_octoprint.md").write_text("\n".join(md) + "\n")
 
 

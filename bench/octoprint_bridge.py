@@ -115,12 +115,21 @@ def main(argv=None) -> int:
 
     executed: list[dict] = []
     received = {"lines": 0}
+    ratio_drops: list[int] = []
     t0 = time.monotonic()
 
     class LoggedPrinter(virtual.VirtualPrinter):
         def _performMove(self, line):
             executed.append({"t": time.monotonic() - t0, "text": line.strip()})
             return super()._performMove(line)
+
+        def _triggerResend(self, expected=None, actual=None, checksum=None):
+            # resend_ratio's resend comes after lastN was set to the line just received, so it asks
+            # for the NEXT line and the received one is never run (a fault model no firmware has)
+            if (checksum and expected is None and actual is None and self._resend_every_n
+                    and self._received_lines % self._resend_every_n == 0):
+                ratio_drops.append(self.lastN)
+            return super()._triggerResend(expected=expected, actual=actual, checksum=checksum)
 
     srv = socket.socket()
     srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -139,10 +148,20 @@ def main(argv=None) -> int:
             to_host = Delay(a.latency_ms / 1000, conn.sendall)
 
             def write_all(data: bytes) -> None:
-                # the RX queue (rxBuffer bytes) takes what fits and blocks while full (flow control);
-                # a chunk larger than the whole queue would block forever once it is full: slice it
+                # The RX queue (rxBuffer bytes) is filled only with what fits now, waiting outside
+                # write() while it is full (flow control, no byte lost). VirtualPrinter.write() blocks
+                # while holding the printer's _incoming_lock, which its reader needs to send a resend
+                # request: a blocking write deadlocks it until write_timeout. A chunk larger than the
+                # queue would also never fit.
                 while data:
-                    n = vp.write(data[:rx_size])
+                    q = vp.incoming
+                    if q is None:
+                        return
+                    free = q.maxsize - q.qsize()
+                    if free <= 0:
+                        time.sleep(0.0002)
+                        continue
+                    n = vp.write(data[:min(free, rx_size)])
                     received["lines"] += data[:n].count(b"\n")
                     data = data[n:]
             to_printer = Delay(a.latency_ms / 1000, write_all)
@@ -187,7 +206,8 @@ def main(argv=None) -> int:
     done.wait()
     time.sleep(0.3)
     with open(a.log, "w") as f:
-        json.dump({"executed": executed, "received_lines": received["lines"], "settings": {
+        json.dump({"executed": executed, "received_lines": received["lines"], "ratio_drops": ratio_drops,
+                   "settings": {
             k: values[k] for k in ("resend_ratio", "simulated_errors", "okBeforeCommandOutput", "brokenResend",
                                    "forceChecksum", "okFormatString", "rxBuffer", "commandBuffer")}}, f)
     return 0
