@@ -187,3 +187,15 @@ def test_a_window_larger_than_the_ring_overflows_it():
     cfg = replace(FAST, rx_buffer_bytes=512)
     r, sim, ex, _ = run("pty", True, lines=lines, sim_cfg=SimConfig(move_s=0.001, advanced_ok=True), cfg=cfg)
     assert sim.stats.rx_dropped_bytes > 0
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("advanced", [False, True])
+def test_ok_before_the_m105_report_completes(advanced):
+    """Firmware that answers M105 with "ok" and then " T:..." on its own line (OctoPrint's
+    virtual printer okBeforeCommandOutput): the end-of-job check must still confirm, not hang."""
+    lines = job(2000)
+    r, sim, ex, wall = run("socket", advanced, lines=lines,
+                           sim_cfg=SimConfig(advanced_ok=advanced, move_s=0.00005, ok_before_output=True))
+    assert_exact(r, sim, ex, lines)
+    assert wall < 30

@@ -83,6 +83,8 @@ class MarlinProtocol:
         self.since_sync = 0
         self.end_phase = False
         self.confirmed = False
+        # the end-of-job M105 got a plain "ok"; its " T:" report follows on its own line
+        self.sentinel_ok = False
         now = self.s.clock()
         self.last_progress = now
         self.last_prod = now
@@ -293,6 +295,13 @@ class MarlinProtocol:
         if lower == "wait" and self.out:
             self.last_progress = min(self.last_progress, now - self.cfg.quiet_s - 1)
             return
+        if self.sentinel_ok and "t:" in lower:
+            # the end-of-job M105's own report after its plain "ok": the same proof as "ok T:"
+            while self.out:
+                self._acked(self.out.popleft())
+            self.sentinel_ok = False
+            self.confirmed = True
+            return
         if lower.startswith("//action:"):
             self.s.log(f"controller: {low}")
         self.s.stats.ignored_lines += 1
@@ -329,8 +338,11 @@ class MarlinProtocol:
             m = _OK_N.search(low)
             if m and not has_t:
                 n = int(m.group(1))
+                target = next((e for e in self.out if e.n == n and not e.doomed), None)
                 if self._pop_through(lambda e: e.n == n and not e.doomed):
                     self.max_acked_n = max(self.max_acked_n, n)
+                if self.end_phase and target is not None and target.sentinel:
+                    self.sentinel_ok = True   # "ok N.." before the M105's own " T:" report
                 return
         if has_t:
             first = next((e for e in self.out if e.m105), None)
@@ -342,9 +354,15 @@ class MarlinProtocol:
                 self.confirmed = True
             return
         if self.advanced:
+            first = next((e for e in self.out if e.n is None), None)
             self._pop_through(lambda e: e.n is None)
         elif self.out:
-            self._acked(self.out.popleft(), sample=True)
+            first = self.out.popleft()
+            self._acked(first, sample=True)
+        else:
+            first = None
+        if self.end_phase and first is not None and first.sentinel:
+            self.sentinel_ok = True   # "ok" before the command's own output: wait for its " T:"
 
     def _on_error(self, low: str, now: float) -> None:
         self.s.stats.errors += 1
@@ -364,6 +382,7 @@ class MarlinProtocol:
         s = self.s
         self.err_expect = None
         self.after_resend = True
+        self.sentinel_ok = False
         self._progress(now)
         s.stats.resend_requests += 1
         if self.stale_n == n and self.stale_budget > 0:
