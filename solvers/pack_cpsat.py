@@ -16,6 +16,7 @@ from formulations.pack.cpsat import build_pack_cpsat, metric_of
 from formulations.pack.problem import PackProblem
 from solvers._pack_common import greedy_start
 from solvers.base import Raw, Solver
+from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 from solvers.status_maps import cpsat_status
@@ -70,7 +71,9 @@ class CpSatPack(Solver):
             p.log_search_progress = True
             p.log_to_stdout = False
             solver.log_callback = lines.append
-        for k, v in be.items():
+        for k, v in be.items():  # the rest are CP-SAT parameters
+            if not hasattr(p, k):
+                raise InvalidOptions(f"pack/cpsat: {k!r} is neither grid_mm, hint nor a CP-SAT parameter")
             setattr(p, k, v)
 
         cont = continuous_bound(problem)
