@@ -1,8 +1,8 @@
 """Serve a :class:`~hybridfab.dnc.simulator.ControllerSim` on a pty pair or a TCP socket.
 
 ``listen="pty"`` makes a pty pair with ``os.openpty`` and, when ``link`` is given, a symlink to
-its slave that survives a simulated disconnect (the way ``/dev/serial/by-id/...`` survives a USB
-re-plug). ``listen="socket://127.0.0.1:PORT"`` accepts one TCP client at a time (port 0 picks a
+its slave that comes back after a simulated disconnect, pointing to the new pty (the way
+``/dev/serial/by-id/...`` disappears on unplug and comes back on a USB re-plug). ``listen="socket://127.0.0.1:PORT"`` accepts one TCP client at a time (port 0 picks a
 free one). ``latency_s`` delays each direction, as a USB-serial adapter does. A disconnect fault
 closes the link for ``faults.disconnect_s`` while the controller keeps running.
 """
@@ -225,6 +225,10 @@ class SimServer:
         self._outbound.clear()
         self._pending_out.clear()
         if self.listen == "pty":
+            if self.link:
+                # unplugged: the symlink goes first, as udev removes /dev/serial/by-id/...; the
+                # freed pty number may go to another process's pty, which the link must not reach
+                self.link.unlink(missing_ok=True)
             self._close_pty()
         else:
             for s in (self.conn, self.lsock):
