@@ -225,6 +225,7 @@ class DNC:
     advanced_ok: bool | None = None            # Marlin ADVANCED_OK; unset: detected from the first ok
     quiet_s: float = 2.5                       # no ok/busy this long with lines in flight: prod (lost ok)
     history_lines: int = 1000                  # sent lines kept for resend requests
+    numbered_prods: bool = True                # lost-ok prods numbered + checksummed (false: plain M105)
 
     def __post_init__(self):
         _require(self, ("baud", "rx_buffer_bytes", "command_queue", "queue_size"), positive=True)

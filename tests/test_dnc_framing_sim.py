@@ -109,3 +109,18 @@ def test_keepalive_while_blocked_and_reset_banner():
     out = sim.take_output()
     assert out.startswith(b"start\n") and "\u00b0".encode() in out      # non-ASCII in the banner
     assert sim.last_n == 0 and not sim.queue and not sim.planner
+
+
+def test_a_damaged_unnumbered_m105_runs_as_another_command_a_numbered_one_is_rejected():
+    """Why lost-ok prods are numbered by default: one damaged byte turns "M105" into M1, M10,
+    M104, M125... which Marlin runs without any check; "N<n> M105*<cs>" is rejected instead."""
+    plain = ControllerSim(SimConfig(), Faults(seed=1, corrupt_rate=1.0))
+    for i in range(200):
+        plain.receive(b"M105\n", i * 0.01)
+    assert plain.stats.unchecked_executed > 60
+    numbered = ControllerSim(SimConfig(), Faults(seed=1, corrupt_rate=1.0))
+    for i in range(200):
+        numbered.receive(frame_marlin(1, "M105"), 0.01 * (i + 1))
+    # every damaged copy rejected (line number, checksum) or, without its N, an unknown command
+    assert numbered.stats.corrupted == 200 and numbered.stats.accepted == 0
+    assert numbered.executed == [] and numbered.stats.errors > 150

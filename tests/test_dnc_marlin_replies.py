@@ -118,9 +118,21 @@ def test_lost_ok_is_prodded_never_rewound_and_busy_holds_the_timeout():
     assert s.link.sent == before                       # busy keeps the controller alive
     t[0] = 3.0
     p.tick(t[0])
-    assert s.link.sent[len(before):] == ["M105\n"]     # a prod, not a line sent again
+    prod, = s.link.sent[len(before):]                  # a prod, not a line sent again
+    assert prod.startswith(f"N{p.next_n - 1} M105*")  # numbered: damage cannot make it another command
     assert s.stats.timeouts == 1
     p.on_line("ok T:21.0 /0.0 B:20.0 /0.0", t[0])      # its answer clears the window
+    assert not p.out
+
+
+def test_plain_m105_prods_on_request():
+    s, p, t = make(quiet_s=1.0, numbered_prods=False)
+    p.pump()
+    before = list(s.link.sent)
+    t[0] = 3.0
+    p.tick(t[0])
+    assert s.link.sent[len(before):] == ["M105\n"]
+    p.on_line("ok T:21.0 /0.0 B:20.0 /0.0", t[0])
     assert not p.out
 
 

@@ -23,7 +23,10 @@ class StreamConfig:
     rx_buffer_bytes: int = 128
     command_queue: int = 4
     checksum_every_line: bool = False  # the controller rejects un-numbered lines: prods are numbered too
-    numbered_prods: bool = False       # number lost-ok prods too (an un-numbered line runs unchecked)
+    # Lost-ok prods numbered and checksummed too. An un-numbered M105 damaged on the wire runs as
+    # another command, unchecked (M1, M10, M104, M125...: 64 % of single-byte damages in the
+    # simulator); False sends the plain "M105" Marlin hosts use.
+    numbered_prods: bool = True
     advanced_ok: bool | None = None    # None: detect from the first ok
     quiet_s: float = 2.5               # no ok/busy this long with lines in flight: prod (lost ok)
     sync_every_lines: int = 64         # plain ok: an M105 sync every this many lines (0: never)
@@ -51,7 +54,7 @@ class StreamConfig:
                   command_queue=dnc.command_queue, checksum_every_line=dnc.checksum_every_line,
                   queue_query=dnc.queue_query, queue_reply=dnc.queue_reply, queue_low=dnc.queue_low,
                   queue_size=dnc.queue_size)
-        for name in ("advanced_ok", "quiet_s", "history_lines"):
+        for name in ("advanced_ok", "quiet_s", "history_lines", "numbered_prods"):
             if getattr(dnc, name, None) is not None:
                 kw[name] = getattr(dnc, name)
         kw.update({k: v for k, v in overrides.items() if v is not None})
