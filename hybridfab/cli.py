@@ -82,6 +82,11 @@ def non_negative_float(text: str) -> float:
     return _number(text, float, lambda v: v >= 0, "zero or a positive number")
 
 
+def fraction(text: str) -> float:
+    """argparse type: a rate between 0 and 1 (fault injection)."""
+    return _number(text, float, lambda v: 0 <= v <= 1, "a fraction between 0 and 1")
+
+
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1 (for counts: threads, seeds, limits)."""
     return _number(text, int, lambda v: v >= 1, "at least 1")

@@ -104,3 +104,11 @@ def test_simulate_controller_command_prints_its_port():
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def test_simulate_controller_rejects_a_rate_outside_0_1(capsys):
+    for opt in ("--corrupt", "--drop-ok", "--garbage", "--resend-ahead"):
+        with pytest.raises(SystemExit) as e:
+            main(["simulate-controller", opt, "1.5", "--duration", "0"])
+        assert e.value.code == 2
+        assert "between 0 and 1" in capsys.readouterr().err

@@ -98,6 +98,29 @@ def test_resends_with_and_without_ok(transport, advanced, version):
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("transport,advanced", LINKS)
+@pytest.mark.parametrize("version,style", [("2.0", "marlin"), ("2.1", "marlin"), ("1.1", "marlin"),
+                                           ("2.1", "expected_got"), ("2.0", "expected_got")])
+def test_resend_requested_for_a_line_still_in_flight(transport, advanced, version, style):
+    """A controller that asks for the line after the one it just accepted, before that line
+    arrived (OctoPrint's virtual printer, resend_ratio): the lines in flight are accepted, every
+    copy sent again is rejected with one more request for the same line. Those requests are
+    echoes, not a stuck line: no abort, and the window must not leak."""
+    sim_cfg = SimConfig(version=version, advanced_ok=advanced, move_s=0.00005, error_style=style)
+    faults = Faults(seed=9, resend_ahead_rate=0.01)
+    r, sim, ex, wall = run(transport, advanced, faults, sim_cfg=sim_cfg)
+    assert_exact(r, sim, ex)
+    ahead = sim.stats.ahead_requests
+    assert ahead > 50
+    assert r.stats.timeouts <= 5, "the window leaked: the streamer stalled until a prod"
+    # one copy of each line in flight per request; "expected line E got A" shows which copies
+    # were duplicates, so requests no longer cascade into further rounds
+    per_fault = r.stats.resent_lines / ahead
+    print(version, style, transport, advanced, f"{per_fault:.2f} lines resent per fault, {wall:.2f} s")
+    assert per_fault < (20 if style == "marlin" else 6), per_fault
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("transport,advanced", LINKS)
 def test_unsolicited_and_garbage_lines(transport, advanced):
     r, sim, ex, _ = run(transport, advanced, Faults(seed=3, garbage_rate=0.03))
     assert_exact(r, sim, ex)

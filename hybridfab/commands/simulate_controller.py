@@ -7,6 +7,8 @@ import signal
 import sys
 import time
 
+from hybridfab.cli import fraction
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -21,9 +23,14 @@ def register(sub) -> None:
     p.add_argument("--advanced-ok", action="store_true", help="answer ok N<n> P<planner> B<queue>")
     p.add_argument("--move-ms", type=float, default=1.0, help="time per move (default 1 ms)")
     p.add_argument("--latency-ms", type=float, default=0.0, help="added latency per direction")
-    p.add_argument("--corrupt", type=float, default=0.0, help="fraction of received lines corrupted")
-    p.add_argument("--drop-ok", type=float, default=0.0, help="fraction of oks dropped")
-    p.add_argument("--garbage", type=float, default=0.0, help="unsolicited/garbage lines per ok")
+    p.add_argument("--corrupt", type=fraction, default=0.0, help="fraction of received lines corrupted")
+    p.add_argument("--drop-ok", type=fraction, default=0.0, help="fraction of oks dropped")
+    p.add_argument("--garbage", type=fraction, default=0.0, help="unsolicited/garbage lines per ok")
+    p.add_argument("--resend-ahead", type=fraction, default=0.0,
+                   help="fraction of accepted lines followed by a resend request for the next line, "
+                        "still in flight (OctoPrint's virtual printer resend_ratio)")
+    p.add_argument("--error-style", choices=["marlin", "expected_got"], default="marlin",
+                   help="line-number error text: Marlin's 'Last Line: L' or 'expected line E got A'")
     p.add_argument("--reset-after", type=int, help="reboot once after this many executed moves")
     p.add_argument("--disconnect-after", type=int, help="drop the link after this many accepted lines")
     p.add_argument("--disconnect-s", type=float, default=2.0)
@@ -37,9 +44,11 @@ def run(args) -> int:
     from hybridfab.dnc import ControllerSim, Faults, SimConfig, SimServer
 
     cfg = SimConfig(protocol=args.protocol, version=args.marlin_version, advanced_ok=args.advanced_ok,
-                    move_s=args.move_ms / 1000, command_queue=1 if args.protocol == "grbl" else 4)
+                    move_s=args.move_ms / 1000, command_queue=1 if args.protocol == "grbl" else 4,
+                    error_style=args.error_style)
     faults = Faults(seed=args.seed, corrupt_rate=args.corrupt, drop_ok_rate=args.drop_ok,
-                    garbage_rate=args.garbage, reset_after_moves=args.reset_after,
+                    garbage_rate=args.garbage, resend_ahead_rate=args.resend_ahead,
+                    reset_after_moves=args.reset_after,
                     disconnect_after=args.disconnect_after, disconnect_s=args.disconnect_s)
     sim = ControllerSim(cfg, faults)
     server = SimServer(sim, args.listen, latency_s=args.latency_ms / 1000, link=args.link)

@@ -10,13 +10,23 @@ nothing. With plain ``ok`` the window pops the oldest line per ``ok`` and an ``M
 ``sync_every_lines`` lines resynchronises it (its ``ok T:`` proves everything sent before it was
 processed).
 
-Recovery. A lost ``ok`` is recovered by a prod (``M105``; numbered when the controller demands
-checksums on every line), never by sending a line again: Marlin 2.1 drops a repeat of either of
-its last two line numbers silently, so a rewind deadlocks. Lines really missing are found by the
-controller's own line-number check, which asks for them. A resend request outside the history,
-for a line already acknowledged, or for the same line again and again aborts the job. The end of
-the job is confirmed by a numbered ``M105``: once the controller accepts it, every line before it
-was accepted too.
+Recovery. A lost ``ok`` is recovered by a prod, an ``M105`` numbered and checksummed like every
+line (an un-numbered one damaged on the wire runs as another command, unchecked: ``M1``, ``M10``,
+``M104``...; ``numbered_prods=False`` sends the plain one), never by sending a line again: Marlin
+2.1 drops a repeat of either of its last two line numbers silently, so a rewind deadlocks. Lines
+really missing are found by the controller's own line-number check, which asks for them. A resend
+request outside the history, for a line already acknowledged, or for the same line again and
+again aborts the job. The end of the job is confirmed by a numbered ``M105``: once the controller
+accepts it, every line before it was accepted too.
+
+Resend requests. Every line in flight behind a rejected one is rejected too, each with one more
+request for the same line: those echoes are stale, not a stuck line. Some controllers (OctoPrint's
+virtual printer) ask for a line that is still on its way; it then arrives and is accepted, and the
+copies sent again are rejected as duplicates. So a request for ``k`` also says that every line
+before ``k`` was read (the window keeps at most a queue's worth of them); ``ok N<n>`` accepts line
+``n`` even when it was taken as rejected (its pending copies are dropped); ``expected line E got A``
+with ``A < E`` is the echo of a duplicate, not a reason to send more; and a numbered ``M105`` after
+the copies clears the window of those the controller rejected or dropped silently.
 """
 
 from __future__ import annotations
@@ -32,7 +42,7 @@ _RESEND = re.compile(r"^(?:resend|rs)\s*[:\s]\s*n?\s*:?\s*(\d+)", re.I)
 _OK_N = re.compile(r"\bN(-?\d+)")
 _ADV = re.compile(r"\bP\d+\s+B\d+")
 _LAST_LINE = re.compile(r"last\s*line\s*:?\s*(\d+)", re.I)
-_EXPECTED = re.compile(r"expected\s+line\s*:?\s*(\d+)", re.I)
+_EXPECTED = re.compile(r"expected\s+line\s*:?\s*(\d+)(?:\s*,?\s*got\s*:?\s*(\d+))?", re.I)
 _EXECUTED = re.compile(r"echo:\s*executed\s+N(\d+)", re.I)
 _FATAL = re.compile(r"halted|kill\(\)|maxtemp|mintemp|thermal runaway|printer stopped", re.I)
 PROD = "M105"
@@ -53,6 +63,7 @@ class _Entry:
     #                        (damaged into an un-numbered line) in the queue, where it earns an ok
     doomed_t: float = -1.0  # when; the requested line itself (doomed_t < 0) waits for an ok
     sent_t: float = 0.0
+    resent: bool = False   # a copy sent again after a resend request
 
 
 class MarlinProtocol:
@@ -79,6 +90,7 @@ class MarlinProtocol:
         self.same_resend = 0
         self.max_acked_n = 0
         self.err_expect: int | None = None
+        self.err_got: int | None = None    # "expected line E got A": the rejected line's number
         self.err_expect_t = 0.0
         self.since_sync = 0
         self.end_phase = False
@@ -199,10 +211,15 @@ class MarlinProtocol:
                 if not self._can_send(len(data)):
                     return
                 self.resend_queue.popleft()
-                self._push(replace(self.history[n]))
+                self._push(replace(self.history[n], resent=True))
                 s.stats.resent_lines += 1
                 s.send(data)
                 continue
+            if self._copies_unsynced() and self._can_send(self._prod_bytes(numbered=True)):
+                # Its "ok T:" proves every line sent before it was answered: the copies the
+                # controller rejected, or dropped as repeats without any ok, leave the window
+                s.stats.syncs += 1
+                self._send_prod(numbered=True)
             end = len(s.job) if not s.stopping else s.next_index
             if s.next_index < end:
                 cmd = s.job[s.next_index]
@@ -222,6 +239,16 @@ class MarlinProtocol:
                 self.end_phase = True
                 self._send_numbered(PROD, None, sentinel=True)
             return
+
+    def _copies_unsynced(self) -> bool:
+        """Lines sent again are in flight with no M105 after them (a sync clears the window of the
+        copies the controller rejects or drops; a copied M105 is such a sync, else syncs chain)."""
+        for e in reversed(self.out):
+            if e.m105:
+                return False
+            if e.resent:
+                return True
+        return False
 
     def _send_prod(self, numbered: bool = False, quiet: bool = False) -> bool:
         if quiet:
@@ -329,21 +356,30 @@ class MarlinProtocol:
 
     def _on_ok(self, low: str, now: float) -> None:
         self._progress(now)
-        if self.after_resend:
-            # the ok after a resend request acknowledges the rejected line, not a processed one
-            self.after_resend = False
-            return
         has_t = "T:" in low
-        if self.advanced:
-            m = _OK_N.search(low)
-            if m and not has_t:
-                n = int(m.group(1))
-                target = next((e for e in self.out if e.n == n and not e.doomed), None)
-                if self._pop_through(lambda e: e.n == n and not e.doomed):
-                    self.max_acked_n = max(self.max_acked_n, n)
-                if self.end_phase and target is not None and target.sentinel:
-                    self.sentinel_ok = True   # "ok N.." before the M105's own " T:" report
+        m = _OK_N.search(low) if self.advanced and not has_t else None
+        if self.after_resend:
+            self.after_resend = False
+            # the ok after a resend request acknowledges the rejected line, not a processed one;
+            # "ok T:" answers an M105 and "ok N<n>" names its line (firmware that sends no ok after
+            # a resend request, 2.0.x, lets the next real ok come first)
+            if not has_t and not m:
                 return
+        if m:
+            n = int(m.group(1))
+            # "ok N<n>": line n was accepted and processed, so was every line before it, even one
+            # we took as rejected (a controller may ask for a line still on its way, then take it)
+            target = next((e for e in self.out if e.n == n), None)
+            if self._pop_through(lambda e: e.n == n):
+                self.max_acked_n = max(self.max_acked_n, n)
+                first = self.history.get(n)
+                if first is not None:
+                    self.s.acked(first.index)
+                while self.resend_queue and self.resend_queue[0] <= n:
+                    self.resend_queue.popleft()
+            if self.end_phase and target is not None and target.sentinel:
+                self.sentinel_ok = True   # "ok N.." before the M105's own " T:" report
+            return
         if has_t:
             first = next((e for e in self.out if e.m105), None)
             self._pop_through(lambda e: e.m105)
@@ -370,13 +406,32 @@ class MarlinProtocol:
         if _FATAL.search(low):
             raise StreamAbort(f"controller error: {low}")
         m = _EXPECTED.search(low)
+        self.err_got = None
         if m:
             self.err_expect = int(m.group(1))
+            self.err_got = int(m.group(2)) if m.group(2) else None
         else:
             m = _LAST_LINE.search(low)
             if m:
                 self.err_expect = int(m.group(1)) + 1
         self.err_expect_t = now
+
+    def _prune_read(self, last: int) -> None:
+        """The controller has accepted line ``last`` (it asks for ``last + 1``): it has read every
+        transmission sent up to the first one of ``last``, and of those only the newest
+        ``command_queue`` can still wait in its queue for an ok. Older ones were answered, their ok
+        lost or taken for a rejected line's: they leave the window (plain ok lags without this)."""
+        first = self.history.get(last)
+        if first is None or first.seq <= 0:
+            return
+        read = [i for i, e in enumerate(self.out) if e.seq <= first.seq]
+        excess = len(read) - self.cfg.command_queue
+        if excess <= 0:
+            return
+        drop = set(read[:excess])
+        for i in sorted(drop):
+            self._acked(self.out[i]) if not self.out[i].doomed else None
+        self.out = deque(e for i, e in enumerate(self.out) if i not in drop)
 
     def _resend(self, n: int, now: float) -> None:
         s = self.s
@@ -385,6 +440,18 @@ class MarlinProtocol:
         self.sentinel_ok = False
         self._progress(now)
         s.stats.resend_requests += 1
+        got, self.err_got = self.err_got, None
+        self._prune_read(n - 1)
+        if got is not None and got < n and (n == self.next_n or any(e.n == n and not e.doomed for e in self.out)):
+            # The controller rejected a copy of line `got`, which it already has, and line n is on
+            # its way (or not sent yet): an echo of a copy sent after a request for a line still in
+            # flight. Resending would only make more copies to reject, request after request.
+            s.stats.stale_resends += 1
+            for i, e in enumerate(self.out):
+                if e.n == got and e.resent:
+                    del self.out[i]    # that copy was read and rejected
+                    break
+            return
         if self.stale_n == n and self.stale_budget > 0:
             # caused by a line sent before we handled the first request for n
             self.stale_budget -= 1
@@ -410,12 +477,19 @@ class MarlinProtocol:
             self.last_resend_n, self.same_resend = n, 1
         # rejected lines keep their place (and their ring space) until an ok, a stale request or a
         # later line's ok shows the controller has read them
-        self.out = deque(replace(e, doomed=True, index=None, m105=False, sentinel=False, quiet=False,
+        # Every line in flight that is not n will be rejected with one more request for n: the
+        # lines after n, and copies sent again of lines before it (a controller may ask for a
+        # line still on its way, then accept it and reject the copies: OctoPrint's virtual printer)
+        in_flight = sum(1 for e in self.out if e.n is not None and not e.doomed and e.n != n
+                        and (e.n > n or e.resent))
+        # A doomed M105 stays an M105: its "ok T:", if it was accepted after all, proves what was
+        # sent before it; attributing that answer to a later copy would free ring space too early
+        self.out = deque(replace(e, doomed=True, index=None, sentinel=False, quiet=False,
                                  doomed_t=-1.0 if e.n == n else now)
                          if e.n is not None and e.n >= n and not e.doomed else e for e in self.out)
         self.resend_queue = deque(range(n, self.next_n))
         self.stale_n = n
-        self.stale_budget = max(0, self.next_n - n - 1)
+        self.stale_budget = max(0, self.next_n - n - 1, in_flight)
 
 
 def settle(s: Session, read, is_banner) -> list[str]:

@@ -56,6 +56,9 @@ class SimConfig:
     require_checksum: bool = False   # reject un-numbered lines (a firmware demanding checksums)
     ok_before_output: bool = False   # M105 answers "ok" then " T:..." on its own line
     boot_s: float = 0.05             # input ignored this long after a reset
+    # line-number error text: Marlin's "Line Number is not Last Line Number+1, Last Line: L", or
+    # "expected line E got A" (OctoPrint's virtual printer, other firmware)
+    error_style: Literal["marlin", "expected_got"] = "marlin"
     queue_query: str = "M400"        # buffered protocol
     queue_reply: str = "queue:{n}"
     queue_size: int = 16
@@ -77,6 +80,10 @@ class Faults:
     reset_after_moves: int | None = None    # reboot once after this many executed moves
     bogus_resend_after: int | None = None   # request line 1 again after this many accepted lines
     always_corrupt_n: int | None = None     # corrupt every copy of this line number
+    # after accepting a line, request the NEXT one, still in flight (OctoPrint's virtual printer
+    # resend_ratio; the line itself is kept and run here): the lines in flight are then accepted
+    # and the host's resent copies rejected, one request each
+    resend_ahead_rate: float = 0.0
     disconnect_after: int | None = None     # used by the server: accepted lines before a disconnect
     disconnect_s: float = 1.0
 
@@ -103,6 +110,7 @@ class SimStats:
     resets: int = 0
     unchecked_executed: int = 0
     busy_sent: int = 0
+    ahead_requests: int = 0       # resend_ahead_rate faults injected
 
 
 @dataclass
@@ -321,7 +329,7 @@ class ControllerSim:
                 if self.cfg.version == "2.1" and n in (self.last_n - 1, self.last_n):
                     self.stats.silent_duplicates += 1
                     return True
-                return self._line_error("Line Number is not Last Line Number+1")
+                return self._line_error("Line Number is not Last Line Number+1", got=n)
             star = text.rfind("*")
             if star < 0:
                 return self._line_error("No Checksum with line number")
@@ -334,6 +342,13 @@ class ControllerSim:
             self.stats.accepted += 1
             self._check_faults_on_accept()
             self.queue.append(_Cmd(n, body, True))
+            if self.faults.resend_ahead_rate and self.rng.random() < self.faults.resend_ahead_rate:
+                self.stats.errors += 1
+                self.stats.ahead_requests += 1
+                self._send(f"Error:checksum mismatch, Last Line: {self.last_n}".encode())
+                self._send(f"Resend: {self.last_n + 1}".encode())
+                if self.cfg.version in ("2.1", "1.1"):
+                    self._ok(None)
         else:
             if self.cfg.require_checksum:
                 return self._line_error("No Line Number with checksum")
@@ -348,9 +363,12 @@ class ControllerSim:
             self._send(b"Resend: 1")
             self._send(b"ok")
 
-    def _line_error(self, msg: str) -> bool:
+    def _line_error(self, msg: str, got: int | None = None) -> bool:
         self.stats.errors += 1
-        self._send(f"Error:{msg}, Last Line: {self.last_n}".encode())
+        if got is not None and self.cfg.error_style == "expected_got":
+            self._send(f"Error:expected line {self.last_n + 1} got {got}".encode())
+        else:
+            self._send(f"Error:{msg}, Last Line: {self.last_n}".encode())
         self.rx.clear()                     # Marlin drains the whole ring after an error
         self._send(f"Resend: {self.last_n + 1}".encode())
         if self.cfg.version in ("2.1", "1.1"):
