@@ -95,7 +95,7 @@ def check(lines: list[str], executed: list[dict]) -> dict:
     first = next((k for k, (a, b) in enumerate(zip(ran, want)) if a != b), min(len(ran), len(want)))
     missing = sorted(set(want) - set(ran))
     return {"exact": ran == want, "executed": len(ran), "first_difference": first,
-            "missing": len(missing), "missing_first": missing[:5], "duplicated": len(ran) - len(set(ran)),
+            "missing": len(missing), "missing_first": missing[:5], "_missing": missing, "duplicated": len(ran) - len(set(ran)),
             "motion_s": executed[-1]["t"] - executed[0]["t"] if len(executed) > 1 else 0.0}
 
 
@@ -111,10 +111,15 @@ def run_case(python: str, name: str, settings: dict, overrides: dict, latency_ms
            "lines": len(lines), "status": r.status, "message": r.message, "wall_s": wall,
            "acked": r.acked_index + 1, "stats": r.stats.as_dict(), "printer_received_lines": data["received_lines"]}
     row.update(check(lines, data["executed"]))
-    # lines the printer itself threw away (resend_ratio asks for the line after the one it drops)
-    row["printer_dropped"] = len(data["ratio_drops"])
-    row["missing_explained"] = row["missing"] <= row["printer_dropped"] and row["duplicated"] == 0 and (
-        row["exact"] or row["executed"] + row["missing"] == n)
+    # lines the printer itself threw away (resend_ratio asks for the line after the one it drops;
+    # resend_with_timeout marks the line it asks for as done and swallows its copy)
+    row["printer_dropped"] = len(data["printer_drops"])
+    row["printer_drops"] = data["printer_drops"]
+    # exactly the moves the printer dropped are missing, nothing else, nothing twice, order kept
+    dropped_moves = {d["text"] for d in data["printer_drops"] if (d["text"] or "").startswith("G1")}
+    ran = [e["text"] for e in data["executed"]]
+    row["missing_explained"] = (set(row.pop("_missing")) == dropped_moves and row["duplicated"] == 0
+                                and ran == [x for x in lines if x.startswith("G1") and x not in dropped_moves])
     injected = settings.get("resend_ratio", 0) * data["received_lines"] / 100 + len(settings.get("simulated_errors", []))
     row["injected_faults"] = injected
     row["resend_storm"] = r.stats.resent_lines > 10 * max(1.0, injected) + 20

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import re
 import signal
 import socket
 import sys
@@ -115,7 +116,8 @@ def main(argv=None) -> int:
 
     executed: list[dict] = []
     received = {"lines": 0}
-    ratio_drops: list[int] = []
+    printer_drops: list[dict] = []
+    sent_text: dict[int, str] = {}     # line number -> command, as the host sent it
     t0 = time.monotonic()
 
     class LoggedPrinter(virtual.VirtualPrinter):
@@ -124,11 +126,18 @@ def main(argv=None) -> int:
             return super()._performMove(line)
 
         def _triggerResend(self, expected=None, actual=None, checksum=None):
+            # Two of the printer's fault models lose a line whatever the host does:
             # resend_ratio's resend comes after lastN was set to the line just received, so it asks
-            # for the NEXT line and the received one is never run (a fault model no firmware has)
+            # for the NEXT line and the received one is never run;
             if (checksum and expected is None and actual is None and self._resend_every_n
                     and self._received_lines % self._resend_every_n == 0):
-                ratio_drops.append(self.lastN)
+                printer_drops.append({"kind": "resend_ratio", "n": self.lastN})
+            # simulated error "resend_with_timeout" asks for line n, then sets lastN = n and swallows
+            # the next line it receives: line n never runs and a copy of it is rejected
+            elif (expected is not None and actual is None and checksum is None
+                    and self._simulated_errors.get(expected) == "resend_with_timeout"
+                    and expected not in self._already_simulated_errors and not self._writingToSd):
+                printer_drops.append({"kind": "resend_with_timeout", "n": expected})
             return super()._triggerResend(expected=expected, actual=actual, checksum=checksum)
 
     srv = socket.socket()
@@ -181,6 +190,9 @@ def main(argv=None) -> int:
                     pending += data
                     *lines, pending = pending.split(b"\n")
                     for line in lines:
+                        m = re.match(rb"N(\d+) (.*?)\*\d+", line)
+                        if m:
+                            sent_text[int(m.group(1))] = m.group(2).decode("ascii", "replace").strip()
                         to_printer.put(line + b"\n")
 
             def printer_to_host() -> None:
@@ -206,7 +218,9 @@ def main(argv=None) -> int:
     done.wait()
     time.sleep(0.3)
     with open(a.log, "w") as f:
-        json.dump({"executed": executed, "received_lines": received["lines"], "ratio_drops": ratio_drops,
+        for d in printer_drops:
+            d["text"] = sent_text.get(d["n"])
+        json.dump({"executed": executed, "received_lines": received["lines"], "printer_drops": printer_drops,
                    "settings": {
             k: values[k] for k in ("resend_ratio", "simulated_errors", "okBeforeCommandOutput", "brokenResend",
                                    "forceChecksum", "okFormatString", "rxBuffer", "commandBuffer")}}, f)
