@@ -3,7 +3,8 @@
 Our streamer (``stream_job``, Marlin protocol, over ``socket://``) sends a job of 10,000 one-
 millisecond moves to ``octoprint.plugins.virtual_printer.virtual.VirtualPrinter`` (bridged to TCP
 by ``bench/octoprint_bridge.py``, which runs under a Python that has OctoPrint: ``$OCTOPRINT_PYTHON``
-or ``/tmp/octovenv/bin/python``), without faults and with each fault option the printer offers.
+or ``/tmp/octovenv/bin/python``): the DNC matrix (no faults at 0-16 ms latency per direction; 1 %
+corrupted lines + 1 % lost oks injected by the bridge) and each fault option the printer offers.
 Each run is checked against the moves the printer executed (its ``_performMove``): completed,
 every line acknowledged, the executed moves equal to the job's, no resend storm. OctoPrint is
 optional: without it this prints why it skipped.
@@ -34,20 +35,25 @@ BRIDGE = HERE / "octoprint_bridge.py"
 # OctoPrint's own default fault list for the plugin (settings "simulated_errors")
 OCTO_ERRORS = ["100:resend", "105:resend_with_timeout", "110:missing_lineno", "115:checksum_mismatch"]
 
-#: name, printer settings, stream config overrides, added latency per direction (ms)
-CASES: list[tuple[str, dict, dict, float]] = [
-    ("clean", {}, {}, 0),
-    ("clean", {}, {}, 2),
-    ("clean", {}, {}, 8),
-    ("simulated_errors (OctoPrint defaults)", {"simulated_errors": OCTO_ERRORS}, {}, 0),
-    ("resend_ratio 1 %", {"resend_ratio": 1}, {}, 0),
-    ("resend_ratio 1 % + simulated_errors", {"resend_ratio": 1, "simulated_errors": OCTO_ERRORS}, {}, 2),
-    ("brokenResend + simulated_errors", {"brokenResend": True, "simulated_errors": OCTO_ERRORS}, {}, 0),
-    ("okBeforeCommandOutput", {"okBeforeCommandOutput": True}, {}, 0),
-    ("forceChecksum", {"forceChecksum": True}, {}, 0),
-    ("forceChecksum, checksum_every_line", {"forceChecksum": True}, {"checksum_every_line": True}, 0),
-    ("okFormatString 'ok N{lastN} P0 B{buffer}'", {"okFormatString": "ok N{lastN} P0 B{buffer}"}, {}, 0),
+#: name, printer settings, stream config overrides, added latency per direction (ms), bridge faults
+FAULTS = {"corrupt": 0.01, "drop_ok": 0.01}       # the DNC matrix's 1 % corruption + 1 % lost oks
+CASES: list[tuple[str, dict, dict, float, dict]] = [
+    *[("clean", {}, {}, lat, {}) for lat in (0, 1, 2, 4, 8, 16)],
+    # the printer's RX queue pushes back instead of dropping bytes: a profile may allow a larger window
+    *[("clean, rx_buffer_bytes 512 (RX with back-pressure)", {}, {"rx_buffer_bytes": 512}, lat, {}) for lat in (8, 16)],
+    *[("1 % corrupt + 1 % lost ok (bridge)", {}, {}, lat, FAULTS) for lat in (0, 2, 8, 16)],
+    ("simulated_errors (OctoPrint defaults)", {"simulated_errors": OCTO_ERRORS}, {}, 0, {}),
+    ("resend_ratio 1 %", {"resend_ratio": 1}, {}, 0, {}),
+    ("resend_ratio 1 % + simulated_errors", {"resend_ratio": 1, "simulated_errors": OCTO_ERRORS}, {}, 2, {}),
+    ("brokenResend + simulated_errors", {"brokenResend": True, "simulated_errors": OCTO_ERRORS}, {}, 0, {}),
+    ("okBeforeCommandOutput", {"okBeforeCommandOutput": True}, {}, 0, {}),
+    ("forceChecksum", {"forceChecksum": True}, {}, 0, {}),
+    ("forceChecksum, checksum_every_line", {"forceChecksum": True}, {"checksum_every_line": True}, 0, {}),
+    ("okFormatString 'ok N{lastN} P0 B{buffer}'", {"okFormatString": "ok N{lastN} P0 B{buffer}"}, {}, 0, {}),
+    ("okFormatString ADVANCED_OK + 1 % corrupt + 1 % lost ok", {"okFormatString": "ok N{lastN} P0 B{buffer}"}, {}, 8,
+     FAULTS),
 ]
+QUICK = {("clean", 0), ("clean", 8), ("1 % corrupt + 1 % lost ok (bridge)", 2)}
 
 
 def octoprint_python() -> tuple[str | None, str]:
@@ -69,9 +75,11 @@ def job(n: int) -> list[str]:
 
 
 class Printer:
-    def __init__(self, python: str, settings: dict, latency_ms: float):
+    def __init__(self, python: str, settings: dict, latency_ms: float, bridge: dict | None = None):
         self.log = Path(tempfile.mkstemp(suffix=".json")[1])
         args = [python, str(BRIDGE), "--log", str(self.log), "--latency-ms", str(latency_ms)]
+        for k, v in (bridge or {}).items():
+            args += [f"--{k.replace('_', '-')}", str(v)]
         settings = {"simulated_errors": [], **settings}
         for k, v in settings.items():
             args += ["--set", f"{k}={json.dumps(v)}"]
@@ -99,9 +107,10 @@ def check(lines: list[str], executed: list[dict]) -> dict:
             "motion_s": executed[-1]["t"] - executed[0]["t"] if len(executed) > 1 else 0.0}
 
 
-def run_case(python: str, name: str, settings: dict, overrides: dict, latency_ms: float, n: int) -> dict:
+def run_case(python: str, name: str, settings: dict, overrides: dict, latency_ms: float, n: int,
+             bridge: dict | None = None) -> dict:
     lines = job(n)
-    printer = Printer(python, settings, latency_ms)
+    printer = Printer(python, settings, latency_ms, bridge)
     cfg = StreamConfig(settle_s=0.05, quiet_s=0.5, **overrides)
     t0 = time.monotonic()
     r = stream_job(lines, printer.url, cfg)
@@ -120,8 +129,10 @@ def run_case(python: str, name: str, settings: dict, overrides: dict, latency_ms
     ran = [e["text"] for e in data["executed"]]
     row["missing_explained"] = (set(row.pop("_missing")) == dropped_moves and row["duplicated"] == 0
                                 and ran == [x for x in lines if x.startswith("G1") and x not in dropped_moves])
-    injected = settings.get("resend_ratio", 0) * data["received_lines"] / 100 + len(settings.get("simulated_errors", []))
+    injected = settings.get("resend_ratio", 0) * data["received_lines"] / 100 + len(settings.get("simulated_errors", [])) \
+        + data["injected"]["corrupted"]
     row["injected_faults"] = injected
+    row["bridge_faults"] = data["injected"]
     row["resend_storm"] = r.stats.resent_lines > 10 * max(1.0, injected) + 20
     row["ideal_s"] = n * 0.001
     row["passed"] = (r.status == "completed" and row["acked"] == len(lines) and row["missing_explained"]
@@ -141,11 +152,13 @@ def main(out_dir: Path, quick: bool = False) -> None:
     print(f"OctoPrint {why} virtual printer via {python}")
     n = 2000 if quick else 10_000
     rows = []
-    for name, settings, overrides, lat in CASES:
-        row = run_case(python, name, settings, overrides, lat, n)
+    for name, settings, overrides, lat, bridge in CASES:
+        if quick and (name, lat) not in QUICK and lat:
+            continue
+        row = run_case(python, name, settings, overrides, lat, n, bridge)
         rows.append(row)
         st = row["stats"]
-        print(f"{name[:42]:42} lat {lat:>2} ms  {row['status']:9} wall {row['wall_s']:6.2f} s  "
+        print(f"{name[:44]:44} lat {lat:>2} ms  {row['status']:9} wall {row['wall_s']:6.2f} s  "
               f"eff {row['efficiency']:5.1%}  exact {row['exact']!s:5} missing {row['missing']:>3} "
               f"(printer dropped {row['printer_dropped']:>3}) dup {row['duplicated']:>2}  resends {st['resend_requests']:>3}  resent {st['resent_lines']:>4}  "
               f"timeouts {st['timeouts']:>2}  {'' if row['passed'] else 'FAIL: ' + row['message'][:60]}",

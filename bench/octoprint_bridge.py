@@ -11,6 +11,10 @@ serial interface). The printer's settings are the plugin's own defaults
 ``--set resend_ratio=1 --set simulated_errors=[]``). Every move the printer executes (its
 ``_performMove``) is logged; on disconnect or SIGTERM the log (JSON: executed moves and what the
 printer received) is written to ``--log``. ``--latency-ms`` delays each direction, like a USB link.
+``--corrupt F`` flips one bit of one byte in the command of a fraction F of the numbered lines
+(between the line number and the ``*``: what the checksum covers; a damaged checksum field would
+crash the printer's reader, a damaged ``N`` turns the line into an un-numbered command there);
+``--drop-ok F`` drops a fraction F of the printer's ``ok`` lines (``--seed`` for both).
 This file only imports OctoPrint; it is not part of the hybridfab package.
 """
 
@@ -19,6 +23,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import random
 import re
 import signal
 import socket
@@ -100,6 +105,9 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
                     help="override a virtual_printer setting (value parsed as JSON, else a string)")
     ap.add_argument("--latency-ms", type=float, default=0.0, help="added delay per direction")
+    ap.add_argument("--corrupt", type=float, default=0.0, help="fraction of numbered lines damaged")
+    ap.add_argument("--drop-ok", type=float, default=0.0, help="fraction of oks dropped")
+    ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
 
     from octoprint.plugins import virtual_printer as plugin
@@ -119,6 +127,21 @@ def main(argv=None) -> int:
     printer_drops: list[dict] = []
     sent_text: dict[int, str] = {}     # line number -> command, as the host sent it
     t0 = time.monotonic()
+    rng_in, rng_out = random.Random(a.seed), random.Random(a.seed + 1)   # one per direction (thread)
+    injected = {"corrupted": 0, "oks_dropped": 0}
+
+    def maybe_corrupt(line: bytes) -> bytes:
+        m = re.match(rb"N\d+ ", line)
+        star = line.rfind(b"*")
+        if not a.corrupt or m is None or star <= m.end() or rng_in.random() >= a.corrupt:
+            return line
+        b = bytearray(line)
+        pos = rng_in.randrange(m.end(), star)
+        b[pos] ^= 1 << rng_in.randrange(7)
+        if b[pos] in (0x0A, 0x0D):       # not a line break: flip another bit
+            b[pos] ^= 0x20
+        injected["corrupted"] += 1
+        return bytes(b)
 
     class LoggedPrinter(virtual.VirtualPrinter):
         def _performMove(self, line):
@@ -193,11 +216,15 @@ def main(argv=None) -> int:
                         m = re.match(rb"N(\d+) (.*?)\*\d+", line)
                         if m:
                             sent_text[int(m.group(1))] = m.group(2).decode("ascii", "replace").strip()
+                        line = maybe_corrupt(line)
                         to_printer.put(line + b"\n")
 
             def printer_to_host() -> None:
                 while not done.is_set():
                     line = vp.readline()
+                    if line and a.drop_ok and line.strip().startswith(b"ok") and rng_out.random() < a.drop_ok:
+                        injected["oks_dropped"] += 1
+                        continue
                     if line:
                         try:
                             to_host.put(line if line.endswith(b"\n") else line + b"\n")
@@ -221,6 +248,7 @@ def main(argv=None) -> int:
         for d in printer_drops:
             d["text"] = sent_text.get(d["n"])
         json.dump({"executed": executed, "received_lines": received["lines"], "printer_drops": printer_drops,
+                   "injected": injected,
                    "settings": {
             k: values[k] for k in ("resend_ratio", "simulated_errors", "okBeforeCommandOutput", "brokenResend",
                                    "forceChecksum", "okFormatString", "rxBuffer", "commandBuffer")}}, f)

@@ -162,3 +162,35 @@ def test_end_of_job_is_confirmed_by_a_numbered_m105():
     assert not p.done()
     p.on_line("ok T:21.0 /0.0", t[0])
     assert p.done()
+
+
+def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_stale():
+    """OctoPrint's virtual printer (resend_ratio) asks for line 3 while 3.. are on their way, then
+    accepts them and rejects every copy with "expected line E got A": one round of copies, no abort,
+    no further rounds, and the window is clean once the M105 after the copies answers."""
+    s, p, t = make()
+    p.pump()
+    k = p.next_n - 1                                   # N1..Nk in flight
+    p.on_line("ok", t[0])
+    p.on_line("ok", t[0])
+    p.on_line("Error: Checksum mismatch", t[0])
+    p.on_line("Resend:3", t[0])
+    p.on_line("ok", t[0])
+    t[0] += 0.5                                        # (a real rejection's lines have arrived by now)
+    first = len(s.link.sent)
+    p.pump()
+    copies = s.link.sent[first:]
+    assert numbers(copies)[:k - 2] == list(range(3, k + 1))
+    sync = next(x for x in copies if " M105*" in x)    # a numbered M105 right after the copies
+    assert numbers([sync]) == [k + 1] and copies.index(sync) == k - 2
+    for _ in range(3, k + 1):                          # the originals arrive and are accepted
+        p.on_line("ok", t[0])
+    for c in range(3, k + 1):                          # each copy rejected as a duplicate
+        p.on_line(f"Error: expected line {k + 1} got {c}", t[0])
+        p.on_line(f"Resend:{k + 1}", t[0])
+        p.on_line("ok", t[0])
+    p.on_line("ok T:21.3 /0.0 B:21.3 /0.0 @:64", t[0])  # the sync
+    assert s.stats.resent_lines == k - 2               # one round only
+    assert s.stats.stale_resends == k - 2
+    assert [e.n for e in p.out if e.n is not None and e.n <= k + 1] == []   # nothing left of them
+    assert s.acked_index >= k - 1                       # lines 1..k are done

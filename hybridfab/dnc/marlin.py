@@ -91,6 +91,7 @@ class MarlinProtocol:
         self.max_acked_n = 0
         self.err_expect: int | None = None
         self.err_got: int | None = None    # "expected line E got A": the rejected line's number
+        self.copied: set[int] = set()      # line numbers sent again at least once
         self.err_expect_t = 0.0
         self.since_sync = 0
         self.end_phase = False
@@ -211,6 +212,7 @@ class MarlinProtocol:
                 if not self._can_send(len(data)):
                     return
                 self.resend_queue.popleft()
+                self.copied.add(n)
                 self._push(replace(self.history[n], resent=True))
                 s.stats.resent_lines += 1
                 s.send(data)
@@ -424,13 +426,15 @@ class MarlinProtocol:
         first = self.history.get(last)
         if first is None or first.seq <= 0:
             return
+        self.s.acked(first.index)          # progress: lines up to ``last`` are in
         read = [i for i, e in enumerate(self.out) if e.seq <= first.seq]
         excess = len(read) - self.cfg.command_queue
         if excess <= 0:
             return
         drop = set(read[:excess])
         for i in sorted(drop):
-            self._acked(self.out[i]) if not self.out[i].doomed else None
+            if not self.out[i].doomed:
+                self._acked(self.out[i])
         self.out = deque(e for i, e in enumerate(self.out) if i not in drop)
 
     def _resend(self, n: int, now: float) -> None:
@@ -442,15 +446,15 @@ class MarlinProtocol:
         s.stats.resend_requests += 1
         got, self.err_got = self.err_got, None
         self._prune_read(n - 1)
-        if got is not None and got < n and (n == self.next_n or any(e.n == n and not e.doomed for e in self.out)):
+        if got is not None and got < n and got in self.copied \
+                and (n == self.next_n or any(e.n == n and not e.doomed for e in self.out)):
             # The controller rejected a copy of line `got`, which it already has, and line n is on
             # its way (or not sent yet): an echo of a copy sent after a request for a line still in
             # flight. Resending would only make more copies to reject, request after request.
             s.stats.stale_resends += 1
-            for i, e in enumerate(self.out):
-                if e.n == got and e.resent:
-                    del self.out[i]    # that copy was read and rejected
-                    break
+            copy = next((i for i, e in enumerate(self.out) if e.n == got and e.resent), None)
+            if copy is not None:
+                del self.out[copy]     # that copy was read and rejected
             return
         if self.stale_n == n and self.stale_budget > 0:
             # caused by a line sent before we handled the first request for n
