@@ -36,12 +36,16 @@ BRIDGE = HERE / "octoprint_bridge.py"
 OCTO_ERRORS = ["100:resend", "105:resend_with_timeout", "110:missing_lineno", "115:checksum_mismatch"]
 
 #: name, printer settings, stream config overrides, added latency per direction (ms), bridge faults
-FAULTS = {"corrupt": 0.01, "drop_ok": 0.01}       # the DNC matrix's 1 % corruption + 1 % lost oks
+# the DNC matrix's 1 % corruption + 1 % lost oks; marlin_resend: the printer asks for lastN+1 after
+# a checksum error, as Marlin does (its own counter also counts rejected copies: see the bridge)
+FAULTS = {"corrupt": 0.01, "drop_ok": 0.01, "marlin_resend": True}
 CASES: list[tuple[str, dict, dict, float, dict]] = [
     *[("clean", {}, {}, lat, {}) for lat in (0, 1, 2, 4, 8, 16)],
     # the printer's RX queue pushes back instead of dropping bytes: a profile may allow a larger window
     *[("clean, rx_buffer_bytes 512 (RX with back-pressure)", {}, {"rx_buffer_bytes": 512}, lat, {}) for lat in (8, 16)],
     *[("1 % corrupt + 1 % lost ok (bridge)", {}, {}, lat, FAULTS) for lat in (0, 2, 8, 16)],
+    # the printer as shipped: its first request for a line never sent must stop the job cleanly
+    ("1 % corrupt, printer's own resend counter", {}, {}, 0, {"corrupt": 0.01}),
     ("simulated_errors (OctoPrint defaults)", {"simulated_errors": OCTO_ERRORS}, {}, 0, {}),
     ("resend_ratio 1 %", {"resend_ratio": 1}, {}, 0, {}),
     ("resend_ratio 1 % + simulated_errors", {"resend_ratio": 1, "simulated_errors": OCTO_ERRORS}, {}, 2, {}),
@@ -79,7 +83,8 @@ class Printer:
         self.log = Path(tempfile.mkstemp(suffix=".json")[1])
         args = [python, str(BRIDGE), "--log", str(self.log), "--latency-ms", str(latency_ms)]
         for k, v in (bridge or {}).items():
-            args += [f"--{k.replace('_', '-')}", str(v)]
+            flag = f"--{k.replace('_', '-')}"
+            args += ([flag] if v else []) if isinstance(v, bool) else [flag, str(v)]
         settings = {"simulated_errors": [], **settings}
         for k, v in settings.items():
             args += ["--set", f"{k}={json.dumps(v)}"]
@@ -137,7 +142,16 @@ def run_case(python: str, name: str, settings: dict, overrides: dict, latency_ms
     row["ideal_s"] = n * 0.001
     row["passed"] = (r.status == "completed" and row["acked"] == len(lines) and row["missing_explained"]
                      and not row["resend_storm"])
-    row["efficiency"] = row["ideal_s"] / wall if row["passed"] else 0.0
+    if bridge and bridge.get("corrupt") and not bridge.get("marlin_resend"):
+        # expected: a clean stop at the printer's first request for a line never sent (before it, the
+        # same counter may already have made the printer skip lines it never ran: reported, not ours)
+        ran = [e["text"] for e in data["executed"]]
+        moves = [x for x in lines if x.startswith("G1")]
+        row["skipped_by_printer"] = sum(1 for x in moves[:moves.index(ran[-1]) + 1] if x not in set(ran)) if ran else 0
+        row["passed"] = (r.status == "failed" and "outside the history" in r.message and row["duplicated"] == 0
+                         and wall < 10)
+        row["expected"] = "clean abort"
+    row["efficiency"] = row["ideal_s"] / wall if row["passed"] and r.status == "completed" else 0.0
     return row
 
 
@@ -161,7 +175,8 @@ def main(out_dir: Path, quick: bool = False) -> None:
         print(f"{name[:44]:44} lat {lat:>2} ms  {row['status']:9} wall {row['wall_s']:6.2f} s  "
               f"eff {row['efficiency']:5.1%}  exact {row['exact']!s:5} missing {row['missing']:>3} "
               f"(printer dropped {row['printer_dropped']:>3}) dup {row['duplicated']:>2}  resends {st['resend_requests']:>3}  resent {st['resent_lines']:>4}  "
-              f"timeouts {st['timeouts']:>2}  {'' if row['passed'] else 'FAIL: ' + row['message'][:60]}",
+              f"timeouts {st['timeouts']:>2}  {('expected, ' if row.get('expected') else '') + row['message'][:60] if row.get('expected') or not row['passed'] else ''}"
+              f"{'' if row['passed'] else '  FAIL'}",
               flush=True)
     (out_dir / "bench_dnc_octoprint.json").write_text(json.dumps(rows, indent=1))
     md = ["| printer option | latency ms/dir | status | wall s | % of ideal | exact | missing (dropped by printer) "

@@ -15,6 +15,10 @@ printer received) is written to ``--log``. ``--latency-ms`` delays each directio
 (between the line number and the ``*``: what the checksum covers; a damaged checksum field would
 crash the printer's reader, a damaged ``N`` turns the line into an un-numbered command there);
 ``--drop-ok F`` drops a fraction F of the printer's ``ok`` lines (``--seed`` for both).
+After a checksum error the printer asks for ``current_line + 1``, a counter that also counts the
+rejected copies of a resend, and sets its line counter to it: after any resend it asks for lines
+never sent and skips lines it never ran. ``--marlin-resend`` makes it ask for ``lastN + 1``, as
+Marlin does (``last_N + 1``); without it our streamer stops cleanly at the first such request.
 This file only imports OctoPrint; it is not part of the hybridfab package.
 """
 
@@ -108,6 +112,8 @@ def main(argv=None) -> int:
     ap.add_argument("--corrupt", type=float, default=0.0, help="fraction of numbered lines damaged")
     ap.add_argument("--drop-ok", type=float, default=0.0, help="fraction of oks dropped")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--marlin-resend", action="store_true",
+                    help="after a checksum error ask for lastN+1 (Marlin), not current_line+1")
     a = ap.parse_args(argv)
 
     from octoprint.plugins import virtual_printer as plugin
@@ -149,6 +155,10 @@ def main(argv=None) -> int:
             return super()._performMove(line)
 
         def _triggerResend(self, expected=None, actual=None, checksum=None):
+            if (a.marlin_resend and expected is not None and actual is None and checksum is None
+                    and expected == self.current_line + 1
+                    and not (expected in self._simulated_errors and expected not in self._already_simulated_errors)):
+                expected = self.lastN + 1      # the checksum-error path, with Marlin's counter
             # Two of the printer's fault models lose a line whatever the host does:
             # resend_ratio's resend comes after lastN was set to the line just received, so it asks
             # for the NEXT line and the received one is never run;
