@@ -115,7 +115,6 @@ def test_resend_requested_for_a_line_still_in_flight(transport, advanced, versio
     # one copy of each line in flight per request; "expected line E got A" shows which copies
     # were duplicates, so requests no longer cascade into further rounds
     per_fault = r.stats.resent_lines / ahead
-    print(version, style, transport, advanced, f"{per_fault:.2f} lines resent per fault, {wall:.2f} s")
     assert per_fault < (20 if style == "marlin" else 6), per_fault
 
 

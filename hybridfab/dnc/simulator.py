@@ -343,12 +343,8 @@ class ControllerSim:
             self._check_faults_on_accept()
             self.queue.append(_Cmd(n, body, True))
             if self.faults.resend_ahead_rate and self.rng.random() < self.faults.resend_ahead_rate:
-                self.stats.errors += 1
                 self.stats.ahead_requests += 1
-                self._send(f"Error:checksum mismatch, Last Line: {self.last_n}".encode())
-                self._send(f"Resend: {self.last_n + 1}".encode())
-                if self.cfg.version in ("2.1", "1.1"):
-                    self._ok(None)
+                self._report_error("checksum mismatch", drain=False)   # the lines in flight stay
         else:
             if self.cfg.require_checksum:
                 return self._line_error("No Line Number with checksum")
@@ -364,16 +360,20 @@ class ControllerSim:
             self._send(b"ok")
 
     def _line_error(self, msg: str, got: int | None = None) -> bool:
+        self._report_error(msg, got)
+        return False
+
+    def _report_error(self, msg: str, got: int | None = None, *, drain: bool = True) -> None:
         self.stats.errors += 1
         if got is not None and self.cfg.error_style == "expected_got":
             self._send(f"Error:expected line {self.last_n + 1} got {got}".encode())
         else:
             self._send(f"Error:{msg}, Last Line: {self.last_n}".encode())
-        self.rx.clear()                     # Marlin drains the whole ring after an error
+        if drain:
+            self.rx.clear()                 # Marlin drains the whole ring after an error
         self._send(f"Resend: {self.last_n + 1}".encode())
         if self.cfg.version in ("2.1", "1.1"):
             self._ok(None)
-        return False
 
     def _process_head(self) -> bool:
         """Process the command at the head of the queue; False while it blocks."""
