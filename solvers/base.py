@@ -74,6 +74,9 @@ class Solver(abc.ABC):
         accepts arbitrary callables (heuristics do: they only need ``objective``).
     requires : tuple of str -- importable modules its backend needs.
     deterministic : bool -- same seed (and threads=1) gives the same answer.
+    reproducible_rel : float -- how far apart (relative) two such answers may be: 0 for the
+        same objective to the bit; an interior-point solver's iterates depend on how its
+        numerical kernels round (data alignment, SIMD), so they agree to its tolerance only.
     """
 
     stage: ClassVar[str] = ""
@@ -83,6 +86,7 @@ class Solver(abc.ABC):
     supports_costs: ClassVar[tuple] = ("callable",)
     requires: ClassVar[tuple] = ()
     deterministic: ClassVar[bool] = True
+    reproducible_rel: ClassVar[float] = 0.0
 
     @classmethod
     def accepts(cls, problem: Any) -> bool:

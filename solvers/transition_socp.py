@@ -28,6 +28,9 @@ class SocpTransition(Solver):
     supports_costs = ("duration",)
     requires = ("cvxpy",)
     deterministic = True
+    # Clarabel's answer moves within its tolerance from one process to the next (measured: the
+    # first solve in a pytest process lands 2e-7 away in about 1 run of 5)
+    reproducible_rel = 1e-6
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:
         import cvxpy as cp

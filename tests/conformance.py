@@ -48,5 +48,7 @@ def check_conformance(stage: str, name: str, problem, *, time_limit_s: float = 2
     if check_determinism and getattr(solver, "deterministic", True):
         again = get_solver(stage, name).solve(problem, opts)
         if res.stop_reason != "time_limit" and again.stop_reason != "time_limit":
-            assert again.objective == res.objective, f"{name}: same seed, different answer"
+            tol = getattr(solver, "reproducible_rel", 0.0) * abs(res.objective)
+            assert abs(again.objective - res.objective) <= tol, \
+                f"{name}: same seed, different answer ({res.objective!r} then {again.objective!r})"
     return res
