@@ -53,6 +53,7 @@ def assert_exact(result, sim, ex, lines=None):
     assert ex.lines == lines, "executed sequence differs from the job"
     assert ex.unchecked == 0 and sim.stats.unchecked_executed == 0
     assert sim.stats.rx_dropped_bytes == 0
+    assert sim.stats.rx_full == 0, sim.stats
 
 
 @pytest.mark.timeout(60)

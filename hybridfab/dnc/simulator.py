@@ -111,6 +111,7 @@ class SimStats:
     unchecked_executed: int = 0
     busy_sent: int = 0
     ahead_requests: int = 0       # resend_ahead_rate faults injected
+    rx_full: int = 0              # lines that met a completely full ring (the host overfilled it)
 
 
 @dataclass
@@ -260,6 +261,7 @@ class ControllerSim:
         while data:
             space = cap - len(self.rx)
             if space <= 0:
+                self.stats.rx_full += 1
                 self._service()            # a fast main loop empties the ring into free queue slots
                 space = cap - len(self.rx)
                 if space <= 0:
