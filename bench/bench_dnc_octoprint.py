@@ -108,7 +108,7 @@ def check(lines: list[str], executed: list[dict]) -> dict:
     first = next((k for k, (a, b) in enumerate(zip(ran, want)) if a != b), min(len(ran), len(want)))
     missing = sorted(set(want) - set(ran))
     return {"exact": ran == want, "executed": len(ran), "first_difference": first,
-            "missing": len(missing), "missing_first": missing[:5], "_missing": missing, "duplicated": len(ran) - len(set(ran)),
+            "missing": len(missing), "missing_first": missing[:5], "duplicated": len(ran) - len(set(ran)),
             "motion_s": executed[-1]["t"] - executed[0]["t"] if len(executed) > 1 else 0.0}
 
 
@@ -131,9 +131,10 @@ def run_case(python: str, name: str, settings: dict, overrides: dict, latency_ms
     row["printer_drops"] = data["printer_drops"]
     # exactly the moves the printer dropped are missing, nothing else, nothing twice, order kept
     dropped_moves = {d["text"] for d in data["printer_drops"] if (d["text"] or "").startswith("G1")}
+    moves = [x for x in lines if x.startswith("G1")]
     ran = [e["text"] for e in data["executed"]]
-    row["missing_explained"] = (set(row.pop("_missing")) == dropped_moves and row["duplicated"] == 0
-                                and ran == [x for x in lines if x.startswith("G1") and x not in dropped_moves])
+    row["missing_explained"] = (set(moves) - set(ran) == dropped_moves and row["duplicated"] == 0
+                                and ran == [x for x in moves if x not in dropped_moves])
     injected = settings.get("resend_ratio", 0) * data["received_lines"] / 100 + len(settings.get("simulated_errors", [])) \
         + data["injected"]["corrupted"]
     row["injected_faults"] = injected
@@ -145,14 +146,20 @@ def run_case(python: str, name: str, settings: dict, overrides: dict, latency_ms
     if bridge and bridge.get("corrupt") and not bridge.get("marlin_resend"):
         # expected: a clean stop at the printer's first request for a line never sent (before it, the
         # same counter may already have made the printer skip lines it never ran: reported, not ours)
-        ran = [e["text"] for e in data["executed"]]
-        moves = [x for x in lines if x.startswith("G1")]
-        row["skipped_by_printer"] = sum(1 for x in moves[:moves.index(ran[-1]) + 1] if x not in set(ran)) if ran else 0
+        ran_set = set(ran)
+        row["skipped_by_printer"] = sum(x not in ran_set for x in moves[:moves.index(ran[-1]) + 1]) if ran else 0
         row["passed"] = (r.status == "failed" and "outside the history" in r.message and row["duplicated"] == 0
                          and wall < 10)
         row["expected"] = "clean abort"
     row["efficiency"] = row["ideal_s"] / wall if row["passed"] and r.status == "completed" else 0.0
     return row
+
+
+def outcome(row: dict) -> str:
+    """Empty for a plain pass; the message for an expected stop, or for a failure."""
+    if row["passed"]:
+        return f"expected {row['expected']}: {row['message'][:60]}" if row.get("expected") else ""
+    return f"FAIL: {row['message'][:60]}"
 
 
 def main(out_dir: Path, quick: bool = False) -> None:
@@ -175,8 +182,7 @@ def main(out_dir: Path, quick: bool = False) -> None:
         print(f"{name[:44]:44} lat {lat:>2} ms  {row['status']:9} wall {row['wall_s']:6.2f} s  "
               f"eff {row['efficiency']:5.1%}  exact {row['exact']!s:5} missing {row['missing']:>3} "
               f"(printer dropped {row['printer_dropped']:>3}) dup {row['duplicated']:>2}  resends {st['resend_requests']:>3}  resent {st['resent_lines']:>4}  "
-              f"timeouts {st['timeouts']:>2}  {('expected, ' if row.get('expected') else '') + row['message'][:60] if row.get('expected') or not row['passed'] else ''}"
-              f"{'' if row['passed'] else '  FAIL'}",
+              f"timeouts {st['timeouts']:>2}  {outcome(row)}",
               flush=True)
     (out_dir / "bench_dnc_octoprint.json").write_text(json.dumps(rows, indent=1))
     md = ["| printer option | latency ms/dir | status | wall s | % of ideal | exact | missing (dropped by printer) "
