@@ -164,10 +164,18 @@ def test_end_of_job_is_confirmed_by_a_numbered_m105():
     assert p.done()
 
 
-def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_stale():
+REJECT_COPY = {
+    "expected_got": lambda expect, c: f"Error: expected line {expect} got {c}",
+    "marlin": lambda expect, c: f"Error:Line Number is not Last Line Number+1, Last Line: {expect - 1}",
+}
+
+
+@pytest.mark.parametrize("style", sorted(REJECT_COPY))
+def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_stale(style):
     """OctoPrint's virtual printer (resend_ratio) asks for line 3 while 3.. are on their way, then
-    accepts them and rejects every copy with "expected line E got A": one round of copies, no abort,
-    no further rounds, and the window is clean once the M105 after the copies answers."""
+    accepts them and rejects every copy ("expected line E got A", or Marlin's text that names no
+    line): one round of copies, no abort, no further rounds, and the window is clean once the M105
+    after the copies answers."""
     s, p, t = make()
     p.pump()
     k = p.next_n - 1                                   # N1..Nk in flight
@@ -186,7 +194,7 @@ def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_st
     for _ in range(3, k + 1):                          # the originals arrive and are accepted
         p.on_line("ok", t[0])
     for c in range(3, k + 1):                          # each copy rejected as a duplicate
-        p.on_line(f"Error: expected line {k + 1} got {c}", t[0])
+        p.on_line(REJECT_COPY[style](k + 1, c), t[0])
         p.on_line(f"Resend:{k + 1}", t[0])
         p.on_line("ok", t[0])
     p.on_line("ok T:21.3 /0.0 B:21.3 /0.0 @:64", t[0])  # the sync
@@ -194,3 +202,47 @@ def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_st
     assert s.stats.stale_resends == k - 2
     assert [e.n for e in p.out if e.n is not None and e.n <= k + 1] == []   # nothing left of them
     assert s.acked_index >= k - 1                       # lines 1..k are done
+
+
+def test_with_marlin_text_a_line_really_lost_behind_the_copies_is_still_resent():
+    """Marlin's line-number error names no line, so one arriving while copies are in flight is taken
+    as a copy's rejection; each such error consumes one copy. A line lost behind the copies (its
+    number damaged) is asked for again once they are gone, and a checksum error never counts as a
+    copy's rejection."""
+    s, p, t = make(n=400)
+    p.pump()
+    k = p.next_n - 1
+    p.on_line("ok", t[0])
+    p.on_line("ok", t[0])
+    p.on_line("Error:checksum mismatch, Last Line: 2", t[0])
+    p.on_line("Resend: 3", t[0])
+    p.on_line("ok", t[0])
+    t[0] += 0.5
+    first = len(s.link.sent)
+    p.pump()
+    copies = [c for c in numbers(s.link.sent[first:]) if c <= k]
+    assert copies == list(range(3, k + 1))
+    for _ in range(3, k + 1):                           # the originals are accepted
+        p.on_line("ok", t[0])
+    text = "Error:Line Number is not Last Line Number+1, Last Line: {}"
+    for _ in copies:                                   # each copy rejected: stale
+        p.on_line(text.format(k), t[0])
+        p.on_line(f"Resend: {k + 1}", t[0])
+        p.on_line("ok", t[0])
+    assert s.stats.resent_lines == len(copies)
+    # the next line, k+1, arrives with its number damaged: rejected with the same text; the copies
+    # are gone, so this one is real and k+1 onwards is sent again
+    before = len(s.link.sent)
+    p.on_line(text.format(k), t[0])
+    p.on_line(f"Resend: {k + 1}", t[0])
+    p.on_line("ok", t[0])
+    p.pump()
+    assert numbers(s.link.sent[before:])[0] == k + 1
+    assert s.stats.resent_lines > len(copies)
+    # a checksum error for a line whose copies are in flight is never taken for a copy's rejection
+    resent = s.stats.resent_lines
+    m = p.next_n - 1
+    p.on_line(f"Error:checksum mismatch, Last Line: {m - 1}", t[0])
+    p.on_line(f"Resend: {m}", t[0])
+    p.pump()
+    assert s.stats.resent_lines > resent

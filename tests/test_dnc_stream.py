@@ -113,10 +113,10 @@ def test_resend_requested_for_a_line_still_in_flight(transport, advanced, versio
     ahead = sim.stats.ahead_requests
     assert ahead > 50
     assert r.stats.timeouts <= 5, "the window leaked: the streamer stalled until a prod"
-    # one copy of each line in flight per request; "expected line E got A" shows which copies
-    # were duplicates, so requests no longer cascade into further rounds
+    # one copy of each line in flight per request (about 3 here, 0.5 with ADVANCED_OK); the copies'
+    # rejections are echoes, so requests do not cascade into further rounds (that was 11-23)
     per_fault = r.stats.resent_lines / ahead
-    assert per_fault < (20 if style == "marlin" else 6), per_fault
+    assert per_fault < 7, per_fault
 
 
 @pytest.mark.timeout(60)

@@ -25,8 +25,10 @@ virtual printer) ask for a line that is still on its way; it then arrives and is
 copies sent again are rejected as duplicates. So a request for ``k`` also says that every line
 before ``k`` was read (the window keeps at most a queue's worth of them); ``ok N<n>`` accepts line
 ``n`` even when it was taken as rejected (its pending copies are dropped); ``expected line E got A``
-with ``A < E`` is the echo of a duplicate, not a reason to send more; and a numbered ``M105`` after
-the copies clears the window of those the controller rejected or dropped silently.
+with ``A < E`` is the echo of a duplicate, not a reason to send more, and so is Marlin's
+``Line Number is not Last Line Number+1`` (which names no line) while copies of lines before ``E``
+are unanswered, one copy per error (a checksum error never is); and a numbered ``M105`` after the
+copies clears the window of those the controller rejected or dropped silently.
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ _OK_N = re.compile(r"\bN(-?\d+)")
 _ADV = re.compile(r"\bP\d+\s+B\d+")
 _LAST_LINE = re.compile(r"last\s*line\s*:?\s*(\d+)", re.I)
 _EXPECTED = re.compile(r"expected\s+line\s*:?\s*(\d+)(?:\s*,?\s*got\s*:?\s*(\d+))?", re.I)
+# the line that arrived carried the wrong number (Marlin checks the number before the checksum)
+_NUMBER_ERROR = re.compile(r"line\s*number\s*is\s*not|expected\s+line", re.I)
 _EXECUTED = re.compile(r"echo:\s*executed\s+N(\d+)", re.I)
 _FATAL = re.compile(r"halted|kill\(\)|maxtemp|mintemp|thermal runaway|printer stopped", re.I)
 PROD = "M105"
@@ -91,7 +95,10 @@ class MarlinProtocol:
         self.max_acked_n = 0
         self.err_expect: int | None = None
         self.err_got: int | None = None    # "expected line E got A": the rejected line's number
+        self.err_number = False            # the error was a line-number error (not a checksum)
         self.copied: set[int] = set()      # line numbers sent again at least once
+        # copies (seq, n) not yet answered by a rejection or by a later sync's "ok T:"
+        self.copies: deque[tuple[int, int]] = deque()
         self.err_expect_t = 0.0
         self.since_sync = 0
         self.end_phase = False
@@ -135,6 +142,7 @@ class MarlinProtocol:
     def on_reset(self) -> None:
         self.out.clear()
         self.resend_queue.clear()
+        self.copies.clear()
 
     def on_reconnect(self) -> None:
         """Terminate any half-sent line, then prod: the line-number check finds what was lost."""
@@ -214,6 +222,7 @@ class MarlinProtocol:
                 self.resend_queue.popleft()
                 self.copied.add(n)
                 self._push(replace(self.history[n], resent=True))
+                self.copies.append((self.seq, n))
                 s.stats.resent_lines += 1
                 s.send(data)
                 continue
@@ -385,6 +394,10 @@ class MarlinProtocol:
         if has_t:
             first = next((e for e in self.out if e.m105), None)
             self._pop_through(lambda e: e.m105)
+            if first is not None:
+                # every copy sent before this M105 has been read: accepted or already rejected
+                while self.copies and self.copies[0][0] < first.seq:
+                    self.copies.popleft()
             if self.end_phase and first is not None and first.sentinel:
                 # only a numbered M105 can have answered: it was accepted, so was every line before
                 while self.out:
@@ -409,6 +422,7 @@ class MarlinProtocol:
             raise StreamAbort(f"controller error: {low}")
         m = _EXPECTED.search(low)
         self.err_got = None
+        self.err_number = bool(_NUMBER_ERROR.search(low))
         if m:
             self.err_expect = int(m.group(1))
             self.err_got = int(m.group(2)) if m.group(2) else None
@@ -445,9 +459,10 @@ class MarlinProtocol:
         self._progress(now)
         s.stats.resend_requests += 1
         got, self.err_got = self.err_got, None
+        number_error, self.err_number = self.err_number, False
         self._prune_read(n - 1)
-        if got is not None and got < n and got in self.copied \
-                and (n == self.next_n or any(e.n == n and not e.doomed for e in self.out)):
+        n_on_its_way = n == self.next_n or any(e.n == n and not e.doomed for e in self.out)
+        if got is not None and got < n and got in self.copied and n_on_its_way:
             # The controller rejected a copy of line `got`, which it already has, and line n is on
             # its way (or not sent yet): an echo of a copy sent after a request for a line still in
             # flight. Resending would only make more copies to reject, request after request.
@@ -455,6 +470,9 @@ class MarlinProtocol:
             copy = next((i for i, e in enumerate(self.out) if e.n == got and e.resent), None)
             if copy is not None:
                 del self.out[copy]     # that copy was read and rejected
+            c = next((c for c in self.copies if c[1] == got), None)
+            if c is not None:
+                self.copies.remove(c)
             return
         if self.stale_n == n and self.stale_budget > 0:
             # caused by a line sent before we handled the first request for n
@@ -465,6 +483,19 @@ class MarlinProtocol:
                     del self.out[i]        # the stale request was that line being read and rejected
                     break
             return
+        if got is None and number_error and n_on_its_way:
+            # Marlin's text names no rejected line, but a line-number error while copies of lines
+            # before n are unanswered is the oldest of them being read and rejected (the controller
+            # has those lines already). Each such error consumes one copy, so a line n really lost
+            # is still asked for once the copies are used up (a sync's "ok T:" clears them too).
+            c = next((c for c in self.copies if c[1] < n), None)
+            if c is not None:
+                s.stats.stale_resends += 1
+                self.copies.remove(c)
+                i = next((i for i, e in enumerate(self.out) if e.seq == c[0]), None)
+                if i is not None:
+                    del self.out[i]    # that copy was read and rejected
+                return
         if n > self.next_n or (n < self.next_n and n not in self.history):
             lo = self.hist_order[0] if self.hist_order else self.next_n
             raise StreamAbort(f"the controller asks to resend line N{n}, outside the history "
@@ -492,6 +523,8 @@ class MarlinProtocol:
                                  doomed_t=-1.0 if e.n == n else now)
                          if e.n is not None and e.n >= n and not e.doomed else e for e in self.out)
         self.resend_queue = deque(range(n, self.next_n))
+        # copies of n and later are rejected by this request: their echoes count on stale_budget
+        self.copies = deque(c for c in self.copies if c[1] < n)
         self.stale_n = n
         self.stale_budget = max(0, self.next_n - n - 1, in_flight)
 
