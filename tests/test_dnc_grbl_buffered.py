@@ -106,6 +106,102 @@ def test_buffered_query_scheme_keeps_the_queue_filled(listen):
     assert wall < 3000 * 0.0005 * 4 + 4.0
 
 
+class _Recorder:
+    def __init__(self):
+        self.sent = []
+
+    def write(self, data):
+        self.sent.append(data.decode())
+
+
+def _buffered(n):
+    from hybridfab.dnc.buffered import BufferedProtocol
+    from hybridfab.dnc.session import Session
+    cfg = StreamConfig(protocol="buffered", quiet_s=0.3, queue_query="Q?", queue_reply=r"queue=(\d+)",
+                       queue_low=8, queue_size=16)
+    s = Session(job(n), cfg, _Recorder())
+    t = [0.0]
+    s.clock = lambda: t[0]
+    return s, BufferedProtocol(s), t
+
+
+def _sent_lines(s):
+    return sum(x.count("\n") for x in s.link.sent if x != "Q?\n")
+
+
+def test_buffered_job_is_done_only_when_a_reply_after_the_last_line_says_empty():
+    """The refill that sends the last lines follows a reply of 0 (the controller ran dry): the job
+    is not done until a later reply says those lines have run (it used to end at once and wait
+    30 s for executed reports that no query would bring)."""
+    s, p, t = _buffered(20)
+    p.pump()
+    p.on_line("queue=0", t[0])                 # 16 lines
+    assert _sent_lines(s) == 16 and not p.done()
+    p.pump()
+    p.on_line("queue=0", t[0])                 # ran dry: the last 4 lines
+    assert _sent_lines(s) == 20 and s.next_index == 20
+    assert not p.done()
+    p.pump()
+    p.on_line("queue=2", t[0])
+    assert not p.done() and s.executed_index == 17
+    p.pump()
+    p.on_line("queue=0", t[0])
+    assert p.done() and s.executed_index == 19
+
+
+def test_buffered_late_reply_to_an_older_query_does_not_overfill():
+    """A query times out and is asked again; both answers arrive. The first one is used and the
+    refill sent; the second describes the memory before that refill and is discarded (using it
+    would send up to queue_size more lines into a full memory, which drops them), and the next
+    query waits quiet_s so that late answer cannot be taken for its own."""
+    s, p, t = _buffered(400)
+    p.pump()
+    p.on_line("queue=0", t[0])
+    assert _sent_lines(s) == 16
+    t[0] += 0.01
+    p.pump()                                    # query
+    t[0] += 0.4
+    p.tick(t[0])                                # timed out: asked again
+    assert s.stats.timeouts == 1 and s.link.sent.count("Q?\n") == 3
+    p.on_line("queue=4", t[0])                  # the (late) answer to the first: refill 12
+    assert _sent_lines(s) == 28
+    p.pump()
+    assert s.link.sent.count("Q?\n") == 3      # no query until the other answer is in or overdue
+    t[0] += 0.05
+    p.on_line("queue=4", t[0])                  # the answer to the second: stale
+    assert _sent_lines(s) == 28 and s.stats.stale_replies == 1
+    t[0] += 0.3
+    p.pump()
+    assert s.link.sent.count("Q?\n") == 4
+    p.on_line("queue=10", t[0])                 # the next query's answer is used again
+    assert s.executed_index == 28 - 10 - 1
+
+
+@pytest.mark.parametrize("lose", [(), (3,), (3, 4), (5, 9, 10, 11)])
+def test_buffered_lost_queries_cost_one_timeout_each_and_never_overfill(lose):
+    """A controller that answers every query it receives, with queries lost on the way: each loss
+    costs one timeout, the memory never holds more than queue_size, and the job ends."""
+    s, p, t = _buffered(400)
+    held, queries, run = 0, 0, 0
+    for _ in range(2000):
+        t[0] += 0.01
+        p.pump()
+        p.tick(t[0])
+        run += min(held, 2)                     # two moves run per step
+        held -= min(held, 2)
+        held = s.next_index - run
+        assert held <= 16, "overfilled"
+        n = s.link.sent.count("Q?\n")
+        while queries < n:
+            queries += 1
+            if queries not in lose:
+                p.on_line(f"queue={held}", t[0])
+        if p.done():
+            break
+    assert p.done() and run == 400 and s.executed_index == 399
+    assert s.stats.timeouts == len(lose) and s.stats.stale_replies == 0
+
+
 def test_buffered_bad_reply_pattern_is_refused():
     cfg = StreamConfig(protocol="buffered", queue_reply="queue:\\d+")
     with pytest.raises(UserError, match="exactly one group"):

@@ -4,6 +4,12 @@ The query command and the reply pattern (a regex with one group, the count) come
 machine profile (``[dnc] queue_query``, ``queue_reply``, ``queue_low``, ``queue_size``). The reply
 counts every line sent before the query (the link keeps order), so after ``k`` lines and a
 reply ``q`` the controller holds ``q`` instructions and has executed the other ``sent - q``.
+Nothing is sent while a query is unanswered, so an answer to any query still open describes the
+lines sent so far. A query that times out is asked again and the first answer used; the other
+answer, if it comes at all, would count fewer lines than were sent after it (the memory would be
+overfilled and the controller drops what does not fit), so it is discarded, and the next query
+waits ``quiet_s`` for it. A reply when no query is open is discarded too. The job ends when a
+reply after the last line says the controller holds nothing: every line has run.
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ class BufferedProtocol:
         if self.reply.groups != 1:
             raise StreamAbort(f"queue_reply {self.cfg.queue_reply!r} must have exactly one group (the count)")
         self.query = f"{self.cfg.queue_query}\n".encode()
-        self.waiting = 0            # queries sent and not answered
+        self.waiting = 0            # 1 while a query is open
+        self.timed_out = 0          # queries timed out since the last answer (their answer may be late)
         self.query_t = 0.0
         self.next_query = 0.0
         self.held_count: int | None = None
@@ -42,15 +49,15 @@ class BufferedProtocol:
         self.s.next_index = index
         self.base = index
         settle(self.s, read, self.is_banner)
-        self.waiting = 0
+        self.waiting = self.timed_out = 0
         self.held_count = None
         self.next_query = 0.0
 
     def on_reset(self) -> None:
-        self.waiting = 0
+        self.waiting = self.timed_out = 0
 
     def on_reconnect(self) -> None:
-        self.waiting = 0
+        self.waiting = self.timed_out = 0
         self.next_query = 0.0
 
     def resume_point(self) -> tuple[int, bool]:
@@ -66,7 +73,7 @@ class BufferedProtocol:
         now = self.s.clock()
         if self.waiting or now < self.next_query:
             return
-        self.waiting += 1
+        self.waiting = 1
         self.query_t = now
         self.s.send(self.query)
 
@@ -77,7 +84,8 @@ class BufferedProtocol:
             if self.unanswered > self.cfg.max_prods:
                 raise StreamAbort(f"the controller has not answered {self.cfg.queue_query!r} "
                                   f"{self.cfg.max_prods} times; check queue_query/queue_reply in the profile")
-            self.waiting = 1          # ask again and use only the answer to the newest query
+            # ask again: the first answer to either query will do (nothing was sent in between)
+            self.timed_out += 1
             self.query_t = now
             self.s.send(self.query)
 
@@ -86,10 +94,14 @@ class BufferedProtocol:
         if not m:
             self.s.stats.ignored_lines += 1
             return
-        self.waiting = max(0, self.waiting - 1)
         self.unanswered = 0
-        if self.waiting:
-            return                    # an answer to an older query: stale
+        if not self.waiting:
+            # no query open: the late answer to one that timed out, or noise; it may count fewer
+            # lines than were sent since
+            self.s.stats.stale_replies += 1
+            return
+        self.waiting = 0
+        late, self.timed_out = self.timed_out, 0
         s = self.s
         q = int(m.group(1))
         self.held_count = q
@@ -100,6 +112,11 @@ class BufferedProtocol:
             if k > 0:
                 s.next_index += k
                 s.send(b"".join(frame_plain(c) for c in s.job[s.next_index - k:s.next_index]))
+                self.held_count = q + k   # not done until a later reply says these have run
             self.next_query = now
         else:
             self.next_query = now + self.cfg.poll_s
+        if late:
+            # the other answer to a query that timed out may still come: it must not be taken
+            # for the answer to the next query
+            self.next_query = now + self.cfg.quiet_s

@@ -75,6 +75,7 @@ class StreamStats:
     reconnects: int = 0
     resets: int = 0
     ignored_lines: int = 0
+    stale_replies: int = 0     # buffered: queue-length replies discarded (answers to older queries)
     wall_s: float = 0.0
 
     def as_dict(self) -> dict:
