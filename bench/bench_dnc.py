@@ -34,9 +34,10 @@ def job(n: int) -> list[str]:
 class Controller:
     """``hybridfab simulate-controller`` in a subprocess; ``executed()`` stops it and reads its log."""
 
-    def __init__(self, *, latency_ms=0.0, move_ms=1.0, corrupt=0.0, drop_ok=0.0, advanced=False, seed=0):
+    def __init__(self, *, latency_ms=0.0, move_ms=1.0, corrupt=0.0, drop_ok=0.0, advanced=False, seed=0,
+                 protocol="marlin"):
         self.log = Path(tempfile.mkstemp(suffix=".json")[1])
-        args = [sys.executable, "-m", "hybridfab", "simulate-controller", "--listen", "pty",
+        args = [sys.executable, "-m", "hybridfab", "simulate-controller", "--listen", "pty", "--protocol", protocol,
                 "--move-ms", str(move_ms), "--latency-ms", str(latency_ms), "--corrupt", str(corrupt),
                 "--drop-ok", str(drop_ok), "--seed", str(seed), "--log", str(self.log)]
         if advanced:
@@ -109,13 +110,13 @@ def check(lines: list[str], executed: list[dict]) -> dict:
 
 
 def run_case(host: str, n: int, latency_ms: float, faults: bool, advanced: bool, move_ms: float = 1.0,
-             seed: int = 0) -> dict:
+             seed: int = 0, protocol: str = "marlin") -> dict:
     lines = job(n)
     ctl = Controller(latency_ms=latency_ms, move_ms=move_ms, corrupt=0.01 if faults else 0.0,
-                     drop_ok=0.01 if faults else 0.0, advanced=advanced, seed=seed)
+                     drop_ok=0.01 if faults else 0.0, advanced=advanced, seed=seed, protocol=protocol)
     try:
         if host == "ours":
-            cfg = StreamConfig(settle_s=0.05, quiet_s=0.5)
+            cfg = StreamConfig(settle_s=0.05, quiet_s=0.5, protocol=protocol)
             r = stream_job(lines, ctl.url, cfg)
             res = {"status": r.status, "wall_s": r.stats.wall_s, "resends": r.stats.resend_requests,
                    "timeouts": r.stats.timeouts, "message": r.message}
@@ -126,7 +127,7 @@ def run_case(host: str, n: int, latency_ms: float, faults: bool, advanced: bool,
         executed = ctl.executed()
     ideal = n * move_ms / 1000
     res.update(check(lines, executed))
-    res.update(host=host, lines=n, latency_ms=latency_ms, faults="1% corrupt + 1% lost ok" if faults else "none",
+    res.update(host=host, protocol=protocol, lines=n, latency_ms=latency_ms, faults="1% corrupt + 1% lost ok" if faults else "none",
                advanced_ok=advanced, ideal_s=ideal,
                efficiency=ideal / res["wall_s"] if res["wall_s"] and res["exact"] and res["status"] == "completed"
                else 0.0)
@@ -157,10 +158,14 @@ def main(out_dir: Path, quick: bool = False, with_soak: bool = False) -> None:
     base_lat = (0, 2) if quick else (0, 2, 8)
     cases = [("ours", lat, f, adv) for lat in ours_lat for f in (False, True) for adv in (False, True)]
     cases += [("ping-pong", lat, f, False) for lat in base_lat for f in (False, True)]
-    for host, lat, faults, adv in cases:
-        row = run_case(host, n, lat, faults, adv)
+    cases = [("marlin", *c) for c in cases]
+    # the other protocols, no faults (GRBL: 127-byte character counting; buffered: the thesis'
+    # queue-length query, 16 instructions, refill below 8)
+    cases += [(proto, "ours", lat, False, False) for proto in ("grbl", "buffered") for lat in base_lat]
+    for proto, host, lat, faults, adv in cases:
+        row = run_case(host, n, lat, faults, adv, protocol=proto)
         rows.append(row)
-        print(f"{host:9} lat {lat:>4} ms  {'faults' if faults else 'clean ':6} {'adv' if adv else 'ok ':3}  "
+        print(f"{proto:8} {host:9} lat {lat:>4} ms  {'faults' if faults else 'clean ':6} {'adv' if adv else 'ok ':3}  "
               f"{row['status'][:40]:40} wall {row['wall_s']:7.2f} s  eff {row['efficiency']:5.1%}  "
               f"exact {row['exact']}  resends {row['resends']}", flush=True)
     if with_soak:
@@ -168,10 +173,11 @@ def main(out_dir: Path, quick: bool = False, with_soak: bool = False) -> None:
         rows.append(row)
         print(f"soak: {row}", flush=True)
     (out_dir / "bench_dnc.json").write_text(json.dumps(rows, indent=1))
-    md = ["| host | latency ms/dir | faults | ok | status | wall s | % of ideal | exact |", "|---|---|---|---|---|---|---|---|"]
+    md = ["| protocol | host | latency ms/dir | faults | ok | status | wall s | % of ideal | exact |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "latency_ms" in r:
-            md.append(f"| {r['host']} | {r['latency_ms']} | {r['faults']} | {'ADVANCED_OK' if r['advanced_ok'] else 'plain'} "
+            md.append(f"| {r['protocol']} | {r['host']} | {r['latency_ms']} | {r['faults']} | {'ADVANCED_OK' if r['advanced_ok'] else 'plain'} "
                       f"| {r['status'][:40]} | {r['wall_s']:.2f} | {r['efficiency']:.1%} | {r['exact']} |")
     (out_dir / "bench_dnc.md").write_text("\n".join(md) + "\n")
 
