@@ -223,6 +223,8 @@ class MarlinProtocol:
                 self.copied.add(n)
                 self._push(replace(self.history[n], resent=True))
                 self.copies.append((self.seq, n))
+                if len(self.copies) > self.cfg.history_lines:
+                    self.copies.popleft()      # (a sync's answer normally clears them long before)
                 s.stats.resent_lines += 1
                 s.send(data)
                 continue
