@@ -177,6 +177,33 @@ def test_buffered_late_reply_to_an_older_query_does_not_overfill():
     assert s.executed_index == 28 - 10 - 1
 
 
+def test_buffered_refill_is_decided_on_the_count_expected_when_the_lines_would_land():
+    """With 1 ms moves and a 4 ms round trip, a reply of 9 (above queue_low = 8) means about 3 by
+    the time a refill decided at the next answer would land: refill now. A full memory is asked
+    again only when its expected count nears queue_low, not every poll_s."""
+    s, p, t = _buffered(400)
+    ran = 0
+    for _ in range(6):                        # learn the rate (1000 lines/s) and round trip (4 ms)
+        p.pump()
+        t[0] += 0.004
+        ran = min(s.next_index, ran + 4)
+        p.on_line(f"queue={s.next_index - ran}", t[0])
+        t[0] += 0.001
+        ran = min(s.next_index, ran + 1)
+    assert p.rate == pytest.approx(1000, rel=0.3) and p.rtt == pytest.approx(0.004, rel=0.01)
+    p.pump()
+    t[0] += 0.004
+    sent = s.next_index
+    p.on_line("queue=9", t[0])
+    assert s.next_index == sent + 16 - 9       # refilled although 9 >= queue_low
+    p.pump()
+    t[0] += 0.004
+    p.on_line("queue=16", t[0])
+    assert s.next_index == sent + 7            # full: no refill, and the next query is paced
+    pause = p.next_query - t[0]
+    assert pause == pytest.approx((16 - p.rate * 1.5 * p.rtt - 8) / p.rate, rel=1e-6) and pause > 0.001
+
+
 @pytest.mark.parametrize("lose", [(), (3,), (3, 4), (5, 9, 10, 11)])
 def test_buffered_lost_queries_cost_one_timeout_each_and_never_overfill(lose):
     """A controller that answers every query it receives, with queries lost on the way: each loss

@@ -10,6 +10,15 @@ answer, if it comes at all, would count fewer lines than were sent after it (the
 overfilled and the controller drops what does not fit), so it is discarded, and the next query
 waits ``quiet_s`` for it. A reply when no query is open is discarded too. The job ends when a
 reply after the last line says the controller holds nothing: every line has run.
+
+Pacing. A reply is a round trip old and the lines it triggers land half a round trip later, so
+the threshold is applied to the count expected when a refill decided at the *next* answer would
+land (``q - rate * 1.5 * rtt``, the rate being the lines executed per second between two replies
+that both found the controller busy): refilling only when the reported count is below
+``queue_low`` lets the memory run nearly dry at every refill once the round trip is a few moves
+long (88 % of the ideal at 2 ms per direction with 1 ms moves). While no refill is due, the next
+query is timed for when that expected count reaches ``queue_low``: ``poll_s`` apart until a rate
+is known, at most 0.25 s apart after.
 """
 
 from __future__ import annotations
@@ -41,6 +50,9 @@ class BufferedProtocol:
         self.held_count: int | None = None
         self.base = 0               # job index of the first line sent since (re)start
         self.unanswered = 0
+        self.rate: float | None = None   # lines executed per second while busy
+        self.rtt: float | None = None    # query-to-answer time
+        self.last_sample: tuple[float, int, int] | None = None   # (time, executed index, count)
 
     def is_banner(self, line: str) -> bool:
         return line.strip() == "start" or line.startswith("Grbl ")
@@ -50,14 +62,17 @@ class BufferedProtocol:
         self.base = index
         settle(self.s, read, self.is_banner)
         self.waiting = self.timed_out = 0
+        self.last_sample = None
         self.held_count = None
         self.next_query = 0.0
 
     def on_reset(self) -> None:
         self.waiting = self.timed_out = 0
+        self.last_sample = None
 
     def on_reconnect(self) -> None:
         self.waiting = self.timed_out = 0
+        self.last_sample = None
         self.next_query = 0.0
 
     def resume_point(self) -> tuple[int, bool]:
@@ -68,6 +83,12 @@ class BufferedProtocol:
 
     def done(self) -> bool:
         return self.s.next_index >= len(self.s.job) and self.held_count == 0 and not self.waiting
+
+    def read_wait(self, now: float) -> float | None:
+        """Do not sleep past a paced query (None: the link's own poll interval)."""
+        if self.waiting:
+            return None
+        return min(self.cfg.poll_s, max(0.0, self.next_query - now))
 
     def pump(self) -> None:
         now = self.s.clock()
@@ -104,10 +125,14 @@ class BufferedProtocol:
         late, self.timed_out = self.timed_out, 0
         s = self.s
         q = int(m.group(1))
+        if not late:
+            rtt = now - self.query_t
+            self.rtt = rtt if self.rtt is None else 0.7 * self.rtt + 0.3 * rtt
+        self._sample(now, s.next_index - q - 1, q)
         self.held_count = q
         s.executed(s.next_index - q - 1 if s.next_index - q - 1 >= self.base else None)
         s.acked(s.next_index - 1 if s.next_index > self.base else None)
-        if q < self.cfg.queue_low and not s.stopping:
+        if self._expected(q) < self.cfg.queue_low and not s.stopping:
             k = min(self.cfg.queue_size - q, len(s.job) - s.next_index)
             if k > 0:
                 s.next_index += k
@@ -115,8 +140,28 @@ class BufferedProtocol:
                 self.held_count = q + k   # not done until a later reply says these have run
             self.next_query = now
         else:
-            self.next_query = now + self.cfg.poll_s
+            self.next_query = now + self._pause(q)
         if late:
             # the other answer to a query that timed out may still come: it must not be taken
             # for the answer to the next query
             self.next_query = now + self.cfg.quiet_s
+
+    def _sample(self, now: float, executed: int, q: int) -> None:
+        prev, self.last_sample = self.last_sample, (now, executed, q)
+        if prev is None or prev[2] == 0 or q == 0 or now - prev[0] < 1e-3 or executed < prev[1]:
+            return                      # idle in between: no rate from this pair
+        rate = (executed - prev[1]) / (now - prev[0])
+        self.rate = rate if self.rate is None else 0.7 * self.rate + 0.3 * rate
+
+    def _expected(self, q: float) -> float:
+        """The count when a refill decided at the next answer would land: a round trip for that
+        query and half of one for the lines (``q`` until a rate is known)."""
+        if not self.rate or self.rtt is None:
+            return q
+        return q - self.rate * 1.5 * self.rtt
+
+    def _pause(self, q: int) -> float:
+        """How long to wait before asking again, no refill needed yet."""
+        if not self.rate or self.rtt is None:
+            return self.cfg.poll_s
+        return min(0.25, max(0.0, (self._expected(q) - self.cfg.queue_low) / self.rate))

@@ -86,6 +86,9 @@ class GrblProtocol:
     def done(self) -> bool:
         return self.s.next_index >= len(self.s.job) and not self.out
 
+    def read_wait(self, now: float) -> float | None:
+        return None                    # the link's own poll interval
+
     def pump(self) -> None:
         s = self.s
         if self.held or s.stopping:

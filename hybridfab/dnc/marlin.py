@@ -210,6 +210,9 @@ class MarlinProtocol:
         if any(e.doomed and 0 <= e.doomed_t < limit for e in self.out):
             self.out = deque(e for e in self.out if not (e.doomed and 0 <= e.doomed_t < limit))
 
+    def read_wait(self, now: float) -> float | None:
+        return None                    # the link's own poll interval
+
     def pump(self) -> None:
         s = self.s
         self._expire_doomed(s.clock())

@@ -170,7 +170,7 @@ class Streamer:
                         break
                 try:
                     self.proto.pump()
-                    lines = self.link.read_lines()
+                    lines = self.link.read_lines(self.proto.read_wait(s.clock()))
                     now = s.clock()
                     for line in lines:
                         if self.proto.is_banner(line.strip()):
