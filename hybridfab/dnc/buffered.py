@@ -43,7 +43,7 @@ class BufferedProtocol:
         if self.reply.groups != 1:
             raise StreamAbort(f"queue_reply {self.cfg.queue_reply!r} must have exactly one group (the count)")
         self.query = f"{self.cfg.queue_query}\n".encode()
-        self.waiting = 0            # 1 while a query is open
+        self.waiting = False        # a query is open
         self.timed_out = 0          # queries timed out since the last answer (their answer may be late)
         self.query_t = 0.0
         self.next_query = 0.0
@@ -61,17 +61,17 @@ class BufferedProtocol:
         self.s.next_index = index
         self.base = index
         settle(self.s, read, self.is_banner)
-        self.waiting = self.timed_out = 0
+        self.waiting, self.timed_out = False, 0
         self.last_sample = None
         self.held_count = None
         self.next_query = 0.0
 
     def on_reset(self) -> None:
-        self.waiting = self.timed_out = 0
+        self.waiting, self.timed_out = False, 0
         self.last_sample = None
 
     def on_reconnect(self) -> None:
-        self.waiting = self.timed_out = 0
+        self.waiting, self.timed_out = False, 0
         self.last_sample = None
         self.next_query = 0.0
 
@@ -94,7 +94,7 @@ class BufferedProtocol:
         now = self.s.clock()
         if self.waiting or now < self.next_query:
             return
-        self.waiting = 1
+        self.waiting = True
         self.query_t = now
         self.s.send(self.query)
 
@@ -121,7 +121,7 @@ class BufferedProtocol:
             # lines than were sent since
             self.s.stats.stale_replies += 1
             return
-        self.waiting = 0
+        self.waiting = False
         late, self.timed_out = self.timed_out, 0
         s = self.s
         q = int(m.group(1))
