@@ -128,6 +128,7 @@ def warm_up() -> None:
         ls.local_search(t, m.neigh, m.partner, m.nonrev, m.max_seg, *m.args())
         ls.ils(t, 5, 3, np.array([7], dtype=np.uint64), m.neigh, m.partner, m.nonrev, m.max_seg,
                *m.args())
+        ls.tour_cost(t, *m.args())
     _WARM = True
 
 

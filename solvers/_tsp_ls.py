@@ -13,8 +13,9 @@ Costs are computed on the fly from coordinates (memory linear in N), or read fro
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from formulations._jit import njit
 
 EUCLIDEAN, MANHATTAN, CHEBYSHEV, EUC_2D, CEIL_2D, ATT, GEO, MATRIX = range(8)
 METRIC_CODES = {"euclidean": EUCLIDEAN, "manhattan": MANHATTAN, "chebyshev": CHEBYSHEV,
@@ -22,7 +23,7 @@ METRIC_CODES = {"euclidean": EUCLIDEAN, "manhattan": MANHATTAN, "chebyshev": CHE
 EPS = 1e-9
 
 
-@nb.njit(cache=True)
+@njit
 def _dist(a, b, X, mcode, M, R, dcost):
     if a >= R:
         return dcost[a - R, b]
@@ -59,7 +60,7 @@ def _dist(a, b, X, mcode, M, R, dcost):
     return np.sqrt(s)
 
 
-@nb.njit(cache=True)
+@njit
 def sort_neighbours(neigh, X, mcode, M, R, dcost):
     """Sort every candidate row by cost (the gain criterion breaks on the first bad one)."""
     N, K = neigh.shape
@@ -74,7 +75,7 @@ def sort_neighbours(neigh, X, mcode, M, R, dcost):
             neigh[a, k] = row[order[k]]
 
 
-@nb.njit(cache=True)
+@njit
 def nearest_neighbour(first, neigh, partner, entry_ok, X, mcode, M, R, dcost):
     """Nearest-neighbour cycle from ``first``; a node's partner always follows it, and a pair
     is only entered at a node with ``entry_ok`` (the start of a non-reversible item)."""
@@ -122,7 +123,7 @@ def nearest_neighbour(first, neigh, partner, entry_ok, X, mcode, M, R, dcost):
     return tour
 
 
-@nb.njit(cache=True)
+@njit
 def tour_cost(tour, X, mcode, M, R, dcost):
     N = tour.size
     s = 0.0
@@ -131,12 +132,12 @@ def tour_cost(tour, X, mcode, M, R, dcost):
     return s
 
 
-@nb.njit(cache=True)
+@njit
 def _forced(a, b, partner):
     return partner[a] == b
 
 
-@nb.njit(cache=True)
+@njit
 def _rev_range(t, pos, i, j):
     """Positions actually reversed for the cyclic segment i..j: itself or its complement."""
     N = t.size
@@ -146,7 +147,7 @@ def _rev_range(t, pos, i, j):
     return i, j
 
 
-@nb.njit(cache=True)
+@njit
 def _reverse(t, pos, i, j):
     N = t.size
     L = (j - i) % N + 1
@@ -158,7 +159,7 @@ def _reverse(t, pos, i, j):
         j = (j - 1) % N
 
 
-@nb.njit(cache=True)
+@njit
 def _flip_ok(t, i, j, nonrev, n_nonrev):
     """A reversal of positions i..j keeps the non-reversible pairs consistently oriented."""
     if n_nonrev == 0:
@@ -172,7 +173,7 @@ def _flip_ok(t, i, j, nonrev, n_nonrev):
     return cnt == 0 or cnt == n_nonrev
 
 
-@nb.njit(cache=True)
+@njit
 def _move_segment(t, pos, i, L, k, rev, buf):
     """Move the L nodes at positions i.. to just after position k (outside them), reversed
     when ``rev``; shifts the shorter side of the cycle."""
@@ -202,7 +203,7 @@ def _move_segment(t, pos, i, L, k, rev, buf):
         pos[buf[m]] = p
 
 
-@nb.njit(cache=True)
+@njit
 def _push(v, queue, inq, qhead, qlen):
     if not inq[v]:
         N = queue.size
@@ -212,7 +213,7 @@ def _push(v, queue, inq, qhead, qlen):
     return qlen
 
 
-@nb.njit(cache=True)
+@njit
 def _log(journal, jlen, kind, x1, x2, x3, x4):
     if jlen < journal.shape[0]:
         journal[jlen, 0] = kind
@@ -223,7 +224,7 @@ def _log(journal, jlen, kind, x1, x2, x3, x4):
     return jlen + 1
 
 
-@nb.njit(cache=True)
+@njit
 def _improve_node(a, t, pos, neigh, partner, nonrev, n_nonrev, max_seg, X, mcode, M, R, dcost,
                   queue, inq, qhead, qlen, buf, journal, jlen):
     """Try one improving 2-opt or Or-opt move around node a.
@@ -323,7 +324,7 @@ def _improve_node(a, t, pos, neigh, partner, nonrev, n_nonrev, max_seg, X, mcode
     return 0.0, qlen, jlen
 
 
-@nb.njit(cache=True)
+@njit
 def _run_queue(t, pos, neigh, partner, nonrev, n_nonrev, max_seg, X, mcode, M, R, dcost,
                queue, inq, qhead, qlen, buf, journal, jlen):
     """Process the don't-look-bit queue until it is empty; returns (total delta, jlen)."""
@@ -344,7 +345,7 @@ def _run_queue(t, pos, neigh, partner, nonrev, n_nonrev, max_seg, X, mcode, M, R
     return total, jlen, qhead
 
 
-@nb.njit(cache=True)
+@njit
 def local_search(t, neigh, partner, nonrev, max_seg, X, mcode, M, R, dcost):
     """2-opt + Or-opt from the cycle ``t`` (modified in place) to a local optimum."""
     N = t.size
@@ -361,7 +362,7 @@ def local_search(t, neigh, partner, nonrev, max_seg, X, mcode, M, R, dcost):
     return total
 
 
-@nb.njit(cache=True)
+@njit
 def _xorshift(state):
     x = state[0]
     x ^= x << np.uint64(13)
@@ -371,7 +372,7 @@ def _xorshift(state):
     return x
 
 
-@nb.njit(cache=True)
+@njit
 def ils(t, n_kicks, max_kick_seg, state, neigh, partner, nonrev, max_seg, X, mcode, M, R, dcost):
     """``n_kicks`` rounds of: segment-swap kick near a random node, local search, keep when not
     worse, else undo through the journal. ``t`` is a local optimum, modified in place.

@@ -29,9 +29,9 @@ Measured on this machine (bench/bench_tsp_heuristics.py): 16 random points take 
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from formulations._jit import njit
 from formulations.errors import InvalidProblem
 
 #: Held-Karp (exact) up to this many nodes; heuristic beyond
@@ -118,7 +118,7 @@ def _exact(D, closed, s, e):
     return np.array(([s] if s >= 0 else []) + path + ([e] if e >= 0 else []), dtype=np.int64)
 
 
-@nb.njit(cache=True)
+@njit
 def _held_karp(C, src, snk):
     """Order of m free nodes minimising src[first] + sum C[a, b] + snk[last]."""
     m = C.shape[0]
@@ -181,7 +181,7 @@ def _heuristic(D, closed, s, e):
     return t[1:] - 1
 
 
-@nb.njit(cache=True)
+@njit
 def _nn_tour(C, first):
     """Nearest neighbour from node 0 through ``first`` (node 0 stays at position 0)."""
     N = C.shape[0]
@@ -204,7 +204,7 @@ def _nn_tour(C, first):
     return t
 
 
-@nb.njit(cache=True)
+@njit
 def _length(C, t):
     N = t.size
     s = 0.0
@@ -213,7 +213,7 @@ def _length(C, t):
     return s
 
 
-@nb.njit(cache=True)
+@njit
 def _local_search(C, t):
     """2-opt + Or-opt (segments of 1-3, both orientations) to a local optimum, t[0] fixed.
 
@@ -280,7 +280,7 @@ def _local_search(C, t):
     return t
 
 
-@nb.njit(cache=True)
+@njit
 def _dense_search(C, n_starts, seed):
     """Best of ``n_starts`` NN+local-search runs, then double-bridge ILS; t[0] == 0 always."""
     N = C.shape[0]

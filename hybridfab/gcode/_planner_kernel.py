@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from formulations._jit import njit
 from hybridfab.gcode.planner import MIN_PLANNER_SPEED, PREVIOUS_FEEDRATE_THRESHOLD, QUEUE, REFRESH
 
 SKIP, SYNC, MOVE = 0, 1, 2
-_jit = numba.njit(cache=True, nogil=True)
+_jit = njit(nogil=True)
 
 
 @_jit

@@ -1,0 +1,59 @@
+"""``hybridfab warmup``: compile the numba kernels into their on-disk cache now.
+
+numba compiles a kernel on its first call in a fresh cache, which costs about 20 s of CPU for
+the TSP local search alone: a user who asks for a 2-second solve would wait that long once.
+``make`` runs this right after installing, so the first real command loads compiled kernels
+from the cache. Each step runs the kernels on a toy input with the argument types of real
+calls (numba compiles one version per signature).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+_TOY_GCODE = """G90
+M83
+G1 Z0.2 F600
+G1 X10 Y10 F6000
+G1 X20 Y10 E0.5 F1200
+G1 X20 Y20 E0.5
+G0 X0 Y0
+"""
+
+
+def register(sub) -> None:
+    p = sub.add_parser("warmup", help="compile the numba kernels into their cache (make runs it)",
+                       description="Compile every numba kernel now (or load it from numba's disk "
+                                   "cache), so that the first real command does not pay the "
+                                   "compilation time. make runs this after installing.")
+    p.set_defaults(func=run)
+
+
+def steps():
+    """(name, callable) for every group of compiled kernels."""
+
+    def tsp_fast():
+        from formulations.tsp.fast import warm_up
+        warm_up()
+
+    def tsp_local_search():
+        from solvers._tsp_graph import warm_up
+        warm_up()
+
+    def gcode_planner():
+        from hybridfab.gcode.estimate import estimate_parsed
+        from hybridfab.gcode.parser import parse_gcode
+        estimate_parsed(parse_gcode(_TOY_GCODE))
+
+    return [("TSP evaluator (Held-Karp, nearest neighbour, 2-opt)", tsp_fast),
+            ("TSP local search (2-opt, Or-opt, kicks)", tsp_local_search),
+            ("G-code motion planner", gcode_planner)]
+
+
+def run(args) -> int:
+    for name, step in steps():
+        t0 = time.perf_counter()
+        step()
+        print(f"compiled {name} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
