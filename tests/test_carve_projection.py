@@ -1,11 +1,14 @@
 """Projection of 2D paths onto curved patches: flattening vs orthogonal (thesis §4.2.4-4.2.5)."""
 
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from formulations.flatten import DEFAULT_CHAIN, meshes
 from hybridfab.errors import UserError
@@ -144,3 +147,43 @@ def test_patch_on_a_closed_part_is_its_top():
     mapped = project([np.array([[-5.0, -5.0], [5.0, 5.0]])], patch, "flatten", spacing_mm=0.5)
     assert np.allclose(mapped.points[:, 2], 20.0)
     assert length_errors(mapped, 0.5)["max_abs_error_mm"] < 1e-9
+
+
+def _chord_error(case, seg):
+    """Largest distance from the surface of the midpoints of the carved chords after splitting
+    the segment ``seg`` (2, 2) at the triangle edges of the flattened piece ``case``."""
+    from hybridfab.subtractive.projection import PlaneMesh
+
+    mesh = PlaneMesh.build(case["uv"], case["faces"])
+    pts, _, tri, bary = mesh.split_and_locate(seg, np.array([True, False]))
+    assert (tri >= 0).all()
+    xyz = np.einsum("ni,nij->nj", bary, case["xyz"][case["faces"][tri]])
+    surface = trimesh.Trimesh(case["xyz"], case["faces"], process=False)
+    _, d, _ = trimesh.proximity.closest_point(surface, (xyz[1:] + xyz[:-1]) / 2)
+    return float(d.max())
+
+
+FOLD = dict(np.load(Path(__file__).parent / "data" / "fold_crossing.npz"))
+
+
+def test_a_chord_through_a_shared_vertex_is_split():
+    """A piece of a flattened cone where a logo segment passes within rounding of a vertex
+    shared by its two end triangles: no edge crossing of either triangle is found within the
+    tolerances, and the chord used to be carved straight across the fold between them (4.2e-4
+    mm below the surface: the failure seen with other library versions on the whole cone)."""
+    assert _chord_error(FOLD, FOLD["segment"]) < 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.05, 0.95), st.floats(0.05, 0.95), st.floats(-np.pi, np.pi), st.floats(0.2, 2.0))
+def test_every_chord_lies_on_the_surface(s, t, heading, length):
+    """Random segments through the same fold region: every chord of the split path lies on the
+    surface (a mapped path never cuts across a fold of the mesh)."""
+    a = FOLD["segment"][0] + (FOLD["segment"][1] - FOLD["segment"][0]) * s
+    d = np.array([np.cos(heading), np.sin(heading)]) * length * t
+    seg = np.array([a - d / 2, a + d / 2])
+    from hybridfab.subtractive.projection import PlaneMesh
+
+    tri, _ = PlaneMesh.build(FOLD["uv"], FOLD["faces"]).locate(seg)
+    assume((tri >= 0).all())
+    assert _chord_error(FOLD, seg) < 1e-9

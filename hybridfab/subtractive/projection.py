@@ -165,9 +165,13 @@ class PlaneMesh:
 
         Segments whose ends lie in different triangles get their crossings with the edges of
         both end triangles (the exit of one, the entry of the other); the new points are
-        located and the step repeats until every segment lies in one triangle (or two that
-        share the point on their common edge). Vectorised per round; a segment crossing k
-        triangles needs about k / 2 rounds.
+        located and the step repeats until every segment lies in one closed triangle (both
+        of its ends inside or on the boundary of the same triangle, so that its chord on the
+        surface stays in that triangle's plane). A segment that still spans two triangles
+        but crosses no edge of either within the tolerances (it passes through, or within
+        rounding of, a vertex they share) is split at its midpoint, so every round makes
+        progress. Vectorised per round; a segment crossing k triangles needs about k / 2
+        rounds.
 
         q : (N, 2); breaks : (N,) bool -- True where a new polyline starts at i (no segment
         from i-1). Returns (points (M, 2), pos (M,) float position i + t along the input,
@@ -181,6 +185,10 @@ class PlaneMesh:
         for _ in range(max_rounds):
             ta, tb = tri[:-1], tri[1:]
             sid = np.flatnonzero(~brk[1:] & (ta != tb) & (ta >= 0) & (tb >= 0))
+            if sid.size:  # settled: one end lies in the other's closed triangle
+                in_a = self.barycentric(pts[sid + 1], ta[sid]).min(-1) >= -1e-9
+                in_b = self.barycentric(pts[sid], tb[sid]).min(-1) >= -1e-9
+                sid = sid[~((in_a & self.valid[ta[sid]]) | (in_b & self.valid[tb[sid]]))]
             if not sid.size:
                 break
             ends = np.concatenate([F[ta[sid]], F[tb[sid]]], axis=1)           # (S, 6)
@@ -197,10 +205,9 @@ class PlaneMesh:
             u = (w[..., 0] * d[..., 1] - w[..., 1] * d[..., 0]) / dd
             hit = par & (t > 1e-9) & (t < 1 - 1e-9) & (u >= -1e-12) & (u <= 1 + 1e-12)
             rows, cols = np.nonzero(hit)
-            if not rows.size:
-                break
-            i = sid[rows]
-            tt = t[rows, cols]
+            lost = np.flatnonzero(~hit.any(axis=1))        # no crossing found: halve it
+            i = np.concatenate([sid[rows], sid[lost]])
+            tt = np.concatenate([t[rows, cols], np.full(len(lost), 0.5)])
             new_pos = pos[i] + tt * (pos[i + 1] - pos[i])
             new_pts = pts[i] + tt[:, None] * (pts[i + 1] - pts[i])
             new_pos, first = np.unique(np.round(new_pos, 12), return_index=True)
