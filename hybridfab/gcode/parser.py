@@ -15,6 +15,7 @@ is in effect.
 
 from __future__ import annotations
 
+import gc
 import math
 import re
 from collections.abc import Iterable
@@ -149,368 +150,456 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
         sets it (M207 S, Klipper ``SET_RETRACTION RETRACT_LENGTH=``)
     """
     lines = source.splitlines() if isinstance(source, str) else [s.rstrip("\r\n") for s in source]
-    cols: dict[str, list] = {c: [] for c in ("line", "kind", "start", "end", "de", "e_register", "feed_mm_s",
-                                             "dwell_s", "part", "layer", "feature", "width_mm",
-                                             "height_mm", "arc", "code")}
-    c_line, c_kind, c_start, c_end = cols["line"], cols["kind"], cols["start"], cols["end"]
-    c_de, c_feed, c_dwell, c_part = cols["de"], cols["feed_mm_s"], cols["dwell_s"], cols["part"]
-    c_layer, c_feat, c_w, c_h = cols["layer"], cols["feature"], cols["width_mm"], cols["height_mm"]
-    c_arc, c_code, c_ereg = cols["arc"], cols["code"], cols["e_register"]
+    # the rows are hundreds of thousands of small tuples and no cycle: the cyclic garbage
+    # collector would walk them again and again while they are built
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _Parser(arc_tolerance_mm, firmware_retract_mm).run(lines)
+    finally:
+        if enabled:
+            gc.enable()
 
-    warnings: list[GCodeWarning] = []
-    objects: list[ObjectLabel] = []
-    obj_by_name: dict[str, int] = {}
-    m486_ids: dict[int, int] = {}
-    layers: list[dict] = []
-    feature_labels: list[str] = []
-    feat_index: dict[str, int] = {}
-    arcs: list[ArcRecord] = []
-    commands: list[Command] = []
-    config: dict[str, str] = {}
-    producer = "unknown"
-    estimated: float | None = None
 
-    pos = [0.0, 0.0, 0.0]        # machine position
-    off = [0.0, 0.0, 0.0]        # G92 offsets: machine = logical + off
-    e_pos = 0.0                  # logical E register
-    rel_xyz = False
-    rel_e = False
-    rel_e_first: bool | None = None
-    unit = 1.0
-    feed = 25.0                  # mm/s until the file sets F (Marlin's default-ish)
-    feed_factor = 1.0
-    flow_factor = 1.0
-    fw_retract = float(firmware_retract_mm)
-    fw_extra = 0.0
-    part = -1
-    layer = -1
-    feat = -1
-    width = math.nan
-    height = math.nan
-    in_config = False
+_COLUMNS = ("line", "kind", "start", "end", "de", "e_register", "feed_mm_s", "dwell_s", "part", "layer",
+            "feature", "width_mm", "height_mm", "arc", "code")
+_MOVE_WORDS = {"G1": "G1", "G01": "G1", "G0": "G0", "G00": "G0"}
+_AXES = ((0, "X"), (1, "Y"), (2, "Z"))
 
-    def warn(i, text, msg):
-        warnings.append(GCodeWarning(i, text, msg))
 
-    def obj(name, scheme, i, sid=None, copy=None):
-        k = obj_by_name.get(name)
+class _Parser:
+    """The modal state of one parse and one handler per command.
+
+    :meth:`run` strips comments and line numbers and dispatches each line: G0/G1 to
+    :meth:`move` (the hot path), Klipper's extended commands to :meth:`klipper`, the commands
+    whose parameters are free text (M117, M118, M486) to a text handler, and every other G/M/T
+    code, once its words are read, to the handler in ``_WORD_HANDLERS`` or to :meth:`known`.
+    Comments go to :meth:`comment`.
+    """
+
+    def __init__(self, arc_tolerance_mm: float, firmware_retract_mm: float):
+        self.arc_tolerance_mm = arc_tolerance_mm
+        self.rows: list[tuple] = []       # one tuple per move-table row, in _COLUMNS order
+        self.warnings: list[GCodeWarning] = []
+        self.objects: list[ObjectLabel] = []
+        self.obj_by_name: dict[str, int] = {}
+        self.m486_ids: dict[int, int] = {}
+        self.layers: list[dict] = []
+        self.feature_labels: list[str] = []
+        self.feat_index: dict[str, int] = {}
+        self.arcs: list[ArcRecord] = []
+        self.commands: list[Command] = []
+        self.config: dict[str, str] = {}
+        self.producer = "unknown"
+        self.estimated: float | None = None
+
+        self.pos = [0.0, 0.0, 0.0]        # machine position
+        self.off = [0.0, 0.0, 0.0]        # G92 offsets: machine = logical + off
+        self.e_pos = 0.0                  # logical E register
+        self.rel_xyz = False
+        self.rel_e = False
+        self.rel_e_first: bool | None = None
+        self.unit = 1.0
+        self.feed = 25.0                  # mm/s until the file sets F (Marlin's default-ish)
+        self.feed_factor = 1.0
+        self.flow_factor = 1.0
+        self.fw_retract = float(firmware_retract_mm)
+        self.fw_extra = 0.0
+        self.part = -1
+        self.layer = -1
+        self.feat = -1
+        self.width = math.nan
+        self.height = math.nan
+        self.in_config = False
+
+    # -- the line loop -------------------------------------------------------------------------
+
+    def run(self, lines: list[str]) -> ParsedGCode:
+        comment, move, klipper, word_cmd = self.comment, self.move, self.klipper, self.word_command
+        text_handlers = _TEXT_HANDLERS
+        for i, raw in enumerate(lines, 1):
+            line = raw.strip()
+            if not line:
+                continue
+            if line[0] == ";":
+                comment(i, raw, line[1:])
+                continue
+            k = line.find(";")
+            code = (line[:k] if k >= 0 else line).strip()
+            if "(" in code:
+                code = re.sub(r"\([^)]*\)", "", code).strip()
+                if not code:
+                    continue
+            if code[0] in "Nn" and code[1:2].isdigit():       # line numbers and checksums
+                code = code.split(None, 1)[1] if " " in code else ""
+                if "*" in code:
+                    code = code.split("*", 1)[0].strip()
+                if not code:
+                    continue
+            word = code.split(None, 1)[0]
+            word_u = word.upper()
+            g = _MOVE_WORDS.get(word_u)
+            if g is not None:
+                move(i, raw, code, g)
+                continue
+            m = _CODE.match(word_u)
+            if m is None:
+                klipper(i, raw, code, word_u)
+                continue
+            cmd = m.group(1) + str(float(m.group(2))).removesuffix(".0")
+            h = text_handlers.get(cmd)
+            if h is not None:
+                h(self, i, raw, cmd, code[len(word):].strip())
+            else:
+                word_cmd(i, raw, cmd, code)
+        return self.result(lines)
+
+    def result(self, lines: list[str]) -> ParsedGCode:
+        cols = dict(zip(_COLUMNS, zip(*self.rows))) if self.rows else {c: [] for c in _COLUMNS}
+        moves = MoveTable.from_lists(cols)
+        marks = [LayerMark(**d) for d in self.layers]
+        if marks:
+            marks = _fill_layer_z(marks, moves)
+        rel_e = bool(self.rel_e_first) if self.rel_e_first is not None else self.rel_e
+        return ParsedGCode(moves=moves, lines=lines, warnings=self.warnings, objects=self.objects, layers=marks,
+                           feature_labels=self.feature_labels, arcs=self.arcs, commands=self.commands,
+                           producer=self.producer, estimated_time_s=self.estimated, config=self.config,
+                           relative_e=rel_e)
+
+    # -- shared helpers ------------------------------------------------------------------------
+
+    def warn(self, i: int, text: str, msg: str) -> None:
+        self.warnings.append(GCodeWarning(i, text, msg))
+
+    def obj(self, name: str, scheme: str, i: int, sid=None, copy=None) -> int:
+        k = self.obj_by_name.get(name)
         if k is None:
-            k = len(objects)
-            objects.append(ObjectLabel(name=name, scheme=scheme, source_id=sid, copy=copy, first_line=i))
-            obj_by_name[name] = k
+            k = len(self.objects)
+            self.objects.append(ObjectLabel(name=name, scheme=scheme, source_id=sid, copy=copy, first_line=i))
+            self.obj_by_name[name] = k
         return k
 
-    def add_row(i, kind, start, end, de, code, dwell=0.0, arc=-1):
-        c_line.append(i)
-        c_kind.append(kind)
-        c_start.append(start)
-        c_end.append(end)
-        c_de.append(de)
-        c_ereg.append(e_pos)
-        c_feed.append(feed * feed_factor)
-        c_dwell.append(dwell)
-        c_part.append(part)
-        c_layer.append(layer)
-        c_feat.append(feat)
-        c_w.append(width)
-        c_h.append(height)
-        c_arc.append(arc)
-        c_code.append(code)
+    def add_row(self, i, kind, start, end, de, code, dwell=0.0, arc=-1) -> None:
+        """One move-table row (in ``_COLUMNS`` order) with the modal labels in effect."""
+        self.rows.append((i, kind, start, end, de, self.e_pos, self.feed * self.feed_factor, dwell, self.part,
+                          self.layer, self.feat, self.width, self.height, arc, code))
 
-    def classify(start, end, de):
-        if de > 1e-9:
-            if end[0] != start[0] or end[1] != start[1] or end[2] != start[2]:
-                return _K_PRINT
-            return _K_UNRETRACT
-        if de < -1e-9:
-            return _K_RETRACT
-        if end[0] != start[0] or end[1] != start[1]:
-            return _K_TRAVEL
-        if end[2] != start[2]:
-            return _K_Z_MOVE
-        return _K_TRAVEL
+    def add_command(self, i, cmd, params, kind=Kind.OTHER, start=None, de=0.0, dwell=0.0) -> None:
+        """A row for a non-move (or E-only) command and its :class:`Command` record."""
+        k = len(self.rows)
+        here = tuple(self.pos)
+        self.add_row(i, kind, here if start is None else start, here, de, cmd, dwell=dwell)
+        self.commands.append(Command(k, i, cmd, params))
 
-    def comment(i, raw, text):
-        nonlocal producer, estimated, part, layer, feat, width, height, in_config
+    def e_word(self, v: float) -> float:
+        """Filament fed by an E word of ``v`` (file units), flow factor applied; moves the register."""
+        de, self.e_pos = _e_step(v * self.unit, self.rel_xyz or self.rel_e, self.e_pos)
+        return de * self.flow_factor
+
+    # -- G0/G1: the hot path -------------------------------------------------------------------
+
+    def move(self, i: int, raw: str, code: str, g: str) -> None:
+        w = _words(code.upper())
+        if w is None or any(v != v for v in w.values()):
+            self.warn(i, raw, "malformed move (ignored)")
+            return
+        unit = self.unit
+        if "F" in w:
+            self.feed = w["F"] * unit / 60.0
+        pos = self.pos
+        start = tuple(pos)
+        moved = False
+        rel = self.rel_xyz
+        off = self.off
+        for a, ax in _AXES:
+            v = w.get(ax)
+            if v is not None:
+                moved = True
+                pos[a] = pos[a] + v * unit if rel else v * unit + off[a]
+        de = 0.0
+        v = w.get("E")
+        if v is not None:
+            rel_e = rel or self.rel_e
+            de, self.e_pos = _e_step(v * unit, rel_e, self.e_pos)
+            de *= self.flow_factor
+            if self.rel_e_first is None and de > 0:
+                self.rel_e_first = rel_e
+        elif not moved:
+            return        # feed-rate only
+        end = tuple(pos)
+        # add_row inlined: this is the line most files are made of
+        self.rows.append((i, _classify(start, end, de), start, end, de, self.e_pos, self.feed * self.feed_factor,
+                          0.0, self.part, self.layer, self.feat, self.width, self.height, -1, g))
+
+    # -- comments ------------------------------------------------------------------------------
+
+    def comment(self, i: int, raw: str, text: str) -> None:
         t = text.strip()
         if not t:
             return
-        if in_config:
+        if self.in_config:
             if t.startswith("prusaslicer_config = end"):
-                in_config = False
+                self.in_config = False
             elif " = " in t:
                 k, v = t.split(" = ", 1)
-                config[k.strip()] = v.strip()
+                self.config[k.strip()] = v.strip()
             return
         c0 = t[0]
         if c0 == "T" and t.startswith("TYPE:"):
             label = t[5:].strip()
-            k = feat_index.get(label)
+            k = self.feat_index.get(label)
             if k is None:
-                k = feat_index[label] = len(feature_labels)
-                feature_labels.append(label)
-            feat = k
+                k = self.feat_index[label] = len(self.feature_labels)
+                self.feature_labels.append(label)
+            self.feat = k
         elif c0 == "W" and t.startswith("WIDTH:"):
             try:
-                width = float(t[6:])
+                self.width = float(t[6:])
             except ValueError:
-                warn(i, raw, "bad ;WIDTH: value")
+                self.warn(i, raw, "bad ;WIDTH: value")
         elif c0 == "H" and t.startswith("HEIGHT:"):
             try:
-                height = float(t[7:])
+                self.height = float(t[7:])
             except ValueError:
-                warn(i, raw, "bad ;HEIGHT: value")
+                self.warn(i, raw, "bad ;HEIGHT: value")
                 return
-            if layers and math.isnan(layers[-1]["height_mm"]):
-                layers[-1]["height_mm"] = height
+            if self.layers and math.isnan(self.layers[-1]["height_mm"]):
+                self.layers[-1]["height_mm"] = self.height
         elif c0 == "L" and t == "LAYER_CHANGE":
-            layers.append({"index": len(layers), "line": i, "z_mm": math.nan, "height_mm": math.nan,
-                           "number": None})
-            layer = len(layers) - 1
+            self.new_layer(i, None)
         elif c0 == "Z" and t.startswith("Z:"):
             try:
                 z = float(t[2:])
             except ValueError:
-                warn(i, raw, "bad ;Z: value")
+                self.warn(i, raw, "bad ;Z: value")
                 return
-            if layers and math.isnan(layers[-1]["z_mm"]):
-                layers[-1]["z_mm"] = z
+            if self.layers and math.isnan(self.layers[-1]["z_mm"]):
+                self.layers[-1]["z_mm"] = z
         elif c0 == "L" and t.startswith("LAYER:"):
             try:
                 num = int(t[6:])
             except ValueError:
-                warn(i, raw, "bad ;LAYER: value")
+                self.warn(i, raw, "bad ;LAYER: value")
                 return
-            layers.append({"index": len(layers), "line": i, "z_mm": math.nan, "height_mm": math.nan,
-                           "number": num})
-            layer = len(layers) - 1
-            part = -1   # Cura names the mesh again in every layer
+            self.new_layer(i, num)
+            self.part = -1   # Cura names the mesh again in every layer
         elif c0 == "M" and t.startswith("MESH:"):
             name = t[5:].strip()
-            part = -1 if name == "NONMESH" else obj(name, "cura", i)
+            self.part = -1 if name == "NONMESH" else self.obj(name, "cura", i)
         elif c0 == "p" and t.startswith("printing object"):
             m = _PRUSA_OBJ.match(t)
             if m:
                 sid = int(m.group(2)) if m.group(2) is not None else None
                 cp = int(m.group(3)) if m.group(3) is not None else None
-                part = obj(t[len("printing object "):].strip(), "prusaslicer", i, sid, cp)
+                self.part = self.obj(t[len("printing object "):].strip(), "prusaslicer", i, sid, cp)
         elif c0 == "s" and t.startswith("stop printing object"):
-            part = -1
+            self.part = -1
         elif c0 == "e" and t.startswith("estimated printing time (normal mode)"):
-            estimated = parse_duration(t.split("=", 1)[-1])
-        elif c0 == "T" and t.startswith("TIME:") and producer == "cura":
+            self.estimated = parse_duration(t.split("=", 1)[-1])
+        elif c0 == "T" and t.startswith("TIME:") and self.producer == "cura":
             try:
-                estimated = float(t[5:])
+                self.estimated = float(t[5:])
             except ValueError:
                 pass
         elif t.startswith("prusaslicer_config = begin"):
-            in_config = True
-        elif i <= 5 and producer == "unknown":
+            self.in_config = True
+        elif i <= 5 and self.producer == "unknown":
             low = t.lower()
             if "prusaslicer" in low or "superslicer" in low or "orcaslicer" in low:
-                producer = "prusaslicer"
+                self.producer = "prusaslicer"
             elif "cura" in low or low.startswith("flavor:"):
-                producer = "cura"
+                self.producer = "cura"
             elif "hybridfab" in low:
-                producer = "hybridfab"
+                self.producer = "hybridfab"
 
-    for i, raw in enumerate(lines, 1):
-        line = raw.strip()
-        if not line:
-            continue
-        if line[0] == ";":
-            comment(i, raw, line[1:])
-            continue
-        k = line.find(";")
-        code = (line[:k] if k >= 0 else line).strip()
-        if "(" in code:
-            code = re.sub(r"\([^)]*\)", "", code).strip()
-            if not code:
-                continue
-        if code[0] in "Nn" and code[1:2].isdigit():       # line numbers and checksums
-            code = code.split(None, 1)[1] if " " in code else ""
-            if "*" in code:
-                code = code.split("*", 1)[0].strip()
-            if not code:
-                continue
-        word = code.split(None, 1)[0]
-        word_u = word.upper()
-        if word_u in ("G1", "G0", "G01", "G00"):
-            w = _words(code.upper())
-            if w is None or any(v != v for v in w.values()):
-                warn(i, raw, "malformed move (ignored)")
-                continue
-            if "F" in w:
-                feed = w["F"] * unit / 60.0
-            start = tuple(pos)
-            moved = False
-            for a, ax in ((0, "X"), (1, "Y"), (2, "Z")):
-                v = w.get(ax)
-                if v is not None:
-                    moved = True
-                    pos[a] = pos[a] + v * unit if rel_xyz else v * unit + off[a]
-            de = 0.0
-            v = w.get("E")
-            if v is not None:
-                de, e_pos = _e_step(v * unit, rel_xyz or rel_e, e_pos)
-                de *= flow_factor
-                if rel_e_first is None and de > 0:
-                    rel_e_first = rel_xyz or rel_e
-            if not moved and v is None:
-                continue        # feed-rate only
-            end = tuple(pos)
-            add_row(i, classify(start, end, de), start, end, de, "G1" if word_u in ("G1", "G01") else "G0")
-            continue
-        m = _CODE.match(word_u)
-        if m is None:
-            if word_u == "EXCLUDE_OBJECT_DEFINE":
-                mm = _KLIPPER_NAME.search(code)
-                if mm:
-                    obj(mm.group(1).strip('"'), "klipper", i)
-            elif word_u == "EXCLUDE_OBJECT_START":
-                mm = _KLIPPER_NAME.search(code)
-                if mm:
-                    part = obj(mm.group(1).strip('"'), "klipper", i)
-            elif word_u == "EXCLUDE_OBJECT_END":
-                part = -1
-            elif word_u == "SET_RETRACTION":
-                for key, val in re.findall(r"(\w+)=([-+.\d]+)", code):
-                    if key.upper() == "RETRACT_LENGTH":
-                        fw_retract = float(val)
-                    elif key.upper() == "UNRETRACT_EXTRA_LENGTH":
-                        fw_extra = float(val)
-            elif word_u in KLIPPER_KNOWN:
-                k = len(c_line)
-                add_row(i, Kind.OTHER, tuple(pos), tuple(pos), 0.0, word_u)
-                commands.append(Command(k, i, word_u, {kk.upper(): v for kk, v in
-                                                       re.findall(r"(\w+)=(\S+)", code)}))
+    def new_layer(self, i: int, number: int | None) -> None:
+        self.layers.append({"index": len(self.layers), "line": i, "z_mm": math.nan, "height_mm": math.nan,
+                            "number": number})
+        self.layer = len(self.layers) - 1
+
+    # -- Klipper's extended commands -----------------------------------------------------------
+
+    def klipper(self, i: int, raw: str, code: str, word_u: str) -> None:
+        if word_u == "EXCLUDE_OBJECT_DEFINE":
+            mm = _KLIPPER_NAME.search(code)
+            if mm:
+                self.obj(mm.group(1).strip('"'), "klipper", i)
+        elif word_u == "EXCLUDE_OBJECT_START":
+            mm = _KLIPPER_NAME.search(code)
+            if mm:
+                self.part = self.obj(mm.group(1).strip('"'), "klipper", i)
+        elif word_u == "EXCLUDE_OBJECT_END":
+            self.part = -1
+        elif word_u == "SET_RETRACTION":
+            for key, val in re.findall(r"(\w+)=([-+.\d]+)", code):
+                if key.upper() == "RETRACT_LENGTH":
+                    self.fw_retract = float(val)
+                elif key.upper() == "UNRETRACT_EXTRA_LENGTH":
+                    self.fw_extra = float(val)
+        elif word_u in KLIPPER_KNOWN:
+            self.add_command(i, word_u, {kk.upper(): v for kk, v in re.findall(r"(\w+)=(\S+)", code)})
+        else:
+            self.warn(i, raw, f"unknown command {word_u[:40]} (not executed by the model)")
+
+    # -- commands with free-text parameters ----------------------------------------------------
+
+    def message(self, i: int, raw: str, cmd: str, rest: str) -> None:
+        """M117/M118: the text is the parameter."""
+        self.add_command(i, cmd, {"text": rest})
+
+    def m486(self, i: int, raw: str, cmd: str, rest: str) -> None:
+        """M486 object labels: S selects (S-1: none), A names the selected object."""
+        mS = re.search(r"S\s*(-?\d+)", rest, re.IGNORECASE)
+        mA = _M486_NAME.search(rest) if re.search(r"(^|\s)A", rest, re.IGNORECASE) else None
+        if mS:
+            sid = int(mS.group(1))
+            if sid < 0:
+                self.part = -1
             else:
-                warn(i, raw, f"unknown command {word_u[:40]} (not executed by the model)")
-            continue
-        cmd = m.group(1) + str(float(m.group(2))).removesuffix(".0")
-        if cmd in ("M117", "M118"):
-            k = len(c_line)
-            add_row(i, Kind.OTHER, tuple(pos), tuple(pos), 0.0, cmd)
-            commands.append(Command(k, i, cmd, {"text": code[len(word):].strip()}))
-            continue
-        if cmd == "M486":
-            rest = code[len(word):].strip()
-            mS = re.search(r"S\s*(-?\d+)", rest, re.IGNORECASE)
-            mA = _M486_NAME.search(rest) if re.search(r"(^|\s)A", rest, re.IGNORECASE) else None
-            if mS:
-                sid = int(mS.group(1))
-                if sid < 0:
-                    part = -1
-                else:
-                    if sid not in m486_ids:
-                        name = mA.group(1).strip() if mA else f"object {sid}"
-                        m486_ids[sid] = obj(name, "m486", i, sid)
-                    part = m486_ids[sid]
-            elif mA and part >= 0:
-                name = mA.group(1).strip()
-                if name not in obj_by_name:
-                    old = objects[part]
-                    del obj_by_name[old.name]
-                    old.name = name
-                    obj_by_name[name] = part
-            elif not re.search(r"[TUP]", rest, re.IGNORECASE):
-                warn(i, raw, "M486 without S, A, T, U or P")
-            continue
+                if sid not in self.m486_ids:
+                    name = mA.group(1).strip() if mA else f"object {sid}"
+                    self.m486_ids[sid] = self.obj(name, "m486", i, sid)
+                self.part = self.m486_ids[sid]
+        elif mA and self.part >= 0:
+            name = mA.group(1).strip()
+            if name not in self.obj_by_name:
+                old = self.objects[self.part]
+                del self.obj_by_name[old.name]
+                old.name = name
+                self.obj_by_name[name] = self.part
+        elif not re.search(r"[TUP]", rest, re.IGNORECASE):
+            self.warn(i, raw, "M486 without S, A, T, U or P")
+
+    # -- G/M/T codes with letter words ---------------------------------------------------------
+
+    def word_command(self, i: int, raw: str, cmd: str, code: str) -> None:
         w = _words(code.upper())
         if w is None:
-            warn(i, raw, f"malformed {cmd} command (ignored)")
-            continue
-        if cmd in ("G2", "G3"):
-            r = _arc(i, raw, cmd, w, pos, off, unit, rel_xyz, arc_tolerance_mm, warn)
-            if r is None:
-                continue
-            if "F" in w:
-                feed = w["F"] * unit / 60.0
-            pts, end, (cx, cy, rad, sweep) = r
-            de = 0.0
-            v = w.get("E")
-            if v is not None:
-                de, e_pos = _e_step(v * unit, rel_xyz or rel_e, e_pos)
-                de *= flow_factor
-            start = tuple(pos)
-            seg = np.linalg.norm(np.diff(np.vstack([start, pts]), axis=0), axis=1)
-            total = float(seg.sum()) or 1.0
-            first = len(c_line)
-            prev = start
-            for p, s in zip(pts, seg):
-                q = (float(p[0]), float(p[1]), float(p[2]))
-                d = de * s / total
-                add_row(i, classify(prev, q, d), prev, q, d, cmd, arc=len(arcs))
-                prev = q
-            pos[0], pos[1], pos[2] = end
-            arcs.append(ArcRecord(line=i, clockwise=cmd == "G2", start=start, end=tuple(end),
-                                  center=(cx, cy), radius_mm=rad, sweep_rad=sweep, de=de,
-                                  rows=(first, len(c_line))))
-            continue
-        if cmd == "G90":
-            rel_xyz = False
-        elif cmd == "G91":
-            rel_xyz = True
-        elif cmd == "M82":
-            rel_e = False
-        elif cmd == "M83":
-            rel_e = True
-        elif cmd == "G20":
-            unit = 25.4
-        elif cmd == "G21":
-            unit = 1.0
-        elif cmd == "G92":
-            if not w:
-                off = [pos[0], pos[1], pos[2]]
-                e_pos = 0.0
-            for a, ax in ((0, "X"), (1, "Y"), (2, "Z")):
-                if ax in w:
-                    off[a] = pos[a] - w[ax] * unit
-            if "E" in w:
-                e_pos = w["E"] * unit
-        elif cmd == "M220":
-            if "S" in w:
-                feed_factor = w["S"] / 100.0
-        elif cmd == "M221":
-            if "S" in w:
-                flow_factor = w["S"] / 100.0
-        elif cmd == "M207":
-            if "S" in w:
-                fw_retract = w["S"] * unit
-        elif cmd in ("G10", "G11") and not ({"P", "L"} & w.keys()):
-            de = -fw_retract if cmd == "G10" else fw_retract + fw_extra
-            k = len(c_line)
-            add_row(i, Kind.RETRACT if cmd == "G10" else Kind.UNRETRACT, tuple(pos), tuple(pos), de, cmd)
-            commands.append(Command(k, i, cmd, {"length_mm": abs(de)}))
-        elif cmd == "G28":
-            start = tuple(pos)
-            axes = [a for a, ax in enumerate("XYZ") if ax in w] or [0, 1, 2]
-            for a in axes:
-                pos[a] = 0.0
-                off[a] = 0.0
-            k = len(c_line)
-            add_row(i, Kind.OTHER, start, tuple(pos), 0.0, cmd)
-            commands.append(Command(k, i, cmd, w))
-        elif cmd == "G4":
-            dwell = w.get("S", 0.0) + w.get("P", 0.0) / 1000.0
-            k = len(c_line)
-            add_row(i, Kind.OTHER, tuple(pos), tuple(pos), 0.0, cmd, dwell=dwell)
-            commands.append(Command(k, i, cmd, w))
-        elif cmd in KNOWN_COMMANDS or (cmd[0] == "T" and cmd[1:].isdigit()) or cmd in ("G10", "G11"):
-            k = len(c_line)
-            add_row(i, Kind.OTHER, tuple(pos), tuple(pos), 0.0, cmd)
-            commands.append(Command(k, i, cmd, w))
+            self.warn(i, raw, f"malformed {cmd} command (ignored)")
+            return
+        h = _WORD_HANDLERS.get(cmd)
+        if h is not None:
+            h(self, i, raw, cmd, w)
+        elif cmd in KNOWN_COMMANDS or (cmd[0] == "T" and cmd[1:].isdigit()):
+            self.known(i, raw, cmd, w)
         else:
-            warn(i, raw, f"unknown command {cmd} (not executed by the model)")
+            self.warn(i, raw, f"unknown command {cmd} (not executed by the model)")
 
-    moves = MoveTable.from_lists(cols)
-    marks = [LayerMark(**d) for d in layers]
-    if marks:
-        marks = _fill_layer_z(marks, moves)
-    return ParsedGCode(moves=moves, lines=lines, warnings=warnings, objects=objects, layers=marks,
-                       feature_labels=feature_labels, arcs=arcs, commands=commands, producer=producer,
-                       estimated_time_s=estimated, config=config,
-                       relative_e=bool(rel_e_first) if rel_e_first is not None else rel_e)
+    def known(self, i, raw, cmd, w) -> None:
+        """A command understood as a timed or parameter-carrying non-move: an OTHER row."""
+        self.add_command(i, cmd, w)
+
+    def arc(self, i, raw, cmd, w) -> None:
+        """G2/G3: linear pieces sharing the line number, and an :class:`ArcRecord`."""
+        r = _arc(i, raw, cmd, w, self.pos, self.off, self.unit, self.rel_xyz, self.arc_tolerance_mm, self.warn)
+        if r is None:
+            return
+        if "F" in w:
+            self.feed = w["F"] * self.unit / 60.0
+        pts, end, (cx, cy, rad, sweep) = r
+        v = w.get("E")
+        de = self.e_word(v) if v is not None else 0.0
+        start = tuple(self.pos)
+        seg = np.linalg.norm(np.diff(np.vstack([start, pts]), axis=0), axis=1)
+        total = float(seg.sum()) or 1.0
+        first = len(self.rows)
+        prev = start
+        n_arc = len(self.arcs)
+        for p, s in zip(pts, seg):
+            q = (float(p[0]), float(p[1]), float(p[2]))
+            d = de * s / total
+            self.add_row(i, _classify(prev, q, d), prev, q, d, cmd, arc=n_arc)
+            prev = q
+        self.pos[0], self.pos[1], self.pos[2] = end
+        self.arcs.append(ArcRecord(line=i, clockwise=cmd == "G2", start=start, end=tuple(end),
+                                   center=(cx, cy), radius_mm=rad, sweep_rad=sweep, de=de,
+                                   rows=(first, len(self.rows))))
+
+    def g90(self, i, raw, cmd, w) -> None:
+        self.rel_xyz = False
+
+    def g91(self, i, raw, cmd, w) -> None:
+        self.rel_xyz = True
+
+    def m82(self, i, raw, cmd, w) -> None:
+        self.rel_e = False
+
+    def m83(self, i, raw, cmd, w) -> None:
+        self.rel_e = True
+
+    def g20(self, i, raw, cmd, w) -> None:
+        self.unit = 25.4
+
+    def g21(self, i, raw, cmd, w) -> None:
+        self.unit = 1.0
+
+    def g92(self, i, raw, cmd, w) -> None:
+        """Set positions: offsets for X/Y/Z, the register for E; bare G92 zeroes all."""
+        pos, unit = self.pos, self.unit
+        if not w:
+            self.off = [pos[0], pos[1], pos[2]]
+            self.e_pos = 0.0
+        for a, ax in _AXES:
+            if ax in w:
+                self.off[a] = pos[a] - w[ax] * unit
+        if "E" in w:
+            self.e_pos = w["E"] * unit
+
+    def m220(self, i, raw, cmd, w) -> None:
+        if "S" in w:
+            self.feed_factor = w["S"] / 100.0
+
+    def m221(self, i, raw, cmd, w) -> None:
+        if "S" in w:
+            self.flow_factor = w["S"] / 100.0
+
+    def m207(self, i, raw, cmd, w) -> None:
+        if "S" in w:
+            self.fw_retract = w["S"] * self.unit
+
+    def firmware_retract(self, i, raw, cmd, w) -> None:
+        """G10/G11 without P or L: a firmware retraction; with them (tool offsets) a known command."""
+        if {"P", "L"} & w.keys():
+            self.known(i, raw, cmd, w)
+            return
+        de = -self.fw_retract if cmd == "G10" else self.fw_retract + self.fw_extra
+        self.add_command(i, cmd, {"length_mm": abs(de)}, kind=Kind.RETRACT if cmd == "G10" else Kind.UNRETRACT,
+                         de=de)
+
+    def g28(self, i, raw, cmd, w) -> None:
+        """Home the named axes (all without one): position and offset 0."""
+        start = tuple(self.pos)
+        axes = [a for a, ax in enumerate("XYZ") if ax in w] or [0, 1, 2]
+        for a in axes:
+            self.pos[a] = 0.0
+            self.off[a] = 0.0
+        self.add_command(i, cmd, w, start=start)
+
+    def g4(self, i, raw, cmd, w) -> None:
+        self.add_command(i, cmd, w, dwell=w.get("S", 0.0) + w.get("P", 0.0) / 1000.0)
+
+
+_TEXT_HANDLERS = {"M117": _Parser.message, "M118": _Parser.message, "M486": _Parser.m486}
+_WORD_HANDLERS = {
+    "G2": _Parser.arc, "G3": _Parser.arc, "G90": _Parser.g90, "G91": _Parser.g91, "M82": _Parser.m82,
+    "M83": _Parser.m83, "G20": _Parser.g20, "G21": _Parser.g21, "G92": _Parser.g92, "M220": _Parser.m220,
+    "M221": _Parser.m221, "M207": _Parser.m207, "G10": _Parser.firmware_retract, "G11": _Parser.firmware_retract,
+    "G28": _Parser.g28, "G4": _Parser.g4,
+}
+
+
+def _classify(start, end, de) -> int:
+    if de > 1e-9:
+        if end[0] != start[0] or end[1] != start[1] or end[2] != start[2]:
+            return _K_PRINT
+        return _K_UNRETRACT
+    if de < -1e-9:
+        return _K_RETRACT
+    if end[0] != start[0] or end[1] != start[1]:
+        return _K_TRAVEL
+    if end[2] != start[2]:
+        return _K_Z_MOVE
+    return _K_TRAVEL
 
 
 def _arc(i, raw, cmd, w, pos, off, unit, rel_xyz, tol, warn):
