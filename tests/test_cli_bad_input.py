@@ -359,7 +359,8 @@ def test_lines_the_parser_does_not_understand_are_reported(command, tmp_path, ca
     """Nothing silently dropped: a G-code line the model leaves out is named on stderr."""
     f = tmp_path / "odd.gcode"
     f.write_text("G21\nG90\nG1 X10 Y10 F3000\nM999\nG1 X20 Y20 E1\nG1 Xabc\n")
-    assert run_cli([command, str(f)]) == 0
+    # verify fails on the unreadable line 6 (a controller may run it); estimate only warns
+    assert run_cli([command, str(f)]) == (1 if command == "verify" else 0)
     err = capsys.readouterr().err
     assert "2 line(s) not understood" in err and "line 4" in err and "line 6" in err
     assert run_cli([command, str(GCODE)]) == 0

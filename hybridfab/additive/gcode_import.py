@@ -28,14 +28,15 @@ from hybridfab.geometry.tolerances import TOL
 _ABSORBED = ("G90", "G91", "G92", "G20", "G21", "M82", "M83", "M486", "EXCLUDE_OBJECT")
 
 
-def import_gcode(source, *, split: str = "auto", gap_mm: float = 1.0) -> Plate:
+def import_gcode(source, *, split: str = "auto", gap_mm: float = 1.0, name: str = "") -> Plate:
     """Import G-code (a path, G-code text, or a :class:`ParsedGCode`) into a :class:`Plate`.
 
     split : "auto" (labels when they can be trusted, else footprints), "labels" or "footprint"
     gap_mm : footprint split: extrusions closer than this belong to the same part
+    name : the file's name when ``source`` is already parsed
     """
     if isinstance(source, ParsedGCode):
-        parsed, name = source, ""
+        parsed = source
     elif isinstance(source, FsPath) or (isinstance(source, str) and "\n" not in source):
         parsed, name = parse_file(source), str(source)
     else:

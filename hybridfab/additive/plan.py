@@ -408,6 +408,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
                    compare: bool = False, quiet: bool = False) -> dict:
     """Re-order an external slicer's multi-part G-code; returns the plan.json dict."""
     from hybridfab.additive.gcode_import import import_gcode
+    from hybridfab.gcode.parser import line_numbers, parse_file, refuse_unreadable
     from hybridfab.progress import progress
 
     plan = plan or PlanSettings()
@@ -417,7 +418,15 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
         raise UserError(f"G-code file {str(p)!r} not found")
     stage_s: dict = {}
     t0 = time.perf_counter()
-    plate = import_gcode(p)
+    parsed = parse_file(p)
+    refuse_unreadable(parsed, p, "resequencing")
+    odd = parsed.not_modelled
+    if odd:
+        # blocks are rebuilt from the modelled moves: a command outside the model would be lost
+        raise UserError(f"{p}: {len(odd)} line(s) not understood ({line_numbers(odd)}, first: "
+                        f"{odd[0].text.strip()[:40]!r}); resequencing would drop them, so it stops: "
+                        f"remove them or move them to the start or end code")
+    plate = import_gcode(parsed, name=str(p))
     stage_s["import"] = time.perf_counter() - t0
     dropped = [part.name for part in plate.parts if part.extruded_mm <= 0]
     plate.parts = [part for part in plate.parts if part.extruded_mm > 0]

@@ -101,8 +101,19 @@ def _estimate_s(args) -> float | None:
         return None
 
 
-def _dry_run(args, job, cfg, start) -> int:
+def _checked(path):
+    """The file parsed by the G-code model; a UserError (before anything is sent) when a command
+    cannot be read fully, since the controller would run it differently from the model."""
+    from hybridfab.gcode.parser import parse_gcode, read_gcode_text, refuse_unreadable
+
+    parsed = parse_gcode(read_gcode_text(path))
+    refuse_unreadable(parsed, path, "streaming")
+    return parsed
+
+
+def _dry_run(args, job, cfg, start, parsed) -> int:
     from hybridfab.dnc.framing import frame_marlin, frame_plain
+    from hybridfab.gcode.parser import line_numbers
 
     framed = [frame_marlin(i + 1, c) if cfg.protocol == "marlin" else frame_plain(c) for i, c in enumerate(job)]
     longest = max(len(f) for f in framed)
@@ -115,6 +126,11 @@ def _dry_run(args, job, cfg, start) -> int:
     if est is not None:
         shown = f"{est:.0f} s" if est < 120 else f"{est / 60:.1f} min"
         print(f"estimated job time {shown} (hybridfab.gcode.estimate)")
+    odd = parsed.not_modelled
+    if odd:
+        print(f"{len(odd)} line(s) not understood by the G-code model, sent as written: {line_numbers(odd)}")
+        for w in odd[:5]:
+            print(f"  {w}")
     for f in framed[start:start + 3]:
         print("  " + f.decode().rstrip())
     return 0
@@ -126,11 +142,12 @@ def run(args) -> int:
     from hybridfab.progress import progress
 
     job = load_job(args.gcode)
+    parsed = _checked(args.gcode)
     cfg: StreamConfig = _config(args)
     cp_path = default_path(args.gcode) if not args.checkpoint else args.checkpoint
     start = _start_index(args, job, cp_path)
     if args.dry_run:
-        return _dry_run(args, job, cfg, start)
+        return _dry_run(args, job, cfg, start, parsed)
     if not args.port:
         raise UserError("--port is required (a device such as /dev/ttyUSB0, or socket://host:port)")
 

@@ -123,11 +123,18 @@ class MoveTable:
 
 @dataclass(frozen=True)
 class GCodeWarning:
-    """Something the parser did not understand (or found suspicious), with its line."""
+    """Something the parser did not understand (or found suspicious), with its line.
+
+    unreadable : the line is a command the parser could not read fully (a malformed number,
+        an arc without a centre): the model left it out, yet a controller may well run it
+        (Marlin reads ``X300.0.1`` as X300), so nothing after it can be trusted. Other warnings
+        are commands not modelled (``M999``, an unknown G-code) or odd comments.
+    """
 
     line: int
     text: str
     message: str
+    unreadable: bool = False
 
     def __str__(self) -> str:
         return f"line {self.line}: {self.message}: {self.text.strip()[:80]}"
@@ -208,6 +215,16 @@ class ParsedGCode:
     estimated_time_s: float | None = None  # the producer's own estimate, if written
     config: dict[str, str] = field(default_factory=dict)   # PrusaSlicer's configuration footer
     relative_e: bool = False             # E mode at the first extrusion
+
+    @property
+    def unreadable(self) -> list[GCodeWarning]:
+        """The commands the parser could not read fully (see :class:`GCodeWarning`)."""
+        return [w for w in self.warnings if w.unreadable]
+
+    @property
+    def not_modelled(self) -> list[GCodeWarning]:
+        """Lines read but not modelled: unknown commands, odd comments."""
+        return [w for w in self.warnings if not w.unreadable]
 
     def source(self, row: int) -> str:
         """The source line of a move row."""

@@ -102,6 +102,27 @@ def warning_lines(parsed: ParsedGCode, path, limit: int = 3) -> list[str]:
     return out
 
 
+def line_numbers(warnings: list[GCodeWarning], limit: int = 5) -> str:
+    """``lines 4, 7, 9`` / ``lines 4, 7, 9, 12, 15 and 3 more`` for a list of warnings."""
+    nums = [str(w.line) for w in warnings[:limit]]
+    more = f" and {len(warnings) - limit} more" if len(warnings) > limit else ""
+    return f"line{'s' if len(warnings) > 1 else ''} {', '.join(nums)}{more}"
+
+
+def refuse_unreadable(parsed: ParsedGCode, path, what: str) -> None:
+    """A UserError when a command of the file could not be read fully: the model does not know
+    where such a line moves the machine, while the controller would run it (Marlin reads
+    ``X300.0.1`` as X300), so ``what`` (verifying, streaming...) cannot go on."""
+    bad = parsed.unreadable
+    if not bad:
+        return
+    w = bad[0]
+    more = f" ({len(bad)} such lines: {line_numbers(bad)})" if len(bad) > 1 else ""
+    raise UserError(f"{path}: line {w.line} cannot be read ({w.message.removesuffix(' (ignored)')}: "
+                    f"{w.text.strip()[:60]!r}){more}; the controller would run it differently from the "
+                    f"model, so {what} stops here: fix the line")
+
+
 def _e_step(e_mm: float, relative: bool, e_pos: float) -> tuple[float, float]:
     """(extruded length, new E position) for an E word of ``e_mm`` (already in mm)."""
     if relative:
@@ -268,8 +289,8 @@ class _Parser:
 
     # -- shared helpers ------------------------------------------------------------------------
 
-    def warn(self, i: int, text: str, msg: str) -> None:
-        self.warnings.append(GCodeWarning(i, text, msg))
+    def warn(self, i: int, text: str, msg: str, unreadable: bool = False) -> None:
+        self.warnings.append(GCodeWarning(i, text, msg, unreadable))
 
     def obj(self, name: str, scheme: str, i: int, sid=None, copy=None) -> int:
         k = self.obj_by_name.get(name)
@@ -301,7 +322,7 @@ class _Parser:
     def move(self, i: int, raw: str, code: str, g: str) -> None:
         w = _words(code.upper())
         if w is None or any(v != v for v in w.values()):
-            self.warn(i, raw, "malformed move (ignored)")
+            self.warn(i, raw, "malformed move (ignored)", True)
             return
         unit = self.unit
         if "F" in w:
@@ -475,7 +496,7 @@ class _Parser:
     def word_command(self, i: int, raw: str, cmd: str, code: str) -> None:
         w = _words(code.upper())
         if w is None:
-            self.warn(i, raw, f"malformed {cmd} command (ignored)")
+            self.warn(i, raw, f"malformed {cmd} command (ignored)", True)
             return
         h = _WORD_HANDLERS.get(cmd)
         if h is not None:
@@ -614,7 +635,7 @@ def _arc(i, raw, cmd, w, pos, off, unit, rel_xyz, tol, warn):
         r = math.hypot(sx - cx, sy - cy)
         r_end = math.hypot(ex - cx, ey - cy)
         if r <= 1e-9:
-            warn(i, raw, f"{cmd} with zero radius (ignored)")
+            warn(i, raw, f"{cmd} with zero radius (ignored)", True)
             return None
         if abs(r - r_end) > max(0.05, 1e-3 * r):
             warn(i, raw, f"{cmd} end point is {abs(r - r_end):.3f} mm off the circle")
@@ -623,7 +644,7 @@ def _arc(i, raw, cmd, w, pos, off, unit, rel_xyz, tol, warn):
         dx, dy = ex - sx, ey - sy
         d = math.hypot(dx, dy)
         if d <= 1e-9 or abs(r) * 2 < d - 1e-9:
-            warn(i, raw, f"{cmd} R form with an impossible radius (ignored)")
+            warn(i, raw, f"{cmd} R form with an impossible radius (ignored)", True)
             return None
         h = math.sqrt(max(r * r - d * d / 4, 0.0))
         mx, my = (sx + ex) / 2, (sy + ey) / 2
@@ -632,7 +653,7 @@ def _arc(i, raw, cmd, w, pos, off, unit, rel_xyz, tol, warn):
         cx, cy = mx + sgn * h * dy / d, my - sgn * h * dx / d
         r = abs(r)
     else:
-        warn(i, raw, f"{cmd} without I/J or R (ignored)")
+        warn(i, raw, f"{cmd} without I/J or R (ignored)", True)
         return None
     a0 = math.atan2(sy - cy, sx - cx)
     a1 = math.atan2(ey - cy, ex - cx)

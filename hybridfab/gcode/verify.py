@@ -68,6 +68,8 @@ class Verdict:
     max_height_mm: float = 0.0
     truncated: bool = False     # more violations than ``max_violations`` were found
     counts: dict = field(default_factory=dict)
+    #: line numbers of commands read but not modelled (M999, an unknown G-code): not checked
+    not_checked: list[int] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -76,16 +78,26 @@ class Verdict:
     def to_dict(self) -> dict:
         return {"ok": self.ok, "moves_checked": self.moves_checked, "blocks": self.blocks,
                 "max_height_mm": self.max_height_mm, "counts": dict(self.counts),
-                "truncated": self.truncated,
+                "truncated": self.truncated, "not_checked_lines": list(self.not_checked),
                 "violations": [{"line": v.line, "kind": v.kind, "message": v.message}
                                for v in self.violations]}
 
     def summary(self) -> str:
         if self.ok:
-            return (f"OK: {self.moves_checked} moves in {self.blocks} blocks checked, no violation "
+            text = (f"OK: {self.moves_checked} moves in {self.blocks} blocks checked, no violation "
                     f"(printed height up to {self.max_height_mm:.2f} mm)")
-        kinds = ", ".join(f"{k} {n}" for k, n in sorted(self.counts.items()))
-        return f"FAILED: {sum(self.counts.values())} violation(s) ({kinds})"
+        else:
+            kinds = ", ".join(f"{k} {n}" for k, n in sorted(self.counts.items()))
+            text = f"FAILED: {sum(self.counts.values())} violation(s) ({kinds})"
+        return text + self.not_checked_text()
+
+    def not_checked_text(self) -> str:
+        """``; NOT CHECKED: 2 line(s) not understood (lines 4, 9)`` or nothing."""
+        n = self.not_checked
+        if not n:
+            return ""
+        first = ", ".join(str(k) for k in n[:5]) + (f" and {len(n) - 5} more" if len(n) > 5 else "")
+        return f"; NOT CHECKED: {len(n)} line(s) not understood, their effect unknown (line(s) {first})"
 
 
 @dataclass(frozen=True)
@@ -441,6 +453,12 @@ class Verifier:
     def verify(self, parsed: ParsedGCode, parts: list[PartFootprint] | None = None) -> Verdict:
         verdict = Verdict(moves_checked=int(np.sum(parsed.moves.kind != Kind.OTHER)))
         out: list[Violation] = []
+        # a command the parser could not read is one the model left out: the controller may run
+        # it (Marlin reads X300.0.1 as X300), so it is a violation, not a silent OK
+        for w in parsed.unreadable:
+            out.append(Violation(w.line, "unreadable", f"{w.message.removesuffix(' (ignored)')}: "
+                                 f"{w.text.strip()[:60]!r}; the controller would not run what was checked"))
+        verdict.not_checked = [w.line for w in parsed.not_modelled]
         self._limits(parsed, out)
         self._extrusion(parsed, out)
         self._collisions(parsed, parts, out, verdict)
