@@ -22,6 +22,9 @@ SUPPORTED = (".stl", ".obj", ".3mf", ".ply", ".off")
 #: a part narrower or wider than these is almost surely in the wrong unit
 MIN_EXTENT_MM = 0.5
 MAX_EXTENT_MM = 3000.0
+#: a part whose largest extent is below this is printable but suspicious: a model in inches
+#: (a 1 x 1 x 0.5 box) slices to a couple of layers and almost no filament
+SMALL_EXTENT_MM = 5.0
 
 
 @dataclass
@@ -77,7 +80,8 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True) -> 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            loaded = trimesh.load(str(p), force=None, process=process)
+            # process=False: trimesh's processing drops faces with NaN corners without a word
+            loaded = trimesh.load(str(p), force=None, process=False)
     except UserError:
         raise
     except ImportError as exc:   # a missing optional reader of trimesh: say which
@@ -87,7 +91,23 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True) -> 
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UserError(f"{p}: cannot read mesh ({msg[:120]})") from None
     mesh = _as_single_mesh(loaded, p)
+    _check_finite(mesh, p)
+    if process:
+        mesh.merge_vertices()
     return validate(mesh, p, scale=scale)
+
+
+def _check_finite(mesh, path: Path) -> None:
+    """A UserError naming the number of facets with a NaN or infinite corner: slicing what is
+    left would silently print a different part."""
+    v = np.asarray(mesh.vertices, dtype=float)
+    finite = np.isfinite(v).all(axis=1)
+    if finite.all():
+        return
+    faces = np.asarray(mesh.faces)
+    bad = int(np.sum(~finite[faces].all(axis=1))) if len(faces) else 0
+    raise UserError(f"{path}: {bad} of {len(faces)} facets have NaN or infinite vertex coordinates; "
+                    f"the file is corrupt: export it again from the CAD program")
 
 
 def _check_stl(p: Path) -> None:
@@ -112,8 +132,7 @@ def validate(mesh, path: Path, *, scale: float = 1.0) -> LoadedMesh:
     v = np.asarray(mesh.vertices, dtype=float)
     if len(mesh.faces) == 0 or len(v) == 0:
         raise UserError(f"{path}: the mesh has no triangles")
-    if not np.all(np.isfinite(v)):
-        raise UserError(f"{path}: the mesh has NaN or infinite vertex coordinates")
+    _check_finite(mesh, path)
     if scale != 1.0:
         mesh.apply_scale(scale)
     extent = mesh.extents
@@ -125,6 +144,10 @@ def validate(mesh, path: Path, *, scale: float = 1.0) -> LoadedMesh:
     if float(np.max(extent)) > MAX_EXTENT_MM:
         raise UserError(f"{path}: the part is {np.max(extent):.4g} mm wide; it is probably in "
                         f"micrometres or a wrong unit (give a scale such as 0.001)")
+    if float(np.max(extent)) < SMALL_EXTENT_MM:
+        e = mesh.extents
+        out.append(f"the part is only {e[0]:.3g} x {e[1]:.3g} x {e[2]:.3g} mm; if it was modelled in inches "
+                   f"give scale = 25.4 (slice --scale 25.4, or scale in the job's [[parts]])")
     centred = v * scale - (v * scale).mean(axis=0)
     if len(v) < 4 or np.linalg.svd(centred, compute_uv=False)[2] <= 1e-9 * float(np.max(extent)):
         raise UserError(f"{path}: the mesh is flat (all vertices in one plane): it encloses no volume")

@@ -238,3 +238,12 @@ def test_mesh_warnings_reach_the_layout(tmp_path):
     lay = plan_layout(load_job(job))
     assert any("not watertight" in w for w in lay.warnings)
     assert lay.to_dict()["warnings"] == lay.warnings
+
+
+def test_layout_warnings_go_to_stderr_even_when_quiet(tmp_path, capsys):
+    box = trimesh.creation.box((20, 20, 20))
+    box.invert()
+    job = _bad_mesh(tmp_path, "inside_out.stl", mesh=box)
+    assert main(["layout", str(job), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert "warning: " in cap.err and "inverted normals fixed" in cap.err and cap.out == ""

@@ -25,8 +25,10 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import sys
+
     from hybridfab.additive.plan import run_plan
-    from hybridfab.commands.plan import summary_lines
+    from hybridfab.commands.plan import summary_lines, warning_lines
     from hybridfab.errors import UserError
     from hybridfab.job import load_job
 
@@ -45,6 +47,8 @@ def run(args) -> int:
                 print(f"   {k:{w}s} printing {v['print_s'] / 60:7.2f} min  cooling {v['cooling_s'] / 60:5.2f} min  "
                       f"transitions {v['transitions']:5d} / {v['transition_s'] / 60:6.3f} min  "
                       f"total {v['total_s'] / 60:7.2f} min")
+        for line in warning_lines(data, out):
+            print("   " + line, file=sys.stderr)
         for line in summary_lines(data, out):
             print("   " + line)
         if data["verdict"] is not None and not data["verdict"]["ok"]:

@@ -7,6 +7,7 @@ vertex order, with the input's faces; prints the distortion metrics and the Resu
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 JSON_KEYS = ("len_err", "ang_err", "area_err", "flips", "boundary_simple", "scale", "status", "wall_time_s")
@@ -98,7 +99,7 @@ def run(args) -> int:
         print(json.dumps(out, indent=1))
     else:
         for w in warnings:
-            print(f"warning: {w}")
+            print(f"warning: {w}", file=sys.stderr)
         print(f"{problem.name}: {problem.n} vertices, {problem.n_faces} faces, {problem.n_holes} holes")
         print(res.summary())
         if metrics:

@@ -7,6 +7,7 @@ DIR/plate.3mf and DIR/plate.stl.
 from __future__ import annotations
 
 import json
+import sys
 
 
 def register(sub) -> None:
@@ -18,7 +19,7 @@ def register(sub) -> None:
     p.add_argument("job", help="job file (TOML)")
     p.add_argument("--out", required=True, help="output folder (created if needed)")
     p.add_argument("--threads", type=int, default=1, help="solver threads (default 1)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary (warnings still shown)")
     p.set_defaults(func=run)
 
 
@@ -42,12 +43,12 @@ def run(args) -> int:
         plot_convergence(layout.results, out / "convergence.png")
         write_plate(layout, out)
         advance(1)
+    for w in layout.warnings:     # warnings go to stderr, --quiet or not
+        print(f"warning: {w}", file=sys.stderr)
     if not args.quiet:
         r = layout.pack_result
         print(f"{len(layout.parts)} parts, strategy {layout.strategy.name}: {layout.strategy.reason}")
         if r is not None:
             print(r.summary())
-        for w in layout.warnings:
-            print(f"warning: {w}")
         print(f"wrote {out}/layout.json, layout.png, convergence.png, plate.3mf, plate.stl")
     return 0

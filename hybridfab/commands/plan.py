@@ -6,6 +6,8 @@ DIR/plan.json and DIR/report.html.
 
 from __future__ import annotations
 
+import sys
+
 
 def register(sub) -> None:
     p = sub.add_parser("plan", help="plan a print end to end (layout, slicing, sequencing, G-code, verify)",
@@ -18,7 +20,7 @@ def register(sub) -> None:
                    help="evaluate every feasible strategy and tabulate them (auto always compares)")
     p.add_argument("--strategy", choices=["auto", "layer", "band", "sequential"],
                    help="override the job's strategy")
-    p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
+    p.add_argument("--quiet", action="store_true", help="no progress bars or summary (warnings still shown)")
     p.set_defaults(func=run)
 
 
@@ -27,16 +29,30 @@ def summary_lines(data: dict, out) -> list[str]:
              f"printing {data['print_time_s'] / 60:.2f} min, cooling slowdown {data['cooling_s'] / 60:.2f} min, "
              f"{data['transitions']} inter-part transitions {data['transition_time_s'] / 60:.3f} min, "
              f"total {data['total_time_s'] / 60:.2f} min"]
-    warnings = data.get("warnings") or []
-    lines += [f"warning: {w}" for w in warnings[:5]]
-    if len(warnings) > 5:
-        lines.append(f"... and {len(warnings) - 5} more warnings in {out}/plan.json")
     v = data.get("verdict")
     if v is not None:
         lines.append("verifier: " + ("OK, no violation" if v["ok"] else
                                      f"FAILED, {len(v['violations'])} violation(s); see {out}/plan.json"))
     lines.append(f"wrote {out}/plate.gcode, {out}/plan.json, {out}/report.html")
     return lines
+
+
+def warning_lines(data: dict, out) -> list[str]:
+    """The plan's warnings as printed on stderr (the first five; the rest are in plan.json)."""
+    warnings = data.get("warnings") or []
+    lines = [f"warning: {w}" for w in warnings[:5]]
+    if len(warnings) > 5:
+        lines.append(f"warning: ... and {len(warnings) - 5} more warnings in {out}/plan.json")
+    return lines
+
+
+def print_outcome(data: dict, out, quiet: bool) -> None:
+    """Warnings on stderr always; the summary on stdout unless ``quiet``."""
+    for line in warning_lines(data, out):
+        print(line, file=sys.stderr)
+    if not quiet:
+        for line in summary_lines(data, out):
+            print(line)
 
 
 def run(args) -> int:
@@ -47,8 +63,6 @@ def run(args) -> int:
     if args.strategy:
         job = job.replace(plan=__import__("dataclasses").replace(job.plan, strategy=args.strategy))
     data = run_plan(job, args.out, compare=args.compare, quiet=args.quiet)
-    if not args.quiet:
-        for line in summary_lines(data, args.out):
-            print(line)
+    print_outcome(data, args.out, args.quiet)
     v = data.get("verdict")
     return 0 if v is None or v["ok"] else 1

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 
 def register(sub) -> None:
     p = sub.add_parser("report", help="benchmark report from a sweep's results",
@@ -26,6 +28,6 @@ def run(args) -> int:
     _, bad = read_rows(args.results)
     if bad:
         print(f"warning: {bad} unreadable line(s) of {results_path(args.results)} skipped (an interrupted "
-              f"write?); the report says so too")
+              f"write?); the report says so too", file=sys.stderr)
     print(f"wrote {paths['md']} and {paths['html']}")
     return 0

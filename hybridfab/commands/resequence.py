@@ -19,7 +19,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output folder (created if needed)")
     p.add_argument("--compare", action="store_true", help="evaluate every feasible strategy")
     p.add_argument("--flavor", choices=["marlin", "klipper", "reprap"], help="G-code flavour (default the machine's)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars or summary")
+    p.add_argument("--quiet", action="store_true", help="no progress bars or summary (warnings still shown)")
     p.set_defaults(func=run)
 
 
@@ -28,7 +28,7 @@ def run(args) -> int:
 
     from hybridfab.additive.plan import run_resequence
     from hybridfab.additive.plan_settings import PlanSettings
-    from hybridfab.commands.plan import summary_lines
+    from hybridfab.commands.plan import print_outcome
     from hybridfab.machine import load_machine
 
     machine = load_machine(args.machine)
@@ -37,8 +37,6 @@ def run(args) -> int:
         plan = dataclasses.replace(plan, flavor=args.flavor)
     data = run_resequence(args.gcode, machine, args.out, strategy=args.strategy, plan=plan,
                           compare=args.compare, quiet=args.quiet)
-    if not args.quiet:
-        for line in summary_lines(data, args.out):
-            print(line)
+    print_outcome(data, args.out, args.quiet)
     v = data.get("verdict")
     return 0 if v is None or v["ok"] else 1

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
+
+from hybridfab.cli import positive_float
 
 
 def register(sub) -> None:
@@ -16,7 +19,9 @@ def register(sub) -> None:
     p.add_argument("--settings", help="TOML file with a [slicing] table")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one slicing setting (repeatable), e.g. --set perimeters=3")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--scale", type=positive_float, default=1.0,
+                   help="uniform scale applied to the mesh (25.4 for a model in inches; default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (warnings still shown)")
     p.set_defaults(func=run)
 
 
@@ -40,14 +45,14 @@ def run(args) -> int:
             raise UserError(f"{args.settings}: [slicing] must be a table")
         settings = SliceSettings.from_dict(table, f"{args.settings} [slicing]")
     settings = apply_overrides(settings, args.overrides)
-    part, loaded_warnings = slice_file(args.mesh, settings, machine, quiet=args.quiet)
+    part, loaded_warnings = slice_file(args.mesh, settings, machine, quiet=args.quiet, scale=args.scale)
     plate = Plate(parts=[part], relative_e=machine.gcode.relative_e)
     text = write_plate(plate, machine, emitter=None, header=[
         f"part: {Path(args.mesh).name}", f"machine: {machine.name}",
         *(f"{k} = {v}" for k, v in vars(settings).items())], travel=settings.travel_settings())
     out = write_text(args.out, text)
     for w in loaded_warnings + part.warnings:
-        print(f"warning: {w}")
+        print(f"warning: {w}", file=sys.stderr)
     vol = part.extruded_mm * filament_area_mm2(machine.extrusion.filament_diameter_mm)
     print(f"{out}: {len(part.layers)} layers, height {part.height_mm:.2f} mm, filament "
           f"{part.extruded_mm / 1000:.3f} m ({vol / 1000:.2f} cm3)")

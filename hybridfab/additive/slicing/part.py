@@ -27,9 +27,9 @@ def place_centred(mesh, machine: Machine):
 
 
 def slice_file(path: str | Path, settings: SliceSettings, machine: Machine, *, centre: bool = True,
-               quiet: bool = False) -> tuple[PartToolpath, list[str]]:
-    """Load, centre and slice one mesh file; returns (part, mesh warnings)."""
-    loaded = load_mesh(path)
+               quiet: bool = False, scale: float = 1.0) -> tuple[PartToolpath, list[str]]:
+    """Load (scaled by ``scale``), centre and slice one mesh file; returns (part, mesh warnings)."""
+    loaded = load_mesh(path, scale=scale)
     mesh = loaded.mesh
     if centre:
         place_centred(mesh, machine)
