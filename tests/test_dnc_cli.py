@@ -87,7 +87,7 @@ def test_stream_cli_user_errors(gcode, tmp_path, capsys):
     assert main(["stream", str(tmp_path / "missing.gcode"), "--port", "loop://"]) == 2
     assert main(["stream", str(gcode)]) == 2                          # no --port
     assert main(["stream", str(gcode), "--from-line", "0", "--port", "loop://"]) == 2
-    assert main(["stream", str(gcode), "--port", "/dev/nonexistent-tty"]) == 1
+    assert main(["stream", str(gcode), "--port", "/dev/nonexistent-tty"]) == 2    # nothing sent: a user error
     assert main(["stream", str(gcode), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "3000 lines" in out and "N1 G1 X0 Y0 F6000*" in out
@@ -112,3 +112,16 @@ def test_simulate_controller_rejects_a_rate_outside_0_1(capsys):
             main(["simulate-controller", opt, "1.5", "--duration", "0"])
         assert e.value.code == 2
         assert "between 0 and 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("port", ["/dev/ttyUSB9", "socket://127.0.0.1:9"])
+def test_a_port_that_cannot_be_opened_is_a_user_error_without_checkpoint(port, tmp_path, capsys):
+    """Nothing was sent: exit 2, one line naming the port, no checkpoint and no --resume advice."""
+    job = tmp_path / "job.gcode"
+    job.write_text("G21\nG90\nG1 X10 Y10 F3000\n")
+    assert main(["stream", str(job), "--port", port]) == 2
+    cap = capsys.readouterr()
+    err = cap.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"hybridfab: error: cannot open port {port}: ")
+    assert "--resume" not in cap.out + cap.err
+    assert not (tmp_path / "job.gcode.dnc.json").exists()

@@ -13,6 +13,26 @@ class LinkLost(Exception):
     """The port went away (USB unplugged, socket closed, pty hung up)."""
 
 
+class PortUnavailable(LinkLost):
+    """The port could not be opened (no such device, connection refused).
+
+    reason : the system's short reason ("No such file or directory", "Connection refused")
+    """
+
+    def __init__(self, url: str, reason: str):
+        super().__init__(f"cannot open {url}: {reason}")
+        self.url = url
+        self.reason = reason
+
+
+def _reason(exc: BaseException) -> str:
+    """The innermost system reason of a pyserial error (it nests ``[Errno 2] ...`` twice)."""
+    for e in (getattr(exc, "__context__", None), exc):
+        if getattr(e, "strerror", None):
+            return e.strerror
+    return str(exc)
+
+
 class Link:
     """Lines in, bytes out, over ``serial.serial_for_url`` (a device path, ``socket://``, ``loop://``).
 
@@ -34,7 +54,7 @@ class Link:
             self.ser = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0, write_timeout=5,
                                              do_not_open=False)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise LinkLost(f"cannot open {self.url}: {exc}") from None
+            raise PortUnavailable(self.url, _reason(exc)) from None
         self._buf.clear()
         sock = getattr(self.ser, "_socket", None)
         if sock is not None:

@@ -24,7 +24,7 @@ from pathlib import Path
 from hybridfab.dnc.buffered import BufferedProtocol
 from hybridfab.dnc.checkpoint import Checkpoint, job_digest
 from hybridfab.dnc.grbl import GrblProtocol
-from hybridfab.dnc.link import Link, LinkLost
+from hybridfab.dnc.link import Link, LinkLost, PortUnavailable
 from hybridfab.dnc.marlin import MarlinProtocol
 from hybridfab.dnc.session import Session, StreamAbort, StreamConfig, StreamStats
 from hybridfab.errors import UserError
@@ -152,6 +152,10 @@ class Streamer:
         try:
             try:
                 self.link.open()
+            except PortUnavailable as exc:
+                # nothing was sent: a user error (wrong --port), not a job to resume
+                raise UserError(f"cannot open port {exc.url}: {exc.reason}; check --port (a device such "
+                                f"as /dev/ttyUSB0, a pty path or socket://host:port)") from None
             except LinkLost as exc:
                 raise StreamAbort(str(exc)) from None
             self.proto.start(start_index, self._read)
