@@ -47,17 +47,26 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
+    from hybridfab.output import forget_created_dirs, remove_created_dirs
+
     try:
         code = args.func(args)
     except USER_ERRORS as exc:
+        remove_created_dirs()
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"hybridfab: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        remove_created_dirs()
         print("hybridfab: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
+    except BaseException:
+        remove_created_dirs()
+        raise
+    finally:
+        forget_created_dirs()
     return int(code or 0)
 
 
