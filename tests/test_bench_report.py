@@ -152,3 +152,28 @@ def test_report_errors_exit_2(tmp_path, capsys):
     (tmp_path / "results.jsonl").write_text("not json\n")
     assert main(["report", str(tmp_path), "--out", str(tmp_path / "rep")]) == 2
     assert "holds no rows" in capsys.readouterr().err
+
+
+def test_report_reads_the_parquet_copy_like_the_json_lines(sweep, tmp_path, capsys):
+    pytest.importorskip("pyarrow", reason="the sweep writes results.parquet only with pyarrow")
+    pq = sweep / "results.parquet"
+    assert pq.is_file()
+    from_json, _ = read_rows(sweep / "results.jsonl")
+    from_pq, bad = read_rows(pq)
+    assert bad == 0 and len(from_pq) == len(from_json)
+    key = lambda r: r["key"]  # noqa: E731
+    for a, b in zip(sorted(from_json, key=key), sorted(from_pq, key=key)):
+        assert {k: v for k, v in a.items() if v is not None} == b
+    out = tmp_path / "rep_pq"
+    assert main(["report", str(pq), "--out", str(out)]) == 0
+    assert (out / "report.md").read_text().count("berlin52") >= 1
+    assert "unreadable" not in capsys.readouterr().err
+
+
+def test_report_of_a_damaged_parquet_file_is_one_line(tmp_path, capsys):
+    pytest.importorskip("pyarrow")
+    f = tmp_path / "results.parquet"
+    f.write_bytes(b"PAR1" + b"\0" * 50)
+    assert main(["report", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot read the Parquet file" in err[0]

@@ -8,8 +8,8 @@ import sys
 def register(sub) -> None:
     p = sub.add_parser("report", help="benchmark report from a sweep's results",
                        description="Write DIR/report.md and a self-contained DIR/report.html (plots "
-                                   "embedded) from RESULTS: a results.jsonl or the sweep directory.")
-    p.add_argument("results", help="results.jsonl, or the directory `hybridfab bench` wrote")
+                                   "embedded) from RESULTS: a results.jsonl, a results.parquet or the sweep directory.")
+    p.add_argument("results", help="results.jsonl or results.parquet, or the directory `hybridfab bench` wrote")
     p.add_argument("--out", required=True, help="directory for report.md, report.html and the plots")
     p.add_argument("--tol", type=float, default=1e-3,
                    help="relative tolerance for 'solved' in performance profiles (default 1e-3)")

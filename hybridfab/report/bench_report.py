@@ -57,7 +57,7 @@ def load_results(path: str | Path) -> tuple[list[dict], dict, int]:
     if not rows:
         raise UserError(f"{p} holds no rows" if not bad else
                         f"{p} holds no rows: none of its {bad} lines is a JSON object; give the results.jsonl "
-                        f"of `hybridfab bench`")
+                        f"or results.parquet of `hybridfab bench`")
     side = p.parent / "study.json"
     meta = {}
     if side.is_file():

@@ -1,5 +1,8 @@
 """The results file: JSON lines, appended one row at a time, read back tolerantly.
 
+At the end of a sweep the rows are also written as ``results.parquet`` (when pyarrow is
+installed); :func:`read_rows` reads either file.
+
 A sweep killed mid-write leaves at most one partial last line; :func:`read_rows` skips lines
 that do not parse (and counts them), and :class:`RowWriter` starts a fresh line before
 appending, so resuming never glues a new row onto a broken one.
@@ -22,11 +25,27 @@ def results_path(path: str | Path) -> Path:
     return p / RESULTS_NAME if p.is_dir() or not p.suffix else p
 
 
+#: schema metadata key of the parquet copy naming the columns held as JSON text
+_JSON_COLUMNS = b"hybridfab.json_columns"
+
+
+def is_parquet(p: Path) -> bool:
+    """A Parquet file starts (and ends) with the magic bytes ``PAR1``."""
+    try:
+        with p.open("rb") as fh:
+            return fh.read(4) == b"PAR1"
+    except OSError:
+        return False
+
+
 def read_rows(path: str | Path) -> tuple[list[dict], int]:
-    """(rows, number of unreadable lines); a missing file is no rows."""
+    """(rows, number of unreadable lines) of a results.jsonl or results.parquet; a missing file
+    is no rows."""
     p = results_path(path)
     if not p.is_file():
         return [], 0
+    if is_parquet(p):
+        return read_parquet(p), 0
     rows, bad = [], 0
     with p.open(encoding="utf-8", errors="replace") as fh:   # binary junk: unreadable lines, counted
         for line in fh:
@@ -98,10 +117,46 @@ def write_parquet(rows: list[dict], path: str | Path) -> Path | None:
                                                              for v in vals):
             vals = [None if v is None else float(v) for v in vals]
         cols[k] = vals
+    nested = [k for k in keys if any(isinstance(r.get(k), (dict, list)) for r in rows)]
     try:
         table = pa.table(cols)
     except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
         raise UserError(f"cannot write {path}: {exc}") from None
+    table = table.replace_schema_metadata({_JSON_COLUMNS: json.dumps(nested).encode()})
     out = Path(path)
     pq.write_table(table, out)
     return out
+
+
+def read_parquet(path: str | Path) -> list[dict]:
+    """The rows of a :func:`write_parquet` file: nested fields decoded from JSON text, and the
+    nulls Parquet writes for a key a row did not have left out (as in the JSON lines)."""
+    p = Path(path)
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise UserError(f"{p}: reading a Parquet file needs pyarrow; install it or give the "
+                        f"results.jsonl next to it") from None
+    try:
+        table = pq.read_table(p)
+    except Exception as exc:  # pyarrow raises several types on a damaged file
+        raise UserError(f"{p}: cannot read the Parquet file ({str(exc).splitlines()[0][:100]})") from None
+    meta = table.schema.metadata or {}
+    try:
+        nested = set(json.loads(meta.get(_JSON_COLUMNS, b"[]")))
+    except ValueError:
+        nested = set()
+    rows = []
+    for r in table.to_pylist():
+        row = {}
+        for k, v in r.items():
+            if v is None:
+                continue
+            if k in nested and isinstance(v, str):
+                try:
+                    v = json.loads(v)
+                except ValueError:
+                    pass
+            row[k] = v
+        rows.append(row)
+    return rows
