@@ -233,3 +233,29 @@ def test_study_file_errors_exit_2_with_one_line(tmp_path, capsys, text, message,
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err and hint in err, err
     assert not (tmp_path / "out" / "results.jsonl").exists()
+
+
+def test_a_copy_of_the_example_studies_finds_its_data(tmp_path):
+    """The examples name shipped data as package:PATH (hybridfab/data), so a copy works anywhere."""
+    import shutil
+
+    from hybridfab.benchmarks.study.spec import instance_specs, load_study
+
+    root = Path(__file__).resolve().parents[1]
+    shutil.copy(root / "examples" / "bench" / "smoke.toml", tmp_path / "smoke.toml")
+    specs = instance_specs(load_study(tmp_path / "smoke.toml"))
+    files = [s for s in specs if s.stage == "tsp" and "eil51" in s.name]
+    assert files, [s.name for s in specs]
+
+
+def test_a_missing_study_file_says_where_it_was_looked_for(tmp_path):
+    from hybridfab.benchmarks.study.spec import instance_specs, load_study
+    from hybridfab.errors import UserError
+
+    for name, looked in (("../nope.tsp", "relative to the study file's folder"),
+                         ("package:tsplib/nope.tsp", "in the data installed with hybridfab")):
+        study = tmp_path / "s.toml"
+        study.write_text(f'[study]\nname = "x"\n[[instances]]\nstage = "tsp"\nfiles = ["{name}"]\n'
+                         '[[solvers]]\nstage = "tsp"\nname = "two_opt"\n')
+        with pytest.raises(UserError, match=looked):
+            instance_specs(load_study(study))

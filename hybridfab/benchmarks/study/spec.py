@@ -20,7 +20,8 @@ cost = "mypkg.costs:gantry_time"   # optional custom cost, reported by this name
 
 [[instances]]
 stage = "tsp"
-files = ["../../tests/data/tsplib/eil51.tsp"]   # relative to the study file; globs allowed
+files = ["package:tsplib/eil51.tsp"]   # relative to the study file; globs allowed;
+                                        # package:PATH is data shipped in hybridfab/data
 
 [[solvers]]
 stage = "tsp"
@@ -179,13 +180,33 @@ def _params_label(params: dict) -> str:
     return "-".join(str(p).replace(" ", "") for p in parts)
 
 
+PACKAGE_PREFIX = "package:"
+
+
+def package_data_dir() -> Path:
+    """The data folder installed with hybridfab (``hybridfab/data``)."""
+    import hybridfab
+
+    return Path(hybridfab.__file__).resolve().parent / "data"
+
+
 def _expand_files(patterns, base_dir: Path, where: str) -> list[Path]:
+    """The files of ``patterns``: absolute, relative to the study file's folder, or
+    ``package:PATH`` inside :func:`package_data_dir`; globs allowed."""
     out: list[Path] = []
     for pat in patterns:
-        full = pat if Path(pat).is_absolute() else str(base_dir / pat)
+        if pat.startswith(PACKAGE_PREFIX):
+            root = package_data_dir()
+            full = str(root / pat[len(PACKAGE_PREFIX):])
+            looked = f"in the data installed with hybridfab, {root}"
+        else:
+            full = pat if Path(pat).is_absolute() else str(base_dir / pat)
+            looked = f"looked for {full}" if Path(pat).is_absolute() else \
+                f"looked for {full}, relative to the study file's folder; data shipped with hybridfab " \
+                f"is named {PACKAGE_PREFIX}PATH"
         hits = sorted(glob.glob(full, recursive=True))
         if not hits:
-            raise UserError(f"{where}: no file matches {pat!r} (relative to {base_dir})")
+            raise UserError(f"{where}: no file matches {pat!r} ({looked})")
         out.extend(Path(h).resolve() for h in hits)
     return out
 
