@@ -177,3 +177,22 @@ def test_pose_moves_the_carving(inputs):
     b = run_job(load_job(inputs / "job.toml", {"width_mm": 10.0, "pose": pose}))
     assert np.allclose(b.toolpath.tip - a.toolpath.tip, [50.0, 20.0, 0.0], atol=1e-9)
     assert np.allclose(b.toolpath.part, a.toolpath.part)
+
+
+def test_our_own_carve_gcode_verifies_and_estimates_right(carved, capsys):
+    """verify reads carve.gcode as a 5-axis program (no false soft limits on the carriage's
+    negative Z), and estimate times its G93 moves as 1 / F minutes each."""
+    from hybridfab.gcode.estimate import estimate_file
+    from hybridfab.gcode.parser import parse_file
+    from hybridfab.machine import load_machine
+
+    g = carved / "carve.gcode"
+    capsys.readouterr()
+    assert main(["verify", str(g), "--machine", "hybrid-gantry"]) == 0
+    out = capsys.readouterr().out
+    assert "OK:" in out and "soft_limit" not in out
+    p = parse_file(g)
+    commanded = float(np.nansum(p.move_time_s))
+    est = estimate_file(g, load_machine("hybrid-gantry"))
+    sel = np.isfinite(p.move_time_s)
+    assert commanded <= est.row_time_s[sel].sum() <= 1.15 * commanded

@@ -392,6 +392,8 @@ def estimate_parsed(parsed: ParsedGCode, machine=None, *, use_file_limits: bool 
                          min_layer_time_s=machine.cooling.min_layer_time_s if cooling else None,
                          min_print_speed_mm_s=machine.cooling.min_print_speed_mm_s, lookahead=lookahead,
                          engine=engine)
+    if parsed.move_time_s is not None:
+        _inverse_time(est, parsed)
     est.limits_source = source
     est.limits = {"max_feed_mm_s": base.max_feed_mm_s, "max_accel_mm_s2": base.max_accel_mm_s2,
                   "jerk_mm_s": base.jerk_mm_s, "accel_print_mm_s2": base.accel_print_mm_s2,
@@ -399,6 +401,25 @@ def estimate_parsed(parsed: ParsedGCode, machine=None, *, use_file_limits: bool 
                   "corner_model": base.corner_model, "lookahead": lookahead}
     est.reference_s = parsed.estimated_time_s
     return est
+
+
+def _inverse_time(est: Estimate, parsed: ParsedGCode) -> None:
+    """G93 moves last 1 / F minutes: the parser gave them the feed that takes that long, and
+    here a row the planner timed shorter (a rotary-only move has no X/Y/Z length; acceleration
+    is accounted already) is given its commanded duration. Rows are timed, then totals."""
+    t = parsed.move_time_s
+    sel = np.isfinite(t)
+    if not sel.any():
+        return
+    rows = est.row_time_s
+    add = np.zeros(len(rows))
+    add[sel] = np.maximum(t[sel] - rows[sel], 0.0)
+    est.row_time_s = rows + add
+    extra = float(add.sum())
+    is_print = parsed.moves.kind == Kind.PRINT
+    est.total_s += extra
+    est.print_s += float(add[is_print].sum())
+    est.travel_s += float(add[~is_print].sum())
 
 
 def estimate_file(path, machine=None, **options) -> Estimate:

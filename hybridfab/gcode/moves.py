@@ -215,6 +215,15 @@ class ParsedGCode:
     estimated_time_s: float | None = None  # the producer's own estimate, if written
     config: dict[str, str] = field(default_factory=dict)   # PrusaSlicer's configuration footer
     relative_e: bool = False             # E mode at the first extrusion
+    #: (n, 3) A, B, C positions in degrees after each row, for a program with rotary words or
+    #: G93 (a 5-axis RS274/NGC program; X/Y/Z are then the carriage's joints); None otherwise
+    rotary_deg: np.ndarray | None = None
+    #: (n,) duration of each G93 (inverse-time) feed move, s (nan elsewhere); None without G93
+    move_time_s: np.ndarray | None = None
+
+    @property
+    def five_axis(self) -> bool:
+        return self.rotary_deg is not None
 
     @property
     def unreadable(self) -> list[GCodeWarning]:

@@ -11,6 +11,13 @@ Modal state handled: G90/G91 (XYZ absolute/relative), M82/M83 (E), G20/G21 (inch
 G10/G11 (length from M207 or Klipper's SET_RETRACTION, default ``firmware_retract_mm``).
 As in Klipper and PrusaSlicer's own G-code processor, E is relative when either G91 or M83
 is in effect.
+
+RS274/NGC 5-axis programs (hybridfab's own ``carve.gcode``): rotary words A/B/C (degrees) are
+tracked per row in ``ParsedGCode.rotary_deg``; G93 inverse-time mode reads F on G1/G2/G3 as
+1 / minutes for the move (the duration goes to ``ParsedGCode.move_time_s``, and the row's feed
+is the speed that takes that long), and G0 is a rapid at the axes' maximum speed, as the
+standard says (in a Marlin file G0 is G1). G17 selects the XY plane; arcs in G18/G19 are not
+modelled and reported as unreadable.
 """
 
 from __future__ import annotations
@@ -52,7 +59,11 @@ M0 M1 M17 M18 M84 M104 M109 M140 M190 M141 M191 M106 M107 M73 M117 M118 M201 M20
 M205 M206 M211 M300 M400 M500 M501 M502 M503 M115 M851 M900 M907 M593 M572 M566 M600 M601 M602
 M75 M76 M77 M78 M114 M155 M302 M420 M142 M217 M209 M555 M190 M113 M108 M42 M280 M3 M4 M5
 M862.1 M862.2 M862.3 M862.4 M862.5 M862.6 M593 M592 M569 M350 M92 M208 M143 M570 M98 M99 M116
+G17 M2 M30
 """.split())
+
+#: a G0 in G93 mode is a rapid: the planner caps this to the axes' maximum speeds
+RAPID_MM_S = 1e6
 
 #: Klipper extended commands understood (others are reported)
 KLIPPER_KNOWN = frozenset("""
@@ -232,6 +243,14 @@ class _Parser:
         self.width = math.nan
         self.height = math.nan
         self.in_config = False
+        # RS274/NGC 5-axis state: rotary positions (A, B, C degrees), G93, the plane; rows made
+        # once a rotary word or G93 appeared also get an entry (row, a, b, c, move time s)
+        self.rot = [0.0, 0.0, 0.0]
+        self.five_axis = False
+        self.inverse_time = False
+        self.plane = 17
+        self.extra: list[tuple] = []
+        self.move_time = math.nan
 
     # -- the line loop -------------------------------------------------------------------------
 
@@ -282,10 +301,20 @@ class _Parser:
         if marks:
             marks = _fill_layer_z(marks, moves)
         rel_e = bool(self.rel_e_first) if self.rel_e_first is not None else self.rel_e
+        rotary = move_time = None
+        if self.five_axis:
+            n = len(self.rows)
+            rotary = np.zeros((n, 3))
+            move_time = np.full(n, np.nan)
+            if self.extra:
+                ex = np.asarray(self.extra, dtype=float)
+                idx = ex[:, 0].astype(np.int64)
+                rotary[idx] = ex[:, 1:4]
+                move_time[idx] = ex[:, 4]
         return ParsedGCode(moves=moves, lines=lines, warnings=self.warnings, objects=self.objects, layers=marks,
                            feature_labels=self.feature_labels, arcs=self.arcs, commands=self.commands,
                            producer=self.producer, estimated_time_s=self.estimated, config=self.config,
-                           relative_e=rel_e)
+                           relative_e=rel_e, rotary_deg=rotary, move_time_s=move_time)
 
     # -- shared helpers ------------------------------------------------------------------------
 
@@ -304,6 +333,8 @@ class _Parser:
         """One move-table row (in ``_COLUMNS`` order) with the modal labels in effect."""
         self.rows.append((i, kind, start, end, de, self.e_pos, self.feed * self.feed_factor, dwell, self.part,
                           self.layer, self.feat, self.width, self.height, arc, code))
+        if self.five_axis:
+            self.extra.append((len(self.rows) - 1, *self.rot, math.nan))
 
     def add_command(self, i, cmd, params, kind=Kind.OTHER, start=None, de=0.0, dwell=0.0) -> None:
         """A row for a non-move (or E-only) command and its :class:`Command` record."""
@@ -325,6 +356,8 @@ class _Parser:
             self.warn(i, raw, "malformed move (ignored)", True)
             return
         unit = self.unit
+        if self.inverse_time:
+            return self.move_5axis(i, raw, w, g)
         if "F" in w:
             self.feed = w["F"] * unit / 60.0
         pos = self.pos
@@ -337,6 +370,8 @@ class _Parser:
             if v is not None:
                 moved = True
                 pos[a] = pos[a] + v * unit if rel else v * unit + off[a]
+        if self.five_axis or "B" in w or "C" in w or "A" in w:
+            moved = self.rotary_words(w) or moved
         de = 0.0
         v = w.get("E")
         if v is not None:
@@ -351,6 +386,54 @@ class _Parser:
         # add_row inlined: this is the line most files are made of
         self.rows.append((i, _classify(start, end, de), start, end, de, self.e_pos, self.feed * self.feed_factor,
                           0.0, self.part, self.layer, self.feat, self.width, self.height, -1, g))
+
+    # -- RS274/NGC 5-axis moves ----------------------------------------------------------------
+
+    def rotary_words(self, w: dict) -> bool:
+        """Track A/B/C (degrees; G91 makes them relative); True if one was given."""
+        self.five_axis = True
+        got = False
+        for k, ax in enumerate("ABC"):
+            v = w.get(ax)
+            if v is not None:
+                got = True
+                self.rot[k] = self.rot[k] + v if self.rel_xyz else v
+        return got
+
+    def move_5axis(self, i: int, raw: str, w: dict, g: str) -> None:
+        """G0/G1 in G93 mode: G1's F is 1 / minutes for this move (required on every G1, as in
+        RS274/NGC); G0 is a rapid."""
+        f = w.get("F")
+        if g == "G1" and (f is None or not f > 0):
+            self.warn(i, raw, "G1 in inverse-time mode (G93) without a positive F (ignored)", True)
+            return
+        pos, unit, off = self.pos, self.unit, self.off
+        start = tuple(pos)
+        for a, ax in _AXES:
+            v = w.get(ax)
+            if v is not None:
+                pos[a] = pos[a] + v * unit if self.rel_xyz else v * unit + off[a]
+        self.rotary_words(w)
+        end = tuple(pos)
+        length = math.dist(start, end)
+        if g == "G1":
+            t = 60.0 / f
+            self.feed = length / t if length > 0 else self.feed
+        else:
+            t = math.nan
+            self.feed = RAPID_MM_S
+        self.add_row(i, _classify(start, end, 0.0), start, end, 0.0, g)
+        self.extra[-1] = (*self.extra[-1][:4], t)
+
+    def g93(self, i, raw, cmd, w) -> None:
+        self.inverse_time = True
+        self.five_axis = True
+
+    def g94(self, i, raw, cmd, w) -> None:
+        self.inverse_time = False
+
+    def plane_select(self, i, raw, cmd, w) -> None:
+        self.plane = int(cmd[1:])
 
     # -- comments ------------------------------------------------------------------------------
 
@@ -512,6 +595,10 @@ class _Parser:
 
     def arc(self, i, raw, cmd, w) -> None:
         """G2/G3: linear pieces sharing the line number, and an :class:`ArcRecord`."""
+        if self.plane != 17 or self.inverse_time or self.five_axis and {"A", "B", "C"} & w.keys():
+            self.warn(i, raw, f"{cmd} outside the XY plane, with rotary axes or in G93 mode is not modelled "
+                              f"(ignored)", True)
+            return
         r = _arc(i, raw, cmd, w, self.pos, self.off, self.unit, self.rel_xyz, self.arc_tolerance_mm, self.warn)
         if r is None:
             return
@@ -605,7 +692,8 @@ _WORD_HANDLERS = {
     "G2": _Parser.arc, "G3": _Parser.arc, "G90": _Parser.g90, "G91": _Parser.g91, "M82": _Parser.m82,
     "M83": _Parser.m83, "G20": _Parser.g20, "G21": _Parser.g21, "G92": _Parser.g92, "M220": _Parser.m220,
     "M221": _Parser.m221, "M207": _Parser.m207, "G10": _Parser.firmware_retract, "G11": _Parser.firmware_retract,
-    "G28": _Parser.g28, "G4": _Parser.g4,
+    "G28": _Parser.g28, "G4": _Parser.g4, "G93": _Parser.g93, "G94": _Parser.g94, "G17": _Parser.plane_select,
+    "G18": _Parser.plane_select, "G19": _Parser.plane_select,
 }
 
 

@@ -70,6 +70,8 @@ class Verdict:
     counts: dict = field(default_factory=dict)
     #: line numbers of commands read but not modelled (M999, an unknown G-code): not checked
     not_checked: list[int] = field(default_factory=list)
+    #: what the check covered when it is not the whole FFF check (a 5-axis program)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -79,6 +81,7 @@ class Verdict:
         return {"ok": self.ok, "moves_checked": self.moves_checked, "blocks": self.blocks,
                 "max_height_mm": self.max_height_mm, "counts": dict(self.counts),
                 "truncated": self.truncated, "not_checked_lines": list(self.not_checked),
+                "notes": list(self.notes),
                 "violations": [{"line": v.line, "kind": v.kind, "message": v.message}
                                for v in self.violations]}
 
@@ -89,7 +92,7 @@ class Verdict:
         else:
             kinds = ", ".join(f"{k} {n}" for k, n in sorted(self.counts.items()))
             text = f"FAILED: {sum(self.counts.values())} violation(s) ({kinds})"
-        return text + self.not_checked_text()
+        return text + "".join(f"; {n}" for n in self.notes) + self.not_checked_text()
 
     def not_checked_text(self) -> str:
         """``; NOT CHECKED: 2 line(s) not understood (lines 4, 9)`` or nothing."""
@@ -459,9 +462,15 @@ class Verifier:
             out.append(Violation(w.line, "unreadable", f"{w.message.removesuffix(' (ignored)')}: "
                                  f"{w.text.strip()[:60]!r}; the controller would not run what was checked"))
         verdict.not_checked = [w.line for w in parsed.not_modelled]
-        self._limits(parsed, out)
-        self._extrusion(parsed, out)
-        self._collisions(parsed, parts, out, verdict)
+        if parsed.five_axis:
+            from hybridfab.gcode.five_axis import SCOPE_NOTE, head_limit_violations
+
+            out += head_limit_violations(parsed, self.machine, self.max_violations, Violation)
+            verdict.notes.append(SCOPE_NOTE)
+        else:
+            self._limits(parsed, out)
+            self._extrusion(parsed, out)
+            self._collisions(parsed, parts, out, verdict)
         out.sort(key=lambda v: (v.line, v.kind))
         counts: dict[str, int] = {}
         for v in out:

@@ -1,0 +1,95 @@
+"""RS274/NGC 5-axis programs (as ``carve`` writes them): G93 inverse-time feeds are timed as
+1 / F minutes per move, rotary words are tracked, and ``verify`` checks the joints against the
+subtractive head's travel (or refuses a machine without one) instead of the printer's limits."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybridfab.cli import main
+from hybridfab.gcode.estimate import estimate_parsed
+from hybridfab.gcode.parser import parse_gcode
+from hybridfab.machine import load_machine
+
+HEAD = ["G21", "G90", "G17", "G93", "M3 S12000"]
+
+
+def _program(moves: list[str]) -> str:
+    return "\n".join(HEAD + moves + ["M5", "G94", "M2"]) + "\n"
+
+
+def test_g93_feed_is_one_over_minutes_and_rotary_words_are_tracked():
+    p = parse_gcode(_program(["G0 X100 Y100 Z-80 B0 C0", "G1 X110 Y100 Z-80 B5 C10 F60",
+                              "G1 X110 Y100 Z-80 B5 C40 F30"]))
+    assert p.five_axis and p.warnings == []
+    mv = np.flatnonzero(p.moves.is_motion)
+    assert np.allclose(p.rotary_deg[mv[-2:]], [[0, 5, 10], [0, 5, 40]])
+    assert np.allclose(p.move_time_s[mv[-2:]], [1.0, 2.0])        # F60 = 1/60 min = 1 s
+    assert np.isnan(p.move_time_s[mv[-3]])                        # the rapid has no commanded time
+    assert p.moves.feed_mm_s[mv[-2]] == pytest.approx(10.0)       # 10 mm in 1 s
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(0.5, 200)), min_size=1, max_size=8))
+def test_estimate_of_g93_moves_is_at_least_their_commanded_time(moves):
+    lines = ["G0 X200 Y200 Z-50"] + [f"G1 X{200 + x:.3f} Y{200 + y:.3f} Z-50 C{x:.2f} F{f:.3f}" for x, y, f in moves]
+    p = parse_gcode(_program(lines))
+    est = estimate_parsed(p, load_machine("hybrid-gantry"))
+    sel = np.isfinite(p.move_time_s)
+    commanded = sum(60.0 / f for _, _, f in moves)
+    assert est.row_time_s[sel].sum() >= commanded - 1e-9
+    # slow moves (> 1 s each) are not stretched by acceleration by more than a few percent
+    if all(f < 30 for _, _, f in moves):
+        assert est.row_time_s[sel].sum() <= commanded * 1.05 + 0.5
+
+
+def test_a_rotary_only_move_takes_its_commanded_time():
+    p = parse_gcode(_program(["G0 X200 Y200 Z-50", "G1 X200 Y200 Z-50 C90 F6"]))   # 10 s turning C
+    est = estimate_parsed(p, load_machine("hybrid-gantry"))
+    assert est.row_time_s[np.flatnonzero(p.moves.is_motion)[-1]] == pytest.approx(10.0)
+
+
+def test_g93_g1_without_f_is_unreadable():
+    p = parse_gcode(_program(["G0 X200 Y200 Z-50", "G1 X210 Y200 Z-50"]))
+    assert [w.line for w in p.unreadable] == [7]
+
+
+def test_arcs_outside_the_xy_plane_are_unreadable():
+    p = parse_gcode("G21\nG90\nG18\nG2 X10 Z0 I5 K0\n")
+    assert [w.line for w in p.unreadable] == [4]
+
+
+def _verify(tmp_path, text, *extra):
+    f = tmp_path / "c.gcode"
+    f.write_text(text)
+    return main(["verify", str(f), *extra])
+
+
+def test_verify_checks_the_subtractive_head_travel(tmp_path, capsys):
+    # hybrid-gantry: joint Z travel = tip limits [0, 360] - 120 mm offset = [-120, 240]
+    ok = _program(["G0 X400 Y300 Z-84.625 B-6 C-31", "G1 X401 Y300 Z-90 B-7 C-30 F600"])
+    assert _verify(tmp_path, ok, "--machine", "hybrid-gantry") == 0
+    out = capsys.readouterr().out
+    assert out.startswith("OK:") and "subtractive head's travel" in out and "NOT checked for collisions" in out
+    bad = _program(["G0 X400 Y300 Z-130 B-6 C-31", "G1 X401 Y300 Z-90 B95 C-30 F600"])
+    assert _verify(tmp_path, bad, "--machine", "hybrid-gantry", "--json") == 1
+    v = json.loads(capsys.readouterr().out)
+    msgs = [x["message"] for x in v["violations"]]
+    assert any("Z=-130.000 outside the subtractive head's Z travel [-120, 240]" in m for m in msgs)
+    assert any("tilt B=95.000 deg" in m for m in msgs)
+
+
+def test_verify_refuses_a_5_axis_program_on_a_machine_without_a_head(tmp_path, capsys):
+    assert _verify(tmp_path, _program(["G0 X400 Y300 Z-84 B0 C0"]), "--machine", "desktop") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has no [subtractive] head" in err[0] and "hybrid-gantry" in err[0]
+
+
+def test_a_marlin_file_is_not_5_axis():
+    p = parse_gcode("G21\nG90\nM83\nG1 X10 Y10 F3000\nG1 X20 Y20 E1\n")
+    assert not p.five_axis and p.move_time_s is None
