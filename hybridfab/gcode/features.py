@@ -90,7 +90,9 @@ _TO_PRUSA = {
     Feature.OVERHANG_PERIMETER: "Overhang perimeter",
     Feature.SOLID_INFILL: "Solid infill",
     Feature.TOP: "Top solid infill",
-    Feature.BOTTOM: "Bottom solid infill",
+    # PrusaSlicer has no bottom role: it writes bottom layers as "Solid infill" (its G-code viewer
+    # knows only its own role names); reading, "Bottom solid infill" is still understood
+    Feature.BOTTOM: "Solid infill",
     Feature.SPARSE_INFILL: "Internal infill",
     Feature.BRIDGE_INFILL: "Bridge infill",
     Feature.GAP_FILL: "Gap fill",

@@ -69,14 +69,16 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
         if open_k is not None and open_k != k:
             em.end_object(open_k)
             open_k = None
-        if W is not None:
-            feeds = timer.feeds(W)
-            _emit_move(em, W, feeds, bool(schedule.retract[i]), s.retract_mm, timer.retract_speed_mm_s,
-                       None if shaped is None else shaped.get(i))
+        # PrusaSlicer writes ;LAYER_CHANGE before the move to the new layer's Z (its viewer
+        # starts the layer there): the transition to the block belongs to the block's layer
         zkey = round(lay.z_mm, 4)
         if zkey != last_z or open_k is None:
             em.layer_change(lay.z_mm, lay.height_mm)
             last_z = zkey
+        if W is not None:
+            feeds = timer.feeds(W)
+            _emit_move(em, W, feeds, bool(schedule.retract[i]), s.retract_mm, timer.retract_speed_mm_s,
+                       None if shaped is None else shaped.get(i))
         if open_k is None:
             em.begin_object(k)
             open_k = k
