@@ -16,14 +16,14 @@ import typing
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
-from hybridfab.errors import UserError
+from hybridfab.errors import UserError, missing_file
 
 
 def load_toml(path: str | Path, what: str = "file") -> dict[str, Any]:
     """Read a TOML file; a syntax error names the file and the line."""
     p = Path(path)
     if not p.is_file():
-        raise UserError(f"{what} {str(p)!r} not found")
+        raise missing_file(p, what)
     try:
         with p.open("rb") as fh:
             return tomllib.load(fh)

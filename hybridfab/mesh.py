@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridfab.errors import UserError
+from hybridfab.errors import UserError, missing_file
 
 SUPPORTED = (".stl", ".obj", ".3mf", ".ply", ".off")
 
@@ -63,7 +63,7 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True) -> 
 
     p = Path(path)
     if not p.is_file():
-        raise UserError(f"mesh file {str(p)!r} not found")
+        raise missing_file(p, "mesh file")
     if p.suffix.lower() not in SUPPORTED:
         raise UserError(f"{p}: unsupported mesh format {p.suffix!r}; use one of {', '.join(SUPPORTED)}")
     if p.stat().st_size == 0:

@@ -1,5 +1,6 @@
 """Bad input for every command: one line ``hybridfab: error: ...`` on stderr, exit code 2, no
-traceback. Each case fails before any long work, so the whole file runs in seconds.
+traceback, and the line names the error (each case's key phrase in ``PHRASES``). Each case fails
+before any long work, so the whole file runs in seconds.
 
 Placeholders in the argument lists: ``{d}`` is a folder of bad files made by the ``bad`` fixture,
 ``{ex}`` the repository's ``examples`` folder, ``{gc}`` a real G-code file from the tests' data.
@@ -40,6 +41,11 @@ TEXT_FILES = {
     "empty.tsp": "", "hello.txt": "hello\n",
     "no_moves.gcode": "; only comments\nM104 S200\nM109 S200\n",
     "ascii_no_facets.stl": "solid x\nfacet normal 0 0 1\n garbage\n",
+    "nan_vertex.stl": "solid x\n" + "".join(
+        f"facet normal 0 0 1\nouter loop\nvertex {a}\nvertex 10 0 0\nvertex 0 10 {z}\nendloop\nendfacet\n"
+        for a, z in (("nan nan nan", 0), ("0 0 0", 5), ("0 0 5", 0), ("10 0 0", 5))) + "endsolid x\n",
+    "unreadable.gcode": "G21\nG90\nG1 X10 Y10 F3000\nG1 X1.2.3 E1\n",
+    "five_axis.gcode": "G21\nG90\nG93\nG0 X300 Y300 Z-80 B0 C0\nG1 X301 Y300 Z-80 B1 C2 F600\nG94\n",
     "blank.svg": '<svg xmlns="http://www.w3.org/2000/svg" width="10" height="10"></svg>',
     # jobs
     "missing_mesh.toml": _job("missing.stl"),
@@ -180,6 +186,7 @@ CASES = {
     "slice binary junk obj": ["slice", "{d}/junk.obj", "--out", "{d}/o.gcode"],
     "slice binary junk 3mf": ["slice", "{d}/junk.3mf", "--out", "{d}/o.gcode"],
     "slice mesh is a dir": ["slice", "{d}/adir.stl", "--out", "{d}/o.gcode"],
+    "slice nan vertices": ["slice", "{d}/nan_vertex.stl", "--out", "{d}/o.gcode"],
     "slice wrong extension": ["slice", "{d}/hello.txt", "--out", "{d}/o.gcode"],
     "slice unknown machine": ["slice", PAWN, "--out", "{d}/o.gcode", "--machine", "nosuch"],
     "slice binary profile": ["slice", PAWN, "--out", "{d}/o.gcode", "--machine", "{d}/junk.toml"],
@@ -257,6 +264,9 @@ CASES = {
     "stream zero baud": ["stream", "{gc}", "--dry-run", "--baud", "0"],
     "stream line outside the job": ["stream", "{gc}", "--dry-run", "--from-line", "0"],
     "stream no port": ["stream", "{gc}"],
+    "stream unreadable line": ["stream", "{d}/unreadable.gcode", "--dry-run"],
+    "resequence unreadable line": ["resequence", "{d}/unreadable.gcode", "--out", "{d}/o"],
+    "verify 5-axis on a printer": ["verify", "{d}/five_axis.gcode", "--machine", "desktop"],
     # carve
     "carve missing job": ["carve", "{d}/nope.toml", "--out", "{d}/o"],
     "carve binary job": ["carve", "{d}/junk.toml", "--out", "{d}/o"],
@@ -303,6 +313,191 @@ CASES = {
 }
 
 
+#: the key phrase of each case's message: which error is reported, not only that one is
+PHRASES = {
+    "tsp missing file": "nope.tsp: no such file",
+    "tsp empty file": "no DIMENSION line",
+    "tsp binary junk": "cannot read it as a text file",
+    "tsp directory": "Is a directory",
+    "tsp not tsplib": "expected 'KEY : VALUE' or a section name, got 'hello'",
+    "tsp unknown solver": "no solver 'nosuch' for stage 'tsp'",
+    "tsp zero time": "--time-limit must be a positive number of seconds, got 0",
+    "tsp nan time": "--time-limit must be a positive number of seconds, got nan",
+    "tsp zero threads": "threads must be an integer >= 1, got 0",
+    "tsp word for seed": "argument --seed: invalid int value: 'abc'",
+    "tsp negative seed": "seed must be an integer >= 0",
+    "layout missing job": "nope.toml' not found",
+    "layout empty job": "no [[parts]]",
+    "layout binary job": "junk.toml: not a text TOML file",
+    "layout job is a dir": "adir.toml' is a folder, not a file",
+    "layout missing mesh": "parts[0].mesh 'missing.stl' not found",
+    "layout mesh is a dir": "parts[0].mesh 'adir.stl' not found",
+    "layout junk mesh": "does not match its triangle count",
+    "layout key typo": "unknown key 'copys'",
+    "layout zero copies": "copies must be at least 1, got 0",
+    "layout nan scale": "scale must be a positive number, got nan",
+    "layout bad orient": "orient must be \"auto\", \"keep\" or [rx, ry, rz]",
+    "layout table typo": "unknown key 'layuot'",
+    "layout bad strategy": "strategy must be one of 'auto', 'layer', 'band', 'sequential', got 'diagonal'",
+    "layout negative time": "time_limit_s must be a positive number of seconds, got -1.0",
+    "layout nan time": "time_limit_s must be a positive number of seconds, got nan",
+    "layout negative spacing": "spacing_mm must be a number >= 0, got -5.0",
+    "layout unknown pack solver": "layout.solver: no solver 'nosuch' for stage 'pack'",
+    "layout unknown orient solver": "orient.solver: no solver 'nosuch' for stage 'orient'",
+    "layout slicing typo": "unknown key 'perimetres'",
+    "layout unknown machine": "unknown machine 'nosuch'",
+    "layout missing profile": "machine profile 'nope/profile.toml' not found",
+    "layout parts not a list": "'parts' must be a non-empty list",
+    "layout out is a file": "a_file' is an existing file",
+    "layout out under a file": "cannot create output folder",
+    "layout zero threads": "--threads must be at least 1, got 0",
+    "plan missing job": "nope.toml' not found",
+    "plan unknown tsp solver": "plan.tsp_solver: no solver 'nosuch' for stage 'tsp'",
+    "plan bad flavor": "flavor must be one of 'marlin', 'klipper', 'reprap', got 'sailfish'",
+    "plan bad strategy flag": "argument --strategy: invalid choice: 'x'",
+    "plan out is a file": "a_file' is an existing file",
+    "plan missing --out": "the following arguments are required: --out",
+    "resequence missing file": "nope.gcode' not found",
+    "resequence empty file": "empty.gcode: the file is empty",
+    "resequence binary junk": "not a text G-code file (binary data)",
+    "resequence an STL": "pawn.stl: not a text G-code file",
+    "resequence unknown machine": "unknown machine 'nosuch'",
+    "resequence out is a file": "a_file' is an existing file",
+    "demo out is a file": "cannot create output folder",
+    "slice missing mesh": "nope.stl' not found",
+    "slice empty mesh": "empty.stl: the file is empty",
+    "slice binary junk stl": "does not match its triangle count",
+    "slice truncated stl": "truncated.stl: a binary STL whose size (5000 bytes) does not match",
+    "slice ascii stl without facets": "the file holds no triangle mesh",
+    "slice binary junk obj": "not a text OBJ file",
+    "slice binary junk 3mf": "cannot read mesh (File is not a zip file)",
+    "slice mesh is a dir": "adir.stl' is a folder, not a file",
+    "slice nan vertices": "nan_vertex.stl: 1 of 4 facets have NaN or infinite vertex coordinates",
+    "slice wrong extension": "unsupported mesh format '.txt'",
+    "slice unknown machine": "unknown machine 'nosuch'",
+    "slice binary profile": "junk.toml: not a text TOML file",
+    "slice empty profile": "missing key 'bed' in machine profile",
+    "slice unknown setting": "unknown setting 'perimetres'",
+    "slice negative setting": "perimeters must be >= 0",
+    "slice nan setting": "layer_height_mm must be > 0",
+    "slice zero setting": "layer_height_mm must be > 0",
+    "slice malformed --set": "--set expects key=value, got 'nokey'",
+    "slice missing settings": "settings file '",
+    "slice out is a dir": "it is a folder; give a file name",
+    "slice out under a file": "a_file' is a file, not a folder",
+    "profile key typo": "unknown key 'bedd'",
+    "profile neg bed": "x_mm must be a positive number, got -250.0",
+    "profile nan bed": "x_mm must be a positive number, got nan",
+    "profile zero feed": "max_feed_mm_s.x must be a positive number, got 0.0",
+    "profile zero accel z": "max_accel_mm_s2.z must be a positive number, got 0.0",
+    "profile neg accel": "accel_print_mm_s2 must be a positive number, got -1500.0",
+    "profile neg nozzle": "nozzle_diameter_mm must be a positive number, got -0.4",
+    "profile neg cooling": "min_layer_time_s must be a non-negative number, got -5.0",
+    "profile corner model": "corner_model must be one of 'jerk', 'junction_deviation', 'klipper', got 'jerky'",
+    "profile bad axes": "x_max_mm (-5.0) must be above x_min_mm (0.0)",
+    "profile neg baud": "baud must be a positive number, got -1",
+    "estimate missing file": "nope.gcode' not found",
+    "estimate empty file": "empty.gcode: the file is empty",
+    "estimate binary junk": "not a text G-code file (binary data)",
+    "estimate no moves": "no G0/G1/G2/G3 move and no extrusion",
+    "estimate a directory": "adir.gcode' is a folder, not a file",
+    "estimate an STL": "pawn.stl: not a text G-code file",
+    "estimate unknown machine": "unknown machine 'nosuch'",
+    "estimate nan heating": "argument --heating-s: must be zero or a positive number, got nan",
+    "estimate negative heating": "argument --heating-s: must be zero or a positive number, got -1",
+    "verify missing file": "nope.gcode' not found",
+    "verify empty file": "empty.gcode: the file is empty",
+    "verify binary junk": "not a text G-code file (binary data)",
+    "verify an STL": "pawn.stl: not a text G-code file",
+    "verify missing parts": "nope.json' not found",
+    "verify binary parts": "junk.json: not a JSON file",
+    "verify zero cell": "argument --cell-mm: must be a positive number, got 0",
+    "verify negative max violations": "argument --max-violations: must be at least 1, got -1",
+    "verify unknown machine": "unknown machine 'nosuch'",
+    "bench unknown stage": "unknown benchmark stage 'nosuch'",
+    "bench missing instance": "nope.tsp: no such file",
+    "bench junk instance": "cannot read it as a text file",
+    "bench bad random spec": "bad random instance 'random:x'",
+    "bench zero random": "a TSP instance needs at least 2 nodes, got 0",
+    "bench unknown solver": "no solver 'nosuch' for stage 'tsp'",
+    "bench nan time": "--time-limit must be a positive number of seconds, got nan",
+    "bench zero seeds": "--seeds must be at least 1, got 0",
+    "bench out is a file": "a_file' is an existing file",
+    "bench pack bad spec": "bad pack instance",
+    "bench orient junk mesh": "does not match its triangle count",
+    "solvers unknown stage": "unknown stage 'nosuch'",
+    "unknown command": "argument COMMAND: invalid choice: 'nosuch'",
+    "flatten missing mesh": "nope.obj' not found",
+    "flatten binary junk obj": "not a text OBJ file",
+    "flatten empty stl": "empty.stl: the file is empty",
+    "flatten closed surface": "closed surface: cut it first",
+    "flatten unknown solver": "no solver 'nosuch' for stage 'flatten'",
+    "flatten nan time": "time limit must be a positive number of seconds, got nan",
+    "flatten zero scale": "scale must be a positive number, got 0.0",
+    "flatten unknown weights": "unknown edge weights 'heavy'",
+    "flatten out is a dir": "it is a folder; give a file name",
+    "flatten out under a file": "a_file' is a file, not a folder",
+    "flatten plot under a file": "a_file' is a file, not a folder",
+    "report missing results": "no results file at",
+    "report empty results": "empty.gcode holds no rows",
+    "report binary results": "none of its 19 lines is a JSON object",
+    "report nan tol": "--tol must be in [0, 1), got nan",
+    "report out is a file": "a_file' is an existing file",
+    "bench binary study": "junk.toml: not a text TOML file",
+    "bench empty study": "no [[instances]] given",
+    "bench study out is a file": "a_file' is an existing file",
+    "stream missing file": "nope.gcode' not found",
+    "stream empty file": "empty.gcode: the file is empty",
+    "stream binary junk": "not a text G-code file (binary data)",
+    "stream zero baud": "argument --baud: must be at least 1, got 0",
+    "stream line outside the job": "--from-line 0 is outside the job",
+    "stream no port": "--port is required",
+    "stream unreadable line": "line 4 cannot be read (malformed move: 'G1 X1.2.3 E1')",
+    "resequence unreadable line": "line 4 cannot be read",
+    "verify 5-axis on a printer": "machine 'desktop' has no [subtractive] head to check it against",
+    "carve missing job": "carve job '",
+    "carve binary job": "junk.toml: not a text TOML file",
+    "carve empty job": "no image: give image =",
+    "carve no job no flags": "give a carve job TOML, or --image",
+    "carve key typo": "unknown key 'widht_mm'",
+    "carve missing mesh": "missing.stl' not found",
+    "carve missing image": "missing.png' not found",
+    "carve no mesh key": "no part: give mesh =",
+    "carve pose shape": "pose[0] must have 4 entries, got 3",
+    "carve pose nan": "pose must hold finite numbers only",
+    "carve pose not rigid": "the part pose is not a rigid transform",
+    "carve unknown flatten solver": "flatten_solver: no solver 'nosuch' for stage 'flatten'",
+    "carve unknown order solver": "order_solver: no solver 'nosuch' for stage 'tsp'",
+    "carve machine without head": "machine 'desktop' has no [subtractive] head",
+    "carve threshold out of range": "threshold must be in (0, 255], got 300.0",
+    "carve layout file missing": "nope.json' not found; give the layout.json",
+    "carve junk png": "junk.png: cannot read the image",
+    "carve empty png": "empty.png: cannot read the image",
+    "carve junk svg": "junk.svg: cannot read the SVG",
+    "carve empty svg": "empty.svg: cannot read the SVG",
+    "carve blank svg": "the SVG has nothing to carve",
+    "carve image wrong extension": "unsupported image format '.txt'",
+    "carve image is a dir": "adir.png' is a folder, not a file",
+    "carve junk mesh": "does not match its triangle count",
+    "carve zero width": "argument --width-mm: must be a positive number, got 0",
+    "carve nan width": "argument --width-mm: must be a positive number, got nan",
+    "carve negative depth": "depth_mm must be zero or positive, got -1.0",
+    "carve nan angle": "angle_deg must be a finite number, got nan",
+    "carve two numbers for at": "argument --at: expected three numbers x,y,z, got '1,2'",
+    "carve nan in at": "at must be three finite numbers",
+    "carve nan threshold": "threshold must be in (0, 255], got nan",
+    "carve zero spacing": "argument --spacing-mm: must be a positive number, got 0",
+    "carve unknown flatten flag": "flatten_solver: no solver 'nosuch' for stage 'flatten'",
+    "carve unknown order flag": "order_solver: no solver 'nosuch' for stage 'tsp'",
+    "carve unknown machine": "unknown machine 'nosuch'",
+    "carve out is a file": "a_file' is an existing file",
+    "carve part without layout": "--part needs --layout FILE",
+    "carve missing layout": "nope.json' not found; give the layout.json",
+    "carve binary layout": "junk.json: not a JSON layout file",
+    "carve layout is a toml": "key_typo.toml: not a JSON layout file",
+}
+
+
 def run_cli(argv: list[str]) -> int:
     try:
         return main(argv)
@@ -310,8 +505,8 @@ def run_cli(argv: list[str]) -> int:
         return exc.code
 
 
-@pytest.mark.parametrize("argv", list(CASES.values()), ids=list(CASES))
-def test_bad_input_is_one_line_exit_2(argv, bad, capsys):
+@pytest.mark.parametrize("name, argv", list(CASES.items()), ids=list(CASES))
+def test_bad_input_is_one_line_exit_2(name, argv, bad, capsys):
     args = [a.format(d=bad, ex=EX, gc=GCODE) for a in argv]
     code = run_cli(args)
     err = capsys.readouterr().err
@@ -320,6 +515,12 @@ def test_bad_input_is_one_line_exit_2(argv, bad, capsys):
     assert code == 2, f"exit code {code}, stderr: {err!r}"
     assert len(lines) == 1, f"expected one line on stderr, got: {err!r}"
     assert lines[0].startswith("hybridfab: error: ") and len(lines[0]) > len("hybridfab: error: ") + 10
+    phrase = PHRASES[name]
+    assert phrase in lines[0], f"expected {phrase!r} in {lines[0]!r}"
+
+
+def test_every_case_names_its_key_phrase():
+    assert set(PHRASES) == set(CASES)
 
 
 def test_internal_errors_still_show_a_traceback(monkeypatch):

@@ -22,7 +22,7 @@ from hybridfab.additive.plan_settings import PlanSettings
 from hybridfab.additive.sequence import Schedule, build_schedule, strategy_options
 from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Plate
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
-from hybridfab.errors import UserError
+from hybridfab.errors import UserError, missing_file
 from hybridfab.machine import Machine
 from hybridfab.output import output_dir
 
@@ -415,7 +415,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     out = output_dir(out_dir)
     p = Path(gcode_path)
     if not p.is_file():
-        raise UserError(f"G-code file {str(p)!r} not found")
+        raise missing_file(p, "G-code file")
     stage_s: dict = {}
     t0 = time.perf_counter()
     parsed = parse_file(p)

@@ -28,13 +28,13 @@ def register(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from hybridfab.errors import UserError
+    from hybridfab.errors import missing_file
     from hybridfab.gcode.parser import warning_lines
     from hybridfab.gcode.verify import verify_file
     from hybridfab.machine import load_machine
 
     if not Path(args.gcode).is_file():
-        raise UserError(f"G-code file {args.gcode!r} not found")
+        raise missing_file(args.gcode, "G-code file")
     machine = load_machine(args.machine)
     verdict, parsed = verify_file(args.gcode, machine, parts_path=args.parts, cell_mm=args.cell_mm,
                                   max_violations=args.max_violations)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridfab.errors import UserError
+from hybridfab.errors import UserError, missing_file
 from hybridfab.gcode.moves import (
     ArcRecord,
     Command,
@@ -78,7 +78,7 @@ def read_gcode_text(path: str | Path) -> str:
     """The text of a G-code file; a UserError when it is missing, empty or binary."""
     p = Path(path)
     if not p.is_file():
-        raise UserError(f"G-code file {str(p)!r} not found")
+        raise missing_file(p, "G-code file")
     try:
         raw = p.read_bytes()
     except OSError as exc:

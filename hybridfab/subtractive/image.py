@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridfab.errors import UserError
+from hybridfab.errors import UserError, missing_file
 
 RASTER_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 MODES = ("contours", "edges", "centerline")
@@ -83,7 +83,7 @@ def read_gray(path: str | Path) -> np.ndarray:
 
     p = Path(path)
     if not p.is_file():
-        raise UserError(f"image {str(p)!r} not found")
+        raise missing_file(p, "image")
     img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
     if img is None or img.size == 0:
         raise UserError(f"{p}: cannot read the image (not a PNG/JPG/BMP/TIFF file, or corrupt)")
