@@ -9,6 +9,7 @@ the file.
 from __future__ import annotations
 
 import logging
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,12 +53,14 @@ def _as_single_mesh(loaded, path: Path):
     return loaded
 
 
-def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True) -> LoadedMesh:
+def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True, solid: bool = False) -> LoadedMesh:
     """Load and validate a mesh file.
 
     path : STL, OBJ, 3MF (PLY, OFF also accepted)
     scale : uniform factor applied after loading (e.g. 25.4 for a file in inches)
     process : merge duplicate vertices (turn off to keep a cut mesh's seams open)
+    solid : the mesh is a part to print: repair what is safe to repair, refuse what is not
+        (see :func:`repair_solid`)
     """
     import trimesh
 
@@ -94,7 +97,7 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, process: bool = True) -> 
     _check_finite(mesh, p)
     if process:
         mesh.merge_vertices()
-    return validate(mesh, p, scale=scale)
+    return validate(mesh, p, scale=scale, solid=solid)
 
 
 def _check_finite(mesh, path: Path) -> None:
@@ -126,8 +129,76 @@ def _check_stl(p: Path) -> None:
     raise UserError(f"{p}: not an STL file (neither binary STL nor ASCII 'solid ...')")
 
 
-def validate(mesh, path: Path, *, scale: float = 1.0) -> LoadedMesh:
-    """Check a mesh for the problems that break slicing and planning; fix what is safe to fix."""
+def _open_edges(mesh) -> int:
+    """Edges used by one face only (a watertight mesh has none)."""
+    import trimesh
+
+    return len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
+
+
+def repair_solid(mesh, path: Path) -> tuple[object, list[str]]:
+    """A part to print, repaired or refused (the policy of docs/meshes.md).
+
+    Repaired, with a warning: holes that can be closed (trimesh's ``fill_holes``); bodies that
+    enclose no volume (a dangling fin, a stray sheet or triangle), removed since they cannot be
+    printed and would only add empty layers and a false height; an inside-out body, turned.
+    Accepted with a warning: closed bodies that touch along an edge or at a vertex (the mesh is
+    then not manifold there), sliced together. Refused (UserError): a body that stays open
+    after the repair, whose inside the slicer would have to guess.
+    """
+    import trimesh
+
+    if mesh.is_watertight:
+        return mesh, []
+    keep, filled, sheets, sheet_faces = [], 0, 0, 0
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        for c in mesh.split(only_watertight=False, repair=False):
+            n_open = _open_edges(c)
+            if n_open:
+                c = c.copy()
+                trimesh.repair.fill_holes(c)
+            vol = abs(float(c.volume)) if c.is_watertight else math.nan
+            if vol <= 1e-3 * float(c.area) or (not c.is_watertight and _is_sheet(c)):
+                sheets += 1                         # thinner than 1 um on average: a surface
+                sheet_faces += len(c.faces)
+                continue
+            if not c.is_watertight:
+                raise UserError(f"{path}: a body of {len(c.faces)} triangles is open ({_open_edges(c)} open "
+                                f"edges) and its holes cannot be filled; repair the mesh (e.g. PrusaSlicer's "
+                                f"'Fix through Netfabb') or export it again as a closed solid")
+            filled += n_open > 0
+            if c.volume < 0:
+                c.invert()
+            keep.append(c)
+    if not keep:
+        raise UserError(f"{path}: the mesh encloses no volume (only open surfaces); give a closed solid")
+    notes = []
+    if filled:
+        notes.append(f"{filled} open bod{'y' if filled == 1 else 'ies'} closed: the holes were filled")
+    if sheets:
+        notes.append(f"{sheets} open surface(s) enclosing no volume ({sheet_faces} triangles, e.g. a dangling "
+                     f"fin) removed: they cannot be printed")
+    out = trimesh.util.concatenate(keep) if len(keep) > 1 else keep[0]
+    _, uses = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    if len(keep) > 1 and np.any(uses > 2):
+        notes.append(f"{len(keep)} closed bodies touch along an edge or at a vertex (the mesh is not "
+                     f"manifold there): sliced together as one part")
+    return out, notes
+
+
+def _is_sheet(c) -> bool:
+    """An open piece whose faces all lie in one plane encloses nothing whatever its holes."""
+    v = np.asarray(c.vertices, float)
+    if len(v) < 4:
+        return True
+    s = np.linalg.svd(v - v.mean(axis=0), compute_uv=False)
+    return bool(s[2] <= 1e-9 * max(float(s[0]), 1e-12))
+
+
+def validate(mesh, path: Path, *, scale: float = 1.0, solid: bool = False) -> LoadedMesh:
+    """Check a mesh for the problems that break slicing and planning; fix what is safe to fix
+    (and, for a part to print, repair or refuse what is not closed: :func:`repair_solid`)."""
     out: list[str] = []
     v = np.asarray(mesh.vertices, dtype=float)
     if len(mesh.faces) == 0 or len(v) == 0:
@@ -157,9 +228,13 @@ def validate(mesh, path: Path, *, scale: float = 1.0) -> LoadedMesh:
         mesh.update_faces(areas > 1e-12)
         mesh.remove_unreferenced_vertices()
         out.append(f"{degenerate} degenerate (zero-area) triangles removed")
+    if solid and not mesh.is_watertight:
+        mesh, notes = repair_solid(mesh, path)    # closed bodies, each turned outward, or a UserError
+        out += notes
     if not mesh.is_watertight:
-        out.append("the mesh is not watertight: volume, support and slicing are approximate "
-                   "(open sections are closed where possible)")
+        if not solid:
+            out.append("the mesh is not watertight: volume, support and slicing are approximate "
+                       "(open sections are closed where possible)")
     else:
         if mesh.volume < 0:
             mesh.invert()

@@ -236,7 +236,7 @@ def test_mesh_warnings_reach_the_layout(tmp_path):
     open_box.update_faces(np.arange(len(open_box.faces)) != 0)
     job = _bad_mesh(tmp_path, "open.stl", mesh=open_box)
     lay = plan_layout(load_job(job))
-    assert any("not watertight" in w for w in lay.warnings)
+    assert any("holes were filled" in w for w in lay.warnings)
     assert lay.to_dict()["warnings"] == lay.warnings
 
 

@@ -137,7 +137,7 @@ def _fits_somehow(mesh, usable, z_max) -> bool:
 
 
 def prepare_part(spec, job: Job, machine: Machine, results: list, result_parts: list) -> PreparedPart:
-    lm = load_mesh(spec.mesh, scale=spec.scale)
+    lm = load_mesh(spec.mesh, scale=spec.scale, solid=True)
     R, attempts = orient_part(lm.mesh, spec.orient, job.orient, spec.label)
     for r in attempts:
         results.append(r)

@@ -29,7 +29,7 @@ def place_centred(mesh, machine: Machine):
 def slice_file(path: str | Path, settings: SliceSettings, machine: Machine, *, centre: bool = True,
                quiet: bool = False, scale: float = 1.0) -> tuple[PartToolpath, list[str]]:
     """Load (scaled by ``scale``), centre and slice one mesh file; returns (part, mesh warnings)."""
-    loaded = load_mesh(path, scale=scale)
+    loaded = load_mesh(path, scale=scale, solid=True)
     mesh = loaded.mesh
     if centre:
         place_centred(mesh, machine)
