@@ -155,8 +155,12 @@ def _words(code: str) -> dict | None:
 
     None if a word is malformed.
     """
-    out = {}
     toks = code.split()
+    try:        # the common case, every word a letter and a number: one comprehension
+        return {tok[0]: float(tok[1:]) for tok in toks[1:]}
+    except ValueError:
+        pass
+    out = {}
     for tok in toks[1:]:
         try:
             out[tok[0]] = float(tok[1:]) if len(tok) > 1 else math.nan
