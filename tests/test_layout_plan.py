@@ -236,5 +236,14 @@ def test_mesh_warnings_reach_the_layout(tmp_path):
     open_box.update_faces(np.arange(len(open_box.faces)) != 0)
     job = _bad_mesh(tmp_path, "open.stl", mesh=open_box)
     lay = plan_layout(load_job(job))
-    assert any("not watertight" in w for w in lay.warnings)
+    assert any("holes were filled" in w for w in lay.warnings)
     assert lay.to_dict()["warnings"] == lay.warnings
+
+
+def test_layout_warnings_go_to_stderr_even_when_quiet(tmp_path, capsys):
+    box = trimesh.creation.box((20, 20, 20))
+    box.invert()
+    job = _bad_mesh(tmp_path, "inside_out.stl", mesh=box)
+    assert main(["layout", str(job), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert "warning: " in cap.err and "inverted normals fixed" in cap.err and cap.out == ""

@@ -123,11 +123,18 @@ class MoveTable:
 
 @dataclass(frozen=True)
 class GCodeWarning:
-    """Something the parser did not understand (or found suspicious), with its line."""
+    """Something the parser did not understand (or found suspicious), with its line.
+
+    unreadable : the line is a command the parser could not read fully (a malformed number,
+        an arc without a centre): the model left it out, yet a controller may well run it
+        (Marlin reads ``X300.0.1`` as X300), so nothing after it can be trusted. Other warnings
+        are commands not modelled (``M999``, an unknown G-code) or odd comments.
+    """
 
     line: int
     text: str
     message: str
+    unreadable: bool = False
 
     def __str__(self) -> str:
         return f"line {self.line}: {self.message}: {self.text.strip()[:80]}"
@@ -208,6 +215,25 @@ class ParsedGCode:
     estimated_time_s: float | None = None  # the producer's own estimate, if written
     config: dict[str, str] = field(default_factory=dict)   # PrusaSlicer's configuration footer
     relative_e: bool = False             # E mode at the first extrusion
+    #: (n, 3) A, B, C positions in degrees after each row, for a program with rotary words or
+    #: G93 (a 5-axis RS274/NGC program; X/Y/Z are then the carriage's joints); None otherwise
+    rotary_deg: np.ndarray | None = None
+    #: (n,) duration of each G93 (inverse-time) feed move, s (nan elsewhere); None without G93
+    move_time_s: np.ndarray | None = None
+
+    @property
+    def five_axis(self) -> bool:
+        return self.rotary_deg is not None
+
+    @property
+    def unreadable(self) -> list[GCodeWarning]:
+        """The commands the parser could not read fully (see :class:`GCodeWarning`)."""
+        return [w for w in self.warnings if w.unreadable]
+
+    @property
+    def not_modelled(self) -> list[GCodeWarning]:
+        """Lines read but not modelled: unknown commands, odd comments."""
+        return [w for w in self.warnings if not w.unreadable]
 
     def source(self, row: int) -> str:
         """The source line of a move row."""
