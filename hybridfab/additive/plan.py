@@ -27,6 +27,10 @@ from hybridfab.machine import Machine
 from hybridfab.output import output_dir
 
 
+class StrategyImpossible(UserError):
+    """The requested strategy (or every allowed one) cannot print this plate; says why."""
+
+
 @dataclass
 class PlanOutcome:
     schedule: Schedule
@@ -125,8 +129,13 @@ def _shaped_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: 
 
 def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
-               z_clearance_mm: float = 1.0, advance=None, stage_s=None) -> PlanOutcome:
-    """Time, sequence, write and verify a plate; see the module doc."""
+               z_clearance_mm: float = 1.0, advance=None, stage_s=None,
+               allowed: tuple[str, ...] | None = None) -> PlanOutcome:
+    """Time, sequence, write and verify a plate; see the module doc.
+
+    allowed : the strategies ``auto`` may choose from (default every one); the others are not
+        evaluated. When none of them is feasible, :class:`StrategyImpossible` names why.
+    """
     advance = advance or (lambda n=1, description=None: None)
     stage_s = {} if stage_s is None else stage_s
     t0 = time.perf_counter()
@@ -141,9 +150,14 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     opts = strategy_options(bboxes, heights_mm, machine, names=names, z_clearance_mm=z_clearance_mm,
                             band_height_mm=band_height_mm, divisors=plan.band_divisors,
                             xy_margin_mm=ms.xy_margin_mm)
+    if allowed is not None:
+        opts = {k: v for k, v in opts.items() if k in allowed or k == requested}
     wanted = list(opts) if (requested == "auto" or compare) else [requested]
     if requested != "auto" and isinstance(opts.get(requested), str):
-        raise UserError(f"strategy {requested!r} is impossible on this plate: {opts[requested]}")
+        raise StrategyImpossible(f"strategy {requested!r} is impossible on this plate: {opts[requested]}")
+    if requested == "auto" and all(isinstance(v, str) for v in opts.values()):
+        raise StrategyImpossible("no strategy is possible on this plate: "
+                                 + "; ".join(f"{k}: {v}" for k, v in opts.items()))
     candidates: dict = {}
     advance(0, "sequencing")
     for name in wanted:
@@ -438,4 +452,4 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     return data
 
 
-__all__ = ["Island", "Layer", "PlanOutcome", "plan_plate", "run_plan", "run_resequence", "slice_layout"]
+__all__ = ["Island", "Layer", "PlanOutcome", "StrategyImpossible", "plan_plate", "run_plan", "run_resequence", "slice_layout"]
