@@ -1,4 +1,4 @@
-"""Carving benchmarks (issue 7): projection length error, mapping speed, whole-job time.
+"""Carving benchmarks: projection length error, mapping speed, whole-job time.
 
 1. Cylinder (R 30), sphere cap (R 40) and cone patch, ~1 mm meshes, a 40 mm letter "B" outline
    at 0.5 mm point spacing: mean and max |l2d - l3d| (thesis eq. 5-4) for orthogonal and

@@ -1,4 +1,4 @@
-"""Flattening benchmark (issue 6): every flatten solver on the thesis' meshes and real scan patches.
+"""Flattening benchmark: every flatten solver on the thesis' meshes and real scan patches.
 
 Instances: wave 20 × 20 (400 v / 722 f, thesis Table 14), hemisphere 145 v / 264 f (Table 13),
 wave 161 × 161 (51,200 f), and two patches cut from the Moai scan. Prints len / ang / area errors
@@ -26,7 +26,7 @@ from solvers import SolveOptions, get_solver, is_available, solvers_for  # noqa:
 
 MOAI = ROOT / "tests" / "data" / "flatten" / "moai.stl"
 
-#: (len, ang, area) anchors from issue 6
+#: (len, ang, area) anchors: the thesis' EBF and ABF figures and SLIM-class numbers
 ANCHORS = {
     "wave20": {"thesis EBF": (0.020367, 0.037288, 0.030595), "thesis ABF": (0.028007, 0.03127, 0.065139),
                "SLIM-class": (0.0162, 0.0147, 0.0247)},

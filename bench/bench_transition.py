@@ -1,4 +1,5 @@
-"""Transition models on the notes' random set (notes/motion.md §5): T/STOP per method, TOPPRA
+"""Transition models on a reference random set of typical transitions
+(:func:`random_set`: travel on a 200 x 200 bed with a small hop and 1-3 corners): T/STOP per method, TOPPRA
 CPU time, SOCP agreement, and the vectorised ``stop`` throughput.
 
     PYTHONPATH=$PWD python bench/bench_transition.py [OUT_DIR]

@@ -28,7 +28,7 @@ def main(out_dir: Path) -> None:
     small = [load_instance(f"random:{n}:{s}") for n in (8, 16, 24) for s in (0, 1)]
     rows += run_benchmark("tsp", small, ["dfj", "circuit", "mtz"], time_limit_s=10.0, on_run=_print)
     write_reports("tsp", rows, out_dir, title="Exact TSP solvers (dfj, circuit, mtz)", name="tsp_exact")
-    lines = ["", "targets (issue 2): proven optimal within the time"]
+    lines = ["", "targets: proven optimal within the time"]
     for name, limit in TARGETS_S.items():
         best = [r for r in rows if r["instance"] == name and r["status"] == "optimal"
                 and r["objective"] == r["known_optimum"]]

@@ -6,8 +6,8 @@ iteration (Rabinovich et al. 2017) solves a reweighted as-rigid-as-possible prob
 the energy's derivatives in σ, a coupled 2n × 2n sparse solve with a small proximal term), then
 line-searches along the result: first the largest step that flips no triangle (the smallest
 positive root of each triangle's area along the step, Smith & Schaefer 2015, times 0.8), then
-Armijo backtracking on E; the step also keeps every boundary loop simple. The quality anchor of
-issue 6 (SLIM-class numbers); slower than ARAP (the matrix changes every iteration), so by
+Armijo backtracking on E; the step also keeps every boundary loop simple. The quality anchor (the
+SLIM-class numbers that bench/bench_flatten.py compares with); slower than ARAP (the matrix changes every iteration), so by
 default it starts from the ARAP answer (itself from Tutte: flip-free).
 """
 

@@ -1,6 +1,6 @@
 """``transition/stop``: a rest-to-rest trapezoid per straight segment, zero speed at corners.
 
-The exact time optimum for the sharp-cornered polyline (notes/motion.md §6.2); for many
+The exact time optimum for the sharp-cornered polyline (nothing is faster without leaving it); for many
 transitions at once use :func:`formulations.transition.stop_time_batch` (vectorised).
 """
 

@@ -1,5 +1,5 @@
 """Streaming a >= 10,000-line job against the simulated controller, over a real pty and socket://,
-under every fault of issue 8: the executed sequence must equal the job exactly, every job line must
+under every fault the simulator injects: the executed sequence must equal the job exactly, every job line must
 have arrived numbered and checksummed, the receive ring must never overflow, and no run may hang."""
 
 import time

@@ -1,4 +1,5 @@
-"""Flatten solvers: conformance over the registry and issue 6's "What must hold"."""
+"""Flatten solvers: conformance over the registry and the stage's contract
+(no flipped triangle in a solution, true scale, every solver at least as good as its anchor)."""
 
 from pathlib import Path
 

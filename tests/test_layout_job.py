@@ -1,4 +1,4 @@
-"""Job files: the minimal form of issue 3, path resolution, and one test per bad input."""
+"""Job files: the minimal form (a machine and one part), path resolution, and one test per bad input."""
 
 import shutil
 from pathlib import Path

@@ -31,7 +31,7 @@ HOP = 0.4
 
 
 def random_transition(rng, deviation_mm=0.0, z0=10.0):
-    """notes/motion.md §5: start on a 200 x 200 bed, hop 0.4 mm, 1-3 corners turning 20-150°,
+    """The reference random set of transitions: start on a 200 x 200 bed, hop 0.4 mm, 1-3 corners turning 20-150°,
     XY length 50-200 mm, retract 0.8 mm at 35 mm/s."""
     k = int(rng.integers(1, 4))
     total = rng.uniform(50, 200)

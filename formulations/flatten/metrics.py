@@ -1,4 +1,4 @@
-"""Distortion of a flattening, computed identically for every solver (issue 6, frozen definitions).
+"""Distortion of a flattening, computed identically for every solver (frozen definitions).
 
 The thesis does not define its errors; these are the common reading (relative per-element means
 after one global rescale, angles in radians). Keep them frozen so results compare:

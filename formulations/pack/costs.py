@@ -10,7 +10,7 @@ Held-Karp up to 12 parts, a deterministic heuristic beyond) under a metric:
     the rest-to-rest move time of a gantry whose axes each follow a trapezoid velocity profile
     with their own maximum speed and acceleration, the move ending when the slowest axis
     arrives (max over axes), in seconds -- the thesis closed form (eq. 3-15..3-20) per axis
-    with zero entry and exit speed (see notes/motion.md: a travel starts and ends at rest
+    with zero entry and exit speed (a travel starts and ends at rest
     because the retraction forces a stop);
 a callable ``metric(a, b) -> float`` between two points.
 """

@@ -1,7 +1,7 @@
 """The rounded transition path: straight lines joined by circular arcs of maximum deviation δ.
 
 Not a spline through the waypoints: a cubic through sparse travel waypoints wanders far off the
-polyline and below the print surface (notes/motion.md §6.4). Not the raw polyline either: it has
+polyline and below the print surface. Not the raw polyline either: it has
 no curvature at its corners, so a path parametrisation would carry full speed through them.
 
 A corner with turn angle θ is replaced by the arc of radius ``R = δ / (1/cos(θ/2) - 1)`` tangent

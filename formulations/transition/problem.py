@@ -1,7 +1,7 @@
 """The transition stage: move from one printed point to the next in minimum time.
 
 A transition retracts the filament, lifts to a safe height, travels (with corners), lowers and
-unretracts (thesis §3.5; issue 5). The instance is the waypoint polyline with per-axis velocity
+unretracts (thesis §3.5). The instance is the waypoint polyline with per-axis velocity
 and acceleration limits (X, Y, Z, E), optional vector caps along the move (the firmware's travel
 feed rate and travel acceleration), an E-only retract/unretract at rest at either end, the safe
 height and the corner deviation δ a rounded path may take.

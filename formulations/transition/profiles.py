@@ -1,6 +1,6 @@
 """Closed-form velocity profiles along straight moves (pure, vectorised numpy).
 
-The block model shared by Marlin, grbl, Klipper and PrusaSlicer (notes/motion.md §1-2): a
+The block model shared by Marlin, grbl, Klipper and PrusaSlicer: a
 straight move of length ``L`` with cruise speed ``v`` and acceleration ``a`` runs a trapezoid,
 or a triangle when ``L < v^2 / a`` (rest to rest). Per-axis box limits become block limits by
 PrusaSlicer's GCodeProcessor rules: ``v = min_k vmax_k / |u_k|`` and ``a = min_k amax_k / |u_k|``

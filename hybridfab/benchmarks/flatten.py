@@ -1,4 +1,4 @@
-"""Flatten benchmark instances for ``hybridfab bench flatten`` (issue 6).
+"""Flatten benchmark instances for ``hybridfab bench flatten``.
 
 Specs: ``wave:N[:AMPLITUDE]`` (the thesis wave on an N × N grid), ``hemisphere`` (145 v / 264 f),
 ``sphere_cap:DEGREES``, ``cylinder``, ``cone``, ``patch:MESH:X,Y,Z:R`` (the faces of MESH within

@@ -1,4 +1,4 @@
-"""``hybridfab flatten MESH``: flatten a surface patch to the plane (issue 6, thesis §4.2).
+"""``hybridfab flatten MESH``: flatten a surface patch to the plane (thesis §4.2).
 
 Writes the flattened mesh as an OBJ whose vertices are (u, v, 0) in millimetres, in the input's
 vertex order, with the input's faces; prints the distortion metrics and the Result.

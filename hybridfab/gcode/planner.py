@@ -1,8 +1,8 @@
 """The look-ahead motion planner that times moves (PrusaSlicer's GCodeProcessor / Marlin).
 
 One block per move. Each block gets a cruise speed and an acceleration from the per-axis limits
-(notes/motion.md §2), an allowed entry (junction) speed from the corner model (§3), and a
-trapezoid after a reverse and a forward pass over the queued blocks (§4). Like PrusaSlicer, the
+(PrusaSlicer's GCodeProcessor rules), an allowed entry (junction) speed from the corner model, and a
+trapezoid after a reverse and a forward pass over the queued blocks. Like PrusaSlicer, the
 passes run once more than ``REFRESH`` blocks are queued, and the last ``QUEUE`` blocks stay open
 for the next round; a synchronising command (dwell, G92 without E, the end) flushes all.
 
