@@ -25,7 +25,7 @@ def register(sub) -> None:
                     "(or orthogonal projection), with the tool along the surface normal, and write "
                     "DIR/carve.gcode, DIR/path.csv, DIR/carve.json and DIR/report.html. Give a carve "
                     "TOML job, flags, or both (flags override the file).")
-    p.add_argument("job", nargs="?", help="carve job TOML (see README, 'Carving')")
+    p.add_argument("job", nargs="?", help="carve job TOML (see docs/pipeline/carve.md)")
     p.add_argument("--out", required=True, type=Path, help="output folder")
     p.add_argument("--mesh", help="part mesh (STL/OBJ/3MF); without --layout its coordinates are its "
                                   "place on the bed")

@@ -1,4 +1,4 @@
-"""``hybridfab solvers [--json]``: the registered solvers, one line each."""
+"""``hybridfab solvers [--json | --markdown]``: the registered solvers, one line each."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ def register(sub) -> None:
                        description="List every registered solver: stage, name, kind, and "
                                    "whether its backend is installed.")
     p.add_argument("--json", action="store_true", help="print a JSON list")
+    p.add_argument("--markdown", action="store_true",
+                   help="print a Markdown table (the one in docs/reference/solvers.md)")
     p.add_argument("--stage", help="only this stage")
     p.set_defaults(func=run)
 
@@ -23,6 +25,13 @@ def run(args) -> int:
     if args.stage is not None and args.stage not in stages:
         raise UserError(f"unknown stage {args.stage!r}; known stages: {', '.join(stages)}")
     rows = [r for r in rows if args.stage is None or r["stage"] == args.stage]
+    if args.markdown:
+        from hybridfab.docgen import solver_table
+
+        table = solver_table().splitlines()
+        keep = [ln for ln in table[2:] if args.stage is None or ln.startswith(f"| {args.stage} |")]
+        print("\n".join(table[:2] + keep))
+        return 0
     if args.json:
         print(json.dumps(rows, indent=1))
         return 0
