@@ -165,7 +165,7 @@ def test_prusaslicer_export_with_postprocess_end_to_end(tmp_path):
     plain, post = tmp_path / "plain.gcode", tmp_path / "post.gcode"
     r = _export(tmp_path, plate, plain, None)
     assert r.returncode == 0, r.stderr
-    line = f"{shlex.quote(sys.executable)} -m hybridfab postprocess --machine desktop --strategy auto"
+    line = f"{shlex.quote(sys.executable)} -m hybridfab postprocess --machine desktop --strategy auto --check-cancel 2"
     r = _export(tmp_path, plate, post, line)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     text = post.read_text()
@@ -173,6 +173,7 @@ def test_prusaslicer_export_with_postprocess_end_to_end(tmp_path):
     assert text.startswith("; hybridfab postprocess: "), r.stdout[-3000:] + r.stderr[-3000:]
     assert "; verifier: OK" in text
     assert "settings from the slicer: bed 200 x 200 mm" in text      # PrusaSlicer's default bed
+    assert "; cancel-object check: 3 sets of up to 2 parts cancelled, the rest verified each time" in text
     assert abs(extruded(post) - extruded(plain)) < 1e-3
     assert transitions(post) < transitions(plain)
     first = text.splitlines()[0]

@@ -165,7 +165,7 @@ def _write_atomic(path: Path, text: str) -> None:
         raise
 
 
-def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict):
+def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict, check_cancel: int = 0):
     """Plan the file's plate; returns (outcome, new text or None). Raises UserError for errors."""
     from hybridfab.additive.gcode_import import import_gcode
     from hybridfab.additive.plan import StrategyImpossible, move_settings, plan_plate
@@ -221,6 +221,22 @@ def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict):
         return PostprocessOutcome(False, f"file left unchanged: the {s.label} plan is not faster "
                                   f"(estimated {t1.total_s / 60:.2f} min against {t0.total_s / 60:.2f} min)",
                                   settings=used, numbers=numbers), None
+    cancel_line = []
+    if check_cancel > 0:
+        from hybridfab.gcode.exclude import check_exclusions
+        from hybridfab.gcode.verify import PartFootprint
+
+        parts = [PartFootprint(n, np.asarray(f.exterior.coords)[:-1]) for n, f in zip(names, footprints)
+                 if not f.is_empty and f.geom_type == "Polygon"]
+        checks = check_exclusions(outcome.gcode, machine, parts, max_parts=min(check_cancel, len(names)))
+        failed = [c for c in checks if not c.ok]
+        if failed:
+            c = failed[0]
+            return PostprocessOutcome(False, f"file left unchanged: with {', '.join(c.cancelled)} cancelled the "
+                                      f"rest fails the verifier ({c.verdict.summary()})", settings=used,
+                                      numbers=numbers), None
+        cancel_line = [f"cancel-object check: {len(checks)} sets of up to {check_cancel} parts cancelled, "
+                       "the rest verified each time"]
     header = [
         f"hybridfab postprocess: {s.label} plan ({outcome.reason})",
         f"inter-part transitions: {t1.transitions} in {t1.transition_s:.1f} s "
@@ -228,6 +244,7 @@ def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict):
         f"estimated total: {t1.total_s / 60:.2f} min (the slicer's file: {t0.total_s / 60:.2f} min)",
         f"filament extruded: {e1:.3f} mm (the slicer's file: {e0:.3f} mm)",
         f"verifier: {verdict.summary()}",
+        *cancel_line,
         f"settings from the slicer: {', '.join(used) or 'none (machine profile ' + machine.name + ')'}",
     ]
     text = "".join(f"; {h}\n" for h in header) + outcome.gcode
@@ -236,12 +253,14 @@ def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict):
     return PostprocessOutcome(True, msg, header, used, numbers), text
 
 
-def postprocess_file(path, machine: Machine, *, strategy: str = "auto", env: dict | None = None) -> PostprocessOutcome:
+def postprocess_file(path, machine: Machine, *, strategy: str = "auto", env: dict | None = None,
+                     check_cancel: int = 0) -> PostprocessOutcome:
     """Re-sequence the G-code at ``path`` in place (atomically) when that is safe and faster."""
     p = Path(path)
     if not p.is_file():
         raise UserError(f"G-code file {str(p)!r} not found")
-    outcome, text = plan_postprocess(p, machine, strategy, dict(os.environ) if env is None else env)
+    outcome, text = plan_postprocess(p, machine, strategy, dict(os.environ) if env is None else env,
+                                     check_cancel)
     if text is not None:
         _write_atomic(p, text)
     return outcome

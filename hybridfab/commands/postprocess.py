@@ -25,13 +25,20 @@ def register(sub) -> None:
     p.add_argument("--machine", default="desktop", help="machine profile name or TOML path (default desktop)")
     p.add_argument("--strategy", default="auto", choices=["auto", "band", "sequential"],
                    help="auto (default): the faster of band and sequential")
+    p.add_argument("--check-cancel", type=int, default=0, metavar="K",
+                   help="also cancel every set of up to K parts and verify the rest each time "
+                        "(cancel-object tools); the file is left unchanged if one fails (default 0: off)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from hybridfab.additive.postprocess import postprocess_file
+    from hybridfab.errors import UserError
     from hybridfab.machine import load_machine
 
-    outcome = postprocess_file(args.file, load_machine(args.machine), strategy=args.strategy)
+    if args.check_cancel < 0:
+        raise UserError(f"--check-cancel must be 0 or more, got {args.check_cancel}")
+    outcome = postprocess_file(args.file, load_machine(args.machine), strategy=args.strategy,
+                               check_cancel=args.check_cancel)
     print(f"hybridfab postprocess: {outcome.message}", file=sys.stderr)
     return 0

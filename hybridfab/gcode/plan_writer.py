@@ -3,12 +3,21 @@
 Per item of the schedule: the move into it (retract, lift, travel, lower, unretract: the
 schedule's waypoints, each segment at its ``stop`` cruise speed, so no feed rate is above the
 time-optimal profile of that segment), then the layer's paths, slowed by the schedule's cooling
-factor where it has one. Object labels (M486 / EXCLUDE_OBJECT) wrap every part's own moves;
-the moves between parts are outside any label (a cancelled part must not swallow them).
-Comments mark every band, part and layer; the header carries the plan's numbers.
+factor where it has one. Comments mark every band, part and layer; the header carries the
+plan's numbers.
+
+Object labels (PrusaSlicer's ``; printing object`` comments, and M486 or Klipper's
+``EXCLUDE_OBJECT_*`` after the flavour) make every block of a part self-contained, so that a
+cancel-object tool can drop any set of parts and leave E and Z valid for the rest: the
+retract and the lift at the end of a block lie inside its label; the travel into the next
+block, which starts with a Z-only move to its safe height (so that it lifts wherever the
+nozzle was left), the lowering and the de-retract lie inside the next block's label.
+``hybridfab.gcode.exclude`` checks that property by removing parts and verifying the rest.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -36,6 +45,68 @@ def _emit_move(em: GCodeEmitter, W: np.ndarray, feeds: np.ndarray, retract: bool
         em.move(em.pos, em.retracted_mm, retract_speed)
 
 
+class _Labels:
+    """The open object label and the last layer mark written."""
+
+    def __init__(self, em: GCodeEmitter):
+        self.em = em
+        self.open_k: int | None = None
+        self.last_z: float | None = None
+
+    def close(self) -> None:
+        if self.open_k is not None:
+            self.em.end_object(self.open_k)
+            self.open_k = None
+
+    def open(self, k: int, lay) -> None:
+        self.em.layer_change(lay.z_mm, lay.height_mm)
+        self.last_z = round(lay.z_mm, 4)
+        self.em.begin_object(k)
+        self.open_k = k
+
+
+def _leave_count(W: np.ndarray) -> int:
+    """Number of leading waypoints straight above the first: the lift off the finished block."""
+    n = 1
+    while n < len(W) and np.allclose(W[n, :2], W[0, :2], atol=1e-9):
+        n += 1
+    return n
+
+
+def _emit_switch(em: GCodeEmitter, W: np.ndarray, feeds: np.ndarray, retract: bool, retract_mm: float,
+                 retract_speed: float, close, open_, transitions=None) -> None:
+    """The move from one block to the next, split at the labels: retract and lift inside the
+    block being left (``close()`` ends its label), travel, lower and de-retract inside the next
+    (``open_()`` starts it); a shaped (toppra) move goes whole into the next block."""
+    if not np.all(np.isfinite(em.pos)):
+        close()
+        open_()
+        em.travel_to(W[-1])
+        return
+    if retract and retract_mm > 0 and em.retracted_mm <= 1e-9:
+        em.move(em.pos, -retract_mm, retract_speed)
+    n = 1 if transitions is not None else _leave_count(W)
+    for w, f in zip(W[1:n], feeds[:n - 1]):
+        if np.linalg.norm(w - em.pos) > 1e-9:
+            em.move(w, 0.0, float(f))
+    close()
+    open_()
+    # Z first, on its own: right wherever the previous kept block left the nozzle
+    z_feed = float(feeds[0]) if n > 1 else float(min(feeds)) if len(feeds) else None
+    em.raw(f"G1 Z{fmt(W[n - 1][2], 3)}" + (f" F{fmt(z_feed * 60.0, 3)}" if z_feed else ""))
+    em.pos[2] = float(W[n - 1][2])
+    em.feed_mm_s = z_feed if z_feed else em.feed_mm_s
+    if transitions is not None:
+        for xyz, f in transitions:
+            em.move(xyz, 0.0, f)
+    else:
+        for w, f in zip(W[n:], feeds[n - 1:]):
+            if np.linalg.norm(w - em.pos) > 1e-9:
+                em.move(w, 0.0, float(f))
+    if em.retracted_mm > 1e-9:
+        em.move(em.pos, em.retracted_mm, retract_speed)
+
+
 def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: str | None = None,
                    header: list[str] | None = None, label_objects: bool = True, travel=None,
                    min_print_speed_mm_s: float | None = None, band_names=None, shaped=None) -> str:
@@ -53,10 +124,9 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
     if not imported:
         em.modes()
     em.start_code(plate.start_lines if imported else None, plate.start_position if imported else None)
-    em.define_objects([p.name for p in plate.parts])
-    open_k = None
+    em.define_objects([p.name for p in plate.parts], [p.footprint() for p in plate.parts])
+    labels = _Labels(em)
     band = None
-    last_z = None
     for i, (k, j) in enumerate(schedule.sequence):
         part = plate.parts[k]
         lay = part.layers[j]
@@ -66,20 +136,21 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
             if schedule.strategy != "layer":
                 em.comment(f"band {band + 1} of {max(schedule.band) + 1}")
         W = schedule.waypoints[i]
-        if open_k is not None and open_k != k:
-            em.end_object(open_k)
-            open_k = None
-        if W is not None:
-            feeds = timer.feeds(W)
-            _emit_move(em, W, feeds, bool(schedule.retract[i]), s.retract_mm, timer.retract_speed_mm_s,
-                       None if shaped is None else shaped.get(i))
         zkey = round(lay.z_mm, 4)
-        if zkey != last_z or open_k is None:
-            em.layer_change(lay.z_mm, lay.height_mm)
-            last_z = zkey
-        if open_k is None:
-            em.begin_object(k)
-            open_k = k
+        if W is not None and labels.open_k != k:
+            _emit_switch(em, W, timer.feeds(W), bool(schedule.retract[i]), s.retract_mm,
+                         timer.retract_speed_mm_s, labels.close, functools.partial(labels.open, k, lay),
+                         None if shaped is None else shaped.get(i))
+        else:
+            if labels.open_k != k:
+                labels.close()
+                labels.open(k, lay)
+            if W is not None:
+                _emit_move(em, W, timer.feeds(W), bool(schedule.retract[i]), s.retract_mm,
+                           timer.retract_speed_mm_s, None if shaped is None else shaped.get(i))
+            if zkey != labels.last_z:
+                em.layer_change(lay.z_mm, lay.height_mm)
+                labels.last_z = zkey
         em.comment(f"part {part.name} layer {j + 1}/{len(part.layers)} z={fmt(lay.z_mm, 3)}")
         for line in lead:
             em.raw(line)
@@ -90,8 +161,7 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
             em.path(p)
         for line in tail:
             em.raw(line)
-    if open_k is not None:
-        em.end_object(open_k)
+    labels.close()
     if not imported and em.retracted_mm <= 1e-9 and s.retract_mm > 0 and np.all(np.isfinite(em.pos)):
         em.move(em.pos, -s.retract_mm, timer.retract_speed_mm_s)
     # an imported end code may move E in absolute terms: give it the register it expects

@@ -113,7 +113,8 @@ class GCodeEmitter:
         for line in src:
             self.raw(line)
 
-    def define_objects(self, names: list[str]) -> None:
+    def define_objects(self, names: list[str], footprints=None) -> None:
+        """Declare the objects (``footprints``: shapely polygons, for flavours that use them)."""
         self._objects = list(names)
         if self.label_objects and names:
             self.raw(f"M486 T{len(names)}")
@@ -273,19 +274,57 @@ class GCodeEmitter:
                 self.pos[a] = float(xyz[last, a])
 
 
+def klipper_names(labels: list[str]) -> list[str]:
+    """Object names for Klipper (letters, digits and ``_``), unique and stable: the label with
+    every other character replaced by ``_``; a repeated name gets ``_2``, ``_3``... in order."""
+    out: list[str] = []
+    seen: set[str] = set()
+    for label in labels:
+        base = "".join(c if c.isalnum() else "_" for c in label) or "object"
+        name, n = base, 1
+        while name.upper() in seen:     # Klipper compares names case-insensitively
+            n += 1
+            name = f"{base}_{n}"
+        seen.add(name.upper())
+        out.append(name)
+    return out
+
+
+def klipper_shape(footprint):
+    """((cx, cy), "[[x,y],...]") of a part's convex outline (JSON without spaces, 3 decimals),
+    or None for an empty footprint."""
+    import json
+
+    if footprint is None or footprint.is_empty:
+        return None
+    hull = footprint.convex_hull
+    if hull.geom_type != "Polygon":
+        hull = hull.buffer(0.01)
+    pts = [[round(float(x), 3), round(float(y), 3)] for x, y in list(hull.exterior.coords)[:-1]]
+    c = hull.centroid
+    return (float(c.x), float(c.y)), json.dumps(pts, separators=(",", ":"))
+
+
 class KlipperEmitter(GCodeEmitter):
     """Klipper: ``EXCLUDE_OBJECT_*`` labels instead of M486."""
 
     flavor = "klipper"
 
     def _kname(self, k: int) -> str:
-        return "".join(c if c.isalnum() else "_" for c in self.object_label(k))
+        return self._knames[k] if k < len(getattr(self, "_knames", ())) else klipper_names(
+            [self.object_label(k)])[0]
 
-    def define_objects(self, names: list[str]) -> None:
+    def define_objects(self, names: list[str], footprints=None) -> None:
         self._objects = list(names)
+        self._knames = klipper_names([self.object_label(k) for k in range(len(names))])
         if self.label_objects:
             for k in range(len(names)):
-                self.raw(f"EXCLUDE_OBJECT_DEFINE NAME={self._kname(k)}")
+                words = f"EXCLUDE_OBJECT_DEFINE NAME={self._kname(k)}"
+                shape = klipper_shape(footprints[k]) if footprints is not None and k < len(footprints) else None
+                if shape is not None:
+                    (cx, cy), poly = shape
+                    words += f" CENTER={fmt(cx, 3)},{fmt(cy, 3)} POLYGON={poly}"
+                self.raw(words)
 
     def begin_object(self, k: int) -> None:
         self.comment(f"printing object {self.object_label(k)}")
@@ -310,7 +349,7 @@ class RepRapEmitter(GCodeEmitter):
         for line in lines:
             self.comment(line)
 
-    def define_objects(self, names: list[str]) -> None:
+    def define_objects(self, names: list[str], footprints=None) -> None:
         self._objects = list(names)   # RRF learns the objects from their first M486 S A label
 
     def end_code(self, lines: list[str] | None = None, e_register: float | None = None) -> None:
