@@ -113,7 +113,7 @@ def _convert(value, tp, where: str):
 def from_dict(cls, data: dict, where: str):
     """Build dataclass ``cls`` from ``data``; ``where`` names the table in error messages."""
     hints = get_type_hints(cls)
-    flds = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    flds = {f.name: f for f in dataclasses.fields(cls) if f.init and f.metadata.get("config", True)}
     check_keys(data, flds, where)
     kwargs = {}
     for name, f in flds.items():

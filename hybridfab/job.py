@@ -50,6 +50,9 @@ class PartSpec:
     orient: str | tuple[float, float, float] = "auto"   # "auto" | "keep" | (rx, ry, rz) degrees
     scale: float = 1.0
     name: str = ""                 # default: the mesh file's stem
+    object: str = ""               # a 3MF plate: the object (or "NAME #K" instance) to take
+    #: per-part slicing settings (SliceSettings keys), from a 3MF's per-object settings
+    slicing: tuple = field(default=(), metadata={"config": False})
 
     def __post_init__(self):
         if self.copies < 1:
@@ -66,7 +69,11 @@ class PartSpec:
 
     @property
     def label(self) -> str:
-        return self.name or Path(self.mesh).stem
+        return self.name or self.object or Path(self.mesh).stem
+
+    @property
+    def is_plate(self) -> bool:
+        return Path(self.mesh).suffix.lower() == ".3mf"
 
 
 def _check_chain(chain: Chain, what: str) -> None:
@@ -92,6 +99,7 @@ class LayoutSection:
     metric: Literal["euclidean", "manhattan", "chebyshev", "time"] = "chebyshev"
     grid_mm: float = 1.0           # resolution of exact (CP-SAT) models
     z_clearance_mm: float = 1.0    # vertical safety under a head box (band height, sequential)
+    keep_placement: bool = False   # keep the parts where their files put them (no orient, no packing)
     layer_height_mm: float = 0.2   # for the strategy time estimate only
     seed: int = 0
 
@@ -192,7 +200,8 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
         if not mesh.is_file():
             raise UserError(f"{where}: parts[{i}].mesh {part.mesh!r} not found "
                             f"(looked for {mesh}; paths are relative to the job file)")
-        parts.append(dataclasses.replace(part, mesh=str(mesh)))
+        part = dataclasses.replace(part, mesh=str(mesh))
+        parts.extend(expand_plate(part, f"{where}: parts[{i}]") if part.is_plate else [part])
     machine = job.machine
     if _looks_like_path(machine):
         mp = _resolve(base, machine)
@@ -202,6 +211,30 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
     _check_solver_names(job, where)
     return dataclasses.replace(job, parts=tuple(parts), machine=machine,
                                path=str(Path(path).resolve()) if path else "")
+
+
+def expand_plate(part: PartSpec, where: str) -> list[PartSpec]:
+    """A ``[[parts]]`` entry naming a 3MF: one part per build item of the plate (or of its
+    ``object``), each with the object's per-object slicing settings."""
+    from hybridfab.threemf import read_plate, select
+
+    objects = read_plate(part.mesh)
+    if part.object:
+        objects = select(objects, part.object, where)
+    if part.name and len(objects) > 1:
+        raise UserError(f"{where}: name = {part.name!r} for {len(objects)} objects of {Path(part.mesh).name}; "
+                        "give one [[parts]] entry per object (object = \"NAME\") to name them")
+    return [dataclasses.replace(part, object=o.name, name=part.name or o.name,
+                                slicing=tuple(sorted(o.settings.items()))) for o in objects]
+
+
+def plate_job(path: str | Path, machine: str = "desktop", *, keep_placement: bool = False) -> Job:
+    """A job printing every object of a 3MF plate (``hybridfab plan PLATE.3mf``)."""
+    p = Path(path)
+    data = {"machine": machine, "parts": [{"mesh": str(p.resolve()), "orient": "keep" if keep_placement else "auto"}],
+            "layout": {"keep_placement": keep_placement}}
+    job = job_from_dict(data, None)
+    return dataclasses.replace(job, path=str(p.resolve()))
 
 
 def _check_solver_names(job: Job, where: str) -> None:

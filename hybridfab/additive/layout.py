@@ -136,8 +136,46 @@ def _fits_somehow(mesh, usable, z_max) -> bool:
     return False
 
 
+def load_part_mesh(spec):
+    """The part's mesh: the file, or for a 3MF plate the object ``spec.object`` in the plate's
+    coordinates (its build transform applied)."""
+    if not spec.is_plate or not spec.object:
+        return load_mesh(spec.mesh, scale=spec.scale)
+    from hybridfab.mesh import validate
+    from hybridfab.threemf import read_plate, select
+
+    objects = select(read_plate(spec.mesh), spec.object, Path(spec.mesh).name)
+    if len(objects) > 1:
+        raise UserError(f"{Path(spec.mesh).name}: object {spec.object!r} has {len(objects)} instances; "
+                        f"name one: {', '.join(o.name for o in objects)}")
+    return validate(objects[0].mesh, Path(f"{spec.mesh}:{spec.object}"), scale=spec.scale)
+
+
+def _kept_part(spec, lm, machine: Machine, job: Job) -> PreparedPart:
+    """A part left where its file puts it: no rotation, its own XY on the bed, dropped to Z 0."""
+    v = np.asarray(lm.mesh.vertices)
+    z_min = float(v[:, 2].min())
+    height = float(v[:, 2].max() - z_min)
+    fp = Footprint(outline=convex_hull_2d(v[:, :2]), rect_min=v[:, :2].min(0), rect_max=v[:, :2].max(0),
+                   yaw_rad=0.0)
+    bed = machine.bed
+    if np.any(fp.rect_min < -1e-6) or fp.rect_max[0] > bed.x_mm + 1e-6 or fp.rect_max[1] > bed.y_mm + 1e-6 \
+            or height > bed.z_mm + 1e-9:
+        raise UserError(f"part {spec.label!r} kept in place spans X {fp.rect_min[0]:.1f}..{fp.rect_max[0]:.1f}, "
+                        f"Y {fp.rect_min[1]:.1f}..{fp.rect_max[1]:.1f}, height {height:.1f} mm: off the "
+                        f"{bed.x_mm:g} x {bed.y_mm:g} x {bed.z_mm:g} mm bed of machine {machine.name!r}; "
+                        "lay the parts out afresh (without keep_placement) or move it")
+    if spec.copies != 1:
+        raise UserError(f"part {spec.label!r}: copies = {spec.copies} cannot keep one placement; "
+                        "place the copies in the file, or lay them out afresh")
+    return PreparedPart(label=spec.label, path=spec.mesh, mesh=lm.mesh, scale=spec.scale, rotation=np.eye(3),
+                        z_min_mm=z_min, height_mm=height, fp=fp, warnings=list(lm.warnings))
+
+
 def prepare_part(spec, job: Job, machine: Machine, results: list, result_parts: list) -> PreparedPart:
-    lm = load_mesh(spec.mesh, scale=spec.scale)
+    lm = load_part_mesh(spec)
+    if job.layout.keep_placement:
+        return _kept_part(spec, lm, machine, job)
     R, attempts = orient_part(lm.mesh, spec.orient, job.orient, spec.label)
     for r in attempts:
         results.append(r)
@@ -208,7 +246,11 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1) ->
         offset = np.array([m, m]) - grow
         problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
         opts = SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads)
-        if len(inst) == 1:
+        if lay.keep_placement:
+            rc = np.array([(prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2 for i, _ in inst])
+            chosen = _kept(problem, opts, rc - offset)
+            attempts = [chosen]
+        elif len(inst) == 1:
             chosen, attempts = _single(problem, opts), []
             attempts = [chosen]
         else:
@@ -220,9 +262,29 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1) ->
             return _assemble(job, machine, choice, prepared, inst, names, problem, chosen, offset,
                              grow, results, result_parts)
         why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
+        if lay.keep_placement and chosen.extra.get("violations"):
+            why = "; ".join(map(str, chosen.extra["violations"][:2]))
         tried.append(f"{choice.name}: {chosen.status.value} ({why})")
+    if lay.keep_placement:
+        raise UserError(f"the kept placement of the {len(inst)} parts leaves no room for any print strategy: "
+                        + "; ".join(tried) + "; lay them out afresh (without keep_placement)")
     raise UserError(f"the {len(inst)} parts do not fit on the {machine.bed.x_mm:g} x {machine.bed.y_mm:g} mm "
                     f"bed with spacing {lay.spacing_mm:g} mm and margin {m:g} mm: " + "; ".join(tried))
+
+
+def _kept(problem: PackProblem, opts, centres: np.ndarray) -> Result:
+    """The placement the files give (no optimisation); checked by the pack problem as any."""
+    from solvers.base import Raw, Solver
+
+    class _Kept(Solver):
+        stage, name = "pack", "kept"
+
+        def _solve(self, p, options, ctx):
+            from solvers.result import Status
+
+            return Raw(Status.FEASIBLE, solution=np.asarray(centres, dtype=float), stop_reason="kept placement")
+
+    return _Kept().solve(problem, opts)
 
 
 def _single(problem: PackProblem, opts) -> Result:

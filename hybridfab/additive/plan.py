@@ -300,17 +300,34 @@ def _slice_all(jobs: list, workers: int) -> list[PartToolpath]:
         _PENDING = []
 
 
-def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int = 0) -> Plate:
+def part_settings(job) -> dict:
+    """{[[parts]] index: SliceSettings} for the parts whose 3MF object has its own settings."""
+    import dataclasses
+
+    out = {}
+    for i, spec in enumerate(job.parts):
+        if spec.slicing:
+            try:
+                out[i] = dataclasses.replace(job.slicing, **dict(spec.slicing))
+            except (TypeError, ValueError) as exc:
+                raise UserError(f"part {spec.label!r}: its per-object settings {dict(spec.slicing)}: {exc}") from None
+    return out
+
+
+def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int = 0,
+                 per_spec: dict | None = None) -> Plate:
     """Slice every placed part (copies of one [[parts]] entry are sliced once and moved).
 
     workers : processes slicing different parts at once (0: one per CPU; 1: no subprocess)
+    per_spec : {[[parts]] index: SliceSettings} for parts with their own settings
     """
+    per_spec = per_spec or {}
     advance = advance or (lambda n=1, description=None: None)
     meshes = layout.placed_meshes()
     first: dict[int, int] = {}
     for i, p in enumerate(layout.parts):
         first.setdefault(p.spec, i)
-    jobs = [(meshes[i][1], slicing, machine, meshes[i][0]) for i in first.values()]
+    jobs = [(meshes[i][1], per_spec.get(spec, slicing), machine, meshes[i][0]) for spec, i in first.items()]
     advance(0, f"slicing {len(jobs)} part{'s' if len(jobs) != 1 else ''}")
     sliced = dict(zip(first, _slice_all(jobs, workers)))
     parts = []
@@ -397,7 +414,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
         stage_s["layout"] = time.perf_counter() - t0
     with progress("slicing", total=len(layout.parts), quiet=quiet) as adv:
         t0 = time.perf_counter()
-        plate = slice_layout(layout, job.slicing, machine, adv)
+        plate = slice_layout(layout, job.slicing, machine, adv, per_spec=part_settings(job))
         stage_s["slicing"] = time.perf_counter() - t0
     import shapely
 

@@ -15,7 +15,7 @@ def register(sub) -> None:
                                    "pack the collision regions on the bed minimising the tour "
                                    "over their centres. Writes layout.json, layout.png, "
                                    "convergence.png, plate.3mf and plate.stl into --out.")
-    p.add_argument("job", help="job file (TOML)")
+    add_job_arguments(p)
     p.add_argument("--out", required=True, help="output folder (created if needed)")
     p.add_argument("--threads", type=int, default=1, help="solver threads (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -25,12 +25,11 @@ def register(sub) -> None:
 def run(args) -> int:
     from hybridfab.additive.layout import plan_layout, write_plate
     from hybridfab.errors import UserError
-    from hybridfab.job import load_job
     from hybridfab.output import output_dir
     from hybridfab.progress import progress
     from hybridfab.report.layout_plots import plot_convergence, plot_layout
 
-    job = load_job(args.job)
+    job = load_job_or_plate(args)
     if args.threads < 1:
         raise UserError(f"--threads must be at least 1, got {args.threads}")
     out = output_dir(args.out)
@@ -51,3 +50,29 @@ def run(args) -> int:
             print(f"warning: {w}")
         print(f"wrote {out}/layout.json, layout.png, convergence.png, plate.3mf, plate.stl")
     return 0
+
+
+def load_job_or_plate(args):
+    """The job of ``args.job``: a job TOML, or a 3MF plate (every object a part); ``--machine``
+    and ``--keep-placement`` override the job's."""
+    import dataclasses
+    from pathlib import Path
+
+    from hybridfab.job import load_job, plate_job
+
+    if Path(args.job).suffix.lower() == ".3mf":
+        job = plate_job(args.job, args.machine or "desktop", keep_placement=args.keep_placement)
+    else:
+        job = load_job(args.job)
+        if args.machine:
+            job = job.replace(machine=args.machine)
+        if args.keep_placement:
+            job = job.replace(layout=dataclasses.replace(job.layout, keep_placement=True))
+    return job
+
+
+def add_job_arguments(p) -> None:
+    p.add_argument("job", help="job file (TOML), or a 3MF plate: every object of it becomes a part")
+    p.add_argument("--machine", help="machine profile name or TOML path (default: the job's; desktop for a 3MF)")
+    p.add_argument("--keep-placement", action="store_true",
+                   help="keep the parts where the files put them (no orientation, no packing)")

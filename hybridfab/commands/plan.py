@@ -6,13 +6,15 @@ DIR/plan.json and DIR/report.html.
 
 from __future__ import annotations
 
+from hybridfab.commands.layout import add_job_arguments, load_job_or_plate
+
 
 def register(sub) -> None:
     p = sub.add_parser("plan", help="plan a print end to end (layout, slicing, sequencing, G-code, verify)",
                        description="Lay out, slice and sequence the parts of a job, plan safe time-optimal "
                                    "moves between them, write the G-code and verify it. Writes plate.gcode, "
                                    "plan.json and report.html into --out.")
-    p.add_argument("job", help="job file (TOML)")
+    add_job_arguments(p)
     p.add_argument("--out", required=True, help="output folder (created if needed)")
     p.add_argument("--compare", action="store_true",
                    help="evaluate every feasible strategy and tabulate them (auto always compares)")
@@ -41,9 +43,8 @@ def summary_lines(data: dict, out) -> list[str]:
 
 def run(args) -> int:
     from hybridfab.additive.plan import run_plan
-    from hybridfab.job import load_job
 
-    job = load_job(args.job)
+    job = load_job_or_plate(args)
     if args.strategy:
         job = job.replace(plan=__import__("dataclasses").replace(job.plan, strategy=args.strategy))
     data = run_plan(job, args.out, compare=args.compare, quiet=args.quiet)
