@@ -118,6 +118,15 @@ def test_rewrite_is_atomic_and_keeps_extrusion_and_labels(tmp_path):
     for name in ("a.stl", "b.stl"):
         assert f"; printing object {name}" in text and f'A"{name}' in text
     assert "; prusaslicer_config = end" in text and "M109" in text
+    # labels open and close in pairs, never nested (the slicer's own closing label is not kept)
+    depth = 0
+    for ln in text.splitlines():
+        if ln.startswith("; printing object"):
+            depth += 1
+        elif ln.startswith("; stop printing object"):
+            depth -= 1
+        assert depth in (0, 1), ln
+    assert depth == 0
 
 
 def _stls(folder: Path) -> list[Path]:

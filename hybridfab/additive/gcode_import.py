@@ -28,6 +28,29 @@ from hybridfab.geometry.tolerances import TOL
 _ABSORBED = ("G90", "G91", "G92", "G20", "G21", "M82", "M83", "M486", "EXCLUDE_OBJECT")
 
 
+def _is_closing_label(line: str) -> bool:
+    s = line.strip()
+    u = s.upper()
+    return (s.startswith(";") and s.lstrip("; ").startswith("stop printing object")) or \
+        u.startswith("M486 S-1") or u.startswith("EXCLUDE_OBJECT_END")
+
+
+def _drop_closing_labels(lines: list[str]) -> list[str]:
+    """The end code without the label that closed the file's last block (PrusaSlicer writes
+    ``; stop printing object`` after the last move): the writer closes its own labels, and a
+    second closing label would confuse cancel-object tools. Only lines before the end code's
+    first command that is not a comment are looked at."""
+    out, head = [], True
+    for line in lines:
+        code = line.split(";", 1)[0].strip()
+        if head and _is_closing_label(line):
+            continue
+        if code and not _is_closing_label(line):
+            head = False
+        out.append(line)
+    return out
+
+
 def import_gcode(source, *, split: str = "auto", gap_mm: float = 1.0) -> Plate:
     """Import G-code (a path, G-code text, or a :class:`ParsedGCode`) into a :class:`Plate`.
 
@@ -78,7 +101,7 @@ def import_gcode(source, *, split: str = "auto", gap_mm: float = 1.0) -> Plate:
     end_line = int(m.line[last_row])
     start_lines = parsed.lines[:start_line - 1]
     # a layer mark between the start code and the first row stays with the start code
-    end_lines = parsed.lines[end_line:]
+    end_lines = _drop_closing_labels(parsed.lines[end_line:])
 
     parts = [PartToolpath(n, [], source=f"gcode:{name}" if name else "gcode") for n in names]
     layer_index: dict[tuple[int, int], int] = {}
