@@ -11,7 +11,7 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hybridfab.additive.layout import plan_layout
+from hybridfab.additive.layout import plan_layout, write_plate
 from hybridfab.additive.plan import part_settings, slice_layout
 from hybridfab.cli import main
 from hybridfab.errors import UserError
@@ -113,10 +113,18 @@ def test_keep_placement_keeps_the_plate(plate):
         assert np.allclose(p.transform, np.eye(4))
 
 
-def test_a_plate_laid_out_afresh_keeps_every_object(plate):
+def test_a_plate_laid_out_afresh_keeps_every_object(plate, tmp_path):
     layout = plan_layout(plate_job(plate))
     assert sorted(p.name for p in layout.parts) == ["cube #1", "cube #2", "pair", "slab"]
     assert layout.pack_result.status.has_solution
+    # the layout's own plate.3mf reads back with every part where the layout put it
+    p3, _ = write_plate(layout, tmp_path)
+    back = {o.name: o.mesh.bounds for o in read_plate(p3)}
+    for part in layout.parts:
+        b = back[f"{part.name}-{part.copy}"]
+        assert np.allclose(b[0, :2], part.min_rect[:2], atol=1e-3)
+        assert np.allclose(b[1, :2], part.min_rect[2:], atol=1e-3)
+        assert abs(b[0, 2]) < 1e-6
 
 
 def test_per_object_settings_reach_the_slicer(plate):
@@ -165,3 +173,31 @@ def test_cli_errors_for_a_broken_3mf(tmp_path, capsys):
     bad.write_bytes(b"not a zip")
     assert main(["layout", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "not a 3MF file" in capsys.readouterr().err
+
+
+@pytest.mark.backend
+def test_prusaslicer_plate_kept_in_place_from_the_command_line(tmp_path):
+    """A plate saved by PrusaSlicer (two objects, names in its model config) laid out with
+    --keep-placement: both objects, where PrusaSlicer had them."""
+    import json
+    import shutil
+    import subprocess
+
+    prusa = shutil.which("prusa-slicer")
+    if prusa is None:
+        pytest.skip("prusa-slicer is not installed (Debian package prusa-slicer)")
+    stls = []
+    for name, x, y in (("left.stl", 60, 60), ("right.stl", 150, 120)):
+        m = box((10, 10, 3))
+        m.apply_translation((x - 5, y - 5, 0))
+        stls.append(tmp_path / name)
+        m.export(stls[-1])
+    plate = tmp_path / "plate.3mf"
+    subprocess.run([prusa, "--export-3mf", "--merge", "--dont-arrange", *map(str, stls), "--output", str(plate)],
+                   check=True, capture_output=True, timeout=120)
+    assert main(["layout", str(plate), "--keep-placement", "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    parts = json.loads((tmp_path / "out" / "layout.json").read_text())["parts"]
+    rects = {p["name"]: p["min_rect"] for p in parts}
+    assert set(rects) == {"left.stl", "right.stl"}
+    assert rects["left.stl"] == pytest.approx({"xmin": 55, "ymin": 55, "xmax": 65, "ymax": 65})
+    assert rects["right.stl"] == pytest.approx({"xmin": 145, "ymin": 115, "xmax": 155, "ymax": 125})
