@@ -8,6 +8,7 @@ unless something is really wrong (a non-zero code aborts the export).
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import shutil
 import stat
@@ -129,6 +130,23 @@ def test_rewrite_is_atomic_and_keeps_extrusion_and_labels(tmp_path):
     assert depth == 0
 
 
+def test_progress_lines_are_retimed_for_the_new_order(tmp_path):
+    """PrusaSlicer's M73 progress lines travel with their blocks; after re-ordering they are
+    recomputed, so the printer's percentage only goes up and the time left only goes down."""
+    f = tmp_path / "plate.gcode.pp"
+    _plate_gcode(f, "--remaining-times", "--gcode-flavor", "marlin2")
+    n0 = sum(ln.startswith("M73") for ln in f.read_text().splitlines())
+    out = postprocess_file(f, load_machine("desktop"), env=ENV)
+    assert out.changed, out.message
+    rows = [re.match(r"M73 P(\d+) R(\d+)$", ln) for ln in f.read_text().splitlines() if ln.startswith("M73 P")]
+    assert n0 > 20 and all(rows)
+    pct = [int(m.group(1)) for m in rows]
+    left = [int(m.group(2)) for m in rows]
+    assert pct == sorted(pct) and pct[0] == 0 and pct[-1] == 100
+    assert left == sorted(left, reverse=True) and left[-1] == 0
+    assert f"; progress (M73): {n0} lines re-timed" in f.read_text()
+
+
 def _stls(folder: Path) -> list[Path]:
     """A 10 mm box at (60, 60) and a Ø 8 mm cylinder at (150, 120), 3 mm tall."""
     out = []
@@ -140,12 +158,13 @@ def _stls(folder: Path) -> list[Path]:
     return out
 
 
-def _plate_gcode(f: Path) -> None:
+def _plate_gcode(f: Path, *extra: str) -> None:
     """The end-to-end test's plate, sliced by PrusaSlicer (the fixtures' parts are too close for
     bands, so there is no stored plate to fall back on)."""
     if PRUSA:
         stls = _stls(f.parent)
-        subprocess.run([PRUSA, "--export-gcode", "--merge", "--dont-arrange", "--gcode-label-objects", *map(str, stls),
+        subprocess.run([PRUSA, "--export-gcode", "--merge", "--dont-arrange", "--gcode-label-objects", *extra,
+                        *map(str, stls),
                         "--output", str(f)], check=True, capture_output=True, timeout=120)
         for s in stls:
             s.unlink()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,6 +148,34 @@ def _extruded_by_part(parsed) -> dict[str, float]:
     return out
 
 
+_M73 = re.compile(r"^M73\s+([PQ])(\d+)\s+([RS])(\d+)\s*(;.*)?$", re.I)
+
+
+def retime_progress(text: str, parsed, estimate) -> tuple[str, int]:
+    """Rewrite PrusaSlicer's ``M73 P<percent> R<minutes left>`` progress lines (and the silent
+    mode's ``M73 Q S``) from our estimate of the re-ordered file: they travel with their blocks,
+    so the slicer's values would jump back and forth. Returns (text, lines rewritten)."""
+    lines = text.split("\n")
+    if not any(ln.startswith(("M73", "m73")) for ln in lines):
+        return text, 0
+    m = parsed.moves
+    total = float(estimate.total_s)
+    done = np.cumsum(np.asarray(estimate.row_time_s, dtype=float))
+    line_of_row = np.asarray(m.line, dtype=np.int64)        # 1-based source line of every row
+    n = 0
+    for i, ln in enumerate(lines):
+        hit = _M73.match(ln.strip())
+        if not hit:
+            continue
+        k = int(np.searchsorted(line_of_row, i + 1, side="left"))  # rows before this line have run
+        elapsed = float(done[k - 1]) if k > 0 else 0.0
+        pct = int(min(100, max(0, np.floor(100.0 * elapsed / total)))) if total > 0 else 100
+        left = int(max(0, np.ceil((total - elapsed) / 60.0)))
+        lines[i] = f"M73 {hit.group(1).upper()}{pct} {hit.group(3).upper()}{left}"
+        n += 1
+    return "\n".join(lines), n
+
+
 def _write_atomic(path: Path, text: str) -> None:
     """Replace ``path`` by ``text``: a temporary file in the same folder, then a rename."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -247,7 +276,10 @@ def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict, che
         *cancel_line,
         f"settings from the slicer: {', '.join(used) or 'none (machine profile ' + machine.name + ')'}",
     ]
-    text = "".join(f"; {h}\n" for h in header) + outcome.gcode
+    body, retimed = retime_progress(outcome.gcode, parsed1, t1)
+    if retimed:
+        header.append(f"progress (M73): {retimed} lines re-timed for the new order")
+    text = "".join(f"; {h}\n" for h in header) + body
     msg = (f"{s.label}: {t0.transitions} -> {t1.transitions} inter-part transitions, "
            f"{t0.total_s / 60:.2f} -> {t1.total_s / 60:.2f} min, verified")
     return PostprocessOutcome(True, msg, header, used, numbers), text
