@@ -147,6 +147,42 @@ def test_progress_lines_are_retimed_for_the_new_order(tmp_path):
     assert f"; progress (M73): {n0} lines re-timed" in f.read_text()
 
 
+def _active_state_at_layers(text: str) -> dict:
+    """{(part, layer): (hotend, bed)} in effect at the first extrusion of each block."""
+    hot = bed = block = None
+    out = {}
+    for ln in text.splitlines():
+        m = re.match(r"(M104|M109|M140|M190) S([0-9.]+)", ln)
+        if m:
+            if m.group(1) in ("M104", "M109"):
+                hot = float(m.group(2))
+            else:
+                bed = float(m.group(2))
+        m = re.match(r"; part (\S+) layer (\d+)/", ln)
+        if m:
+            block = (m.group(1), int(m.group(2)))
+        elif block is not None and re.match(r"G1 X\S+ Y\S+ E", ln):
+            out[block] = (hot, bed)
+            block = None
+    return out
+
+
+def test_first_layer_temperatures_follow_every_part(tmp_path):
+    """PrusaSlicer sets the first-layer temperatures in the start code and the others at layer 2;
+    a part printed after another one finished must get its first-layer temperatures back."""
+    f = tmp_path / "plate.gcode.pp"
+    _plate_gcode(f, "--first-layer-temperature", "215", "--temperature", "205",
+                 "--first-layer-bed-temperature", "65", "--bed-temperature", "60")
+    out = postprocess_file(f, load_machine("desktop"), env=ENV)
+    assert out.changed, out.message
+    states = _active_state_at_layers(f.read_text())
+    for part in ("a.stl", "b.stl"):
+        assert states[(part, 1)] == (215.0, 65.0), part
+        assert states[(part, 2)] == (205.0, 60.0), part
+    # heating back up waits; cooling down does not
+    assert "M109 S215 ; this layer's temperature" in f.read_text()
+
+
 def _stls(folder: Path) -> list[Path]:
     """A 10 mm box at (60, 60) and a Ø 8 mm cylinder at (150, 120), 3 mm tall."""
     out = []

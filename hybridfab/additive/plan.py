@@ -130,11 +130,13 @@ def _shaped_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: 
 def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
                z_clearance_mm: float = 1.0, advance=None, stage_s=None,
-               allowed: tuple[str, ...] | None = None) -> PlanOutcome:
+               allowed: tuple[str, ...] | None = None, states: dict | None = None) -> PlanOutcome:
     """Time, sequence, write and verify a plate; see the module doc.
 
     allowed : the strategies ``auto`` may choose from (default every one); the others are not
         evaluated. When none of them is feasible, :class:`StrategyImpossible` names why.
+    states : an imported plate's temperatures and fan per block in its own order
+        (:func:`hybridfab.gcode.plan_writer.slicer_states`), restored in the new order
     """
     advance = advance or (lambda n=1, description=None: None)
     stage_s = {} if stage_s is None else stage_s
@@ -206,7 +208,7 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
 
     text = write_schedule(plate, chosen, machine, MoveTimer(machine, ms), flavor=plan.flavor,
                           header=header_lines(chosen, machine, reason), label_objects=plan.label_objects,
-                          shaped=shaped)
+                          shaped=shaped, states=states)
     stage_s["gcode"] = time.perf_counter() - t0
     advance(1)
     verdict, est = None, None
@@ -450,6 +452,9 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     t0 = time.perf_counter()
     plate = import_gcode(p)
     stage_s["import"] = time.perf_counter() - t0
+    from hybridfab.gcode.plan_writer import slicer_states
+
+    states = slicer_states(plate)      # by layer object: still right after parts are left out
     dropped = [part.name for part in plate.parts if part.extruded_mm <= 0]
     plate.parts = [part for part in plate.parts if part.extruded_mm > 0]
     if len(plate.parts) < 1:
@@ -462,7 +467,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     ms = move_settings(plan, None, machine)
     with progress("resequence", total=6, quiet=quiet) as adv:
         outcome = plan_plate(plate, machine, footprints, names, heights, plan, ms, requested=strategy,
-                             compare=compare, advance=adv, stage_s=stage_s)
+                             compare=compare, advance=adv, stage_s=stage_s, states=states)
     data = plan_dict(outcome, machine, names, footprints, plate, None, source=str(p))
     data["warnings"] = warnings + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
     _write_outputs(out, outcome, data, plate, machine, footprints, names, None)

@@ -201,6 +201,7 @@ def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict, che
     from hybridfab.additive.plan_settings import PlanSettings
     from hybridfab.gcode.estimate import estimate_parsed
     from hybridfab.gcode.parser import parse_gcode
+    from hybridfab.gcode.plan_writer import slicer_states
 
     if strategy not in STRATEGIES:
         raise UserError(f"unknown strategy {strategy!r}; use one of {', '.join(STRATEGIES)}")
@@ -211,6 +212,7 @@ def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict, che
     original = path.read_text(errors="replace")
     parsed0 = parse_gcode(original)
     plate = import_gcode(parsed0)
+    states = slicer_states(plate)      # by layer object: still right after parts are left out
     printed = [p for p in plate.parts if p.extruded_mm > 0]
     if len(printed) < 2:
         return PostprocessOutcome(False, f"file left unchanged: {len(printed)} printed part(s), nothing "
@@ -225,7 +227,7 @@ def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict, che
     allowed = ("band", "sequential")
     try:
         outcome = plan_plate(plate, machine, footprints, names, heights, plan, ms, requested=strategy,
-                             allowed=allowed)
+                             allowed=allowed, states=states)
     except StrategyImpossible as exc:
         return PostprocessOutcome(False, f"file left unchanged: {exc}", settings=used), None
     s, verdict = outcome.schedule, outcome.verdict

@@ -18,6 +18,7 @@ nozzle was left), the lowering and the de-retract lie inside the next block's la
 from __future__ import annotations
 
 import functools
+import re
 
 import numpy as np
 
@@ -43,6 +44,64 @@ def _emit_move(em: GCodeEmitter, W: np.ndarray, feeds: np.ndarray, retract: bool
                 em.move(w, 0.0, float(f))
     if em.retracted_mm > 1e-9:
         em.move(em.pos, em.retracted_mm, retract_speed)
+
+
+_STATE = re.compile(r"^(M104|M109|M140|M190|M106|M107)(?![0-9])(.*)$", re.I)
+
+
+def _apply_state(state: dict, line: str) -> None:
+    """Update {"hotend", "bed", "fan"} by one G-code line (single extruder: a T word is ignored
+    only when it names tool 0)."""
+    code = line.split(";", 1)[0].strip()
+    m = _STATE.match(code)
+    if not m:
+        return
+    cmd, rest = m.group(1).upper(), m.group(2)
+    tool = re.search(r"\bT(\d+)", rest, re.I)
+    if tool and int(tool.group(1)) != 0:
+        return
+    s = re.search(r"\bS(-?[0-9.]+)", rest, re.I)
+    if cmd == "M107":
+        state["fan"] = 0.0
+    elif cmd == "M106":
+        state["fan"] = float(s.group(1)) if s else 255.0
+    elif s:
+        state["hotend" if cmd in ("M104", "M109") else "bed"] = float(s.group(1))
+
+
+def slicer_states(plate: Plate) -> dict | None:
+    """{id(layer): {"hotend", "bed", "fan"}} in effect when each block starts in the file's own
+    order (an imported plate), or None without one. Re-ordered blocks get this state back: a
+    slicer sets its first-layer temperatures once, at the start, and the others at layer 2."""
+    if not plate.sequence or not plate.start_lines:
+        return None
+    state: dict = {}
+    for line in plate.start_lines:
+        _apply_state(state, line)
+    out = {}
+    for k, j in plate.sequence:
+        lay = plate.parts[k].layers[j]
+        out[id(lay)] = dict(state)
+        for path in lay.paths():
+            for line in path.before:
+                _apply_state(state, line)
+    return out
+
+
+def _restore_state(em: GCodeEmitter, cur: dict, target: dict) -> None:
+    """Commands that take the machine from ``cur`` to ``target`` (waiting only when heating)."""
+    if "hotend" in target and cur.get("hotend") != target["hotend"]:
+        t = target["hotend"]
+        wait = cur.get("hotend") is not None and t > cur["hotend"]
+        em.raw(f"{'M109' if wait else 'M104'} S{fmt(t, 1)} ; this layer's temperature in the slicer's file")
+    if "bed" in target and cur.get("bed") != target["bed"]:
+        b = target["bed"]
+        wait = cur.get("bed") is not None and b > cur["bed"]
+        em.raw(f"{'M190' if wait else 'M140'} S{fmt(b, 1)} ; this layer's bed temperature in the slicer's file")
+    if "fan" in target and cur.get("fan") != target["fan"]:
+        f = target["fan"]
+        em.raw("M107 ; this layer's fan in the slicer's file" if f <= 0 else
+               f"M106 S{fmt(f, 1)} ; this layer's fan in the slicer's file")
 
 
 class _Labels:
@@ -109,8 +168,12 @@ def _emit_switch(em: GCodeEmitter, W: np.ndarray, feeds: np.ndarray, retract: bo
 
 def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: str | None = None,
                    header: list[str] | None = None, label_objects: bool = True, travel=None,
-                   min_print_speed_mm_s: float | None = None, band_names=None, shaped=None) -> str:
+                   min_print_speed_mm_s: float | None = None, band_names=None, shaped=None,
+                   states: dict | None = None) -> str:
     """G-code text of ``plate`` printed in ``schedule`` order.
+
+    states : :func:`slicer_states` of the plate in its file order: each block starts with the
+        temperatures and fan the slicer's file had there
 
     timer : :class:`hybridfab.additive.transitions.MoveTimer` (feed rates of the moves)
     shaped : {item index: [(xyz, feed), ...]} moves replaced by a time-parametrised path (toppra)
@@ -126,6 +189,9 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
     em.start_code(plate.start_lines if imported else None, plate.start_position if imported else None)
     em.define_objects([p.name for p in plate.parts], [p.footprint() for p in plate.parts])
     labels = _Labels(em)
+    cur_state: dict = {}
+    for line in plate.start_lines if states is not None else ():
+        _apply_state(cur_state, line)
     band = None
     for i, (k, j) in enumerate(schedule.sequence):
         part = plate.parts[k]
@@ -152,6 +218,12 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
                 em.layer_change(lay.z_mm, lay.height_mm)
                 labels.last_z = zkey
         em.comment(f"part {part.name} layer {j + 1}/{len(part.layers)} z={fmt(lay.z_mm, 3)}")
+        if states is not None and id(lay) in states:
+            _restore_state(em, cur_state, states[id(lay)])
+            cur_state = dict(states[id(lay)])
+            for path in lay.paths():
+                for line in path.before:
+                    _apply_state(cur_state, line)
         for line in lead:
             em.raw(line)
         f = schedule.factor.get((k, j))
