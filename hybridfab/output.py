@@ -15,8 +15,13 @@ from hybridfab.errors import UserError
 def output_dir(path: str | Path) -> Path:
     """Create folder ``path`` (and its parents) if needed; a UserError says why it cannot be."""
     out = Path(path)
+    if str(path) == "-":
+        raise UserError("--out - is not supported: give a folder (to rewrite a G-code file in place, "
+                        "use 'hybridfab postprocess FILE')")
     if out.exists() and not out.is_dir():
-        raise UserError(f"output folder {str(out)!r} is an existing file; give a folder with --out")
+        hint = ("; to rewrite a G-code file in place use 'hybridfab postprocess FILE'"
+                if out.suffix.lower() in (".gcode", ".pp", ".gco", ".g") else "")
+        raise UserError(f"output folder {str(out)!r} is an existing file; give a folder with --out{hint}")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

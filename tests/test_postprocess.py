@@ -272,3 +272,15 @@ def test_prusaslicer_export_left_unchanged_when_the_head_is_too_big(tmp_path):
     err = Path(str(post) + ".stderr").read_text()
     assert err.startswith("hybridfab postprocess: file left unchanged: ") and "reaches 91.0 mm" in err
     assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("out, needle", [("-", "--out - is not supported"), (None, "use 'hybridfab postprocess FILE'")])
+def test_resequence_out_points_to_postprocess(tmp_path, capsys, out, needle):
+    """The slicers' way of calling a script (the file as the last argument) is postprocess; the
+    folder-writing resequence says so instead of making a folder named '-'."""
+    f = tmp_path / "x.gcode.pp"
+    shutil.copy(DATA / "prusa_two_objects.gcode", f)
+    target = out if out is not None else str(f)
+    assert main(["resequence", str(f), "--out", target, "--quiet"]) == 2
+    assert needle in capsys.readouterr().err
+    assert not (tmp_path / "-").exists() and not Path("-").exists()
