@@ -10,16 +10,17 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from hybridfab.additive.plan import move_settings, plan_plate
+from hybridfab.errors import UserError
 from hybridfab.gcode.exclude import check_exclusions, exclude_objects, object_labels
 from hybridfab.gcode.moves import Kind
 from hybridfab.gcode.parser import parse_gcode
 from hybridfab.gcode.verify import PartFootprint
 from hybridfab.gcode.writer import klipper_names
-from tests.test_plan_sequence import FAST, SLICE, low_gantry, make_plate
+from tests.test_plan_sequence import FAST, SLICE, low_gantry, make_plate, plates
 
 SHAPES = [("box", 6.0, 2.2, 40, 40), ("cyl", 5.0, 1.0, 85, 40), ("box", 4.0, 3.0, 40, 85),
           ("cyl", 7.0, 1.4, 130, 85)]
@@ -148,3 +149,19 @@ def test_unknown_label_is_an_error(plans):
     text, _, _ = plans["band"]
     with pytest.raises(ValueError, match="no object labelled"):
         exclude_objects(text, ["nosuch"])
+
+
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(plates(), st.sampled_from(["marlin", "klipper", "reprap"]), st.sampled_from(["band", "sequential"]))
+def test_random_plates_stay_valid_with_any_two_parts_cancelled(shapes, flavor, strategy):
+    machine = low_gantry(5.0 if strategy == "sequential" else 2.0)
+    plate, names, fps, heights = make_plate(shapes, machine)
+    plan = dataclasses.replace(FAST, flavor=flavor)
+    try:
+        res = plan_plate(plate, machine, fps, names, heights, plan, move_settings(plan, SLICE), requested=strategy)
+    except UserError:
+        assume(False)               # the strategy is impossible on this plate (it says why)
+    assert res.verdict.ok
+    bad = [(c.cancelled, c.verdict.summary()) for c in check_exclusions(res.gcode, machine, footprints(names, fps))
+           if not c.ok]
+    assert not bad
