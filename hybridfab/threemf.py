@@ -115,7 +115,12 @@ def _prusa_objects(zf: zipfile.ZipFile) -> dict[str, dict]:
     out = {}
     for obj in root.findall("object"):
         meta = {m.get("key"): m.get("value", "") for m in obj.findall("metadata") if m.get("type") == "object"}
-        out[obj.get("id")] = {"name": meta.pop("name", ""), "settings": meta}
+        kinds = []
+        for vol in obj.findall("volume"):
+            vm = {m.get("key"): m.get("value", "") for m in vol.findall("metadata") if m.get("type") == "volume"}
+            kinds.append(vm.get("volume_type", "ModelPart"))
+        out[obj.get("id")] = {"name": meta.pop("name", ""), "settings": meta,
+                              "other_volumes": sorted(set(kinds) - {"ModelPart"})}
     return out
 
 
@@ -216,6 +221,11 @@ def read_plate(path: str | Path) -> list[PlateObject]:
         meta = prusa.get(oid, {})
         oname = meta.get("name") or objects[oid].get("name") or f"object{oid}"
         oname = re.sub(r"\s+", " ", oname).strip()
+        if meta.get("other_volumes"):
+            # PrusaSlicer stores modifier, negative and support volumes in the object's mesh
+            raise UserError(f"{where}: object {oname!r} has {', '.join(meta['other_volumes'])} volumes, "
+                            "which the built-in slicer cannot follow (they would print as solid parts); "
+                            "remove them, or slice in PrusaSlicer and use 'hybridfab postprocess'")
         counts[oname] = counts.get(oname, 0) + 1
         out.append(PlateObject(name=oname, object_name=oname, mesh=mesh, transform=T,
                                settings=map_settings(meta.get("settings", {}), oname, where),

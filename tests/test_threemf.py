@@ -159,6 +159,18 @@ def test_settings_that_cannot_be_mapped_are_clear_errors(tmp_path, meta, needle)
     assert "'part'" in str(e.value)
 
 
+def test_modifier_volumes_are_a_clear_error(tmp_path):
+    p = write_3mf(tmp_path / "mod.3mf", {1: box()}, [(1, T(50, 50))])
+    with zipfile.ZipFile(p, "a") as z:      # PrusaSlicer's config with a modifier volume
+        z.writestr("Metadata/Slic3r_PE_model.config",
+                   '<?xml version="1.0"?><config><object id="1"><metadata type="object" key="name" value="part"/>'
+                   '<volume firstid="0" lastid="5"><metadata type="volume" key="volume_type" value="ModelPart"/></volume>'
+                   '<volume firstid="6" lastid="11"><metadata type="volume" key="volume_type" '
+                   'value="ParameterModifier"/></volume></object></config>')
+    with pytest.raises(UserError, match="'part' has ParameterModifier volumes"):
+        read_plate(p)
+
+
 def test_kept_parts_off_the_bed_or_overlapping_are_errors(tmp_path):
     off = write_3mf(tmp_path / "off.3mf", {1: box()}, [(1, T(245, 50))], {1: {"name": "edge"}})
     with pytest.raises(UserError, match="off the 250 x 210"):
