@@ -27,6 +27,10 @@ from hybridfab.machine import Machine
 from hybridfab.output import output_dir
 
 
+class StrategyImpossible(UserError):
+    """The requested strategy (or every allowed one) cannot print this plate; says why."""
+
+
 @dataclass
 class PlanOutcome:
     schedule: Schedule
@@ -125,8 +129,15 @@ def _shaped_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: 
 
 def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
-               z_clearance_mm: float = 1.0, advance=None, stage_s=None) -> PlanOutcome:
-    """Time, sequence, write and verify a plate; see the module doc."""
+               z_clearance_mm: float = 1.0, advance=None, stage_s=None,
+               allowed: tuple[str, ...] | None = None, states: dict | None = None) -> PlanOutcome:
+    """Time, sequence, write and verify a plate; see the module doc.
+
+    allowed : the strategies ``auto`` may choose from (default every one); the others are not
+        evaluated. When none of them is feasible, :class:`StrategyImpossible` names why.
+    states : an imported plate's temperatures and fan per block in its own order
+        (:func:`hybridfab.gcode.plan_writer.slicer_states`), restored in the new order
+    """
     advance = advance or (lambda n=1, description=None: None)
     stage_s = {} if stage_s is None else stage_s
     t0 = time.perf_counter()
@@ -141,9 +152,14 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     opts = strategy_options(bboxes, heights_mm, machine, names=names, z_clearance_mm=z_clearance_mm,
                             band_height_mm=band_height_mm, divisors=plan.band_divisors,
                             xy_margin_mm=ms.xy_margin_mm)
+    if allowed is not None:
+        opts = {k: v for k, v in opts.items() if k in allowed or k == requested}
     wanted = list(opts) if (requested == "auto" or compare) else [requested]
     if requested != "auto" and isinstance(opts.get(requested), str):
-        raise UserError(f"strategy {requested!r} is impossible on this plate: {opts[requested]}")
+        raise StrategyImpossible(f"strategy {requested!r} is impossible on this plate: {opts[requested]}")
+    if requested == "auto" and all(isinstance(v, str) for v in opts.values()):
+        raise StrategyImpossible("no strategy is possible on this plate: "
+                                 + "; ".join(f"{k}: {v}" for k, v in opts.items()))
     candidates: dict = {}
     advance(0, "sequencing")
     for name in wanted:
@@ -192,7 +208,7 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
 
     text = write_schedule(plate, chosen, machine, MoveTimer(machine, ms), flavor=plan.flavor,
                           header=header_lines(chosen, machine, reason), label_objects=plan.label_objects,
-                          shaped=shaped)
+                          shaped=shaped, states=states)
     stage_s["gcode"] = time.perf_counter() - t0
     advance(1)
     verdict, est = None, None
@@ -286,17 +302,34 @@ def _slice_all(jobs: list, workers: int) -> list[PartToolpath]:
         _PENDING = []
 
 
-def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int = 0) -> Plate:
+def part_settings(job) -> dict:
+    """{[[parts]] index: SliceSettings} for the parts whose 3MF object has its own settings."""
+    import dataclasses
+
+    out = {}
+    for i, spec in enumerate(job.parts):
+        if spec.slicing:
+            try:
+                out[i] = dataclasses.replace(job.slicing, **dict(spec.slicing))
+            except (TypeError, ValueError) as exc:
+                raise UserError(f"part {spec.label!r}: its per-object settings {dict(spec.slicing)}: {exc}") from None
+    return out
+
+
+def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int = 0,
+                 per_spec: dict | None = None) -> Plate:
     """Slice every placed part (copies of one [[parts]] entry are sliced once and moved).
 
     workers : processes slicing different parts at once (0: one per CPU; 1: no subprocess)
+    per_spec : {[[parts]] index: SliceSettings} for parts with their own settings
     """
+    per_spec = per_spec or {}
     advance = advance or (lambda n=1, description=None: None)
     meshes = layout.placed_meshes()
     first: dict[int, int] = {}
     for i, p in enumerate(layout.parts):
         first.setdefault(p.spec, i)
-    jobs = [(meshes[i][1], slicing, machine, meshes[i][0]) for i in first.values()]
+    jobs = [(meshes[i][1], per_spec.get(spec, slicing), machine, meshes[i][0]) for spec, i in first.items()]
     advance(0, f"slicing {len(jobs)} part{'s' if len(jobs) != 1 else ''}")
     sliced = dict(zip(first, _slice_all(jobs, workers)))
     parts = []
@@ -383,7 +416,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
         stage_s["layout"] = time.perf_counter() - t0
     with progress("slicing", total=len(layout.parts), quiet=quiet) as adv:
         t0 = time.perf_counter()
-        plate = slice_layout(layout, job.slicing, machine, adv)
+        plate = slice_layout(layout, job.slicing, machine, adv, per_spec=part_settings(job))
         stage_s["slicing"] = time.perf_counter() - t0
     import shapely
 
@@ -428,6 +461,9 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
                         f"remove them or move them to the start or end code")
     plate = import_gcode(parsed, name=str(p))
     stage_s["import"] = time.perf_counter() - t0
+    from hybridfab.gcode.plan_writer import slicer_states
+
+    states = slicer_states(plate)      # by layer object: still right after parts are left out
     dropped = [part.name for part in plate.parts if part.extruded_mm <= 0]
     plate.parts = [part for part in plate.parts if part.extruded_mm > 0]
     if len(plate.parts) < 1:
@@ -440,11 +476,11 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     ms = move_settings(plan, None, machine)
     with progress("resequence", total=6, quiet=quiet) as adv:
         outcome = plan_plate(plate, machine, footprints, names, heights, plan, ms, requested=strategy,
-                             compare=compare, advance=adv, stage_s=stage_s)
+                             compare=compare, advance=adv, stage_s=stage_s, states=states)
     data = plan_dict(outcome, machine, names, footprints, plate, None, source=str(p))
     data["warnings"] = warnings + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
     _write_outputs(out, outcome, data, plate, machine, footprints, names, None)
     return data
 
 
-__all__ = ["Island", "Layer", "PlanOutcome", "plan_plate", "run_plan", "run_resequence", "slice_layout"]
+__all__ = ["Island", "Layer", "PlanOutcome", "StrategyImpossible", "plan_plate", "run_plan", "run_resequence", "slice_layout"]
