@@ -50,6 +50,20 @@ class SliceSettings:
     first_layer_speed_mm_s: float = 30.0
     extrusion_multiplier: float = 1.0
     min_feature_area_mm2: float = 0.01       # islands and fills below this are dropped
+    solid_infill_below_area_mm2: float = 70.0  # sparse infill regions smaller than this are solid
+    gap_fill_speed_mm_s: float = 20.0
+    # support material: "auto" (on the bed or on the part), "buildplate" (on the bed only), "none"
+    support: Literal["none", "auto", "buildplate"] = "auto"
+    support_threshold_deg: float = 45.0      # overhang angle from the vertical beyond which to support
+    support_z_gap_mm: float = 0.2            # between the support's top and the supported surface
+    support_xy_gap_mm: float = 0.6           # between the support and the part's walls
+    support_spacing_mm: float = 2.0          # line spacing of the sparse support body
+    support_interface_layers: int = 2        # dense layers under the supported surface
+    support_speed_mm_s: float = 60.0
+    # bridges: a surface over the void anchored on two sides, printed straight across
+    bridge_max_span_mm: float = 10.0         # longer spans get support under them
+    bridge_speed_mm_s: float = 25.0
+    bridge_flow_ratio: float = 1.0           # times a round thread of the extrusion width
 
     def __post_init__(self):
         checks = [
@@ -63,11 +77,22 @@ class SliceSettings:
             (self.skirt_loops >= 0 and self.brim_width_mm >= 0, "skirt_loops/brim_width_mm must be >= 0"),
             (self.retract_length_mm >= 0 and self.z_hop_mm >= 0, "retract_length_mm/z_hop_mm must be >= 0"),
             (self.extrusion_multiplier > 0, "extrusion_multiplier must be > 0"),
+            (0.0 < self.support_threshold_deg < 90.0,
+             "support_threshold_deg is an angle from the vertical, between 0 and 90"),
+            (self.support_z_gap_mm >= 0 and self.support_xy_gap_mm >= 0,
+             "support_z_gap_mm/support_xy_gap_mm must be >= 0"),
+            (self.support_spacing_mm >= self.extrusion_width_mm,
+             "support_spacing_mm must be at least the extrusion width"),
+            (self.support_interface_layers >= 0, "support_interface_layers must be >= 0"),
+            (self.bridge_max_span_mm >= 0, "bridge_max_span_mm must be >= 0"),
+            (self.bridge_flow_ratio > 0, "bridge_flow_ratio must be > 0"),
+            (self.solid_infill_below_area_mm2 >= 0, "solid_infill_below_area_mm2 must be >= 0"),
         ]
         for name in ("travel_speed_mm_s", "external_perimeter_speed_mm_s", "perimeter_speed_mm_s",
                      "solid_infill_speed_mm_s", "top_speed_mm_s", "bottom_speed_mm_s",
                      "sparse_infill_speed_mm_s", "skirt_speed_mm_s", "first_layer_speed_mm_s",
-                     "retract_speed_mm_s", "z_travel_speed_mm_s"):
+                     "retract_speed_mm_s", "z_travel_speed_mm_s", "gap_fill_speed_mm_s",
+                     "support_speed_mm_s", "bridge_speed_mm_s"):
             checks.append((getattr(self, name) > 0, f"{name} must be > 0"))
         for ok, msg in checks:
             if not ok:

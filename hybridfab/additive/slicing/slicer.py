@@ -19,7 +19,8 @@ import numpy as np
 from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing.fill import fill_lines, inset, link_lines, loops, polygons, seam_start
 from hybridfab.additive.slicing.sections import layer_heights, sections
-from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Path
+from hybridfab.additive.slicing.support import overhangs, support_areas
+from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Path, bead_area_mm2, filament_area_mm2
 from hybridfab.gcode.features import Feature
 from hybridfab.machine import Machine
 
@@ -32,7 +33,11 @@ def _speed(settings: SliceSettings, feature: Feature, first: bool) -> float:
          Feature.BOTTOM: settings.bottom_speed_mm_s,
          Feature.SPARSE_INFILL: settings.sparse_infill_speed_mm_s,
          Feature.SKIRT: settings.skirt_speed_mm_s,
-         Feature.BRIM: settings.skirt_speed_mm_s}[feature]
+         Feature.BRIM: settings.skirt_speed_mm_s,
+         Feature.GAP_FILL: settings.gap_fill_speed_mm_s,
+         Feature.BRIDGE_INFILL: settings.bridge_speed_mm_s,
+         Feature.SUPPORT: settings.support_speed_mm_s,
+         Feature.SUPPORT_INTERFACE: settings.support_speed_mm_s}[feature]
     return min(v, settings.first_layer_speed_mm_s) if first else v
 
 
@@ -45,7 +50,9 @@ class _Builder:
         self.paths: list[Path] = []
         self.pos = pos
 
-    def add(self, xy: np.ndarray, feature: Feature) -> None:
+    def add(self, xy: np.ndarray, feature: Feature, *, width_mm=None, flow: float = 1.0) -> None:
+        """An extrusion along ``xy``; width_mm: one width or one per segment (default: the
+        extrusion width); flow: a factor on the extrusion multiplier."""
         if len(xy) < 2:
             return
         s = self.s
@@ -60,10 +67,18 @@ class _Builder:
                     retract_mm=s.retract_length_mm if long else 0.0,
                     retract_speed_mm_s=s.retract_speed_mm_s, z_hop_mm=s.z_hop_mm if long else 0.0,
                     z_speed_mm_s=s.z_travel_speed_mm_s))
-        self.paths.append(Path.extrusion(
-            xy, self.z, feature=feature, width_mm=s.extrusion_width_mm, height_mm=self.h,
-            speed_mm_s=_speed(s, feature, self.first),
-            filament_diameter_mm=self.m.extrusion.filament_diameter_mm, flow=s.extrusion_multiplier))
+        v = _speed(s, feature, self.first)
+        if width_mm is None or np.ndim(width_mm) == 0:
+            self.paths.append(Path.extrusion(
+                xy, self.z, feature=feature, width_mm=s.extrusion_width_mm if width_mm is None else width_mm,
+                height_mm=self.h, speed_mm_s=v, filament_diameter_mm=self.m.extrusion.filament_diameter_mm,
+                flow=s.extrusion_multiplier * flow))
+        else:
+            wd = np.asarray(width_mm, float)
+            seg = np.hypot(*np.diff(xy, axis=0).T)
+            e = (seg * bead_area_mm2(wd, self.h) * s.extrusion_multiplier * flow
+                 / filament_area_mm2(self.m.extrusion.filament_diameter_mm))
+            self.paths.append(Path(np.c_[xy, np.full(len(xy), self.z)], e, v, feature, wd, self.h))
         self.pos = self.paths[-1].end
 
 
@@ -140,6 +155,8 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         shapely.prepare(r)
     same = [_same(regions[j], regions[j + 1]) for j in range(n - 1)]
     cache: dict = {}
+    oh = overhangs(regions, hs, s, same)
+    supports = support_areas(regions, oh.contact, s)
     part = PartToolpath(name=name, layers=[], warnings=list(warnings))
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
@@ -165,6 +182,13 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                     b.add(seam_start(lp, s.seam, b.pos), Feature.SKIRT)
             islands.append(Island(b.paths))
             pos = b.pos
+        body, iface = supports[i]
+        if not (body.is_empty and iface.is_empty):
+            b = _Builder(s, machine, z, h, first, pos)
+            _support(b, s, body, iface)
+            if b.paths:
+                islands.append(Island(b.paths, outline=_union([body, iface])))
+                pos = b.pos
         # islands in nearest-neighbour order from the nozzle
         polys = polygons(region)
         order = []
@@ -203,7 +227,10 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 fill_solid, fill_sparse = inset(inner, sp), inset(inner, sp / 2)
             else:
                 fill_solid = fill_sparse = shapely.Polygon()
-            _fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle, first, i)
+            if s.perimeters > 0:
+                _gap_fill(b, s, poly, shells, fill_sparse, h)
+            bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
+            _fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle, first, i, bridges)
             if b.paths:
                 islands.append(Island(b.paths, outline=poly))
                 pos = b.pos
@@ -218,12 +245,80 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             progress(1)
     if thin:
         part.warnings.append(f"{thin} islands are thinner than two extrusion widths: printed with "
-                             f"fewer perimeters and no infill")
+                             f"fewer perimeters and gap fill")
     return part
 
 
+def _support(b: _Builder, s: SliceSettings, body, iface) -> None:
+    """One layer of support: the interface lines dense and across the body's, the body lines
+    ``support_spacing_mm`` apart along X (the same on every layer, so that they stack)."""
+    w = s.extrusion_width_mm
+    for zone, feat, gap, ang in ((body, Feature.SUPPORT, s.support_spacing_mm, 0.0),
+                                 (iface, Feature.SUPPORT_INTERFACE, 1.5 * w, math.pi / 2)):
+        for inner in polygons(zone):
+            segs = fill_lines(inner, gap, ang)
+            if not segs:                     # narrower than the spacing across the lines
+                segs = fill_lines(inner, gap, ang + math.pi / 2)
+            for pl in link_lines(segs, inner, 2.5 * gap, b.pos):
+                b.add(pl, feat)
+
+
+def _gap_fill(b: _Builder, s: SliceSettings, poly, shells, fill_region, h: float) -> None:
+    """Centre lines of what the perimeters and the fill do not cover (walls narrower than two
+    extrusion widths), one variable-width extrusion each (width: twice the distance to the
+    outline, at most two extrusion widths)."""
+    import shapely
+
+    w = s.extrusion_width_mm
+    rings = [lp for _, g in shells for pg in polygons(g) for lp in loops(pg)]
+    cover = [shapely.buffer(shapely.MultiLineString(rings), w / 2, quad_segs=2)] if rings else []
+    if not fill_region.is_empty:
+        cover.append(fill_region.buffer(w / 2, quad_segs=2))
+    gaps = poly.difference(_union(cover)) if cover else poly
+    if gaps.is_empty:
+        return
+    gaps = gaps.buffer(-0.05 * w, quad_segs=1).buffer(0.05 * w, quad_segs=1)
+    for piece in polygons(gaps):
+        if piece.area < 0.5 * w * w:
+            continue
+        mean_w = 2 * piece.area / piece.exterior.length
+        if mean_w < 0.25 * w:
+            continue
+        for xy, wd in _centre_lines(piece, w, h):
+            b.add(xy, Feature.GAP_FILL, width_mm=wd)
+
+
+def _centre_lines(piece, w: float, h: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Approximate medial axis of a thin polygon: the Voronoi edges of its densified outline
+    that lie inside it and away from it, merged into polylines; (xy, width per segment)."""
+    import shapely
+
+    edge = shapely.segmentize(piece.boundary, w / 4)
+    pts = shapely.extract_unique_points(edge)
+    vor = shapely.voronoi_polygons(pts, only_edges=True)
+    segs = shapely.get_parts(shapely.intersection(vor, piece))
+    segs = [g for g in segs if isinstance(g, shapely.LineString) and g.length > 1e-6]
+    if not segs:
+        return []
+    mids = shapely.line_interpolate_point(segs, 0.5, normalized=True)
+    dist = shapely.distance(piece.boundary, mids)
+    t = dist.max()
+    keep = [g for g, d in zip(segs, dist) if d >= 0.6 * t]
+    merged = shapely.line_merge(shapely.MultiLineString(keep))
+    out = []
+    for ln in shapely.get_parts(merged):
+        if ln.length < w:
+            continue
+        ln = shapely.simplify(ln, 0.02)
+        xy = np.asarray(ln.coords)[:, :2]
+        m = shapely.points((xy[1:] + xy[:-1]) / 2)
+        wd = np.clip(2 * shapely.distance(piece.boundary, m), max(1.05 * h, 0.3 * w), 2 * w)
+        out.append((xy, wd))
+    return out
+
+
 def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
-          angle: float, first: bool, i: int) -> None:
+          angle: float, first: bool, i: int, bridges=()) -> None:
     """Solid (top / bottom / internal) and sparse fill of one island."""
     import shapely
 
@@ -245,6 +340,18 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         covered = _union([top, bottom])
         rest = solid_zone.difference(covered) if not covered.is_empty else solid_zone
     sparse = fill_sparse.difference(solid_zone.buffer(sp / 2)) if not solid_zone.is_empty else fill_sparse
+    w = s.extrusion_width_mm
+    for g, a in bridges:
+        # straight across the gap, round threads one width apart
+        if bottom.is_empty:
+            break
+        zone = _clean(bottom.intersection(g.buffer(2 * w, quad_segs=2)), min_area)
+        if zone.is_empty:
+            continue
+        bottom = bottom.difference(zone)
+        flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
+        for seg in fill_lines(zone, w, a):
+            b.add(seg, Feature.BRIDGE_INFILL, flow=flow)
     for zone, feat in ((bottom, Feature.BOTTOM), (rest, Feature.SOLID_INFILL), (top, Feature.TOP)):
         zone = _clean(zone, min_area)
         if zone.is_empty:
@@ -255,6 +362,18 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     sparse = _clean(sparse, min_area)
     if s.infill_density <= 0 or sparse.is_empty:
         return
+    if s.solid_infill_below_area_mm2 > 0 and s.infill_density < 0.999:
+        # small infill regions are printed solid (PrusaSlicer's solid_infill_below_area)
+        small = [p for p in polygons(sparse) if p.area < s.solid_infill_below_area_mm2]
+        if small:
+            sparse = shapely.MultiPolygon([p for p in polygons(sparse)
+                                           if p.area >= s.solid_infill_below_area_mm2])
+            for p in small:
+                zone = _clean(inset(p, sp / 2), min_area)
+                for pl in link_lines(fill_lines(zone, sp, angle), zone, 2.5 * sp, b.pos):
+                    b.add(pl, Feature.SOLID_INFILL)
+            if sparse.is_empty:
+                return
     if s.infill_density >= 0.999:
         segs = fill_lines(sparse, sp, angle)
         link = 2.5 * sp
