@@ -51,6 +51,7 @@ class SliceSettings:
     extrusion_multiplier: float = 1.0
     min_feature_area_mm2: float = 0.01       # islands and fills below this are dropped
     solid_infill_below_area_mm2: float = 70.0  # sparse infill regions smaller than this are solid
+    external_infill_margin_mm: float = 3.0   # top / bottom solid areas grow this far into the infill
     gap_fill_speed_mm_s: float = 20.0
     # support material: "auto" (on the bed or on the part), "buildplate" (on the bed only), "none"
     support: Literal["none", "auto", "buildplate"] = "auto"
@@ -86,7 +87,8 @@ class SliceSettings:
             (self.support_interface_layers >= 0, "support_interface_layers must be >= 0"),
             (self.bridge_max_span_mm >= 0, "bridge_max_span_mm must be >= 0"),
             (self.bridge_flow_ratio > 0, "bridge_flow_ratio must be > 0"),
-            (self.solid_infill_below_area_mm2 >= 0, "solid_infill_below_area_mm2 must be >= 0"),
+            (self.solid_infill_below_area_mm2 >= 0 and self.external_infill_margin_mm >= 0,
+             "solid_infill_below_area_mm2/external_infill_margin_mm must be >= 0"),
         ]
         for name in ("travel_speed_mm_s", "external_perimeter_speed_mm_s", "perimeter_speed_mm_s",
                      "solid_infill_speed_mm_s", "top_speed_mm_s", "bottom_speed_mm_s",

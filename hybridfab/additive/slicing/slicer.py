@@ -331,6 +331,11 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     ex_below = shapely.Polygon() if below is False else _exposed(fill_solid, below)
     ex_above = shapely.Polygon() if above is False else _exposed(fill_solid, above)
     solid_zone = _union([ex_below, ex_above])
+    if (s.external_infill_margin_mm > 0 and not solid_zone.is_empty
+            and solid_zone.area < 0.999 * fill_solid.area):
+        # solid layers reach this far into the infill, to anchor them (PrusaSlicer's
+        # external_infill_margin)
+        solid_zone = solid_zone.buffer(s.external_infill_margin_mm, quad_segs=2).intersection(fill_solid)
     if solid_zone.is_empty:
         top = bottom = rest = solid_zone
     else:
@@ -342,13 +347,13 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     sparse = fill_sparse.difference(solid_zone.buffer(sp / 2)) if not solid_zone.is_empty else fill_sparse
     w = s.extrusion_width_mm
     for g, a in bridges:
-        # straight across the gap, round threads one width apart
-        if bottom.is_empty:
-            break
-        zone = _clean(bottom.intersection(g.buffer(2 * w, quad_segs=2)), min_area)
+        # straight across the gap and into the anchors, round threads one width apart
+        if bottom.is_empty or not bottom.intersects(g):
+            continue
+        zone = _clean(solid_zone.intersection(g.buffer(2 * w, quad_segs=2)), min_area)
         if zone.is_empty:
             continue
-        bottom = bottom.difference(zone)
+        bottom, rest, top = (z.difference(zone) if not z.is_empty else z for z in (bottom, rest, top))
         flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
         for seg in fill_lines(zone, w, a):
             b.add(seg, Feature.BRIDGE_INFILL, flow=flow)

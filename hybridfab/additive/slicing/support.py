@@ -12,8 +12,8 @@ Support: the contact areas of layer i are carried down from layer i − 1 − n_
 of Z gap, n_gap = round(z_gap / h)) towards the bed; a column stops where it meets the part
 ("auto", standing on the part n_gap layers above it) or is removed altogether ("buildplate":
 only what stands on the bed is kept). Each support layer keeps ``support_xy_gap_mm`` away from
-the part's section. The ``support_interface_layers`` layers under a contact area are printed
-dense (the interface), the rest as sparse parallel lines ``support_spacing_mm`` apart in one
+the part's section. The top ``support_interface_layers`` layers of every support column (where
+the support ends within that many layers above) are printed dense (the interface), the rest as sparse parallel lines ``support_spacing_mm`` apart in one
 direction, stacked from layer to layer into thin walls that break away easily.
 """
 
@@ -180,7 +180,9 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
         r = regions[j]
         if not r.is_empty and r.intersects(carried):
             carried = carried.difference(r)          # the column stops on the part
-        carried = shapely.simplify(carried, 0.05 * w)     # the union of many outlines grows
+        if shapely.get_num_coordinates(carried) > 4000:
+            # the union of many outlines grows; simplifying cuts corners inwards, so seldom
+            carried = shapely.simplify(carried, 0.01 * w)
         here = carried
         keep_out = [regions[k] for k in range(max(0, j - n_gap), j) if not regions[k].is_empty]
         if keep_out:
@@ -189,7 +191,8 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
                 here = here.difference(foot)        # the Z gap where the support stands on the part
         if not r.is_empty:
             # support lines are clipped to the region: their centres keep the gap plus half a width
-            near = r.buffer(s.support_xy_gap_mm + w / 2, quad_segs=2)
+            # (the chords of a 2-segment quarter circle, pushed out to circumscribe it)
+            near = r.buffer((s.support_xy_gap_mm + w / 2) / math.cos(math.pi / 8), quad_segs=2)
             if near.intersects(here):
                 here = here.difference(near)
         sup[j] = _solid(shapely.simplify(here, 0.1 * w), min_area)
@@ -202,8 +205,18 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
     for j in range(n):
         if sup[j].is_empty:
             continue
-        src = _union(tops[j:j + k]) if k > 0 else _empty()
-        iface = sup[j].intersection(src) if not src.is_empty else _empty()
+        # the interface: where the support ends within k layers above (the part is there)
+        if k > 0:
+            above = sup[j + 1:j + 1 + k]
+            if len(above) < k or any(a.is_empty for a in above):
+                iface = sup[j]
+            else:
+                held = above[0]
+                for a in above[1:]:
+                    held = held.intersection(a)
+                iface = sup[j].difference(held) if not held.is_empty else sup[j]
+        else:
+            iface = _empty()
         iface = shapely.MultiPolygon([p for p in polygons(iface) if p.area >= w * w])
         body = sup[j].difference(iface) if not iface.is_empty else sup[j]
         body = shapely.MultiPolygon([p for p in polygons(body) if p.area >= w * w])

@@ -1,0 +1,219 @@
+"""The built-in slicer's support material, bridges and gap fill."""
+
+import numpy as np
+import pytest
+import shapely
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hybridfab.additive.settings import SliceSettings, apply_overrides
+from hybridfab.additive.slicing import slice_mesh
+from hybridfab.additive.toolpath import Plate
+from hybridfab.errors import UserError
+from hybridfab.gcode.features import Feature
+from hybridfab.gcode.writer import write_plate
+from hybridfab.machine import load_machine
+
+MACHINE = load_machine("desktop")
+SUPPORT = {Feature.SUPPORT, Feature.SUPPORT_INTERFACE}
+C = (125.0, 105.0)
+
+
+def block(x, y, z0, z1, at=C):
+    m = trimesh.creation.box((x, y, z1 - z0))
+    m.apply_translation((at[0], at[1], (z0 + z1) / 2))
+    return m
+
+
+def mushroom(stem=4.0, cap=14.0, h=4.0, t=1.6, dx=0.0, dy=0.0):
+    """A square stem with a wide square cap on top: the cap's underside overhangs."""
+    return trimesh.util.concatenate([block(stem, stem, 0, h),
+                                     block(cap, cap, h, h + t, (C[0] + dx, C[1] + dy))])
+
+
+def paths_of(part, feats):
+    return [(lay, p) for lay in part.layers for p in lay.paths() if p.feature in feats]
+
+
+@pytest.fixture(scope="module")
+def capped():
+    return slice_mesh(mushroom(), SliceSettings(), MACHINE, name="mushroom")
+
+
+def test_support_under_the_cap_up_to_the_z_gap(capped):
+    s = SliceSettings()
+    sup = paths_of(capped, SUPPORT)
+    assert sup
+    zs = sorted({round(lay.z_mm, 3) for lay, _ in sup})
+    assert zs[0] == pytest.approx(0.2)                       # from the bed
+    assert zs[-1] == pytest.approx(4.0 - s.support_z_gap_mm)  # one free layer under the cap
+    assert all(round(lay.z_mm, 3) <= 4.0 - s.support_z_gap_mm + 1e-6 for lay, _ in sup)
+    # the top support_interface_layers layers are interface, the rest is sparse body
+    by_z = {}
+    for lay, p in sup:
+        by_z.setdefault(round(lay.z_mm, 3), set()).add(p.feature)
+    top = zs[-s.support_interface_layers:]
+    assert all(by_z[z] == {Feature.SUPPORT_INTERFACE} for z in top)
+    assert all(Feature.SUPPORT in by_z[z] for z in zs[:-s.support_interface_layers - 1])
+    body = sum(p.extruded_mm for _, p in sup if p.feature is Feature.SUPPORT) / len(zs[:-2])
+    iface = sum(p.extruded_mm for _, p in sup if p.feature is Feature.SUPPORT_INTERFACE) / 2
+    assert iface > 2 * body                                  # the body is sparse, the interface dense
+
+
+def test_support_keeps_the_xy_gap_and_stays_in_the_footprint(capped):
+    s = SliceSettings()
+    stem = shapely.box(C[0] - 2, C[1] - 2, C[0] + 2, C[1] + 2)
+    cap = shapely.box(C[0] - 7, C[1] - 7, C[0] + 7, C[1] + 7)
+    for _, p in paths_of(capped, SUPPORT):
+        pts = shapely.points(p.xyz[:, :2])
+        assert shapely.distance(stem, pts).min() >= s.support_xy_gap_mm + s.extrusion_width_mm / 2 - 1e-6
+        assert shapely.contains(cap.buffer(1e-4), pts).all()
+    fp = capped.footprint()
+    assert fp.buffer(1e-4).contains(shapely.MultiPoint(np.vstack(
+        [p.xyz[:, :2] for _, p in paths_of(capped, SUPPORT)])))
+    assert capped.height_mm == pytest.approx(5.6)
+
+
+def test_support_none_and_the_setting_names():
+    s = apply_overrides(SliceSettings(), ["support=none"])
+    assert s.support == "none"
+    part = slice_mesh(mushroom(), s, MACHINE, name="m")
+    assert not paths_of(part, SUPPORT)
+    with pytest.raises(UserError, match="support"):
+        SliceSettings.from_dict({"support": "everywhere"})
+    with pytest.raises(UserError, match="support_threshold_deg"):
+        SliceSettings(support_threshold_deg=95)
+    t = SliceSettings.from_dict({"support": "buildplate", "support_threshold_deg": 60, "support_z_gap_mm": 0.4,
+                                 "support_xy_gap_mm": 1.0, "support_spacing_mm": 3.0,
+                                 "support_interface_layers": 3, "support_speed_mm_s": 40,
+                                 "bridge_max_span_mm": 5})
+    assert (t.support, t.support_interface_layers, t.bridge_max_span_mm) == ("buildplate", 3, 5)
+
+
+def test_steep_walls_need_no_support():
+    # a cone widening upwards at 30 degrees from the vertical, below the 45 degree threshold
+    cone = trimesh.creation.cone(radius=4, height=4 / np.tan(np.radians(30)), sections=64)
+    cone.apply_transform(trimesh.transformations.rotation_matrix(np.pi, (1, 0, 0)))
+    cone.apply_translation((C[0], C[1], -cone.bounds[0][2]))
+    cone = cone.slice_plane((0, 0, 1.0), (0, 0, 1), cap=True)
+    cone.apply_translation((0, 0, -cone.bounds[0][2]))
+    assert not paths_of(slice_mesh(cone, SliceSettings(), MACHINE, name="cone"), SUPPORT)
+    # the same at 60 degrees from the vertical needs it
+    flat = trimesh.creation.cone(radius=8, height=8 / np.tan(np.radians(60)), sections=64)
+    flat.apply_transform(trimesh.transformations.rotation_matrix(np.pi, (1, 0, 0)))
+    flat.apply_translation((C[0], C[1], -flat.bounds[0][2]))
+    flat = flat.slice_plane((0, 0, 1.0), (0, 0, 1), cap=True)
+    flat.apply_translation((0, 0, -flat.bounds[0][2]))
+    assert paths_of(slice_mesh(flat, SliceSettings(), MACHINE, name="flat"), SUPPORT)
+
+
+def test_buildplate_support_does_not_stand_on_the_part():
+    # a wide base, a stem and a cap: the cap's overhang is above the base, except where it
+    # reaches beyond it
+    mesh = trimesh.util.concatenate([block(10, 10, 0, 1), block(3, 3, 1, 4),
+                                     block(16, 6, 4, 5.2)])
+    auto = slice_mesh(mesh, SliceSettings(), MACHINE, name="a")
+    plate = slice_mesh(mesh, SliceSettings(support="buildplate"), MACHINE, name="b")
+    base = shapely.box(C[0] - 5, C[1] - 5, C[0] + 5, C[1] + 5)
+
+    def over_base(part):
+        pts = np.vstack([p.xyz[:, :2] for lay, p in paths_of(part, SUPPORT) if lay.z_mm > 1.0])
+        return shapely.contains_xy(base, pts[:, 0], pts[:, 1])
+
+    assert over_base(auto).any()               # auto: also on the base's top
+    assert not over_base(plate).any()          # buildplate: only the columns beside the base
+    assert paths_of(plate, SUPPORT)
+    # auto leaves the Z gap above the base: no support on the first layer above it
+    s = SliceSettings()
+    first_on_base = min(lay.z_mm for lay, p in paths_of(auto, SUPPORT)
+                        if lay.z_mm > 1.0 and over_base_path(p, base))
+    assert first_on_base >= 1.0 + s.support_z_gap_mm + s.layer_height_mm - 1e-6
+
+
+def over_base_path(p, base):
+    return shapely.contains_xy(base, p.xyz[:, 0], p.xyz[:, 1]).any()
+
+
+def bridge_mesh(gap):
+    """Two pillars ``gap`` mm apart along X with a slab across their tops."""
+    a = block(3, 8, 0, 3, (C[0] - gap / 2 - 1.5, C[1]))
+    b = block(3, 8, 0, 3, (C[0] + gap / 2 + 1.5, C[1]))
+    return trimesh.util.concatenate([a, b, block(gap + 6, 8, 3, 4.2)])
+
+
+def test_short_bridge_is_bridged_without_support():
+    part = slice_mesh(bridge_mesh(6), SliceSettings(), MACHINE, name="bridge")
+    assert not paths_of(part, SUPPORT)
+    br = paths_of(part, {Feature.BRIDGE_INFILL})
+    assert br and {round(lay.z_mm, 3) for lay, _ in br} == {3.2}
+    s = SliceSettings()
+    for _, p in br:
+        d = p.xyz[-1, :2] - p.xyz[0, :2]
+        assert abs(d[1]) < 1e-6 * np.hypot(*d) + 1e-9          # straight across the gap (along X)
+        assert p.length_mm > 6                                   # from one pillar to the other
+        assert p.feed_mm_s.max() <= s.bridge_speed_mm_s + 1e-9
+    # a long span gets support instead
+    long = slice_mesh(bridge_mesh(24), SliceSettings(), MACHINE, name="long")
+    assert paths_of(long, SUPPORT)
+    # and with no bridges allowed, the short one too
+    strict = slice_mesh(bridge_mesh(6), SliceSettings(bridge_max_span_mm=0), MACHINE, name="strict")
+    assert paths_of(strict, SUPPORT) and not paths_of(strict, {Feature.BRIDGE_INFILL})
+
+
+def test_a_cantilever_is_not_a_bridge():
+    mesh = trimesh.util.concatenate([block(3, 8, 0, 3, (C[0] - 3, C[1])), block(9, 8, 3, 4.2, (C[0], C[1]))])
+    part = slice_mesh(mesh, SliceSettings(), MACHINE, name="shelf")
+    assert paths_of(part, SUPPORT)
+    assert not paths_of(part, {Feature.BRIDGE_INFILL})
+
+
+def test_thin_wall_gets_gap_fill_inside_the_wall():
+    thin = 0.3
+    part = slice_mesh(block(thin, 20, 0, 2), SliceSettings(), MACHINE, name="wall")
+    gf = paths_of(part, {Feature.GAP_FILL})
+    assert {lay.index for lay, _ in gf} == set(range(10))
+    for _, p in gf:
+        assert np.abs(p.xyz[:, 0] - C[0]).max() <= thin / 2 + 1e-6
+        assert p.length_mm > 15
+        assert p.width_mm.max() <= 2 * 0.4 + 1e-9 and p.width_mm.min() > 0.2
+    assert any("thinner" in w for w in part.warnings)
+    # a wall of two perimeters' width needs none
+    assert not paths_of(slice_mesh(block(2, 20, 0, 1), SliceSettings(), MACHINE, name="w"), {Feature.GAP_FILL})
+
+
+def test_labels_are_prusaslicers_and_support_is_in_the_parts_label_block(capped):
+    cube = slice_mesh(block(5, 5, 0, 3, (60, 60)), SliceSettings(), MACHINE, name="cube")
+    wall = slice_mesh(block(0.3, 10, 0, 1, (60, 150)), SliceSettings(), MACHINE, name="wall")
+    text = write_plate(Plate([capped, cube, wall]), MACHINE)
+    assert ";TYPE:Support material\n" in text and ";TYPE:Support material interface\n" in text
+    assert ";TYPE:Gap fill\n" in text
+    open_obj = None
+    seen = set()
+    for line in text.splitlines():
+        if line.startswith("; printing object "):
+            open_obj = line[len("; printing object "):]
+        elif line.startswith("; stop printing object"):
+            open_obj = None
+        elif line.startswith(";TYPE:Support material"):
+            assert open_obj is not None and "mushroom" in open_obj
+            seen.add(line)
+    assert seen == {";TYPE:Support material", ";TYPE:Support material interface"}
+    br = slice_mesh(bridge_mesh(6), SliceSettings(), MACHINE, name="bridge")
+    assert ";TYPE:Bridge infill\n" in write_plate(Plate([br]), MACHINE)
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(stem=st.floats(2.0, 5.0), cap=st.floats(8.0, 14.0), dx=st.floats(-2.0, 2.0), dy=st.floats(-2.0, 2.0),
+       gap=st.sampled_from([0.3, 0.6, 1.0]))
+def test_xy_gap_holds_for_any_mushroom(stem, cap, dx, dy, gap):
+    s = SliceSettings(support_xy_gap_mm=gap)
+    part = slice_mesh(mushroom(stem, cap, 2.0, 0.8, dx, dy), s, MACHINE, name="m")
+    sup = paths_of(part, SUPPORT)
+    assert sup
+    body = shapely.box(C[0] - stem / 2, C[1] - stem / 2, C[0] + stem / 2, C[1] + stem / 2)
+    top = shapely.box(C[0] + dx - cap / 2, C[1] + dy - cap / 2, C[0] + dx + cap / 2, C[1] + dy + cap / 2)
+    for _, p in sup:
+        pts = shapely.points(p.xyz[:, :2])
+        assert shapely.distance(body, pts).min() >= gap + s.extrusion_width_mm / 2 - 1e-3
+        assert shapely.contains(top.buffer(1e-4), pts).all()
