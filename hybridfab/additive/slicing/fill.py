@@ -71,15 +71,19 @@ def fill_lines(region, spacing_mm: float, angle_rad: float, *, phase_mm: float =
     a = ks[:, None] * nrm + (t.min() - 1) * d
     b = ks[:, None] * nrm + (t.max() + 1) * d
     lines = shapely.linestrings(np.stack([a, b], axis=1))
-    clipped = shapely.intersection(lines, region)
-    out = []
-    for g in clipped:
-        for seg in getattr(g, "geoms", [g]):
-            if isinstance(seg, shapely.LineString) and not seg.is_empty:
-                c = np.asarray(seg.coords)[:, :2]
-                if len(c) >= 2 and np.hypot(*(c[-1] - c[0])) > 1e-6:
-                    out.append(c[[0, -1]])
-    return out
+    parts = shapely.get_parts(shapely.intersection(lines, region))
+    parts = parts[shapely.get_type_id(parts) == 1]            # LineStrings (no touching points)
+    if not len(parts):
+        return []
+    parts = parts[shapely.get_num_coordinates(parts) >= 2]
+    if not len(parts):
+        return []
+    n = shapely.get_num_coordinates(parts)
+    xy = shapely.get_coordinates(parts)
+    last = np.cumsum(n) - 1
+    ends = np.stack([xy[last - n + 1], xy[last]], axis=1)     # (k, 2, 2) first and last vertex
+    keep = np.hypot(*(ends[:, 1] - ends[:, 0]).T) > 1e-6
+    return list(ends[keep])
 
 
 def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
@@ -90,14 +94,23 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
     segments : list of (2, 2) arrays; returns a list of (k, 2) polylines
     """
     import shapely
-    from shapely.prepared import prep
 
     if not segments:
         return []
     seg = np.array(segments)              # (n, 2, 2)
     n = len(seg)
     used = np.zeros(n, bool)
-    inside = prep(region.buffer(1e-3))
+    inside = region.buffer(1e-3, quad_segs=1)
+    shapely.prepare(inside)
+    step = max(max_link_mm / 8, 1e-3)
+
+    def stays_inside(a, b) -> bool:
+        # sample points along the connector, at most an eighth of the longest link apart
+        k = max(2, int(math.ceil(math.hypot(*(b - a)) / step)) + 1)
+        t = np.linspace(0.0, 1.0, k)[:, None]
+        p = a + t * (b - a)
+        return bool(shapely.contains_xy(inside, p[:, 0], p[:, 1]).all())
+
     pos = seg[0, 0] if start is None else np.asarray(start[:2], float)
     out: list[list[np.ndarray]] = []
     cur: list[np.ndarray] | None = None
@@ -113,7 +126,7 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
             k, a, b = free[j1], seg[free[j1], 1], seg[free[j1], 0]
             dist = math.sqrt(d1[j1])
         used[k] = True
-        if cur is not None and dist <= max_link_mm and inside.contains(shapely.LineString([pos, a])):
+        if cur is not None and dist <= max_link_mm and stays_inside(pos, a):
             cur.append(a)
             cur.append(b)
         else:

@@ -228,7 +228,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             else:
                 fill_solid = fill_sparse = shapely.Polygon()
             if s.perimeters > 0:
-                _gap_fill(b, s, poly, shells, fill_sparse, h)
+                _gap_fill(b, s, poly, shells, h)
             bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
             _fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle, first, i, bridges)
             if b.paths:
@@ -245,7 +245,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             progress(1)
     if thin:
         part.warnings.append(f"{thin} islands are thinner than two extrusion widths: printed with "
-                             f"fewer perimeters and gap fill")
+                             f"fewer perimeters, and gap fill where even one does not fit")
     return part
 
 
@@ -263,18 +263,25 @@ def _support(b: _Builder, s: SliceSettings, body, iface) -> None:
                 b.add(pl, feat)
 
 
-def _gap_fill(b: _Builder, s: SliceSettings, poly, shells, fill_region, h: float) -> None:
-    """Centre lines of what the perimeters and the fill do not cover (walls narrower than two
-    extrusion widths), one variable-width extrusion each (width: twice the distance to the
-    outline, at most two extrusion widths)."""
-    import shapely
+def _gap_fill(b: _Builder, s: SliceSettings, poly, shells, h: float) -> None:
+    """Centre lines of the walls narrower than the external perimeter needs (where its inward
+    offset vanishes), one variable-width extrusion each (width: twice the distance to the
+    outline, at most two extrusion widths).
 
+    With inner perimeters one bead spacing (less than a width) apart, the beads of a perimeter
+    loop whose next loop does not fit still cover the strip inside it, so only the outer walls
+    can be left empty.
+    """
     w = s.extrusion_width_mm
-    rings = [lp for _, g in shells for pg in polygons(g) for lp in loops(pg)]
-    cover = [shapely.buffer(shapely.MultiLineString(rings), w / 2, quad_segs=2)] if rings else []
-    if not fill_region.is_empty:
-        cover.append(fill_region.buffer(w / 2, quad_segs=2))
-    gaps = poly.difference(_union(cover)) if cover else poly
+    if shells:
+        g0 = shells[0][1]
+        if g0.is_empty:
+            gaps = poly
+        else:
+            cover = g0.buffer(w / 2, join_style="mitre", mitre_limit=3.0)
+            gaps = poly.difference(cover)
+    else:
+        gaps = poly
     if gaps.is_empty:
         return
     gaps = gaps.buffer(-0.05 * w, quad_segs=1).buffer(0.05 * w, quad_segs=1)
