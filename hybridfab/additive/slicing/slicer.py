@@ -253,11 +253,10 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
 
 
 def _support(b: _Builder, s: SliceSettings, body, iface) -> None:
-    """One layer of support: the interface lines dense and across the body's, the body lines
-    ``support_spacing_mm`` apart along X (the same on every layer, so that they stack)."""
-    w = s.extrusion_width_mm
+    """One layer of support: the interface solid (touching lines, as PrusaSlicer's default) and
+    across the body's lines, the body lines ``support_spacing_mm`` apart along X (the same on every layer, so that they stack)."""
     for zone, feat, gap, ang in ((body, Feature.SUPPORT, s.support_spacing_mm, 0.0),
-                                 (iface, Feature.SUPPORT_INTERFACE, 1.5 * w, math.pi / 2)):
+                                 (iface, Feature.SUPPORT_INTERFACE, s.spacing_mm, math.pi / 2)):
         for inner in polygons(zone):
             segs = fill_lines(inner, gap, ang)
             if not segs:                     # narrower than the spacing across the lines

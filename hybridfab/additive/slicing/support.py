@@ -146,8 +146,13 @@ def _solid(g, min_area: float):
     for p in polygons(g):
         if p.area < min_area:
             continue
-        holes = [r for r in p.interiors if shapely.Polygon(r).area >= min_area]
-        out.append(shapely.Polygon(p.exterior, holes) if len(holes) < len(p.interiors) else p)
+        n = shapely.get_num_interior_rings(p)
+        if n:
+            rings = shapely.get_interior_ring(p, np.arange(n))
+            keep = rings[shapely.area(shapely.polygons(rings)) >= min_area]
+            if len(keep) < n:
+                p = shapely.polygons(p.exterior, holes=keep if len(keep) else None)
+        out.append(p)
     return shapely.MultiPolygon(out)
 
 
@@ -180,6 +185,7 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
         r = regions[j]
         if not r.is_empty and r.intersects(carried):
             carried = carried.difference(r)          # the column stops on the part
+        carried = _solid(carried, 0.25 * w * w)      # slivers between the unions' outlines
         if shapely.get_num_coordinates(carried) > 4000:
             # the union of many outlines grows; simplifying cuts corners inwards, so seldom
             carried = shapely.simplify(carried, 0.01 * w)
