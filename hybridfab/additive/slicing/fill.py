@@ -99,7 +99,6 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
         return []
     seg = np.array(segments)              # (n, 2, 2)
     n = len(seg)
-    used = np.zeros(n, bool)
     inside = region.buffer(1e-3, quad_segs=1)
     shapely.prepare(inside)
     step = max(max_link_mm / 8, 1e-3)
@@ -114,18 +113,15 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
     pos = seg[0, 0] if start is None else np.asarray(start[:2], float)
     out: list[list[np.ndarray]] = []
     cur: list[np.ndarray] | None = None
+    ex, ey = seg[:, :, 0].ravel(), seg[:, :, 1].ravel()   # endpoint 2k: start of k, 2k + 1: its end
+    gone = np.zeros(2 * n)                                  # +inf once the segment is used
     for _ in range(n):
-        free = np.flatnonzero(~used)
-        d0 = np.sum((seg[free, 0] - pos) ** 2, axis=1)
-        d1 = np.sum((seg[free, 1] - pos) ** 2, axis=1)
-        j0, j1 = int(np.argmin(d0)), int(np.argmin(d1))
-        if d0[j0] <= d1[j1]:
-            k, a, b = free[j0], seg[free[j0], 0], seg[free[j0], 1]
-            dist = math.sqrt(d0[j0])
-        else:
-            k, a, b = free[j1], seg[free[j1], 1], seg[free[j1], 0]
-            dist = math.sqrt(d1[j1])
-        used[k] = True
+        d = (ex - pos[0]) ** 2 + (ey - pos[1]) ** 2 + gone
+        j = int(np.argmin(d))
+        k = j // 2
+        a, b = (seg[k, 0], seg[k, 1]) if j % 2 == 0 else (seg[k, 1], seg[k, 0])
+        dist = math.sqrt(d[j])
+        gone[2 * k:2 * k + 2] = np.inf
         if cur is not None and dist <= max_link_mm and stays_inside(pos, a):
             cur.append(a)
             cur.append(b)
