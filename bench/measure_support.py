@@ -5,7 +5,8 @@ point of layer k further than w/2 + h*tan(threshold) from every extrusion of lay
 included), counted on perimeters, bottom surfaces and gap fill (not on
 infill, support or bridges). Both slicers get 2 perimeters, 3 top / 3 bottom layers,
 17 % infill, 0.2 mm layers; PrusaSlicer runs with ``--support-material``.
-Run: ``PYTHONPATH=$PWD python bench/measure_support.py [model.stl ...]``.
+Run: ``PYTHONPATH=$PWD python bench/measure_support.py [model.stl | blob ...] [--set key=value ...]``
+(``--set`` changes our settings only, e.g. ``support_xy_gap_mm=0.2`` as PrusaSlicer's default).
 """
 
 from __future__ import annotations
@@ -72,12 +73,12 @@ def unsupported_mm(part, threshold_deg: float = 45.0, step_mm: float = 0.5) -> f
     return total
 
 
-def main(names: list[str]) -> None:
+def main(names: list[str], overrides: list[str]) -> None:
     import trimesh
 
     from hybridfab.additive import prusaslicer
     from hybridfab.additive.gcode_import import import_gcode
-    from hybridfab.additive.settings import SliceSettings
+    from hybridfab.additive.settings import SliceSettings, apply_overrides
     from hybridfab.additive.slicing import slice_mesh
     from hybridfab.additive.slicing.part import place_centred
     from hybridfab.gcode.features import Feature
@@ -86,12 +87,13 @@ def main(names: list[str]) -> None:
     machine = load_machine("desktop")
     s = SliceSettings(perimeters=2, top_layers=3, bottom_layers=3, infill_density=0.17,
                       layer_height_mm=0.2, first_layer_height_mm=0.2, extrusion_width_mm=0.4)
+    ours = apply_overrides(s, overrides)
     sup = {Feature.SUPPORT, Feature.SUPPORT_INTERFACE}
     for name in names or MODELS + ["blob"]:
         mesh = blob_mesh() if name == "blob" else trimesh.load(Path(name) if "/" in name else SHARED / name)
         mesh = place_centred(mesh, machine)
         t = time.perf_counter()
-        part = slice_mesh(mesh, s, machine, name=Path(name).stem)
+        part = slice_mesh(mesh, ours, machine, name=Path(name).stem)
         ours_s = time.perf_counter() - t
         f = part.extruded_by_feature()
         row = {"part": Path(name).name, "ours_mm": round(part.extruded_mm, 1),
@@ -121,4 +123,6 @@ def main(names: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    args = sys.argv[1:]
+    sets = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--set"]
+    main([a for i, a in enumerate(args) if a != "--set" and (i == 0 or args[i - 1] != "--set")], sets)

@@ -59,6 +59,9 @@ def test_support_under_the_cap_up_to_the_z_gap(capped):
     body = sum(p.extruded_mm for _, p in sup if p.feature is Feature.SUPPORT) / len(zs[:-2])
     iface = sum(p.extruded_mm for _, p in sup if p.feature is Feature.SUPPORT_INTERFACE) / 2
     assert iface > 2 * body                                  # the body is sparse, the interface dense
+    on_bed = sum(p.extruded_mm for lay, p in sup if lay.index == 0)
+    above = sum(p.extruded_mm for lay, p in sup if lay.index == 5)
+    assert on_bed > 3 * above                                # a solid first layer holds on the bed
 
 
 def test_support_keeps_the_xy_gap_and_stays_in_the_footprint(capped):

@@ -185,7 +185,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         body, iface = supports[i]
         if not (body.is_empty and iface.is_empty):
             b = _Builder(s, machine, z, h, first, pos)
-            _support(b, s, body, iface)
+            _support(b, s, body, iface, first)
             if b.paths:
                 islands.append(Island(b.paths, outline=_union([body, iface])))
                 pos = b.pos
@@ -252,10 +252,12 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     return part
 
 
-def _support(b: _Builder, s: SliceSettings, body, iface) -> None:
+def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False) -> None:
     """One layer of support: the interface solid (touching lines, as PrusaSlicer's default) and
-    across the body's lines, the body lines ``support_spacing_mm`` apart along X (the same on every layer, so that they stack)."""
-    for zone, feat, gap, ang in ((body, Feature.SUPPORT, s.support_spacing_mm, 0.0),
+    across the body's lines, the body lines ``support_spacing_mm`` apart along X (the same on
+    every layer, so that they stack)."""
+    # the first layer solid too, for the columns to hold on the bed
+    for zone, feat, gap, ang in ((body, Feature.SUPPORT, s.spacing_mm if first else s.support_spacing_mm, 0.0),
                                  (iface, Feature.SUPPORT_INTERFACE, s.spacing_mm, math.pi / 2)):
         for inner in polygons(zone):
             segs = fill_lines(inner, gap, ang)
