@@ -164,6 +164,18 @@ def test_short_bridge_is_bridged_without_support():
     assert paths_of(strict, SUPPORT) and not paths_of(strict, {Feature.BRIDGE_INFILL})
 
 
+def test_a_diagonal_bridge_is_bridged_along_its_span():
+    mesh = bridge_mesh(6)
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(np.radians(30), (0, 0, 1), (*C, 0)))
+    part = slice_mesh(mesh, SliceSettings(), MACHINE, name="diag")
+    assert not paths_of(part, SUPPORT)
+    br = paths_of(part, {Feature.BRIDGE_INFILL})
+    assert br
+    for _, p in br:
+        d = p.xyz[-1, :2] - p.xyz[0, :2]
+        assert abs(np.degrees(np.arctan2(d[1], d[0])) % 180 - 30) < 1.0     # along the rotated X
+
+
 def test_a_cantilever_is_not_a_bridge():
     mesh = trimesh.util.concatenate([block(3, 8, 0, 3, (C[0] - 3, C[1])), block(9, 8, 3, 4.2, (C[0], C[1]))])
     part = slice_mesh(mesh, SliceSettings(), MACHINE, name="shelf")

@@ -103,21 +103,20 @@ def _bridge_angle(piece, below, s: SliceSettings, d: float) -> float | None:
     if s.bridge_max_span_mm <= 0:
         return None
     w = s.extrusion_width_mm
-    x0, y0, x1, y1 = piece.bounds
-    if min(x1 - x0, y1 - y0) > s.bridge_max_span_mm + 2 * (d + w):
-        return None                     # wider than the span in every direction
-    reach = piece.buffer(d + w, quad_segs=2)
     cands = []
-    anchors = sorted((a for a in polygons(reach.intersection(below)) if a.area >= 0.5 * w * w),
-                     key=lambda a: -a.area)
-    if len(anchors) >= 2:
-        c0, c1 = anchors[0].centroid, anchors[1].centroid
-        cands.append(math.atan2(c1.y - c0.y, c1.x - c0.x))
     rect = np.asarray(piece.minimum_rotated_rectangle.exterior.coords)
     if len(rect) >= 4:
         e0, e1 = rect[1] - rect[0], rect[2] - rect[1]
         short = e0 if np.hypot(*e0) < np.hypot(*e1) else e1
+        if np.hypot(*short) > s.bridge_max_span_mm:
+            return None                 # wider than the span in every direction
         cands.append(math.atan2(short[1], short[0]))
+    reach = piece.buffer(d + w, quad_segs=2)
+    anchors = sorted((a for a in polygons(reach.intersection(below)) if a.area >= 0.5 * w * w),
+                     key=lambda a: -a.area)
+    if len(anchors) >= 2:
+        c0, c1 = anchors[0].centroid, anchors[1].centroid
+        cands.insert(0, math.atan2(c1.y - c0.y, c1.x - c0.x))
     cands += [0.0, math.pi / 2]
     best = None
     for a in cands:
