@@ -99,34 +99,35 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
         return []
     seg = np.array(segments)              # (n, 2, 2)
     n = len(seg)
-    inside = region.buffer(1e-3, quad_segs=1)
-    shapely.prepare(inside)
-    step = max(max_link_mm / 8, 1e-3)
-
-    def stays_inside(a, b) -> bool:
-        # sample points along the connector, at most an eighth of the longest link apart
-        k = max(2, int(math.ceil(math.hypot(*(b - a)) / step)) + 1)
-        t = np.linspace(0.0, 1.0, k)[:, None]
-        p = a + t * (b - a)
-        return bool(shapely.contains_xy(inside, p[:, 0], p[:, 1]).all())
-
     pos = seg[0, 0] if start is None else np.asarray(start[:2], float)
-    out: list[list[np.ndarray]] = []
-    cur: list[np.ndarray] | None = None
+    # the greedy order first (it does not depend on which connectors are kept)
     ex, ey = seg[:, :, 0].ravel(), seg[:, :, 1].ravel()   # endpoint 2k: start of k, 2k + 1: its end
     gone = np.zeros(2 * n)                                  # +inf once the segment is used
-    for _ in range(n):
+    order = np.empty((n, 2, 2))
+    dist = np.empty(n)
+    for i in range(n):
         d = (ex - pos[0]) ** 2 + (ey - pos[1]) ** 2 + gone
         j = int(np.argmin(d))
         k = j // 2
-        a, b = (seg[k, 0], seg[k, 1]) if j % 2 == 0 else (seg[k, 1], seg[k, 0])
-        dist = math.sqrt(d[j])
+        order[i] = seg[k] if j % 2 == 0 else seg[k, ::-1]
+        dist[i] = d[j]
         gone[2 * k:2 * k + 2] = np.inf
-        if cur is not None and dist <= max_link_mm and stays_inside(pos, a):
-            cur.append(a)
-            cur.append(b)
+        pos = order[i, 1]
+    # then every candidate connector at once: 9 points along it must lie in the region
+    link = np.zeros(n, bool)
+    cand = np.flatnonzero(np.sqrt(dist[1:]) <= max_link_mm) + 1
+    if len(cand):
+        inside = region.buffer(1e-3, quad_segs=1)
+        shapely.prepare(inside)
+        a, b = order[cand - 1, 1], order[cand, 0]           # previous end -> next start
+        t = np.linspace(0.0, 1.0, 9)[None, :, None]
+        pts = (a[:, None, :] + t * (b - a)[:, None, :]).reshape(-1, 2)
+        ok = shapely.contains_xy(inside, pts[:, 0], pts[:, 1]).reshape(len(cand), 9).all(axis=1)
+        link[cand[ok]] = True
+    out: list[list[np.ndarray]] = []
+    for i in range(n):
+        if link[i]:
+            out[-1].extend(order[i])
         else:
-            cur = [a, b]
-            out.append(cur)
-        pos = b
+            out.append(list(order[i]))
     return [np.array(c) for c in out]
