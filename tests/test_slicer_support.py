@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -232,3 +233,19 @@ def test_xy_gap_holds_for_any_mushroom(stem, cap, dx, dy, gap):
         pts = shapely.points(p.xyz[:, :2])
         assert shapely.distance(body, pts).min() >= gap + s.extrusion_width_mm / 2 - 1e-3
         assert shapely.contains(top.buffer(1e-4), pts).all()
+
+
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(thin=st.floats(0.25, 0.39), yaw=st.floats(0.0, 180.0))
+def test_gap_fill_of_any_thin_wall_stays_in_the_wall(thin, yaw):
+    wall = block(thin, 12, 0, 0.6)
+    wall.apply_transform(trimesh.transformations.rotation_matrix(np.radians(yaw), (0, 0, 1), (*C, 0)))
+    part = slice_mesh(wall, SliceSettings(), MACHINE, name="wall")
+    section = shapely.Polygon(shapely.affinity.rotate(shapely.box(C[0] - thin / 2, C[1] - 6, C[0] + thin / 2,
+                                                                  C[1] + 6), yaw, origin=C))
+    for lay in part.layers:
+        gf = [p for p in lay.paths() if p.feature is Feature.GAP_FILL]
+        assert sum(p.length_mm for p in gf) > 10                 # along the wall
+        for p in gf:
+            assert shapely.distance(section, shapely.points(p.xyz[:, :2])).max() <= 1e-3
+            assert (p.width_mm <= thin + 1e-3).all()             # no wider than the wall
