@@ -71,15 +71,19 @@ def fill_lines(region, spacing_mm: float, angle_rad: float, *, phase_mm: float =
     a = ks[:, None] * nrm + (t.min() - 1) * d
     b = ks[:, None] * nrm + (t.max() + 1) * d
     lines = shapely.linestrings(np.stack([a, b], axis=1))
-    clipped = shapely.intersection(lines, region)
-    out = []
-    for g in clipped:
-        for seg in getattr(g, "geoms", [g]):
-            if isinstance(seg, shapely.LineString) and not seg.is_empty:
-                c = np.asarray(seg.coords)[:, :2]
-                if len(c) >= 2 and np.hypot(*(c[-1] - c[0])) > 1e-6:
-                    out.append(c[[0, -1]])
-    return out
+    parts = shapely.get_parts(shapely.intersection(lines, region))
+    parts = parts[shapely.get_type_id(parts) == 1]            # LineStrings (no touching points)
+    if not len(parts):
+        return []
+    parts = parts[shapely.get_num_coordinates(parts) >= 2]
+    if not len(parts):
+        return []
+    n = shapely.get_num_coordinates(parts)
+    xy = shapely.get_coordinates(parts)
+    last = np.cumsum(n) - 1
+    ends = np.stack([xy[last - n + 1], xy[last]], axis=1)     # (k, 2, 2) first and last vertex
+    keep = np.hypot(*(ends[:, 1] - ends[:, 0]).T) > 1e-6
+    return list(ends[keep])
 
 
 def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
@@ -90,34 +94,40 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
     segments : list of (2, 2) arrays; returns a list of (k, 2) polylines
     """
     import shapely
-    from shapely.prepared import prep
 
     if not segments:
         return []
     seg = np.array(segments)              # (n, 2, 2)
     n = len(seg)
-    used = np.zeros(n, bool)
-    inside = prep(region.buffer(1e-3))
     pos = seg[0, 0] if start is None else np.asarray(start[:2], float)
+    # the greedy order first (it does not depend on which connectors are kept)
+    ex, ey = seg[:, :, 0].ravel(), seg[:, :, 1].ravel()   # endpoint 2k: start of k, 2k + 1: its end
+    gone = np.zeros(2 * n)                                  # +inf once the segment is used
+    order = np.empty((n, 2, 2))
+    dist = np.empty(n)
+    for i in range(n):
+        d = (ex - pos[0]) ** 2 + (ey - pos[1]) ** 2 + gone
+        j = int(np.argmin(d))
+        k = j // 2
+        order[i] = seg[k] if j % 2 == 0 else seg[k, ::-1]
+        dist[i] = d[j]
+        gone[2 * k:2 * k + 2] = np.inf
+        pos = order[i, 1]
+    # then every candidate connector at once: 9 points along it must lie in the region
+    link = np.zeros(n, bool)
+    cand = np.flatnonzero(np.sqrt(dist[1:]) <= max_link_mm) + 1
+    if len(cand):
+        inside = region.buffer(1e-3, quad_segs=1)
+        shapely.prepare(inside)
+        a, b = order[cand - 1, 1], order[cand, 0]           # previous end -> next start
+        t = np.linspace(0.0, 1.0, 9)[None, :, None]
+        pts = (a[:, None, :] + t * (b - a)[:, None, :]).reshape(-1, 2)
+        ok = shapely.contains_xy(inside, pts[:, 0], pts[:, 1]).reshape(len(cand), 9).all(axis=1)
+        link[cand[ok]] = True
     out: list[list[np.ndarray]] = []
-    cur: list[np.ndarray] | None = None
-    for _ in range(n):
-        free = np.flatnonzero(~used)
-        d0 = np.sum((seg[free, 0] - pos) ** 2, axis=1)
-        d1 = np.sum((seg[free, 1] - pos) ** 2, axis=1)
-        j0, j1 = int(np.argmin(d0)), int(np.argmin(d1))
-        if d0[j0] <= d1[j1]:
-            k, a, b = free[j0], seg[free[j0], 0], seg[free[j0], 1]
-            dist = math.sqrt(d0[j0])
+    for i in range(n):
+        if link[i]:
+            out[-1].extend(order[i])
         else:
-            k, a, b = free[j1], seg[free[j1], 1], seg[free[j1], 0]
-            dist = math.sqrt(d1[j1])
-        used[k] = True
-        if cur is not None and dist <= max_link_mm and inside.contains(shapely.LineString([pos, a])):
-            cur.append(a)
-            cur.append(b)
-        else:
-            cur = [a, b]
-            out.append(cur)
-        pos = b
+            out.append(list(order[i]))
     return [np.array(c) for c in out]
