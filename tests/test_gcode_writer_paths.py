@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hybridfab.additive.toolpath import Path
-from hybridfab.gcode.features import Feature
+from hybridfab.toolpath import Path
+from hybridfab.toolpath.features import Feature
 from hybridfab.gcode.writer import GCodeEmitter, fmt, fmt_list
 from hybridfab.machine import load_machine
 

@@ -15,7 +15,7 @@ from hybridfab.additive.plan import move_settings, order_islands, plan_plate
 from hybridfab.additive.plan_settings import PlanSettings
 from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing import slice_mesh
-from hybridfab.additive.toolpath import Plate
+from hybridfab.toolpath import Plate
 from hybridfab.gcode.moves import Kind
 from hybridfab.gcode.parser import parse_gcode
 from hybridfab.machine import Head, load_machine

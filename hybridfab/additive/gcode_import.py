@@ -1,6 +1,6 @@
 """Split an external slicer's G-code back into the toolpath model, by part and layer.
 
-``import_gcode(path_or_parsed)`` returns a :class:`~hybridfab.additive.toolpath.Plate` whose
+``import_gcode(path_or_parsed)`` returns a :class:`~hybridfab.toolpath.Plate` whose
 ``sequence`` is the file's own block order, so that ``write_plate(plate, machine)`` reproduces
 the same moves, and ``write_plate(plate, machine, sequence=...)`` re-orders whole blocks.
 
@@ -18,8 +18,8 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Path, Plate
-from hybridfab.gcode.features import Feature, feature_from_label
+from hybridfab.toolpath import Island, Layer, PartToolpath, Path, Plate
+from hybridfab.toolpath.features import Feature, feature_from_label
 from hybridfab.gcode.moves import Kind, ParsedGCode
 from hybridfab.gcode.parser import parse_file, parse_gcode
 from hybridfab.geometry.tolerances import TOL

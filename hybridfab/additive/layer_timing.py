@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridfab.additive.toolpath import Layer, PartToolpath
+from hybridfab.toolpath import Layer, PartToolpath
 from hybridfab.gcode.estimate import estimate_moves, limits_from_machine
 from hybridfab.gcode.moves import Kind
 from hybridfab.machine import Machine

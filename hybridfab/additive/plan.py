@@ -20,7 +20,7 @@ import numpy as np
 from hybridfab.additive.layer_timing import time_part
 from hybridfab.additive.plan_settings import PlanSettings
 from hybridfab.additive.sequence import Schedule, build_schedule, strategy_options
-from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Plate
+from hybridfab.toolpath import Island, Layer, PartToolpath, Plate
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine

@@ -2,7 +2,7 @@
 
 ``slice_with_prusaslicer(stl_paths, settings, machine)`` slices pre-placed STLs (bed
 coordinates) with ``--merge --dont-arrange`` so that our layout is kept, and returns the
-imported :class:`~hybridfab.additive.toolpath.Plate`. ``available()`` says whether the
+imported :class:`~hybridfab.toolpath.Plate`. ``available()`` says whether the
 ``prusa-slicer`` binary is on the PATH.
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from hybridfab.additive.gcode_import import import_gcode
 from hybridfab.additive.settings import SliceSettings
-from hybridfab.additive.toolpath import Plate
+from hybridfab.toolpath import Plate
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 

@@ -23,7 +23,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from hybridfab.additive.settings import SliceSettings, apply_overrides
     from hybridfab.additive.slicing.part import slice_file
-    from hybridfab.additive.toolpath import Plate, filament_area_mm2
+    from hybridfab.toolpath import Plate, filament_area_mm2
     from hybridfab.config import load_toml
     from hybridfab.errors import UserError
     from hybridfab.gcode.writer import write_plate

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hybridfab.gcode.features import Feature, feature_from_label
+from hybridfab.toolpath.features import Feature, feature_from_label
 
 
 class Kind(enum.IntEnum):

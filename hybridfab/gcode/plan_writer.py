@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from hybridfab.additive.layer_timing import block_paths
-from hybridfab.additive.toolpath import Plate
+from hybridfab.toolpath import Plate
 from hybridfab.gcode.writer import GCodeEmitter, emitter_for, fmt
 from hybridfab.machine import Machine
 

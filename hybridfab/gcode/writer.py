@@ -3,7 +3,7 @@
 :class:`GCodeEmitter` keeps the machine state (position, E register, feed, retraction) and
 writes one line at a time; flavours subclass it and override the hooks (``define_objects``,
 ``begin_object``, ``end_object``, ``header``). :func:`write_plate` writes a whole
-:class:`~hybridfab.additive.toolpath.Plate` in a block order (layer by layer by default).
+:class:`~hybridfab.toolpath.Plate` in a block order (layer by layer by default).
 
 Every move is written with the axes that change only (X/Y/Z to 3 decimals, E to 5), the
 feed rate when it changes, ``;TYPE:``/``;WIDTH:`` comments when they change and PrusaSlicer's
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridfab.additive.toolpath import Path, Plate
+from hybridfab.toolpath import Path, Plate
 from hybridfab.machine import Machine
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing.sections import layer_heights
 from hybridfab.additive.slicing.slicer import slice_mesh
-from hybridfab.additive.toolpath import PartToolpath
+from hybridfab.toolpath import PartToolpath
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 from hybridfab.mesh import load_mesh

@@ -1,4 +1,4 @@
-"""The built-in slicer: a mesh → :class:`~hybridfab.additive.toolpath.PartToolpath`.
+"""The built-in slicer: a mesh → :class:`~hybridfab.toolpath.PartToolpath`.
 
 Per layer (top at z, cut at mid-layer): islands of the section; N perimeters by inward offsets
 (external perimeter centred half a width inside the outline, the next ones one bead spacing
@@ -19,8 +19,8 @@ import numpy as np
 from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing.fill import fill_lines, inset, link_lines, loops, polygons, seam_start
 from hybridfab.additive.slicing.sections import layer_heights, sections
-from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Path
-from hybridfab.gcode.features import Feature
+from hybridfab.toolpath import Island, Layer, PartToolpath, Path
+from hybridfab.toolpath.features import Feature
 from hybridfab.machine import Machine
 
 

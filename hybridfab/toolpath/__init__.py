@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from hybridfab.gcode.features import Feature
+from hybridfab.toolpath.features import Feature
 
 
 def bead_area_mm2(width_mm, height_mm):
