@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hybridfab.toolpath import Path
-from hybridfab.toolpath.features import Feature
 from hybridfab.gcode.writer import GCodeEmitter, fmt, fmt_list
 from hybridfab.machine import load_machine
+from hybridfab.toolpath import Path
+from hybridfab.toolpath.features import Feature
 
 
 def _by_moves(em: GCodeEmitter, path: Path) -> None:

@@ -15,10 +15,10 @@ from hybridfab.additive.plan import move_settings, order_islands, plan_plate
 from hybridfab.additive.plan_settings import PlanSettings
 from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing import slice_mesh
-from hybridfab.toolpath import Plate
 from hybridfab.gcode.moves import Kind
 from hybridfab.gcode.parser import parse_gcode
 from hybridfab.machine import Head, load_machine
+from hybridfab.toolpath import Plate
 
 SLICE = SliceSettings(perimeters=1, top_layers=1, bottom_layers=1, infill_density=0.2)
 FAST = PlanSettings(estimate=False, tsp_solver=None, band_divisors=(1, 2))

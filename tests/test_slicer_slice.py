@@ -10,13 +10,13 @@ import trimesh
 from hybridfab.additive.gcode_import import import_gcode
 from hybridfab.additive.settings import SliceSettings, apply_overrides
 from hybridfab.additive.slicing import apply_min_layer_time, slice_mesh
-from hybridfab.toolpath import Plate, filament_area_mm2
 from hybridfab.cli import main
 from hybridfab.errors import UserError
-from hybridfab.toolpath.features import Feature
 from hybridfab.gcode.parser import parse_file
 from hybridfab.gcode.writer import write_plate
 from hybridfab.machine import load_machine
+from hybridfab.toolpath import Plate, filament_area_mm2
+from hybridfab.toolpath.features import Feature
 
 MACHINE = load_machine("desktop")
 MODELS = Path(__file__).parent / "data" / "models"

@@ -18,11 +18,11 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-from hybridfab.toolpath import Island, Layer, PartToolpath, Path, Plate
-from hybridfab.toolpath.features import Feature, feature_from_label
 from hybridfab.gcode.moves import Kind, ParsedGCode
 from hybridfab.gcode.parser import parse_file, parse_gcode
 from hybridfab.geometry.tolerances import TOL
+from hybridfab.toolpath import Island, Layer, PartToolpath, Path, Plate
+from hybridfab.toolpath.features import Feature, feature_from_label
 
 #: states the writer re-creates itself, so they are not kept as raw lines inside blocks
 _ABSORBED = ("G90", "G91", "G92", "G20", "G21", "M82", "M83", "M486", "EXCLUDE_OBJECT")

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridfab.toolpath import Layer, PartToolpath
 from hybridfab.gcode.estimate import estimate_moves, limits_from_machine
 from hybridfab.gcode.moves import Kind
 from hybridfab.machine import Machine
+from hybridfab.toolpath import Layer, PartToolpath, block_paths
 
 
 @dataclass
@@ -71,20 +71,6 @@ def _kind(d: np.ndarray, e: np.ndarray) -> np.ndarray:
     return np.select([moving & (e > 0), moving & xy, moving, e < 0, e > 0],
                      [Kind.PRINT, Kind.TRAVEL, Kind.Z_MOVE, Kind.RETRACT, Kind.UNRETRACT],
                      Kind.OTHER).astype(np.int64)
-
-
-def block_paths(layer: Layer):
-    """A layer's paths as the planner writes them: without leading and trailing travels (the
-    planner's own move replaces them), plus the raw lines those travels carried (lead, tail)."""
-    paths = list(layer.paths())
-    a, b = 0, len(paths)
-    while a < b and paths[a].is_travel:
-        a += 1
-    while b > a and paths[b - 1].is_travel:
-        b -= 1
-    lead = [line for p in paths[:a] for line in p.before]
-    tail = [line for p in paths[b:] for line in p.before]
-    return paths[a:b], lead, tail
 
 
 def layer_rows(layer: Layer, travel_speed_mm_s: float):

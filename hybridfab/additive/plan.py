@@ -20,11 +20,11 @@ import numpy as np
 from hybridfab.additive.layer_timing import time_part
 from hybridfab.additive.plan_settings import PlanSettings
 from hybridfab.additive.sequence import Schedule, build_schedule, strategy_options
-from hybridfab.toolpath import Island, Layer, PartToolpath, Plate
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 from hybridfab.output import output_dir
+from hybridfab.toolpath import Island, Layer, PartToolpath, Plate
 
 
 @dataclass

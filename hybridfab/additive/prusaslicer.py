@@ -15,9 +15,9 @@ from pathlib import Path
 
 from hybridfab.additive.gcode_import import import_gcode
 from hybridfab.additive.settings import SliceSettings
-from hybridfab.toolpath import Plate
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
+from hybridfab.toolpath import Plate
 
 BINARY = "prusa-slicer"
 

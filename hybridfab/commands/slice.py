@@ -23,12 +23,12 @@ def register(sub) -> None:
 def run(args) -> int:
     from hybridfab.additive.settings import SliceSettings, apply_overrides
     from hybridfab.additive.slicing.part import slice_file
-    from hybridfab.toolpath import Plate, filament_area_mm2
     from hybridfab.config import load_toml
     from hybridfab.errors import UserError
     from hybridfab.gcode.writer import write_plate
     from hybridfab.machine import load_machine
     from hybridfab.output import output_file, write_text
+    from hybridfab.toolpath import Plate, filament_area_mm2
 
     output_file(args.out)   # fail before slicing, not after
     machine = load_machine(args.machine)

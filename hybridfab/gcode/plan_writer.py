@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridfab.additive.layer_timing import block_paths
-from hybridfab.toolpath import Plate
 from hybridfab.gcode.writer import GCodeEmitter, emitter_for, fmt
 from hybridfab.machine import Machine
+from hybridfab.toolpath import Plate, block_paths
 
 
 def _emit_move(em: GCodeEmitter, W: np.ndarray, feeds: np.ndarray, retract: bool, retract_mm: float,

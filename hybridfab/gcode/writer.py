@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridfab.toolpath import Path, Plate
 from hybridfab.machine import Machine
+from hybridfab.toolpath import Path, Plate
 
 
 def fmt(v: float, decimals: int) -> str:

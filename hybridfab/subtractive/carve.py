@@ -261,9 +261,9 @@ class CarveOutput:
 
 def run_job(job: CarveJob, progress=None) -> CarveOutput:
     """Plan the carving (no files written): see :func:`write_outputs`."""
+    from hybridfab.gcode.five_axis import GcodeSettings, move_time_min, write_gcode
     from hybridfab.machine import load_machine
     from hybridfab.mesh import load_mesh
-    from hybridfab.gcode.five_axis import GcodeSettings, move_time_min, write_gcode
     from hybridfab.subtractive.image import load_paths
     from hybridfab.subtractive.kinematics import HeadGeometry, check_limits, ik_path
     from hybridfab.subtractive.ordering import nearest_neighbour, order_paths, order_problem

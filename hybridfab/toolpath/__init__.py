@@ -333,3 +333,17 @@ class Plate:
     @property
     def extruded_mm(self) -> float:
         return sum(p.extruded_mm for p in self.parts)
+
+
+def block_paths(layer: Layer):
+    """A layer's paths as the planner writes them: without leading and trailing travels (the
+    planner's own move replaces them), plus the raw lines those travels carried (lead, tail)."""
+    paths = list(layer.paths())
+    a, b = 0, len(paths)
+    while a < b and paths[a].is_travel:
+        a += 1
+    while b > a and paths[b - 1].is_travel:
+        b -= 1
+    lead = [line for p in paths[:a] for line in p.before]
+    tail = [line for p in paths[b:] for line in p.before]
+    return paths[a:b], lead, tail

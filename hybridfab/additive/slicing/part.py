@@ -7,11 +7,11 @@ from pathlib import Path
 from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing.sections import layer_heights
 from hybridfab.additive.slicing.slicer import slice_mesh
-from hybridfab.toolpath import PartToolpath
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 from hybridfab.mesh import load_mesh
 from hybridfab.progress import progress
+from hybridfab.toolpath import PartToolpath
 
 
 def place_centred(mesh, machine: Machine):
