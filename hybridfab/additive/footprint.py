@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybridfab.geometry.tolerances import TOL
+from formulations.tolerances import TOL
 
 
 def dedupe_points(xy, tol: float = TOL.merge) -> np.ndarray:

@@ -18,9 +18,9 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+from formulations.tolerances import TOL
 from hybridfab.gcode.moves import Kind, ParsedGCode
 from hybridfab.gcode.parser import parse_file, parse_gcode
-from hybridfab.geometry.tolerances import TOL
 from hybridfab.toolpath import Island, Layer, PartToolpath, Path, Plate
 from hybridfab.toolpath.features import Feature, feature_from_label
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybridfab.geometry.tolerances import TOL
+from formulations.tolerances import TOL
 
 
 def layer_heights(z_max_mm: float, layer_height_mm: float, first_layer_height_mm: float) -> np.ndarray:

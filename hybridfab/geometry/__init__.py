@@ -1,1 +1,0 @@
-"""Stateless geometry over numpy arrays; all tolerances in :mod:`hybridfab.geometry.tolerances`."""
