@@ -32,17 +32,12 @@ import numpy as np
 from formulations.base import frozen_array
 from formulations.errors import InvalidProblem
 from formulations.flatten import topology as topo
+from formulations.tolerances import TOL
 
 CostFn = Callable[["FlattenProblem", np.ndarray], float]
 
 WEIGHTS = ("uniform", "inv_length", "inv_length2")
 
-#: a triangle whose area is below this fraction of its mean is degenerate (input) ...
-DEGENERATE_RTOL = 1e-10
-#: ... and a 2D triangle whose area is below this fraction of its 3D area has collapsed
-COLLAPSE_RTOL = 1e-10
-#: an interior vertex whose 2D angles miss 2π by more than this (rad) wraps more than once
-ANGLE_SUM_TOL_RAD = 1e-6
 
 
 def _edge_weights(kind: str, lengths: np.ndarray) -> np.ndarray:
@@ -106,7 +101,7 @@ class FlattenProblem:
             raise InvalidProblem(f"{len(unused)} vertices are used by no face (first: {int(unused[0])}); "
                                  "remove unreferenced vertices first")
         areas = topo.triangle_areas_3d(v, f)
-        bad = np.nonzero(areas <= DEGENERATE_RTOL * max(float(areas.mean()), 1e-300))[0]
+        bad = np.nonzero(areas <= TOL.degenerate_rtol * max(float(areas.mean()), 1e-300))[0]
         if len(bad):
             raise InvalidProblem(f"{len(bad)} degenerate (zero-area) triangles (first: face {int(bad[0])} "
                                  f"{f[bad[0]].tolist()}); remove or repair them before flattening")
@@ -206,16 +201,16 @@ class FlattenProblem:
         a = topo.signed_areas_2d(uv, self.faces)
         if a.sum() < 0:  # a mirrored map is as good as the map (the metrics mirror it too)
             a = -a
-        bad = np.nonzero(a <= COLLAPSE_RTOL * self.areas_3d)[0]
+        bad = np.nonzero(a <= TOL.collapse_rtol * self.areas_3d)[0]
         if len(bad):
             out.append(f"{len(bad)} flipped or zero-area triangles (first: face {int(bad[0])})")
         lengths = self.lengths_2d(uv)
-        short = np.nonzero(lengths <= COLLAPSE_RTOL * self.lengths_3d)[0]
+        short = np.nonzero(lengths <= TOL.collapse_rtol * self.lengths_3d)[0]
         if len(short):
             out.append(f"{len(short)} edges of zero length (eq. 4-15; first: {self.edges[short[0]].tolist()})")
         if not len(bad) and len(self.interior):
             sums = topo.angle_sums(uv, self.faces, self.n)[self.interior]
-            off = np.nonzero(np.abs(sums - 2 * np.pi) > ANGLE_SUM_TOL_RAD)[0]
+            off = np.nonzero(np.abs(sums - 2 * np.pi) > TOL.angle_sum_rad)[0]
             if len(off):
                 out.append(f"{len(off)} interior vertices whose angles do not sum to 2π (eq. 4-13; the fan "
                            f"wraps more than once; first: vertex {int(self.interior[off[0]])})")
@@ -226,4 +221,4 @@ class FlattenProblem:
         a = topo.signed_areas_2d(np.asarray(uv, dtype=float), self.faces)
         if a.sum() < 0:
             a = -a
-        return int(np.sum(a <= COLLAPSE_RTOL * self.areas_3d))
+        return int(np.sum(a <= TOL.collapse_rtol * self.areas_3d))

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from formulations.tolerances import TOL
+
 #: a corner turning more than this (rad) is a reversal: not rounded, the head stops there
 MAX_ROUND_TURN_RAD = np.pi - 1e-3
-#: turns below this (rad) are straight: no arc
-MIN_TURN_RAD = 1e-9
 
 
 def _unit(d: np.ndarray) -> np.ndarray:
@@ -70,7 +70,7 @@ class LineArcPath:
             raise ValueError("a corner reverses direction; split the path there")
         for i in range(n_corner):
             th = theta[i]
-            if th < MIN_TURN_RAD or deviation_mm <= 0:
+            if th < TOL.straight_turn_rad or deviation_mm <= 0:
                 continue
             r = deviation_mm / (1.0 / np.cos(th / 2) - 1.0)
             t = r * np.tan(th / 2)
@@ -182,7 +182,7 @@ def split_pieces(waypoints: np.ndarray, deviation_mm: float) -> list[np.ndarray]
         return []
     theta = turn_angles(w) if w.shape[0] > 2 else np.zeros(0)
     if deviation_mm <= 0:
-        cuts = [i + 1 for i, th in enumerate(theta) if th >= MIN_TURN_RAD]
+        cuts = [i + 1 for i, th in enumerate(theta) if th >= TOL.straight_turn_rad]
     else:
         cuts = [i + 1 for i, th in enumerate(theta) if th > MAX_ROUND_TURN_RAD]
     bounds = [0, *cuts, w.shape[0] - 1]

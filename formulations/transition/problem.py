@@ -22,11 +22,9 @@ import numpy as np
 
 from formulations.base import frozen_array
 from formulations.errors import InvalidProblem
+from formulations.tolerances import TOL
 from formulations.transition.path import dedupe
 from formulations.transition.timed import TimedPath
-
-POS_TOL_MM = 1e-6
-REST_TOL_MM_S = 1e-6
 
 
 def transition_waypoints(start, end, z_safe_mm: float | None, via=None) -> np.ndarray:
@@ -124,7 +122,7 @@ class TransitionProblem:
         if self.lift_radius_mm < 0:
             raise InvalidProblem(f"lift_radius_mm must be >= 0, got {self.lift_radius_mm}")
         if self.z_safe_mm is not None:
-            below = self._floor(w) - POS_TOL_MM > w[:, 2]
+            below = self._floor(w) - TOL.position_mm > w[:, 2]
             if np.any(below):
                 i = int(np.argmax(below))
                 raise InvalidProblem(f"waypoint {i} (z = {w[i, 2]:g} mm) is below the safe height "
@@ -150,8 +148,8 @@ class TransitionProblem:
             return floor
         r0 = np.linalg.norm(xyz[:, :2] - w[0, :2], axis=1)
         r1 = np.linalg.norm(xyz[:, :2] - w[-1, :2], axis=1)
-        near0 = r0 <= self.lift_radius_mm + POS_TOL_MM
-        near1 = r1 <= self.lift_radius_mm + POS_TOL_MM
+        near0 = r0 <= self.lift_radius_mm + TOL.position_mm
+        near1 = r1 <= self.lift_radius_mm + TOL.position_mm
         floor = np.where(near0 | near1, floor, self.z_safe_mm)
         floor = np.where(near0 & ~near1, z0, floor)
         floor = np.where(near1 & ~near0, z1, floor)
@@ -181,11 +179,11 @@ class TransitionProblem:
         if abs(sol.duration_s - (t[-1] - t[0])) > 1e-9 * max(1.0, abs(sol.duration_s)):
             out.append(f"duration_s {sol.duration_s} differs from the samples' {t[-1] - t[0]}")
         w = self.waypoints
-        if np.linalg.norm(q[0, :3] - w[0]) > POS_TOL_MM or abs(q[0, 3]) > POS_TOL_MM:
+        if np.linalg.norm(q[0, :3] - w[0]) > TOL.position_mm or abs(q[0, 3]) > TOL.position_mm:
             out.append(f"does not start at the first waypoint: {q[0].tolist()}")
-        if np.linalg.norm(q[-1, :3] - w[-1]) > POS_TOL_MM or abs(q[-1, 3]) > POS_TOL_MM:
+        if np.linalg.norm(q[-1, :3] - w[-1]) > TOL.position_mm or abs(q[-1, 3]) > TOL.position_mm:
             out.append(f"does not end at the last waypoint with the filament restored: {q[-1].tolist()}")
-        if np.max(np.abs(v[0])) > REST_TOL_MM_S or np.max(np.abs(v[-1])) > REST_TOL_MM_S:
+        if np.max(np.abs(v[0])) > TOL.rest_mm_s or np.max(np.abs(v[-1])) > TOL.rest_mm_s:
             out.append("does not start and end at rest")
         rt = 1.0 + self.limit_rtol
         vmax = self.vmax_mm_s.copy()
@@ -218,17 +216,17 @@ class TransitionProblem:
                        f"(off by {err[i]:.3g} mm)")
         xyz = q[:, :3]
         dev = _point_polyline_distance(xyz, w)
-        if np.max(dev) > self.deviation_mm + POS_TOL_MM:
+        if np.max(dev) > self.deviation_mm + TOL.position_mm:
             out.append(f"leaves the polyline by {np.max(dev):.6g} mm (allowed {self.deviation_mm:g})")
         mid = 0.5 * (xyz[:-1] + xyz[1:])
         if mid.size and np.max(_point_polyline_distance(mid, w)) > 1.02 * self.deviation_mm + 1e-3:
             out.append("cuts a corner between samples")
-        low = xyz[:, 2] < self._floor(xyz) - POS_TOL_MM
+        low = xyz[:, 2] < self._floor(xyz) - TOL.position_mm
         if np.any(low):
             i = int(np.argmax(low))
             out.append(f"dips below the safe height at sample {i} (z = {xyz[i, 2]:.6g} mm)")
         if self.retract_mm > 0:
-            moving = (np.linalg.norm(dq[:, :3], axis=1) > POS_TOL_MM)
+            moving = (np.linalg.norm(dq[:, :3], axis=1) > TOL.position_mm)
             e_mid = 0.5 * (q[:-1, 3] + q[1:, 3])
             if np.any(moving & (np.abs(e_mid + self.retract_mm) > 1e-6)):
                 out.append("moves in XYZ while the filament is not retracted")

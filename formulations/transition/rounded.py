@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formulations.tolerances import TOL
 from formulations.transition.path import LineArcPath, graded_grid, split_pieces
-from formulations.transition.problem import POS_TOL_MM, TransitionProblem
+from formulations.transition.problem import TransitionProblem
 from formulations.transition.profiles import segment_limits
 
 
@@ -40,7 +41,7 @@ def _tangent_caps(problem: TransitionProblem, w: np.ndarray) -> np.ndarray:
     ends = problem.waypoints[[0, -1], :2]
     for i in range(n_corner):
         z_adj = w[i:i + 3, 2]
-        if np.min(z_adj) < problem.z_safe_mm - POS_TOL_MM:
+        if np.min(z_adj) < problem.z_safe_mm - TOL.position_mm:
             r = float(np.min(np.linalg.norm(ends - w[i + 1, :2], axis=1)))
             caps[i] = max(0.0, 0.999 * (problem.lift_radius_mm - r))
     return caps
