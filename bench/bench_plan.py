@@ -83,8 +83,8 @@ def _row(plate: str, source: str, data: dict, plan_s: float) -> list[dict]:
 def main(out_dir: Path) -> None:
     from hybridfab.additive.layout import plan_layout, write_plate
     from hybridfab.additive.plan import run_plan, run_resequence
-    from hybridfab.additive.plan_settings import PlanSettings
-    from hybridfab.job import load_job
+    from hybridfab.config.job import load_job
+    from hybridfab.config.plan import PlanSettings
     from hybridfab.machine import load_machine
 
     out_dir = Path(out_dir)

@@ -43,9 +43,9 @@ def main(out_dir: Path) -> None:
     import trimesh
 
     from hybridfab.additive import prusaslicer
-    from hybridfab.additive.settings import SliceSettings
     from hybridfab.additive.slicing import slice_mesh
     from hybridfab.additive.slicing.part import place_centred
+    from hybridfab.config.slicing import SliceSettings
     from hybridfab.machine import load_machine
 
     out_dir = Path(out_dir)

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
+from hybridfab.config.job import load_job
 from hybridfab.errors import UserError
-from hybridfab.job import load_job
 
 DATA = Path(__file__).parent / "data" / "layout"
 

@@ -14,8 +14,8 @@ from hybridfab.additive.collision import collision_rect, head_growth_mm, reachin
 from hybridfab.additive.layout import plan_layout
 from hybridfab.additive.strategy import choose_strategy, evaluate_strategies
 from hybridfab.cli import main
+from hybridfab.config.job import load_job
 from hybridfab.errors import UserError
-from hybridfab.job import load_job
 from hybridfab.machine import HeadBox, load_machine
 
 DATA = Path(__file__).parent / "data" / "layout"

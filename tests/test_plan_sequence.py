@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 
 from hybridfab.additive.layer_timing import LayerTiming
 from hybridfab.additive.plan import move_settings, order_islands, plan_plate
-from hybridfab.additive.plan_settings import PlanSettings
-from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing import slice_mesh
+from hybridfab.config.plan import PlanSettings
+from hybridfab.config.slicing import SliceSettings
 from hybridfab.gcode.moves import Kind
 from hybridfab.gcode.parser import parse_gcode
 from hybridfab.machine import Head, load_machine

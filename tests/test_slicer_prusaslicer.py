@@ -4,7 +4,7 @@ import pytest
 import trimesh
 
 from hybridfab.additive import prusaslicer
-from hybridfab.additive.settings import SliceSettings
+from hybridfab.config.slicing import SliceSettings
 from hybridfab.machine import load_machine
 
 

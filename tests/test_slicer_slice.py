@@ -8,9 +8,9 @@ import shapely
 import trimesh
 
 from hybridfab.additive.gcode_import import import_gcode
-from hybridfab.additive.settings import SliceSettings, apply_overrides
 from hybridfab.additive.slicing import apply_min_layer_time, slice_mesh
 from hybridfab.cli import main
+from hybridfab.config.slicing import SliceSettings, apply_overrides
 from hybridfab.errors import UserError
 from hybridfab.gcode.parser import parse_file
 from hybridfab.gcode.writer import write_plate

@@ -21,8 +21,8 @@ from hybridfab.additive.collision import collision_rect
 from hybridfab.additive.footprint import Footprint, convex_hull_2d, footprint, min_area_rect
 from hybridfab.additive.orient import orient_part, orient_problem
 from hybridfab.additive.strategy import StrategyChoice, choose_strategy
+from hybridfab.config.job import Job
 from hybridfab.errors import UserError
-from hybridfab.job import Job
 from hybridfab.machine import Machine
 from hybridfab.mesh import load_mesh
 from solvers import Result, SolveOptions

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from hybridfab.additive.layer_timing import time_part
-from hybridfab.additive.plan_settings import PlanSettings
 from hybridfab.additive.sequence import Schedule, build_schedule, strategy_options
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
+from hybridfab.config.plan import PlanSettings
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 from hybridfab.output import output_dir

@@ -14,7 +14,7 @@ import tempfile
 from pathlib import Path
 
 from hybridfab.additive.gcode_import import import_gcode
-from hybridfab.additive.settings import SliceSettings
+from hybridfab.config.slicing import SliceSettings
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 from hybridfab.toolpath import Plate

@@ -27,8 +27,8 @@ def register(sub) -> None:
 def run(args) -> int:
     from hybridfab.additive.plan import run_plan
     from hybridfab.commands.plan import summary_lines
+    from hybridfab.config.job import load_job
     from hybridfab.errors import UserError
-    from hybridfab.job import load_job
 
     if not EXAMPLES.is_dir():
         raise UserError(f"the example jobs are missing ({EXAMPLES}); run the demo from a clone of the repository")

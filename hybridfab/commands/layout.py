@@ -24,8 +24,8 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from hybridfab.additive.layout import plan_layout, write_plate
+    from hybridfab.config.job import load_job
     from hybridfab.errors import UserError
-    from hybridfab.job import load_job
     from hybridfab.output import output_dir
     from hybridfab.progress import progress
     from hybridfab.report.layout_plots import plot_convergence, plot_layout

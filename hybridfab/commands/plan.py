@@ -41,7 +41,7 @@ def summary_lines(data: dict, out) -> list[str]:
 
 def run(args) -> int:
     from hybridfab.additive.plan import run_plan
-    from hybridfab.job import load_job
+    from hybridfab.config.job import load_job
 
     job = load_job(args.job)
     if args.strategy:

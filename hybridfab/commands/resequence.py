@@ -27,8 +27,8 @@ def run(args) -> int:
     import dataclasses
 
     from hybridfab.additive.plan import run_resequence
-    from hybridfab.additive.plan_settings import PlanSettings
     from hybridfab.commands.plan import summary_lines
+    from hybridfab.config.plan import PlanSettings
     from hybridfab.machine import load_machine
 
     machine = load_machine(args.machine)

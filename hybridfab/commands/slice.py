@@ -21,9 +21,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from hybridfab.additive.settings import SliceSettings, apply_overrides
     from hybridfab.additive.slicing.part import slice_file
     from hybridfab.config import load_toml
+    from hybridfab.config.slicing import SliceSettings, apply_overrides
     from hybridfab.errors import UserError
     from hybridfab.gcode.writer import write_plate
     from hybridfab.machine import load_machine

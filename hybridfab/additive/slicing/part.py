@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing.sections import layer_heights
 from hybridfab.additive.slicing.slicer import slice_mesh
+from hybridfab.config.slicing import SliceSettings
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 from hybridfab.mesh import load_mesh

@@ -16,9 +16,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing.fill import fill_lines, inset, link_lines, loops, polygons, seam_start
 from hybridfab.additive.slicing.sections import layer_heights, sections
+from hybridfab.config.slicing import SliceSettings
 from hybridfab.machine import Machine
 from hybridfab.toolpath import Island, Layer, PartToolpath, Path
 from hybridfab.toolpath.features import Feature

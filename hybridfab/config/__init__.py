@@ -1,4 +1,8 @@
-"""Strict TOML → dataclass loading with one-line errors and spelling suggestions.
+"""Job-file configuration: strict TOML → dataclass loading (here) and one module per job-file section
+(:mod:`.job` the job and its parts, layout and orient tables, :mod:`.plan` the [plan] table, :mod:`.slicing`
+the [slicing] table).
+
+Strict loading, with one-line errors and spelling suggestions.
 
 ``from_dict(cls, data, where)`` fills a (frozen) dataclass from a TOML table: unknown keys are
 rejected with a "did you mean" suggestion, required fields must be present, and values are

@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from hybridfab.additive.plan_settings import PlanSettings
-from hybridfab.additive.settings import SliceSettings
 from hybridfab.config import from_dict, load_toml
+from hybridfab.config.plan import PlanSettings
+from hybridfab.config.slicing import SliceSettings
 from hybridfab.errors import UserError
 
 Chain = str | tuple[str, ...]
