@@ -86,6 +86,7 @@ def main(out_dir: Path) -> None:
     from hybridfab.config.job import load_job
     from hybridfab.config.plan import PlanSettings
     from hybridfab.machine import load_machine
+    from hybridfab.report.plan_report import write_report
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -99,7 +100,7 @@ def main(out_dir: Path) -> None:
             jp.write_text(text.format(ex=EX))
             job = load_job(jp)
             t0 = time.perf_counter()
-            data = run_plan(job, out_dir / tag / "ours", compare=True, quiet=True)
+            data = run_plan(job, out_dir / tag / "ours", compare=True, quiet=True, report=write_report)
             plan_s = time.perf_counter() - t0
             rows += _row(name, "ours", data, plan_s)
             if prusa:
@@ -114,7 +115,7 @@ def main(out_dir: Path) -> None:
                     continue
                 t0 = time.perf_counter()
                 d2 = run_resequence(g, machine, out_dir / tag / "prusa", strategy="auto", compare=True, quiet=True,
-                                    plan=PlanSettings(estimate=False))
+                                    plan=PlanSettings(estimate=False), report=write_report)
                 rows += _row(name, "resequence(prusaslicer)", d2, time.perf_counter() - t0)
                 rows.append({"plate": name, "source": "prusaslicer", "strategy": "(slicing)", "prusa_slicing_s": prusa_s})
     layer = {(r["plate"], r["source"]): r for r in rows if r.get("strategy") == "layer" and "transitions" in r}

@@ -359,17 +359,21 @@ def plan_dict(outcome: PlanOutcome, machine: Machine, names, footprints, plate: 
 
 
 def _write_outputs(out_dir: Path, outcome: PlanOutcome, data: dict, plate: Plate, machine: Machine,
-                   footprints, names, layout=None) -> None:
+                   footprints, names, layout=None, report=None) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "plate.gcode").write_text(outcome.gcode)
     (out_dir / "plan.json").write_text(json.dumps(data, indent=1, default=_json_default))
-    from hybridfab.report.plan_report import write_report
+    if report is not None:
+        report(out_dir / "report.html", data, outcome, plate, machine, footprints, names, layout)
 
-    write_report(out_dir / "report.html", data, outcome, plate, machine, footprints, names, layout)
 
+def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report=None) -> dict:
+    """The whole pipeline for a job; returns the plan.json dict.
 
-def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dict:
-    """The whole pipeline for a job; returns the plan.json dict."""
+    ``report``: the writer of ``report.html``, called as ``report(path, data, outcome, plate, machine,
+    footprints, names, layout)`` (the commands pass :func:`hybridfab.report.plan_report.write_report`,
+    which sits above this layer); None writes no report.
+    """
     from hybridfab.additive.layout import plan_layout
     from hybridfab.progress import progress
 
@@ -399,14 +403,15 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
     data["warnings"] = (list(layout.warnings) + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
                         + list(plate.warnings))
-    _write_outputs(out, outcome, data, plate, machine, footprints, names, layout)
+    _write_outputs(out, outcome, data, plate, machine, footprints, names, layout, report)
     stage_s["outputs"] = time.perf_counter() - t0
     return data
 
 
 def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "band", plan: PlanSettings | None = None,
-                   compare: bool = False, quiet: bool = False) -> dict:
-    """Re-order an external slicer's multi-part G-code; returns the plan.json dict."""
+                   compare: bool = False, quiet: bool = False, report=None) -> dict:
+    """Re-order an external slicer's multi-part G-code; returns the plan.json dict (``report``: as
+    for :func:`run_plan`)."""
     from hybridfab.additive.gcode_import import import_gcode
     from hybridfab.progress import progress
 
@@ -434,7 +439,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
                              compare=compare, advance=adv, stage_s=stage_s)
     data = plan_dict(outcome, machine, names, footprints, plate, None, source=str(p))
     data["warnings"] = warnings + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
-    _write_outputs(out, outcome, data, plate, machine, footprints, names, None)
+    _write_outputs(out, outcome, data, plate, machine, footprints, names, None, report)
     return data
 
 

@@ -29,6 +29,7 @@ def run(args) -> int:
     from hybridfab.commands.plan import summary_lines
     from hybridfab.config.job import load_job
     from hybridfab.errors import UserError
+    from hybridfab.report.plan_report import write_report
 
     if not EXAMPLES.is_dir():
         raise UserError(f"the example jobs are missing ({EXAMPLES}); run the demo from a clone of the repository")
@@ -36,7 +37,8 @@ def run(args) -> int:
     for name in [args.only] if args.only else JOBS:
         out = Path(args.out) / name
         print(f"== {name}: {EXAMPLES / (name + '.toml')}")
-        data = run_plan(load_job(EXAMPLES / f"{name}.toml"), out, compare=True, quiet=args.quiet)
+        data = run_plan(load_job(EXAMPLES / f"{name}.toml"), out, compare=True, quiet=args.quiet,
+                        report=write_report)
         w = max(14, *(len(k) for k in data["comparison"]))
         for k, v in data["comparison"].items():
             if "infeasible" in v:

@@ -42,11 +42,12 @@ def summary_lines(data: dict, out) -> list[str]:
 def run(args) -> int:
     from hybridfab.additive.plan import run_plan
     from hybridfab.config.job import load_job
+    from hybridfab.report.plan_report import write_report
 
     job = load_job(args.job)
     if args.strategy:
         job = job.replace(plan=__import__("dataclasses").replace(job.plan, strategy=args.strategy))
-    data = run_plan(job, args.out, compare=args.compare, quiet=args.quiet)
+    data = run_plan(job, args.out, compare=args.compare, quiet=args.quiet, report=write_report)
     if not args.quiet:
         for line in summary_lines(data, args.out):
             print(line)

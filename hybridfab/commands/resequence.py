@@ -30,13 +30,14 @@ def run(args) -> int:
     from hybridfab.commands.plan import summary_lines
     from hybridfab.config.plan import PlanSettings
     from hybridfab.machine import load_machine
+    from hybridfab.report.plan_report import write_report
 
     machine = load_machine(args.machine)
     plan = PlanSettings()
     if args.flavor:
         plan = dataclasses.replace(plan, flavor=args.flavor)
     data = run_resequence(args.gcode, machine, args.out, strategy=args.strategy, plan=plan,
-                          compare=args.compare, quiet=args.quiet)
+                          compare=args.compare, quiet=args.quiet, report=write_report)
     if not args.quiet:
         for line in summary_lines(data, args.out):
             print(line)

@@ -17,6 +17,19 @@ from hybridfab.errors import UserError
 
 
 @dataclass(frozen=True)
+class TravelSettings:
+    """How the emitter fills the gap between two paths that do not touch
+    (:meth:`SliceSettings.travel_settings` derives them from the ``[slicing]`` table)."""
+
+    speed_mm_s: float = 150.0
+    retract_mm: float = 0.8
+    retract_speed_mm_s: float = 35.0
+    retract_min_travel_mm: float = 1.0
+    z_hop_mm: float = 0.0
+    z_speed_mm_s: float = 12.0
+
+
+@dataclass(frozen=True)
 class SliceSettings:
     layer_height_mm: float = 0.2
     first_layer_height_mm: float = 0.2
@@ -79,8 +92,6 @@ class SliceSettings:
 
     def travel_settings(self):
         """The writer's travel settings (retraction, Z-hop, speeds) from these settings."""
-        from hybridfab.gcode.writer import TravelSettings
-
         return TravelSettings(speed_mm_s=self.travel_speed_mm_s, retract_mm=self.retract_length_mm,
                               retract_speed_mm_s=self.retract_speed_mm_s,
                               retract_min_travel_mm=self.retract_min_travel_mm, z_hop_mm=self.z_hop_mm,

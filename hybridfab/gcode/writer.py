@@ -13,10 +13,9 @@ parser (and other tools) read the file back into the same parts, layers and feat
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from hybridfab.config.slicing import TravelSettings
 from hybridfab.machine import Machine
 from hybridfab.toolpath import Path, Plate
 
@@ -38,18 +37,6 @@ def fmt_list(values, decimals: int) -> list[str]:
     if decimals > 0:
         out = [s.rstrip("0").rstrip(".") for s in out]
     return [s if s not in ("-0", "") else "0" for s in out]
-
-
-@dataclass(frozen=True)
-class TravelSettings:
-    """How the emitter fills the gap between two paths that do not touch."""
-
-    speed_mm_s: float = 150.0
-    retract_mm: float = 0.8
-    retract_speed_mm_s: float = 35.0
-    retract_min_travel_mm: float = 1.0
-    z_hop_mm: float = 0.0
-    z_speed_mm_s: float = 12.0
 
 
 class GCodeEmitter:
