@@ -14,7 +14,7 @@ from hybridfab.dnc import (
     executed_job_lines,
     stream_job,
 )
-from hybridfab.dnc.simulator import _GRBL_REALTIME
+from hybridfab.dnc.sim_grbl import REALTIME
 from hybridfab.errors import UserError
 
 pytestmark = pytest.mark.timeout(60)
@@ -86,7 +86,7 @@ def test_grbl_realtime_bytes_are_not_buffered():
     out = sim.take_output().decode().splitlines()
     # the status report jumps ahead of the line's own ok: real-time bytes act on receipt
     assert out[0].startswith("<Idle|") and "Bf:16,128" in out[0] and out[1] == "ok"
-    assert {0x3F, 0x21, 0x7E, 0x18} == _GRBL_REALTIME
+    assert {0x3F, 0x21, 0x7E, 0x18} == REALTIME
 
 
 @pytest.mark.parametrize("listen", ["pty", "socket://127.0.0.1:0"])

@@ -1,18 +1,18 @@
-"""A simulated controller with Marlin's real line rules, a GRBL mode and the thesis' buffered mode.
+"""A simulated controller: one core, one module per protocol.
 
 Pure logic, no I/O: :meth:`ControllerSim.receive` takes the bytes arriving from the host,
 :meth:`ControllerSim.step` advances time, :meth:`ControllerSim.take_output` returns what the
 controller sends back. :mod:`hybridfab.dnc.sim_server` puts it on a pty or a TCP socket.
 
-Marlin rules modelled (``Marlin/src/gcode/queue.cpp``): a 128-byte receive ring that drops
-bytes arriving while both the ring and the 4-line command queue are full; the checks in the
-firmware's order (line number, then checksum, then missing checksum); the whole ring drained
-after an error, then ``Resend: <last_N+1>`` (followed by ``ok`` on 1.1.x and 2.1, not on 2.0.x);
-2.1's silent drop of a line numbered ``last_N`` or ``last_N-1``; un-numbered lines executed
-without any check; ``ok`` after a command is processed (a move: once it is in the 16-block
-planner); ``ok N<n> P<planner free> B<queue free>`` with ADVANCED_OK; ``busy:`` keepalives while a
-command blocks; ``start`` and a banner (with non-ASCII bytes) after a reset. Every executed line
-is logged (``executed``) and, optionally, reported as ``echo:executed N<n>``.
+The core models what every controller here shares: a receive ring (128 bytes, Marlin's) that
+drops bytes arriving while both the ring and the command queue (4 lines) are full; ``ok`` after
+a command is processed (a move: once it is in the 16-block planner); ``ok N<n> P<planner free>
+B<queue free>`` with ADVANCED_OK; ``busy:`` keepalives while a command blocks; moves run back to
+back; fault injection; every executed line logged (``executed``). What a protocol decides (its
+banner, real-time bytes, how a received line enters the queue) is a :class:`SimProtocol` in its
+own module: :mod:`~hybridfab.dnc.sim_marlin` (Marlin's real line rules),
+:mod:`~hybridfab.dnc.sim_grbl`, :mod:`~hybridfab.dnc.sim_buffered` (the thesis' scheme),
+chosen by ``SimConfig.protocol``.
 """
 
 from __future__ import annotations
@@ -23,12 +23,9 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Literal
 
-from hybridfab.dnc.framing import checksum
-
 _INT = re.compile(r"[+-]?\d+")
-_WORD = re.compile(r"^([GMT])(\d+)", re.I)
+WORD = re.compile(r"^([GMT])(\d+)", re.I)
 _MOVES = {"G0", "G1", "G2", "G3"}
-_GRBL_REALTIME = {0x3F, 0x21, 0x7E, 0x18}  # ? ! ~ ctrl-x
 
 UNSOLICITED = (
     b"echo:busy: processing", b"busy: processing", b" T:21.3 /0.0 B:20.9 /0.0 @:0 B@:0", b"wait",
@@ -37,7 +34,8 @@ UNSOLICITED = (
 )
 
 
-def _strtol(text: str) -> int:
+def strtol(text: str) -> int:
+    """The integer at the start of ``text``, 0 if there is none (C's ``strtol``, as the firmware parses)."""
     m = _INT.match(text)
     return int(m.group()) if m else 0
 
@@ -115,12 +113,59 @@ class SimStats:
 
 
 @dataclass
-class _Cmd:
+class Cmd:
+    """A command in the queue, or a block in the planner (there ``dwell_end`` is its duration)."""
+
     n: int | None
     text: str
     checked: bool
     blocked_since: float | None = None
     dwell_end: float | None = None
+
+
+class SimProtocol:
+    """What one controller's protocol decides: its banner after a reset, the real-time bytes it
+    acts on at once, how a received line enters the command queue. The core (:class:`ControllerSim`)
+    owns the receive ring, the queue, the planner, the oks and the faults."""
+
+    name = ""
+    processes_queue = True      # commands at the head of the queue are processed (not: buffered)
+
+    def __init__(self, sim: ControllerSim):
+        self.sim = sim
+
+    @property
+    def reports_executed(self) -> bool:
+        """Whether each executed numbered line is reported (``echo:executed N<n>``)."""
+        return False
+
+    def banner(self, moving: bool) -> None:
+        """What the controller prints after a reset (``moving``: the planner was not empty)."""
+
+    def realtime(self, data: bytes, now: float) -> bytes:
+        """Act on the real-time bytes in ``data``; the rest, which goes to the receive ring."""
+        return data
+
+    def empty_line(self) -> None:
+        """An empty line (or only a comment) was taken from the ring."""
+
+    def take(self, text: str) -> bool:
+        """One line from the ring into the command queue; False after an error (ring drained)."""
+        raise NotImplementedError
+
+
+#: protocol name -> module holding its ``Rules`` class
+PROTOCOLS = {"marlin": "hybridfab.dnc.sim_marlin", "grbl": "hybridfab.dnc.sim_grbl",
+             "buffered": "hybridfab.dnc.sim_buffered"}
+
+
+def protocol_rules(name: str) -> type[SimProtocol]:
+    """The simulated protocol called ``name`` (imported on first use: the modules import this one)."""
+    import importlib
+
+    if name not in PROTOCOLS:
+        raise ValueError(f"unknown simulated protocol {name!r}; known: {', '.join(PROTOCOLS)}")
+    return importlib.import_module(PROTOCOLS[name]).Rules
 
 
 class ControllerSim:
@@ -132,19 +177,19 @@ class ControllerSim:
         self.executed: list[Executed] = []
         self.out = bytearray()
         self.now = 0.0
+        self.proto = protocol_rules(self.cfg.protocol)(self)
         self._wire = bytearray()     # bytes of a line still arriving (corruption acts per line)
         self._power_on(0.0)
         self._oks_dropped_until: float | None = None
         self._moves_done = 0
         self._reset_done = False
-        self._bogus_done = False
         self._hold = False
 
     # ---- state ---------------------------------------------------------------------------------
     def _power_on(self, now: float) -> None:
         self.rx = bytearray()
-        self.queue: deque[_Cmd] = deque()
-        self.planner: deque[_Cmd] = deque()
+        self.queue: deque[Cmd] = deque()
+        self.planner: deque[Cmd] = deque()
         self.head_end: float | None = None
         self.last_n = 0
         self.booting_until = now + (self.cfg.boot_s if self.stats.resets else 0.0)
@@ -158,15 +203,7 @@ class ControllerSim:
         self._power_on(now)
         self._wire.clear()
         self._hold = False
-        if self.cfg.protocol == "grbl":
-            self._send(b"\r\nGrbl 1.1h ['$' for help]")
-            if moving:
-                self.alarm = True
-                self._send(b"ALARM:3")
-        else:
-            self._send(b"start")
-            self._send("echo:Marlin 2.1.2.1 \u00b0 simulated (hybridfab)".encode())
-            self._send(b"echo: Last Updated: 2024-01-01 | Author: (hybridfab sim)")
+        self.proto.banner(moving)
 
     # ---- output -------------------------------------------------------------------------------
     def _send(self, line: bytes) -> None:
@@ -177,7 +214,7 @@ class ControllerSim:
         self.out.clear()
         return data
 
-    def _ok(self, cmd: _Cmd | None = None, *, text: bytes | None = None) -> None:
+    def _ok(self, cmd: Cmd | None = None, *, text: bytes | None = None) -> None:
         f = self.faults
         if f.drop_all_oks_after is not None and self._oks_dropped_until is None \
                 and self.stats.accepted >= f.drop_all_oks_after:
@@ -204,16 +241,7 @@ class ControllerSim:
         self.now = now
         if now < self.booting_until:
             return
-        if self.cfg.protocol == "grbl" and any(b in _GRBL_REALTIME for b in data):
-            kept = bytearray()
-            for b in data:
-                if b in _GRBL_REALTIME:
-                    self._grbl_realtime(b, now)
-                    if b == 0x18:
-                        kept.clear()
-                else:
-                    kept.append(b)
-            data = bytes(kept)
+        data = self.proto.realtime(data, now)
         self._wire += data
         while True:
             i = self._wire.find(b"\n")
@@ -312,77 +340,16 @@ class ControllerSim:
         del self.rx[: i + 1]
         text = raw.decode("latin-1").split(";", 1)[0].strip(" ")
         if not text:
-            if self.cfg.protocol == "grbl":
-                self._send(b"ok")          # GRBL answers an empty line with ok
+            self.proto.empty_line()
             return True
-        if self.cfg.protocol == "grbl":
-            return self._grbl_take(text)
-        if self.cfg.protocol == "buffered":
-            return self._buffered_take(text)
-        if text[0] == "N":
-            m110 = "M110" in text
-            npos = text
-            if m110:
-                j = text.find("N", 4)
-                if j >= 0:
-                    npos = text[j:]
-            n = _strtol(npos[1:])
-            if n != self.last_n + 1 and not m110:
-                if self.cfg.version == "2.1" and n in (self.last_n - 1, self.last_n):
-                    self.stats.silent_duplicates += 1
-                    return True
-                return self._line_error("Line Number is not Last Line Number+1", got=n)
-            star = text.rfind("*")
-            if star < 0:
-                return self._line_error("No Checksum with line number")
-            if _strtol(text[star + 1:]) != checksum(text[:star]):
-                return self._line_error("checksum mismatch")
-            self.last_n = n
-            body = text[:star]
-            sp = body.find(" ")
-            body = body[sp + 1:].strip() if sp >= 0 else ""
-            self.stats.accepted += 1
-            self._check_faults_on_accept()
-            self.queue.append(_Cmd(n, body, True))
-            if self.faults.resend_ahead_rate and self.rng.random() < self.faults.resend_ahead_rate:
-                self.stats.ahead_requests += 1
-                self._report_error("checksum mismatch", drain=False)   # the lines in flight stay
-        else:
-            if self.cfg.require_checksum:
-                return self._line_error("No Line Number with checksum")
-            star = text.rfind("*")
-            self.queue.append(_Cmd(None, (text[:star] if star >= 0 else text).strip(), False))
-        return True
-
-    def _check_faults_on_accept(self) -> None:
-        f = self.faults
-        if f.bogus_resend_after is not None and not self._bogus_done and self.stats.accepted >= f.bogus_resend_after:
-            self._bogus_done = True
-            self._send(b"Resend: 1")
-            self._send(b"ok")
-
-    def _line_error(self, msg: str, got: int | None = None) -> bool:
-        self._report_error(msg, got)
-        return False
-
-    def _report_error(self, msg: str, got: int | None = None, *, drain: bool = True) -> None:
-        self.stats.errors += 1
-        if got is not None and self.cfg.error_style == "expected_got":
-            self._send(f"Error:expected line {self.last_n + 1} got {got}".encode())
-        else:
-            self._send(f"Error:{msg}, Last Line: {self.last_n}".encode())
-        if drain:
-            self.rx.clear()                 # Marlin drains the whole ring after an error
-        self._send(f"Resend: {self.last_n + 1}".encode())
-        if self.cfg.version in ("2.1", "1.1"):
-            self._ok(None)
+        return self.proto.take(text)
 
     def _process_head(self) -> bool:
         """Process the command at the head of the queue; False while it blocks."""
         c = self.queue[0]
-        m = _WORD.match(c.text)
+        m = WORD.match(c.text)
         word = f"{m.group(1).upper()}{int(m.group(2))}" if m else ""
-        if self.cfg.protocol == "buffered":
+        if not self.proto.processes_queue:
             return False
         if word in _MOVES:
             if len(self.planner) >= self.cfg.planner_blocks or self.alarm:
@@ -391,7 +358,7 @@ class ControllerSim:
             f = self.faults
             if f.slow_every and (self.stats.accepted % f.slow_every == 0):
                 dur = f.slow_move_s
-            self.planner.append(_Cmd(c.n, c.text, c.checked, dwell_end=dur))
+            self.planner.append(Cmd(c.n, c.text, c.checked, dwell_end=dur))
             if self.head_end is None:
                 self.head_end = self.now + dur
             self._finish(c, log=False)
@@ -430,7 +397,7 @@ class ControllerSim:
         self._finish(c, log=True)
         return True
 
-    def _blocked(self, c: _Cmd) -> bool:
+    def _blocked(self, c: Cmd) -> bool:
         if c.blocked_since is None:
             c.blocked_since = self.now
         elif self.now - c.blocked_since >= self.cfg.keepalive_s:
@@ -439,19 +406,19 @@ class ControllerSim:
             c.blocked_since = self.now
         return False
 
-    def _finish(self, c: _Cmd, *, log: bool) -> None:
+    def _finish(self, c: Cmd, *, log: bool) -> None:
         if log:
             self._log(c)
         self._ok(c)
         self.queue.popleft()
 
-    def _log(self, c: _Cmd) -> None:
+    def _log(self, c: Cmd) -> None:
         self.executed.append(Executed(c.n, c.text, c.checked, self.now))
         if not c.checked and not c.text.upper().startswith(("M105", "M110")):
             self.stats.unchecked_executed += 1
         if c.n is not None:
             self.last_ln = c.n
-            if self.cfg.report_executed and self.cfg.protocol == "marlin":
+            if self.proto.reports_executed:
                 self._send(f"echo:executed N{c.n}".encode())
 
     def _run_planner(self, now: float) -> None:
@@ -463,7 +430,7 @@ class ControllerSim:
                 self.stats.unchecked_executed += 1
             if done.n is not None:
                 self.last_ln = done.n
-                if self.cfg.report_executed and self.cfg.protocol == "marlin":
+                if self.proto.reports_executed:
                     self._send(f"echo:executed N{done.n}".encode())
             self._moves_done += 1
             # moves run back to back: the next one starts when this one ends, not when we look
@@ -474,67 +441,6 @@ class ControllerSim:
                 self.reset(now)
                 return
             self._service()
-
-    # ---- GRBL ---------------------------------------------------------------------------------
-    def _grbl_realtime(self, b: int, now: float) -> None:
-        if b == 0x3F:  # ?
-            state = "Alarm" if self.alarm else "Hold" if self._hold else "Run" if self.planner else "Idle"
-            ln = self.planner[0].n if self.planner and self.planner[0].n is not None else self.last_ln
-            free_p = self.cfg.planner_blocks - len(self.planner)
-            free_rx = self.cfg.rx_buffer_bytes - len(self.rx) - len(self._wire)
-            self._send(f"<{state}|MPos:0.000,0.000,0.000|Bf:{free_p},{free_rx}|Ln:{ln}|FS:0,0>".encode())
-        elif b == 0x21:  # ! feed hold
-            if not self._hold and self.head_end is not None:
-                self._held_left = max(0.0, self.head_end - now)
-            self._hold = True
-        elif b == 0x7E:  # ~ cycle start
-            if self._hold:
-                self._hold = False
-                if self.planner:
-                    self.head_end = now + getattr(self, "_held_left", self.cfg.move_s)
-        elif b == 0x18:
-            self.reset(now)
-
-    def _grbl_take(self, text: str) -> bool:
-        n = None
-        body = text
-        if text[0] in "Nn":
-            n = _strtol(text[1:])
-            sp = text.find(" ")
-            body = text[sp + 1:].strip() if sp >= 0 else ""
-        if self.alarm and not body.startswith("$"):
-            self._send(b"error:9")
-            return True
-        if body in ("$X", "$H"):
-            self.alarm = False
-            self._send(b"[MSG:Caution: Unlocked]" if body == "$X" else b"ok")
-            if body == "$X":
-                self._send(b"ok")
-            return True
-        if re.search(r"[^A-Z0-9 .\-]", body.upper().replace("$", "")) or re.search(r"[ABCDEHOQUVW]", body.upper()[1:]):
-            self._send(b"error:20")                # a word GRBL does not support
-            return True
-        if not _WORD.match(body) or "*" in body:
-            self._send(b"error:20" if _WORD.match(body) is None and body[:1].isalpha() else b"error:2")
-            return True
-        self.stats.accepted += 1
-        self.queue.append(_Cmd(n, body, True))
-        return True
-
-    # ---- buffered (thesis) --------------------------------------------------------------------
-    def _buffered_take(self, text: str) -> bool:
-        if text == self.cfg.queue_query:
-            self._send(self.cfg.queue_reply.format(n=len(self.planner) + len(self.queue)).encode())
-            return True
-        if len(self.planner) >= self.cfg.queue_size:
-            self.stats.rx_dropped_bytes += len(text) + 1   # instruction memory full: line lost
-            return True
-        self.stats.accepted += 1
-        self.planner.append(_Cmd(self.stats.accepted, text, True, dwell_end=self.cfg.move_s))
-        if self.head_end is None:
-            self.head_end = self.now + self.cfg.move_s
-        return True
-
 
 @dataclass
 class SimSummary:
