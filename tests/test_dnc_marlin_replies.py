@@ -119,10 +119,10 @@ def test_lost_ok_is_prodded_never_rewound_and_busy_holds_the_timeout():
     t[0] = 3.0
     p.tick(t[0])
     prod, = s.link.sent[len(before):]                  # a prod, not a line sent again
-    assert prod.startswith(f"N{p.next_n - 1} M105*")  # numbered: damage cannot make it another command
+    assert prod.startswith(f"N{p.win.next_n - 1} M105*")  # numbered: damage cannot make it another command
     assert s.stats.timeouts == 1
     p.on_line("ok T:21.0 /0.0 B:20.0 /0.0", t[0])      # its answer clears the window
-    assert not p.out
+    assert not p.win.out
 
 
 def test_plain_m105_prods_on_request():
@@ -133,24 +133,24 @@ def test_plain_m105_prods_on_request():
     p.tick(t[0])
     assert s.link.sent[len(before):] == ["M105\n"]
     p.on_line("ok T:21.0 /0.0 B:20.0 /0.0", t[0])
-    assert not p.out
+    assert not p.win.out
 
 
 def test_advanced_ok_resynchronises_from_n():
     s, p, t = make(advanced=True)
     p.pump()
-    n_sent = len(p.out)
+    n_sent = len(p.win.out)
     p.on_line("ok N5 P10 B0", t[0])                   # oks for 1..4 were lost: no matter
-    assert len(p.out) == n_sent - 5 and s.acked_index == 4
+    assert len(p.win.out) == n_sent - 5 and s.acked_index == 4
 
 
 def test_unsolicited_lines_are_ignored():
     s, p, t = make()
     p.pump()
-    n = len(p.out)
+    n = len(p.win.out)
     for line in ["echo:Unknown command", " T:20.0 /0.0", "wait", "//action:pause", "\ufffd\ufffdgarbage", "start?"]:
         p.on_line(line, t[0])
-    assert len(p.out) == n and s.stats.resend_requests == 0
+    assert len(p.win.out) == n and s.stats.resend_requests == 0
 
 
 def test_end_of_job_is_confirmed_by_a_numbered_m105():
@@ -178,7 +178,7 @@ def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_st
     after the copies answers."""
     s, p, t = make()
     p.pump()
-    k = p.next_n - 1                                   # N1..Nk in flight
+    k = p.win.next_n - 1                                   # N1..Nk in flight
     p.on_line("ok", t[0])
     p.on_line("ok", t[0])
     p.on_line("Error: Checksum mismatch", t[0])
@@ -200,7 +200,7 @@ def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_st
     p.on_line("ok T:21.3 /0.0 B:21.3 /0.0 @:64", t[0])  # the sync
     assert s.stats.resent_lines == k - 2               # one round only
     assert s.stats.stale_resends == k - 2
-    assert [e.n for e in p.out if e.n is not None and e.n <= k + 1] == []   # nothing left of them
+    assert [e.n for e in p.win.out if e.n is not None and e.n <= k + 1] == []   # nothing left of them
     assert s.acked_index >= k - 1                       # lines 1..k are done
 
 
@@ -211,7 +211,7 @@ def test_with_marlin_text_a_line_really_lost_behind_the_copies_is_still_resent()
     copy's rejection."""
     s, p, t = make(n=400)
     p.pump()
-    k = p.next_n - 1
+    k = p.win.next_n - 1
     p.on_line("ok", t[0])
     p.on_line("ok", t[0])
     p.on_line("Error:checksum mismatch, Last Line: 2", t[0])
@@ -241,7 +241,7 @@ def test_with_marlin_text_a_line_really_lost_behind_the_copies_is_still_resent()
     assert s.stats.resent_lines > len(copies)
     # a checksum error for a line whose copies are in flight is never taken for a copy's rejection
     resent = s.stats.resent_lines
-    m = p.next_n - 1
+    m = p.win.next_n - 1
     p.on_line(f"Error:checksum mismatch, Last Line: {m - 1}", t[0])
     p.on_line(f"Resend: {m}", t[0])
     p.pump()

@@ -70,7 +70,194 @@ class _Entry:
     resent: bool = False   # a copy sent again after a resend request
 
 
+class Window:
+    """The lines in flight: sent and not yet answered, in send order (``out``), each with its ring
+    bytes, and the history of the last ``history_lines`` numbered lines, to send again from.
+
+    The oldest ``command_queue`` lines in flight sit in the controller's command queue; the rest
+    must fit its receive ring (:meth:`fits`).
+    """
+
+    def __init__(self, s: Session):
+        self.s = s
+        self.cfg = s.cfg
+        self.out: deque[_Entry] = deque()
+        self.seq = 0
+        self.rtt = deque([0.05], maxlen=32)   # send-to-ok times (an overestimate of the round trip)
+        self.history: dict[int, _Entry] = {}
+        self.history_data: dict[int, bytes] = {}
+        self.hist_order: deque[int] = deque()
+        self.next_n = 1
+
+    def fits(self, nbytes: int, reserve: int) -> bool:
+        """Whether ``nbytes`` more can be sent with ``reserve`` bytes of the ring kept free."""
+        q = self.cfg.command_queue
+        if len(self.out) < q:
+            return True
+        rx = nbytes
+        for i, e in enumerate(self.out):
+            if i >= q:
+                rx += e.nbytes
+        return rx <= self.cfg.rx_buffer_bytes - reserve
+
+    def remember(self, entry: _Entry, data: bytes) -> None:
+        self.history[entry.n] = entry
+        self.history_data[entry.n] = data
+        self.hist_order.append(entry.n)
+        while len(self.hist_order) > self.cfg.history_lines:
+            old = self.hist_order.popleft()
+            self.history.pop(old, None)
+            self.history_data.pop(old, None)
+
+    def push(self, entry: _Entry) -> None:
+        self.seq += 1
+        entry.seq = self.seq
+        entry.sent_t = self.s.clock()
+        self.out.append(entry)
+
+    def expire_doomed(self, now: float) -> None:
+        """Rejected lines that were on the wire have arrived (and been dropped) after a round trip."""
+        limit = now - (2 * max(self.rtt) + 0.01)
+        if any(e.doomed and 0 <= e.doomed_t < limit for e in self.out):
+            self.out = deque(e for e in self.out if not (e.doomed and 0 <= e.doomed_t < limit))
+
+    def pop_through(self, pred) -> bool:
+        """Pop entries up to and including the oldest one matching ``pred``; False if none matches."""
+        if not any(pred(e) for e in self.out):
+            return False
+        while self.out:
+            e = self.out.popleft()
+            self.acked(e, sample=pred(e) and e.n is not None)
+            if pred(e):
+                return True
+        return True
+
+    def acked(self, e: _Entry, sample: bool = False) -> None:
+        self.s.acked(e.index)
+        if sample and not e.doomed:
+            self.rtt.append(self.s.clock() - e.sent_t)
+
+    def prune_read(self, last: int) -> None:
+        """The controller has accepted line ``last`` (it asks for ``last + 1``): it has read every
+        transmission sent up to the first one of ``last``, and of those only the newest
+        ``command_queue`` can still wait in its queue for an ok. Older ones were answered, their ok
+        lost or taken for a rejected line's: they leave the window (plain ok lags without this)."""
+        first = self.history.get(last)
+        if first is None or first.seq <= 0:
+            return
+        self.s.acked(first.index)          # progress: lines up to ``last`` are in
+        read = [i for i, e in enumerate(self.out) if e.seq <= first.seq]
+        excess = len(read) - self.cfg.command_queue
+        if excess <= 0:
+            return
+        drop = set(read[:excess])
+        for i in sorted(drop):
+            if not self.out[i].doomed:
+                self.acked(self.out[i])
+        self.out = deque(e for i, e in enumerate(self.out) if i not in drop)
+
+    def copies_unsynced(self) -> bool:
+        """Lines sent again are in flight with no M105 after them (a sync clears the window of the
+        copies the controller rejects or drops; a copied M105 is such a sync, else syncs chain)."""
+        for e in reversed(self.out):
+            if e.m105:
+                return False
+            if e.resent:
+                return True
+        return False
+
+    def ack_all(self) -> None:
+        """Everything in flight was accepted (a sync's answer proved it)."""
+        while self.out:
+            self.acked(self.out.popleft())
+
+
+class ResendTracker:
+    """What the controller's errors and resend requests have said so far.
+
+    An error line is kept (:meth:`note_error`) until its resend request, or an ok, arrives. The
+    lines to send again wait in ``resend_queue``; the copies sent and not yet answered, in
+    ``copies``. A request for the same line as the last one counts toward ``max_same_resend``,
+    and the requests expected as echoes of one rejection, toward ``stale_budget``.
+    """
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.resend_queue: deque[int] = deque()
+        self.after_resend = False
+        self.stale_n: int | None = None
+        self.stale_budget = 0
+        self.last_resend_n: int | None = None
+        self.same_resend = 0
+        self.max_acked_n = 0               # moves only on an explicit "ok N<n>" (a prod's answer also clears lost lines)
+        self.err_expect: int | None = None
+        self.err_got: int | None = None    # "expected line E got A": the rejected line's number
+        self.err_number = False            # the error was a line-number error (not a checksum)
+        self.copied: set[int] = set()      # line numbers sent again at least once
+        # copies (seq, n) not yet answered by a rejection or by a later sync's "ok T:"
+        self.copies: deque[tuple[int, int]] = deque()
+        self.err_expect_t = 0.0
+
+    def clear(self) -> None:
+        """The controller was reset: nothing it asked for is still wanted."""
+        self.resend_queue.clear()
+        self.copies.clear()
+
+    def note_error(self, low: str, now: float) -> None:
+        """Keep what an error line says: the line it expects next, the one it rejected, the kind."""
+        m = _EXPECTED.search(low)
+        self.err_got = None
+        self.err_number = bool(_NUMBER_ERROR.search(low))
+        if m:
+            self.err_expect = int(m.group(1))
+            self.err_got = int(m.group(2)) if m.group(2) else None
+        else:
+            m = _LAST_LINE.search(low)
+            if m:
+                self.err_expect = int(m.group(1)) + 1
+        self.err_expect_t = now
+
+    def take_error(self) -> tuple[int | None, bool]:
+        """The rejected line's number (if the error named it) and whether it was a number error;
+        both forgotten."""
+        got, self.err_got = self.err_got, None
+        number_error, self.err_number = self.err_number, False
+        return got, number_error
+
+    def note_copy(self, seq: int, n: int) -> None:
+        """Line ``n`` was sent again, as transmission ``seq``."""
+        self.copied.add(n)
+        self.copies.append((seq, n))
+        if len(self.copies) > self.cfg.history_lines:
+            self.copies.popleft()      # (a sync's answer normally clears them long before)
+
+    def copies_read_before(self, seq: int) -> None:
+        """Every copy sent before transmission ``seq`` has been read: accepted or already rejected."""
+        while self.copies and self.copies[0][0] < seq:
+            self.copies.popleft()
+
+    def drop_copy(self, pred) -> tuple[int, int] | None:
+        """Forget the oldest unanswered copy matching ``pred(n)``; the (seq, n) forgotten, if any."""
+        c = next((c for c in self.copies if pred(c[1])), None)
+        if c is not None:
+            self.copies.remove(c)
+        return c
+
+    def count_request(self, n: int) -> None:
+        """One more request for line ``n``; too many in a row for the same line aborts."""
+        if n == self.last_resend_n:
+            self.same_resend += 1
+            if self.same_resend >= self.cfg.max_same_resend:
+                raise StreamAbort(f"the controller keeps requesting line N{n} "
+                                  f"({self.same_resend} times in a row); communication is stuck")
+        else:
+            self.last_resend_n, self.same_resend = n, 1
+
+
 class MarlinProtocol:
+    """The protocol: what to send next (job lines, prods, syncs, copies) and what each reply means,
+    over a :class:`Window` of the lines in flight and a :class:`ResendTracker`."""
+
     name = "marlin"
 
     def __init__(self, s: Session):
@@ -79,27 +266,8 @@ class MarlinProtocol:
         self._reset_state()
 
     def _reset_state(self) -> None:
-        self.out: deque[_Entry] = deque()
-        self.seq = 0
-        self.rtt = deque([0.05], maxlen=32)   # send-to-ok times (an overestimate of the round trip)
-        self.history: dict[int, _Entry] = {}
-        self.history_data: dict[int, bytes] = {}
-        self.hist_order: deque[int] = deque()
-        self.next_n = 1
-        self.resend_queue: deque[int] = deque()
-        self.after_resend = False
-        self.stale_n: int | None = None
-        self.stale_budget = 0
-        self.last_resend_n: int | None = None
-        self.same_resend = 0
-        self.max_acked_n = 0
-        self.err_expect: int | None = None
-        self.err_got: int | None = None    # "expected line E got A": the rejected line's number
-        self.err_number = False            # the error was a line-number error (not a checksum)
-        self.copied: set[int] = set()      # line numbers sent again at least once
-        # copies (seq, n) not yet answered by a rejection or by a later sync's "ok T:"
-        self.copies: deque[tuple[int, int]] = deque()
-        self.err_expect_t = 0.0
+        self.win = Window(self.s)
+        self.rs = ResendTracker(self.cfg)
         self.since_sync = 0
         self.end_phase = False
         self.confirmed = False
@@ -140,9 +308,8 @@ class MarlinProtocol:
                 raise StreamAbort("the controller does not answer M110 (wrong port, baud rate or protocol?)")
 
     def on_reset(self) -> None:
-        self.out.clear()
-        self.resend_queue.clear()
-        self.copies.clear()
+        self.win.out.clear()
+        self.rs.clear()
 
     def on_reconnect(self) -> None:
         """Terminate any half-sent line, then prod: the line-number check finds what was lost."""
@@ -154,7 +321,7 @@ class MarlinProtocol:
         self.s.send(b"M410\n")     # emergency parser: acts on receipt, empties the planner
 
     def done(self) -> bool:
-        return self.confirmed and not self.resend_queue
+        return self.confirmed and not self.rs.resend_queue
 
     def resume_point(self) -> tuple[int, bool]:
         return self.s.executed_index + 1, self.s.executed_known
@@ -164,74 +331,45 @@ class MarlinProtocol:
         if numbered is None:
             numbered = self.cfg.checksum_every_line or self.cfg.numbered_prods
         if numbered:
-            return len(str(self.next_n)) + 11      # "N<n> M105*<cs>\n"
+            return len(str(self.win.next_n)) + 11      # "N<n> M105*<cs>\n"
         return len(PROD) + 1
 
     def _can_send(self, nbytes: int, reserve: int | None = None) -> bool:
-        q = self.cfg.command_queue
-        if len(self.out) < q:
+        if len(self.win.out) < self.cfg.command_queue:
             return True
         if reserve is None:
             # room for one prod (numbered, as at the end of the job) and a newline after a reconnect
             reserve = self._prod_bytes(numbered=True) + 1
-        rx = nbytes
-        for i, e in enumerate(self.out):
-            if i >= q:
-                rx += e.nbytes
-        return rx <= self.cfg.rx_buffer_bytes - reserve
-
-    def _remember(self, entry: _Entry, data: bytes) -> None:
-        self.history[entry.n] = entry
-        self.history_data[entry.n] = data
-        self.hist_order.append(entry.n)
-        while len(self.hist_order) > self.cfg.history_lines:
-            old = self.hist_order.popleft()
-            self.history.pop(old, None)
-            self.history_data.pop(old, None)
+        return self.win.fits(nbytes, reserve)
 
     def _send_numbered(self, command: str, index: int | None, *, sentinel: bool = False) -> None:
-        n = self.next_n
+        n = self.win.next_n
         data = frame_marlin(n, command)
         entry = _Entry(n, index, len(data), command == PROD, sentinel)
-        self._remember(entry, data)
-        self.next_n += 1
-        self._push(entry)
+        self.win.remember(entry, data)
+        self.win.next_n += 1
+        self.win.push(entry)
         self.s.send(data)
-
-    def _push(self, entry: _Entry) -> None:
-        self.seq += 1
-        entry.seq = self.seq
-        entry.sent_t = self.s.clock()
-        self.out.append(entry)
-
-    def _expire_doomed(self, now: float) -> None:
-        """Rejected lines that were on the wire have arrived (and been dropped) after a round trip."""
-        limit = now - (2 * max(self.rtt) + 0.01)
-        if any(e.doomed and 0 <= e.doomed_t < limit for e in self.out):
-            self.out = deque(e for e in self.out if not (e.doomed and 0 <= e.doomed_t < limit))
 
     def read_wait(self, now: float) -> float | None:
         return None                    # the link's own poll interval
 
     def pump(self) -> None:
         s = self.s
-        self._expire_doomed(s.clock())
+        self.win.expire_doomed(s.clock())
         while True:
-            if self.resend_queue:
-                n = self.resend_queue[0]
-                data = self.history_data[n]
+            if self.rs.resend_queue:
+                n = self.rs.resend_queue[0]
+                data = self.win.history_data[n]
                 if not self._can_send(len(data)):
                     return
-                self.resend_queue.popleft()
-                self.copied.add(n)
-                self._push(replace(self.history[n], resent=True))
-                self.copies.append((self.seq, n))
-                if len(self.copies) > self.cfg.history_lines:
-                    self.copies.popleft()      # (a sync's answer normally clears them long before)
+                self.rs.resend_queue.popleft()
+                self.win.push(replace(self.win.history[n], resent=True))
+                self.rs.note_copy(self.win.seq, n)
                 s.stats.resent_lines += 1
                 s.send(data)
                 continue
-            if self._copies_unsynced() and self._can_send(self._prod_bytes(numbered=True)):
+            if self.win.copies_unsynced() and self._can_send(self._prod_bytes(numbered=True)):
                 # Its "ok T:" proves every line sent before it was answered: the copies the
                 # controller rejected, or dropped as repeats without any ok, leave the window
                 s.stats.syncs += 1
@@ -239,7 +377,7 @@ class MarlinProtocol:
             end = len(s.job) if not s.stopping else s.next_index
             if s.next_index < end:
                 cmd = s.job[s.next_index]
-                if not self._can_send(len(cmd) + 12 + len(str(self.next_n))):
+                if not self._can_send(len(cmd) + 12 + len(str(self.win.next_n))):
                     return
                 s.next_index += 1          # before writing: a write that fails may still have reached it
                 self._send_numbered(cmd, s.next_index - 1)
@@ -256,31 +394,21 @@ class MarlinProtocol:
                 self._send_numbered(PROD, None, sentinel=True)
             return
 
-    def _copies_unsynced(self) -> bool:
-        """Lines sent again are in flight with no M105 after them (a sync clears the window of the
-        copies the controller rejects or drops; a copied M105 is such a sync, else syncs chain)."""
-        for e in reversed(self.out):
-            if e.m105:
-                return False
-            if e.resent:
-                return True
-        return False
-
     def _send_prod(self, numbered: bool = False, quiet: bool = False) -> bool:
         if quiet:
             # An earlier prod still unanswered after a second, longer quiet period was processed
             # (its ok lost) or lost on the way: forget it, or the window shrinks for good. Not while
             # a long-running command is in flight: the controller may simply not be reading.
-            if not any(e.index is not None and LONG_RUNNING.match(self.s.job[e.index]) for e in self.out):
-                self.out = deque(e for e in self.out if not e.quiet)
+            if not any(e.index is not None and LONG_RUNNING.match(self.s.job[e.index]) for e in self.win.out):
+                self.win.out = deque(e for e in self.win.out if not e.quiet)
         numbered = numbered or self.cfg.checksum_every_line or self.cfg.numbered_prods
         if quiet and not self._can_send(self._prod_bytes(numbered), reserve=0):
             return False
         if numbered:
             self._send_numbered(PROD, None, sentinel=self.end_phase)
-            self.out[-1].quiet = quiet
+            self.win.out[-1].quiet = quiet
         else:
-            self._push(_Entry(None, None, len(PROD) + 1, True, quiet=quiet))
+            self.win.push(_Entry(None, None, len(PROD) + 1, True, quiet=quiet))
             self.s.send(f"{PROD}\n".encode())
         return True
 
@@ -295,9 +423,9 @@ class MarlinProtocol:
         self._send_prod(numbered=self.end_phase, quiet=True)
 
     def tick(self, now: float) -> None:
-        if self.err_expect is not None and now - self.err_expect_t > 0.2:
-            self._resend(self.err_expect, now)
-        waiting = bool(self.out) or (self.end_phase and not self.confirmed)
+        if self.rs.err_expect is not None and now - self.rs.err_expect_t > 0.2:
+            self._resend(self.rs.err_expect, now)
+        waiting = bool(self.win.out) or (self.end_phase and not self.confirmed)
         # back off: quiet_s, 2x, 4x, then every 4x while nothing answers
         interval = self.cfg.quiet_s * min(4, 2 ** max(0, self.prods_unanswered - 1))
         if waiting and now - self.last_progress > self.cfg.quiet_s and now - self.last_prod > interval:
@@ -310,38 +438,37 @@ class MarlinProtocol:
             return
         head = low[:2].lower()
         if head == "ok":
-            if self.err_expect is not None:
-                self._resend(self.err_expect, now)
+            if self.rs.err_expect is not None:
+                self._resend(self.rs.err_expect, now)
             self._on_ok(low, now)
             return
         m = _RESEND.match(low)
         if m:
-            self.err_expect = None
+            self.rs.err_expect = None
             self._resend(int(m.group(1)), now)
             return
         lower = low.lower()
         if lower.startswith(("error", "!!")):
             self._on_error(low, now)
             return
-        if self.err_expect is not None:
-            self._resend(self.err_expect, now)
+        if self.rs.err_expect is not None:
+            self._resend(self.rs.err_expect, now)
         if "busy:" in lower:
             self.s.stats.busy += 1
             self.last_progress = now
             return
         m = _EXECUTED.match(low)
         if m:
-            entry = self.history.get(int(m.group(1)))
+            entry = self.win.history.get(int(m.group(1)))
             if entry is not None and entry.index is not None:
                 self.s.executed(entry.index)
             return
-        if lower == "wait" and self.out:
+        if lower == "wait" and self.win.out:
             self.last_progress = min(self.last_progress, now - self.cfg.quiet_s - 1)
             return
         if self.sentinel_ok and "t:" in lower:
             # the end-of-job M105's own report after its plain "ok": the same proof as "ok T:"
-            while self.out:
-                self._acked(self.out.popleft())
+            self.win.ack_all()
             self.sentinel_ok = False
             self.confirmed = True
             return
@@ -353,29 +480,12 @@ class MarlinProtocol:
         self.last_progress = now
         self.prods_unanswered = 0
 
-    def _pop_through(self, pred) -> bool:
-        """Pop entries up to and including the oldest one matching ``pred``; False if none matches."""
-        if not any(pred(e) for e in self.out):
-            return False
-        while self.out:
-            e = self.out.popleft()
-            self._acked(e, sample=pred(e) and e.n is not None)
-            if pred(e):
-                return True
-        return True
-
-    def _acked(self, e: _Entry, sample: bool = False) -> None:
-        # max_acked_n moves only on an explicit "ok N<n>": a prod's answer also clears lines lost on the way
-        self.s.acked(e.index)
-        if sample and not e.doomed:
-            self.rtt.append(self.s.clock() - e.sent_t)
-
     def _on_ok(self, low: str, now: float) -> None:
         self._progress(now)
         has_t = "T:" in low
         m = _OK_N.search(low) if self.advanced and not has_t else None
-        if self.after_resend:
-            self.after_resend = False
+        if self.rs.after_resend:
+            self.rs.after_resend = False
             # the ok after a resend request acknowledges the rejected line, not a processed one;
             # "ok T:" answers an M105 and "ok N<n>" names its line (firmware that sends no ok after
             # a resend request, 2.0.x, lets the next real ok come first)
@@ -385,36 +495,33 @@ class MarlinProtocol:
             n = int(m.group(1))
             # "ok N<n>": line n was accepted and processed, so was every line before it, even one
             # we took as rejected (a controller may ask for a line still on its way, then take it)
-            target = next((e for e in self.out if e.n == n), None)
-            if self._pop_through(lambda e: e.n == n):
-                self.max_acked_n = max(self.max_acked_n, n)
-                first = self.history.get(n)
+            target = next((e for e in self.win.out if e.n == n), None)
+            if self.win.pop_through(lambda e: e.n == n):
+                self.rs.max_acked_n = max(self.rs.max_acked_n, n)
+                first = self.win.history.get(n)
                 if first is not None:
                     self.s.acked(first.index)
-                while self.resend_queue and self.resend_queue[0] <= n:
-                    self.resend_queue.popleft()
+                while self.rs.resend_queue and self.rs.resend_queue[0] <= n:
+                    self.rs.resend_queue.popleft()
             if self.end_phase and target is not None and target.sentinel:
                 self.sentinel_ok = True   # "ok N.." before the M105's own " T:" report
             return
         if has_t:
-            first = next((e for e in self.out if e.m105), None)
-            self._pop_through(lambda e: e.m105)
+            first = next((e for e in self.win.out if e.m105), None)
+            self.win.pop_through(lambda e: e.m105)
             if first is not None:
-                # every copy sent before this M105 has been read: accepted or already rejected
-                while self.copies and self.copies[0][0] < first.seq:
-                    self.copies.popleft()
+                self.rs.copies_read_before(first.seq)
             if self.end_phase and first is not None and first.sentinel:
                 # only a numbered M105 can have answered: it was accepted, so was every line before
-                while self.out:
-                    self._acked(self.out.popleft())
+                self.win.ack_all()
                 self.confirmed = True
             return
         if self.advanced:
-            first = next((e for e in self.out if e.n is None), None)
-            self._pop_through(lambda e: e.n is None)
-        elif self.out:
-            first = self.out.popleft()
-            self._acked(first, sample=True)
+            first = next((e for e in self.win.out if e.n is None), None)
+            self.win.pop_through(lambda e: e.n is None)
+        elif self.win.out:
+            first = self.win.out.popleft()
+            self.win.acked(first, sample=True)
         else:
             first = None
         if self.end_phase and first is not None and first.sentinel:
@@ -425,67 +532,35 @@ class MarlinProtocol:
         self._progress(now)
         if _FATAL.search(low):
             raise StreamAbort(f"controller error: {low}")
-        m = _EXPECTED.search(low)
-        self.err_got = None
-        self.err_number = bool(_NUMBER_ERROR.search(low))
-        if m:
-            self.err_expect = int(m.group(1))
-            self.err_got = int(m.group(2)) if m.group(2) else None
-        else:
-            m = _LAST_LINE.search(low)
-            if m:
-                self.err_expect = int(m.group(1)) + 1
-        self.err_expect_t = now
-
-    def _prune_read(self, last: int) -> None:
-        """The controller has accepted line ``last`` (it asks for ``last + 1``): it has read every
-        transmission sent up to the first one of ``last``, and of those only the newest
-        ``command_queue`` can still wait in its queue for an ok. Older ones were answered, their ok
-        lost or taken for a rejected line's: they leave the window (plain ok lags without this)."""
-        first = self.history.get(last)
-        if first is None or first.seq <= 0:
-            return
-        self.s.acked(first.index)          # progress: lines up to ``last`` are in
-        read = [i for i, e in enumerate(self.out) if e.seq <= first.seq]
-        excess = len(read) - self.cfg.command_queue
-        if excess <= 0:
-            return
-        drop = set(read[:excess])
-        for i in sorted(drop):
-            if not self.out[i].doomed:
-                self._acked(self.out[i])
-        self.out = deque(e for i, e in enumerate(self.out) if i not in drop)
+        self.rs.note_error(low, now)
 
     def _resend(self, n: int, now: float) -> None:
         s = self.s
-        self.err_expect = None
-        self.after_resend = True
+        self.rs.err_expect = None
+        self.rs.after_resend = True
         self.sentinel_ok = False
         self._progress(now)
         s.stats.resend_requests += 1
-        got, self.err_got = self.err_got, None
-        number_error, self.err_number = self.err_number, False
-        self._prune_read(n - 1)
-        n_on_its_way = n == self.next_n or any(e.n == n and not e.doomed for e in self.out)
-        if got is not None and got < n and got in self.copied and n_on_its_way:
+        got, number_error = self.rs.take_error()
+        self.win.prune_read(n - 1)
+        n_on_its_way = n == self.win.next_n or any(e.n == n and not e.doomed for e in self.win.out)
+        if got is not None and got < n and got in self.rs.copied and n_on_its_way:
             # The controller rejected a copy of line `got`, which it already has, and line n is on
             # its way (or not sent yet): an echo of a copy sent after a request for a line still in
             # flight. Resending would only make more copies to reject, request after request.
             s.stats.stale_resends += 1
-            copy = next((i for i, e in enumerate(self.out) if e.n == got and e.resent), None)
+            copy = next((i for i, e in enumerate(self.win.out) if e.n == got and e.resent), None)
             if copy is not None:
-                del self.out[copy]     # that copy was read and rejected
-            c = next((c for c in self.copies if c[1] == got), None)
-            if c is not None:
-                self.copies.remove(c)
+                del self.win.out[copy]     # that copy was read and rejected
+            self.rs.drop_copy(lambda k: k == got)
             return
-        if self.stale_n == n and self.stale_budget > 0:
+        if self.rs.stale_n == n and self.rs.stale_budget > 0:
             # caused by a line sent before we handled the first request for n
-            self.stale_budget -= 1
+            self.rs.stale_budget -= 1
             s.stats.stale_resends += 1
-            for i, e in enumerate(self.out):
+            for i, e in enumerate(self.win.out):
                 if e.doomed:
-                    del self.out[i]        # the stale request was that line being read and rejected
+                    del self.win.out[i]        # the stale request was that line being read and rejected
                     break
             return
         if got is None and number_error and n_on_its_way:
@@ -493,45 +568,38 @@ class MarlinProtocol:
             # before n are unanswered is the oldest of them being read and rejected (the controller
             # has those lines already). Each such error consumes one copy, so a line n really lost
             # is still asked for once the copies are used up (a sync's "ok T:" clears them too).
-            c = next((c for c in self.copies if c[1] < n), None)
+            c = self.rs.drop_copy(lambda k: k < n)
             if c is not None:
                 s.stats.stale_resends += 1
-                self.copies.remove(c)
-                i = next((i for i, e in enumerate(self.out) if e.seq == c[0]), None)
+                i = next((i for i, e in enumerate(self.win.out) if e.seq == c[0]), None)
                 if i is not None:
-                    del self.out[i]    # that copy was read and rejected
+                    del self.win.out[i]    # that copy was read and rejected
                 return
-        if n > self.next_n or (n < self.next_n and n not in self.history):
-            lo = self.hist_order[0] if self.hist_order else self.next_n
+        if n > self.win.next_n or (n < self.win.next_n and n not in self.win.history):
+            lo = self.win.hist_order[0] if self.win.hist_order else self.win.next_n
             raise StreamAbort(f"the controller asks to resend line N{n}, outside the history "
-                              f"(N{lo}..N{self.next_n - 1}); stopping instead of guessing")
-        if self.advanced and n <= self.max_acked_n:
+                              f"(N{lo}..N{self.win.next_n - 1}); stopping instead of guessing")
+        if self.advanced and n <= self.rs.max_acked_n:
             raise StreamAbort(f"the controller asks to resend line N{n}, which it already acknowledged "
                               f"(its line counter went back: reset or noise); stopping")
-        if n == self.last_resend_n:
-            self.same_resend += 1
-            if self.same_resend >= self.cfg.max_same_resend:
-                raise StreamAbort(f"the controller keeps requesting line N{n} "
-                                  f"({self.same_resend} times in a row); communication is stuck")
-        else:
-            self.last_resend_n, self.same_resend = n, 1
+        self.rs.count_request(n)
         # rejected lines keep their place (and their ring space) until an ok, a stale request or a
         # later line's ok shows the controller has read them
         # Every line in flight that is not n will be rejected with one more request for n: the
         # lines after n, and copies sent again of lines before it (a controller may ask for a
         # line still on its way, then accept it and reject the copies: OctoPrint's virtual printer)
-        in_flight = sum(1 for e in self.out if e.n is not None and not e.doomed and e.n != n
+        in_flight = sum(1 for e in self.win.out if e.n is not None and not e.doomed and e.n != n
                         and (e.n > n or e.resent))
         # A doomed M105 stays an M105: its "ok T:", if it was accepted after all, proves what was
         # sent before it; attributing that answer to a later copy would free ring space too early
-        self.out = deque(replace(e, doomed=True, index=None, sentinel=False, quiet=False,
+        self.win.out = deque(replace(e, doomed=True, index=None, sentinel=False, quiet=False,
                                  doomed_t=-1.0 if e.n == n else now)
-                         if e.n is not None and e.n >= n and not e.doomed else e for e in self.out)
-        self.resend_queue = deque(range(n, self.next_n))
+                         if e.n is not None and e.n >= n and not e.doomed else e for e in self.win.out)
+        self.rs.resend_queue = deque(range(n, self.win.next_n))
         # copies of n and later are rejected by this request: their echoes count on stale_budget
-        self.copies = deque(c for c in self.copies if c[1] < n)
-        self.stale_n = n
-        self.stale_budget = max(0, self.next_n - n - 1, in_flight)
+        self.rs.copies = deque(c for c in self.rs.copies if c[1] < n)
+        self.rs.stale_n = n
+        self.rs.stale_budget = max(0, self.win.next_n - n - 1, in_flight)
 
 
 def settle(s: Session, read, is_banner) -> list[str]:
