@@ -34,3 +34,15 @@ def test_the_checker_sees_an_upward_import(tmp_path):
     f = tmp_path / "x.py"
     f.write_text("import os\nfrom hybridfab.cli import main\n")
     assert (2, "hybridfab") in list(_imports(f))
+
+
+def test_import_linter_contracts_hold(tmp_path, monkeypatch, capsys):
+    """Both contracts of pyproject.toml: the three packages, and the layers inside hybridfab
+    (entry points > driver > additive | subtractive | dnc > gcode > shared domain data)."""
+    cli = pytest.importorskip("importlinter.cli", reason="import-linter (a test dependency) is not installed")
+    monkeypatch.chdir(ROOT)
+    monkeypatch.syspath_prepend(str(ROOT))
+    code = cli.lint_imports(config_filename=str(ROOT / "pyproject.toml"), cache_dir=str(tmp_path), no_logo=True)
+    out = capsys.readouterr().out
+    assert "inside hybridfab" in out and "0 broken" in out, out
+    assert code == 0, out
