@@ -115,7 +115,8 @@ def mapping_speed(n_points: int = 20_000, repeats: int = 5) -> dict:
 
 
 def whole_job(out_dir: Path) -> dict:
-    from hybridfab.subtractive.carve import load_job, run_job, write_outputs
+    from hybridfab.config.carve import load_job
+    from hybridfab.subtractive.carve import run_job, write_outputs
 
     here = Path(__file__).resolve().parents[1] / "examples" / "carve"
     with tempfile.TemporaryDirectory() as tmp:

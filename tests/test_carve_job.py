@@ -11,8 +11,9 @@ import pytest
 import trimesh
 
 from hybridfab.cli import main
+from hybridfab.config.carve import CarveJob, load_job
 from hybridfab.errors import UserError
-from hybridfab.subtractive.carve import CarveJob, load_job, run_job
+from hybridfab.subtractive.carve import run_job
 from hybridfab.subtractive.kinematics import fk
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "carve"

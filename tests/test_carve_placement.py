@@ -11,8 +11,9 @@ import pytest
 import trimesh
 
 from hybridfab.cli import main
+from hybridfab.config.carve import load_job
 from hybridfab.errors import UserError
-from hybridfab.subtractive.carve import load_job, run_job
+from hybridfab.subtractive.carve import run_job
 from hybridfab.subtractive.placement import parse_part_spec, read_placed_part, split_transform
 
 

@@ -56,10 +56,11 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from hybridfab.config import from_dict
+    from hybridfab.config.carve import CarveJob, load_job
     from hybridfab.errors import UserError
     from hybridfab.output import output_dir
     from hybridfab.progress import progress
-    from hybridfab.subtractive.carve import CarveJob, load_job, run_job, write_outputs
+    from hybridfab.subtractive.carve import run_job, write_outputs
     from hybridfab.subtractive.placement import parse_part_spec
 
     chain = None

@@ -1,6 +1,6 @@
-"""Job-file configuration: strict TOML → dataclass loading (here) and one module per job-file section
-(:mod:`.job` the job and its parts, layout and orient tables, :mod:`.plan` the [plan] table, :mod:`.slicing`
-the [slicing] table).
+"""Job-file configuration: strict TOML → dataclass loading (here), and one module per job file or
+section: :mod:`.job` (the print job: parts, [layout], [orient]), :mod:`.plan` ([plan]), :mod:`.slicing`
+([slicing]), :mod:`.carve` (the carve job file).
 
 Strict loading, with one-line errors and spelling suggestions.
 

@@ -1,0 +1,96 @@
+"""The carve job file (TOML): the keys of :class:`CarveJob`, its ``[part]`` table, and :func:`load_job`
+(paths relative to the file)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from hybridfab.config import from_dict, load_toml
+from hybridfab.errors import UserError
+
+
+@dataclass(frozen=True)
+class PartRef:
+    """``[part]``: a placed part of the print job, whose pose (and mesh, scale) carving uses."""
+
+    layout: str                                  # layout.json or plan.json (hybridfab layout / plan)
+    name: str = ""                               # the part's name; "": the file's only part
+    copy: int | None = None                      # 1, 2...; None: the part's only copy
+
+
+@dataclass(frozen=True)
+class CarveJob:
+    """A carving job (the keys of a carve TOML file)."""
+
+    mesh: str = ""                               # part mesh (STL/OBJ/3MF), in the part's frame;
+                                                 # default with [part]: the layout's mesh
+    image: str = ""                              # logo: PNG/JPG (raster) or SVG (required)
+    width_mm: float = 30.0                       # width of what is carved (inked bounding box)
+    machine: str = "hybrid-gantry"               # shipped profile name or a profile TOML path
+    at: tuple[float, float, float] | None = None  # surface point under the logo's centre (part frame)
+    angle_deg: float = 0.0                       # in-plane rotation, CCW seen from outside, from +X
+    depth_mm: float = 0.3                        # groove depth along the tool axis
+    spacing_mm: float = 0.5                      # path point spacing (before splitting at edges)
+    projection: Literal["flatten", "orthogonal"] = "flatten"
+    flatten_solver: str | tuple[str, ...] | None = None   # default: the flatten stage's DEFAULT_CHAIN
+    paths: Literal["contours", "edges", "centerline"] = "contours"
+    threshold: float | None = None               # gray level 1..255 below which a pixel is ink; None: Otsu
+    invert: bool = False                         # light ink on a dark background
+    simplify_mm: float = 0.05                    # Douglas-Peucker tolerance
+    order_solver: str = "two_opt"                # TSP solver for the polyline order
+    feed_mode: Literal["inverse_time", "units_per_minute"] = "inverse_time"
+    patch_radius_mm: float | None = None         # None: the logo's half diagonal + 4 mm (widened if
+                                                 # the logo does not fit); 0: the whole reachable part
+    pose: tuple[tuple[float, float, float, float], ...] | None = None  # 4x4 part pose on the bed
+    part: PartRef | None = None                  # pose, mesh and scale from the print layout
+    mesh_scale: float = 1.0
+    pole_deg: float = 2.0                        # tool axes this close to vertical: theta_z held/ramped
+    ramp_deg: float = 5.0                        # theta_z ramps stay within this cone
+    max_c_rate_deg_mm: float = 5.0               # theta_z rate limit inside the cone, deg per mm
+    time_limit_s: float = 30.0                   # per solver call (flatten, tsp)
+    seed: int = 0
+
+    def __post_init__(self):
+        if not self.image:
+            raise UserError("no image: give image = \"logo.png\" (PNG/JPG or SVG) or --image")
+        if not self.mesh and self.part is None:
+            raise UserError("no part: give mesh = \"part.stl\" (or --mesh), or a placed part of a "
+                            "layout ([part] layout/name, or --layout FILE --part NAME)")
+        for name in ("width_mm", "spacing_mm", "mesh_scale", "time_limit_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise UserError(f"{name} must be a positive number, got {v}")
+        if not (math.isfinite(self.depth_mm) and self.depth_mm >= 0):
+            raise UserError(f"depth_mm must be zero or positive, got {self.depth_mm}")
+        for name in ("angle_deg", "pole_deg", "ramp_deg", "max_c_rate_deg_mm"):
+            if not math.isfinite(getattr(self, name)):
+                raise UserError(f"{name} must be a finite number, got {getattr(self, name)}")
+        if self.at is not None and not all(math.isfinite(c) for c in self.at):
+            raise UserError(f"at must be three finite numbers x, y, z in mm, got {list(self.at)}")
+        if self.pose is not None and (len(self.pose) != 4 or any(len(r) != 4 for r in self.pose)):
+            raise UserError("pose must be a 4x4 matrix (4 rows of 4 numbers)")
+        if self.pose is not None and not all(math.isfinite(c) for r in self.pose for c in r):
+            raise UserError("pose must hold finite numbers only")
+
+
+def load_job(path: str | Path, overrides: dict | None = None) -> CarveJob:
+    """A carve TOML file (relative paths resolved against its folder), with ``overrides``."""
+    p = Path(path)
+    data = load_toml(p, "carve job")
+    for key in ("mesh", "image"):
+        if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
+            data[key] = str((p.parent / data[key]).resolve())
+    m = data.get("machine")
+    if isinstance(m, str) and m.endswith(".toml") and not Path(m).is_absolute():
+        data["machine"] = str((p.parent / m).resolve())
+    part = data.get("part")
+    if isinstance(part, dict) and isinstance(part.get("layout"), str) and not Path(part["layout"]).is_absolute():
+        data["part"] = {**part, "layout": str((p.parent / part["layout"]).resolve())}
+    over = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if isinstance(over.get("part"), dict) and isinstance(data.get("part"), dict):
+        over["part"] = {**data["part"], **over["part"]}   # --part alone keeps the file's layout
+    data.update(over)
+    return from_dict(CarveJob, data, f"carve job {p.name}")
