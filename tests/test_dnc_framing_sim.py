@@ -124,3 +124,20 @@ def test_a_damaged_unnumbered_m105_runs_as_another_command_a_numbered_one_is_rej
     # every damaged copy rejected (line number, checksum) or, without its N, an unknown command
     assert numbered.stats.corrupted == 200 and numbered.stats.accepted == 0
     assert numbered.executed == [] and numbered.stats.errors > 150
+
+
+def test_each_protocol_is_its_own_module_behind_the_core():
+    from hybridfab.dnc.simulator import PROTOCOLS, protocol_rules
+
+    for name in PROTOCOLS:
+        sim = ControllerSim(SimConfig(protocol=name))
+        assert sim.proto.name == name and type(sim.proto) is protocol_rules(name)
+        sim.reset(0.0)
+        banner = sim.take_output()
+        assert banner.startswith(b"\r\nGrbl") if name == "grbl" else banner.startswith(b"start\n")
+    with pytest.raises(ValueError, match="unknown simulated protocol 'smoothie'"):
+        ControllerSim(SimConfig(protocol="smoothie"))
+    # only Marlin reports executed lines; the buffered scheme never processes its queue
+    assert protocol_rules("marlin")(ControllerSim()).reports_executed
+    assert not protocol_rules("grbl")(ControllerSim()).reports_executed
+    assert not protocol_rules("buffered").processes_queue

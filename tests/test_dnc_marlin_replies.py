@@ -246,3 +246,52 @@ def test_with_marlin_text_a_line_really_lost_behind_the_copies_is_still_resent()
     p.on_line(f"Resend: {m}", t[0])
     p.pump()
     assert s.stats.resent_lines > resent
+
+
+def test_resend_tracker_reads_both_error_styles_and_forgets_after_taking():
+    from hybridfab.dnc.marlin import ResendTracker
+
+    rs = ResendTracker(StreamConfig())
+    rs.note_error("Error:expected line 5 got 3", 1.0)
+    assert (rs.err_expect, rs.err_expect_t) == (5, 1.0) and rs.take_error() == (3, True)
+    assert rs.take_error() == (None, False)
+    rs.note_error("Error:checksum mismatch, Last Line: 7", 2.0)
+    assert rs.err_expect == 8 and rs.take_error() == (None, False)
+    rs.note_error("Error:Line Number is not Last Line Number+1, Last Line: 9", 3.0)
+    assert rs.err_expect == 10 and rs.take_error() == (None, True)
+
+
+def test_resend_tracker_aborts_on_the_same_request_again_and_again():
+    from hybridfab.dnc.marlin import ResendTracker
+
+    rs = ResendTracker(StreamConfig(max_same_resend=3))
+    rs.count_request(4)
+    rs.count_request(5)                  # another line: the count starts again
+    rs.count_request(5)
+    with pytest.raises(StreamAbort, match="keeps requesting line N5"):
+        rs.count_request(5)
+
+
+def test_resend_tracker_copies_are_bounded_and_dropped_by_line():
+    from hybridfab.dnc.marlin import ResendTracker
+
+    rs = ResendTracker(StreamConfig(history_lines=3))
+    for seq, n in enumerate((7, 8, 9, 10), start=1):
+        rs.note_copy(seq, n)
+    assert list(rs.copies) == [(2, 8), (3, 9), (4, 10)] and rs.copied == {7, 8, 9, 10}
+    assert rs.drop_copy(lambda k: k > 8) == (3, 9) and rs.drop_copy(lambda k: k > 10) is None
+    rs.copies_read_before(4)
+    assert list(rs.copies) == [(4, 10)]
+
+
+def test_window_counts_only_lines_beyond_the_queue_against_the_ring():
+    from hybridfab.dnc.marlin import _Entry
+
+    s, p, _ = make(n=0, command_queue=2, rx_buffer_bytes=30)
+    w = p.win
+    for k in range(4):
+        w.push(_Entry(k + 1, k, 10))
+    # 2 lines in the queue, 2 x 10 bytes in the ring: 8 more fit with 2 kept free, 9 do not
+    assert w.fits(8, reserve=2) and not w.fits(9, reserve=2)
+    w.pop_through(lambda e: e.n == 1)
+    assert len(w.out) == 3 and s.acked_index == 0 and w.fits(18, reserve=2) and not w.fits(19, reserve=2)
