@@ -169,6 +169,9 @@ def protocol_rules(name: str) -> type[SimProtocol]:
 
 
 class ControllerSim:
+    """The controller's core: receive ring, command queue, planner, oks, faults; ``proto`` (a
+    :class:`SimProtocol` chosen by ``SimConfig.protocol``) decides what the protocol decides."""
+
     def __init__(self, config: SimConfig | None = None, faults: Faults | None = None):
         self.cfg = config or SimConfig()
         self.faults = faults or Faults()
