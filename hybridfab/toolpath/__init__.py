@@ -9,8 +9,8 @@ one island or part to the next is the writer's (or the print planner's) job, exc
 imported file, where the original approach travel is kept as the first path of the island.
 
 All coordinates are millimetres in the bed frame; filament amounts are millimetres of filament.
-Shared domain data: the slicer and the print planner (``additive/``) build it, the writers,
-the importer and the estimator (``gcode/``) read it; it imports neither.
+Shared domain data: the slicer, the G-code importer and the print planner (``additive/``) build it,
+the G-code writers (``gcode/``) read it; it imports neither.
 """
 
 from __future__ import annotations
