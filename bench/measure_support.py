@@ -46,7 +46,7 @@ def unsupported_mm(part, threshold_deg: float = 45.0, step_mm: float = 0.5) -> f
     """Length of extrusion further than w/2 + h*tan(threshold) from the layer below's extrusion."""
     import shapely
 
-    from hybridfab.gcode.features import Feature
+    from hybridfab.toolpath.features import Feature
 
     checked = {Feature.EXTERNAL_PERIMETER, Feature.PERIMETER, Feature.OVERHANG_PERIMETER, Feature.BOTTOM,
                Feature.GAP_FILL}
@@ -78,11 +78,11 @@ def main(names: list[str], overrides: list[str]) -> None:
 
     from hybridfab.additive import prusaslicer
     from hybridfab.additive.gcode_import import import_gcode
-    from hybridfab.additive.settings import SliceSettings, apply_overrides
     from hybridfab.additive.slicing import slice_mesh
     from hybridfab.additive.slicing.part import place_centred
-    from hybridfab.gcode.features import Feature
+    from hybridfab.config.slicing import SliceSettings, apply_overrides
     from hybridfab.machine import load_machine
+    from hybridfab.toolpath.features import Feature
 
     machine = load_machine("desktop")
     s = SliceSettings(perimeters=2, top_layers=3, bottom_layers=3, infill_density=0.17,

@@ -11,9 +11,10 @@ import pytest
 import trimesh
 
 from hybridfab.cli import main
+from hybridfab.config.carve import CarveJob, load_job
 from hybridfab.errors import UserError
-from hybridfab.subtractive.carve import CarveJob, load_job, run_job
-from hybridfab.subtractive.kinematics import fk
+from hybridfab.kinematics import fk
+from hybridfab.subtractive.carve import run_job
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "carve"
 

@@ -8,8 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybridfab.errors import UserError
-from hybridfab.machine import load_machine
-from hybridfab.subtractive.kinematics import (
+from hybridfab.kinematics import (
     HeadGeometry,
     check_limits,
     fk,
@@ -18,6 +17,7 @@ from hybridfab.subtractive.kinematics import (
     to_machine_frame,
     wrap_c,
 )
+from hybridfab.machine import load_machine
 
 D = (0.0, 100.0, 120.0)
 

@@ -119,10 +119,10 @@ def test_lost_ok_is_prodded_never_rewound_and_busy_holds_the_timeout():
     t[0] = 3.0
     p.tick(t[0])
     prod, = s.link.sent[len(before):]                  # a prod, not a line sent again
-    assert prod.startswith(f"N{p.next_n - 1} M105*")  # numbered: damage cannot make it another command
+    assert prod.startswith(f"N{p.win.next_n - 1} M105*")  # numbered: damage cannot make it another command
     assert s.stats.timeouts == 1
     p.on_line("ok T:21.0 /0.0 B:20.0 /0.0", t[0])      # its answer clears the window
-    assert not p.out
+    assert not p.win.out
 
 
 def test_plain_m105_prods_on_request():
@@ -133,24 +133,24 @@ def test_plain_m105_prods_on_request():
     p.tick(t[0])
     assert s.link.sent[len(before):] == ["M105\n"]
     p.on_line("ok T:21.0 /0.0 B:20.0 /0.0", t[0])
-    assert not p.out
+    assert not p.win.out
 
 
 def test_advanced_ok_resynchronises_from_n():
     s, p, t = make(advanced=True)
     p.pump()
-    n_sent = len(p.out)
+    n_sent = len(p.win.out)
     p.on_line("ok N5 P10 B0", t[0])                   # oks for 1..4 were lost: no matter
-    assert len(p.out) == n_sent - 5 and s.acked_index == 4
+    assert len(p.win.out) == n_sent - 5 and s.acked_index == 4
 
 
 def test_unsolicited_lines_are_ignored():
     s, p, t = make()
     p.pump()
-    n = len(p.out)
+    n = len(p.win.out)
     for line in ["echo:Unknown command", " T:20.0 /0.0", "wait", "//action:pause", "\ufffd\ufffdgarbage", "start?"]:
         p.on_line(line, t[0])
-    assert len(p.out) == n and s.stats.resend_requests == 0
+    assert len(p.win.out) == n and s.stats.resend_requests == 0
 
 
 def test_end_of_job_is_confirmed_by_a_numbered_m105():
@@ -178,7 +178,7 @@ def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_st
     after the copies answers."""
     s, p, t = make()
     p.pump()
-    k = p.next_n - 1                                   # N1..Nk in flight
+    k = p.win.next_n - 1                                   # N1..Nk in flight
     p.on_line("ok", t[0])
     p.on_line("ok", t[0])
     p.on_line("Error: Checksum mismatch", t[0])
@@ -200,7 +200,7 @@ def test_a_request_for_a_line_still_in_flight_is_sent_once_and_its_echoes_are_st
     p.on_line("ok T:21.3 /0.0 B:21.3 /0.0 @:64", t[0])  # the sync
     assert s.stats.resent_lines == k - 2               # one round only
     assert s.stats.stale_resends == k - 2
-    assert [e.n for e in p.out if e.n is not None and e.n <= k + 1] == []   # nothing left of them
+    assert [e.n for e in p.win.out if e.n is not None and e.n <= k + 1] == []   # nothing left of them
     assert s.acked_index >= k - 1                       # lines 1..k are done
 
 
@@ -211,7 +211,7 @@ def test_with_marlin_text_a_line_really_lost_behind_the_copies_is_still_resent()
     copy's rejection."""
     s, p, t = make(n=400)
     p.pump()
-    k = p.next_n - 1
+    k = p.win.next_n - 1
     p.on_line("ok", t[0])
     p.on_line("ok", t[0])
     p.on_line("Error:checksum mismatch, Last Line: 2", t[0])
@@ -241,8 +241,57 @@ def test_with_marlin_text_a_line_really_lost_behind_the_copies_is_still_resent()
     assert s.stats.resent_lines > len(copies)
     # a checksum error for a line whose copies are in flight is never taken for a copy's rejection
     resent = s.stats.resent_lines
-    m = p.next_n - 1
+    m = p.win.next_n - 1
     p.on_line(f"Error:checksum mismatch, Last Line: {m - 1}", t[0])
     p.on_line(f"Resend: {m}", t[0])
     p.pump()
     assert s.stats.resent_lines > resent
+
+
+def test_resend_tracker_reads_both_error_styles_and_forgets_after_taking():
+    from hybridfab.dnc.marlin import ResendTracker
+
+    rs = ResendTracker(StreamConfig())
+    rs.note_error("Error:expected line 5 got 3", 1.0)
+    assert (rs.err_expect, rs.err_expect_t) == (5, 1.0) and rs.take_error() == (3, True)
+    assert rs.take_error() == (None, False)
+    rs.note_error("Error:checksum mismatch, Last Line: 7", 2.0)
+    assert rs.err_expect == 8 and rs.take_error() == (None, False)
+    rs.note_error("Error:Line Number is not Last Line Number+1, Last Line: 9", 3.0)
+    assert rs.err_expect == 10 and rs.take_error() == (None, True)
+
+
+def test_resend_tracker_aborts_on_the_same_request_again_and_again():
+    from hybridfab.dnc.marlin import ResendTracker
+
+    rs = ResendTracker(StreamConfig(max_same_resend=3))
+    rs.count_request(4)
+    rs.count_request(5)                  # another line: the count starts again
+    rs.count_request(5)
+    with pytest.raises(StreamAbort, match="keeps requesting line N5"):
+        rs.count_request(5)
+
+
+def test_resend_tracker_copies_are_bounded_and_dropped_by_line():
+    from hybridfab.dnc.marlin import ResendTracker
+
+    rs = ResendTracker(StreamConfig(history_lines=3))
+    for seq, n in enumerate((7, 8, 9, 10), start=1):
+        rs.note_copy(seq, n)
+    assert list(rs.copies) == [(2, 8), (3, 9), (4, 10)] and rs.copied == {7, 8, 9, 10}
+    assert rs.drop_copy(lambda k: k > 8) == (3, 9) and rs.drop_copy(lambda k: k > 10) is None
+    rs.copies_read_before(4)
+    assert list(rs.copies) == [(4, 10)]
+
+
+def test_window_counts_only_lines_beyond_the_queue_against_the_ring():
+    from hybridfab.dnc.marlin import _Entry
+
+    s, p, _ = make(n=0, command_queue=2, rx_buffer_bytes=30)
+    w = p.win
+    for k in range(4):
+        w.push(_Entry(k + 1, k, 10))
+    # 2 lines in the queue, 2 x 10 bytes in the ring: 8 more fit with 2 kept free, 9 do not
+    assert w.fits(8, reserve=2) and not w.fits(9, reserve=2)
+    w.pop_through(lambda e: e.n == 1)
+    assert len(w.out) == 3 and s.acked_index == 0 and w.fits(18, reserve=2) and not w.fits(19, reserve=2)

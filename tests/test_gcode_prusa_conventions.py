@@ -14,8 +14,8 @@ import pytest
 import trimesh
 
 from hybridfab.cli import main
-from hybridfab.gcode.features import _TO_PRUSA, Feature, feature_from_label
 from hybridfab.gcode.parser import parse_file
+from hybridfab.toolpath.features import _TO_PRUSA, Feature, feature_from_label
 
 #: PrusaSlicer 2.5's extrusion role names (ExtrusionEntity::role_to_string)
 PRUSA_ROLES = {"Perimeter", "External perimeter", "Overhang perimeter", "Internal infill", "Solid infill",

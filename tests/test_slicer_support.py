@@ -8,13 +8,13 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hybridfab.additive.settings import SliceSettings, apply_overrides
 from hybridfab.additive.slicing import slice_mesh
-from hybridfab.additive.toolpath import Plate
+from hybridfab.config.slicing import SliceSettings, apply_overrides
 from hybridfab.errors import UserError
-from hybridfab.gcode.features import Feature
 from hybridfab.gcode.writer import write_plate
 from hybridfab.machine import load_machine
+from hybridfab.toolpath import Plate
+from hybridfab.toolpath.features import Feature
 
 MACHINE = load_machine("desktop")
 SUPPORT = {Feature.SUPPORT, Feature.SUPPORT_INTERFACE}

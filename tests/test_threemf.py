@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 from hybridfab.additive.layout import plan_layout, write_plate
 from hybridfab.additive.plan import part_settings, slice_layout
 from hybridfab.cli import main
+from hybridfab.config.job import job_from_dict, plate_job
 from hybridfab.errors import UserError
-from hybridfab.job import job_from_dict, plate_job
 from hybridfab.threemf import parse_transform, read_plate
 
 NS = "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"

@@ -1,6 +1,6 @@
 """Split an external slicer's G-code back into the toolpath model, by part and layer.
 
-``import_gcode(path_or_parsed)`` returns a :class:`~hybridfab.additive.toolpath.Plate` whose
+``import_gcode(path_or_parsed)`` returns a :class:`~hybridfab.toolpath.Plate` whose
 ``sequence`` is the file's own block order, so that ``write_plate(plate, machine)`` reproduces
 the same moves, and ``write_plate(plate, machine, sequence=...)`` re-orders whole blocks.
 
@@ -18,11 +18,11 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
-from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Path, Plate
-from hybridfab.gcode.features import Feature, feature_from_label
+from formulations.tolerances import TOL
 from hybridfab.gcode.moves import Kind, ParsedGCode
 from hybridfab.gcode.parser import parse_file, parse_gcode
-from hybridfab.geometry.tolerances import TOL
+from hybridfab.toolpath import Island, Layer, PartToolpath, Path, Plate
+from hybridfab.toolpath.features import Feature, feature_from_label
 
 #: states the writer re-creates itself, so they are not kept as raw lines inside blocks
 _ABSORBED = ("G90", "G91", "G92", "G20", "G21", "M82", "M83", "M486", "EXCLUDE_OBJECT")

@@ -198,7 +198,7 @@ def plan_postprocess(path: Path, machine: Machine, strategy: str, env: dict, che
     """Plan the file's plate; returns (outcome, new text or None). Raises UserError for errors."""
     from hybridfab.additive.gcode_import import import_gcode
     from hybridfab.additive.plan import StrategyImpossible, move_settings, plan_plate
-    from hybridfab.additive.plan_settings import PlanSettings
+    from hybridfab.config.plan import PlanSettings
     from hybridfab.gcode.estimate import estimate_parsed
     from hybridfab.gcode.parser import parse_gcode
     from hybridfab.gcode.plan_writer import slicer_states

@@ -59,7 +59,7 @@ def load_job_or_plate(args):
     import dataclasses
     from pathlib import Path
 
-    from hybridfab.job import load_job, plate_job
+    from hybridfab.config.job import load_job, plate_job
 
     if Path(args.job).suffix.lower() == ".3mf":
         job = plate_job(args.job, args.machine or "desktop", keep_placement=args.keep_placement)

@@ -59,11 +59,12 @@ def print_outcome(data: dict, out, quiet: bool) -> None:
 
 def run(args) -> int:
     from hybridfab.additive.plan import run_plan
+    from hybridfab.report.plan_report import write_report
 
     job = load_job_or_plate(args)
     if args.strategy:
         job = job.replace(plan=__import__("dataclasses").replace(job.plan, strategy=args.strategy))
-    data = run_plan(job, args.out, compare=args.compare, quiet=args.quiet)
+    data = run_plan(job, args.out, compare=args.compare, quiet=args.quiet, report=write_report)
     print_outcome(data, args.out, args.quiet)
     v = data.get("verdict")
     return 0 if v is None or v["ok"] else 1

@@ -27,16 +27,17 @@ def run(args) -> int:
     import dataclasses
 
     from hybridfab.additive.plan import run_resequence
-    from hybridfab.additive.plan_settings import PlanSettings
     from hybridfab.commands.plan import print_outcome
+    from hybridfab.config.plan import PlanSettings
     from hybridfab.machine import load_machine
+    from hybridfab.report.plan_report import write_report
 
     machine = load_machine(args.machine)
     plan = PlanSettings()
     if args.flavor:
         plan = dataclasses.replace(plan, flavor=args.flavor)
     data = run_resequence(args.gcode, machine, args.out, strategy=args.strategy, plan=plan,
-                          compare=args.compare, quiet=args.quiet)
+                          compare=args.compare, quiet=args.quiet, report=write_report)
     print_outcome(data, args.out, args.quiet)
     v = data.get("verdict")
     return 0 if v is None or v["ok"] else 1

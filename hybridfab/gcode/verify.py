@@ -463,7 +463,7 @@ class Verifier:
                                  f"{w.text.strip()[:60]!r}; the controller would not run what was checked"))
         verdict.not_checked = [w.line for w in parsed.not_modelled]
         if parsed.five_axis:
-            from hybridfab.gcode.five_axis import SCOPE_NOTE, head_limit_violations
+            from hybridfab.gcode.five_axis_check import SCOPE_NOTE, head_limit_violations
 
             out += head_limit_violations(parsed, self.machine, self.max_violations, Violation)
             verdict.notes.append(SCOPE_NOTE)

@@ -1,4 +1,4 @@
-"""The built-in slicer: a mesh → :class:`~hybridfab.additive.toolpath.PartToolpath`.
+"""The built-in slicer: a mesh → :class:`~hybridfab.toolpath.PartToolpath`.
 
 Per layer (top at z, cut at mid-layer): islands of the section; N perimeters by inward offsets
 (external perimeter centred half a width inside the outline, the next ones one bead spacing
@@ -20,13 +20,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing.fill import fill_lines, inset, link_lines, loops, polygons, seam_start
 from hybridfab.additive.slicing.sections import layer_heights, sections
 from hybridfab.additive.slicing.support import overhangs, support_areas
-from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Path, bead_area_mm2, filament_area_mm2
-from hybridfab.gcode.features import Feature
+from hybridfab.config.slicing import SliceSettings
 from hybridfab.machine import Machine
+from hybridfab.toolpath import Island, Layer, PartToolpath, Path, bead_area_mm2, filament_area_mm2
+from hybridfab.toolpath.features import Feature
 
 
 def _speed(settings: SliceSettings, feature: Feature, first: bool) -> float:

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hybridfab.additive.settings import SliceSettings
 from hybridfab.additive.slicing.fill import fill_lines, polygons
+from hybridfab.config.slicing import SliceSettings
 
 #: how far past h·tan(threshold) a layer must stick out to count as overhanging: below this, the
 #: steps come from the tessellation of a wall at the threshold angle

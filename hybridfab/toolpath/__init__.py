@@ -9,6 +9,8 @@ one island or part to the next is the writer's (or the print planner's) job, exc
 imported file, where the original approach travel is kept as the first path of the island.
 
 All coordinates are millimetres in the bed frame; filament amounts are millimetres of filament.
+Shared domain data: the slicer, the G-code importer and the print planner (``additive/``) build it,
+the G-code writers (``gcode/``) read it; it imports neither.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from hybridfab.gcode.features import Feature
+from hybridfab.toolpath.features import Feature
 
 
 def bead_area_mm2(width_mm, height_mm):
@@ -333,3 +335,17 @@ class Plate:
     @property
     def extruded_mm(self) -> float:
         return sum(p.extruded_mm for p in self.parts)
+
+
+def block_paths(layer: Layer):
+    """A layer's paths as the planner writes them: without leading and trailing travels (the
+    planner's own move replaces them), plus the raw lines those travels carried (lead, tail)."""
+    paths = list(layer.paths())
+    a, b = 0, len(paths)
+    while a < b and paths[a].is_travel:
+        a += 1
+    while b > a and paths[b - 1].is_travel:
+        b -= 1
+    lead = [line for p in paths[:a] for line in p.before]
+    tail = [line for p in paths[b:] for line in p.before]
+    return paths[a:b], lead, tail
