@@ -63,6 +63,12 @@ class Context:
         self.log_lines.append(line)
 
 
+def cost_kind(problem: Any) -> str | None:
+    """``problem.cost_kind()``: the name of what it minimises (None if the problem has no such method)."""
+    fn = getattr(problem, "cost_kind", None)
+    return None if fn is None else str(fn())
+
+
 class Solver(abc.ABC):
     """Base class of every registered solver.
 
@@ -77,6 +83,17 @@ class Solver(abc.ABC):
     reproducible_rel : float -- how far apart (relative) two such answers may be: 0 for the
         same objective to the bit; an interior-point solver's iterates depend on how its
         numerical kernels round (data alignment, SIMD), so they agree to its tolerance only.
+    backend_options : dict -- every key ``SolveOptions.backend`` may hold, with its default.
+        :meth:`solve` refuses any other key before any work (one error text for every solver);
+        a solver that also passes its backend's own parameters through (CP-SAT's) lists them in
+        :meth:`backend_passthrough`.
+
+    The cost check: every problem says what it minimises with ``problem.cost_kind()`` (a metric
+    or energy name, or ``"callable"`` for a user function). A solver lists in ``supports_costs``
+    the kinds it encodes; ``"callable"`` there means it only needs ``problem.objective`` and so
+    takes any cost (it searches on the recomputed objective, or -- see each solver's doc --
+    minimises its own energy and reports the problem's cost). :meth:`solve` refuses any other
+    kind with :class:`~formulations.errors.Unsupported` before any work.
     """
 
     stage: ClassVar[str] = ""
@@ -87,19 +104,76 @@ class Solver(abc.ABC):
     requires: ClassVar[tuple] = ()
     deterministic: ClassVar[bool] = True
     reproducible_rel: ClassVar[float] = 0.0
+    backend_options: ClassVar[dict] = {}
+
+    @classmethod
+    def backend_passthrough(cls) -> frozenset:
+        """Backend keys accepted beyond :attr:`backend_options` (none unless a solver says so)."""
+        return frozenset()
+
+    @classmethod
+    def check_backend(cls, backend: dict) -> None:
+        """Raise :class:`InvalidOptions` for a key neither declared nor passed through."""
+        declared = set(cls.backend_options)
+        unknown = sorted(k for k in backend if k not in declared)
+        if unknown:
+            extra = cls.backend_passthrough()
+            unknown = [k for k in unknown if k not in extra]
+        if unknown:
+            import difflib
+
+            hint = ""
+            close = difflib.get_close_matches(unknown[0], sorted(declared), n=1)
+            if close:
+                hint = f"; did you mean {close[0]!r}?"
+            valid = ", ".join(sorted(declared)) or "none"
+            more = " (and the backend's own parameters)" if cls.backend_passthrough() else ""
+            raise InvalidOptions(f"{cls.stage}/{cls.name}: unknown backend option(s) {unknown}; "
+                                 f"valid: {valid}{more}{hint}")
+
+    @classmethod
+    def backend(cls, options: SolveOptions) -> dict:
+        """The declared defaults with ``options.backend`` over them (checked)."""
+        cls.check_backend(options.backend)
+        return {**cls.backend_options, **options.backend}
+
+    @classmethod
+    def supports_cost(cls, kind: str) -> bool:
+        return "callable" in cls.supports_costs or kind in cls.supports_costs
+
+    @classmethod
+    def check_cost(cls, problem: Any) -> None:
+        """Raise :class:`Unsupported` when the solver cannot encode the problem's cost kind."""
+        kind = cost_kind(problem)
+        if kind is not None and not cls.supports_cost(kind):
+            raise Unsupported(f"{cls.stage}/{cls.name} cannot minimise a {kind!r} cost; it encodes: "
+                              f"{', '.join(cls.supports_costs)}")
+
+    @classmethod
+    def check(cls, problem: Any, options: SolveOptions) -> None:
+        """Everything :meth:`solve` refuses before any work: problem type, backend keys, cost kind."""
+        if not cls.accepts(problem):
+            names = ", ".join(p.__name__ for p in cls.problems)
+            raise Unsupported(f"solver {cls.stage}/{cls.name} accepts {names}, "
+                              f"not {type(problem).__name__}")
+        cls.check_backend(options.backend)
+        cls.check_cost(problem)
 
     @classmethod
     def accepts(cls, problem: Any) -> bool:
         return not cls.problems or isinstance(problem, cls.problems)
 
+    @classmethod
+    def promises_solution(cls, problem: Any) -> bool:
+        """Whether this solver claims to find a feasible answer to ``problem`` (the conformance
+        suite holds it to that); a solver defined on part of its problems' space says which."""
+        return True
+
     def solve(self, problem: Any, options: SolveOptions | None = None) -> Result:
         options = SolveOptions() if options is None else options
         if not isinstance(options, SolveOptions):
             raise TypeError(f"options must be a SolveOptions, got {type(options).__name__}")
-        if not self.accepts(problem):
-            names = ", ".join(p.__name__ for p in self.problems)
-            raise Unsupported(f"solver {self.stage}/{self.name} accepts {names}, "
-                              f"not {type(problem).__name__}")
+        self.check(problem, options)
         ctx = Context(options)
         try:
             raw = self._solve(problem, options, ctx)

@@ -100,6 +100,7 @@ class ArapFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("callable",)
     requires = ("scipy",)
+    backend_options = DEFAULTS
     deterministic = True
 
     def _solve(self, problem: FlattenProblem, options, ctx):

@@ -46,6 +46,7 @@ class IpoptFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("ebf",)
     requires = ("casadi",)
+    backend_options = DEFAULTS
     deterministic = True
 
     def _solve(self, problem: FlattenProblem, options, ctx):

@@ -23,6 +23,7 @@ class LscmFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("callable",)   # the map ignores the cost; the objective is recomputed
     requires = ("scipy",)
+    backend_options = {}
     deterministic = True
 
     def _solve(self, problem: FlattenProblem, options, ctx):

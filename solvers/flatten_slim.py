@@ -135,6 +135,7 @@ class SlimFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("callable",)
     requires = ("scipy",)
+    backend_options = DEFAULTS
     deterministic = True
 
     def _solve(self, problem: FlattenProblem, options, ctx):

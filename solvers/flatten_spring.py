@@ -85,6 +85,7 @@ class SpringFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("callable",)   # relaxes the EBF energy; the objective is recomputed
     requires = ()
+    backend_options = DEFAULTS
     deterministic = True
 
     def _solve(self, problem: FlattenProblem, options, ctx):

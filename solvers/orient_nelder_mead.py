@@ -25,6 +25,7 @@ class NelderMeadOrient(Solver):
     problems = (OrientProblem,)
     supports_costs = ("callable",)
     requires = ("scipy",)
+    backend_options = {"starts": 14, "max_evals": 150}
     deterministic = True
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:

@@ -26,6 +26,7 @@ class SampledOrient(Solver):
     problems = (OrientProblem,)
     supports_costs = ("callable",)
     requires = ("scipy",)
+    backend_options = {"sphere_samples": None, "refine": None}   # None: 250 / 3 (150 / 2 beyond 10k faces)
     deterministic = True
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:

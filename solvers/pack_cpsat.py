@@ -38,6 +38,13 @@ class CpSatPack(Solver):
     problems = (PackProblem,)
     supports_costs = ("manhattan", "chebyshev")
     requires = ("ortools",)
+    backend_options = {"grid_mm": 1.0, "hint": None}   # and any CP-SAT parameter
+
+    @classmethod
+    def backend_passthrough(cls) -> frozenset:
+        from solvers.status_maps import cpsat_parameter_names
+
+        return cpsat_parameter_names()
     deterministic = True
 
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:

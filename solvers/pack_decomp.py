@@ -47,6 +47,7 @@ class DecompPack(Solver):
     problems = (PackProblem,)
     supports_costs = ("callable",)
     requires = ("ortools",)
+    backend_options = {"grid_mm": 1.0, "rounds": 50}
     deterministic = True
 
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:

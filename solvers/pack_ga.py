@@ -38,6 +38,8 @@ class GeneticPack(Solver):
     problems = (PackProblem,)
     supports_costs = ("callable",)
     requires = ()
+    backend_options = {"population": 40, "generations": 100_000, "mutation_rate": 0.3, "elite": 2,
+                       "patience": 400, "penalty": 10.0}
     deterministic = True   # for a fixed generation count (backend option ``generations``)
 
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:

@@ -114,6 +114,7 @@ def describe_all() -> list[dict[str, Any]]:
             "requires": list(getattr(cls, "requires", ())),
             "problems": [p.__name__ for p in getattr(cls, "problems", ())],
             "supports_costs": list(getattr(cls, "supports_costs", ())),
+            "backend_options": dict(getattr(cls, "backend_options", {})),
             "description": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",
         })
     return rows

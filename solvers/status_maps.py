@@ -87,3 +87,14 @@ def routing_status(code, has_solution: bool) -> Status:
     if code == st.ROUTING_INFEASIBLE:
         return Status.INFEASIBLE
     return Status.NO_SOLUTION
+
+
+def cpsat_parameter_names() -> frozenset:
+    """Every field of CP-SAT's ``SatParameters`` (the keys a CP-SAT solver passes through)."""
+    import importlib.util
+
+    if importlib.util.find_spec("ortools") is None:
+        return frozenset()
+    from ortools.sat import sat_parameters_pb2
+
+    return frozenset(f.name for f in sat_parameters_pb2.SatParameters.DESCRIPTOR.fields)

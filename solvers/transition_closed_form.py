@@ -57,6 +57,18 @@ class ClosedFormTransition(Solver):
     problems = (TransitionProblem,)
     supports_costs = ("duration",)
     requires = ()
+    backend_options = {"v_motion_mm_s": 0.0}
+
+    @classmethod
+    def promises_solution(cls, problem) -> bool:
+        """Only a straight move (no corner, no retract) has a feasible single trapezoid."""
+        if not isinstance(problem, TransitionProblem) or problem.retract_mm > 0:
+            return False
+        d = np.diff(dedupe(problem.waypoints), axis=0)
+        if len(d) <= 1:
+            return True
+        u = d / np.linalg.norm(d, axis=1, keepdims=True)
+        return bool(np.all(np.einsum("ij,ij->i", u[1:], u[:-1]) > 1 - 1e-12))
     deterministic = True
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:

@@ -16,7 +16,7 @@ from solvers.base import Raw, Solver
 from solvers.registry import register
 from solvers.result import Status, StopReason
 from solvers.status_maps import cvxpy_status
-from solvers.transition_toppra import grid_options
+from solvers.transition_toppra import GRID_DEFAULTS, grid_options
 
 
 @register("transition", "socp")
@@ -27,6 +27,7 @@ class SocpTransition(Solver):
     problems = (TransitionProblem,)
     supports_costs = ("duration",)
     requires = ("cvxpy",)
+    backend_options = {**GRID_DEFAULTS, "solver": "CLARABEL"}
     deterministic = True
     # Clarabel's answer moves within its tolerance from one process to the next (measured: the
     # first solve in a pytest process lands 2e-7 away in about 1 run of 5)

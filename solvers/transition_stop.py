@@ -23,6 +23,7 @@ class StopTransition(Solver):
     problems = (TransitionProblem,)
     supports_costs = ("duration",)
     requires = ()
+    backend_options = {}
     deterministic = True
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:

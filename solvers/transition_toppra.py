@@ -22,6 +22,8 @@ from solvers.result import Status, StopReason
 from solvers.status_maps import toppra_status
 
 GRID_OPTIONS = ("h0_mm", "ratio", "h_max_mm", "arc_step_deg")
+#: the graded grid's defaults (those of :func:`formulations.transition.rounded.rounded_pieces`)
+GRID_DEFAULTS = {"h0_mm": 0.005, "ratio": 1.4, "h_max_mm": 2.0, "arc_step_deg": 2.5}
 
 
 def grid_options(backend: dict, solver: str, more: tuple = ()) -> dict:
@@ -40,6 +42,7 @@ class ToppraTransition(Solver):
     problems = (TransitionProblem,)
     supports_costs = ("duration",)
     requires = ("toppra",)
+    backend_options = GRID_DEFAULTS
     deterministic = True
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:

@@ -37,6 +37,13 @@ class CircuitTsp(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo", "matrix",
                       "callable")
     requires = ("ortools",)
+    backend_options = _DEFAULT_PARAMS   # and any CP-SAT parameter
+
+    @classmethod
+    def backend_passthrough(cls) -> frozenset:
+        from solvers.status_maps import cpsat_parameter_names
+
+        return cpsat_parameter_names()
     deterministic = True  # with threads=1 (CP-SAT is deterministic for a fixed worker count)
     max_nodes = 1000
 

@@ -99,6 +99,7 @@ class DfjTsp(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo", "matrix",
                       "callable")
     requires = ("ortools",)
+    backend_options = _DEFAULTS
     deterministic = True
     max_nodes = 1000
 

@@ -52,6 +52,7 @@ class GeneticTSP(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo",
                       "matrix", "callable")
     requires = ()
+    backend_options = _DEFAULTS
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:

@@ -100,6 +100,7 @@ class LkhTSP(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo",
                       "matrix", "callable")
     requires = ("elkai",)
+    backend_options = {"runs": 1, "max_trials": None, "params": {}}   # None: n trials
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:

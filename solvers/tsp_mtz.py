@@ -34,6 +34,7 @@ class MtzTsp(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo", "matrix",
                       "callable")
     requires = ("ortools",)
+    backend_options = {"backend": "scip"}
     deterministic = True
     max_nodes = 300  # N^2 order constraints: beyond this the model alone outgrows any time limit
 

@@ -45,6 +45,8 @@ class RoutingTSP(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo",
                       "matrix", "callable")
     requires = ("ortools",)
+    backend_options = {"solution_limit": None, "metaheuristic": "GUIDED_LOCAL_SEARCH",
+                       "first_solution": "PATH_CHEAPEST_ARC"}
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:

@@ -80,6 +80,7 @@ class TwoOpt(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo",
                       "matrix", "callable")
     requires = ("numba", "scipy")
+    backend_options = {"kicks": None, "neighbours": None, "max_kick_seg": 30}   # None: min(30 n, 1e6) / 10 (8 for items)
     deterministic = True
 
     def solve(self, problem, options=None):

@@ -83,7 +83,7 @@ def test_infeasible_instance_returns_status(name):
 def test_cpsat_refuses_what_it_cannot_encode_and_heuristics_take_any_cost():
     for cost in ("euclidean", "time", lambda prob, xy: float(np.sum(xy))):
         p = PackProblem(SMALL.sizes, SMALL.bed_mm, SMALL.margin_mm, cost=cost)
-        with pytest.raises(Unsupported, match="CP-SAT"):
+        with pytest.raises(Unsupported, match="pack/cpsat cannot minimise"):
             get_solver("pack", "cpsat").solve(p, SolveOptions(time_limit_s=1))
     corner = PackProblem(SMALL.sizes, SMALL.bed_mm, 3, cost=lambda prob, xy: float(np.sum(xy)))
     for name in ("ga", "decomp"):

@@ -22,7 +22,7 @@ from formulations.transition import (
     transition_waypoints,
 )
 from formulations.transition.problem import _point_polyline_distance
-from solvers import InvalidOptions, SolveOptions, Status, get_solver, is_available, solvers_for
+from solvers import InvalidOptions, SolveOptions, Status, get_solver, is_available, solver_class, solvers_for
 from tests.conformance import check_conformance
 
 VMAX = (300.0, 300.0, 12.0, 120.0)
@@ -175,10 +175,15 @@ def test_conformance(name):
                                                                   3000 / (2 / np.sqrt(5)))), rel=1e-6)
 
 
-@pytest.mark.parametrize("name", [n for n in solvers_for("transition") if n != "closed_form"])
+@pytest.mark.parametrize("name", solvers_for("transition"))
 def test_conformance_cornered(name):
     if not is_available("transition", name):
         pytest.skip(f"backend of {name} not installed")
+    if not solver_class("transition", name).promises_solution(CORNERED):
+        # a solver defined on part of the space declares it, and is never feasible outside it
+        assert solver_class("transition", name).promises_solution(STRAIGHT)
+        assert not solve(name, CORNERED).status.has_solution
+        return
     check_conformance("transition", name, CORNERED, time_limit_s=10, slack_s=5)
 
 

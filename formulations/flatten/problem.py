@@ -190,6 +190,10 @@ class FlattenProblem:
         return float(np.sum(self.edge_weights * r * r))
 
     # -- the contract ------------------------------------------------------------------------
+    def cost_kind(self) -> str:
+        """``"ebf"`` (the weighted edge-length energy, eq. 4-12) or ``"callable"`` for a custom cost."""
+        return "ebf" if self.cost is None else "callable"
+
     def objective(self, uv: np.ndarray) -> float:
         uv = np.asarray(uv, dtype=float)
         if self.cost is not None:

@@ -258,6 +258,15 @@ class OrientProblem:
         return (t["robust_support_mm3"] + big * deficit
                 + HEIGHT_WEIGHT * self.total_area_mm2 * t["height_mm"])
 
+    @property
+    def cost(self):
+        """The objective: a name of OBJECTIVES or a callable (the field ``objective_name``)."""
+        return self.objective_name
+
+    def cost_kind(self) -> str:
+        """The objective's name, or ``"callable"`` for a custom ``cost(problem, up)``."""
+        return "callable" if callable(self.objective_name) else str(self.objective_name)
+
     def objective(self, up) -> float:
         return float(self.evaluate_many(np.asarray(up, dtype=float).reshape(1, 3))[0])
 

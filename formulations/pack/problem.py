@@ -127,6 +127,18 @@ class PackProblem:
     def objective(self, centres) -> float:
         return float(self.cost_fn(self, np.asarray(centres, dtype=float)))
 
+    def cost_kind(self) -> str:
+        """What the cost is, for the solvers' capability check: the tour's metric name
+        (``"chebyshev"``, ``"time"``, ...; ``"<metric> path"`` for an open tour), or ``"callable"``."""
+        c = self.cost_fn
+        if not isinstance(c, TourCost):
+            return "callable"
+        m = c.metric
+        name = m if isinstance(m, str) else ("time" if isinstance(m, TransitionTime) else "callable")
+        if name == "callable":
+            return name
+        return name if c.closed else f"{name} path"
+
     def overlaps(self, centres) -> list[tuple[int, int]]:
         c = np.asarray(centres, dtype=float)
         dx = np.abs(c[:, None, 0] - c[None, :, 0])

@@ -85,6 +85,7 @@ class TransitionProblem:
     retract_speed_mm_s, retract_accel_mm_s2 : float or None -- E-only move limits (default: the
         E axis maxima)
     limit_rtol : float -- relative tolerance on velocity/acceleration limits
+    cost : ``"duration"`` -- the only cost of the stage (its ``cost_kind()``)
     """
 
     stage: ClassVar[str] = "transition"
@@ -102,8 +103,15 @@ class TransitionProblem:
     retract_accel_mm_s2: float | None = None
     limit_rtol: float = 5e-3
     name: str = ""
+    cost: str = "duration"
+
+    def cost_kind(self) -> str:
+        """``"duration"``: the move's time is what every transition solver minimises."""
+        return self.cost
 
     def __post_init__(self):
+        if self.cost != "duration":
+            raise InvalidProblem(f"a transition's cost is its duration (cost = \"duration\"), got {self.cost!r}")
         w = frozen_array(self.waypoints, float, 2, "waypoints")
         if w.shape[1] != 3 or w.shape[0] < 2:
             raise InvalidProblem(f"waypoints must be (n >= 2, 3), got shape {w.shape}")

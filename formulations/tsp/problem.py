@@ -119,6 +119,14 @@ class TourProblem:
         return self.metric if isinstance(self.metric, str) else getattr(
             self.metric, "__name__", "callable")
 
+    def cost_kind(self) -> str:
+        """The metric's name (``"matrix"`` for explicit costs), or ``"callable"`` for a function.
+
+        (The metric is the tour's cost; ``cost(i, j)`` evaluates it between nodes.)"""
+        if self.matrix is not None:
+            return "matrix"
+        return self.metric if isinstance(self.metric, str) else "callable"
+
     def cost(self, i, j) -> np.ndarray:
         """Costs of the arcs i -> j (arrays of node indices, broadcast together)."""
         if self.matrix is not None:
@@ -238,6 +246,15 @@ class OrderProblem:
     @property
     def n(self) -> int:
         return int(self.starts.shape[0])
+
+    @property
+    def cost(self):
+        """The cost between two points: the metric (a name or a callable)."""
+        return self.metric
+
+    def cost_kind(self) -> str:
+        """The metric's name, or ``"callable"`` for a function."""
+        return self.metric if isinstance(self.metric, str) else "callable"
 
     def dist(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         a = np.asarray(a, float)
