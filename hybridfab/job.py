@@ -27,7 +27,7 @@ import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 from hybridfab.additive.plan_settings import PlanSettings
 from hybridfab.additive.settings import SliceSettings
@@ -84,8 +84,10 @@ def _check_time(t: float) -> None:
 class LayoutSection:
     """``[layout]``: strategy, and the pack stage's solver chain, time limit and cost."""
 
+    STAGE: ClassVar[str] = "pack"
+
     strategy: Literal["auto", "layer", "band", "sequential"] = "auto"
-    solver: Chain = ("cpsat", "decomp")
+    solver: Chain | None = None    # None: the driver's default chain (hybridfab.driver.DEFAULT_CHAINS)
     time_limit_s: float = 30.0
     spacing_mm: float = 6.0        # least gap between parts on top of what the head requires
     margin_mm: float = 3.0         # least distance from a part's collision region to the bed edge
@@ -96,7 +98,8 @@ class LayoutSection:
     seed: int = 0
 
     def __post_init__(self):
-        _check_chain(self.solver, "solver")
+        if self.solver is not None:
+            _check_chain(self.solver, "solver")
         _check_time(self.time_limit_s)
         for name in ("spacing_mm", "margin_mm", "z_clearance_mm"):
             v = getattr(self, name)
@@ -109,6 +112,10 @@ class LayoutSection:
 
     @property
     def chain(self) -> tuple[str, ...]:
+        if self.solver is None:
+            from hybridfab.driver import DEFAULT_CHAINS
+
+            return DEFAULT_CHAINS[self.STAGE]
         return (self.solver,) if isinstance(self.solver, str) else tuple(self.solver)
 
 
@@ -116,7 +123,9 @@ class LayoutSection:
 class OrientSection:
     """``[orient]``: the orient stage's solver chain, time limit and objective."""
 
-    solver: Chain = "sampled"
+    STAGE: ClassVar[str] = "orient"
+
+    solver: Chain | None = None    # None: the driver's default chain
     time_limit_s: float = 5.0
     objective: Literal["robust", "thesis", "support", "contact", "height"] = "robust"
     critical_angle_deg: float = 45.0   # overhangs flatter than this (from horizontal) need support
@@ -125,7 +134,8 @@ class OrientSection:
     seed: int = 0
 
     def __post_init__(self):
-        _check_chain(self.solver, "solver")
+        if self.solver is not None:
+            _check_chain(self.solver, "solver")
         _check_time(self.time_limit_s)
         if not (0 < self.critical_angle_deg < 90):
             raise ValueError(f"critical_angle_deg must be in (0, 90), got {self.critical_angle_deg}")
@@ -137,6 +147,10 @@ class OrientSection:
 
     @property
     def chain(self) -> tuple[str, ...]:
+        if self.solver is None:
+            from hybridfab.driver import DEFAULT_CHAINS
+
+            return DEFAULT_CHAINS[self.STAGE]
         return (self.solver,) if isinstance(self.solver, str) else tuple(self.solver)
 
 
@@ -150,7 +164,10 @@ class Job:
     orient: OrientSection = OrientSection()
     slicing: SliceSettings = SliceSettings()
     plan: PlanSettings = PlanSettings()
+    solvers: dict[str, Any] = field(default_factory=dict)   # [solvers]: see hybridfab.driver
     path: str = field(default="", compare=False, metadata={"config": False})
+    # the parsed [solvers] table (hybridfab.driver.StagePlan per key), filled by job_from_dict
+    solver_plans: dict = field(default_factory=dict, init=False, compare=False, repr=False)
 
     @property
     def base_dir(self) -> Path:
@@ -162,7 +179,15 @@ class Job:
         return load_machine(self.machine)
 
     def replace(self, **changes) -> Job:
-        return dataclasses.replace(self, **changes)
+        new = dataclasses.replace(self, **changes)
+        if "solvers" in changes:
+            from hybridfab.driver import parse_solvers
+
+            plans = parse_solvers(new.solvers, "solvers", self.base_dir)
+        else:
+            plans = self.solver_plans
+        object.__setattr__(new, "solver_plans", plans)
+        return new
 
 
 def _resolve(base: Path, value: str) -> Path:
@@ -200,8 +225,12 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
             raise UserError(f"{where}: machine profile {machine!r} not found (looked for {mp})")
         machine = str(mp)
     _check_solver_names(job, where)
-    return dataclasses.replace(job, parts=tuple(parts), machine=machine,
-                               path=str(Path(path).resolve()) if path else "")
+    from hybridfab.driver import parse_solvers
+
+    job = dataclasses.replace(job, parts=tuple(parts), machine=machine,
+                              path=str(Path(path).resolve()) if path else "")
+    object.__setattr__(job, "solver_plans", parse_solvers(job.solvers, "solvers", base))
+    return job
 
 
 def _check_solver_names(job: Job, where: str) -> None:
@@ -210,9 +239,11 @@ def _check_solver_names(job: Job, where: str) -> None:
     from solvers import UnknownSolver, solver_class
 
     tsp = (job.plan.tsp_solver,) if job.plan.tsp_solver else ()
+    transition = (job.plan.transition_solver,) if job.plan.transition_solver else ()
     for stage, names, key in (("pack", job.layout.chain, "layout.solver"),
                               ("orient", job.orient.chain, "orient.solver"),
-                              ("tsp", tsp, "plan.tsp_solver")):
+                              ("tsp", tsp, "plan.tsp_solver"),
+                              ("transition", transition, "plan.transition_solver")):
         for name in names:
             try:
                 solver_class(stage, name)

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from formulations.pack import PackProblem, TourCost, TransitionTime
-from hybridfab.additive.chain import solve_chain
 from hybridfab.additive.collision import collision_rect
 from hybridfab.additive.footprint import Footprint, convex_hull_2d, footprint, min_area_rect
 from hybridfab.additive.orient import orient_part, orient_problem
@@ -25,7 +24,7 @@ from hybridfab.errors import UserError
 from hybridfab.job import Job
 from hybridfab.machine import Machine
 from hybridfab.mesh import load_mesh
-from solvers import Result, SolveOptions
+from solvers import Result
 
 
 @dataclass
@@ -78,6 +77,7 @@ class Layout:
     pack_problem: PackProblem | None = None
     pack_result: Result | None = None
     warnings: list[str] = field(default_factory=list)
+    driver: object = None          # the run's hybridfab.driver.Driver (its run log has every call)
 
     def to_dict(self) -> dict:
         res = []
@@ -94,6 +94,7 @@ class Layout:
                 "tour": list(self.tour),
                 "tour_cost": None if self.pack_result is None else self.pack_result.objective,
                 "results": res,
+                "run_log": self.driver.to_dict() if self.driver is not None else None,
                 "warnings": self.warnings}
 
     def placed_meshes(self) -> list[tuple[str, object]]:
@@ -136,12 +137,9 @@ def _fits_somehow(mesh, usable, z_max) -> bool:
     return False
 
 
-def prepare_part(spec, job: Job, machine: Machine, results: list, result_parts: list) -> PreparedPart:
+def prepare_part(spec, job: Job, machine: Machine, driver) -> PreparedPart:
     lm = load_mesh(spec.mesh, scale=spec.scale)
-    R, attempts = orient_part(lm.mesh, spec.orient, job.orient, spec.label)
-    for r in attempts:
-        results.append(r)
-        result_parts.append(spec.label)
+    R, _ = orient_part(lm.mesh, spec.orient, job.orient, spec.label, driver=driver)
     v = np.asarray(lm.mesh.vertices) @ R.T
     fp = footprint(v)
     rot = _rotz(fp.yaw_rad) @ R
@@ -177,16 +175,20 @@ def pack_cost(job: Job, machine: Machine):
     return TourCost(metric)
 
 
-def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1) -> Layout:
-    """Run orientation, footprints, strategy and packing for a job; see the module doc."""
+def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, driver=None) -> Layout:
+    """Run orientation, footprints, strategy and packing for a job; see the module doc.
+
+    driver : the run's :class:`~hybridfab.driver.Driver` (default: the job's); every orient and
+        pack call goes through it and lands in its run log."""
+    from hybridfab.driver import Driver
+
     advance = progress or (lambda n=1, description=None: None)
     machine = job.load_machine()
-    results: list[Result] = []
-    result_parts: list[str] = []
+    driver = Driver.for_job(job) if driver is None else driver
     prepared = []
     for spec in job.parts:
         advance(0, f"orienting {spec.label}")
-        prepared.append(prepare_part(spec, job, machine, results, result_parts))
+        prepared.append(prepare_part(spec, job, machine, driver))
         advance(1)
     inst = [(i, k) for i, spec in enumerate(job.parts) for k in range(1, spec.copies + 1)]
     names = [f"{prepared[i].label} #{k}" for i, k in inst]
@@ -196,7 +198,8 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1) ->
     choices = choose_strategy(lay.strategy, heights, sizes, machine, spacing_mm=lay.spacing_mm,
                               z_clearance_mm=lay.z_clearance_mm, layer_height_mm=lay.layer_height_mm,
                               names=names)
-    cost = pack_cost(job, machine)
+    key = "place" if len(inst) == 1 else "pack"
+    cost = driver.cost(key) or pack_cost(job, machine)
     m = lay.margin_mm
     tried = []
     advance(0, "packing")
@@ -207,41 +210,18 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1) ->
         bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
         offset = np.array([m, m]) - grow
         problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
-        opts = SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads)
-        if len(inst) == 1:
-            chosen, attempts = _single(problem, opts), []
-            attempts = [chosen]
-        else:
-            chosen, attempts = solve_chain("pack", lay.chain, problem, opts)
-        results.extend(attempts)
-        result_parts.extend([""] * len(attempts))
+        chosen = driver.solve(key, problem, label=f"{key} ({choice.name})", threads=threads)
         if chosen.status.has_solution:
             advance(1)
             return _assemble(job, machine, choice, prepared, inst, names, problem, chosen, offset,
-                             grow, results, result_parts)
+                             grow, driver)
         why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
         tried.append(f"{choice.name}: {chosen.status.value} ({why})")
     raise UserError(f"the {len(inst)} parts do not fit on the {machine.bed.x_mm:g} x {machine.bed.y_mm:g} mm "
                     f"bed with spacing {lay.spacing_mm:g} mm and margin {m:g} mm: " + "; ".join(tried))
 
 
-def _single(problem: PackProblem, opts) -> Result:
-    """One part: centre it on the bed (no tour to optimise)."""
-    from solvers.base import Raw, Solver
-
-    class _Centre(Solver):
-        stage, name = "pack", "centre"
-
-        def _solve(self, p, options, ctx):
-            from solvers.result import Status
-
-            return Raw(Status.OPTIMAL, solution=np.array([p.bed_mm]) / 2, bound=0.0, stop_reason="proven")
-
-    return _Centre().solve(problem, opts)
-
-
-def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset, grow,
-              results, result_parts) -> Layout:
+def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset, grow, driver) -> Layout:
     centres = np.asarray(res.solution) + offset
     parts = []
     for n_idx, (i, k) in enumerate(inst):
@@ -263,9 +243,10 @@ def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset,
     if isinstance(problem.cost_fn, TourCost) and len(parts) > 1:
         tour = [int(t) for t in problem.cost_fn.tour(res.solution)[0]]
     warnings = [f"{p.label}: {w}" for p in prepared for w in p.warnings]
-    return Layout(machine=machine, strategy=choice, parts=parts, prepared=prepared, results=results,
-                  result_parts=result_parts, tour=tour, pack_problem=problem, pack_result=res,
-                  warnings=warnings)
+    stages = ("orient", "pack")
+    return Layout(machine=machine, strategy=choice, parts=parts, prepared=prepared,
+                  results=driver.log.results(stages=stages), result_parts=driver.log.result_parts(stages=stages),
+                  tour=tour, pack_problem=problem, pack_result=res, warnings=warnings, driver=driver)
 
 
 def write_plate(layout: Layout, out_dir: Path) -> tuple[Path, Path]:

@@ -19,7 +19,7 @@ import numpy as np
 
 from hybridfab.additive.layer_timing import time_part
 from hybridfab.additive.plan_settings import PlanSettings
-from hybridfab.additive.sequence import Schedule, build_schedule, strategy_options
+from hybridfab.additive.sequence import STAGE_MAX_BANDS, Schedule, build_schedule, strategy_options
 from hybridfab.additive.toolpath import Island, Layer, PartToolpath, Plate
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
 from hybridfab.errors import UserError
@@ -38,10 +38,15 @@ class PlanOutcome:
     result_parts: list = field(default_factory=list)
     stage_s: dict = field(default_factory=dict)
     reason: str = ""
+    driver: object = None          # the run's hybridfab.driver.Driver: its run log has every call
 
 
 def order_islands(part: PartToolpath) -> PartToolpath:
-    """Islands of every layer in TSP order (open path from where the previous layer ended)."""
+    """Islands of every layer in TSP order (open path from where the previous layer ended).
+
+    Ordered by the fast evaluator :func:`~formulations.tsp.fast.shortest_tour` (exact Held-Karp
+    for the few islands of a layer, ILS beyond), run in the slicing workers: a per-layer
+    evaluator of the slicer's, not a stage of the plan."""
     from formulations.tsp.fast import shortest_tour
 
     pos = None
@@ -85,48 +90,79 @@ def header_lines(s: Schedule, machine: Machine, reason: str) -> list[str]:
             f"estimated total time: {_fmt_min(s.total_s)}"]
 
 
-def _shaped_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: PlanSettings, results):
-    """toppra on every inter-part move: {item: [(xyz, feed), ...]} (moves it fails on stay sharp)."""
+def _transition_problem(W, machine: Machine, ms: MoveSettings, plan: PlanSettings, name: str = ""):
     from formulations.transition import TransitionProblem
-    from formulations.transition.path import dedupe
-    from solvers import SolveOptions, get_solver
 
     mo = machine.motion
-    solver = get_solver("transition", "toppra")
     dev = min(plan.deviation_mm, plan.z_hop_mm / 2)
+    return TransitionProblem(W, np.array(mo.max_feed_mm_s.as_tuple()), np.array(mo.max_accel_mm_s2.as_tuple()),
+                             path_vmax_mm_s=ms.travel_speed_mm_s, path_amax_mm_s2=mo.accel_travel_mm_s2,
+                             deviation_mm=dev, z_safe_mm=float(W[:, 2].max()), lift_radius_mm=2 * dev + 1e-3,
+                             retract_mm=ms.retract_mm, retract_speed_mm_s=ms.retract_speed_mm_s, name=name)
+
+
+def _timed_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: PlanSettings, driver):
+    """The transition stage on every inter-part move of the chosen plan, through the driver.
+
+    The default chain (``stop``) keeps the times the schedule already has: they come from the
+    evaluator :func:`formulations.transition.stop_time_batch`, ``stop``'s exact answer for many
+    moves at once; the longest move is solved once more by the stage as a recorded cross-check.
+    Any other chain times and shapes every move: its time replaces the schedule's, and its
+    profile is what the G-code writes ({item: [(xyz, feed), ...]}; a move the chain finds no
+    solution for stays sharp, at the evaluator's time, and the run log counts it).
+    """
+    from formulations.transition.path import dedupe
+
+    idx = [int(i) for i in np.flatnonzero(schedule.inter)]
+    if driver.uses_default("transition", ("stop",)):
+        driver.evaluated("transition", "stop_time_batch", label="every inter-part move",
+                         summary={"moves": len(idx), "total_s": float(schedule.move_s[idx].sum()) if idx else 0.0})
+        _stop_check(schedule, machine, ms, driver)
+        return None
     out = {}
-    best = None
-    for i in np.flatnonzero(schedule.inter):
+    longest, failed, solved = None, 0, 0
+    t0 = time.perf_counter()
+    for i in idx:
         W = dedupe(schedule.waypoints[i])
         if len(W) < 2:
             continue
-        prob = TransitionProblem(W, np.array(mo.max_feed_mm_s.as_tuple()), np.array(mo.max_accel_mm_s2.as_tuple()),
-                                 path_vmax_mm_s=ms.travel_speed_mm_s, path_amax_mm_s2=mo.accel_travel_mm_s2,
-                                 deviation_mm=dev, z_safe_mm=float(W[:, 2].max()), lift_radius_mm=2 * dev + 1e-3,
-                                 retract_mm=ms.retract_mm, retract_speed_mm_s=ms.retract_speed_mm_s)
-        res = solver.solve(prob, SolveOptions(time_limit_s=plan.time_limit_s))
+        res = driver.solve("transition", _transition_problem(W, machine, ms, plan, f"move into item {i}"),
+                           label=f"move into item {i}", record=False)
         if not res.status.has_solution:
+            failed += 1
             continue
+        solved += 1
         q = np.asarray(res.solution.q_mm)
         t = np.asarray(res.solution.t_s)
         moving = np.r_[True, np.linalg.norm(np.diff(q[:, :3], axis=0), axis=1) > 1e-6]
         q, t = q[moving], t[moving]
-        seg = [(q[m, :3], float(np.linalg.norm(q[m, :3] - q[m - 1, :3]) / max(t[m] - t[m - 1], 1e-9)))
-               for m in range(1, len(q))]
-        out[int(i)] = seg
+        out[i] = [(q[m, :3], float(np.linalg.norm(q[m, :3] - q[m - 1, :3]) / max(t[m] - t[m - 1], 1e-9)))
+                  for m in range(1, len(q))]
         schedule.move_s[i] = res.objective
-        if best is None or res.objective > best.objective:
-            best = res
-    if best is not None:
-        results.append(best)
+        if longest is None or res.objective > longest.objective:
+            longest = res
     schedule.transition_s = float(schedule.move_s[schedule.inter].sum())
+    summary = {"moves": len(idx), "solved": solved, "no_solution": failed, "total_s": schedule.transition_s,
+               "wall_time_s": time.perf_counter() - t0}
+    if longest is not None:
+        driver.record("transition", longest, label="every inter-part move (longest shown)", summary=summary)
+    else:
+        driver.evaluated("transition", "stop_time_batch", label="every inter-part move",
+                         summary={**summary, "note": "the chain solved no move; the evaluator's times stand"})
     return out
 
 
 def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
-               z_clearance_mm: float = 1.0, advance=None, stage_s=None) -> PlanOutcome:
-    """Time, sequence, write and verify a plate; see the module doc."""
+               z_clearance_mm: float = 1.0, advance=None, stage_s=None, driver=None) -> PlanOutcome:
+    """Time, sequence, write and verify a plate; see the module doc.
+
+    driver : the run's :class:`~hybridfab.driver.Driver` (default: one from ``plan``): the tsp
+        and transition stages go through it, and its run log is the outcome's ``results``."""
+    from hybridfab.driver import Driver
+
+    driver = Driver.from_sections(plan=plan) if driver is None else driver
+    n_calls = len(driver.log.calls)
     advance = advance or (lambda n=1, description=None: None)
     stage_s = {} if stage_s is None else stage_s
     t0 = time.perf_counter()
@@ -169,21 +205,24 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
                      for k, v in candidates.items())
     reason = (f"{'auto: least estimated total time' if requested == 'auto' else 'requested'} "
               f"({comp})")
-    if plan.tsp_solver and len(set(chosen.band)) <= 40:
-        # the chosen order once more through the TSP stage (a Result per band of 3+ parts)
+    n_bands = len(set(chosen.band))
+    if driver.enabled("tsp") and n_bands <= STAGE_MAX_BANDS:
+        # the chosen order once more through the TSP stage (a Result per band of 2+ parts)
         again = build_schedule(timings, z, clearance, machine, ms, strategy=chosen.strategy,
                                band_height_mm=chosen.band_height_mm, cooling=plan.cooling,
-                               tsp_solver=plan.tsp_solver, time_limit_s=plan.time_limit_s, heights_mm=heights_mm,
-                               groups=chosen.groups is not None)
+                               heights_mm=heights_mm, groups=chosen.groups is not None, driver=driver)
         if again.total_s <= chosen.total_s + 1e-9:
             chosen = candidates[chosen.label] = again
+    else:
+        why = (f"{n_bands} bands: more than {STAGE_MAX_BANDS}" if driver.enabled("tsp")
+               else "the tsp stage is off in this job (tsp_solver = \"\")")
+        driver.evaluated("tsp", "shortest_tour", label="band orders",
+                         summary={"bands": n_bands, "why": why})
     stage_s["sequencing"] = time.perf_counter() - t0
     advance(1)
-    results = list(chosen.results)
     t0 = time.perf_counter()
     advance(0, "transitions")
-    shaped = _shaped_moves(chosen, machine, ms, plan, results) if plan.transition_solver == "toppra" else None
-    results.append(_stop_result(chosen, machine, ms))
+    shaped = _timed_moves(chosen, machine, ms, plan, driver)
     stage_s["transitions"] = time.perf_counter() - t0
     advance(1)
     t0 = time.perf_counter()
@@ -218,14 +257,17 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
                    if chosen.total_s > 0 else 0.0}
             stage_s["estimate"] = time.perf_counter() - t0
     advance(1)
-    return PlanOutcome(chosen, candidates, text, verdict, est, results, [""] * len(results), stage_s, reason)
+    results = [a for c in driver.log.calls[n_calls:] for a in c.attempts]
+    return PlanOutcome(chosen, candidates, text, verdict, est, results, [""] * len(results), stage_s, reason,
+                       driver=driver)
 
 
-def _stop_result(s: Schedule, machine: Machine, ms: MoveSettings):
-    """The transition stage's Result for the longest inter-part move (``stop``)."""
+def _stop_check(s: Schedule, machine: Machine, ms: MoveSettings, driver) -> None:
+    """The longest inter-part move solved once by the transition stage (``stop``): its Result in
+    the run log, with the schedule's (evaluator's) time for the same move as ``evaluator_s``
+    (the schedule's move also counts the retract/prime as the writer emits them)."""
     from formulations.transition import TransitionProblem
     from formulations.transition.path import dedupe
-    from solvers import SolveOptions, get_solver
 
     idx = np.flatnonzero(s.inter) if s.inter.any() else np.flatnonzero([w is not None for w in s.waypoints])
     if not len(idx):
@@ -238,7 +280,8 @@ def _stop_result(s: Schedule, machine: Machine, ms: MoveSettings):
                              path_vmax_mm_s=ms.travel_speed_mm_s, path_amax_mm_s2=mo.accel_travel_mm_s2,
                              retract_mm=ms.retract_mm, retract_speed_mm_s=ms.retract_speed_mm_s,
                              name=f"longest move (item {i})")
-    return get_solver("transition", "stop").solve(prob, SolveOptions(time_limit_s=1.0))
+    driver.solve("transition", prob, label=f"longest move (item {i})", time_limit_s=1.0,
+                 summary={"evaluator_s": float(s.move_s[i])})
 
 
 def verify_plan(parsed, machine: Machine, footprints, names):
@@ -354,6 +397,7 @@ def plan_dict(outcome: PlanOutcome, machine: Machine, names, footprints, plate: 
         "parts": parts, "comparison": comparison, "results": results,
         "verdict": outcome.verdict.to_dict() if outcome.verdict is not None else None,
         "estimate": outcome.estimate, "stage_time_s": outcome.stage_s,
+        "run_log": outcome.driver.to_dict() if outcome.driver is not None else None,
         "layout": layout.to_dict() if layout is not None else None,
     }
 
@@ -371,15 +415,17 @@ def _write_outputs(out_dir: Path, outcome: PlanOutcome, data: dict, plate: Plate
 def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dict:
     """The whole pipeline for a job; returns the plan.json dict."""
     from hybridfab.additive.layout import plan_layout
+    from hybridfab.driver import Driver
     from hybridfab.progress import progress
 
     out = output_dir(out_dir)
     machine = job.load_machine()
+    driver = Driver.for_job(job)
     stage_s: dict = {}
     requested = job.plan.strategy or job.layout.strategy
     with progress("layout", total=len(job.parts) + 1, quiet=quiet) as adv:
         t0 = time.perf_counter()
-        layout = plan_layout(job, progress=adv)
+        layout = plan_layout(job, progress=adv, driver=driver)
         stage_s["layout"] = time.perf_counter() - t0
     with progress("slicing", total=len(layout.parts), quiet=quiet) as adv:
         t0 = time.perf_counter()
@@ -394,7 +440,8 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
     with progress("plan", total=6, quiet=quiet) as adv:
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,
-                             z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s)
+                             z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s,
+                             driver=driver)
     t0 = time.perf_counter()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
     data["warnings"] = (list(layout.warnings) + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]

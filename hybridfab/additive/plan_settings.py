@@ -1,6 +1,7 @@
 """The job file's ``[plan]`` table: how the print plan sequences, moves between blocks and writes.
 
-Every key is optional::
+Every key is optional (a job's ``[solvers]`` table, :mod:`hybridfab.driver`, overrides the
+solver keys here)::
 
     [plan]
     strategy = "auto"            # default: the [layout] strategy; "auto" | "layer" | "band" | "sequential"
@@ -10,7 +11,7 @@ Every key is optional::
     z_hop_mm = 1.0               # clearance above everything printed along an inter-part move
     xy_margin_mm = 1.0           # head boxes grown by this for the clearance test
     cooling = true               # minimum layer time counted (and written) per part and layer
-    transition_solver = "stop"   # "stop" (sharp corners) | "toppra" (rounded corners, emission only)
+    transition_solver = "stop"   # "stop" (sharp corners) | "toppra" | "socp": times and rounds every move
     deviation_mm = 0.5           # toppra: how far a rounded corner may leave the polyline
     tsp_solver = "circuit"       # tsp stage solver re-ordering the chosen plan's bands ("" = fast path only)
     time_limit_s = 2.0           # per tsp / transition solve
@@ -24,6 +25,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from hybridfab.driver import DEFAULT_CHAINS
+
 
 @dataclass(frozen=True)
 class PlanSettings:
@@ -34,9 +37,9 @@ class PlanSettings:
     z_hop_mm: float = 1.0
     xy_margin_mm: float = 1.0
     cooling: bool = True
-    transition_solver: Literal["stop", "toppra"] = "stop"
+    transition_solver: str = DEFAULT_CHAINS["transition"][0]
     deviation_mm: float = 0.5
-    tsp_solver: str | None = "circuit"
+    tsp_solver: str | None = DEFAULT_CHAINS["tsp"][0]   # None or "": the fast evaluator only
     time_limit_s: float = 2.0
     estimate: bool = True
     verify: bool = True

@@ -37,6 +37,9 @@ from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer, m
 from hybridfab.machine import Machine
 
 STRATEGIES = ("layer", "band", "sequential")
+#: a plan of more bands orders them with the fast evaluator only (one tsp solve per band of
+#: several parts, each up to the stage's time limit, would dominate the plan's run time)
+STAGE_MAX_BANDS = 40
 
 
 @dataclass
@@ -146,11 +149,14 @@ def strategy_options(bboxes, heights_mm, machine: Machine, *, names, z_clearance
 
 # -- ordering ------------------------------------------------------------------------------------
 class _Orderer:
-    def __init__(self, timer: MoveTimer, tsp_solver: str | None, time_limit_s: float):
+    """Band orders: the tsp stage through the driver when asked (``use_stage``), else the fast
+    evaluator :func:`~formulations.tsp.fast.shortest_tour` (Held-Karp / ILS on the small matrix)."""
+
+    def __init__(self, timer: MoveTimer, driver):
         self.v = timer.path_v
         self.a = timer.path_a
-        self.tsp_solver = tsp_solver
-        self.time_limit_s = time_limit_s
+        self.driver = driver
+        self.tsp_solver = driver is not None and driver.enabled("tsp")
         self.results: list = []
 
     def order(self, starts: np.ndarray, ends: np.ndarray, cur, use_stage: bool, *, end: int | None = None,
@@ -172,12 +178,11 @@ class _Orderer:
         e = None if end is None else end + 1
         if use_stage and m >= 2 and self.tsp_solver:
             from formulations.tsp import TourProblem
-            from solvers import SolveOptions, get_solver
 
-            res = get_solver("tsp", self.tsp_solver).solve(
-                TourProblem(matrix=D, closed=False, start=0, end=e, name=f"band order ({m} parts)"),
-                SolveOptions(time_limit_s=self.time_limit_s, seed=0))
-            self.results.append(res)
+            n = len(self.driver.log.calls)
+            res = self.driver.solve("tsp", TourProblem(matrix=D, closed=False, start=0, end=e,
+                                                       name=f"band order ({m} parts)"))
+            self.results.extend(self.driver.log.calls[n].attempts)
             if res.status.has_solution:
                 tour = [int(t) for t in res.solution]
                 return [t - 1 for t in tour if t != 0], float(tour_length(D, tour, closed=False))
@@ -330,12 +335,20 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
                    machine: Machine, settings: MoveSettings, *, strategy: str,
                    band_height_mm: float | None = None, cooling: bool = True,
                    min_layer_time_s: float | None = None, tsp_solver: str | None = None,
-                   time_limit_s: float = 2.0, start=None, heights_mm=None, groups: bool = False) -> Schedule:
+                   time_limit_s: float = 2.0, start=None, heights_mm=None, groups: bool = False,
+                   driver=None) -> Schedule:
     """Order the layers of every part by ``strategy`` and time the result (see the module doc).
 
     groups : band strategy only -- parts of a band may share their layers' cooling time
         (:mod:`hybridfab.additive.cooling_groups`)
+    driver : a :class:`~hybridfab.driver.Driver` whose tsp stage orders the bands (when there are
+        at most ``STAGE_MAX_BANDS``); None with ``tsp_solver``: a driver of that one solver
+        and ``time_limit_s``; neither: the fast evaluator only
     """
+    if driver is None and tsp_solver:
+        from hybridfab.driver import Driver, StagePlan
+
+        driver = Driver({"tsp": StagePlan("tsp", (tsp_solver,), time_limit_s)})
     n = len(timings)
     timer = MoveTimer(machine, settings)
     live = [np.array([np.isfinite(t.start[0]) for t in tk], dtype=bool) for tk in timings]
@@ -345,8 +358,8 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
         H = np.asarray(heights_mm if heights_mm is not None else [zk.max() if len(zk) else 0 for zk in z])
         order = list(np.argsort(H, kind="stable"))
     bands = _bands(z, live, strategy, band_height_mm, order)
-    orderer = _Orderer(timer, tsp_solver, time_limit_s)
-    use_stage = len(bands) <= 40
+    orderer = _Orderer(timer, driver)
+    use_stage = len(bands) <= STAGE_MAX_BANDS
     seq: list[tuple[int, int]] = []
     band_of: list[int] = []
     cur = None if start is None else np.asarray(start, dtype=float)
