@@ -35,10 +35,14 @@ class CentrePack(Solver):
         return isinstance(problem, PackProblem) and problem.n == 1 and not problem.obviously_infeasible()
 
     @classmethod
+    def accepts(cls, problem) -> bool:
+        return isinstance(problem, PackProblem) and problem.n == 1
+
+    @classmethod
     def check(cls, problem, options) -> None:
-        super().check(problem, options)
-        if problem.n != 1:
+        if isinstance(problem, PackProblem) and problem.n != 1:
             raise Unsupported(f"pack/centre places a single rectangle, got {problem.n}")
+        super().check(problem, options)
 
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:
         why = problem.obviously_infeasible()

@@ -84,6 +84,10 @@ class TwoOpt(Solver):
     deterministic = True
 
     def solve(self, problem, options=None):
+        from solvers.options import SolveOptions
+
+        if options is None or isinstance(options, SolveOptions):
+            self.check(problem, options or SolveOptions())   # refusals come before the JIT warm-up
         # JIT compilation (first use in a process; cached on disk by numba) is not search time
         graph.warm_up()
         from formulations.tsp.fast import warm_up as fast_warm_up
