@@ -48,13 +48,14 @@ DEFAULT_CHAINS: dict[str, tuple[str, ...]] = {
     "transition": ("stop",),
     "flatten": ("arap", "lscm"),
     "order": ("two_opt",),
+    "tsplib": ("two_opt", "circuit", "dfj"),   # `hybridfab tsp`: the first registered one
 }
 #: The solver-toolkit stage each plan key runs.
 STAGE_OF: dict[str, str] = {"orient": "orient", "pack": "pack", "place": "pack", "tsp": "tsp", "transition": "transition",
-                            "flatten": "flatten", "order": "tsp"}
+                            "flatten": "flatten", "order": "tsp", "tsplib": "tsp"}
 #: Default time limit of one solve per plan key, s (job sections may set their own).
 DEFAULT_TIME_S: dict[str, float] = {"orient": 5.0, "pack": 30.0, "place": 30.0, "tsp": 2.0, "transition": 2.0,
-                                    "flatten": 30.0, "order": 5.0}
+                                    "flatten": 30.0, "order": 5.0, "tsplib": 10.0}
 #: Plan keys whose problem takes a custom cost from a job file, and the callable's signature.
 COST_SIGNATURES: dict[str, str] = {"pack": "cost(problem, centres) -> float",
                                    "place": "cost(problem, centres) -> float",

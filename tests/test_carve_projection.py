@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from formulations.flatten import DEFAULT_CHAIN, meshes
+from formulations.flatten import meshes
+from hybridfab.driver import DEFAULT_CHAINS
 from hybridfab.errors import UserError
 from hybridfab.subtractive.image import raster_paths
 from hybridfab.subtractive.patch import extract_patch, face_normals, flatten_patch
@@ -35,7 +36,7 @@ PATCHES = {
 
 def _flattened(name):
     (v, f), at = PATCHES[name]
-    return flatten_patch(extract_patch(v, f, at, 90.0), list(DEFAULT_CHAIN))
+    return flatten_patch(extract_patch(v, f, at, 90.0), list(DEFAULT_CHAINS["flatten"]))
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +141,7 @@ def test_patch_on_a_closed_part_is_its_top():
     mesh = box.subdivide().subdivide()
     patch = extract_patch(np.asarray(mesh.vertices), np.asarray(mesh.faces), None, 90.0)
     assert np.allclose(patch.vertices[:, 2], 20.0) and np.allclose(patch.point, (100, 100, 20))
-    patch = flatten_patch(patch, list(DEFAULT_CHAIN))
+    patch = flatten_patch(patch, list(DEFAULT_CHAINS["flatten"]))
     mapped = project([np.array([[-5.0, -5.0], [5.0, 5.0]])], patch, "flatten", spacing_mm=0.5)
     assert np.allclose(mapped.points[:, 2], 20.0)
     assert length_errors(mapped, 0.5)["max_abs_error_mm"] < 1e-9

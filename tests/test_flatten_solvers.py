@@ -7,9 +7,10 @@ import pytest
 import trimesh
 
 from formulations.errors import Unsupported
-from formulations.flatten import DEFAULT_CHAIN, FlattenProblem, distortion
+from formulations.flatten import FlattenProblem, distortion
 from formulations.flatten import meshes as M
 from formulations.flatten.topology import angle_sums
+from hybridfab.driver import DEFAULT_CHAINS
 from solvers import (
     InvalidOptions,
     SolveOptions,
@@ -81,7 +82,7 @@ def test_the_thesis_spring_pipeline_flips_on_a_strongly_curved_patch_and_says_so
 
 @pytest.mark.parametrize("problem", [HEMISPHERE, CURVED, HOLED], ids=["hemisphere", "curved", "hole"])
 def test_default_chain_is_flip_free(problem):
-    res, _ = solve_with_chain("flatten", list(DEFAULT_CHAIN), problem, SolveOptions(time_limit_s=5))
+    res, _ = solve_with_chain("flatten", list(DEFAULT_CHAINS["flatten"]), problem, SolveOptions(time_limit_s=5))
     assert res.status.has_solution, res.log
     d = distortion(problem.vertices, problem.faces, res.solution)
     assert d["flips"] == 0 and d["boundary_simple"]
@@ -169,7 +170,7 @@ def test_real_scan_patch_is_flip_free_simple_and_true_to_scale(direction):
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     center = v[np.argmin(np.linalg.norm(v - np.asarray(direction, float), axis=1))]
     p = FlattenProblem(*M.cut_patch(v, f, center, 10.0))
-    res, _ = solve_with_chain("flatten", list(DEFAULT_CHAIN), p, SolveOptions(time_limit_s=5))
+    res, _ = solve_with_chain("flatten", list(DEFAULT_CHAINS["flatten"]), p, SolveOptions(time_limit_s=5))
     d = distortion(p.vertices, p.faces, res.solution)
     # the front patch has a notch ARAP folds over the patch unless its boundary guard holds
     assert res.status.has_solution and d["flips"] == 0 and d["boundary_simple"], d

@@ -59,7 +59,8 @@ def write_obj(path: str | Path, uv, faces) -> Path:
 
 def run(args) -> int:
     from formulations.errors import InvalidProblem
-    from formulations.flatten import DEFAULT_CHAIN, FlattenProblem, distortion
+    from formulations.flatten import FlattenProblem, distortion
+    from hybridfab.driver import DEFAULT_CHAINS
     from hybridfab.errors import UserError
     from hybridfab.output import output_file
     from solvers import SolveOptions, solve_with_chain
@@ -72,7 +73,7 @@ def run(args) -> int:
         problem = FlattenProblem(vertices, faces, weights=args.weights, name=Path(args.mesh).stem)
     except InvalidProblem as exc:
         raise UserError(f"{args.mesh}: {exc}") from None
-    chain = [args.solver] if args.solver else list(DEFAULT_CHAIN)
+    chain = [args.solver] if args.solver else list(DEFAULT_CHAINS["flatten"])
     res, attempts = solve_with_chain("flatten", chain, problem,
                                      SolveOptions(time_limit_s=args.time_limit, seed=args.seed))
     metrics = distortion(vertices, faces, res.solution) if res.solution is not None else {}

@@ -11,18 +11,22 @@ from __future__ import annotations
 import json
 import math
 
-#: preferred default solvers, first registered one wins (fast heuristic, then exact)
-DEFAULT_SOLVERS = ("two_opt", "circuit", "dfj")
+def _defaults() -> tuple[str, ...]:
+    from hybridfab.driver import DEFAULT_CHAINS
+
+    return DEFAULT_CHAINS["tsplib"]
 
 
 def default_solver() -> str:
+    """The first registered name of the driver's ``tsplib`` chain (fast heuristic, then exact)."""
+    from hybridfab.driver import DEFAULT_CHAINS
     from solvers import solvers_for
 
     known = solvers_for("tsp")
-    for name in DEFAULT_SOLVERS:
+    for name in DEFAULT_CHAINS["tsplib"]:
         if name in known:
             return name
-    return known[0] if known else "two_opt"
+    return known[0] if known else DEFAULT_CHAINS["tsplib"][0]
 
 
 def register(sub) -> None:
@@ -31,7 +35,7 @@ def register(sub) -> None:
                                    "(see 'hybridfab solvers --stage tsp').")
     p.add_argument("file", metavar="FILE.tsp", help="TSPLIB file (EUC_2D, CEIL_2D, ATT, GEO or EXPLICIT)")
     p.add_argument("--solver", default=None,
-                   help=f"solver name (default: the first registered of {', '.join(DEFAULT_SOLVERS)})")
+                   help=f"solver name (default: the first registered of {', '.join(_defaults())})")
     p.add_argument("--time-limit", type=float, default=10.0, metavar="S",
                    help="wall-clock budget in seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

@@ -48,12 +48,12 @@ class CarveJob:
     depth_mm: float = 0.3                        # groove depth along the tool axis
     spacing_mm: float = 0.5                      # path point spacing (before splitting at edges)
     projection: Literal["flatten", "orthogonal"] = "flatten"
-    flatten_solver: str | tuple[str, ...] | None = None   # default: the flatten stage's DEFAULT_CHAIN
+    flatten_solver: str | tuple[str, ...] | None = None   # default: the driver's flatten chain
     paths: Literal["contours", "edges", "centerline"] = "contours"
     threshold: float | None = None               # gray level 1..255 below which a pixel is ink; None: Otsu
     invert: bool = False                         # light ink on a dark background
     simplify_mm: float = 0.05                    # Douglas-Peucker tolerance
-    order_solver: str = "two_opt"                # TSP solver for the polyline order
+    order_solver: str | None = None              # TSP solver for the polyline order (None: the driver's)
     feed_mode: Literal["inverse_time", "units_per_minute"] = "inverse_time"
     patch_radius_mm: float | None = None         # None: the logo's half diagonal + 4 mm (widened if
                                                  # the logo does not fit); 0: the whole reachable part
@@ -185,12 +185,12 @@ def build_toolpath(mapped, depth_mm: float, safe_mm: float, pose, frame_offset) 
 
 
 def _flatten_chain(job: CarveJob):
-    from formulations.flatten import DEFAULT_CHAIN
+    from hybridfab.driver import DEFAULT_CHAINS
     from solvers import solvers_for
 
     if job.flatten_solver is None:
         known = set(solvers_for("flatten"))
-        chain = [n for n in DEFAULT_CHAIN if n in known]
+        chain = [n for n in DEFAULT_CHAINS["flatten"] if n in known]
         if not chain:
             raise UserError("no flattening solver is registered; install the flatten stage")
         return chain
@@ -238,7 +238,7 @@ def _check_solver_names(job: CarveJob) -> None:
     nearest neighbour quietly, and the flattening fail only after the patch is built)."""
     from solvers import UnknownSolver, solver_class
 
-    checks = [("tsp", job.order_solver, "order_solver")] if job.order_solver != "nearest_neighbour" else []
+    checks = [("tsp", job.order_solver, "order_solver")] if job.order_solver else []
     if job.flatten_solver is not None:
         checks += [("flatten", n, "flatten_solver") for n in _flatten_chain(job)]
     for stage, name, key in checks:

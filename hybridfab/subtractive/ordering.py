@@ -47,31 +47,11 @@ def order_problem(paths: Paths2D) -> OrderProblem:
 
 
 def nearest_neighbour(problem: OrderProblem) -> ItemOrder:
-    """Greedy baseline: from the origin (or item 0's start), always go to the nearest free end."""
-    n = problem.n
-    free = np.ones(n, bool)
-    order, rev = [], []
-    if problem.origin is not None:
-        cur = problem.origin
-    else:
-        order.append(0)
-        rev.append(False)
-        free[0] = False
-        cur = problem.ends[0]
-    while free.any():
-        idx = np.flatnonzero(free)
-        ds = problem.dist(cur[None, :], problem.starts[idx])
-        de = np.where(problem.reversible[idx], problem.dist(cur[None, :], problem.ends[idx]), np.inf)
-        k_s, k_e = int(np.argmin(ds)), int(np.argmin(de))
-        if de[k_e] < ds[k_s]:
-            i, r = int(idx[k_e]), True
-        else:
-            i, r = int(idx[k_s]), False
-        order.append(i)
-        rev.append(r)
-        free[i] = False
-        cur = problem.starts[i] if r else problem.ends[i]
-    return ItemOrder(np.array(order, np.int64), np.array(rev, bool))
+    """The greedy baseline (the ``tsp/nearest_neighbour`` solver's walk): from the origin (or
+    item 0's start), always go to the nearest free end."""
+    from solvers.tsp_nearest_neighbour import nearest_item_order
+
+    return nearest_item_order(problem)
 
 
 def penup_length(polylines: list) -> float:
@@ -112,29 +92,29 @@ def reroot_loops(polylines: list, closed: list) -> list:
     return out
 
 
-def order_paths(paths: Paths2D, solver: str = "two_opt", *, time_limit_s: float = 5.0,
-                seed: int = 0) -> OrderedPaths:
-    """Order ``paths`` with the TSP stage's ``solver`` (``"nearest_neighbour"`` = the baseline).
+def order_paths(paths: Paths2D, solver: str | None = None, *, time_limit_s: float = 5.0,
+                seed: int = 0, driver=None) -> OrderedPaths:
+    """Order ``paths`` with the driver's ``order`` plan (the tsp stage; ``solver`` names a single
+    solver instead of the default chain, e.g. ``"nearest_neighbour"``, the baseline itself).
 
-    The result is never worse than nearest neighbour: if the solver's order is longer (or the
-    solver is not registered), the baseline is kept and ``note`` says so.
+    The result is never worse than nearest neighbour: if the stage's order is longer, the
+    baseline is kept and ``note`` says so. An unknown solver name is an error (UnknownSolver).
     """
-    from solvers import SolveOptions, UnknownSolver, get_solver
+    from hybridfab.driver import DEFAULT_CHAINS, Driver, StagePlan
 
+    if driver is None:
+        chain = DEFAULT_CHAINS["order"] if solver is None else (solver,)
+        driver = Driver({"order": StagePlan("order", chain, time_limit_s, seed=seed)})
     problem = order_problem(paths)
     base = nearest_neighbour(problem)
     chosen, used, res_dict, note = base, "nearest_neighbour", None, ""
-    if solver != "nearest_neighbour" and problem.n > 1:
-        try:
-            res = get_solver("tsp", solver).solve(problem, SolveOptions(time_limit_s=time_limit_s, seed=seed))
-        except UnknownSolver:
-            note = f"TSP solver {solver!r} is not registered; kept the nearest-neighbour order"
+    if problem.n > 1:
+        res = driver.solve("order", problem, label="pen-up order")
+        res_dict = res.to_dict()
+        if res.status.has_solution and res.objective <= problem.objective(base) + 1e-9:
+            chosen, used = res.solution, res.solver
         else:
-            res_dict = res.to_dict()
-            if res.status.has_solution and res.objective <= problem.objective(base) + 1e-9:
-                chosen, used = res.solution, solver
-            else:
-                note = f"TSP solver {solver!r} gave no better order ({res.status}); kept nearest neighbour"
+            note = f"TSP solver {res.solver!r} gave no better order ({res.status}); kept nearest neighbour"
     polys, closed = _apply(paths, chosen)
     polys = reroot_loops(polys, closed)
     return OrderedPaths(polys, closed, np.asarray(chosen.order), np.asarray(chosen.reversed),
