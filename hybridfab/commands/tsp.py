@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 
+
 def _defaults() -> tuple[str, ...]:
     from hybridfab.driver import DEFAULT_CHAINS
 
