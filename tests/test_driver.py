@@ -134,6 +134,8 @@ def test_job_solvers_table_changes_the_chosen_solver_in_plan_json(jobdir, tmp_pa
     assert {(r["stage"], r["solver"]) for r in data["results"]} >= {("pack", "ga"), ("tsp", "two_opt")}
     on_disk = json.loads((tmp_path / "b" / "plan.json").read_text())
     assert on_disk["run_log"]["plans"]["pack"]["source"] == "[solvers]"
+    report = (tmp_path / "b" / "report.html").read_text()
+    assert "band order" in report and "two_opt" in report and "evaluator stop_time_batch" in report
 
 
 def test_custom_pack_cost_from_the_job_file_reaches_the_heuristic(jobdir):

@@ -124,6 +124,33 @@ def _table(comparison: dict, chosen: str) -> str:
     return "<table>" + "".join(rows) + "</table>"
 
 
+def _num(x, fmt: str = ".6g") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def _run_log_rows(calls, results) -> str:
+    """One row per stage call of the run log (an evaluator's row says which one and what it
+    covered); without a run log, one row per Result."""
+    e = html.escape
+    if calls is None:
+        return "".join(f"<tr><td>{e(r.stage)}</td><td></td><td>{e(r.solver)}</td><td>{r.status}</td>"
+                       f"<td>{_num(r.objective)}</td><td>{_num(r.bound)}</td><td>{r.wall_time_s:.3f}</td></tr>"
+                       for r in results)
+    rows = []
+    for c in calls:
+        label = e(c.get("call", "")) + (f" ({e(c['part'])})" if c.get("part") else "")
+        if "evaluator" in c:
+            what = ", ".join(f"{k} {v:.6g}" if isinstance(v, float) else f"{k} {v}" for k, v in c.items()
+                             if k in ("moves", "bands", "total_s", "why", "note"))
+            rows.append(f"<tr><td>{e(c['stage'])}</td><td>{label}</td><td>evaluator {e(c['evaluator'])}</td>"
+                        f"<td colspan=4>{e(what)}</td></tr>")
+            continue
+        solver = e(c["solver"]) + (f" (chain {e(', '.join(c['chain']))})" if len(c["chain"]) > 1 else "")
+        rows.append(f"<tr><td>{e(c['stage'])}</td><td>{label}</td><td>{solver}</td><td>{e(c['status'])}</td>"
+                    f"<td>{_num(c['objective'])}</td><td>{_num(c['bound'])}</td><td>{c['wall_time_s']:.3f}</td></tr>")
+    return "".join(rows)
+
+
 def write_report(path, data: dict, outcome, plate, machine, footprints, names, layout=None) -> Path:
     results = list(layout.results if layout is not None else []) + list(outcome.results)
     s = outcome.schedule
@@ -136,10 +163,7 @@ def write_report(path, data: dict, outcome, plate, machine, footprints, names, l
     conv = _convergence_png(results)
     parts = "".join(f"<tr><td>{html.escape(p['name'])}</td><td>{p['height_mm']:.1f}</td><td>{p['layers']}</td>"
                     f"<td>{p['time_s'] / 60:.2f}</td><td>{p['extruded_mm']:.0f}</td></tr>" for p in data["parts"])
-    res_rows = "".join(f"<tr><td>{html.escape(r.stage)}</td><td>{html.escape(r.solver)}</td><td>{r.status}</td>"
-                       f"<td>{'-' if r.objective is None else f'{r.objective:.6g}'}</td>"
-                       f"<td>{'-' if r.bound is None else f'{r.bound:.6g}'}</td><td>{r.wall_time_s:.3f}</td></tr>"
-                       for r in results)
+    res_rows = _run_log_rows((data.get("run_log") or {}).get("calls"), results)
     est = data.get("estimate")
     est_s = "" if not est else (f"<p>Estimator on the written G-code: {est['total_s'] / 60:.2f} min "
                                 f"({100 * est['relative_difference']:+.2f} % against the plan's "
@@ -157,7 +181,7 @@ total <b>{s.total_s / 60:.2f} min</b>.</p>{est_s}
 <h2>Layout</h2>{_img(_layout_png(layout, machine, footprints, names), 'layout')}
 <h2>Toolpath</h2>{_img(_toolpath_png(plate, s), 'toolpath')}
 <h2>Parts</h2><table><tr><th>part</th><th>height (mm)</th><th>layers</th><th>time (min)</th><th>filament (mm)</th></tr>{parts}</table>
-<h2>Solver results</h2><table><tr><th>stage</th><th>solver</th><th>status</th><th>objective</th><th>bound</th><th>time (s)</th></tr>{res_rows}</table>
+<h2>Solver results</h2><table><tr><th>stage</th><th>call</th><th>solver</th><th>status</th><th>objective</th><th>bound</th><th>time (s)</th></tr>{res_rows}</table>
 {_img(conv, 'convergence') if conv else '<p>No iterative solver history.</p>'}
 <h2>Verifier</h2><p>{html.escape(verdict)}</p>{vlist}
 </body></html>"""
