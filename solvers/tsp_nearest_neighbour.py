@@ -47,8 +47,9 @@ def nearest_item_order(problem: OrderProblem) -> ItemOrder:
     return ItemOrder(np.array(order, np.int64), np.array(rev, bool))
 
 
-def nearest_tour(problem: TourProblem) -> np.ndarray:
-    """Greedy tour (or path) over the problem's own costs, fixed start and end respected."""
+def nearest_tour(problem: TourProblem, expired=lambda: False) -> np.ndarray | None:
+    """Greedy tour (or path) over the problem's own costs, fixed start and end respected
+    (None when ``expired()`` turns true before the walk is complete)."""
     n = problem.n
     cur = 0 if problem.start is None else int(problem.start)
     free = np.ones(n, bool)
@@ -57,6 +58,8 @@ def nearest_tour(problem: TourProblem) -> np.ndarray:
         free[int(problem.end)] = False
     tour = [cur]
     while free.any():
+        if len(tour) % 64 == 0 and expired():
+            return None
         idx = np.flatnonzero(free)
         c = np.asarray(problem.cost(np.full(len(idx), cur), idx), dtype=float)
         cur = int(idx[int(np.argmin(c))])
@@ -79,6 +82,8 @@ class NearestNeighbour(Solver):
     deterministic = True
 
     def _solve(self, problem, options, ctx) -> Raw:
-        sol = nearest_item_order(problem) if isinstance(problem, OrderProblem) else nearest_tour(problem)
+        sol = nearest_item_order(problem) if isinstance(problem, OrderProblem) else nearest_tour(problem, ctx.expired)
+        if sol is None:
+            return Raw(Status.NO_SOLUTION, stop_reason=StopReason.TIME_LIMIT, log="time limit before the walk ended")
         ctx.improve(problem.objective(sol))
         return Raw(Status.FEASIBLE, solution=sol, stop_reason=StopReason.CONVERGED)

@@ -84,7 +84,7 @@ def test_seeded_reproducible(name):
     p = TourProblem(points=_pts(50, seed=11), closed=False)
     opts = SolveOptions(time_limit_s=20, seed=3,
                         backend={"ga": {"generations": 40}, "two_opt": {"kicks": 500},
-                                 "routing": {"solution_limit": 200}, "lkh": {"runs": 1}}[name])
+                                 "routing": {"solution_limit": 200}, "lkh": {"runs": 1}}.get(name, {}))
     a = get_solver("tsp", name).solve(p, opts)
     b = get_solver("tsp", name).solve(p, opts)
     assert a.stop_reason != "time_limit"
