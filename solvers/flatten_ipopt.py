@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from formulations.errors import Unsupported
 from formulations.flatten import FlattenProblem
 from formulations.flatten.metrics import boundary_is_simple
 from solvers._flatten_common import answer, backend_options, start_uv
@@ -56,9 +55,6 @@ class IpoptFlatten(Solver):
         from formulations.flatten.unfold import layout_lengths
         from solvers.flatten_arap import arap_refine
 
-        if problem.cost is not None:
-            raise Unsupported("flatten/ipopt encodes the EBF energy only, not a custom cost callable; "
-                              "use spring, arap or lscm")
         opts = backend_options(options, DEFAULTS)
         if opts["start"] == "arap":
             uv0, init = start_uv(problem, "auto")

@@ -41,6 +41,8 @@ class CentrePack(Solver):
     @classmethod
     def check(cls, problem, options) -> None:
         if isinstance(problem, PackProblem) and problem.n != 1:
+            cls.check_backend(options.backend)      # the same refusals first, in the same order
+            cls.check_cost(problem)
             raise Unsupported(f"pack/centre places a single rectangle, got {problem.n}")
         super().check(problem, options)
 

@@ -138,7 +138,7 @@ def test_ipopt_returns_its_start_when_cut_short():
 def test_ipopt_refuses_a_custom_cost():
     _need("ipopt")
     p = FlattenProblem(*M.wave(5), cost=lambda prob, uv: 0.0)
-    with pytest.raises(Unsupported, match="custom cost"):
+    with pytest.raises(Unsupported, match="flatten/ipopt cannot minimise a 'callable' cost"):
         get_solver("flatten", "ipopt").solve(p, SolveOptions(time_limit_s=2))
 
 

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from formulations.errors import Unsupported
 from formulations.pack import PackProblem, TourCost, TransitionTime, metric_matrix, tour_lower_bound
 from formulations.tsp.fast import shortest_tour
-from solvers import SolveOptions, Status, get_solver, solvers_for
+from solvers import SolveOptions, Status, get_solver, solver_class, solvers_for
 from tests.conformance import check_conformance
 
 # Golden 1: three 10 x 10 squares, closed tour in L1. For three points the L1 tour is
@@ -41,7 +41,7 @@ def test_cpsat_proves_golden(problem, opt):
     assert problem.violations(r.solution) == []
 
 
-@pytest.mark.parametrize("name", solvers_for("pack"))
+@pytest.mark.parametrize("name", solvers_for("pack", problem=SMALL))
 def test_conformance(name):
     check_conformance("pack", name, SMALL, time_limit_s=2.0)
     check_conformance("pack", name, THREE_SQUARES, time_limit_s=2.0, known_optimum=THREE_SQUARES_OPT,
@@ -61,6 +61,8 @@ def rectangle_sets(draw):
 def test_no_answer_overlaps_or_leaves_the_bed(name, data):
     sizes, margin = data
     p = PackProblem(sizes, bed_mm=(250, 210), margin_mm=margin, cost="chebyshev")
+    if not solver_class("pack", name).accepts(p):     # a solver declared for fewer rectangles
+        return
     r = get_solver("pack", name).solve(p, SolveOptions(time_limit_s=0.6, backend={}))
     if r.status.has_solution:
         assert p.violations(r.solution) == []
@@ -75,7 +77,9 @@ def test_no_answer_overlaps_or_leaves_the_bed(name, data):
 
 @pytest.mark.parametrize("name", solvers_for("pack"))
 def test_infeasible_instance_returns_status(name):
-    p = PackProblem(np.array([[300.0, 10.0], [10.0, 10.0]]), bed_mm=(250, 210), cost="chebyshev")
+    sizes = np.array([[300.0, 10.0], [10.0, 10.0]])
+    p = PackProblem(sizes if solver_class("pack", name).accepts(PackProblem(sizes)) else sizes[:1],
+                    bed_mm=(250, 210), cost="chebyshev")
     r = get_solver("pack", name).solve(p, SolveOptions(time_limit_s=1))
     assert r.status == Status.INFEASIBLE and "does not fit" in r.log
 
