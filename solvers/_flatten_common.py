@@ -75,8 +75,9 @@ def answer(problem: FlattenProblem, uv: np.ndarray, stop_reason: str, *, status:
 
 
 def backend_options(options, defaults: dict) -> dict:
-    """The solver's backend options merged over ``defaults``; an unknown key raises at once."""
-    return options.backend_over(defaults, "flatten")
+    """The solver's backend options merged over ``defaults`` (the keys are checked by
+    ``Solver.solve`` against the class's declared ``backend_options`` before any work)."""
+    return {**defaults, **options.backend}
 
 
 def start_uv(problem: FlattenProblem, init: str) -> tuple[np.ndarray, str]:

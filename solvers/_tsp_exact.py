@@ -17,8 +17,8 @@ DECODE_MARGIN_S = 0.05
 
 
 def backend_options(options, known: dict, solver: str) -> dict:
-    """``options.backend`` merged over ``known`` defaults; a misspelt key is an error."""
-    return options.backend_over(known, f"tsp/{solver}")
+    """``options.backend`` merged over ``known`` defaults (keys checked by ``Solver.solve``)."""
+    return {**known, **options.backend}
 
 
 def integer_bound(bound: float, data: ArcData) -> float:

@@ -29,7 +29,6 @@ class NelderMeadOrient(Solver):
     deterministic = True
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
-        options.check_backend({"starts", "max_evals"}, "orient/nelder_mead")
         n_starts = int(options.backend.get("starts", 14))
         max_evals = int(options.backend.get("max_evals", 150))
         starts = [np.array([0.0, 0.0, 1.0])] + list(fibonacci_sphere(n_starts - 1))

@@ -31,7 +31,6 @@ class SampledOrient(Solver):
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
         be = options.backend
-        options.check_backend({"sphere_samples", "refine"}, "orient/sampled")
         big = len(problem.normals) > 10_000   # fewer samples: the face candidates carry big meshes
         n_sphere = int(be.get("sphere_samples", 150 if big else 250))
         n_refine = int(be.get("refine", 2 if big else 3))

@@ -53,7 +53,6 @@ class DecompPack(Solver):
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:
         from ortools.sat.python import cp_model
 
-        options.check_backend({"grid_mm", "rounds"}, "pack/decomp")
         grid = float(options.backend.get("grid_mm", 1.0))
         max_rounds = int(options.backend.get("rounds", 50))
         why = problem.obviously_infeasible()

@@ -44,8 +44,6 @@ class GeneticPack(Solver):
 
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:
         be = options.backend
-        options.check_backend({"population", "generations", "mutation_rate", "elite", "patience", "penalty"},
-                              "pack/ga")
         pop_size = int(be.get("population", 40))
         max_gen = int(be.get("generations", 100_000))
         p_mut = float(be.get("mutation_rate", 0.3))

@@ -72,7 +72,6 @@ class ClosedFormTransition(Solver):
     deterministic = True
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:
-        options.check_backend({"v_motion_mm_s"}, "transition/closed_form")
         vm0 = float(options.backend.get("v_motion_mm_s", 0.0))
         w = dedupe(problem.waypoints)
         seg = w[1:] - w[:-1]

@@ -16,7 +16,6 @@ from formulations.transition import TransitionProblem, rounded_pieces
 from formulations.transition.timed import grid_block
 from solvers._transition_common import with_retract
 from solvers.base import Raw, Solver
-from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 from solvers.status_maps import toppra_status
@@ -26,11 +25,8 @@ GRID_OPTIONS = ("h0_mm", "ratio", "h_max_mm", "arc_step_deg")
 GRID_DEFAULTS = {"h0_mm": 0.005, "ratio": 1.4, "h_max_mm": 2.0, "arc_step_deg": 2.5}
 
 
-def grid_options(backend: dict, solver: str, more: tuple = ()) -> dict:
-    unknown = set(backend) - set(GRID_OPTIONS) - set(more)
-    if unknown:
-        raise InvalidOptions(f"{solver}: unknown backend option(s) {sorted(unknown)}; "
-                             f"known: {sorted(GRID_OPTIONS + more)}")
+def grid_options(backend: dict, solver: str = "", more: tuple = ()) -> dict:
+    """The graded-grid keys of ``backend`` (the keys are checked by ``Solver.solve``)."""
     return {k: backend[k] for k in GRID_OPTIONS if k in backend}
 
 

@@ -56,7 +56,7 @@ class GeneticTSP(Solver):
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
-        cfg = options.backend_over(_DEFAULTS, "tsp/ga")
+        cfg = self.backend(options)
         if cfg["selection"] not in ("tournament", "roulette"):
             raise InvalidOptions(f"ga selection must be 'tournament' or 'roulette', got {cfg['selection']!r}")
         rng = ctx.rng

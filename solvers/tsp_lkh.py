@@ -37,7 +37,6 @@ from solvers.registry import register
 from solvers.result import Status, StopReason
 
 MATRIX_MAX_NODES = 1500
-_KEYS = {"runs", "max_trials", "params"}
 _COORD_TYPES = {("euc_2d", 2): "EUC_2D", ("ceil_2d", 2): "CEIL_2D", ("att", 2): "ATT",
                 ("geo", 2): "GEO", ("euclidean", 2): "EUC_2D", ("euclidean", 3): "EUC_3D",
                 ("manhattan", 2): "MAN_2D", ("manhattan", 3): "MAN_3D", ("chebyshev", 2): "MAX_2D",
@@ -104,7 +103,6 @@ class LkhTSP(Solver):
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
-        options.check_backend(_KEYS, "tsp/lkh")
         n = problem.n
         if n < 3:
             tour = np.arange(n) if problem.start in (None, 0) else np.array([1, 0])

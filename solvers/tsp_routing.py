@@ -24,7 +24,6 @@ from solvers.result import StopReason
 from solvers.status_maps import routing_status
 
 MAX_ROUTING_NODES = 3000
-_KEYS = {"solution_limit", "metaheuristic", "first_solution"}
 
 
 def integer_costs(D: np.ndarray, integer: bool) -> tuple[np.ndarray, float]:
@@ -50,7 +49,6 @@ class RoutingTSP(Solver):
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
-        options.check_backend(_KEYS, "tsp/routing")
         n = problem.n
         if n > MAX_ROUTING_NODES:
             raise Unsupported(f"tsp/routing needs all {n}x{n} pairwise costs; it is limited to "

@@ -30,7 +30,6 @@ from solvers.base import Raw, Solver
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
-_KNOWN_KEYS = {"kicks", "neighbours", "max_kick_seg"}
 _ASYM_DENSE_MAX = 150
 
 
@@ -96,7 +95,6 @@ class TwoOpt(Solver):
         return super().solve(problem, options)
 
     def _solve(self, problem, options, ctx) -> Raw:
-        options.check_backend(_KNOWN_KEYS, "tsp/two_opt")
         if isinstance(problem, OrderProblem):
             return self._solve_order(problem, options, ctx)
         n = problem.n
