@@ -132,16 +132,12 @@ def strategy_options(bboxes, heights_mm, machine: Machine, *, names, z_clearance
     if n == 0:
         out["sequential"] = "no parts"
         return out
-    order = np.argsort(H, kind="stable")
-    limit = gantry - z_clearance_mm
-    earlier = order[:-1]
-    tall = [int(i) for i in earlier if H[i] > limit + 1e-9]
-    if tall:
-        i = max(tall, key=lambda k: H[k])
-        out["sequential"] = (f"every part but the last must stay below the gantry clearance {gantry:g} mm "
-                             f"- {z_clearance_mm:g} mm; {names[i]} is {H[i]:.1f} mm tall")
+    from hybridfab.additive.strategy import sequential_order
+
+    _, top, why = sequential_order(H, machine, z_clearance_mm, names)
+    if why:
+        out["sequential"] = why
     else:
-        top = float(H[earlier].max()) if len(earlier) else 0.0
         why = _separated(bb, reaching_boxes(machine.head.boxes, top, z_clearance_mm), xy_margin_mm, names)
         out["sequential"] = f"parts too close for one by one: {why}" if why else [None]
     return out

@@ -94,6 +94,25 @@ def _band_options(machine: Machine, z_clearance_mm: float) -> list[tuple[float, 
     return out
 
 
+def sequential_order(heights_mm, machine: Machine, z_clearance_mm: float, names) -> tuple[np.ndarray, float, str]:
+    """One by one, shortest first (the tallest last: nothing is printed after it): the order, the
+    tallest part printed before another (the head boxes reaching below it must clear the
+    others), and why the strategy is impossible ('' if it is not). The one feasibility rule of
+    the strategy for both the layout's estimate and the plan's sequencing."""
+    H = np.asarray(heights_mm, dtype=float)
+    order = np.argsort(H, kind="stable")
+    gantry = machine.gantry_clearance_mm
+    limit = gantry - z_clearance_mm
+    earlier = order[:-1]
+    too_tall = [int(i) for i in earlier if H[i] > limit + 1e-9]
+    if too_tall:
+        i = max(too_tall, key=lambda k: H[k])
+        return order, float("nan"), (f"sequential printing needs every part but the last below the gantry "
+                                     f"clearance {gantry:g} mm - {z_clearance_mm:g} mm of machine "
+                                     f"{machine.name!r}; {names[i]} is {H[i]:.1f} mm tall")
+    return order, float(H[earlier].max()) if len(earlier) else 0.0, ""
+
+
 def evaluate_strategies(heights_mm, sizes_mm, machine: Machine, *, spacing_mm: float,
                         z_clearance_mm: float = 1.0, layer_height_mm: float = 0.2,
                         names=None) -> dict[str, StrategyChoice | str]:
@@ -142,18 +161,10 @@ def evaluate_strategies(heights_mm, sizes_mm, machine: Machine, *, spacing_mm: f
             best = c
     out["band"] = best if best is not None else why_band
     # one by one, shortest first (the tallest last: nothing is printed after it)
-    order = np.argsort(H, kind="stable")
-    gantry = machine.gantry_clearance_mm
-    limit = gantry - z_clearance_mm
-    earlier = order[:-1]
-    too_tall = [int(i) for i in earlier if H[i] > limit + 1e-9]
-    if too_tall:
-        i = max(too_tall, key=lambda k: H[k])
-        out["sequential"] = (f"sequential printing needs every part but the last below the gantry "
-                             f"clearance {gantry:g} mm - {z_clearance_mm:g} mm of machine "
-                             f"{machine.name!r}; {names[i]} is {H[i]:.1f} mm tall")
+    order, top, why = sequential_order(H, machine, z_clearance_mm, names)
+    if why:
+        out["sequential"] = why
     else:
-        top = float(H[earlier].max()) if len(earlier) else 0.0
         boxes = reaching_boxes(machine.head.boxes, top, z_clearance_mm)
         g = head_growth_mm(boxes)
         if not fits(g):
