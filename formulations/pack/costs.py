@@ -24,6 +24,7 @@ import numpy as np
 
 from formulations.errors import InvalidProblem
 from formulations.tsp.fast import EXACT_MAX_N, shortest_tour
+from formulations.tsp.metrics import METRICS
 
 METRIC_NAMES = ("euclidean", "manhattan", "chebyshev", "time")
 
@@ -71,13 +72,8 @@ Metric = str | TransitionTime | Callable
 def metric_matrix(metric: Metric, pts) -> np.ndarray:
     """(n, n) costs between the rows of ``pts : (n, 2)``."""
     p = np.asarray(pts, dtype=float)
-    diff = p[:, None, :] - p[None, :, :]
-    if metric == "euclidean":
-        return np.sqrt(np.sum(diff * diff, axis=-1))
-    if metric == "manhattan":
-        return np.sum(np.abs(diff), axis=-1)
-    if metric == "chebyshev":
-        return np.max(np.abs(diff), axis=-1)
+    if isinstance(metric, str) and metric in METRIC_NAMES[:3]:
+        return METRICS[metric](p[:, None, :], p[None, :, :])     # the tsp stage's one metric table
     if metric == "time":
         metric = TransitionTime()
     if isinstance(metric, TransitionTime):
