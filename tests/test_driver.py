@@ -205,3 +205,33 @@ def test_a_named_transition_solver_times_and_shapes_the_moves():
     t = calls["toppra"][0]
     assert t["solver"] == "toppra" and t["solved"] == t["moves"] == int(top.schedule.inter.sum())
     assert t["total_s"] == pytest.approx(top.schedule.transition_s)
+
+
+# -- carving's order: a registered baseline, no swallowed names ---------------------------------
+def _logo():
+    from hybridfab.subtractive.image import Paths2D
+
+    rng = np.random.default_rng(5)
+    lines = [np.array([p, p + rng.uniform(-5, 5, 2)]) for p in rng.uniform(0, 60, (12, 2))]
+    return Paths2D(lines, [False] * len(lines), "svg", 1.0)
+
+
+def test_carving_order_goes_through_the_stage_and_names_are_checked():
+    from hybridfab.subtractive.ordering import order_paths, order_problem
+    from solvers import UnknownSolver, get_solver
+
+    logo = _logo()
+    nn = order_paths(logo, "nearest_neighbour")
+    assert nn.solver == "nearest_neighbour" and nn.result["solver"] == "nearest_neighbour"
+    best = order_paths(logo)                                  # the driver's default chain
+    assert best.solver == DEFAULT_CHAINS["order"][0] and best.penup_mm <= nn.penup_mm + 1e-9
+    with pytest.raises(UnknownSolver, match="nosuch"):
+        order_paths(logo, "nosuch")
+    # the registered baseline is the same walk on tours: valid, fixed ends respected
+    from formulations.tsp import TourProblem
+
+    p = TourProblem(points=np.random.default_rng(1).uniform(0, 50, (15, 2)), closed=False, start=3, end=7)
+    r = get_solver("tsp", "nearest_neighbour").solve(p)
+    assert r.status.has_solution and p.violations(r.solution) == [] and r.solution[0] == 3
+    assert order_problem(logo).violations(nn_sol := get_solver("tsp", "nearest_neighbour").solve(
+        order_problem(logo)).solution) == [] and len(nn_sol.order) == 12
