@@ -177,11 +177,18 @@ def load_cost(spec: str, key: str, base_dir: Path | None = None, where: str = "c
     return fn
 
 
-def parse_solvers(table: dict, where: str = "solvers", base_dir: Path | None = None) -> dict[str, StagePlan]:
-    """A job's ``[solvers]`` table -> {plan key: StagePlan}; every mistake is one UserError line."""
+#: the plan keys a print job's [solvers] table may name (a carve job: CARVE_KEYS)
+PRINT_KEYS = ("orient", "pack", "place", "tsp", "transition")
+CARVE_KEYS = ("flatten", "order")
+
+
+def parse_solvers(table: dict, where: str = "solvers", base_dir: Path | None = None,
+                  keys: tuple[str, ...] = PRINT_KEYS) -> dict[str, StagePlan]:
+    """A job's ``[solvers]`` table -> {plan key: StagePlan}; every mistake is one UserError line.
+    ``keys``: the plan keys this kind of job runs (naming another would be silently unused)."""
     if not isinstance(table, dict):
         raise _one_line(where, f"must be a table, got {table!r}")
-    valid = set(DEFAULT_CHAINS) | {"cost"}
+    valid = set(keys) | ({"cost"} if set(COST_SIGNATURES) & set(keys) else set())
     out: dict[str, dict] = {}
     for key, value in table.items():
         if key not in valid:
@@ -225,11 +232,11 @@ def parse_solvers(table: dict, where: str = "solvers", base_dir: Path | None = N
         raise _one_line(f"{where}.cost", f"must be a table such as cost.pack = \"module:function\", got {costs!r}")
     for key, spec in costs.items():
         w = f"{where}.cost.{key}"
-        if key not in COST_SIGNATURES:
+        if key not in COST_SIGNATURES or key not in keys:
             extra = (f" (the {key} stage's cost is fixed by the machine: move times)"
                      if key in ("tsp", "transition") else "")
-            raise _one_line(w, f"a job file can give a custom cost to {', '.join(sorted(COST_SIGNATURES))} "
-                               f"only{extra}")
+            raise _one_line(w, f"a job file can give a custom cost to "
+                               f"{', '.join(sorted(set(COST_SIGNATURES) & set(keys)))} only{extra}")
         entry = out.setdefault(key, {})
         entry["cost"] = load_cost(spec, key, base_dir, w)
         entry["cost_name"] = spec
@@ -388,5 +395,5 @@ class Driver:
         return {"plans": {k: p.to_dict() for k, p in sorted(self.plans.items())}, "calls": self.log.to_list()}
 
 
-__all__ = ["COST_SIGNATURES", "DEFAULT_CHAINS", "STAGE_OF", "Call", "Driver", "RunLog", "StagePlan",
+__all__ = ["CARVE_KEYS", "COST_SIGNATURES", "DEFAULT_CHAINS", "PRINT_KEYS", "STAGE_OF", "Call", "Driver", "RunLog", "StagePlan",
            "default_chain", "load_cost", "parse_solvers"]

@@ -235,3 +235,17 @@ def test_carving_order_goes_through_the_stage_and_names_are_checked():
     assert r.status.has_solution and p.violations(r.solution) == [] and r.solution[0] == 3
     assert order_problem(logo).violations(nn_sol := get_solver("tsp", "nearest_neighbour").solve(
         order_problem(logo)).solution) == [] and len(nn_sol.order) == 12
+
+
+def test_carve_job_solvers_table(tmp_path):
+    from hybridfab.subtractive.carve import CarveJob, carve_driver
+
+    job = CarveJob(mesh="part.stl", image="logo.png", solvers={"order": "nearest_neighbour",
+                                                                "flatten": {"chain": ["lscm"], "time_limit_s": 3}})
+    d = carve_driver(job)
+    assert d.chain("order") == ("nearest_neighbour",) and d.chain("flatten") == ("lscm",)
+    assert d.plan("flatten").time_limit_s == 3
+    legacy = carve_driver(CarveJob(mesh="part.stl", image="logo.png", order_solver="two_opt", flatten_solver="arap"))
+    assert legacy.chain("order") == ("two_opt",) and legacy.chain("flatten") == ("arap",)
+    with pytest.raises(UserError, match="unknown key 'pack' in \\[solvers\\]"):   # a print stage: not run here
+        carve_driver(CarveJob(mesh="part.stl", image="logo.png", solvers={"pack": "ga"}))

@@ -16,7 +16,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -65,6 +65,7 @@ class CarveJob:
     max_c_rate_deg_mm: float = 5.0               # theta_z rate limit inside the cone, deg per mm
     time_limit_s: float = 30.0                   # per solver call (flatten, tsp)
     seed: int = 0
+    solvers: dict[str, Any] = field(default_factory=dict)   # [solvers]: flatten, order (hybridfab.driver)
 
     def __post_init__(self):
         if not self.image:
@@ -106,7 +107,27 @@ def load_job(path: str | Path, overrides: dict | None = None) -> CarveJob:
     if isinstance(over.get("part"), dict) and isinstance(data.get("part"), dict):
         over["part"] = {**data["part"], **over["part"]}   # --part alone keeps the file's layout
     data.update(over)
-    return from_dict(CarveJob, data, f"carve job {p.name}")
+    job = from_dict(CarveJob, data, f"carve job {p.name}")
+    carve_driver(job)              # a bad [solvers] entry fails at load time
+    return job
+
+
+def carve_driver(job: CarveJob):
+    """The carve job's solver plan: ``[solvers]`` (flatten, order) over ``flatten_solver`` /
+    ``order_solver`` over the driver's defaults; time limits from ``time_limit_s``."""
+    from hybridfab.driver import CARVE_KEYS, DEFAULT_CHAINS, Driver, StagePlan, parse_solvers
+
+    plans = parse_solvers(job.solvers, "solvers", keys=CARVE_KEYS)
+    legacy = {"flatten": (job.flatten_solver, job.time_limit_s, "flatten_solver"),
+              "order": (job.order_solver, min(job.time_limit_s, 5.0), "order_solver")}
+    for key, (chain, t, src) in legacy.items():
+        p = plans.get(key)
+        if p is not None and p.source == "[solvers]":
+            continue
+        names = DEFAULT_CHAINS[key] if not chain else ((chain,) if isinstance(chain, str) else tuple(chain))
+        plans[key] = StagePlan(key, names, t, seed=job.seed, backend={} if p is None else p.backend,
+                               source=src if chain else "default")
+    return Driver(plans)
 
 
 def resolve_placement(job: CarveJob):
@@ -293,7 +314,8 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
                       invert=job.invert, simplify_mm=job.simplify_mm)
     timings["image_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    ordered = order_paths(logo, job.order_solver, time_limit_s=min(job.time_limit_s, 5.0), seed=job.seed)
+    driver = carve_driver(job)
+    ordered = order_paths(logo, driver=driver)
     nn = order_problem(logo)
     nn_penup = float(nn.objective(nearest_neighbour(nn)))
     timings["order_s"] = time.perf_counter() - t
@@ -308,7 +330,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     for k, radius in enumerate(radii):
         patch = extract_patch(vertices_bed, np.asarray(mesh.faces), at_bed, sub.tilt_max_deg, radius)
         t_flat = time.perf_counter()
-        patch = flatten_patch(patch, _flatten_chain(job), time_limit_s=job.time_limit_s, seed=job.seed)
+        patch = flatten_patch(patch, driver=driver)
         timings["flatten_s"] = time.perf_counter() - t_flat
         step(1, "projection")
         mapped, metrics = {}, {}
@@ -367,6 +389,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
                   "placement_point": patch.point.tolist(), "placement_normal": patch.normal.tolist(),
                   "radius_mm": radius, "notes": patch.notes},
         "flattening": patch.flatten,
+        "run_log": driver.to_dict(),
         "ik": {
             "min": {"X": float(q[:, 0].min()), "Y": float(q[:, 1].min()), "Z": float(q[:, 2].min()),
                     b_word: float(np.degrees(q[:, 4].min())), c_word: float(np.degrees(q[:, 3].min()))},

@@ -219,19 +219,24 @@ def barycentric_3d(tri: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.array([1 - s - t, s, t])
 
 
-def flatten_patch(patch: Patch, chain, *, time_limit_s: float = 30.0, seed: int = 0) -> Patch:
-    """Flatten ``patch`` with the flatten stage (``chain``: a solver name or a list tried in
-    order); the result and every attempt are kept in ``patch.flatten``."""
+def flatten_patch(patch: Patch, chain=None, *, time_limit_s: float = 30.0, seed: int = 0, driver=None) -> Patch:
+    """Flatten ``patch`` with the flatten stage: the ``driver``'s flatten plan, or ``chain`` (a
+    solver name or a list tried in order; default the driver's default chain); the result and
+    every attempt are kept in ``patch.flatten``."""
     from formulations.errors import InvalidProblem
     from formulations.flatten import FlattenProblem
-    from solvers import SolveOptions, solve_with_chain
+    from hybridfab.driver import DEFAULT_CHAINS, Driver, StagePlan
 
     try:
         problem = FlattenProblem(patch.vertices, patch.faces, name="carve patch")
     except InvalidProblem as exc:
         raise UserError(f"the reachable patch under the logo cannot be flattened: {exc}") from None
-    res, attempts = solve_with_chain("flatten", chain, problem,
-                                     SolveOptions(time_limit_s=time_limit_s, seed=seed))
+    if driver is None:
+        names = DEFAULT_CHAINS["flatten"] if chain is None else ((chain,) if isinstance(chain, str) else tuple(chain))
+        driver = Driver({"flatten": StagePlan("flatten", names, time_limit_s, seed=seed)})
+    n = len(driver.log.calls)
+    res = driver.solve("flatten", problem, label="carve patch")
+    attempts = driver.log.calls[n].attempts
     if not res.status.has_solution:
         raise UserError(f"flattening the patch failed ({res.solver}: {res.status}); "
                         f"try another --flatten-solver")
