@@ -249,3 +249,16 @@ def test_carve_job_solvers_table(tmp_path):
     assert legacy.chain("order") == ("two_opt",) and legacy.chain("flatten") == ("arap",)
     with pytest.raises(UserError, match="unknown key 'pack' in \\[solvers\\]"):   # a print stage: not run here
         carve_driver(CarveJob(mesh="part.stl", image="logo.png", solvers={"pack": "ga"}))
+
+
+def test_custom_pack_cost_also_places_a_single_part(jobdir):
+    from hybridfab.additive.layout import plan_layout
+
+    single = BASE.replace("copies = 2\n", "").split("[[parts]]\nmesh = \"cyl.stl\"")[0]
+    p = jobdir / "one.toml"
+    p.write_text(single + '[layout]\ntime_limit_s = 1\n[solvers]\ncost.pack = "mycost_driver:corner"\n')
+    lay = plan_layout(load_job(p))
+    call = [c for c in lay.driver.log.calls if c.stage == "pack"][0]
+    assert call.key == "place" and call.chosen.solver == "ga"          # centre cannot encode it
+    assert call.skipped[0].startswith("centre: pack/centre cannot minimise a 'callable' cost")
+    assert lay.pack_result.objective == pytest.approx(float(np.sum(lay.pack_result.solution)))

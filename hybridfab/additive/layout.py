@@ -199,7 +199,7 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, dr
                               z_clearance_mm=lay.z_clearance_mm, layer_height_mm=lay.layer_height_mm,
                               names=names)
     key = "place" if len(inst) == 1 else "pack"
-    cost = driver.cost(key) or pack_cost(job, machine)
+    cost = driver.cost(key) or driver.cost("pack") or pack_cost(job, machine)   # cost.pack: one part too
     m = lay.margin_mm
     tried = []
     advance(0, "packing")
