@@ -56,9 +56,9 @@ STAGE_OF: dict[str, str] = {"orient": "orient", "pack": "pack", "place": "pack",
 #: Default time limit of one solve per plan key, s (job sections may set their own).
 DEFAULT_TIME_S: dict[str, float] = {"orient": 5.0, "pack": 30.0, "place": 30.0, "tsp": 2.0, "transition": 2.0,
                                     "flatten": 30.0, "order": 5.0, "tsplib": 10.0}
-#: Plan keys whose problem takes a custom cost from a job file, and the callable's signature.
+#: Plan keys whose problem takes a custom cost from a job file, and the callable's signature
+#: (``cost.pack`` also prices a single part's placement, the ``place`` key).
 COST_SIGNATURES: dict[str, str] = {"pack": "cost(problem, centres) -> float",
-                                   "place": "cost(problem, centres) -> float",
                                    "orient": "cost(problem, up) -> float"}
 _ENTRY_KEYS = ("chain", "time_limit_s", "seed", "backend")
 

@@ -99,7 +99,7 @@ def test_solvers_table_wins_over_the_section_key(jobdir):
     ('[solvers]\ncost.pack = "mycost_driver"\n', 'must be "module:function"'),
     ('[solvers]\ncost.pack = "no_such_module_xyz:f"\n', "no module 'no_such_module_xyz'"),
     ('[solvers]\ncost.pack = "mycost_driver:cornr"\n', "did you mean 'corner'?"),
-    ('[solvers]\ncost.tsp = "mycost_driver:corner"\n', "custom cost to orient, pack, place only"),
+    ('[solvers]\ncost.tsp = "mycost_driver:corner"\n', "custom cost to orient, pack only"),
 ])
 def test_bad_solvers_entries_are_one_line_errors(jobdir, extra, message):
     with pytest.raises(UserError) as exc:
