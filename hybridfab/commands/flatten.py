@@ -60,10 +60,9 @@ def write_obj(path: str | Path, uv, faces) -> Path:
 def run(args) -> int:
     from formulations.errors import InvalidProblem
     from formulations.flatten import FlattenProblem, distortion
-    from hybridfab.driver import DEFAULT_CHAINS
+    from hybridfab.driver import DEFAULT_CHAINS, Driver, StagePlan
     from hybridfab.errors import UserError
     from hybridfab.output import output_file
-    from solvers import SolveOptions, solve_with_chain
 
     for target in (args.out, args.plot):
         if target:
@@ -73,9 +72,10 @@ def run(args) -> int:
         problem = FlattenProblem(vertices, faces, weights=args.weights, name=Path(args.mesh).stem)
     except InvalidProblem as exc:
         raise UserError(f"{args.mesh}: {exc}") from None
-    chain = [args.solver] if args.solver else list(DEFAULT_CHAINS["flatten"])
-    res, attempts = solve_with_chain("flatten", chain, problem,
-                                     SolveOptions(time_limit_s=args.time_limit, seed=args.seed))
+    chain = (args.solver,) if args.solver else DEFAULT_CHAINS["flatten"]
+    driver = Driver({"flatten": StagePlan("flatten", chain, args.time_limit, seed=args.seed)})
+    res = driver.solve("flatten", problem)
+    attempts = driver.log.calls[-1].attempts
     metrics = distortion(vertices, faces, res.solution) if res.solution is not None else {}
     if args.out and res.solution is not None:
         write_obj(args.out, res.solution, faces)
