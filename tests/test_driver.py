@@ -186,9 +186,8 @@ def test_single_part_goes_through_the_registered_centre_solver():
 def test_a_named_transition_solver_times_and_shapes_the_moves():
     """toppra named in the plan changes the plan's move times and the written moves; the default
     keeps the fast evaluator (and records that it did)."""
-    from test_plan_sequence import FAST, SLICE, low_gantry, make_plate
-
     from hybridfab.additive.plan import move_settings, plan_plate
+    from tests.test_plan_sequence import FAST, SLICE, low_gantry, make_plate
 
     machine = low_gantry(2.0)
     plate, names, fps, heights = make_plate([("box", 8.0, 2.2, 50, 50), ("cyl", 8.0, 2.2, 120, 80)], machine)
