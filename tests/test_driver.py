@@ -199,6 +199,7 @@ def test_a_named_transition_solver_times_and_shapes_the_moves():
     stop, top = out["stop"], out["toppra"]
     assert top.schedule.transition_s < stop.schedule.transition_s
     assert top.gcode != stop.gcode
+    assert top.verdict.ok and stop.verdict.ok, [str(v) for v in top.verdict.violations[:3]]
     calls = {ts: [c.to_dict() for c in o.driver.log.calls if c.key == "transition"] for ts, o in out.items()}
     assert calls["stop"][0]["evaluator"] == "stop_time_batch"
     t = calls["toppra"][0]
