@@ -26,11 +26,11 @@ class SampledOrient(Solver):
     problems = (OrientProblem,)
     supports_costs = ("callable",)
     requires = ("scipy",)
+    backend_options = {"sphere_samples": None, "refine": None}   # None: 250 / 3 (150 / 2 beyond 10k faces)
     deterministic = True
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
         be = options.backend
-        options.check_backend({"sphere_samples", "refine"}, "orient/sampled")
         big = len(problem.normals) > 10_000   # fewer samples: the face candidates carry big meshes
         n_sphere = int(be.get("sphere_samples", 150 if big else 250))
         n_refine = int(be.get("refine", 2 if big else 3))

@@ -38,12 +38,12 @@ class GeneticPack(Solver):
     problems = (PackProblem,)
     supports_costs = ("callable",)
     requires = ()
+    backend_options = {"population": 40, "generations": 100_000, "mutation_rate": 0.3, "elite": 2,
+                       "patience": 400, "penalty": 10.0}
     deterministic = True   # for a fixed generation count (backend option ``generations``)
 
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:
         be = options.backend
-        options.check_backend({"population", "generations", "mutation_rate", "elite", "patience", "penalty"},
-                              "pack/ga")
         pop_size = int(be.get("population", 40))
         max_gen = int(be.get("generations", 100_000))
         p_mut = float(be.get("mutation_rate", 0.3))

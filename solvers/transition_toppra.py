@@ -16,19 +16,17 @@ from formulations.transition import TransitionProblem, rounded_pieces
 from formulations.transition.timed import grid_block
 from solvers._transition_common import with_retract
 from solvers.base import Raw, Solver
-from solvers.options import InvalidOptions
 from solvers.registry import register
 from solvers.result import Status, StopReason
 from solvers.status_maps import toppra_status
 
 GRID_OPTIONS = ("h0_mm", "ratio", "h_max_mm", "arc_step_deg")
+#: the graded grid's defaults (those of :func:`formulations.transition.rounded.rounded_pieces`)
+GRID_DEFAULTS = {"h0_mm": 0.005, "ratio": 1.4, "h_max_mm": 2.0, "arc_step_deg": 2.5}
 
 
-def grid_options(backend: dict, solver: str, more: tuple = ()) -> dict:
-    unknown = set(backend) - set(GRID_OPTIONS) - set(more)
-    if unknown:
-        raise InvalidOptions(f"{solver}: unknown backend option(s) {sorted(unknown)}; "
-                             f"known: {sorted(GRID_OPTIONS + more)}")
+def grid_options(backend: dict, solver: str = "", more: tuple = ()) -> dict:
+    """The graded-grid keys of ``backend`` (the keys are checked by ``Solver.solve``)."""
     return {k: backend[k] for k in GRID_OPTIONS if k in backend}
 
 
@@ -40,6 +38,7 @@ class ToppraTransition(Solver):
     problems = (TransitionProblem,)
     supports_costs = ("duration",)
     requires = ("toppra",)
+    backend_options = GRID_DEFAULTS
     deterministic = True
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:

@@ -52,10 +52,11 @@ class GeneticTSP(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo",
                       "matrix", "callable")
     requires = ()
+    backend_options = _DEFAULTS
     deterministic = True
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
-        cfg = options.backend_over(_DEFAULTS, "tsp/ga")
+        cfg = self.backend(options)
         if cfg["selection"] not in ("tournament", "roulette"):
             raise InvalidOptions(f"ga selection must be 'tournament' or 'roulette', got {cfg['selection']!r}")
         rng = ctx.rng

@@ -30,7 +30,6 @@ from solvers.base import Raw, Solver
 from solvers.registry import register
 from solvers.result import Status, StopReason
 
-_KNOWN_KEYS = {"kicks", "neighbours", "max_kick_seg"}
 _ASYM_DENSE_MAX = 150
 
 
@@ -80,9 +79,14 @@ class TwoOpt(Solver):
     supports_costs = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "geo",
                       "matrix", "callable")
     requires = ("numba", "scipy")
+    backend_options = {"kicks": None, "neighbours": None, "max_kick_seg": 30}   # None: min(30 n, 1e6) / 10 (8 for items)
     deterministic = True
 
     def solve(self, problem, options=None):
+        from solvers.options import SolveOptions
+
+        if options is None or isinstance(options, SolveOptions):
+            self.check(problem, options or SolveOptions())   # refusals come before the JIT warm-up
         # JIT compilation (first use in a process; cached on disk by numba) is not search time
         graph.warm_up()
         from formulations.tsp.fast import warm_up as fast_warm_up
@@ -91,7 +95,6 @@ class TwoOpt(Solver):
         return super().solve(problem, options)
 
     def _solve(self, problem, options, ctx) -> Raw:
-        options.check_backend(_KNOWN_KEYS, "tsp/two_opt")
         if isinstance(problem, OrderProblem):
             return self._solve_order(problem, options, ctx)
         n = problem.n

@@ -4,9 +4,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from hybridfab.config import from_dict, load_toml
 from hybridfab.errors import UserError
@@ -35,12 +35,12 @@ class CarveJob:
     depth_mm: float = 0.3                        # groove depth along the tool axis
     spacing_mm: float = 0.5                      # path point spacing (before splitting at edges)
     projection: Literal["flatten", "orthogonal"] = "flatten"
-    flatten_solver: str | tuple[str, ...] | None = None   # default: the flatten stage's DEFAULT_CHAIN
+    flatten_solver: str | tuple[str, ...] | None = None   # default: the driver's flatten chain
     paths: Literal["contours", "edges", "centerline"] = "contours"
     threshold: float | None = None               # gray level 1..255 below which a pixel is ink; None: Otsu
     invert: bool = False                         # light ink on a dark background
     simplify_mm: float = 0.05                    # Douglas-Peucker tolerance
-    order_solver: str = "two_opt"                # TSP solver for the polyline order
+    order_solver: str | None = None              # TSP solver for the polyline order (None: the driver's)
     feed_mode: Literal["inverse_time", "units_per_minute"] = "inverse_time"
     patch_radius_mm: float | None = None         # None: the logo's half diagonal + 4 mm (widened if
                                                  # the logo does not fit); 0: the whole reachable part
@@ -52,6 +52,7 @@ class CarveJob:
     max_c_rate_deg_mm: float = 5.0               # theta_z rate limit inside the cone, deg per mm
     time_limit_s: float = 30.0                   # per solver call (flatten, tsp)
     seed: int = 0
+    solvers: dict[str, Any] = field(default_factory=dict)   # [solvers]: flatten, order (hybridfab.driver)
 
     def __post_init__(self):
         if not self.image:
@@ -93,4 +94,24 @@ def load_job(path: str | Path, overrides: dict | None = None) -> CarveJob:
     if isinstance(over.get("part"), dict) and isinstance(data.get("part"), dict):
         over["part"] = {**data["part"], **over["part"]}   # --part alone keeps the file's layout
     data.update(over)
-    return from_dict(CarveJob, data, f"carve job {p.name}")
+    job = from_dict(CarveJob, data, f"carve job {p.name}")
+    carve_driver(job)              # a bad [solvers] entry fails at load time
+    return job
+
+
+def carve_driver(job: CarveJob):
+    """The carve job's solver plan: ``[solvers]`` (flatten, order) over ``flatten_solver`` /
+    ``order_solver`` over the driver's defaults; time limits from ``time_limit_s``."""
+    from hybridfab.driver import CARVE_KEYS, DEFAULT_CHAINS, Driver, StagePlan, parse_solvers
+
+    plans = parse_solvers(job.solvers, "solvers", keys=CARVE_KEYS)
+    legacy = {"flatten": (job.flatten_solver, job.time_limit_s, "flatten_solver"),
+              "order": (job.order_solver, min(job.time_limit_s, 5.0), "order_solver")}
+    for key, (chain, t, src) in legacy.items():
+        p = plans.get(key)
+        if p is not None and p.source == "[solvers]":
+            continue
+        names = DEFAULT_CHAINS[key] if not chain else ((chain,) if isinstance(chain, str) else tuple(chain))
+        plans[key] = StagePlan(key, names, t, seed=job.seed, backend={} if p is None else p.backend,
+                               source=src if chain else "default")
+    return Driver(plans)

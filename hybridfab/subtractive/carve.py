@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridfab.config.carve import CarveJob
+from hybridfab.config.carve import CarveJob, carve_driver
 from hybridfab.errors import UserError
 from solvers.result import jsonable
 
@@ -100,12 +100,12 @@ def build_toolpath(mapped, depth_mm: float, safe_mm: float, pose, frame_offset) 
 
 
 def _flatten_chain(job: CarveJob):
-    from formulations.flatten import DEFAULT_CHAIN
+    from hybridfab.driver import DEFAULT_CHAINS
     from solvers import solvers_for
 
     if job.flatten_solver is None:
         known = set(solvers_for("flatten"))
-        chain = [n for n in DEFAULT_CHAIN if n in known]
+        chain = [n for n in DEFAULT_CHAINS["flatten"] if n in known]
         if not chain:
             raise UserError("no flattening solver is registered; install the flatten stage")
         return chain
@@ -153,7 +153,7 @@ def _check_solver_names(job: CarveJob) -> None:
     nearest neighbour quietly, and the flattening fail only after the patch is built)."""
     from solvers import UnknownSolver, solver_class
 
-    checks = [("tsp", job.order_solver, "order_solver")] if job.order_solver != "nearest_neighbour" else []
+    checks = [("tsp", job.order_solver, "order_solver")] if job.order_solver else []
     if job.flatten_solver is not None:
         checks += [("flatten", n, "flatten_solver") for n in _flatten_chain(job)]
     for stage, name, key in checks:
@@ -208,7 +208,8 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
                       invert=job.invert, simplify_mm=job.simplify_mm)
     timings["image_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    ordered = order_paths(logo, job.order_solver, time_limit_s=min(job.time_limit_s, 5.0), seed=job.seed)
+    driver = carve_driver(job)
+    ordered = order_paths(logo, driver=driver)
     nn = order_problem(logo)
     nn_penup = float(nn.objective(nearest_neighbour(nn)))
     timings["order_s"] = time.perf_counter() - t
@@ -223,7 +224,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     for k, radius in enumerate(radii):
         patch = extract_patch(vertices_bed, np.asarray(mesh.faces), at_bed, sub.tilt_max_deg, radius)
         t_flat = time.perf_counter()
-        patch = flatten_patch(patch, _flatten_chain(job), time_limit_s=job.time_limit_s, seed=job.seed)
+        patch = flatten_patch(patch, driver=driver)
         timings["flatten_s"] = time.perf_counter() - t_flat
         step(1, "projection")
         mapped, metrics = {}, {}
@@ -282,6 +283,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
                   "placement_point": patch.point.tolist(), "placement_normal": patch.normal.tolist(),
                   "radius_mm": radius, "notes": patch.notes},
         "flattening": patch.flatten,
+        "run_log": driver.to_dict(),
         "ik": {
             "min": {"X": float(q[:, 0].min()), "Y": float(q[:, 1].min()), "Z": float(q[:, 2].min()),
                     b_word: float(np.degrees(q[:, 4].min())), c_word: float(np.degrees(q[:, 3].min()))},
