@@ -1,0 +1,183 @@
+"""The verifier's height map of the bed: what has been printed where, and how high.
+
+``_Grid`` holds the height map (cells of ``cell_mm``) and which part raised each cell;
+``_Dilations`` keeps, per head box, the maximum height under the box for every nozzle cell, updated
+only where the grid was raised. ``_samples`` cuts moves into points every ``step`` mm and
+``_blocks`` cuts a file into blocks at every change of labelled part, layer or printing height.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.ndimage import maximum_filter1d
+
+from hybridfab.gcode.moves import Kind, ParsedGCode
+from hybridfab.machine import HeadBox, Machine
+
+
+class _Grid:
+    """The height map and which part raised each cell."""
+
+    def __init__(self, machine: Machine, cell_mm: float):
+        (x0, x1), (y0, y1), _ = machine.limits
+        self.cell = float(cell_mm)
+        self.x0 = min(x0, 0.0) - 1.0
+        self.y0 = min(y0, 0.0) - 1.0
+        self.nx = int(math.ceil((max(x1, machine.bed.x_mm) + 1.0 - self.x0) / self.cell)) + 1
+        self.ny = int(math.ceil((max(y1, machine.bed.y_mm) + 1.0 - self.y0) / self.cell)) + 1
+        self.h = np.zeros((self.ny, self.nx))
+        self.owner = np.full((self.ny, self.nx), -1, dtype=np.int32)
+        self.version = 0
+        self._dirty: list[tuple[int, int, int, int, int]] = []   # (version, y0, y1, x0, x1), end exclusive
+        self._mask_boxes: dict[int, tuple] = {}                  # id(mask) -> (mask, its bounding box)
+
+    def _touched(self, iy: np.ndarray, ix: np.ndarray) -> None:
+        self.version += 1
+        self._dirty.append((self.version, int(iy.min()), int(iy.max()) + 1, int(ix.min()), int(ix.max()) + 1))
+
+    def dirty_since(self, version: int) -> tuple[int, int, int, int] | None:
+        """Bounding box (y0, y1, x0, x1; ends exclusive) of the cells raised after ``version``."""
+        import bisect
+
+        k = bisect.bisect_right(self._dirty, (version, math.inf))
+        if k >= len(self._dirty):
+            return None
+        tail = self._dirty[k:]
+        return (min(d[1] for d in tail), max(d[2] for d in tail), min(d[3] for d in tail),
+                max(d[4] for d in tail))
+
+    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ix = np.clip(np.floor((xy[:, 0] - self.x0) / self.cell).astype(np.int64), 0, self.nx - 1)
+        iy = np.clip(np.floor((xy[:, 1] - self.y0) / self.cell).astype(np.int64), 0, self.ny - 1)
+        return iy, ix
+
+    def raise_to(self, xy: np.ndarray, z: np.ndarray, part: np.ndarray) -> None:
+        if not len(xy):
+            return
+        iy, ix = self.cells(xy)
+        order = np.argsort(z, kind="stable")  # the highest write wins in fancy assignment
+        iy, ix, z, part = iy[order], ix[order], z[order], part[order]
+        higher = z > self.h[iy, ix]
+        if not np.any(higher):
+            return
+        self.h[iy[higher], ix[higher]] = z[higher]
+        self.owner[iy[higher], ix[higher]] = part[higher]
+        self._touched(iy[higher], ix[higher])
+
+    def raise_mask(self, mask: np.ndarray, z: float, part: int) -> None:
+        bb = self._mask_boxes.get(id(mask))
+        if bb is None:
+            iy, ix = np.nonzero(mask)
+            bb = self._mask_boxes[id(mask)] = (mask, (int(iy.min()), int(iy.max()) + 1, int(ix.min()),
+                                                      int(ix.max()) + 1) if len(iy) else None)
+        if bb[1] is None:
+            return
+        y0, y1, x0, x1 = bb[1]
+        h = self.h[y0:y1, x0:x1]
+        higher = mask[y0:y1, x0:x1] & (h < z)
+        if np.any(higher):
+            h[higher] = z
+            self.owner[y0:y1, x0:x1][higher] = part
+            iy, ix = np.nonzero(higher)
+            self._touched(iy + y0, ix + x0)
+
+    def window(self, lo_mm: float, hi_mm: float) -> tuple[int, int]:
+        """Cell offsets [a, b] whose centres lie within [lo, hi] mm of a point's cell centre."""
+        a = int(math.ceil(lo_mm / self.cell - 1e-9))
+        b = int(math.floor(hi_mm / self.cell + 1e-9))
+        return a, b
+
+
+def _window_max(arr: np.ndarray, a: int, b: int, axis: int) -> np.ndarray:
+    """out[i] = max(arr[i + a .. i + b]) along ``axis``; cells beyond the grid count as 0."""
+    size = b - a + 1
+    if size <= 0:
+        return np.zeros_like(arr)
+    pad = abs(a) + abs(b) + size
+    widths = [(0, 0)] * arr.ndim
+    widths[axis] = (pad, pad)
+    padded = np.pad(arr, widths)
+    # with origin 0, maximum_filter1d's window at j is [j - size//2, j - size//2 + size - 1]
+    full = maximum_filter1d(padded, size=size, axis=axis, mode="constant", cval=0.0)
+    c = pad + a + size // 2
+    idx = [slice(None)] * arr.ndim
+    idx[axis] = slice(c, c + arr.shape[axis])
+    return full[tuple(idx)]
+
+
+def _dilate(grid: _Grid, box: HeadBox) -> np.ndarray:
+    """D[q] = max height under the box when the nozzle is over cell q (1-D over Y for spans_x)."""
+    ya, yb = grid.window(box.y_min_mm, box.y_max_mm)
+    if box.spans_x:
+        rows = grid.h.max(axis=1)
+        return _window_max(rows, ya, yb, axis=0)
+    xa, xb = grid.window(box.x_min_mm, box.x_max_mm)
+    return _window_max(_window_max(grid.h, ya, yb, axis=0), xa, xb, axis=1)
+
+
+class _Dilations:
+    """:func:`_dilate` of every head box, kept up to date where the grid was raised since."""
+
+    def __init__(self, grid: _Grid):
+        self.grid = grid
+        self.maps: dict[str, list] = {}
+
+    def get(self, box: HeadBox) -> np.ndarray:
+        g = self.grid
+        ent = self.maps.get(box.name)
+        if ent is None or box.spans_x:      # a spanning box's map is 1-D: cheap to redo
+            if ent is None or ent[0] != g.version:
+                ent = self.maps[box.name] = [g.version, _dilate(g, box)]
+            return ent[1]
+        if ent[0] != g.version:
+            r = g.dirty_since(ent[0])
+            if r is not None:
+                self._update(box, ent[1], r)
+            ent[0] = g.version
+        return ent[1]
+
+    def _update(self, box: HeadBox, dmap: np.ndarray, r) -> None:
+        """Recompute ``dmap`` on the cells whose box window meets the raised box ``r``."""
+        g = self.grid
+        ya, yb = g.window(box.y_min_mm, box.y_max_mm)
+        xa, xb = g.window(box.x_min_mm, box.x_max_mm)
+        y0, y1, x0, x1 = r
+        qy0, qy1 = max(0, y0 - yb), min(g.ny, y1 - ya)     # affected outputs (end exclusive)
+        qx0, qx1 = max(0, x0 - xb), min(g.nx, x1 - xa)
+        if qy0 >= qy1 or qx0 >= qx1:
+            return
+        iy0, iy1 = max(0, qy0 + min(ya, 0)), min(g.ny, qy1 + max(yb, 0))   # their inputs
+        ix0, ix1 = max(0, qx0 + min(xa, 0)), min(g.nx, qx1 + max(xb, 0))
+        sub = _window_max(_window_max(g.h[iy0:iy1, ix0:ix1], ya, yb, axis=0), xa, xb, axis=1)
+        dmap[qy0:qy1, qx0:qx1] = sub[qy0 - iy0:qy1 - iy0, qx0 - ix0:qx1 - ix0]
+
+
+def _samples(start: np.ndarray, end: np.ndarray, step: float, max_per_move: int = 20000):
+    """Points along each segment every ``step`` mm: (row index, xy (k, 2), z (k,))."""
+    d = np.linalg.norm(end[:, :2] - start[:, :2], axis=1)
+    k = np.clip(np.ceil(d / step).astype(np.int64) + 1, 2, max_per_move)  # both ends always
+    rows = np.repeat(np.arange(len(start)), k)
+    offs = np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)
+    t = offs / np.maximum(np.repeat(k, k) - 1, 1)
+    p = start[rows] + (end[rows] - start[rows]) * t[:, None]
+    return rows, p[:, :2], p[:, 2]
+
+
+def _blocks(parsed: ParsedGCode) -> np.ndarray:
+    """Block index of every row: a new block at each change of part, layer or print height."""
+    m = parsed.moves
+    n = len(m)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    pz = np.where(m.kind == Kind.PRINT, np.round(m.end[:, 2], 4), np.nan)
+    # carry the last print height forward so travels stay in the block of the print before
+    idx = np.where(~np.isnan(pz), np.arange(n), 0)
+    np.maximum.accumulate(idx, out=idx)
+    zcarry = pz[idx]
+    zcarry[np.isnan(zcarry)] = -1.0
+    change = np.zeros(n, dtype=bool)
+    change[1:] = (m.part[1:] != m.part[:-1]) | (m.layer[1:] != m.layer[:-1]) | \
+                 (zcarry[1:] != zcarry[:-1])
+    return np.cumsum(change)
