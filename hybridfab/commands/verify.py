@@ -13,14 +13,21 @@ def register(sub) -> None:
         "verify", help="check G-code for collisions, limits and extrusion sanity",
         description="Independent verifier: reads any FFF G-code, tracks what has been printed "
                     "where, and checks every move (soft limits, extrusion inside the bed, head "
-                    "boxes and nozzle against printed parts, extrusion sanity). Prints each "
-                    "violation with its line number; exits 1 if there is any.")
+                    "boxes and nozzle against printed parts, extrusion sanity) and reports extrusion "
+                    "that rests on nothing (overhangs; a warning, a violation with --strict). Prints "
+                    "each violation with its line number; exits 1 if there is any.")
     p.add_argument("gcode", help="the G-code file")
     p.add_argument("--machine", default="desktop", help="machine profile name or TOML path")
     p.add_argument("--parts", help="layout.json or plan.json with part footprints (optional)")
     p.add_argument("--cell-mm", type=positive_float, default=0.5,
                    help="height-map resolution in mm (default 0.5)")
     p.add_argument("--max-violations", type=positive_int, default=200, help="report at most this many")
+    p.add_argument("--overhang-deg", type=float, default=45.0,
+                   help="overhang check: extrusion steeper than this from vertical with nothing below "
+                        "(default 45)")
+    p.add_argument("--no-overhangs", action="store_true", help="skip the overhang check")
+    p.add_argument("--strict", action="store_true",
+                   help="unsupported extrusion (overhangs) is a violation, not a warning")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -37,9 +44,14 @@ def run(args) -> int:
         raise UserError(f"G-code file {args.gcode!r} not found")
     machine = load_machine(args.machine)
     verdict, parsed = verify_file(args.gcode, machine, parts_path=args.parts, cell_mm=args.cell_mm,
-                                  max_violations=args.max_violations)
+                                  max_violations=args.max_violations,
+                                  overhang_deg=None if args.no_overhangs else args.overhang_deg,
+                                  strict_overhangs=args.strict)
     for line in warning_lines(parsed, args.gcode):
         print(line, file=sys.stderr)
+    oh = verdict.overhangs
+    if oh is not None and oh.lines and not args.strict:
+        print(f"warning: {oh.summary()}", file=sys.stderr)
     if args.json:
         d = verdict.to_dict()
         d["machine"] = machine.name
@@ -51,4 +63,6 @@ def run(args) -> int:
         if verdict.truncated:
             print(f"... more violations not shown (limit {args.max_violations})")
         print(verdict.summary())
+        if oh is not None and not oh.lines:
+            print(oh.summary())
     return 0 if verdict.ok else 1

@@ -48,6 +48,7 @@ from hybridfab.gcode.checks import (  # noqa: F401
 )
 from hybridfab.gcode.heightmap import _dilate, _Dilations, _Grid, _window_max  # noqa: F401
 from hybridfab.gcode.moves import Kind, ParsedGCode
+from hybridfab.gcode.overhang import OverhangReport, check_overhangs
 from hybridfab.machine import Machine
 
 
@@ -61,6 +62,7 @@ class Verdict:
     max_height_mm: float = 0.0
     truncated: bool = False     # more violations than ``max_violations`` were found
     counts: dict = field(default_factory=dict)
+    overhangs: OverhangReport | None = None     # None: the overhang check was not run
 
     @property
     def ok(self) -> bool:
@@ -71,7 +73,8 @@ class Verdict:
                 "max_height_mm": self.max_height_mm, "counts": dict(self.counts),
                 "truncated": self.truncated,
                 "violations": [{"line": v.line, "kind": v.kind, "message": v.message}
-                               for v in self.violations]}
+                               for v in self.violations],
+                "overhangs": self.overhangs.to_dict() if self.overhangs is not None else None}
 
     def summary(self) -> str:
         if self.ok:
@@ -91,9 +94,16 @@ class PartFootprint:
 
 class Verifier:
     def __init__(self, machine: Machine, *, cell_mm: float = 0.5, max_violations: int = 200,
-                 max_retract_mm: float = 20.0, max_area_factor: float = 8.0):
+                 max_retract_mm: float = 20.0, max_area_factor: float = 8.0,
+                 overhang_deg: float | None = 45.0, strict_overhangs: bool = False):
+        """overhang_deg : the overhang check's threshold from vertical (None: no overhang check);
+        strict_overhangs : unsupported extrusion is a violation (else only reported)"""
         if not cell_mm > 0:
             raise UserError(f"cell size must be positive, got {cell_mm}")
+        if overhang_deg is not None and not 0 <= overhang_deg < 90:
+            raise UserError(f"overhang threshold must be in [0, 90) degrees from vertical, got {overhang_deg}")
+        self.overhang_deg = overhang_deg
+        self.strict_overhangs = strict_overhangs
         self.machine = machine
         self.cell_mm = cell_mm
         self.max_violations = max_violations
@@ -106,6 +116,16 @@ class Verifier:
         check_limits(self, parsed, out)
         check_extrusion(self, parsed, out)
         check_collisions(self, parsed, parts, out, verdict)
+        if self.overhang_deg is not None:
+            ex = self.machine.extrusion
+            rep = verdict.overhangs = check_overhangs(parsed, threshold_deg=self.overhang_deg,
+                                                      filament_mm=ex.filament_diameter_mm,
+                                                      nozzle_mm=ex.nozzle_diameter_mm)
+            if self.strict_overhangs:
+                for line, length in zip(rep.lines, rep.lengths_mm):
+                    out.append(Violation(line, "overhang", f"{length:.2f} mm of extrusion rests on nothing "
+                                         f"(steeper than {rep.threshold_deg:g} deg from vertical, no "
+                                         f"extrusion or support below)"))
         out.sort(key=lambda v: (v.line, v.kind))
         counts: dict[str, int] = {}
         for v in out:

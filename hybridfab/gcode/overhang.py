@@ -1,0 +1,240 @@
+"""The verifier's overhang check: extrusion that rests on nothing.
+
+A point of an extrusion at height ``z`` (layer height ``h``, extrusion width ``w``) is
+*supported* when some extrusion of the layer below -- any part, support material included --
+passes within ``w/2 + h * tan(threshold)`` of it (``threshold`` from vertical, 45 deg by default:
+a bead may stick out by its half width plus one layer height per layer). Points of the first
+layer (``z - h`` at the bed) rest on the bed.
+
+"The layer below" is every extrusion whose height lies between ``z - h - gap`` and ``z - h/2``:
+``gap`` (one layer height by default) covers support interfaces printed one contact distance
+below the part (PrusaSlicer's default ``support_material_contact_distance`` is 0.2 mm) and lets
+layers of parts with different layer heights rest on each other.
+
+A bridge (``;TYPE:Bridge infill``, PrusaSlicer's and ours) is allowed to span air when both
+ends of its line are anchored (supported); a line is a run of consecutive bridge moves going on
+in the same direction (within ``BRIDGE_TURN_DEG``). A bridge line with a free end is a cantilever
+and its unsupported part counts.
+
+The measure: extrusion moves are cut into pieces of at most ``QUERY_STEP_MM``; a piece whose
+midpoint is unsupported counts with its whole length. The layer below is sampled every
+``SAMPLE_STEP_MM`` and the distance is taken to those samples, with half a sample step of
+slack (so a point is never called unsupported because it fell between two samples). One
+``scipy.spatial.cKDTree`` per printed height; a whole plate takes seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hybridfab.gcode.features import Feature, feature_from_label
+from hybridfab.gcode.moves import Kind, ParsedGCode
+
+SAMPLE_STEP_MM = 0.1     # spacing of the samples of the layer below
+QUERY_STEP_MM = 0.2      # longest piece of a move judged by one point
+BRIDGE_TURN_DEG = 10.0   # consecutive bridge moves turning more than this start a new line
+BED_FRACTION = 0.25      # a layer whose bottom (z - h) is within this many h of the bed rests on it
+
+
+@dataclass
+class OverhangReport:
+    """What the overhang check found.
+
+    unsupported_mm : length of extrusion (XY path, mm) resting on nothing
+    extruded_path_mm : length of all extrusion judged (first layer included)
+    lines : source line of every move with unsupported extrusion, in file order
+    lengths_mm : unsupported length of each of ``lines``' moves
+    excused_bridge_mm : bridge length over air with both ends anchored (allowed)
+    by_feature : unsupported mm per ``;TYPE:`` label ("" for unlabelled moves)
+    """
+
+    threshold_deg: float
+    unsupported_mm: float = 0.0
+    extruded_path_mm: float = 0.0
+    lines: list[int] = field(default_factory=list)
+    lengths_mm: list[float] = field(default_factory=list)
+    excused_bridge_mm: float = 0.0
+    by_feature: dict = field(default_factory=dict)
+
+    @property
+    def moves(self) -> int:
+        return len(self.lines)
+
+    @property
+    def fraction(self) -> float:
+        return self.unsupported_mm / self.extruded_path_mm if self.extruded_path_mm > 0 else 0.0
+
+    def summary(self, first: int = 5) -> str:
+        if not self.lines:
+            return (f"overhangs: none (every extrusion within {self.threshold_deg:g} deg of the layer "
+                    f"below or a bridge anchored at both ends)")
+        shown = ", ".join(str(n) for n in self.lines[:first])
+        more = f", ... ({self.moves - first} more)" if self.moves > first else ""
+        return (f"overhangs: {self.unsupported_mm:.1f} mm of extrusion ({100 * self.fraction:.2f} %) in "
+                f"{self.moves} moves rests on nothing (steeper than {self.threshold_deg:g} deg from vertical, "
+                f"no support below); first at lines {shown}{more}")
+
+    def to_dict(self, first: int = 20) -> dict:
+        return {"threshold_deg": self.threshold_deg, "unsupported_mm": round(self.unsupported_mm, 3),
+                "extruded_path_mm": round(self.extruded_path_mm, 3), "fraction": self.fraction,
+                "moves": self.moves, "first_lines": self.lines[:first],
+                "excused_bridge_mm": round(self.excused_bridge_mm, 3),
+                "by_feature": {k: round(v, 3) for k, v in sorted(self.by_feature.items())}}
+
+
+def _widths(parsed: ParsedGCode, rows: np.ndarray, h: np.ndarray, filament_mm: float,
+            nozzle_mm: float) -> np.ndarray:
+    """Extrusion width of ``rows``: the ``;WIDTH:`` label, else from the filament fed
+    (cross-section / h + h (1 - pi/4), PrusaSlicer's rounded rectangle)."""
+    m = parsed.moves
+    w = m.width_mm[rows].copy()
+    missing = ~np.isfinite(w) | (w <= 0)
+    if missing.any():
+        r = rows[missing]
+        length = np.maximum(m.xy_length_mm[r], 1e-9)
+        area = m.de[r] * math.pi * (filament_mm / 2) ** 2 / length
+        hh = h[missing]
+        w[missing] = area / hh + hh * (1 - math.pi / 4)
+    return np.clip(w, 0.25 * nozzle_mm, 4.0 * nozzle_mm)
+
+
+def _layer_heights(parsed: ParsedGCode, rows: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Bead height of every row: the ``;HEIGHT:`` label in effect (PrusaSlicer and ours write it;
+    the height of a layer mark is only the step from the previous printed height, which
+    interleaved support layers make small), else the step from the next lower printed height
+    (the lowest height: itself, it rests on the bed)."""
+    h = parsed.moves.height_mm[rows].copy()
+    bad = ~np.isfinite(h) | (h <= 0)
+    if bad.any():
+        levels = np.unique(z)
+        step = np.diff(np.r_[0.0, levels])
+        h[bad] = step[np.searchsorted(levels, z[bad])]
+    return h
+
+
+def _pieces(a: np.ndarray, b: np.ndarray, step: float):
+    """Cut segments a->b into n pieces of at most ``step``: (segment of each piece, its midpoint,
+    its length)."""
+    d = np.hypot(*(b - a).T)
+    n = np.maximum(1, np.ceil(d / step).astype(np.int64))
+    seg = np.repeat(np.arange(len(a)), n)
+    k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    t = (k + 0.5) / np.repeat(n, n)
+    p = a[seg] + (b - a)[seg] * t[:, None]
+    return seg, p, (d / n)[seg]
+
+
+def _samples(a: np.ndarray, b: np.ndarray, step: float):
+    """Points every ``step`` along segments a->b, both ends included: (segment, point)."""
+    d = np.hypot(*(b - a).T)
+    n = np.maximum(1, np.ceil(d / step).astype(np.int64)) + 1
+    seg = np.repeat(np.arange(len(a)), n)
+    k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+    t = k / np.repeat(n - 1, n)
+    return seg, a[seg] + (b - a)[seg] * t[:, None]
+
+
+def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm: float | None = None,
+                    filament_mm: float = 1.75, nozzle_mm: float = 0.4) -> OverhangReport:
+    """The overhang check of the module doc on a parsed file."""
+    from scipy.spatial import cKDTree
+
+    if not 0.0 <= threshold_deg < 90.0:
+        raise ValueError(f"overhang threshold must be in [0, 90) degrees from vertical, got {threshold_deg}")
+    report = OverhangReport(threshold_deg=threshold_deg)
+    m = parsed.moves
+    rows = np.flatnonzero((m.kind == Kind.PRINT) & (m.xy_length_mm > 1e-6) & (m.de > 0))
+    if not len(rows):
+        return report
+    a, b = m.start[rows, :2], m.end[rows, :2]
+    z = np.round(np.maximum(m.start[rows, 2], m.end[rows, 2]), 4)
+    h = _layer_heights(parsed, rows, z)
+    w = _widths(parsed, rows, h, filament_mm, nozzle_mm)
+    reach = w / 2 + h * math.tan(math.radians(threshold_deg))      # per row
+    gap = h if gap_mm is None else np.full(len(rows), float(gap_mm))
+    slack = SAMPLE_STEP_MM / 2
+
+    # the layer below: samples of every row, sorted by height
+    s_seg, s_pt = _samples(a, b, SAMPLE_STEP_MM)
+    s_z = z[s_seg]
+    order = np.argsort(s_z, kind="stable")
+    s_pt, s_z = s_pt[order], s_z[order]
+    # the judged points: piece midpoints, plus both ends of every row (bridge anchors)
+    q_seg, q_pt, q_len = _pieces(a, b, QUERY_STEP_MM)
+    supported = np.ones(len(q_seg), dtype=bool)
+    end_ok = np.ones((len(rows), 2), dtype=bool)
+
+    levels, level_of = np.unique(z, return_inverse=True)
+    q_level = level_of[q_seg]
+    q_order = np.argsort(q_level, kind="stable")
+    q_bounds = np.searchsorted(q_level[q_order], np.arange(len(levels) + 1))
+    r_order = np.argsort(level_of, kind="stable")
+    r_bounds = np.searchsorted(level_of[r_order], np.arange(len(levels) + 1))
+    for j, zj in enumerate(levels):
+        rr = r_order[r_bounds[j]:r_bounds[j + 1]]
+        qq = q_order[q_bounds[j]:q_bounds[j + 1]]
+        hj = float(np.min(h[rr]))
+        if zj - hj <= BED_FRACTION * hj:
+            continue                                              # on the bed
+        lo = zj - float(np.max(h[rr] + gap[rr])) - BED_FRACTION * hj
+        hi = zj - 0.5 * hj
+        i0, i1 = np.searchsorted(s_z, [lo, hi], side="left")
+        if i1 <= i0:
+            supported[qq] = False
+            end_ok[rr] = False
+            continue
+        tree = cKDTree(s_pt[i0:i1])
+        bound = float(reach[rr].max()) + slack
+        d, _ = tree.query(q_pt[qq], distance_upper_bound=bound)
+        supported[qq] = d <= reach[q_seg[qq]] + slack
+        de, _ = tree.query(np.vstack([a[rr], b[rr]]), distance_upper_bound=bound)
+        lim = np.r_[reach[rr], reach[rr]] + slack
+        ok = de <= lim
+        end_ok[rr, 0], end_ok[rr, 1] = ok[:len(rr)], ok[len(rr):]
+
+    report.extruded_path_mm = float(q_len.sum())
+    bad_len = np.bincount(q_seg[~supported], weights=q_len[~supported], minlength=len(rows))
+    bad_len = _excuse_bridges(parsed, rows, a, b, level_of, end_ok, bad_len, report)
+    hit = np.flatnonzero(bad_len > 1e-9)
+    report.unsupported_mm = float(bad_len[hit].sum())
+    report.lines = [int(n) for n in m.line[rows[hit]]]
+    report.lengths_mm = [float(x) for x in bad_len[hit]]
+    labels = list(parsed.feature_labels) + [""]
+    f = m.feature[rows[hit]]
+    for lab, length in zip(f, bad_len[hit]):
+        key = labels[lab]
+        report.by_feature[key] = report.by_feature.get(key, 0.0) + float(length)
+    return report
+
+
+def _excuse_bridges(parsed, rows, a, b, level_of, end_ok, bad_len, report) -> np.ndarray:
+    """Zero the unsupported length of bridge lines anchored at both ends (module doc)."""
+    m = parsed.moves
+    lut = np.array([feature_from_label(s) is Feature.BRIDGE_INFILL for s in parsed.feature_labels] + [False])
+    bridge = lut[m.feature[rows]]
+    if not bridge.any():
+        return bad_len
+    d = b - a
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    cos_turn = math.cos(math.radians(BRIDGE_TURN_DEG))
+    idx = np.flatnonzero(bridge)
+    # a new line where the previous judged row is not the previous bridge row of the same level,
+    # or the direction turns
+    new = np.ones(len(idx), dtype=bool)
+    if len(idx) > 1:
+        same = (np.diff(idx) == 1) & (level_of[idx[1:]] == level_of[idx[:-1]]) & \
+               (np.cos(np.diff(ang[idx])) >= cos_turn) & \
+               np.all(np.abs(a[idx[1:]] - b[idx[:-1]]) < 1e-3, axis=1)
+        new[1:] = ~same
+    line_id = np.cumsum(new) - 1
+    first = np.flatnonzero(new)
+    last = np.r_[first[1:] - 1, len(idx) - 1]
+    anchored = end_ok[idx[first], 0] & end_ok[idx[last], 1]
+    excused = anchored[line_id]
+    report.excused_bridge_mm = float(bad_len[idx[excused]].sum())
+    out = bad_len.copy()
+    out[idx[excused]] = 0.0
+    return out
