@@ -69,7 +69,9 @@ def _convert(value, tp, where: str):
     if origin is Literal:
         choices = get_args(tp)
         if value not in choices:
-            raise UserError(f"{where} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+            close = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1, cutoff=0.5)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise UserError(f"{where} must be one of {', '.join(map(repr, choices))}, got {value!r}{hint}")
         return value
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):

@@ -200,7 +200,14 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
             raise UserError(f"{where}: machine profile {machine!r} not found (looked for {mp})")
         machine = str(mp)
     _check_solver_names(job, where)
-    return dataclasses.replace(job, parts=tuple(parts), machine=machine,
+    slicing = job.slicing
+    if slicing.prusaslicer_config:
+        cfg = _resolve(base, slicing.prusaslicer_config)
+        if not cfg.is_file():
+            raise UserError(f"{where}: slicing.prusaslicer_config {slicing.prusaslicer_config!r} not found "
+                            f"(looked for {cfg}; export it from PrusaSlicer with File > Export > Export Config)")
+        slicing = dataclasses.replace(slicing, prusaslicer_config=str(cfg))
+    return dataclasses.replace(job, parts=tuple(parts), machine=machine, slicing=slicing,
                                path=str(Path(path).resolve()) if path else "")
 
 

@@ -254,9 +254,13 @@ _PENDING: list = []   # what forked slicing workers read (inherited memory, not 
 
 
 def _slice_pending(i: int) -> PartToolpath:
+    mesh, slicing, machine, name = _PENDING[i]
+    if slicing.engine == "prusaslicer":
+        from hybridfab.additive.prusaslicer import slice_part
+
+        return slice_part(mesh, slicing, machine, name)   # PrusaSlicer orders its own islands
     from hybridfab.additive.slicing import slice_mesh
 
-    mesh, slicing, machine, name = _PENDING[i]
     return order_islands(slice_mesh(mesh, slicing, machine, name=name, cooling=False))
 
 
@@ -287,11 +291,18 @@ def _slice_all(jobs: list, workers: int) -> list[PartToolpath]:
 
 
 def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int = 0) -> Plate:
-    """Slice every placed part (copies of one [[parts]] entry are sliced once and moved).
+    """Slice every placed part (copies of one [[parts]] entry are sliced once and moved), with the
+    built-in slicer or, for ``slicing.engine = "prusaslicer"``, with PrusaSlicer (supports included).
 
     workers : processes slicing different parts at once (0: one per CPU; 1: no subprocess)
     """
     advance = advance or (lambda n=1, description=None: None)
+    external = slicing.engine == "prusaslicer"
+    if external:
+        from hybridfab.additive import prusaslicer
+
+        if not prusaslicer.available():
+            raise UserError(prusaslicer.MISSING)
     meshes = layout.placed_meshes()
     first: dict[int, int] = {}
     for i, p in enumerate(layout.parts):
@@ -311,7 +322,29 @@ def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int =
             tp.name = name
         parts.append(tp)
         advance(1)
+    if external:
+        # imported paths carry PrusaSlicer's own travels and retractions
+        return Plate(parts=parts, source="prusaslicer", explicit_travels=True)
     return Plate(parts=parts, source="slicer")
+
+
+def _grow_footprints(footprints, plate: Plate):
+    """An external slicer's support material and skirt may reach beyond the layout's footprints:
+    sequence and verify against the union of both (convex hull), and say by how much."""
+    out, warnings = [], []
+    for f, tp in zip(footprints, plate.parts):
+        real = tp.footprint()
+        if real.is_empty:
+            out.append(f)
+            continue
+        grown = f.union(real).convex_hull
+        reach = f.hausdorff_distance(grown) if not grown.equals(f) else 0.0
+        if reach > 0.5:
+            warnings.append(f"{tp.name}: the sliced part (support material included) reaches {reach:.1f} mm "
+                            f"beyond its layout footprint; if it leaves the bed or touches a neighbour, "
+                            f"raise [layout] margin_mm / spacing_mm")
+        out.append(grown)
+    return out, warnings
 
 
 def _json_default(o):
@@ -389,6 +422,9 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
 
     names = [tp.name for tp in plate.parts]
     footprints = [shapely.Polygon(p.footprint) for p in layout.parts]
+    slice_warnings = []
+    if job.slicing.engine == "prusaslicer":
+        footprints, slice_warnings = _grow_footprints(footprints, plate)
     heights = [tp.height_mm for tp in plate.parts]
     ms = move_settings(job.plan, job.slicing)
     with progress("plan", total=6, quiet=quiet) as adv:
@@ -398,7 +434,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False) -> dic
     t0 = time.perf_counter()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
     data["warnings"] = (list(layout.warnings) + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
-                        + list(plate.warnings))
+                        + list(plate.warnings) + slice_warnings)
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout)
     stage_s["outputs"] = time.perf_counter() - t0
     return data

@@ -2,8 +2,15 @@
 
 ``slice_with_prusaslicer(stl_paths, settings, machine)`` slices pre-placed STLs (bed
 coordinates) with ``--merge --dont-arrange`` so that our layout is kept, and returns the
-imported :class:`~hybridfab.additive.toolpath.Plate`. ``available()`` says whether the
+imported :class:`~hybridfab.additive.toolpath.Plate`; :func:`slice_part` slices one placed mesh
+(``[slicing] engine = "prusaslicer"`` in ``plan``). ``available()`` says whether the
 ``prusa-slicer`` binary is on the PATH.
+
+Settings: without a profile, our ``[slicing]`` values are translated (:func:`command_line`) and
+automatic support material at 45 deg from vertical is on (``supports=True``). With the user's
+own exported profile (``prusaslicer_config``, loaded with ``--load``), the profile decides the
+slicing and only the machine's bed, nozzle, filament diameter, E mode and object labels are set
+(PrusaSlicer lets command-line options override a loaded profile).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from pathlib import Path
 
 from hybridfab.additive.gcode_import import import_gcode
 from hybridfab.additive.settings import SliceSettings
-from hybridfab.additive.toolpath import Plate
+from hybridfab.additive.toolpath import PartToolpath, Plate
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 
@@ -26,9 +33,32 @@ def available() -> bool:
     return shutil.which(BINARY) is not None
 
 
-def command_line(settings: SliceSettings, machine: Machine) -> list[str]:
-    """PrusaSlicer options equivalent to our settings (the ones both slicers share)."""
+MISSING = ('[slicing] engine = "prusaslicer" needs the prusa-slicer executable, which is not on the PATH: '
+           'install it (apt install prusa-slicer) or set engine = "builtin"')
+
+#: automatic support material, on overhangs steeper than 45 deg from vertical (PrusaSlicer's
+#: threshold is the slope from horizontal under which support is generated: the same 45 deg)
+SUPPORT_OPTIONS = ["--support-material", "--support-material-auto", "--support-material-threshold", "45"]
+
+
+def machine_options(machine: Machine) -> list[str]:
+    """The machine's geometry and G-code conventions, always given (a profile may not match)."""
+    bed = f"0x0,{machine.bed.x_mm:g}x0,{machine.bed.x_mm:g}x{machine.bed.y_mm:g},0x{machine.bed.y_mm:g}"
+    opts = ["--filament-diameter", f"{machine.extrusion.filament_diameter_mm:g}",
+            "--nozzle-diameter", f"{machine.extrusion.nozzle_diameter_mm:g}",
+            "--bed-shape", bed, "--gcode-label-objects"]
+    if machine.gcode.relative_e:
+        opts += ["--use-relative-e-distances", "--layer-gcode", "G92 E0"]
+    return opts
+
+
+def command_line(settings: SliceSettings, machine: Machine, *, supports: bool = False) -> list[str]:
+    """PrusaSlicer options equivalent to our settings (the ones both slicers share); with
+    ``supports``, automatic support material at 45 deg. With ``settings.prusaslicer_config``:
+    ``--load`` it, plus the machine's options only."""
     s = settings
+    if s.prusaslicer_config:
+        return ["--load", str(s.prusaslicer_config), *machine_options(machine)]
     bed = f"0x0,{machine.bed.x_mm:g}x0,{machine.bed.x_mm:g}x{machine.bed.y_mm:g},0x{machine.bed.y_mm:g}"
     opts = [
         "--layer-height", f"{s.layer_height_mm:g}", "--first-layer-height", f"{s.first_layer_height_mm:g}",
@@ -50,15 +80,14 @@ def command_line(settings: SliceSettings, machine: Machine) -> list[str]:
     ]
     if machine.gcode.relative_e:
         opts += ["--use-relative-e-distances", "--layer-gcode", "G92 E0"]
-    return opts
+    return opts + (SUPPORT_OPTIONS if supports else [])
 
 
 def run_prusaslicer(stl_paths: list[Path], settings: SliceSettings, machine: Machine, out: Path,
-                    timeout_s: float = 600) -> Path:
+                    timeout_s: float = 600, *, supports: bool = False) -> Path:
     if not available():
-        raise UserError("slicer = \"prusaslicer\" needs the prusa-slicer binary on the PATH "
-                        "(e.g. apt-get install prusa-slicer), or use slicer = \"builtin\"")
-    cmd = [BINARY, "--export-gcode", "--merge", "--dont-arrange", *command_line(settings, machine),
+        raise UserError(MISSING)
+    cmd = [BINARY, "--export-gcode", "--merge", "--dont-arrange", *command_line(settings, machine, supports=supports),
            "--output", str(out), *map(str, stl_paths)]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
     if res.returncode != 0 or not out.is_file():
@@ -72,3 +101,22 @@ def slice_with_prusaslicer(stl_paths: list[str | Path], settings: SliceSettings,
     with tempfile.TemporaryDirectory(prefix="hybridfab-ps-") as tmp:
         out = run_prusaslicer([Path(p) for p in stl_paths], settings, machine, Path(tmp) / "plate.gcode")
         return import_gcode(out)
+
+
+def slice_part(mesh, settings: SliceSettings, machine: Machine, name: str) -> PartToolpath:
+    """Slice one placed mesh (bed coordinates) with PrusaSlicer, supports included (see the module
+    doc), and import it as one part named ``name``."""
+    if not available():
+        raise UserError(MISSING)
+    with tempfile.TemporaryDirectory(prefix="hybridfab-ps-") as tmp:
+        stl = Path(tmp) / "part.stl"
+        mesh.export(stl)
+        out = run_prusaslicer([stl], settings, machine, Path(tmp) / "part.gcode", supports=True)
+        plate = import_gcode(out)
+    printed = [p for p in plate.parts if p.extruded_mm > 0]
+    if len(printed) != 1:
+        raise UserError(f"{name}: prusa-slicer's G-code has {len(printed)} printed objects, expected 1")
+    part = printed[0]
+    part.name = name
+    part.warnings = list(part.warnings) + list(plate.warnings)
+    return part

@@ -50,6 +50,8 @@ class SliceSettings:
     first_layer_speed_mm_s: float = 30.0
     extrusion_multiplier: float = 1.0
     min_feature_area_mm2: float = 0.01       # islands and fills below this are dropped
+    engine: Literal["builtin", "prusaslicer"] = "builtin"   # who slices in `plan`
+    prusaslicer_config: str | None = None    # engine "prusaslicer": the user's exported profile (.ini)
 
     def __post_init__(self):
         checks = [
@@ -63,6 +65,8 @@ class SliceSettings:
             (self.skirt_loops >= 0 and self.brim_width_mm >= 0, "skirt_loops/brim_width_mm must be >= 0"),
             (self.retract_length_mm >= 0 and self.z_hop_mm >= 0, "retract_length_mm/z_hop_mm must be >= 0"),
             (self.extrusion_multiplier > 0, "extrusion_multiplier must be > 0"),
+            (self.prusaslicer_config is None or self.engine == "prusaslicer",
+             'prusaslicer_config is only read by engine = "prusaslicer"; set it or remove prusaslicer_config'),
         ]
         for name in ("travel_speed_mm_s", "external_perimeter_speed_mm_s", "perimeter_speed_mm_s",
                      "solid_infill_speed_mm_s", "top_speed_mm_s", "bottom_speed_mm_s",

@@ -6,10 +6,12 @@ passes within ``w/2 + h * tan(threshold)`` of it (``threshold`` from vertical, 4
 a bead may stick out by its half width plus one layer height per layer). Points of the first
 layer (``z - h`` at the bed) rest on the bed.
 
-"The layer below" is every extrusion whose height lies between ``z - h - gap`` and ``z - h/2``:
-``gap`` (one layer height by default) covers support interfaces printed one contact distance
-below the part (PrusaSlicer's default ``support_material_contact_distance`` is 0.2 mm) and lets
-layers of parts with different layer heights rest on each other.
+"The layer below" is every extrusion whose height lies between ``z - max(h, H) - gap`` and
+``z - h/2``, ``H`` the file's usual layer height (the 95th percentile of the bead heights):
+``gap`` (by default ``H``) covers support interfaces printed one contact distance below the part (PrusaSlicer's default
+``support_material_contact_distance`` is 0.2 mm), support layers interleaved with the part's
+(PrusaSlicer's unsynchronised support layers, whose layer mark only gives the small step from
+the previous printed height) and parts of different layer heights resting on each other.
 
 A bridge (``;TYPE:Bridge infill``, PrusaSlicer's and ours) is allowed to span air when both
 ends of its line are anchored (supported); a line is a run of consecutive bridge moves going on
@@ -154,7 +156,8 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
     h = _layer_heights(parsed, rows, z)
     w = _widths(parsed, rows, h, filament_mm, nozzle_mm)
     reach = w / 2 + h * math.tan(math.radians(threshold_deg))      # per row
-    gap = h if gap_mm is None else np.full(len(rows), float(gap_mm))
+    typical = float(np.percentile(h, 95))
+    gap = typical if gap_mm is None else float(gap_mm)
     slack = SAMPLE_STEP_MM / 2
 
     # the layer below: samples of every row, sorted by height
@@ -179,7 +182,7 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
         hj = float(np.min(h[rr]))
         if zj - hj <= BED_FRACTION * hj:
             continue                                              # on the bed
-        lo = zj - float(np.max(h[rr] + gap[rr])) - BED_FRACTION * hj
+        lo = zj - max(float(np.max(h[rr])), typical) - gap - BED_FRACTION * hj
         hi = zj - 0.5 * hj
         i0, i1 = np.searchsorted(s_z, [lo, hi], side="left")
         if i1 <= i0:
