@@ -1,0 +1,225 @@
+"""The verifier's overhang check: extrusion resting on nothing is found, what rests on the layer
+below (within the angle), on the bed, or bridges between two anchors is not."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybridfab.cli import main
+from hybridfab.commands.plan import summary_lines
+from hybridfab.gcode.overhang import check_overhangs
+from hybridfab.gcode.parser import parse_gcode
+from hybridfab.gcode.verify import Verifier
+from hybridfab.machine import load_machine
+
+DESKTOP = load_machine("desktop")
+H = 0.2
+W = 0.45
+
+
+class Program:
+    """PrusaSlicer-style G-code: layer marks, ;TYPE:/;WIDTH:/;HEIGHT: labels, relative E."""
+
+    def __init__(self):
+        self.lines = ["G21", "G90", "M83", "G92 E0"]
+        self.layer = 0
+
+    def new_layer(self):
+        self.layer += 1
+        z = round(self.layer * H, 3)
+        self.lines += [";LAYER_CHANGE", f";Z:{z:g}", f";HEIGHT:{H:g}", f"G1 Z{z:g} F600"]
+        return self
+
+    def path(self, pts, label="Perimeter"):
+        self.lines += [f";TYPE:{label}", f";WIDTH:{W:g}", f"G1 X{pts[0][0]:.3f} Y{pts[0][1]:.3f} F9000"]
+        for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
+            e = 0.033 * np.hypot(x1 - x0, y1 - y0)
+            self.lines.append(f"G1 X{x1:.3f} Y{y1:.3f} E{e:.5f} F1800")
+        return len(self.lines)          # 1-based line of the last move
+
+    def square(self, x0, y0, size, label="Perimeter"):
+        return self.path([(x0, y0), (x0 + size, y0), (x0 + size, y0 + size), (x0, y0 + size), (x0, y0)], label)
+
+    def solid(self, x0, y0, size, label="Solid infill"):
+        """A filled square: its outline and lines every 0.4 mm."""
+        self.square(x0, y0, size)
+        ys = np.arange(y0 + 0.4, y0 + size - 0.2, 0.4)
+        pts = [pt for k, y in enumerate(ys) for pt in ([(x0, y), (x0 + size, y)][::1 - 2 * (k % 2)])]
+        return self.path(pts, label)
+
+    def text(self):
+        return "\n".join(self.lines) + "\n"
+
+
+def _tower(p, layers, x0=50, y0=50, size=10):
+    for _ in range(layers):
+        p.new_layer()
+        p.square(x0, y0, size)
+    return p
+
+
+def _check(p, **kw):
+    return check_overhangs(parse_gcode(p.text()), **kw)
+
+
+def test_a_tower_on_the_bed_has_no_overhang():
+    r = _check(_tower(Program(), 6))
+    assert r.unsupported_mm == 0 and r.lines == [] and r.extruded_path_mm > 200
+
+
+def test_mid_air_ledge_is_flagged_with_its_lines():
+    p = _tower(Program(), 5)
+    p.new_layer()
+    p.square(50, 50, 10)
+    last = p.path([(70, 50), (80, 50)])          # 10 mm away from everything below
+    r = _check(p)
+    assert r.unsupported_mm == pytest.approx(10.0, abs=0.3)
+    assert r.lines == [last]
+    assert "10.0 mm" in r.summary() and str(last) in r.summary()
+
+
+@pytest.mark.parametrize("shift, flagged", [(0.15, False), (0.35, False), (0.6, True), (1.0, True)])
+def test_staircase_within_the_angle_is_accepted_beyond_it_flagged(shift, flagged):
+    # every layer one shift further in +x: reach is w/2 + h tan 45 = 0.425 mm
+    p = Program()
+    for k in range(8):
+        p.new_layer()
+        p.square(50 + k * shift, 50, 10)
+    r = _check(p)
+    assert (r.unsupported_mm > 5) == flagged, r.summary()
+    if not flagged:
+        assert r.unsupported_mm == 0
+
+
+def test_threshold_angle_widens_the_reach():
+    p = Program()
+    for k in range(6):
+        p.new_layer()
+        p.square(50 + 0.6 * k, 50, 10)
+    assert _check(p, threshold_deg=45).unsupported_mm > 5
+    assert _check(p, threshold_deg=70).unsupported_mm == 0      # 0.225 + 0.2 tan 70 = 0.77 mm
+
+
+def _pillars(p, layers=5):
+    for _ in range(layers):
+        p.new_layer()
+        p.solid(40, 50, 5)
+        p.solid(60, 50, 5)
+    p.new_layer()
+    return p
+
+
+def test_anchored_bridge_is_accepted():
+    p = _pillars(Program())
+    p.path([(42, 52), (62, 52)], label="Bridge infill")       # 14 mm over air, both ends on pillars
+    r = _check(p)
+    assert r.unsupported_mm == 0, r.summary()
+    assert r.excused_bridge_mm == pytest.approx(20 - 5 - 2 * 0.425, abs=0.3)
+
+
+def test_the_same_line_not_labelled_bridge_is_flagged():
+    p = _pillars(Program())
+    p.path([(42, 52), (62, 52)], label="Solid infill")
+    assert _check(p).unsupported_mm == pytest.approx(20 - 5 - 2 * 0.425, abs=0.3)
+
+
+def test_cantilever_bridge_is_flagged():
+    p = _pillars(Program())
+    p.path([(42, 52), (52, 52)], label="Bridge infill")       # ends in air
+    r = _check(p)
+    assert r.unsupported_mm == pytest.approx(52 - 45.425, abs=0.3)
+    assert r.by_feature == {"Bridge infill": pytest.approx(r.unsupported_mm)}
+
+
+def test_a_bridge_turning_back_is_two_cantilevers():
+    p = _pillars(Program())
+    p.path([(42, 52), (52, 52), (42, 53)], label="Bridge infill")   # out and back: the tip hangs
+    assert _check(p).unsupported_mm > 10
+
+
+def test_support_below_counts_and_a_contact_gap_is_bridged():
+    p = Program()
+    for _ in range(4):
+        p.new_layer()
+        p.square(50, 50, 10)
+        p.solid(60.4, 50, 13.6, label="Support material")
+    p.new_layer()                                              # contact distance: one empty layer
+    p.square(50, 50, 10)
+    p.new_layer()
+    p.square(50, 50, 10)
+    p.path([(60, 51), (74, 51), (74, 53), (60, 53)], label="External perimeter")
+    r = _check(p)
+    assert r.unsupported_mm == 0, r.summary()
+    q = Program()
+    for _ in range(6):
+        q.new_layer()
+        q.square(50, 50, 10)
+    q.path([(60, 51), (74, 51), (74, 53), (60, 53)], label="External perimeter")
+    assert _check(q).unsupported_mm > 20                       # the same without the support
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(-30, 30), st.floats(-30, 30), st.floats(0.0, 1.2))
+def test_translation_does_not_change_the_measure(dx, dy, shift):
+    def build(ox, oy):
+        p = Program()
+        for k in range(5):
+            p.new_layer()
+            p.square(60 + ox + k * shift, 60 + oy, 8)
+        p.path([(60 + ox, 60 + oy), (60 + ox - 5, 60 + oy)])
+        return _check(p)
+
+    a, b = build(0, 0), build(dx, dy)
+    assert b.unsupported_mm == pytest.approx(a.unsupported_mm, abs=0.45)
+    assert b.extruded_path_mm == pytest.approx(a.extruded_path_mm, rel=1e-6)
+
+
+def _ledge_file(tmp_path):
+    p = _tower(Program(), 5)
+    p.new_layer()
+    p.square(50, 50, 10)
+    p.path([(70, 50), (80, 50)])
+    f = tmp_path / "ledge.gcode"
+    f.write_text(p.text())
+    return f
+
+
+def test_verify_warns_by_default_and_strict_makes_it_a_violation(tmp_path, capsys):
+    f = _ledge_file(tmp_path)
+    assert main(["verify", str(f)]) == 0
+    cap = capsys.readouterr()
+    assert "warning: overhangs: 10.0 mm" in cap.err and "OK:" in cap.out
+    assert main(["verify", str(f), "--strict"]) == 1
+    cap = capsys.readouterr()
+    assert "overhang" in cap.out and "FAILED" in cap.out
+    assert main(["verify", str(f), "--strict", "--json"]) == 1
+    d = json.loads(capsys.readouterr().out)
+    assert d["counts"] == {"overhang": 1} and d["overhangs"]["unsupported_mm"] == pytest.approx(10, abs=0.3)
+    assert main(["verify", str(f), "--strict", "--no-overhangs"]) == 0
+    capsys.readouterr()
+
+
+def test_verify_rejects_a_bad_threshold(tmp_path, capsys):
+    f = _ledge_file(tmp_path)
+    assert main(["verify", str(f), "--overhang-deg", "95"]) == 2
+    assert "overhang threshold" in capsys.readouterr().err
+
+
+def test_plan_verdict_mentions_overhangs(tmp_path):
+    p = _tower(Program(), 5)
+    p.new_layer()
+    p.square(50, 50, 10)
+    p.path([(70, 50), (80, 50)])
+    verdict = Verifier(DESKTOP).verify(parse_gcode(p.text()))
+    data = {"strategy": {"label": "layer", "reason": "r"}, "print_time_s": 60, "cooling_s": 0, "transitions": 0,
+            "transition_time_s": 0, "total_time_s": 60, "verdict": verdict.to_dict()}
+    text = "\n".join(summary_lines(data, tmp_path))
+    assert "verifier: OK" in text and "overhangs: 10.0 mm" in text
+    clean = Verifier(DESKTOP).verify(parse_gcode(_tower(Program(), 3).text()))
+    data["verdict"] = clean.to_dict()
+    assert "overhangs: none" in "\n".join(summary_lines(data, tmp_path))
