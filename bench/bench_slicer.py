@@ -1,8 +1,20 @@
-"""Slicer benchmark: filament and slicing time, ours versus PrusaSlicer (when installed).
+"""Slicer benchmark: ours versus PrusaSlicer on every shipped model (/work/shared/data/models).
 
-Parts: the 100 mm stepped tower, the pen holder and the Moai (~20k faces), with 2 perimeters,
-3 top / 3 bottom layers, 17 % infill, 0.2 mm layers, 0.4 mm width. Also the parser's speed on a
-synthetic 200k-line file. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR]``.
+Same settings for both: 2 perimeters, 3 top / 3 bottom layers, 17 % infill, 0.2 mm layers,
+0.4 mm width, automatic support material at 45 deg from vertical (PrusaSlicer:
+``--support-material --support-material-auto --support-material-threshold 45``). Per model:
+support filament (mm of filament under ``;TYPE:Support material*`` in each G-code), extrusion
+resting on nothing (the verifier's overhang check run on both G-code files), total filament and
+slicing time, as ratios against the targets, PASS/FAIL per row:
+
+* unsupported: ours <= PrusaSlicer's + 10 %  (path length resting on nothing)
+* support filament: ours <= 1.5 x PrusaSlicer's
+* total filament: within +-10 % of PrusaSlicer's
+* slicing time: ours <= 3 x PrusaSlicer's (PrusaSlicer: the whole executable run)
+
+Also the parser's speed on a synthetic 200k-line file. Without prusa-slicer only our columns
+are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR]`` or
+``python bench/run.py --only slicer``.
 """
 
 from __future__ import annotations
@@ -39,6 +51,34 @@ def _parser_speed() -> dict:
     return {"lines": len(lines), "moves": len(p.moves), "parse_s": round(time.perf_counter() - t, 3)}
 
 
+TARGETS = {"unsupported": "<= PS + 10 %", "support": "<= 1.5 x", "filament": "+-10 %", "time": "<= 3 x"}
+
+
+def support_filament_mm(parsed) -> float:
+    """Filament fed under ``;TYPE:Support material`` and ``;TYPE:Support material interface``."""
+    return float(sum(v for (_, label), v in parsed.extruded_by(part=False).items()
+                     if label and label.lower().startswith("support material")))
+
+
+def _judge(row: dict) -> None:
+    """Ratios and PASS/FAIL per target (a target with nothing to compare says so)."""
+    ok = []
+    o, p = row["ours_unsupported_mm"], row["ps_unsupported_mm"]
+    row["unsupported_ok"] = o <= p * 1.10 + 1e-6
+    ok.append(row["unsupported_ok"])
+    o, p = row["ours_support_mm"], row["ps_support_mm"]
+    row["support_ratio"] = round(o / p, 3) if p > 0 else None
+    row["support_ok"] = o <= 1.5 * p + 1e-6
+    ok.append(row["support_ok"])
+    row["filament_ratio"] = round(row["ours_filament_mm"] / row["ps_filament_mm"], 3)
+    row["filament_ok"] = abs(row["filament_ratio"] - 1) <= 0.10
+    ok.append(row["filament_ok"])
+    row["time_ratio"] = round(row["ours_time_s"] / row["ps_time_s"], 2)
+    row["time_ok"] = row["time_ratio"] <= 3.0
+    ok.append(row["time_ok"])
+    row["verdict"] = "PASS" if all(ok) else "FAIL"
+
+
 def main(out_dir: Path) -> None:
     import trimesh
 
@@ -46,51 +86,81 @@ def main(out_dir: Path) -> None:
     from hybridfab.additive.settings import SliceSettings
     from hybridfab.additive.slicing import slice_mesh
     from hybridfab.additive.slicing.part import place_centred
+    from hybridfab.additive.toolpath import Plate
+    from hybridfab.gcode.overhang import check_overhangs
+    from hybridfab.gcode.parser import parse_file, parse_gcode
+    from hybridfab.gcode.writer import write_plate
     from hybridfab.machine import load_machine
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     machine = load_machine("desktop")
+    ex = machine.extrusion
     settings = SliceSettings(perimeters=2, top_layers=3, bottom_layers=3, infill_density=0.17,
                              layer_height_mm=0.2, first_layer_height_mm=0.2, extrusion_width_mm=0.4)
+    has_ps = prusaslicer.available()
+    if not has_ps:
+        print("prusa-slicer not installed: only our columns (apt install prusa-slicer for the comparison)")
+    models = sorted(SHARED.glob("*.stl")) if SHARED.is_dir() else []
+    if not models:
+        models = [p for p in (_model(n) for n in ("tower101.stl", "penholder.stl", "moai.stl")) if p]
     rows = []
-    for name in ("tower101.stl", "penholder.stl", "moai.stl"):
-        path = _model(name)
-        if path is None:
-            print(f"{name}: not found, skipped")
-            continue
+    for path in models:
+        name = path.name
         mesh = place_centred(trimesh.load(path), machine)
         t = time.perf_counter()
         part = slice_mesh(mesh, settings, machine, name=path.stem)
         ours_s = time.perf_counter() - t
+        ours = parse_gcode(write_plate(Plate(parts=[part], source="bench"), machine))
+        oh = check_overhangs(ours, filament_mm=ex.filament_diameter_mm, nozzle_mm=ex.nozzle_diameter_mm)
         row = {"part": name, "faces": len(mesh.faces), "layers": len(part.layers),
-               "ours_filament_mm": round(part.extruded_mm, 1), "ours_time_s": round(ours_s, 2)}
-        if prusaslicer.available():
+               "ours_filament_mm": round(ours.total_extruded_mm, 1), "ours_time_s": round(ours_s, 2),
+               "ours_support_mm": round(support_filament_mm(ours), 1),
+               "ours_unsupported_mm": round(oh.unsupported_mm, 1)}
+        if has_ps:
             with tempfile.TemporaryDirectory() as tmp:
                 stl = Path(tmp) / name
                 mesh.export(stl)
                 t = time.perf_counter()
-                g = prusaslicer.run_prusaslicer([stl], settings, machine, Path(tmp) / "ps.gcode")
+                g = prusaslicer.run_prusaslicer([stl], settings, machine, Path(tmp) / "ps.gcode", supports=True)
                 ps_s = time.perf_counter() - t
-                from hybridfab.gcode.parser import parse_file
-
                 ps = parse_file(g)
-            row.update(prusa_filament_mm=round(ps.total_extruded_mm, 1), prusa_time_s=round(ps_s, 2),
-                       filament_ratio=round(part.extruded_mm / ps.total_extruded_mm, 3),
-                       time_ratio=round(ours_s / ps_s, 2))
+            poh = check_overhangs(ps, filament_mm=ex.filament_diameter_mm, nozzle_mm=ex.nozzle_diameter_mm)
+            row.update(ps_filament_mm=round(ps.total_extruded_mm, 1), ps_time_s=round(ps_s, 2),
+                       ps_support_mm=round(support_filament_mm(ps), 1),
+                       ps_unsupported_mm=round(poh.unsupported_mm, 1))
+            _judge(row)
         rows.append(row)
-        print(json.dumps(row))
+        print(json.dumps(row), flush=True)
     parser = _parser_speed()
     print(json.dumps({"parser": parser}))
-    (out_dir / "bench_slicer.json").write_text(json.dumps({"slicing": rows, "parser": parser}, indent=1))
-    md = ["| part | faces | layers | ours filament mm | PrusaSlicer mm | ratio | ours s | PrusaSlicer s | ratio |",
-          "|---|---|---|---|---|---|---|---|---|"]
+    if rows and all(r["ours_support_mm"] == 0 for r in rows):
+        print("note: our slicer wrote no support material on any model (no ;TYPE:Support material "
+              "label): until supports land, the support and unsupported rows compare nothing against "
+              "PrusaSlicer's supports")
+    (out_dir / "bench_slicer.json").write_text(json.dumps({"targets": TARGETS, "slicing": rows, "parser": parser},
+                                                          indent=1))
+    md = ["| part | faces | support mm ours / PS (ratio, <= 1.5x) | unsupported mm ours / PS (<= PS + 10 %) | "
+          "filament ratio (+-10 %) | time s ours / PS (ratio, <= 3x) | verdict |",
+          "|---|---|---|---|---|---|---|"]
     for r in rows:
-        md.append(f"| {r['part']} | {r['faces']} | {r['layers']} | {r['ours_filament_mm']} | "
-                  f"{r.get('prusa_filament_mm', '-')} | {r.get('filament_ratio', '-')} | {r['ours_time_s']} | "
-                  f"{r.get('prusa_time_s', '-')} | {r.get('time_ratio', '-')} |")
+        if "ps_time_s" not in r:
+            md.append(f"| {r['part']} | {r['faces']} | {r['ours_support_mm']} / - | {r['ours_unsupported_mm']} / - | "
+                      f"- | {r['ours_time_s']} / - | - |")
+            continue
+
+        def flag(ok):
+            return "ok" if ok else "FAIL"
+
+        md.append(f"| {r['part']} | {r['faces']} | {r['ours_support_mm']} / {r['ps_support_mm']} "
+                  f"({r['support_ratio'] if r['support_ratio'] is not None else '-'}, {flag(r['support_ok'])}) | "
+                  f"{r['ours_unsupported_mm']} / {r['ps_unsupported_mm']} ({flag(r['unsupported_ok'])}) | "
+                  f"{r['filament_ratio']} ({flag(r['filament_ok'])}) | {r['ours_time_s']} / {r['ps_time_s']} "
+                  f"({r['time_ratio']}, {flag(r['time_ok'])}) | {r['verdict']} |")
     md.append(f"\nParser: {parser['lines']} lines in {parser['parse_s']} s.")
-    (out_dir / "bench_slicer.md").write_text("\n".join(md) + "\n")
+    text = "\n".join(md) + "\n"
+    (out_dir / "bench_slicer.md").write_text(text)
+    print(text)
 
 
 if __name__ == "__main__":
