@@ -99,3 +99,4 @@ def test_plan_with_prusaslicer_end_to_end(tmp_path):
     assert data["parts"][0]["extruded_mm"] > 0 and data["parts"][0]["height_mm"] == pytest.approx(2.2, abs=0.01)
     # the ledges rest on the supports: little of the plate is unsupported
     assert v["overhangs"]["fraction"] < 0.1, v["overhangs"]
+    assert "overhangs:" in (tmp_path / "o" / "report.html").read_text()

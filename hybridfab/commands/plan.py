@@ -35,21 +35,12 @@ def summary_lines(data: dict, out) -> list[str]:
     if v is not None:
         lines.append("verifier: " + ("OK, no violation" if v["ok"] else
                                      f"FAILED, {len(v['violations'])} violation(s); see {out}/plan.json"))
-        oh = v.get("overhangs")
-        if oh is not None:
-            lines.append(overhang_line(oh))
+        if v.get("overhangs") is not None:
+            from hybridfab.gcode.overhang import describe
+
+            lines.append(describe(v["overhangs"]))
     lines.append(f"wrote {out}/plate.gcode, {out}/plan.json, {out}/report.html")
     return lines
-
-
-def overhang_line(oh: dict) -> str:
-    """The plan verdict's overhang line, from ``verdict["overhangs"]`` of plan.json."""
-    if not oh["moves"]:
-        return f"overhangs: none (nothing steeper than {oh['threshold_deg']:g} deg from vertical rests on air)"
-    first = ", ".join(map(str, oh["first_lines"][:5]))
-    return (f"overhangs: {oh['unsupported_mm']:.1f} mm of extrusion ({100 * oh['fraction']:.2f} %) in "
-            f"{oh['moves']} moves rests on nothing (steeper than {oh['threshold_deg']:g} deg, no support "
-            f"below); first at lines {first}")
 
 
 def run(args) -> int:

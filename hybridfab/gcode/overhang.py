@@ -70,14 +70,7 @@ class OverhangReport:
         return self.unsupported_mm / self.extruded_path_mm if self.extruded_path_mm > 0 else 0.0
 
     def summary(self, first: int = 5) -> str:
-        if not self.lines:
-            return (f"overhangs: none (every extrusion within {self.threshold_deg:g} deg of the layer "
-                    f"below or a bridge anchored at both ends)")
-        shown = ", ".join(str(n) for n in self.lines[:first])
-        more = f", ... ({self.moves - first} more)" if self.moves > first else ""
-        return (f"overhangs: {self.unsupported_mm:.1f} mm of extrusion ({100 * self.fraction:.2f} %) in "
-                f"{self.moves} moves rests on nothing (steeper than {self.threshold_deg:g} deg from vertical, "
-                f"no support below); first at lines {shown}{more}")
+        return describe(self.to_dict(), first)
 
     def to_dict(self, first: int = 20) -> dict:
         return {"threshold_deg": self.threshold_deg, "unsupported_mm": round(self.unsupported_mm, 3),
@@ -85,6 +78,18 @@ class OverhangReport:
                 "moves": self.moves, "first_lines": self.lines[:first],
                 "excused_bridge_mm": round(self.excused_bridge_mm, 3),
                 "by_feature": {k: round(v, 3) for k, v in sorted(self.by_feature.items())}}
+
+
+def describe(d: dict, first: int = 5) -> str:
+    """One line from :meth:`OverhangReport.to_dict` (plan.json's ``verdict.overhangs``)."""
+    if not d["moves"]:
+        return (f"overhangs: none (every extrusion within {d['threshold_deg']:g} deg of the layer below "
+                f"or a bridge anchored at both ends)")
+    shown = ", ".join(str(n) for n in d["first_lines"][:first])
+    more = f", ... ({d['moves'] - first} more)" if d["moves"] > first else ""
+    return (f"overhangs: {d['unsupported_mm']:.1f} mm of extrusion ({100 * d['fraction']:.2f} %) in "
+            f"{d['moves']} moves rests on nothing (steeper than {d['threshold_deg']:g} deg from vertical, "
+            f"no support below); first at lines {shown}{more}")
 
 
 def _widths(parsed: ParsedGCode, rows: np.ndarray, h: np.ndarray, filament_mm: float,

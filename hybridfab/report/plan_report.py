@@ -133,6 +133,10 @@ def write_report(path, data: dict, outcome, plate, machine, footprints, names, l
     vlist = "" if not v or v["ok"] else "<ul>" + "".join(
         f"<li>line {x['line']}: {html.escape(x['kind'])}: {html.escape(x['message'])}</li>"
         for x in v["violations"][:50]) + "</ul>"
+    if v is not None and v.get("overhangs") is not None:
+        from hybridfab.gcode.overhang import describe
+
+        vlist += f"<p>{html.escape(describe(v['overhangs']))}</p>"
     conv = _convergence_png(results)
     parts = "".join(f"<tr><td>{html.escape(p['name'])}</td><td>{p['height_mm']:.1f}</td><td>{p['layers']}</td>"
                     f"<td>{p['time_s'] / 60:.2f}</td><td>{p['extruded_mm']:.0f}</td></tr>" for p in data["parts"])
