@@ -223,3 +223,42 @@ def test_plan_verdict_mentions_overhangs(tmp_path):
     clean = Verifier(DESKTOP).verify(parse_gcode(_tower(Program(), 3).text()))
     data["verdict"] = clean.to_dict()
     assert "overhangs: none" in "\n".join(summary_lines(data, tmp_path))
+
+
+def _brute_force_unsupported(layers, reach):
+    """Unsupported length by brute force: every piece midpoint against every move of the two
+    layers below (all layers 0.2 mm: the check's window), exact point-to-segment distances."""
+    from hybridfab.gcode.overhang import QUERY_STEP_MM, _pieces, _segment_distance
+
+    total = 0.0
+    for k in range(1, len(layers)):
+        segs = np.array([s for lay in layers[max(0, k - 2):k] for s in lay]).reshape(-1, 2, 2)
+        mine = np.array(layers[k]).reshape(-1, 2, 2)
+        _, q, length = _pieces(mine[:, 0], mine[:, 1], QUERY_STEP_MM)
+        if not len(segs):
+            total += length.sum()
+            continue
+        d = np.min([_segment_distance(q, np.repeat(s[None, 0], len(q), 0), np.repeat(s[None, 1], len(q), 0))
+                    for s in segs], axis=0)
+        total += length[d > reach].sum()
+    return total
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2 ** 31))
+def test_the_fast_measure_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    p, layers = Program(), []
+    for _ in range(4):
+        p.new_layer()
+        segs = []
+        for _ in range(int(rng.integers(1, 5))):
+            a, b = rng.uniform(40, 52, 2), rng.uniform(40, 52, 2)
+            if np.hypot(*(b - a)) < 0.5:
+                continue
+            p.path([tuple(a), tuple(b)])
+            segs.append((tuple(a), tuple(b)))
+        layers.append(segs)
+    r = _check(p)
+    expected = _brute_force_unsupported(layers, W / 2 + H)
+    assert r.unsupported_mm == pytest.approx(expected, abs=0.25), (r.unsupported_mm, expected)

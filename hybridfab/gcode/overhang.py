@@ -19,10 +19,10 @@ in the same direction (within ``BRIDGE_TURN_DEG``). A bridge line with a free en
 and its unsupported part counts.
 
 The measure: extrusion moves are cut into pieces of at most ``QUERY_STEP_MM``; a piece whose
-midpoint is unsupported counts with its whole length. The layer below is sampled every
-``SAMPLE_STEP_MM`` and the distance is taken to those samples, with half a sample step of
-slack (so a point is never called unsupported because it fell between two samples). One
-``scipy.spatial.cKDTree`` per printed height; a whole plate takes seconds.
+midpoint is unsupported counts with its whole length. Distances are to the moves themselves:
+those of the 4 samples of the layer below nearest to a point (samples every ``SAMPLE_STEP_MM``;
+a raster settles the points right above material, a ``scipy.spatial.cKDTree`` per printed
+height the others). A single part takes about a second, an 11-object PrusaSlicer plate (370k moves) about 7 s of CPU.
 """
 
 from __future__ import annotations
@@ -147,8 +147,6 @@ def _samples(a: np.ndarray, b: np.ndarray, step: float):
 def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm: float | None = None,
                     filament_mm: float = 1.75, nozzle_mm: float = 0.4) -> OverhangReport:
     """The overhang check of the module doc on a parsed file."""
-    from scipy.spatial import cKDTree
-
     if not 0.0 <= threshold_deg < 90.0:
         raise ValueError(f"overhang threshold must be in [0, 90) degrees from vertical, got {threshold_deg}")
     report = OverhangReport(threshold_deg=threshold_deg)
@@ -163,49 +161,18 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
     reach = w / 2 + h * math.tan(math.radians(threshold_deg))      # per row
     typical = float(np.percentile(h, 95))
     gap = typical if gap_mm is None else float(gap_mm)
-    slack = SAMPLE_STEP_MM / 2
-
-    # the layer below: samples of every row, sorted by height
-    s_seg, s_pt = _samples(a, b, SAMPLE_STEP_MM)
-    s_z = z[s_seg]
-    order = np.argsort(s_z, kind="stable")
-    s_pt, s_z = s_pt[order], s_z[order]
-    # the judged points: piece midpoints, plus both ends of every row (bridge anchors)
     q_seg, q_pt, q_len = _pieces(a, b, QUERY_STEP_MM)
-    supported = np.ones(len(q_seg), dtype=bool)
-    end_ok = np.ones((len(rows), 2), dtype=bool)
-
-    levels, level_of = np.unique(z, return_inverse=True)
-    q_level = level_of[q_seg]
-    q_order = np.argsort(q_level, kind="stable")
-    q_bounds = np.searchsorted(q_level[q_order], np.arange(len(levels) + 1))
-    r_order = np.argsort(level_of, kind="stable")
-    r_bounds = np.searchsorted(level_of[r_order], np.arange(len(levels) + 1))
-    for j, zj in enumerate(levels):
-        rr = r_order[r_bounds[j]:r_bounds[j + 1]]
-        qq = q_order[q_bounds[j]:q_bounds[j + 1]]
-        hj = float(np.min(h[rr]))
-        if zj - hj <= BED_FRACTION * hj:
-            continue                                              # on the bed
-        lo = zj - max(float(np.max(h[rr])), typical) - gap - BED_FRACTION * hj
-        hi = zj - 0.5 * hj
-        i0, i1 = np.searchsorted(s_z, [lo, hi], side="left")
-        if i1 <= i0:
-            supported[qq] = False
-            end_ok[rr] = False
-            continue
-        tree = cKDTree(s_pt[i0:i1])
-        bound = float(reach[rr].max()) + slack
-        d, _ = tree.query(q_pt[qq], distance_upper_bound=bound)
-        supported[qq] = d <= reach[q_seg[qq]] + slack
-        de, _ = tree.query(np.vstack([a[rr], b[rr]]), distance_upper_bound=bound)
-        lim = np.r_[reach[rr], reach[rr]] + slack
-        ok = de <= lim
-        end_ok[rr, 0], end_ok[rr, 1] = ok[:len(rr)], ok[len(rr):]
+    n, nq = len(rows), len(q_seg)
+    # the judged points: piece midpoints, then both ends of every row (bridge anchors)
+    Q = np.vstack([q_pt, a, b])
+    Q_row = np.r_[q_seg, np.arange(n), np.arange(n)]
+    ok = _supported(Q, Q_row, a, b, z, h, reach, typical, gap)
+    supported = ok[:nq]
+    end_ok = np.stack([ok[nq:nq + n], ok[nq + n:]], axis=1)
 
     report.extruded_path_mm = float(q_len.sum())
     bad_len = np.bincount(q_seg[~supported], weights=q_len[~supported], minlength=len(rows))
-    bad_len = _excuse_bridges(parsed, rows, a, b, level_of, end_ok, bad_len, report)
+    bad_len = _excuse_bridges(parsed, rows, a, b, np.unique(z, return_inverse=True)[1], end_ok, bad_len, report)
     hit = np.flatnonzero(bad_len > 1e-9)
     report.unsupported_mm = float(bad_len[hit].sum())
     report.lines = [int(n) for n in m.line[rows[hit]]]
@@ -216,6 +183,95 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
         key = labels[lab]
         report.by_feature[key] = report.by_feature.get(key, 0.0) + float(length)
     return report
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points ``p`` to segments a->b (row by row)."""
+    d = b - a
+    L2 = np.einsum("ij,ij->i", d, d)
+    t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum(L2, 1e-18), 0.0, 1.0)
+    return np.hypot(*(a + d * t[:, None] - p).T)
+
+
+def _supported(Q, Q_row, a, b, z, h, limit, typical, gap) -> np.ndarray:
+    """Whether each point ``Q`` (of row ``Q_row``) has extrusion of the layer below within
+    ``limit[row]`` (exact distance to the moves).
+
+    Every printed height is sampled once every ``SAMPLE_STEP_MM`` into a ``cKDTree`` and a raster
+    (cells of diagonal within every limit). Per printed height: a point whose raster cell holds a
+    sample of a height below is supported; the others take the nearest samples below within
+    ``limit + SAMPLE_STEP_MM / 2`` and the exact distance to the moves they belong to.
+    """
+    from scipy.spatial import cKDTree
+
+    ok = np.ones(len(Q), dtype=bool)
+    step = SAMPLE_STEP_MM
+    c = float(np.clip(0.99 * limit.min() / math.sqrt(2), 0.01, 2 * step))     # raster cell
+    origin = np.vstack([a, b, Q]).min(axis=0) - 1.0
+
+    def cells(p):
+        return np.floor((p - origin) / c).astype(np.int64)
+
+    levels, level_of = np.unique(z, return_inverse=True)
+    r_order = np.argsort(level_of, kind="stable")
+    r_bounds = np.searchsorted(level_of[r_order], np.arange(len(levels) + 1))
+    cache: dict[int, tuple] = {}
+
+    def level_samples(k):
+        if k not in cache:
+            rr = r_order[r_bounds[k]:r_bounds[k + 1]]
+            seg, pts = _samples(a[rr], b[rr], min(step, c))
+            cache[k] = (cells(pts), cKDTree(pts), rr[seg])
+        return cache[k]
+
+    Q_ij = cells(Q)
+    q_level = level_of[Q_row]
+    q_order = np.argsort(q_level, kind="stable")
+    q_bounds = np.searchsorted(q_level[q_order], np.arange(len(levels) + 1))
+    for j, zj in enumerate(levels):
+        qq = q_order[q_bounds[j]:q_bounds[j + 1]]
+        if not len(qq):
+            continue
+        hq = h[Q_row[qq]]
+        hj = float(hq.min())
+        if zj - hj <= BED_FRACTION * hj:
+            continue                                              # on the bed
+        lo = zj - max(float(hq.max()), typical) - gap - BED_FRACTION * hj
+        hi = zj - 0.5 * hj
+        k0, k1 = (int(k) for k in np.searchsorted(levels, [lo, hi], side="left"))
+        for k in [k for k in cache if k < k0]:
+            del cache[k]                                          # no later window reaches down there
+        if k1 <= k0:
+            ok[qq] = False
+            continue
+        below = [level_samples(k) for k in range(k0, k1)]
+        qij = Q_ij[qq]
+        i_lo, i_hi = qij.min(axis=0), qij.max(axis=0) + 1
+        raster = np.zeros(tuple(i_hi - i_lo), dtype=bool)
+        for ij, _, _ in below:
+            inside = np.all((ij >= i_lo) & (ij < i_hi), axis=1)
+            raster[ij[inside, 0] - i_lo[0], ij[inside, 1] - i_lo[1]] = True
+        rest = qq[~raster[qij[:, 0] - i_lo[0], qij[:, 1] - i_lo[1]]]
+        if not len(rest):
+            continue
+        lim = limit[Q_row[rest]]
+        found = np.zeros(len(rest), dtype=bool)
+        for _, tree, srow in below:
+            todo = np.flatnonzero(~found)
+            if not len(todo):
+                break
+            kk = min(4, tree.n)
+            d, idx = tree.query(Q[rest[todo]], k=kk, distance_upper_bound=float(lim.max()) + step / 2)
+            d, idx = d.reshape(len(todo), kk), idx.reshape(len(todo), kk)
+            for col in range(kk):
+                hit = np.flatnonzero(d[:, col] <= lim[todo] + step / 2)
+                if not len(hit):
+                    break
+                r = srow[idx[hit, col]]
+                near = _segment_distance(Q[rest[todo[hit]]], a[r], b[r]) <= lim[todo[hit]]
+                found[todo[hit[near]]] = True
+        ok[rest] = found
+    return ok
 
 
 def _excuse_bridges(parsed, rows, a, b, level_of, end_ok, bad_len, report) -> np.ndarray:
