@@ -100,3 +100,12 @@ def test_plan_with_prusaslicer_end_to_end(tmp_path):
     # the ledges rest on the supports: little of the plate is unsupported
     assert v["overhangs"]["fraction"] < 0.1, v["overhangs"]
     assert "overhangs:" in (tmp_path / "o" / "report.html").read_text()
+
+
+def test_slice_command_does_not_ignore_the_engine(tmp_path, capsys):
+    _job(tmp_path)
+    rc = main(["slice", str(tmp_path / "tee.stl"), "--out", str(tmp_path / "t.gcode"), "--set", "engine=prusaslicer"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "built-in slicer" in err and "hybridfab plan" in err
+    assert not (tmp_path / "t.gcode").exists()

@@ -40,6 +40,9 @@ def run(args) -> int:
             raise UserError(f"{args.settings}: [slicing] must be a table")
         settings = SliceSettings.from_dict(table, f"{args.settings} [slicing]")
     settings = apply_overrides(settings, args.overrides)
+    if settings.engine != "builtin":
+        raise UserError(f'hybridfab slice runs the built-in slicer; engine = "{settings.engine}" is read by '
+                        f'hybridfab plan (or run prusa-slicer yourself); remove it or set engine = "builtin"')
     part, loaded_warnings = slice_file(args.mesh, settings, machine, quiet=args.quiet)
     plate = Plate(parts=[part], relative_e=machine.gcode.relative_e)
     text = write_plate(plate, machine, emitter=None, header=[
