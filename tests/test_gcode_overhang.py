@@ -262,3 +262,24 @@ def test_the_fast_measure_equals_brute_force(seed):
     r = _check(p)
     expected = _brute_force_unsupported(layers, W / 2 + H)
     assert r.unsupported_mm == pytest.approx(expected, abs=0.25), (r.unsupported_mm, expected)
+
+
+def _vase(flare_per_rev, revs=30, n=120, r0=10.0):
+    """Three ring layers, then a spiral rising 0.2 mm per turn whose radius grows by ``flare_per_rev``."""
+    lines = ["G21", "G90", "M83"]
+    for k in range(3):
+        z = round(H * (k + 1), 3)
+        lines += [";LAYER_CHANGE", f";Z:{z:g}", f";HEIGHT:{H:g}", f"G1 Z{z:g}", f"G1 X{50 + r0} Y50 F9000",
+                  ";TYPE:External perimeter", f";WIDTH:{W:g}"]
+        lines += [f"G1 X{50 + r0 * np.cos(a):.3f} Y{50 + r0 * np.sin(a):.3f} E0.01"
+                  for a in 2 * np.pi * np.arange(1, n + 1) / n]
+    for k in range(1, revs * n):
+        a, r = 2 * np.pi * k / n, r0 + flare_per_rev * k / n
+        lines.append(f"G1 X{50 + r * np.cos(a):.3f} Y{50 + r * np.sin(a):.3f} Z{3 * H + H * k / n:.4f} E0.01")
+    return parse_gcode("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("flare, flagged", [(0.0, False), (0.3, False), (0.8, True)])
+def test_spiral_vase_rising_along_its_moves(flare, flagged):
+    r = check_overhangs(_vase(flare))
+    assert (r.fraction > 0.9) if flagged else (r.unsupported_mm == 0), r.summary()

@@ -13,6 +13,9 @@ layer (``z - h`` at the bed) rest on the bed.
 (PrusaSlicer's unsynchronised support layers, whose layer mark only gives the small step from
 the previous printed height) and parts of different layer heights resting on each other.
 
+Where Z rises along the moves (spiral vase, more distinct heights than 2000 or one per 20
+moves), heights are taken in steps of a quarter layer.
+
 A bridge (``;TYPE:Bridge infill``, PrusaSlicer's and ours) is allowed to span air when both
 ends of its line are anchored (supported); a line is a run of consecutive bridge moves going on
 in the same direction (within ``BRIDGE_TURN_DEG``). A bridge line with a free end is a cantilever
@@ -161,6 +164,10 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
     reach = w / 2 + h * math.tan(math.radians(threshold_deg))      # per row
     typical = float(np.percentile(h, 95))
     gap = typical if gap_mm is None else float(gap_mm)
+    if len(np.unique(z)) > max(2000, len(rows) // 20):
+        # Z rising along the moves (spiral vase, non-planar): printed heights in steps of h/4
+        step = typical / 4
+        z = np.ceil(z / step - 1e-6) * step
     q_seg, q_pt, q_len = _pieces(a, b, QUERY_STEP_MM)
     n, nq = len(rows), len(q_seg)
     # the judged points: piece midpoints, then both ends of every row (bridge anchors)
