@@ -59,7 +59,6 @@ def command_line(settings: SliceSettings, machine: Machine, *, supports: bool = 
     s = settings
     if s.prusaslicer_config:
         return ["--load", str(s.prusaslicer_config), *machine_options(machine)]
-    bed = f"0x0,{machine.bed.x_mm:g}x0,{machine.bed.x_mm:g}x{machine.bed.y_mm:g},0x{machine.bed.y_mm:g}"
     opts = [
         "--layer-height", f"{s.layer_height_mm:g}", "--first-layer-height", f"{s.first_layer_height_mm:g}",
         "--extrusion-width", f"{s.extrusion_width_mm:g}", "--perimeters", str(s.perimeters),
@@ -74,13 +73,8 @@ def command_line(settings: SliceSettings, machine: Machine, *, supports: bool = 
         "--solid-infill-speed", f"{s.solid_infill_speed_mm_s:g}",
         "--top-solid-infill-speed", f"{s.top_speed_mm_s:g}",
         "--first-layer-speed", f"{s.first_layer_speed_mm_s:g}",
-        "--filament-diameter", f"{machine.extrusion.filament_diameter_mm:g}",
-        "--nozzle-diameter", f"{machine.extrusion.nozzle_diameter_mm:g}",
-        "--bed-shape", bed, "--gcode-label-objects",
     ]
-    if machine.gcode.relative_e:
-        opts += ["--use-relative-e-distances", "--layer-gcode", "G92 E0"]
-    return opts + (SUPPORT_OPTIONS if supports else [])
+    return opts + machine_options(machine) + (SUPPORT_OPTIONS if supports else [])
 
 
 def run_prusaslicer(stl_paths: list[Path], settings: SliceSettings, machine: Machine, out: Path,
