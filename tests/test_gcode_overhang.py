@@ -283,3 +283,22 @@ def _vase(flare_per_rev, revs=30, n=120, r0=10.0):
 def test_spiral_vase_rising_along_its_moves(flare, flagged):
     r = check_overhangs(_vase(flare))
     assert (r.fraction > 0.9) if flagged else (r.unsupported_mm == 0), r.summary()
+
+
+def test_support_interface_spans_the_sparse_support_lines():
+    p = Program()
+    for _ in range(4):
+        p.new_layer()
+        for x in (50, 52.5, 55):                                  # sparse support: lines 2.5 mm apart
+            p.path([(x, 50), (x, 60)], label="Support material")
+    p.new_layer()
+    p.path([(50, 51), (55, 51), (55, 52), (50, 52)], label="Support material interface")
+    r = _check(p)
+    assert r.unsupported_mm == 0 and r.excused_bridge_mm > 2, r.summary()
+    q = Program()                                                  # an interface line running off the support
+    for _ in range(4):
+        q.new_layer()
+        q.path([(50, 50), (50, 60)], label="Support material")
+    q.new_layer()
+    q.path([(50, 51), (56, 51)], label="Support material interface")
+    assert _check(q).unsupported_mm == pytest.approx(6 - 0.425, abs=0.3)

@@ -16,8 +16,9 @@ the previous printed height) and parts of different layer heights resting on eac
 Where Z rises along the moves (spiral vase, more distinct heights than 2000 or one per 20
 moves), heights are taken in steps of a quarter layer.
 
-A bridge (``;TYPE:Bridge infill``, PrusaSlicer's and ours) is allowed to span air when both
-ends of its line are anchored (supported); a line is a run of consecutive bridge moves going on
+A bridge (``;TYPE:Bridge infill``, PrusaSlicer's and ours; also ``;TYPE:Support material
+interface``, laid across the sparse support lines) is allowed to span air when both ends of its
+line are anchored (supported); a line is a run of consecutive bridge moves going on
 in the same direction (within ``BRIDGE_TURN_DEG``). A bridge line with a free end is a cantilever
 and its unsupported part counts.
 
@@ -41,6 +42,9 @@ from hybridfab.gcode.moves import Kind, ParsedGCode
 SAMPLE_STEP_MM = 0.1     # spacing of the samples of the layer below
 QUERY_STEP_MM = 0.2      # longest piece of a move judged by one point
 BRIDGE_TURN_DEG = 10.0   # consecutive bridge moves turning more than this start a new line
+#: features that may span air between two anchors: bridges, and support interfaces (laid across the
+#: sparse lines of the support material below them)
+BRIDGING = frozenset({Feature.BRIDGE_INFILL, Feature.SUPPORT_INTERFACE})
 BED_FRACTION = 0.25      # a layer whose bottom (z - h) is within this many h of the bed rests on it
 
 
@@ -282,9 +286,10 @@ def _supported(Q, Q_row, a, b, z, h, limit, typical, gap) -> np.ndarray:
 
 
 def _excuse_bridges(parsed, rows, a, b, level_of, end_ok, bad_len, report) -> np.ndarray:
-    """Zero the unsupported length of bridge lines anchored at both ends (module doc)."""
+    """Zero the unsupported length of bridge lines (``BRIDGING`` features) anchored at both ends
+    (module doc)."""
     m = parsed.moves
-    lut = np.array([feature_from_label(s) is Feature.BRIDGE_INFILL for s in parsed.feature_labels] + [False])
+    lut = np.array([feature_from_label(s) in BRIDGING for s in parsed.feature_labels] + [False])
     bridge = lut[m.feature[rows]]
     if not bridge.any():
         return bad_len
