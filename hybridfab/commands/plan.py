@@ -35,6 +35,10 @@ def summary_lines(data: dict, out) -> list[str]:
     if v is not None:
         lines.append("verifier: " + ("OK, no violation" if v["ok"] else
                                      f"FAILED, {len(v['violations'])} violation(s); see {out}/plan.json"))
+        if v.get("overhangs") is not None:
+            from hybridfab.gcode.overhang import describe
+
+            lines.append(describe(v["overhangs"]))
     lines.append(f"wrote {out}/plate.gcode, {out}/plan.json, {out}/report.html")
     return lines
 

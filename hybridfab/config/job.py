@@ -236,7 +236,14 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
     _check_solver_names(job, where)
     from hybridfab.driver import parse_solvers
 
-    job = dataclasses.replace(job, parts=tuple(parts), machine=machine,
+    slicing = job.slicing
+    if slicing.prusaslicer_config:
+        cfg = _resolve(base, slicing.prusaslicer_config)
+        if not cfg.is_file():
+            raise UserError(f"{where}: slicing.prusaslicer_config {slicing.prusaslicer_config!r} not found "
+                            f"(looked for {cfg}; export it from PrusaSlicer with File > Export > Export Config)")
+        slicing = dataclasses.replace(slicing, prusaslicer_config=str(cfg))
+    job = dataclasses.replace(job, parts=tuple(parts), machine=machine, slicing=slicing,
                               path=str(Path(path).resolve()) if path else "")
     object.__setattr__(job, "solver_plans", parse_solvers(job.solvers, "solvers", base))
     return job

@@ -78,6 +78,8 @@ class SliceSettings:
     bridge_max_span_mm: float = 10.0         # longer spans get support under them
     bridge_speed_mm_s: float = 25.0
     bridge_flow_ratio: float = 1.0           # times a round thread of the extrusion width
+    engine: Literal["builtin", "prusaslicer"] = "builtin"   # who slices in `plan`
+    prusaslicer_config: str | None = None    # engine "prusaslicer": the user's exported profile (.ini)
 
     def __post_init__(self):
         checks = [
@@ -102,6 +104,8 @@ class SliceSettings:
             (self.bridge_flow_ratio > 0, "bridge_flow_ratio must be > 0"),
             (self.solid_infill_below_area_mm2 >= 0 and self.external_infill_margin_mm >= 0,
              "solid_infill_below_area_mm2/external_infill_margin_mm must be >= 0"),
+            (self.prusaslicer_config is None or self.engine == "prusaslicer",
+             'prusaslicer_config is only read by engine = "prusaslicer"; set it or remove prusaslicer_config'),
         ]
         for name in ("travel_speed_mm_s", "external_perimeter_speed_mm_s", "perimeter_speed_mm_s",
                      "solid_infill_speed_mm_s", "top_speed_mm_s", "bottom_speed_mm_s",
