@@ -77,6 +77,13 @@ class Solver(abc.ABC):
     reproducible_rel : float -- how far apart (relative) two such answers may be: 0 for the
         same objective to the bit; an interior-point solver's iterates depend on how its
         numerical kernels round (data alignment, SIMD), so they agree to its tolerance only.
+    work_unit : str -- what ``SolveOptions.work_limit`` counts for this solver ("generations",
+        "kicks", "iterations", "deterministic seconds (CP-SAT)", ...); "" when it takes no work
+        limit (a direct method, or one that always stops by its own rule).
+    default_work : float | None -- the work limit a ``budget = "work"`` study uses when its
+        solver entry gives none.
+    bound_kind : str -- what ``Result.bound`` is: "" (no bound; "proven" for exact solvers), "proven" (a
+        lower bound on this problem's optimum), or a sentence saying what else it bounds.
     """
 
     stage: ClassVar[str] = ""
@@ -87,6 +94,9 @@ class Solver(abc.ABC):
     requires: ClassVar[tuple] = ()
     deterministic: ClassVar[bool] = True
     reproducible_rel: ClassVar[float] = 0.0
+    work_unit: ClassVar[str] = ""
+    default_work: ClassVar[float | None] = None
+    bound_kind: ClassVar[str] = ""
 
     @classmethod
     def accepts(cls, problem: Any) -> bool:

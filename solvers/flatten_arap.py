@@ -21,6 +21,7 @@ from formulations.flatten import operators as ops
 from formulations.flatten import topology as topo
 from formulations.flatten.metrics import boundary_is_simple
 from solvers._flatten_common import answer, backend_options, start_uv
+from solvers._work import work_stop
 from solvers.base import Solver
 from solvers.registry import register
 from solvers.result import StopReason
@@ -101,12 +102,14 @@ class ArapFlatten(Solver):
     supports_costs = ("callable",)
     requires = ("scipy",)
     deterministic = True
+    work_unit = "iterations (backend max_iterations)"
 
     def _solve(self, problem: FlattenProblem, options, ctx):
         opts = backend_options(options, DEFAULTS)
         uv0, init = start_uv(problem, opts["init"])
         ctx.log(f"arap: start {init}, {problem.flips(uv0)} flips")
-        uv, stop, iterations, energy = arap_refine(problem, uv0, ctx, max_iterations=int(opts["max_iterations"]),
+        uv, stop, iterations, energy = arap_refine(problem, uv0, ctx, max_iterations=options.work(int(opts["max_iterations"])),
                                                    rel_tol=float(opts["rel_tol"]))
+        stop = work_stop(options, stop)
         return answer(problem, uv, stop, extra={"method": "arap", "init": init, "iterations": iterations,
                                                 "arap_energy": energy})

@@ -47,6 +47,7 @@ class IpoptFlatten(Solver):
     supports_costs = ("ebf",)
     requires = ("casadi",)
     deterministic = True
+    work_unit = "IPOPT iterations (max_iter)"
 
     def _solve(self, problem: FlattenProblem, options, ctx):
         import casadi as ca
@@ -92,7 +93,7 @@ class IpoptFlatten(Solver):
                           status=Status.FEASIBLE if start_ok else Status.NO_SOLUTION,
                           extra={"method": "ipopt", "start": init, "returned_start": True,
                                  "start_objective": start_obj, "return_status": "not_run"})
-        ip = {"tol": float(opts["tol"]), "max_iter": int(opts["max_iter"]), "max_wall_time": wall,
+        ip = {"tol": float(opts["tol"]), "max_iter": options.work(int(opts["max_iter"])), "max_wall_time": wall,
               "print_level": 5 if options.verbose else 0, "sb": "yes", "linear_solver": opts["linear_solver"]}
         solver = ca.nlpsol("flatten", "ipopt", {"x": nlp.x, "f": nlp.f, "g": nlp.g},
                            {"ipopt": ip, "print_time": False, "error_on_fail": False})

@@ -22,6 +22,7 @@ from formulations.flatten import operators as ops
 from formulations.flatten import topology as topo
 from formulations.flatten.metrics import boundary_is_simple
 from solvers._flatten_common import answer, backend_options, start_uv
+from solvers._work import work_stop
 from solvers.base import Solver
 from solvers.registry import register
 from solvers.result import StopReason
@@ -136,6 +137,7 @@ class SlimFlatten(Solver):
     supports_costs = ("callable",)
     requires = ("scipy",)
     deterministic = True
+    work_unit = "iterations (backend max_iterations)"
 
     def _solve(self, problem: FlattenProblem, options, ctx):
         opts = backend_options(options, DEFAULTS)
@@ -150,8 +152,9 @@ class SlimFlatten(Solver):
         if topo.signed_areas_2d(uv0, problem.faces).min() <= 0:
             ctx.log(f"slim: the {init} start has flips; symmetric Dirichlet needs a flip-free start")
             return answer(problem, uv0, StopReason.ERROR, extra={"method": "slim", "init": init})
-        uv, stop, iterations, energy = slim_refine(problem, uv0, ctx, max_iterations=int(opts["max_iterations"]),
+        uv, stop, iterations, energy = slim_refine(problem, uv0, ctx, max_iterations=options.work(int(opts["max_iterations"])),
                                                    rel_tol=float(opts["rel_tol"]),
                                                    proximal=float(opts["proximal"]))
+        stop = work_stop(options, stop)
         return answer(problem, uv, stop, extra={"method": "slim", "init": init, "iterations": iterations,
                                                 "symmetric_dirichlet": energy})

@@ -21,6 +21,7 @@ from formulations.flatten import FlattenProblem
 from formulations.flatten import topology as topo
 from formulations.flatten.unfold import average_copies, ripple_unfold
 from solvers._flatten_common import answer, backend_options
+from solvers._work import work_stop
 from solvers.base import Solver
 from solvers.registry import register
 from solvers.result import StopReason
@@ -86,6 +87,7 @@ class SpringFlatten(Solver):
     supports_costs = ("callable",)   # relaxes the EBF energy; the objective is recomputed
     requires = ()
     deterministic = True
+    work_unit = "iterations (backend max_iterations)"
 
     def _solve(self, problem: FlattenProblem, options, ctx):
         opts = backend_options(options, DEFAULTS)
@@ -94,8 +96,9 @@ class SpringFlatten(Solver):
         flips0 = problem.flips(uv0)
         ctx.log(f"spring: unfolded and averaged, {flips0} flipped triangles before relaxation")
         uv, stop, iterations = spring_relax(problem, uv0, ctx, epsilon=float(opts["epsilon"]),
-                                            max_iterations=int(opts["max_iterations"]),
+                                            max_iterations=options.work(int(opts["max_iterations"])),
                                             damping=float(opts["damping"]))
         uv = uv - uv.mean(axis=0)
+        stop = work_stop(options, stop)
         return answer(problem, uv, stop, extra={"method": "spring", "iterations": iterations,
                                                 "flips_after_averaging": flips0})

@@ -20,6 +20,10 @@ class SolveOptions:
     seed : int -- the only source of randomness (``np.random.default_rng(seed)``).
     threads : int -- worker threads the backend may use.
     rel_gap : float -- stop once (objective - bound) / objective <= rel_gap (exact solvers).
+    work_limit : float | None -- a budget of work in the solver's own unit (its ``work_unit``,
+        shown by ``hybridfab solvers``: generations, kicks, iterations, CP-SAT deterministic
+        time, ...). A run that stops on it is reproducible on any machine (stop reason
+        ``work_limit``); ``time_limit_s`` still holds as a safety cap. None: no work budget.
     verbose : bool -- keep the backend log in ``Result.log`` (solvers never print).
     backend : dict -- passed through as-is to the backend (e.g. ``{"num_workers": 8}``).
 
@@ -33,6 +37,7 @@ class SolveOptions:
     rel_gap: float = 0.0
     verbose: bool = False
     backend: dict = field(default_factory=dict)
+    work_limit: float | None = None
 
     def __post_init__(self):
         t = self.time_limit_s
@@ -45,6 +50,10 @@ class SolveOptions:
             raise InvalidOptions(f"threads must be an integer >= 1, got {self.threads!r}")
         if not (0.0 <= float(self.rel_gap) < 1.0):
             raise InvalidOptions(f"rel_gap must be in [0, 1), got {self.rel_gap!r}")
+        w = self.work_limit
+        if w is not None and (isinstance(w, bool) or not isinstance(w, (int, float)) or math.isnan(w) or w <= 0):
+            raise InvalidOptions(f"work_limit must be a positive number (in the solver's work unit) or None, "
+                                 f"got {w!r}")
         if not isinstance(self.backend, dict):
             raise InvalidOptions(f"backend options must be a table/dict, got {type(self.backend).__name__}")
 
@@ -66,6 +75,10 @@ class SolveOptions:
         """``backend`` merged over ``defaults`` (checked with :meth:`check_backend`)."""
         self.check_backend(defaults, solver)
         return {**defaults, **self.backend}
+
+    def work(self, default: int | None = None) -> int | None:
+        """The work limit as a whole count (rounded up), else ``default``."""
+        return default if self.work_limit is None else max(1, int(math.ceil(self.work_limit)))
 
     def replace(self, **changes) -> SolveOptions:
         d = asdict(self)

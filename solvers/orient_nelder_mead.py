@@ -26,6 +26,7 @@ class NelderMeadOrient(Solver):
     supports_costs = ("callable",)
     requires = ("scipy",)
     deterministic = True
+    work_unit = "objective evaluations"
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
         options.check_backend({"starts", "max_evals"}, "orient/nelder_mead")
@@ -36,11 +37,16 @@ class NelderMeadOrient(Solver):
         evals = 0
         stop = StopReason.CONVERGED
         i = 0
+        budget = options.work()
         while i < len(starts):
+            if budget is not None and evals >= budget:
+                stop = StopReason.WORK_LIMIT
+                break
             if ctx.expired():
                 stop = StopReason.TIME_LIMIT
                 break
-            u, v, ne = refine(problem, starts[i], ctx, max_evals=max_evals, step_rad=0.3)
+            cap = max_evals if budget is None else max(1, min(max_evals, budget - evals))
+            u, v, ne = refine(problem, starts[i], ctx, max_evals=cap, step_rad=0.3)
             evals += ne
             if v < best_v - 1e-9 * max(1.0, abs(best_v)) or best_u is None:
                 best_u, best_v = unit(u), v

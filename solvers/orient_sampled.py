@@ -27,6 +27,7 @@ class SampledOrient(Solver):
     supports_costs = ("callable",)
     requires = ("scipy",)
     deterministic = True
+    work_unit = "refinement evaluations (after the candidates)"
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
         be = options.backend
@@ -42,11 +43,16 @@ class SampledOrient(Solver):
         ctx.improve(best_v)
         evals = len(cands)
         stop = StopReason.CONVERGED
+        budget = options.work()
         for k in order[:n_refine]:
+            if budget is not None and evals - len(cands) >= budget:
+                stop = StopReason.WORK_LIMIT
+                break
             if ctx.expired():
                 stop = StopReason.TIME_LIMIT
                 break
-            u, v, ne = refine(problem, cands[k], ctx, max_evals=80)
+            cap = 80 if budget is None else max(1, min(80, budget - (evals - len(cands))))
+            u, v, ne = refine(problem, cands[k], ctx, max_evals=cap)
             evals += ne
             # keep a refined pose only when strictly better: ties keep the flat-face candidate
             if v < best_v - 1e-9 * max(1.0, abs(best_v)):

@@ -15,6 +15,7 @@ from formulations.pack.costs import tour_lower_bound
 from formulations.pack.cpsat import build_pack_cpsat, metric_of
 from formulations.pack.problem import PackProblem
 from solvers._pack_common import greedy_start
+from solvers._work import cpsat_apply, cpsat_stop
 from solvers.base import Raw, Solver
 from solvers.options import InvalidOptions
 from solvers.registry import register
@@ -39,6 +40,8 @@ class CpSatPack(Solver):
     supports_costs = ("manhattan", "chebyshev")
     requires = ("ortools",)
     deterministic = True
+    work_unit = "CP-SAT deterministic seconds (max_deterministic_time)"
+    default_work = 5.0
 
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:
         from ortools.sat.python import cp_model
@@ -75,6 +78,7 @@ class CpSatPack(Solver):
             if not hasattr(p, k):
                 raise InvalidOptions(f"pack/cpsat: {k!r} is neither grid_mm, hint nor a CP-SAT parameter")
             setattr(p, k, v)
+        cpsat_apply(p, options)
 
         cont = continuous_bound(problem)
 
@@ -97,7 +101,8 @@ class CpSatPack(Solver):
             return Raw(Status.NO_SOLUTION, stop_reason="grid", extra=extra,
                        log="infeasible on the grid (sizes rounded up); try a finer grid_mm")
         if not status.has_solution:
-            stop = StopReason.TIME_LIMIT if code == cp_model.UNKNOWN else StopReason.ERROR
+            stop = cpsat_stop(solver, options, StopReason.TIME_LIMIT) if code == cp_model.UNKNOWN \
+                else StopReason.ERROR
             if code == cp_model.UNKNOWN and hint is not None and not problem.violations(hint):
                 # out of time before a first solution: the start it was given is still an answer
                 extra["returned_start"] = True
@@ -118,6 +123,7 @@ class CpSatPack(Solver):
         tol = max(options.rel_gap, 1e-6) * max(1.0, abs(obj))
         proven = obj - bound <= tol
         stop = (StopReason.PROVEN if proven else
-                StopReason.CONVERGED if status == Status.OPTIMAL else StopReason.TIME_LIMIT)
+                StopReason.CONVERGED if status == Status.OPTIMAL else
+                cpsat_stop(solver, options, StopReason.TIME_LIMIT))
         return Raw(Status.OPTIMAL if proven else Status.FEASIBLE, solution=centres, bound=bound,
                    stop_reason=stop, extra=extra, log="\n".join(lines))

@@ -39,13 +39,15 @@ class GeneticPack(Solver):
     supports_costs = ("callable",)
     requires = ()
     deterministic = True   # for a fixed generation count (backend option ``generations``)
+    work_unit = "generations (backend generations)"
+    default_work = 300
 
     def _solve(self, problem: PackProblem, options, ctx) -> Raw:
         be = options.backend
         options.check_backend({"population", "generations", "mutation_rate", "elite", "patience", "penalty"},
                               "pack/ga")
         pop_size = int(be.get("population", 40))
-        max_gen = int(be.get("generations", 100_000))
+        max_gen = options.work(int(be.get("generations", 100_000)))
         p_mut = float(be.get("mutation_rate", 0.3))
         elite = int(be.get("elite", 2))
         patience = int(be.get("patience", 400))
@@ -78,7 +80,7 @@ class GeneticPack(Solver):
         scored = [evaluate(c) for c in pop]  # the start fits in any budget worth asking for
         best, best_cost, best_per_gen = None, np.inf, []
         gen, since = 0, 0
-        stop = StopReason.ITERATIONS
+        stop = StopReason.WORK_LIMIT if options.work_limit is not None else StopReason.ITERATIONS
         while gen < max_gen:
             for c, (cost, pen, _) in zip(pop, scored):
                 if pen == 0 and cost < best_cost and not problem.violations(c):

@@ -101,6 +101,13 @@ def solvers_for(stage: str, *, available_only: bool = False, exact: bool | None 
     return out
 
 
+def bound_kind(cls) -> str:
+    """What the solver's ``Result.bound`` is: "proven" for exact solvers unless they say otherwise,
+    the class's ``bound_kind`` for a heuristic that computes one, "" for none."""
+    kind = getattr(cls, "bound_kind", "")
+    return kind or ("proven" if cls.exact else "")
+
+
 def describe_all() -> list[dict[str, Any]]:
     """One row per registered solver: stage, name, kind, backend installed, capabilities."""
     _load_all()
@@ -114,6 +121,8 @@ def describe_all() -> list[dict[str, Any]]:
             "requires": list(getattr(cls, "requires", ())),
             "problems": [p.__name__ for p in getattr(cls, "problems", ())],
             "supports_costs": list(getattr(cls, "supports_costs", ())),
+            "work_unit": getattr(cls, "work_unit", ""),
+            "bound": bound_kind(cls),
             "description": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",
         })
     return rows

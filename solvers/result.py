@@ -34,6 +34,7 @@ class StopReason:
     PROVEN = "proven"            # optimality or infeasibility proven
     GAP = "gap"                  # rel_gap reached
     ITERATIONS = "iterations"    # iteration/generation limit
+    WORK_LIMIT = "work_limit"    # SolveOptions.work_limit reached (machine-independent)
     ERROR = "error"
 
 

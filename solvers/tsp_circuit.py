@@ -18,6 +18,7 @@ from formulations.tsp.model_data import BuildTimeout, arc_data, tour_from_succes
 from formulations.tsp.problem import TourProblem
 from solvers._tsp_exact import DECODE_MARGIN_S, nearest_neighbour
 from solvers._tsp_exact import start_only as _start_only
+from solvers._work import cpsat_apply, cpsat_stop
 from solvers.base import Raw, Solver
 from solvers.options import InvalidOptions
 from solvers.registry import register
@@ -39,6 +40,8 @@ class CircuitTsp(Solver):
     requires = ("ortools",)
     deterministic = True  # with threads=1 (CP-SAT is deterministic for a fixed worker count)
     max_nodes = 1000
+    work_unit = "CP-SAT deterministic seconds (max_deterministic_time)"
+    default_work = 5.0
 
     def _solve(self, problem, options, ctx):
         from ortools.sat.python import cp_model
@@ -67,6 +70,7 @@ class CircuitTsp(Solver):
             except (TypeError, ValueError) as exc:
                 raise InvalidOptions(f"tsp/circuit: CP-SAT parameter {key}={value!r} has the wrong type "
                                      f"({str(exc).splitlines()[0] or type(exc).__name__})") from None
+        cpsat_apply(prm, options)
         budget = max(ctx.time_left() - DECODE_MARGIN_S, 0.01)  # the time limit always holds
         prm.max_time_in_seconds = min(prm.max_time_in_seconds, budget)
         prm.log_to_stdout = False
@@ -104,7 +108,7 @@ class CircuitTsp(Solver):
             else:  # optimal for the scaled costs only: not a proof for the true ones
                 status, stop = Status.FEASIBLE, StopReason.GAP
         else:
-            stop = StopReason.TIME_LIMIT
+            stop = cpsat_stop(solver, options, StopReason.TIME_LIMIT)
         if bound is not None:
             bound = min(bound, objective)
         return Raw(status, solution=tour, bound=bound, stop_reason=stop, log="\n".join(lines), extra=extra)

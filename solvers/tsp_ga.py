@@ -53,6 +53,8 @@ class GeneticTSP(Solver):
                       "matrix", "callable")
     requires = ()
     deterministic = True
+    work_unit = "generations (backend generations)"
+    default_work = 1000
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
         cfg = options.backend_over(_DEFAULTS, "tsp/ga")
@@ -88,7 +90,10 @@ class GeneticTSP(Solver):
         best, best_len = tours[best_i].copy(), float(fit[best_i])
         ctx.improve(best_len)
         stop, since, gens = StopReason.ITERATIONS, 0, 0
-        while gens < int(cfg["generations"]):
+        max_gens = options.work(int(cfg["generations"]))
+        if options.work_limit is not None:
+            stop = StopReason.WORK_LIMIT
+        while gens < max_gens:
             if ctx.expired():
                 stop = StopReason.TIME_LIMIT
                 break

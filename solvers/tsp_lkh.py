@@ -101,6 +101,7 @@ class LkhTSP(Solver):
                       "matrix", "callable")
     requires = ("elkai",)
     deterministic = True
+    work_unit = "LKH trials per run (MAX_TRIALS)"
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
         options.check_backend(_KEYS, "tsp/lkh")
@@ -115,7 +116,7 @@ class LkhTSP(Solver):
         left = ctx.time_left()
         search_s = max(0.1, (left - min(1.0, 0.3 * left)) * (0.5 if n > 1000 else 0.8))
         params = {"RUNS": runs, "SEED": options.seed + 1, "TRACE_LEVEL": 0,
-                  "MAX_TRIALS": int(options.backend.get("max_trials", n)),
+                  "MAX_TRIALS": options.work(int(options.backend.get("max_trials", n))),
                   "TIME_LIMIT": round(search_s, 3), "TOTAL_TIME_LIMIT": round(search_s, 3)}
         if n > 2000:  # the default subgradient ascent is quadratic: shorten it
             params.update({"INITIAL_PERIOD": 100, "CANDIDATE_SET_TYPE": "POPMUSIC"})
@@ -183,5 +184,6 @@ class LkhTSP(Solver):
         else:
             tour = _cut(problem, cyc)
         ctx.improve(problem.objective(tour))
-        stop = StopReason.TIME_LIMIT if out.wall_s >= params["TOTAL_TIME_LIMIT"] else StopReason.ITERATIONS
+        stop = StopReason.TIME_LIMIT if out.wall_s >= params["TOTAL_TIME_LIMIT"] else \
+            StopReason.WORK_LIMIT if options.work_limit is not None else StopReason.ITERATIONS
         return Raw(Status.FEASIBLE, solution=tour, stop_reason=stop, extra={"lkh_wall_s": out.wall_s})

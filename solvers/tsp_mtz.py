@@ -35,6 +35,7 @@ class MtzTsp(Solver):
                       "callable")
     requires = ("ortools",)
     deterministic = True
+    work_unit = "branch-and-bound nodes (SCIP limits/nodes; CP-SAT: deterministic seconds)"
     max_nodes = 300  # N^2 order constraints: beyond this the model alone outgrows any time limit
 
     def _solve(self, problem, options, ctx):
@@ -65,7 +66,10 @@ class MtzTsp(Solver):
         s.SetTimeLimit(max(1, int(1000 * left)))
         s.SetNumThreads(options.threads)
         if backend == "cp-sat":
-            s.SetSolverSpecificParametersAsString(f"random_seed:{options.seed}")
+            work = "" if options.work_limit is None else f" max_deterministic_time:{float(options.work_limit)}"
+            s.SetSolverSpecificParametersAsString(f"random_seed:{options.seed}{work}")
+        elif options.work_limit is not None:
+            s.SetSolverSpecificParametersAsString(f"limits/nodes = {options.work()}\n")
         params = pywraplp.MPSolverParameters()
         params.SetDoubleParam(params.RELATIVE_MIP_GAP, float(options.rel_gap))
         code = s.Solve(params)
@@ -97,5 +101,7 @@ class MtzTsp(Solver):
             # stopped by the time limit (or optimal only for the scaled costs): not a proof
             status = Status.FEASIBLE
             stop = StopReason.TIME_LIMIT if code == pywraplp.Solver.FEASIBLE else StopReason.GAP
+            if stop == StopReason.TIME_LIMIT and options.work_limit is not None and not ctx.expired():
+                stop = StopReason.WORK_LIMIT   # the node limit stopped it before the clock did
         ctx.improve(objective)
         return Raw(status, solution=tour, bound=bound, stop_reason=stop, extra=extra)

@@ -46,6 +46,8 @@ class RoutingTSP(Solver):
                       "matrix", "callable")
     requires = ("ortools",)
     deterministic = True
+    work_unit = "solutions found (routing solution_limit)"
+    default_work = 2000
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
         options.check_backend(_KEYS, "tsp/routing")
@@ -81,7 +83,7 @@ class RoutingTSP(Solver):
             raise Unsupported(f"unknown routing strategy: {exc}") from None
         budget_ms = max(1, int(1000 * (ctx.time_left() - 0.05)))
         params.time_limit.FromMilliseconds(budget_ms)
-        limit = options.backend.get("solution_limit")
+        limit = options.work(options.backend.get("solution_limit"))
         if limit is not None:
             params.solution_limit = int(limit)
         params.log_search = bool(options.verbose)
@@ -105,7 +107,7 @@ class RoutingTSP(Solver):
             order = order[:-1]
         tour = np.array([v for v in order if v < n], dtype=np.int64)
         if limit is not None and ctx.time_left() > 0.05:
-            stop = StopReason.ITERATIONS
+            stop = StopReason.WORK_LIMIT if options.work_limit is not None else StopReason.ITERATIONS
         else:
             stop = StopReason.TIME_LIMIT
         return Raw(status, solution=tour, stop_reason=stop,

@@ -26,6 +26,7 @@ from formulations.tsp import ItemOrder, OrderProblem, TourProblem
 from formulations.tsp.fast import EXACT_MAX_N, shortest_tour
 from solvers import _tsp_graph as graph
 from solvers import _tsp_ls as ls
+from solvers._work import counted_stop
 from solvers.base import Raw, Solver
 from solvers.registry import register
 from solvers.result import Status, StopReason
@@ -65,7 +66,10 @@ def run_cycle(m: graph.CycleModel, options, ctx, kicks: int, max_kick_seg: int, 
         dt = time.perf_counter() - t0
         # aim at ~50 ms per call, never past the deadline
         rate = b / max(dt, 1e-6)
-        batch = int(max(1, min(rate * 0.05, rate * 0.5 * max(ctx.time_left(), 0.0), 4 * b + 64)))
+        if options.work_limit is not None:  # batches (hence the recorded incumbents) fixed by the count
+            batch = 4 * b + 64
+        else:
+            batch = int(max(1, min(rate * 0.05, rate * 0.5 * max(ctx.time_left(), 0.0), 4 * b + 64)))
         ctx.improve(score(t))
     ctx.log(f"ILS: {done} kicks")
     return t, done
@@ -81,6 +85,8 @@ class TwoOpt(Solver):
                       "matrix", "callable")
     requires = ("numba", "scipy")
     deterministic = True
+    work_unit = "ILS kicks (backend kicks)"
+    default_work = None   # the solver's own default, 30 n kicks
 
     def solve(self, problem, options=None):
         # JIT compilation (first use in a process; cached on disk by numba) is not search time
@@ -151,10 +157,10 @@ class TwoOpt(Solver):
 
     def _search(self, m, options, ctx, read, problem) -> Raw:
         n = m.R
-        kicks = int(options.backend.get("kicks", min(30 * n, 1_000_000)))
+        kicks = options.work(int(options.backend.get("kicks", min(30 * n, 1_000_000))))
         seg = int(options.backend.get("max_kick_seg", 30))
         best, done = run_cycle(m, options, ctx, kicks, seg, lambda t: problem.objective(read(t)))
         sol = read(best)
-        stop = StopReason.ITERATIONS if done >= kicks else StopReason.TIME_LIMIT
+        stop = counted_stop(options, done, kicks)
         return Raw(Status.FEASIBLE, solution=sol, stop_reason=stop,
                    extra={"kicks": done, "nodes": m.N})

@@ -46,10 +46,11 @@ def _row(stage: str, inst: Instance, seed: int, d: dict) -> dict:
 
 def run_one(stage: str, inst: Instance, solver: str, seed: int, *, time_limit_s: float,
             threads: int = 1, backend: dict | None = None, include_solution: bool = False,
-            rel_gap: float = 0.0, verbose: bool = False, include_log: bool = False) -> dict:
+            rel_gap: float = 0.0, verbose: bool = False, include_log: bool = False,
+            work_limit: float | None = None) -> dict:
     """Solve one instance once; a solver that refuses the instance gives an ``error`` row."""
     opts = SolveOptions(time_limit_s=time_limit_s, seed=seed, threads=threads, rel_gap=rel_gap,
-                        verbose=verbose, backend=dict((backend or {}).get(solver, {})))
+                        verbose=verbose, backend=dict((backend or {}).get(solver, {})), work_limit=work_limit)
     try:
         res = get_solver(stage, solver).solve(inst.problem, opts)
     except (Unsupported, InvalidProblem) as exc:

@@ -32,8 +32,9 @@ def register(sub) -> None:
     p.add_argument("--out", default="out/bench", metavar="DIR", help="output folder (default out/bench)")
     p.add_argument("--no-plot", action="store_true", help="skip the PNG")
     g = p.add_argument_group("study file options (hybridfab bench STUDY.toml --out DIR)")
-    g.add_argument("--executor", choices=["local", "dask"], default="local",
-                   help="study: run rows in a local process pool (default) or on a Dask cluster")
+    g.add_argument("--executor", choices=["local", "dask", "serial"], default="local",
+                   help="study: run rows in a local process pool (default), on a Dask cluster, or one "
+                        "after the other in this process (serial)")
     g.add_argument("--scheduler", metavar="URL",
                    help="study: Dask scheduler address (tcp://HOST:8786); without it, --executor dask "
                         "starts a LocalCluster on loopback")

@@ -7,8 +7,9 @@ import json
 
 def register(sub) -> None:
     p = sub.add_parser("solvers", help="list the registered solvers",
-                       description="List every registered solver: stage, name, kind, and "
-                                   "whether its backend is installed.")
+                       description="List every registered solver: stage, name, kind, whether its "
+                                   "backend is installed, what its bound is (proven lower bound or "
+                                   "none) and the unit of its work limit (SolveOptions.work_limit).")
     p.add_argument("--json", action="store_true", help="print a JSON list")
     p.add_argument("--stage", help="only this stage")
     p.set_defaults(func=run)
@@ -28,5 +29,7 @@ def run(args) -> int:
         return 0
     for r in rows:
         avail = "installed" if r["available"] else "missing: " + ",".join(r["requires"])
-        print(f"{r['stage']:<11} {r['name']:<14} {r['kind']:<10} {avail:<12} {r['description']}")
+        bound = (r["bound"] or "-")[:40]
+        print(f"{r['stage']:<11} {r['name']:<14} {r['kind']:<10} {avail:<12} bound: {bound:<8} "
+              f"work: {r['work_unit'] or '-':<24} {r['description']}")
     return 0

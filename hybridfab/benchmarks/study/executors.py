@@ -18,7 +18,7 @@ from concurrent.futures.process import BrokenProcessPool
 from hybridfab.benchmarks.study.rows import Task, error_row, run_task
 from hybridfab.errors import UserError
 
-EXECUTORS = ("local", "dask")
+EXECUTORS = ("local", "dask", "serial")
 
 
 def default_workers(threads: int) -> int:
@@ -29,6 +29,15 @@ def default_workers(threads: int) -> int:
 def _init_worker(threads: int) -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
         os.environ[var] = str(threads)
+
+
+def run_serial(tasks: list[Task], on_row: Callable[[dict], None], **_) -> None:
+    """Run tasks one after the other in this process (debugging; the single-process reference)."""
+    for t in tasks:
+        try:
+            on_row(run_task(t))
+        except Exception as exc:  # an unexpected failure inside run_task itself
+            on_row(error_row(t, f"{type(exc).__name__}: {exc}"))
 
 
 def run_local(tasks: list[Task], on_row: Callable[[dict], None], *, workers: int | None = None,

@@ -18,12 +18,18 @@ from typing import Any
 from hybridfab.benchmarks.study.spec import InstanceSpec, Study, build_instance, instance_specs
 
 #: fields a row always has (the report relies on them)
-ROW_FIELDS = ("key", "study", "stage", "instance", "size", "cost", "solver", "label", "exact", "seed",
+ROW_FIELDS = ("key", "study", "budget", "stage", "instance", "size", "cost", "solver", "label", "exact", "seed",
               "rep", "status", "objective", "bound", "gap", "known_optimum", "wall_time_s", "stop_reason",
               "history", "options", "extra", "message")
 
-#: fields that depend on the machine's speed or load, not on the sweep's definition
-TIME_FIELDS = ("wall_time_s", "history")
+#: fields that depend on the machine's speed or load, not on the sweep's definition (the times
+#: of ``history`` too; its objectives do not)
+TIME_FIELDS = ("wall_time_s",)
+
+
+def is_time_key(key: str) -> bool:
+    """A measured duration in ``extra`` (``solver_time_s``, ``lkh_wall_s``...)."""
+    return key.endswith(("time_s", "wall_s"))
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,7 @@ class Task:
     label: str
     options: dict = field(default_factory=dict)
     rep: int = 0
+    budget: str = "time"
 
 
 def row_key(stage: str, instance: dict, solver: str, label: str, options: dict, seed: int, rep: int) -> str:
@@ -45,7 +52,10 @@ def row_key(stage: str, instance: dict, solver: str, label: str, options: dict, 
 
 def plan_rows(study: Study) -> list[Task]:
     """Every row of the study, in a stable order (stage, instance, solver, seed, repetition)."""
+    from solvers import solver_class
+
     tasks = []
+    budget = study.study.budget
     specs = instance_specs(study)
     for spec in specs:
         for s in study.solvers:
@@ -55,9 +65,12 @@ def plan_rows(study: Study) -> list[Task]:
                 opts = {"time_limit_s": float(study.time_limit_s(spec.stage)), "seed": int(seed),
                         "threads": int(study.threads(spec.stage)), "rel_gap": float(s.rel_gap),
                         "verbose": bool(s.verbose), "backend": dict(s.backend)}
+                if budget == "work":
+                    w = s.work_limit if s.work_limit is not None else solver_class(s.stage, s.name).default_work
+                    opts["work_limit"] = None if w is None else float(w)
                 for rep in range(study.study.repetitions):
                     key = row_key(spec.stage, spec.identity(), s.name, s.display, opts, int(seed), rep)
-                    tasks.append(Task(key, study.study.name, spec, s.name, s.display, opts, rep))
+                    tasks.append(Task(key, study.study.name, spec, s.name, s.display, opts, rep, budget))
     return tasks
 
 
@@ -93,7 +106,7 @@ def _instance(spec: InstanceSpec):
 def _base_row(task: Task) -> dict:
     spec = task.instance
     return {"key": task.key, "study": task.study, "stage": spec.stage, "instance": spec.name,
-            "cost": spec.cost or "", "solver": task.solver, "label": task.label,
+            "budget": task.budget, "cost": spec.cost or "", "solver": task.solver, "label": task.label,
             "seed": task.options.get("seed", 0), "rep": task.rep}
 
 
@@ -124,7 +137,7 @@ def run_task(task: Task) -> dict:
         row = run_one(stage, inst, task.solver, int(o["seed"]), time_limit_s=float(o["time_limit_s"]),
                       threads=threads, backend={task.solver: dict(o.get("backend", {}))},
                       rel_gap=float(o.get("rel_gap", 0.0)), verbose=bool(o.get("verbose", False)),
-                      include_log=True)
+                      include_log=True, work_limit=o.get("work_limit"))
     except (InvalidOptions, TypeError, ValueError) as exc:  # bad backend options, a bad instance
         return error_row(task, f"{type(exc).__name__}: {exc}")
     log = row.pop("log", "") or ""
@@ -137,5 +150,10 @@ def run_task(task: Task) -> dict:
 
 
 def comparable(row: dict) -> dict:
-    """The row without its time-dependent fields (what must match across executors)."""
-    return {k: v for k, v in row.items() if k not in TIME_FIELDS}
+    """The row without its measured times (what must match across executors and machines when
+    every row stopped by its own rule or its work limit): ``wall_time_s``, the times of
+    ``history`` (its objectives stay) and the durations in ``extra``."""
+    out = {k: v for k, v in row.items() if k not in TIME_FIELDS}
+    out["history"] = [v for _, v in row.get("history") or []]
+    out["extra"] = {k: v for k, v in (row.get("extra") or {}).items() if not is_time_key(k)}
+    return out

@@ -4,6 +4,10 @@
 [study]
 name = "smoke"
 time_limit_s = 1.0        # the same wall-clock budget for every solver (per row)
+budget = "time"           # "time": rows stop on time_limit_s (heuristic rows then depend on the
+                          # machine); "work": every solver gets its work limit (SolveOptions.work_limit,
+                          # in its own unit, see `hybridfab solvers`) and time_limit_s is only a cap,
+                          # so the same study gives the same rows on any machine and executor
 threads = 1               # the same thread count for every solver
 seeds = [0, 1]            # solver seeds (SolveOptions.seed); one row per seed
 repetitions = 1           # rows per (instance, solver, seed): timing repeats
@@ -27,7 +31,8 @@ stage = "tsp"
 name = "two_opt"
 label = "two_opt-200"     # optional; distinguishes one solver with several option sets
 rel_gap = 0.0
-backend = { kicks = 200 }
+work_limit = 200          # budget = "work": this solver's work limit (default: its default_work)
+backend = { neighbours = 8 }
 ```
 
 Every table is checked against its dataclass (:func:`hybridfab.config.from_dict`): an unknown
@@ -52,6 +57,7 @@ from hybridfab.config import from_dict, load_toml, suggest
 from hybridfab.errors import UserError
 
 TOP_KEYS = ("study", "stages", "instances", "solvers")
+BUDGETS = ("time", "work")
 
 
 @dataclass(frozen=True)
@@ -62,6 +68,7 @@ class StudyHeader:
     threads: int = 1
     seeds: tuple[int, ...] = (0,)
     repetitions: int = 1
+    budget: str = "time"
 
 
 @dataclass(frozen=True)
@@ -90,6 +97,7 @@ class SolverEntry:
     rel_gap: float = 0.0
     verbose: bool = False
     backend: dict[str, Any] = field(default_factory=dict)
+    work_limit: float | None = None
 
     @property
     def display(self) -> str:
@@ -273,6 +281,8 @@ def _check_solvers(study: Study) -> None:
         labels.add((s.stage, s.display))
         if not (0.0 <= s.rel_gap < 1.0):
             raise UserError(f"{where}.rel_gap must be in [0, 1), got {s.rel_gap}")
+        if s.work_limit is not None and not s.work_limit > 0:
+            raise UserError(f"{where}.work_limit must be > 0 (in the solver's work unit), got {s.work_limit}")
 
 
 def parse_study(data: dict, path: str = "", sha256: str = "") -> Study:
@@ -285,6 +295,8 @@ def parse_study(data: dict, path: str = "", sha256: str = "") -> Study:
     h = study.study
     if h.time_limit_s <= 0:
         raise UserError(f"{where}: [study].time_limit_s must be > 0, got {h.time_limit_s}")
+    if h.budget not in BUDGETS:
+        raise UserError(f"{where}: [study].budget must be one of {', '.join(BUDGETS)}, got {h.budget!r}")
     if h.threads < 1 or h.repetitions < 1 or not h.seeds:
         raise UserError(f"{where}: [study] needs threads >= 1, repetitions >= 1 and at least one seed")
     for st, settings in study.stages.items():

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hybridfab.benchmarks.study.environment import environment
-from hybridfab.benchmarks.study.executors import EXECUTORS, run_dask, run_local
+from hybridfab.benchmarks.study.executors import EXECUTORS, run_dask, run_local, run_serial
 from hybridfab.benchmarks.study.rows import plan_rows
 from hybridfab.benchmarks.study.spec import Study, load_study
 from hybridfab.benchmarks.study.store import RowWriter, finished_keys, read_rows, results_path, write_parquet
@@ -50,7 +50,7 @@ def _write_sidecar(out: Path, study: Study, executor: str, scheduler: str | None
     doc = {"study": study.study.name, "description": study.study.description,
            "study_file": Path(study.path).name if study.path else "", "study_sha256": study.sha256,
            "time_limit_s": {s: study.time_limit_s(s) for s in study.used_stages},
-           "threads": {s: study.threads(s) for s in study.used_stages},
+           "threads": {s: study.threads(s) for s in study.used_stages}, "budget": study.study.budget,
            "seeds": {s: list(study.seeds(s)) for s in study.used_stages}, "repetitions": study.study.repetitions,
            **env, "runs": runs}
     path.write_text(json.dumps(doc, indent=1, sort_keys=True))
@@ -93,6 +93,8 @@ def run_sweep(study: Study | str | Path, out_dir: str | Path, *, executor: str =
 
         if executor == "local":
             run_local(todo, on_row, workers=workers, threads=threads)
+        elif executor == "serial":
+            run_serial(todo, on_row)
         else:
             run_dask(todo, on_row, scheduler=scheduler, workers=workers, threads=threads)
         ran = writer.count
