@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from formulations.gap import gap
+
 
 class Status(enum.Enum):
     OPTIMAL = "optimal"          # proven optimal (exact solver, gap within rel_gap), or a local
@@ -63,14 +65,9 @@ class Result:
 
     @property
     def gap(self) -> float | None:
-        """Relative gap |objective - bound| / |objective| (0 when both are 0)."""
-        if self.objective is None or self.bound is None:
-            return None
-        if self.objective == self.bound:
-            return 0.0
-        if self.objective == 0:
-            return math.inf
-        return abs(self.objective - self.bound) / abs(self.objective)
+        """(objective - bound) / max(|objective|, |bound|): :func:`formulations.gap.gap`, the one
+        gap definition every report uses."""
+        return gap(self.objective, self.bound)
 
     def summary(self) -> str:
         def f(x):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+from formulations.gap import gap
 from formulations.tsp.circuit import add_tour_hint, build_circuit
 from formulations.tsp.model_data import BuildTimeout, arc_data, tour_from_successors
 from formulations.tsp.problem import TourProblem
@@ -102,8 +103,7 @@ class CircuitTsp(Solver):
         tour = tour_from_successors(data, succ)
         objective = problem.objective(tour)
         if status == Status.OPTIMAL:
-            gap = (objective - bound) / abs(objective) if objective else 0.0
-            if gap <= max(options.rel_gap, 1e-6):
+            if gap(objective, bound) <= max(options.rel_gap, 1e-6):
                 stop = StopReason.PROVEN if options.rel_gap == 0 else StopReason.GAP
             else:  # optimal for the scaled costs only: not a proof for the true ones
                 status, stop = Status.FEASIBLE, StopReason.GAP

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from formulations.gap import gap
 from formulations.tsp.model_data import BuildTimeout, arc_data, tour_from_successors
 from formulations.tsp.mtz import BACKENDS, build_mtz
 from formulations.tsp.problem import TourProblem
@@ -94,8 +95,8 @@ class MtzTsp(Solver):
         objective = problem.objective(tour)
         if bound is not None:
             bound = min(bound, objective)
-        gap = (objective - bound) / abs(objective) if bound is not None and objective else 0.0
-        if status == Status.OPTIMAL and gap <= max(options.rel_gap, 1e-6):
+        g = gap(objective, bound) if bound is not None else 0.0
+        if status == Status.OPTIMAL and g <= max(options.rel_gap, 1e-6):
             stop = StopReason.PROVEN if options.rel_gap == 0 else StopReason.GAP
         else:
             # stopped by the time limit (or optimal only for the scaled costs): not a proof

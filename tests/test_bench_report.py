@@ -122,9 +122,9 @@ def test_report_renders_every_row_and_shows_failures(sweep, tmp_path, capsys):
     assert "7542 (optimum)" in cells[("berlin52", "two_opt")][2]
     summary = [r for r in page.rows if r and r[0] == "circuit-bad"]
     assert summary and summary[0][7] == "3"  # the error column of the per-solver table
-    assert len(page.images) == 4 and all(s.startswith("data:image/png;base64,") for s in page.images)
+    assert len(page.images) == 8 and all(s.startswith("data:image/png;base64,") for s in page.images)
     for stage in ("tsp", "transition"):
-        for kind in ("profile", "gap_time"):
+        for kind in ("profile", "ratio_profile", "gap_time", "gap_bands"):
             png = out / f"{stage}_{kind}.png"
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "report.md").read_text()

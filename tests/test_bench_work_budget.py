@@ -90,6 +90,7 @@ def test_work_budget_study_puts_work_limits_in_the_options(tmp_path):
         load_study(tmp_path / "bad.toml")
 
 
+@pytest.mark.slow
 def test_smoke_study_same_rows_on_one_process_and_on_dask_workers(tmp_path):
     pytest.importorskip("dask.distributed", reason="dask.distributed not installed")
     one = run_sweep(SMOKE, tmp_path / "serial", executor="serial", quiet=True)

@@ -1,14 +1,19 @@
-"""Turn benchmark rows into per-stage tables: references, cells, solver summaries, profiles.
+"""Turn benchmark rows into per-stage tables: references, cells, solver summaries, profiles,
+the virtual best solver, shifted geometric means and primal integrals.
 
-Gaps are measured against one reference per instance, chosen in this order:
+Gaps and references are :mod:`formulations.gap`'s, the one definition every layer uses:
+gap(v, r) = (v - r) / max(|v|, |r|), against the instance's known optimum, else the best
+bound proven by an exact solver in any row, else the best objective found.
 
-``optimum``     the instance's known optimum (TSPLIB optima, ...);
-``bound``       the best (largest) lower bound proven by an exact solver in any row;
-``best found``  the best objective any solver found (heuristic-only stages).
+A row is *solved* (for performance profiles and counts) when it has a solution whose objective
+is within ``tol`` (relative, by the same gap) of the best objective found for that instance by
+any solver, or of the known optimum when one is given.
 
-A row is *solved* (for performance profiles) when it has a solution whose objective is within
-``tol`` (relative) of the best objective found for that instance by any solver, or of the known
-optimum when one is given.
+Times (shifted geometric mean, time profiles) count a row at its time limit when it has no
+solution or stopped on that limit; the shift is :func:`sgm_shift` of the stage's time limit.
+The primal integral of a row (Berthold 2013) is the integral over [0, T] of its gap to the
+reference at time t (1 before its first incumbent; its final gap after it stopped), from its
+``history``; T is the longest run of that problem, the same horizon for every solver.
 """
 
 from __future__ import annotations
@@ -19,11 +24,68 @@ import statistics
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
+from formulations.gap import NOISE, gap, reference
+
 STAGE_ORDER = ("tsp", "pack", "orient", "flatten", "transition")
 STATUSES = ("optimal", "feasible", "no_solution", "infeasible", "error")
 HAS_SOLUTION = ("optimal", "feasible")
-#: relative differences below this are numerical noise (CP-SAT's costs scaled to integers, grids): shown as 0
-NOISE_GAP = 1e-7
+NOISE_GAP = NOISE
+#: label of the virtual best solver: per problem, the best objective and the least time of any solver
+VBS = "virtual best"
+#: Mittelmann's shift for the shifted geometric mean of times (10 s with his 1-hour limits)
+MITTELMANN_SHIFT_S = 10.0
+MITTELMANN_LIMIT_S = 3600.0
+
+
+def sgm_shift(time_limit_s: float | None) -> float:
+    """The SGM shift for a stage: Mittelmann's 10 s scaled to the stage's time limit (10 s at a
+    1-hour limit; 1/360 of the limit), at least 1 ms."""
+    if not time_limit_s:
+        return MITTELMANN_SHIFT_S
+    return max(1e-3, MITTELMANN_SHIFT_S * float(time_limit_s) / MITTELMANN_LIMIT_S)
+
+
+def shifted_geomean(values, shift: float) -> float | None:
+    """exp(mean(log(v + shift))) - shift; None for no values."""
+    v = [float(x) for x in values]
+    if not v:
+        return None
+    return math.exp(statistics.fmean(math.log(max(x, 0.0) + shift) for x in v)) - shift
+
+
+def quantiles(values, qs=(0.1, 0.5, 0.9)) -> tuple | None:
+    """Linear-interpolation quantiles of ``values`` (None for none)."""
+    v = sorted(float(x) for x in values)
+    if not v:
+        return None
+    out = []
+    for q in qs:
+        pos = q * (len(v) - 1)
+        lo = int(math.floor(pos))
+        hi = min(lo + 1, len(v) - 1)
+        out.append(v[lo] + (v[hi] - v[lo]) * (pos - lo))
+    return tuple(out)
+
+
+def primal_integral(history, final_objective, wall_time_s: float, ref: float | None, horizon_s: float) -> float | None:
+    """Integral over [0, horizon] of the gap to ``ref`` at time t: 1 before the first incumbent,
+    the incumbent's gap (clipped to [0, 1]) after, the final gap once the run stopped."""
+    if ref is None:
+        return None
+    pts = sorted((max(float(t), 0.0), float(v)) for t, v in history or [] if v is not None)
+    if final_objective is not None:
+        end_t = min(max(float(wall_time_s or 0.0), 0.0), horizon_s)
+        if not pts or final_objective < pts[-1][1]:
+            pts.append((end_t, float(final_objective)))
+    total, t_prev, g_prev = 0.0, 0.0, 1.0
+    for t, v in pts:
+        t = min(t, horizon_s)
+        total += g_prev * max(0.0, t - t_prev)
+        g = gap(v, ref)
+        g_prev = 1.0 if g is None else min(max(g, 0.0), 1.0)
+        t_prev = max(t_prev, t)
+    total += g_prev * max(0.0, horizon_s - t_prev)
+    return total
 
 
 def natural_key(text: str):
@@ -31,15 +93,8 @@ def natural_key(text: str):
 
 
 def rel_gap(objective, ref) -> float | None:
-    """(objective - ref) / |ref|; 0 when equal; None when undefined (no value, ref 0)."""
-    if objective is None or ref is None:
-        return None
-    if objective == ref:
-        return 0.0
-    if ref == 0:
-        return None
-    g = (objective - ref) / abs(ref)
-    return 0.0 if abs(g) < NOISE_GAP else g
+    """:func:`formulations.gap.gap` (kept under this name for the plots and tables)."""
+    return gap(objective, ref)
 
 
 def status_label(row: dict) -> str:
@@ -121,7 +176,59 @@ class StageReport:
         target = ref.value if ref.kind == "optimum" else ref.best_objective
         if target is None:
             return False
-        return row["objective"] <= target + self.tol * max(abs(target), 1e-12)
+        g = gap(row["objective"], target)
+        return g is not None and g <= self.tol
+
+    def time_limit(self, row: dict) -> float:
+        return float((row.get("options") or {}).get("time_limit_s") or self.limit_s or 0.0)
+
+    @property
+    def limit_s(self) -> float | None:
+        lims = [float((r.get("options") or {}).get("time_limit_s") or 0) for r in self.rows]
+        lims = [x for x in lims if x > 0]
+        return max(lims) if lims else None
+
+    @property
+    def shift_s(self) -> float:
+        return sgm_shift(self.limit_s)
+
+    def counted_time(self, row: dict) -> float:
+        """The row's time for SGM and time profiles: its time limit when it found nothing or
+        stopped on that limit, else its measured time."""
+        t = float(row.get("wall_time_s") or 0.0)
+        if row.get("status") not in HAS_SOLUTION or row.get("stop_reason") == "time_limit":
+            return max(t, self.time_limit(row))
+        return t
+
+    def horizon(self, key: tuple) -> float:
+        rows = self.problems()[key].values()
+        return max([float(r.get("wall_time_s") or 0.0) for r in rows] + [1e-6])
+
+    def primal_integral(self, row: dict) -> float | None:
+        key = (row["instance"], row.get("seed", 0), row.get("rep", 0))
+        final = row.get("objective") if row.get("status") in HAS_SOLUTION else None
+        return primal_integral(row.get("history"), final, row.get("wall_time_s"),
+                               self.refs[row["instance"]].value, self.horizon(key))
+
+    def vbs(self) -> dict[tuple, dict]:
+        """(instance, seed, rep) -> the virtual best row: the least objective and the least
+        counted time of any solver on that problem (of the solvers that solved it, for the time)."""
+        out = {}
+        for key, by_label in self.problems().items():
+            rows = list(by_label.values())
+            objs = [r["objective"] for r in rows if r.get("status") in HAS_SOLUTION and r.get("objective") is not None]
+            solved = [r for r in rows if self.solved(r)]
+            t = min((self.counted_time(r) for r in solved), default=max(self.counted_time(r) for r in rows))
+            out[key] = {"instance": key[0], "seed": key[1], "rep": key[2], "label": VBS,
+                        "objective": min(objs) if objs else None, "counted_time_s": t,
+                        "status": "feasible" if objs else "no_solution", "solved": bool(solved)}
+        return out
+
+    def instance_counts(self) -> dict[str, int]:
+        """How many instances some solver solved (a solution), and how many are proven optimal."""
+        solved = {r["instance"] for r in self.rows if r.get("status") in HAS_SOLUTION}
+        proven = {r["instance"] for r in self.rows if r.get("status") == "optimal" and r.get("exact")}
+        return {"instances": len(self.instances), "with a solution": len(solved), "proven optimal": len(proven)}
 
     def problems(self) -> dict[tuple, dict[str, dict]]:
         """(instance, seed, rep) -> label -> row: the performance profile's problems."""
@@ -134,7 +241,7 @@ class StageReport:
         """label -> sorted ratios t / best t over the problems (inf when not solved)."""
         ratios: dict[str, list[float]] = {lab: [] for lab in self.labels}
         for by_label in self.problems().values():
-            times = {lab: max(float(r.get("wall_time_s") or 0.0), 1e-6) for lab, r in by_label.items()
+            times = {lab: max(self.counted_time(r), 1e-6) for lab, r in by_label.items()
                      if self.solved(r)}
             best = min(times.values()) if times else None
             for lab in self.labels:
@@ -142,16 +249,50 @@ class StageReport:
                 ratios[lab].append(math.inf if t is None or best is None else t / best)
         return {lab: sorted(v) for lab, v in ratios.items()}
 
+    def ratio_profile(self) -> dict[str, list[float]]:
+        """label -> sorted objective ratios over the problems: 1 / (1 - gap to the problem's best
+        objective), which is objective / best for positive objectives (inf without a solution)."""
+        ratios: dict[str, list[float]] = {lab: [] for lab in self.labels}
+        for by_label in self.problems().values():
+            objs = [r["objective"] for r in by_label.values()
+                    if r.get("status") in HAS_SOLUTION and r.get("objective") is not None]
+            best = min(objs) if objs else None
+            for lab in self.labels:
+                r = by_label.get(lab)
+                g = None if r is None or r.get("status") not in HAS_SOLUTION else gap(r.get("objective"), best)
+                ratios[lab].append(math.inf if g is None or g >= 1 else 1.0 / (1.0 - max(g, 0.0)))
+        return {lab: sorted(v) for lab, v in ratios.items()}
+
+    def machine_dependent(self) -> list[dict]:
+        """Rows whose content depends on the machine: they stopped on their wall-clock limit."""
+        return [r for r in self.rows if r.get("stop_reason") == "time_limit"]
+
+    def seed_bands(self, label: str) -> tuple | None:
+        """(q10, median, q90) over seeds of the per-(instance, seed) gap, pooled over instances."""
+        gaps = [g for g in (self.gap(r) for r in self.rows if r["label"] == label) if g is not None]
+        return quantiles(gaps)
+
     def summary(self, label: str) -> dict:
+        if label == VBS:
+            v = list(self.vbs().values())
+            gaps = [g for g in (gap(x["objective"], self.refs[x["instance"]].value) for x in v) if g is not None]
+            return {"label": VBS, "kind": "virtual", "runs": len(v), "counts": Counter(x["status"] for x in v),
+                    "solved": sum(x["solved"] for x in v), "proven": None,
+                    "median_gap": statistics.median(gaps) if gaps else None, "max_gap": max(gaps) if gaps else None,
+                    "sgm_time_s": shifted_geomean([x["counted_time_s"] for x in v], self.shift_s),
+                    "primal_integral_s": None, "bands": quantiles(gaps), "seeds": len({x["seed"] for x in v})}
         rows = [r for r in self.rows if r["label"] == label]
         gaps = [g for g in (self.gap(r) for r in rows) if g is not None]
-        times = [max(float(r.get("wall_time_s") or 0.0), 1e-6) for r in rows]
         counts = Counter(status_label(r) for r in rows)
+        pis = [p for p in (self.primal_integral(r) for r in rows) if p is not None]
         return {"label": label, "kind": self.kinds.get(label, "?"), "runs": len(rows),
                 "counts": counts, "solved": sum(self.solved(r) for r in rows),
+                "proven": sum(r.get("status") == "optimal" and bool(r.get("exact")) for r in rows),
                 "median_gap": statistics.median(gaps) if gaps else None,
                 "max_gap": max(gaps) if gaps else None,
-                "geomean_time_s": math.exp(statistics.fmean(math.log(t) for t in times)) if times else None}
+                "sgm_time_s": shifted_geomean([self.counted_time(r) for r in rows], self.shift_s),
+                "primal_integral_s": statistics.fmean(pis) if pis else None,
+                "bands": quantiles(gaps), "seeds": len({r.get("seed", 0) for r in rows})}
 
 
 def _is_exact(stage: str, solver: str) -> bool | None:
@@ -167,16 +308,11 @@ def _reference(rows: list[dict]) -> Reference:
     objs = [r["objective"] for r in rows if r.get("status") in HAS_SOLUTION and r.get("objective") is not None]
     best = min(objs) if objs else None
     optima = [r["known_optimum"] for r in rows if r.get("known_optimum") is not None]
-    if optima:
-        return Reference(float(optima[0]), "optimum", best)
-    bounds = [r["bound"] for r in rows if r.get("bound") is not None and r.get("exact")]
-    if bounds:
-        b = max(bounds)
-        violated = best is not None and best < b - NOISE_GAP * max(abs(b), 1e-12)
-        return Reference(b, "bound", best, violated)
-    if best is not None:
-        return Reference(best, "best found", best)
-    return Reference(None, "none", None)
+    bounds = [r["bound"] for r in rows if r.get("bound") is not None and
+              (r.get("bound_kind") == "proven" if "bound_kind" in r else r.get("exact"))]
+    value, kind = reference(optima[0] if optima else None, bounds, objs)
+    violated = kind == "bound" and best is not None and (gap(best, value) or 0.0) < 0
+    return Reference(value, kind, best, violated)
 
 
 def analyse(rows: list[dict], tol: float = 1e-3) -> list[StageReport]:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from hybridfab.benchmarks.study.store import read_rows, results_path
 from hybridfab.errors import UserError
-from hybridfab.report.bench_analysis import STATUSES, StageReport, analyse
+from hybridfab.report.bench_analysis import STATUSES, VBS, StageReport, analyse
 
 FAIRNESS = [
     "Every solver of a stage gets the same wall-clock time limit and the same thread count "
@@ -26,13 +26,22 @@ FAIRNESS = [
     "solver; a solution with violations counts as `no_solution`.",
     "`optimal` requires a proven bound from an exact solver; a heuristic's or a local NLP "
     "solver's 'optimal' is shown as `optimal†` (a local certificate, not a proof).",
-    "Gaps are measured against the known optimum, else the best bound proven by an exact solver, "
-    "else the best objective found by any solver (the reference column says which).",
+    "One gap definition everywhere: gap = (objective - reference) / max(|objective|, |reference|) "
+    "(Berthold's primal gap; (objective - bound) / objective for positive values), against the known "
+    "optimum, else the best bound proven by an exact method, else the best objective found by any "
+    "solver (the reference column says which).",
+    "Times: the shifted geometric mean (SGM) counts a run that found nothing or stopped on its time "
+    "limit at that limit; the shift is Mittelmann's 10 s scaled to the stage's time limit (1/360 of "
+    "it, 10 s at a 1-hour limit), stated per stage.",
+    "The virtual best solver takes, per problem, the best objective and the least time of any solver.",
+    "The primal integral of a run is the integral of its gap to the reference over [0, T] (gap 1 "
+    "before its first solution, its final gap after it stops), T the longest run on that problem.",
     "Failed, timed-out and unsupported runs stay in the tables (status counts and notes).",
     "Each worker solves a tiny warm-up instance per solver before its first timed row, so backend "
     "imports and JIT compilation are not timed.",
     "Rows that stop on their time limit (stop reason `time_limit`) depend on the machine's speed and "
-    "load; rows that stop by their own rule are reproducible from the study file and seed.",
+    "load; rows that stop by their own rule or their work limit (`budget = \"work\"`, stop reason "
+    "`work_limit`) are reproducible from the study file and seed on any machine and executor.",
 ]
 
 
@@ -86,15 +95,19 @@ def _tables(sr: StageReport) -> dict[str, tuple[list[str], list[list[str]]]]:
                          sr.kinds.get(lab, "?"), str(len(cell.rows)), _counts(cell.statuses),
                          _f(cell.median_objective), _f(cell.best_objective), _pct(sr.cell_gap(cell)),
                          f"{cell.mean_time_s:.3g}", "; ".join(cell.errors)[:160]])
-    sum_h = ["solver", "kind", "runs", *STATUSES, "solved", "median gap", "max gap", "geo-mean time s"]
+    sum_h = ["solver", "kind", "runs", *STATUSES, "solved", "median gap", "max gap",
+             f"SGM time s (shift {sr.shift_s:.3g} s)", "proven optimal", "gap q10 / median / q90 (seeds)",
+             "primal integral s (mean)"]
     summ = []
-    for lab in sr.labels:
+    for lab in [*sr.labels, VBS]:
         s = sr.summary(lab)
         c = s["counts"]
         opt = str(c.get("optimal", 0)) + (f" + {c['optimal†']}†" if c.get("optimal†") else "")
+        bands = "–" if s["bands"] is None else " / ".join(_pct(x) for x in s["bands"]) + f" ({s['seeds']} seeds)"
         summ.append([lab, s["kind"], str(s["runs"]), opt,
                      *(str(c.get(k, 0)) for k in STATUSES[1:]), f"{s['solved']}/{s['runs']}",
-                     _pct(s["median_gap"]), _pct(s["max_gap"]), _f(s["geomean_time_s"], ".3g")])
+                     _pct(s["median_gap"]), _pct(s["max_gap"]), _f(s["sgm_time_s"], ".3g"),
+                     "–" if s["proven"] is None else str(s["proven"]), bands, _f(s["primal_integral_s"], ".3g")])
     piv_h = ["instance", *sr.labels]
     piv = []
     for i in sr.instances:
@@ -108,8 +121,40 @@ def _tables(sr: StageReport) -> dict[str, tuple[list[str], list[list[str]]]]:
             txt = f"{_pct(sr.cell_gap(cell))} · {cell.mean_time_s:.3g}s"
             line.append(txt + (f" · {bad} failed" if bad else ""))
         piv.append(line)
+    inst_h = ["instance", "size", "reference", "generator seed", "sha256 (file, or generator + params)"]
+    insts = []
+    for i in sr.instances:
+        r0 = next(r for r in sr.rows if r["instance"] == i)
+        ref = sr.refs[i]
+        insts.append([i, _f(sr.sizes.get(i), "d") if sr.sizes.get(i) is not None else "–",
+                      "–" if ref.value is None else f"{ref.value:.6g} ({ref.kind})",
+                      "–" if r0.get("instance_seed") is None else str(r0["instance_seed"]),
+                      (r0.get("instance_sha256") or "–")[:16]])
     return {"Solver × instance": (main_h, main), "Per solver": (sum_h, summ),
-            "Gap · time (solver columns)": (piv_h, piv)}
+            "Gap · time (solver columns)": (piv_h, piv), "Instances": (inst_h, insts)}
+
+
+def _stage_notes(sr: StageReport) -> list[str]:
+    c = sr.instance_counts()
+    notes = [f"{c['instances']} instances: {c['with a solution']} with a solution from some solver, "
+             f"{c['proven optimal']} proven optimal by an exact solver.",
+             f"SGM shift {sr.shift_s:.3g} s (Mittelmann's 10 s scaled to this stage's time limit "
+             f"{_f(sr.limit_s, '.3g')} s); runs without a solution or stopped on the time limit count at the limit."]
+    budgets = {r.get("budget") or "time" for r in sr.rows}
+    dep = sr.machine_dependent()
+    heur = [r for r in dep if not r.get("exact")]
+    if "time" in budgets:
+        notes.append("Time budgets: the rows of heuristics (and of exact solvers that stop on the time limit) "
+                     f"depend on the machine's speed and load ({len(dep)} of {len(sr.rows)} rows stopped on "
+                     f"their time limit, {len(heur)} of them heuristic). Use budget = \"work\" for rows that "
+                     "reproduce on any machine.")
+    elif dep:
+        notes.append(f"Work budgets, but {len(dep)} of {len(sr.rows)} rows hit the time cap first: those rows "
+                     "depend on the machine (raise time_limit_s or lower work_limit).")
+    else:
+        notes.append("Work budgets: every row stopped by its own rule or its work limit; every column but the "
+                     "measured times reproduces on any machine and executor.")
+    return notes
 
 
 def _header(meta: dict, rows: list[dict], bad: int, source: Path) -> list[tuple[str, str]]:
@@ -126,6 +171,8 @@ def _header(meta: dict, rows: list[dict], bad: int, source: Path) -> list[tuple[
         ("python", meta.get("python", "?")),
         ("versions", ", ".join(f"{k} {v[k]}" for k in pick if v.get(k)) or "?"),
         ("time limits / threads", f"{meta.get('time_limit_s', '?')} / {meta.get('threads', '?')}"),
+        ("budget", meta.get("budget") or ", ".join(sorted({r.get("budget") or "time" for r in rows}))),
+        ("seeds", str(meta.get("seeds", sorted({r.get("seed", 0) for r in rows})))),
         ("last run", f"{last.get('started', '?')} on executor {last.get('executor', '?')}"),
         ("report written", time.strftime("%Y-%m-%d %H:%M:%S")),
     ]
@@ -155,7 +202,7 @@ th{background:#f0f0f0}tr:nth-child(even){background:#fafafa}img{max-width:48%;ma
 def write_report(results: str | Path, out_dir: str | Path, *, tol: float = 1e-3) -> dict[str, Path]:
     """Write report.md, report.html and the plots; return their paths."""
     from hybridfab.output import output_dir
-    from hybridfab.report.bench_plots import plot_gap_time, plot_profile
+    from hybridfab.report.bench_plots import plot_gap_bands, plot_gap_time, plot_profile, plot_ratio_profile
 
     rows, meta, bad = load_results(results)
     out = output_dir(out_dir)
@@ -169,18 +216,29 @@ def write_report(results: str | Path, out_dir: str | Path, *, tol: float = 1e-3)
           "<h2>Fairness rules</h2><ul>", *(f"<li>{html.escape(r)}</li>" for r in FAIRNESS), "</ul>"]
     paths: dict[str, Path] = {}
     for sr in stages:
-        md += [f"## Stage `{sr.stage}`", ""]
-        hb.append(f"<h2>Stage {html.escape(sr.stage)}</h2>")
+        md += [f"## Stage `{sr.stage}`", "", *(f"- {n}" for n in _stage_notes(sr)), ""]
+        hb.append(f"<h2>Stage {html.escape(sr.stage)}</h2><ul>"
+                  + "".join(f"<li>{html.escape(n)}</li>" for n in _stage_notes(sr)) + "</ul>")
         for name, (header, trows) in _tables(sr).items():
             md += [f"### {name}", "", _md_table(header, trows), ""]
             hb += [f"<h3>{html.escape(name)}</h3>", _html_table(header, trows)]
-        prof = plot_profile(sr, out / f"{sr.stage}_profile.png")
-        gapt = plot_gap_time(sr, out / f"{sr.stage}_gap_time.png")
-        paths[f"{sr.stage}_profile"], paths[f"{sr.stage}_gap_time"] = prof, gapt
-        md += [f"![{sr.stage} performance profile]({prof.name}) ![{sr.stage} gap versus time]({gapt.name})", ""]
+        plots = {"profile": plot_profile(sr, out / f"{sr.stage}_profile.png"),
+                 "ratio_profile": plot_ratio_profile(sr, out / f"{sr.stage}_ratio_profile.png"),
+                 "gap_time": plot_gap_time(sr, out / f"{sr.stage}_gap_time.png"),
+                 "gap_bands": plot_gap_bands(sr, out / f"{sr.stage}_gap_bands.png")}
+        for k, p in plots.items():
+            paths[f"{sr.stage}_{k}"] = p
+        md += [" ".join(f"![{sr.stage} {k.replace('_', ' ')}]({p.name})" for k, p in plots.items()), ""]
         imgs = "".join(f"<img alt='{html.escape(p.stem)}' src='data:image/png;base64,"
-                       f"{base64.b64encode(p.read_bytes()).decode()}'>" for p in (prof, gapt))
+                       f"{base64.b64encode(p.read_bytes()).decode()}'>" for p in plots.values())
         hb.append(f"<div>{imgs}</div>")
+    from hybridfab.benchmarks.study.store import write_benchopt_parquet
+
+    pq = write_benchopt_parquet(rows, out / "benchopt.parquet")
+    if pq is not None:
+        paths["parquet"] = pq
+        md += [f"Rows in benchopt's long format (one line per convergence point): `{pq.name}`.", ""]
+        hb.append(f"<p>Rows in benchopt's long format (one line per convergence point): {html.escape(pq.name)}</p>")
     md_path, html_path = out / "report.md", out / "report.html"
     md_path.write_text("\n".join(md) + "\n", encoding="utf-8")
     doc = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"

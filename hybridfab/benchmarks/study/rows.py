@@ -18,9 +18,9 @@ from typing import Any
 from hybridfab.benchmarks.study.spec import InstanceSpec, Study, build_instance, instance_specs
 
 #: fields a row always has (the report relies on them)
-ROW_FIELDS = ("key", "study", "budget", "stage", "instance", "size", "cost", "solver", "label", "exact", "seed",
-              "rep", "status", "objective", "bound", "gap", "known_optimum", "wall_time_s", "stop_reason",
-              "history", "options", "extra", "message")
+ROW_FIELDS = ("key", "study", "budget", "stage", "instance", "instance_sha256", "instance_seed", "size", "cost",
+              "solver", "label", "exact", "seed", "rep", "status", "objective", "bound", "bound_kind", "gap",
+              "known_optimum", "wall_time_s", "stop_reason", "history", "options", "extra", "message")
 
 #: fields that depend on the machine's speed or load, not on the sweep's definition (the times
 #: of ``history`` too; its objectives do not)
@@ -105,7 +105,9 @@ def _instance(spec: InstanceSpec):
 
 def _base_row(task: Task) -> dict:
     spec = task.instance
-    return {"key": task.key, "study": task.study, "stage": spec.stage, "instance": spec.name,
+    ident = hashlib.sha256(json.dumps(spec.identity(), sort_keys=True, default=str).encode()).hexdigest()
+    return {"instance_sha256": spec.file_sha256 or ident, "instance_seed": spec.seed if spec.generator else None,
+            "key": task.key, "study": task.study, "stage": spec.stage, "instance": spec.name,
             "budget": task.budget, "cost": spec.cost or "", "solver": task.solver, "label": task.label,
             "seed": task.options.get("seed", 0), "rep": task.rep}
 
@@ -113,7 +115,7 @@ def _base_row(task: Task) -> dict:
 def error_row(task: Task, message: str, stop_reason: str = "error", wall_time_s: float = 0.0) -> dict:
     """A row for a run that produced no Result (bad options, missing backend, worker lost)."""
     return {**_base_row(task), "size": None, "exact": None, "status": "error", "objective": None,
-            "bound": None, "gap": None, "known_optimum": None, "wall_time_s": wall_time_s,
+            "bound": None, "bound_kind": "", "gap": None, "known_optimum": None, "wall_time_s": wall_time_s,
             "stop_reason": stop_reason, "history": [], "options": task.options, "extra": {},
             "message": message.strip().splitlines()[0][:300] if message.strip() else stop_reason}
 
@@ -145,7 +147,9 @@ def run_task(task: Task) -> dict:
         lines = [ln for ln in log.splitlines() if ln.strip() and not ln.startswith(("Traceback", " "))]
         row["message"] = lines[0][:300] if lines else (row.get("stop_reason") or "error")
     row.update(_base_row(task))
-    row.update({"exact": bool(cls.exact), "options": task.options})
+    from solvers.registry import bound_kind
+
+    row.update({"exact": bool(cls.exact), "options": task.options, "bound_kind": bound_kind(cls)})
     return {k: row.get(k) for k in ROW_FIELDS}
 
 

@@ -105,3 +105,29 @@ def write_parquet(rows: list[dict], path: str | Path) -> Path | None:
     out = Path(path)
     pq.write_table(table, out)
     return out
+
+
+def benchopt_rows(rows: list[dict]) -> list[dict]:
+    """The rows in benchopt's long format: one line per point of each run's convergence curve
+    (its ``history``, then its final answer), with benchopt's column names (``objective_name``,
+    ``solver_name``, ``data_name``, ``idx_rep``, ``stop_val``, ``time``, ``objective_value``) and
+    this study's own (``key``, ``seed``, ``status``, ``stop_reason``, ``bound``, ``final``)."""
+    out = []
+    for r in rows:
+        base = {"objective_name": r.get("stage", "") + (f"@{r['cost']}" if r.get("cost") else ""),
+                "solver_name": r.get("label") or r.get("solver", ""), "data_name": r.get("instance", ""),
+                "idx_rep": int(r.get("rep") or 0), "seed": int(r.get("seed") or 0), "key": r.get("key", ""),
+                "status": r.get("status", ""), "stop_reason": r.get("stop_reason", ""),
+                "bound": r.get("bound"), "budget": r.get("budget") or "time"}
+        hist = [(float(t), v) for t, v in r.get("history") or [] if v is not None]
+        for k, (t, v) in enumerate(hist):
+            out.append({**base, "stop_val": k, "time": t, "objective_value": float(v), "final": False})
+        out.append({**base, "stop_val": len(hist), "time": float(r.get("wall_time_s") or 0.0),
+                    "objective_value": None if r.get("objective") is None else float(r["objective"]),
+                    "final": True})
+    return out
+
+
+def write_benchopt_parquet(rows: list[dict], path: str | Path) -> Path | None:
+    """:func:`benchopt_rows` as Parquet (None when pyarrow is missing or there are no rows)."""
+    return write_parquet(benchopt_rows(rows), path)

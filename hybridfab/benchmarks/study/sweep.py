@@ -18,7 +18,14 @@ from hybridfab.benchmarks.study.environment import environment
 from hybridfab.benchmarks.study.executors import EXECUTORS, run_dask, run_local, run_serial
 from hybridfab.benchmarks.study.rows import plan_rows
 from hybridfab.benchmarks.study.spec import Study, load_study
-from hybridfab.benchmarks.study.store import RowWriter, finished_keys, read_rows, results_path, write_parquet
+from hybridfab.benchmarks.study.store import (
+    RowWriter,
+    finished_keys,
+    read_rows,
+    results_path,
+    write_benchopt_parquet,
+    write_parquet,
+)
 from hybridfab.errors import UserError
 from hybridfab.progress import progress
 
@@ -100,4 +107,5 @@ def run_sweep(study: Study | str | Path, out_dir: str | Path, *, executor: str =
         ran = writer.count
     rows, _ = read_rows(out)
     write_parquet(rows, out / "results.parquet")
+    write_benchopt_parquet(rows, out / "benchopt.parquet")
     return SweepSummary(len(tasks), skipped, ran, time.perf_counter() - t0, errors, results_path(out))
