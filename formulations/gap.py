@@ -19,8 +19,13 @@ as 0.
 Reference of an instance (:func:`reference`), in this order:
 
 ``optimum``     its known optimum (TSPLIB optima, ...);
-``bound``       the best (largest) lower bound proven by an exact method in any run;
-``best found``  the best objective any run found (only when nothing better is known).
+``best found``  the best objective any run found (the best known solution, as in the primal
+                integral); a run that proved optimality found it, so it is the optimum then;
+``bound``       the best (largest) proven lower bound, only when no run found a solution.
+
+The best proven bound is the other side: :func:`certified_gap` of an answer is its gap to the
+best bound any exact method proved, an upper bound on its true gap to the optimum (it is 0
+only when optimality is proven, and stays large when the bound is weak).
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from collections.abc import Iterable
 #: relative differences below this are numerical noise and count as 0
 NOISE = 1e-7
 
-REFERENCE_KINDS = ("optimum", "bound", "best found", "none")
+REFERENCE_KINDS = ("optimum", "best found", "bound", "none")
 
 
 def gap(value: float | None, reference: float | None) -> float | None:
@@ -54,10 +59,20 @@ def reference(known_optimum: float | None, proven_bounds: Iterable[float | None]
     """(value, kind) by the rule of the module docstring; ``proven_bounds`` only from exact methods."""
     if known_optimum is not None:
         return float(known_optimum), "optimum"
-    b = [float(x) for x in proven_bounds if x is not None and math.isfinite(x)]
-    if b:
-        return max(b), "bound"
     o = [float(x) for x in objectives if x is not None and math.isfinite(x)]
     if o:
         return min(o), "best found"
+    b = [float(x) for x in proven_bounds if x is not None and math.isfinite(x)]
+    if b:
+        return max(b), "bound"
     return None, "none"
+
+
+def best_bound(proven_bounds: Iterable[float | None]) -> float | None:
+    b = [float(x) for x in proven_bounds if x is not None and math.isfinite(x)]
+    return max(b) if b else None
+
+
+def certified_gap(value: float | None, proven_bounds: Iterable[float | None]) -> float | None:
+    """:func:`gap` of ``value`` to the best (largest) proven bound; None without a bound."""
+    return gap(value, best_bound(proven_bounds))

@@ -71,7 +71,12 @@ def answer(problem: FlattenProblem, uv: np.ndarray, stop_reason: str, *, status:
     out["metrics"] = metrics
     if out["flips"]:
         log = (log + "\n" if log else "") + f"{out['flips']} flipped or collapsed triangles"
-    return Raw(status=status, solution=uv, stop_reason=stop_reason, extra=out, log=log)
+    bound = None
+    if problem.cost is None:   # the EBF energy: its certified (weak) angle-defect bound
+        from formulations.flatten.bounds import angle_defect_bound
+
+        bound = angle_defect_bound(problem)
+    return Raw(status=status, solution=uv, stop_reason=stop_reason, extra=out, log=log, bound=bound)
 
 
 def backend_options(options, defaults: dict) -> dict:

@@ -101,6 +101,7 @@ class ArapFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("callable",)
     requires = ("scipy",)
+    bound_kind = "proven"   # the angle-defect bound of the EBF energy (formulations.flatten.bounds)
     deterministic = True
     work_unit = "iterations (backend max_iterations)"
 

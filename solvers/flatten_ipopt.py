@@ -46,6 +46,7 @@ class IpoptFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("ebf",)
     requires = ("casadi",)
+    bound_kind = "proven"   # the angle-defect bound of the EBF energy (formulations.flatten.bounds)
     deterministic = True
     work_unit = "IPOPT iterations (max_iter)"
 

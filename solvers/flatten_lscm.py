@@ -23,6 +23,7 @@ class LscmFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("callable",)   # the map ignores the cost; the objective is recomputed
     requires = ("scipy",)
+    bound_kind = "proven"   # the angle-defect bound of the EBF energy (formulations.flatten.bounds)
     deterministic = True
 
     def _solve(self, problem: FlattenProblem, options, ctx):

@@ -136,6 +136,7 @@ class SlimFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("callable",)
     requires = ("scipy",)
+    bound_kind = "proven"   # the angle-defect bound of the EBF energy (formulations.flatten.bounds)
     deterministic = True
     work_unit = "iterations (backend max_iterations)"
 

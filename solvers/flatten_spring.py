@@ -86,6 +86,7 @@ class SpringFlatten(Solver):
     problems = (FlattenProblem,)
     supports_costs = ("callable",)   # relaxes the EBF energy; the objective is recomputed
     requires = ()
+    bound_kind = "proven"   # the angle-defect bound of the EBF energy (formulations.flatten.bounds)
     deterministic = True
     work_unit = "iterations (backend max_iterations)"
 

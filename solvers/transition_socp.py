@@ -31,6 +31,12 @@ class SocpTransition(Solver):
     # Clarabel's answer moves within its tolerance from one process to the next (measured: the
     # first solve in a pytest process lands 2e-7 away in about 1 run of 5)
     reproducible_rel = 1e-6
+    # convex, so its optimum on the rounded path and grid bounds every answer on that same path
+    # and grid (toppra's), to the interior-point tolerance; other paths can be faster
+    bound_kind = "same-path"
+    #: relative allowance for Clarabel's tolerance (measured: 1.5e-6 below the proven optimum of
+    #: a sharp polyline), taken off the reported bound
+    BOUND_SLACK = 1e-5
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:
         import cvxpy as cp
@@ -59,7 +65,8 @@ class SocpTransition(Solver):
         sol = with_retract(problem, blocks)
         ctx.improve(sol.duration_s)
         exact = problem.deviation_mm == 0 and status == Status.OPTIMAL
-        return Raw(Status.OPTIMAL if exact else Status.FEASIBLE, sol,
+        bound = sol.duration_s * (1 - self.BOUND_SLACK) if status == Status.OPTIMAL else None
+        return Raw(Status.OPTIMAL if exact else Status.FEASIBLE, sol, bound=bound,
                    stop_reason=StopReason.PROVEN if exact else StopReason.CONVERGED,
                    extra={"cvxpy_status": prob.status, "socp_value_s": float(prob.value) / var.speed_scale,
                           "solver_time_s": getattr(prob.solver_stats, "solve_time", None)})

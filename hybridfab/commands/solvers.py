@@ -29,7 +29,8 @@ def run(args) -> int:
         return 0
     for r in rows:
         avail = "installed" if r["available"] else "missing: " + ",".join(r["requires"])
-        bound = (r["bound"] or "-")[:40]
-        print(f"{r['stage']:<11} {r['name']:<14} {r['kind']:<10} {avail:<12} bound: {bound:<8} "
-              f"work: {r['work_unit'] or '-':<24} {r['description']}")
+        print(f"{r['stage']:<11} {r['name']:<12} {r['kind']:<10} {avail:<10} bound {r['bound'] or '-':<10} "
+              f"{r['description']}")
+        if r["work_unit"]:
+            print(f"{'':<11} {'':<12} work limit in {r['work_unit']}")
     return 0

@@ -3,7 +3,8 @@ the virtual best solver, shifted geometric means and primal integrals.
 
 Gaps and references are :mod:`formulations.gap`'s, the one definition every layer uses:
 gap(v, r) = (v - r) / max(|v|, |r|), against the instance's known optimum, else the best
-bound proven by an exact solver in any row, else the best objective found.
+objective found by any row (the best known solution); the *certified gap* of a row is its gap
+to the best bound proven in any row (an exact method's, or a heuristic's certified bound).
 
 A row is *solved* (for performance profiles and counts) when it has a solution whose objective
 is within ``tol`` (relative, by the same gap) of the best objective found for that instance by
@@ -24,7 +25,7 @@ import statistics
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 
-from formulations.gap import NOISE, gap, reference
+from formulations.gap import NOISE, best_bound, gap, reference
 
 STAGE_ORDER = ("tsp", "pack", "orient", "flatten", "transition")
 STATUSES = ("optimal", "feasible", "no_solution", "infeasible", "error")
@@ -108,9 +109,10 @@ def status_label(row: dict) -> str:
 @dataclass
 class Reference:
     value: float | None
-    kind: str            # "optimum", "bound", "best found" or "none"
+    kind: str            # "optimum", "best found", "bound" or "none"
     best_objective: float | None
     bound_violated: bool = False
+    best_bound: float | None = None
 
 
 @dataclass
@@ -163,6 +165,12 @@ class StageReport:
         if row.get("status") not in HAS_SOLUTION:
             return None
         return rel_gap(row.get("objective"), self.refs[row["instance"]].value)
+
+    def certified_gap(self, row: dict) -> float | None:
+        """Gap of the row's answer to the best proven bound of its instance."""
+        if row.get("status") not in HAS_SOLUTION:
+            return None
+        return gap(row.get("objective"), self.refs[row["instance"]].best_bound)
 
     def cell_gap(self, cell: Cell) -> float | None:
         g = [x for x in (self.gap(r) for r in cell.rows) if x is not None]
@@ -280,11 +288,13 @@ class StageReport:
                     "solved": sum(x["solved"] for x in v), "proven": None,
                     "median_gap": statistics.median(gaps) if gaps else None, "max_gap": max(gaps) if gaps else None,
                     "sgm_time_s": shifted_geomean([x["counted_time_s"] for x in v], self.shift_s),
-                    "primal_integral_s": None, "bands": quantiles(gaps), "seeds": len({x["seed"] for x in v})}
+                    "primal_integral_s": None, "bands": quantiles(gaps), "seeds": len({x["seed"] for x in v}),
+                    "certified_gap": None}
         rows = [r for r in self.rows if r["label"] == label]
         gaps = [g for g in (self.gap(r) for r in rows) if g is not None]
         counts = Counter(status_label(r) for r in rows)
         pis = [p for p in (self.primal_integral(r) for r in rows) if p is not None]
+        cert = [g for g in (self.certified_gap(r) for r in rows) if g is not None]
         return {"label": label, "kind": self.kinds.get(label, "?"), "runs": len(rows),
                 "counts": counts, "solved": sum(self.solved(r) for r in rows),
                 "proven": sum(r.get("status") == "optimal" and bool(r.get("exact")) for r in rows),
@@ -292,6 +302,7 @@ class StageReport:
                 "max_gap": max(gaps) if gaps else None,
                 "sgm_time_s": shifted_geomean([self.counted_time(r) for r in rows], self.shift_s),
                 "primal_integral_s": statistics.fmean(pis) if pis else None,
+                "certified_gap": statistics.median(cert) if cert else None,
                 "bands": quantiles(gaps), "seeds": len({r.get("seed", 0) for r in rows})}
 
 
@@ -311,8 +322,9 @@ def _reference(rows: list[dict]) -> Reference:
     bounds = [r["bound"] for r in rows if r.get("bound") is not None and
               (r.get("bound_kind") == "proven" if "bound_kind" in r else r.get("exact"))]
     value, kind = reference(optima[0] if optima else None, bounds, objs)
-    violated = kind == "bound" and best is not None and (gap(best, value) or 0.0) < 0
-    return Reference(value, kind, best, violated)
+    bb = best_bound(bounds)
+    violated = bb is not None and best is not None and (gap(best, bb) or 0.0) < 0
+    return Reference(value, kind, best, violated, bb)
 
 
 def analyse(rows: list[dict], tol: float = 1e-3) -> list[StageReport]:

@@ -28,8 +28,9 @@ FAIRNESS = [
     "solver's 'optimal' is shown as `optimal†` (a local certificate, not a proof).",
     "One gap definition everywhere: gap = (objective - reference) / max(|objective|, |reference|) "
     "(Berthold's primal gap; (objective - bound) / objective for positive values), against the known "
-    "optimum, else the best bound proven by an exact method, else the best objective found by any "
-    "solver (the reference column says which).",
+    "optimum, else the best objective found by any solver (the reference column says which). The "
+    "certified gap is the same gap to the best proven bound of the instance: an upper bound on the "
+    "true gap, 0 only with a proof.",
     "Times: the shifted geometric mean (SGM) counts a run that found nothing or stopped on its time "
     "limit at that limit; the shift is Mittelmann's 10 s scaled to the stage's time limit (1/360 of "
     "it, 10 s at a 1-hour limit), stated per stage.",
@@ -97,7 +98,7 @@ def _tables(sr: StageReport) -> dict[str, tuple[list[str], list[list[str]]]]:
                          f"{cell.mean_time_s:.3g}", "; ".join(cell.errors)[:160]])
     sum_h = ["solver", "kind", "runs", *STATUSES, "solved", "median gap", "max gap",
              f"SGM time s (shift {sr.shift_s:.3g} s)", "proven optimal", "gap q10 / median / q90 (seeds)",
-             "primal integral s (mean)"]
+             "primal integral s (mean)", "certified gap (median, to the best bound)"]
     summ = []
     for lab in [*sr.labels, VBS]:
         s = sr.summary(lab)
@@ -107,7 +108,8 @@ def _tables(sr: StageReport) -> dict[str, tuple[list[str], list[list[str]]]]:
         summ.append([lab, s["kind"], str(s["runs"]), opt,
                      *(str(c.get(k, 0)) for k in STATUSES[1:]), f"{s['solved']}/{s['runs']}",
                      _pct(s["median_gap"]), _pct(s["max_gap"]), _f(s["sgm_time_s"], ".3g"),
-                     "–" if s["proven"] is None else str(s["proven"]), bands, _f(s["primal_integral_s"], ".3g")])
+                     "–" if s["proven"] is None else str(s["proven"]), bands, _f(s["primal_integral_s"], ".3g"),
+                     _pct(s["certified_gap"])])
     piv_h = ["instance", *sr.labels]
     piv = []
     for i in sr.instances:
@@ -121,13 +123,14 @@ def _tables(sr: StageReport) -> dict[str, tuple[list[str], list[list[str]]]]:
             txt = f"{_pct(sr.cell_gap(cell))} · {cell.mean_time_s:.3g}s"
             line.append(txt + (f" · {bad} failed" if bad else ""))
         piv.append(line)
-    inst_h = ["instance", "size", "reference", "generator seed", "sha256 (file, or generator + params)"]
+    inst_h = ["instance", "size", "reference", "best proven bound", "generator seed",
+              "sha256 (file, or generator + params)"]
     insts = []
     for i in sr.instances:
         r0 = next(r for r in sr.rows if r["instance"] == i)
         ref = sr.refs[i]
         insts.append([i, _f(sr.sizes.get(i), "d") if sr.sizes.get(i) is not None else "–",
-                      "–" if ref.value is None else f"{ref.value:.6g} ({ref.kind})",
+                      "–" if ref.value is None else f"{ref.value:.6g} ({ref.kind})", _f(ref.best_bound),
                       "–" if r0.get("instance_seed") is None else str(r0["instance_seed"]),
                       (r0.get("instance_sha256") or "–")[:16]])
     return {"Solver × instance": (main_h, main), "Per solver": (sum_h, summ),
