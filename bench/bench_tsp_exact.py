@@ -4,30 +4,56 @@ honest bound and gap under a time limit; small random instances (8-24 points).
 
     PYTHONPATH=$PWD python bench/bench_tsp_exact.py [OUT_DIR]
 
-Writes OUT_DIR/tsp_exact.{json,md,png} and appends to OUT_DIR/results.jsonl (harness rows).
+Runs three studies (serially, in this process) into OUT_DIR/results.jsonl, writes
+``hybridfab report``'s OUT_DIR/report and OUT_DIR/tsp_exact.md (the targets).
 """
 
 from __future__ import annotations
 
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
-from hybridfab.benchmarks.harness import run_benchmark, write_reports
-from hybridfab.benchmarks.tsp import load_instance
+from hybridfab.benchmarks.study.spec import (
+    InstanceSet,
+    SolverEntry,
+    StageSettings,
+    Study,
+    StudyHeader,
+    parse_study,
+)
+from hybridfab.benchmarks.study.store import read_rows
+from hybridfab.benchmarks.study.sweep import run_sweep
+from hybridfab.report.bench_report import write_report
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "tsplib"
 TARGETS_S = {"eil51": 5.0, "berlin52": 5.0, "pr76": 60.0, "kroB100": 60.0}
 LIMIT_S = 60.0
 
 
+def _study(name: str, limit_s: float, instances, solvers) -> Study:
+    st = Study(StudyHeader(name=name, time_limit_s=limit_s), {"tsp": StageSettings()}, tuple(instances),
+               tuple(SolverEntry("tsp", s) for s in solvers))
+    data = asdict(st)
+    for k in ("path", "sha256"):
+        data.pop(k)
+    data["stages"] = {}
+    return parse_study(data)
+
+
 def main(out_dir: Path) -> None:
     out_dir = Path(out_dir)
-    tsplib = [load_instance(str(DATA / f"{name}.tsp")) for name in TARGETS_S]
-    rows = run_benchmark("tsp", tsplib, ["dfj", "circuit"], time_limit_s=LIMIT_S, on_run=_print)
-    rows += run_benchmark("tsp", tsplib, ["mtz"], time_limit_s=30.0, on_run=_print)
-    small = [load_instance(f"random:{n}:{s}") for n in (8, 16, 24) for s in (0, 1)]
-    rows += run_benchmark("tsp", small, ["dfj", "circuit", "mtz"], time_limit_s=10.0, on_run=_print)
-    write_reports("tsp", rows, out_dir, title="Exact TSP solvers (dfj, circuit, mtz)", name="tsp_exact")
+    files = InstanceSet("tsp", files=tuple(str(DATA / f"{n}.tsp") for n in TARGETS_S))
+    small = [InstanceSet("tsp", generator="random_points", name=f"random{n}", seeds=(0, 1),
+                         params={"n": n, "size_mm": 1000.0}) for n in (8, 16, 24)]
+    for study in (_study("tsp-exact", LIMIT_S, [files], ["dfj", "circuit"]),
+                  _study("tsp-exact-mtz", 30.0, [files], ["mtz"]),
+                  _study("tsp-exact-small", 10.0, small, ["dfj", "circuit", "mtz"])):
+        run_sweep(study, out_dir, executor="serial")
+    rows = read_rows(out_dir)[0]
+    for r in rows:
+        _print(r)
+    write_report(out_dir, out_dir / "report")
     lines = ["", "targets (issue 2): proven optimal within the time"]
     for name, limit in TARGETS_S.items():
         best = [r for r in rows if r["instance"] == name and r["status"] == "optimal"
@@ -47,7 +73,7 @@ def main(out_dir: Path) -> None:
         lines.append(f"  random 8-24 points, {solver}: {ok}/{len(ts)} proven, max {max(ts) * 1000:.0f} ms")
     text = "\n".join(lines)
     print(text)
-    with (out_dir / "tsp_exact.md").open("a") as fh:
+    with (out_dir / "tsp_exact.md").open("w") as fh:
         fh.write(text + "\n")
 
 

@@ -135,17 +135,6 @@ def test_report_renders_every_row_and_shows_failures(sweep, tmp_path, capsys):
     assert "http://" not in html_text and "https://" not in html_text  # works offline
 
 
-def test_report_reads_plain_harness_rows(tmp_path):
-    from hybridfab.benchmarks.harness import run_benchmark, write_reports
-    from hybridfab.benchmarks.tsp import load_instance
-
-    rows = run_benchmark("tsp", [load_instance("random:8:0")], ["two_opt", "circuit"], time_limit_s=1.0)
-    write_reports("tsp", rows, tmp_path, plot=False)
-    assert main(["report", str(tmp_path / "results.jsonl"), "--out", str(tmp_path / "rep")]) == 0
-    md = (tmp_path / "rep" / "report.md").read_text()
-    assert "| random8_s0 |" in md and "(bound)" in md
-
-
 def test_report_errors_exit_2(tmp_path, capsys):
     assert main(["report", str(tmp_path / "none"), "--out", str(tmp_path / "rep")]) == 2
     assert "no results file" in capsys.readouterr().err

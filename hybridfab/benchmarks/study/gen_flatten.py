@@ -79,3 +79,21 @@ def patch_file(path: str, weights: str = "uniform", cost=None) -> Instance:
         raise UserError(f"{path}: cannot read the mesh ({exc})") from None
     return Instance("", FlattenProblem(np.asarray(m.vertices), np.asarray(m.faces), weights=weights, cost=cost),
                     size=len(m.vertices))
+
+
+@generator("flatten", "patch")
+def patch(seed: int, mesh: str = "", point: tuple = (0.0, 0.0, 0.0), radius_mm: float = 10.0,
+          weights: str = "uniform", cost=None) -> Instance:
+    """The faces of a mesh file within radius_mm of its vertex nearest ``point`` (a disk patch,
+    e.g. a face of the Moai); ``mesh`` is a path (absolute, or relative to the working folder)."""
+    from pathlib import Path
+
+    import trimesh
+
+    if not mesh or not Path(mesh).is_file():
+        raise UserError(f"patch: no mesh file {mesh!r}")
+    m = trimesh.load(mesh, force="mesh", process=True)
+    v, f = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
+    c = v[np.argmin(np.linalg.norm(v - np.asarray(point, float), axis=1))]
+    pv, pf = shapes.cut_patch(v, f, c, float(radius_mm))
+    return Instance("", FlattenProblem(pv, pf, weights=weights, cost=cost), size=len(pv))
