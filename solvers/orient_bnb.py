@@ -10,7 +10,9 @@ least bounds first and drops any whose bound is within the tolerance of the incu
 
 It stops when incumbent - least open bound <= tol (``rel_tol`` x max(|incumbent|, scale),
 ``scale`` a millionth of total area x size; ``rel_tol`` is ``max(options.rel_gap, backend
-rel_tol)``, default 1e-3): status ``optimal`` with that bound. Triangles smaller than
+rel_tol)``, default 1e-3), with that bound: status ``optimal`` when the gap is within
+``options.rel_gap`` (or 1e-6), else ``feasible`` with stop reason ``tolerance`` (the answer is
+then within the stated tolerance of the global optimum, and the bound says how close). Triangles smaller than
 ``min_radius_rad`` (default 1e-4) are not split (their bound stays in the final bound); at the
 work limit (nodes) or the time limit it returns ``feasible`` with the least open bound.
 
@@ -149,7 +151,9 @@ class BranchAndBoundOrient(Solver):
         bound = min([best_v, pruned[0]] + [h[0] for h in heap] + frozen)
         extra = {"nodes": nodes, "open": len(heap), "unsplit": len(frozen), "rel_tol": rel_tol}
         if best_v - bound <= tol() and stop == StopReason.PROVEN:
-            return Raw(Status.OPTIMAL, solution=best_u, bound=bound, stop_reason=StopReason.PROVEN, extra=extra)
+            proven = best_v - bound <= max(float(options.rel_gap), 1e-6) * max(abs(best_v), scale)
+            return Raw(Status.OPTIMAL if proven else Status.FEASIBLE, solution=best_u, bound=bound,
+                       stop_reason=StopReason.PROVEN if proven else "tolerance", extra=extra)
         if stop == StopReason.PROVEN:
             stop = "min_radius"                    # every open triangle below min_radius_rad
         return Raw(Status.FEASIBLE, solution=best_u, bound=bound, stop_reason=stop, extra=extra)

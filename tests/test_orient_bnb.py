@@ -59,7 +59,7 @@ def test_cap_bound_is_tight_for_a_tiny_cap():
                                              ("cone", "thesis"), ("cylinder", "robust"), ("box", "height")])
 def test_bnb_bound_below_dense_sampling_and_answer_within_tolerance(shape, objective):
     p = _problem(shape, objective, seed=1)
-    res = get_solver("orient", "bnb").solve(p, SolveOptions(time_limit_s=60))
+    res = get_solver("orient", "bnb").solve(p, SolveOptions(time_limit_s=60, rel_gap=1e-3))
     assert res.status.value == "optimal", (res.stop_reason, res.log)
     fib = float(p.evaluate_many(fibonacci_sphere(2000)).min())
     tol = res.extra["rel_tol"] * max(abs(res.objective), 1e-6 * p.total_area_mm2 * p.size_mm)
@@ -67,6 +67,15 @@ def test_bnb_bound_below_dense_sampling_and_answer_within_tolerance(shape, objec
     assert res.objective - res.bound <= tol + 1e-12
     assert res.objective <= fib + tol                 # within the tolerance of the global optimum
     assert res.objective == pytest.approx(p.objective(res.solution))
+
+
+def test_bnb_without_rel_gap_stops_at_its_tolerance_and_is_not_called_optimal():
+    p = _problem("cylinder", "robust", seed=1)
+    res = get_solver("orient", "bnb").solve(p, SolveOptions(time_limit_s=60))
+    assert res.bound <= res.objective
+    if res.gap > 1e-6:
+        assert res.status.value == "feasible" and res.stop_reason == "tolerance"
+    assert res.gap <= 1e-3
 
 
 def test_bnb_work_limit_returns_a_valid_bound():
