@@ -36,12 +36,12 @@ def plot_profile(sr: StageReport, path: Path, *, ratios: bool = False) -> Path:
     tau_max = max(1.01 if ratios else 2.0, max(finite) * (1.02 if ratios else 1.5)) if finite else 2.0
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
     col = _colours(sr.labels)
-    for lab, ratios in prof.items():
-        n = len(ratios)
+    for lab, taus in prof.items():
+        n = len(taus)
         if n == 0:
             continue
         xs, ys = [1.0], [0.0]
-        for k, r in enumerate(ratios):
+        for k, r in enumerate(taus):
             if not math.isfinite(r):
                 break
             xs += [r, r]
