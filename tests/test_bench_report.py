@@ -131,6 +131,9 @@ def test_report_renders_every_row_and_shows_failures(sweep, tmp_path, capsys):
     assert "## Fairness rules" in md and "same wall-clock time limit" in md
     assert "study sha256" in md and "ortools" in md
     assert md.count("| berlin52 |") >= 3
+    # a time-budget study: the report says which rows depend on the machine
+    assert "Time budgets: the rows of heuristics" in md and "stopped on their time limit" in md
+    assert "virtual best" in md and "SGM time s (shift" in md and "primal integral" in md
     html_text = (out / "report.html").read_text()
     assert "http://" not in html_text and "https://" not in html_text  # works offline
 

@@ -62,16 +62,22 @@ def test_other_stage_specs():
 def test_bench_stage_runs_a_study_and_writes_the_report(tmp_path, capsys):
     out = tmp_path / "b"
     code = main(["bench", "tsp", "--instances", "random:8:1", str(DATA / "tsplib" / "eil51.tsp"),
-                 "--solvers", "two_opt,circuit", "--time-limit", "20", "--budget", "work", "--work-limit", "1",
+                 "--solvers", "two_opt,circuit", "--time-limit", "20", "--budget", "work", "--work-limit", "0.2",
                  "--seeds", "2", "--executor", "serial", "--out", str(out)])
     assert code == 0
     rows, bad = read_rows(out)
     assert bad == 0 and len(rows) == 2 * 2 * 2
-    assert {r["budget"] for r in rows} == {"work"} and all(r["options"]["work_limit"] == 1.0 for r in rows)
+    assert {r["budget"] for r in rows} == {"work"} and all(r["options"]["work_limit"] == 0.2 for r in rows)
     assert {r["seed"] for r in rows} == {0, 1}
     md = (out / "report" / "report.md").read_text()
     assert "virtual best" in md and "SGM time" in md and "426 (optimum)" in md
     assert (out / "results.parquet").is_file() and (out / "benchopt.parquet").is_file()
+    pq = pytest.importorskip("pyarrow.parquet")
+    bo = pq.read_table(out / "benchopt.parquet").to_pylist()
+    assert {"objective_name", "solver_name", "data_name", "idx_rep", "stop_val", "time",
+            "objective_value", "final"} <= set(bo[0])
+    finals = [b for b in bo if b["final"]]
+    assert len(finals) == len(rows) and {b["solver_name"] for b in finals} == {"two_opt", "circuit"}
     assert "report.html" in capsys.readouterr().out
 
 

@@ -106,3 +106,15 @@ def test_smoke_study_same_rows_on_one_process_and_on_dask_workers(tmp_path):
     # the heuristics' time-limited counterparts are what differ: their work counts are in the rows
     ga = next(r for r in a if r["solver"] == "ga")
     assert ga["extra"]["generations"] == 20 and ga["stop_reason"] == "work_limit"
+
+
+def test_comparable_drops_measured_times_only():
+    row = {"key": "k", "objective": 3.0, "wall_time_s": 1.0, "history": [[0.1, 5.0], [0.5, 3.0]],
+           "extra": {"generations": 7, "solver_time_s": 0.2, "lkh_wall_s": 0.3}}
+    other = {**row, "wall_time_s": 9.0, "history": [[0.7, 5.0], [2.5, 3.0]],
+             "extra": {"generations": 7, "solver_time_s": 4.0, "lkh_wall_s": 0.1}}
+    assert comparable(row) == comparable(other)
+    assert comparable(row)["history"] == [5.0, 3.0] and comparable(row)["extra"] == {"generations": 7}
+    assert comparable(row) != comparable({**other, "objective": 3.5})
+    assert comparable(row) != comparable({**other, "history": [[0.7, 5.0]]})
+    assert comparable(row) != comparable({**other, "extra": {"generations": 8}})
