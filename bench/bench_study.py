@@ -18,11 +18,12 @@ import sys
 from pathlib import Path
 
 from hybridfab.benchmarks.study.sweep import run_sweep
-from hybridfab.report.bench_analysis import analyse
+from hybridfab.report.bench_analysis import VBS, analyse
 from hybridfab.report.bench_report import load_results, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
-STUDIES = {"full": ROOT / "examples" / "bench" / "full.toml", "smoke": ROOT / "examples" / "bench" / "smoke.toml"}
+STUDIES = {"full": ROOT / "examples" / "bench" / "full.toml", "smoke": ROOT / "examples" / "bench" / "smoke.toml",
+           "reference": ROOT / "examples" / "bench" / "reference.toml"}
 
 
 def _pct(g):
@@ -40,13 +41,13 @@ def main(out_dir: Path, quick: bool | None = None, executor: str = "local") -> N
     paths = write_report(sweep_dir, sweep_dir / "report")
     rows, _, _ = load_results(sweep_dir)
     print(f"{'stage':<11} {'solver':<12} {'runs':>4}  {'statuses':<32} {'solved':>6} {'median gap':>10} "
-          f"{'geo-mean s':>10}")
+          f"{'SGM s':>10}")
     for sr in analyse(rows):
-        for lab in sr.labels:
+        for lab in [*sr.labels, VBS]:
             s = sr.summary(lab)
             counts = ", ".join(f"{v} {k}" for k, v in sorted(s["counts"].items()))
             print(f"{sr.stage:<11} {lab:<12} {s['runs']:>4}  {counts:<32} {s['solved']:>6} "
-                  f"{_pct(s['median_gap']):>10} {s['geomean_time_s']:>10.3g}")
+                  f"{_pct(s['median_gap']):>10} {s['sgm_time_s']:>10.3g}")
     print(f"report: {paths['html']}")
 
 

@@ -82,8 +82,9 @@ class Solver(abc.ABC):
         limit (a direct method, or one that always stops by its own rule).
     default_work : float | None -- the work limit a ``budget = "work"`` study uses when its
         solver entry gives none.
-    bound_kind : str -- what ``Result.bound`` is: "" (no bound; "proven" for exact solvers), "proven" (a
-        lower bound on this problem's optimum), or a sentence saying what else it bounds.
+    bound_kind : str -- what ``Result.bound`` is when there is one: "proven" (a lower bound on
+        this problem's optimum; the default for exact solvers), "same-path" (a bound for answers
+        on the same discretised path only), "" (no bound; the default for heuristics).
     """
 
     stage: ClassVar[str] = ""
