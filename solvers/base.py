@@ -85,6 +85,10 @@ class Solver(abc.ABC):
     bound_kind : str -- what ``Result.bound`` is when there is one: "proven" (a lower bound on
         this problem's optimum; the default for exact solvers), "same-path" (a bound for answers
         on the same discretised path only), "" (no bound; the default for heuristics).
+    same_path_as : tuple of str -- solvers of the stage whose "same-path" bound holds for this
+        solver's answers when both ran with the same ``same_path_options`` (the report's
+        certified gap uses it).
+    same_path_options : tuple of str -- the backend options that define that path and grid.
     """
 
     stage: ClassVar[str] = ""
@@ -98,6 +102,8 @@ class Solver(abc.ABC):
     work_unit: ClassVar[str] = ""
     default_work: ClassVar[float | None] = None
     bound_kind: ClassVar[str] = ""
+    same_path_as: ClassVar[tuple] = ()
+    same_path_options: ClassVar[tuple] = ()
 
     @classmethod
     def accepts(cls, problem: Any) -> bool:

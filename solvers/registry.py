@@ -123,6 +123,7 @@ def describe_all() -> list[dict[str, Any]]:
             "supports_costs": list(getattr(cls, "supports_costs", ())),
             "work_unit": getattr(cls, "work_unit", ""),
             "bound": bound_kind(cls),
+            "same_path_as": list(getattr(cls, "same_path_as", ())),
             "description": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",
         })
     return rows

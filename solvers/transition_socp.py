@@ -16,7 +16,7 @@ from solvers.base import Raw, Solver
 from solvers.registry import register
 from solvers.result import Status, StopReason
 from solvers.status_maps import cvxpy_status
-from solvers.transition_toppra import grid_options
+from solvers.transition_toppra import GRID_OPTIONS, grid_options
 
 
 @register("transition", "socp")
@@ -34,6 +34,7 @@ class SocpTransition(Solver):
     # convex, so its optimum on the rounded path and grid bounds every answer on that same path
     # and grid (toppra's), to the interior-point tolerance; other paths can be faster
     bound_kind = "same-path"
+    same_path_options = GRID_OPTIONS
     #: relative allowance for Clarabel's tolerance (measured: 1.5e-6 below the proven optimum of
     #: a sharp polyline), taken off the reported bound
     BOUND_SLACK = 1e-5

@@ -40,6 +40,8 @@ class ToppraTransition(Solver):
     problems = (TransitionProblem,)
     supports_costs = ("duration",)
     requires = ("toppra",)
+    same_path_as = ("socp",)          # the SOCP's optimum on the same rounded path and grid
+    same_path_options = GRID_OPTIONS
     deterministic = True
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:

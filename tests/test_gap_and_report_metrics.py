@@ -107,3 +107,20 @@ def test_flatten_bound_on_one_star_is_below_the_star_optimum():
     b = angle_defect_bound(p)
     res = get_solver("flatten", "ipopt").solve(p, SolveOptions(time_limit_s=20))
     assert 0 < b <= res.objective
+
+
+def test_same_path_bound_certifies_toppra_only_on_the_same_grid():
+    def tr(solver, obj, bound, kind, path, peers=()):
+        r = _row("t", solver, obj, 0.1, bound=bound)
+        r.update({"stage": "transition", "bound_kind": kind,
+                  "extra": {"path_options": path, **({"same_path_as": list(peers)} if peers else {})}})
+        return r
+
+    rows = [tr("socp", 1.0, 0.99999, "same-path", {}), tr("toppra", 1.00001, None, "proven", {}, ("socp",)),
+            tr("socp", 1.1, 1.09, "same-path", {"h0_mm": 0.1}), tr("closed_form", 1.5, None, "", {})]
+    rows[2]["label"] = "socp-coarse"
+    sr = analyse(rows)[0]
+    top = next(r for r in sr.rows if r["solver"] == "toppra")
+    assert sr.certified_gap(top) == pytest.approx(gap(1.00001, 0.99999))   # not the coarse grid's 1.09
+    cf = next(r for r in sr.rows if r["solver"] == "closed_form")
+    assert sr.certified_gap(cf) is None                                    # a different path: no bound

@@ -167,10 +167,22 @@ class StageReport:
         return rel_gap(row.get("objective"), self.refs[row["instance"]].value)
 
     def certified_gap(self, row: dict) -> float | None:
-        """Gap of the row's answer to the best proven bound of its instance."""
+        """Gap of the row's answer to the best proven bound of its instance, or to a "same-path"
+        bound of a solver the row's solver names in ``same_path_as`` (same path options)."""
         if row.get("status") not in HAS_SOLUTION:
             return None
-        return gap(row.get("objective"), self.refs[row["instance"]].best_bound)
+        bounds = [self.refs[row["instance"]].best_bound]
+        ex = row.get("extra") or {}
+        peers = set(ex.get("same_path_as") or ())
+        if peers:
+            path = ex.get("path_options") or {}
+            for r in self.rows:
+                if r["instance"] != row["instance"] or r.get("solver") not in peers or \
+                        r.get("bound_kind") != "same-path" or r.get("bound") is None:
+                    continue
+                if ((r.get("extra") or {}).get("path_options") or {}) == path:
+                    bounds.append(r["bound"])
+        return gap(row.get("objective"), best_bound(bounds))
 
     def cell_gap(self, cell: Cell) -> float | None:
         g = [x for x in (self.gap(r) for r in cell.rows) if x is not None]

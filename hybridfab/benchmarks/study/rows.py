@@ -150,6 +150,12 @@ def run_task(task: Task) -> dict:
     from solvers.registry import bound_kind
 
     row.update({"exact": bool(cls.exact), "options": task.options, "bound_kind": bound_kind(cls)})
+    if getattr(cls, "same_path_options", ()):   # the path and grid, for same-path bounds
+        be = task.options.get("backend") or {}
+        extra = {**(row.get("extra") or {}), "path_options": {k: be[k] for k in cls.same_path_options if k in be}}
+        if cls.same_path_as:                      # whose same-path bounds hold for this answer
+            extra["same_path_as"] = list(cls.same_path_as)
+        row["extra"] = extra
     return {k: row.get(k) for k in ROW_FIELDS}
 
 
