@@ -195,6 +195,9 @@ def test_generators_are_seeded_and_valid(gen):
     small = {"tsp": {"n": 6}, "pack": {"n": 3}, "flatten": {"noise_rel": 0.02}}.get(gen["stage"], {})
     if gen["name"] == "wave":
         small = {"n": 5, "noise_rel": 0.02}
+    if gen["name"] == "patch":
+        small = {"mesh": str(Path(__file__).parent / "data" / "flatten" / "moai.stl"), "point": [16, 0, 45],
+                 "radius_mm": 8.0, "noise_rel": 0.02}
     a, b, c = fn(0, **small), fn(0, **small), fn(1, **small)
     assert a.size and a.problem.stage == gen["stage"]
 

@@ -83,9 +83,10 @@ def patch_file(path: str, weights: str = "uniform", cost=None) -> Instance:
 
 @generator("flatten", "patch")
 def patch(seed: int, mesh: str = "", point: tuple = (0.0, 0.0, 0.0), radius_mm: float = 10.0,
-          weights: str = "uniform", cost=None) -> Instance:
+          noise_rel: float = 0.0, weights: str = "uniform", cost=None) -> Instance:
     """The faces of a mesh file within radius_mm of its vertex nearest ``point`` (a disk patch,
-    e.g. a face of the Moai); ``mesh`` is a path (absolute, or relative to the working folder)."""
+    e.g. a face of the Moai); ``mesh`` is a path (absolute, or relative to the working folder);
+    ``noise_rel`` jitters it by a seeded fraction of the mean edge length."""
     from pathlib import Path
 
     import trimesh
@@ -96,4 +97,4 @@ def patch(seed: int, mesh: str = "", point: tuple = (0.0, 0.0, 0.0), radius_mm: 
     v, f = np.asarray(m.vertices, float), np.asarray(m.faces, np.int64)
     c = v[np.argmin(np.linalg.norm(v - np.asarray(point, float), axis=1))]
     pv, pf = shapes.cut_patch(v, f, c, float(radius_mm))
-    return Instance("", FlattenProblem(pv, pf, weights=weights, cost=cost), size=len(pv))
+    return _instance(pv, pf, seed, noise_rel, weights, cost)
