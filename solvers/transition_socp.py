@@ -66,7 +66,8 @@ class SocpTransition(Solver):
         sol = with_retract(problem, blocks)
         ctx.improve(sol.duration_s)
         exact = problem.deviation_mm == 0 and status == Status.OPTIMAL
-        bound = sol.duration_s * (1 - self.BOUND_SLACK) if status == Status.OPTIMAL else None
+        # optimal (sharp polyline): the proof is the bound; on a rounded path, the same-path bound
+        bound = sol.duration_s * (1 - self.BOUND_SLACK) if status == Status.OPTIMAL and not exact else None
         return Raw(Status.OPTIMAL if exact else Status.FEASIBLE, sol, bound=bound,
                    stop_reason=StopReason.PROVEN if exact else StopReason.CONVERGED,
                    extra={"cvxpy_status": prob.status, "socp_value_s": float(prob.value) / var.speed_scale,

@@ -118,8 +118,12 @@ def test_ipopt_constraints_hold_and_objective_not_above_start(problem):
 def test_ipopt_improves_the_ebf_energy_of_its_start_on_a_curved_patch():
     _need("ipopt")
     res = get_solver("flatten", "ipopt").solve(HEMISPHERE, SolveOptions(time_limit_s=20))
-    # a local KKT point is no proof: feasible + converged, no bound
-    assert res.status == Status.FEASIBLE and res.stop_reason == "converged" and res.bound is None
+    # a local KKT point is no proof: feasible + converged; the only bound is the certified
+    # angle-defect bound every flatten solver reports (far below the answer)
+    from formulations.flatten.bounds import angle_defect_bound
+
+    assert res.status == Status.FEASIBLE and res.stop_reason == "converged"
+    assert res.bound == angle_defect_bound(HEMISPHERE) and res.bound < 1e-3 * res.objective
     assert res.extra["returned_start"] is False
     assert res.objective < 0.9 * res.extra["start_objective"]
     assert res.extra["formulation"] == "lengths" and res.extra["layout_spread_mm"] < 1e-6

@@ -64,6 +64,7 @@ def test_vbs_sgm_and_solved_counts_from_rows():
             _row("b", "heur", 200.0, 1.0)]
     sr = analyse(rows)[0]
     assert sr.refs["a"].value == 100.0 and sr.refs["b"].value == 200.0 and sr.refs["b"].kind == "best found"
+    assert sr.refs["a"].kind == "proven optimum"           # the best found meets the proven bound
     assert sr.refs["b"].best_bound == 190.0
     assert sr.instance_counts() == {"instances": 2, "with a solution": 2, "proven optimal": 1}
     ex, he, vb = sr.summary("exact"), sr.summary("heur"), sr.summary(VBS)

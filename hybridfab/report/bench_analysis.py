@@ -109,7 +109,7 @@ def status_label(row: dict) -> str:
 @dataclass
 class Reference:
     value: float | None
-    kind: str            # "optimum", "best found", "bound" or "none"
+    kind: str            # "optimum", "proven optimum", "best found", "bound" or "none"
     best_objective: float | None
     bound_violated: bool = False
     best_bound: float | None = None
@@ -336,6 +336,8 @@ def _reference(rows: list[dict]) -> Reference:
     value, kind = reference(optima[0] if optima else None, bounds, objs)
     bb = best_bound(bounds)
     violated = bb is not None and best is not None and (gap(best, bb) or 0.0) < 0
+    if kind == "best found" and bb is not None and gap(value, bb) == 0:
+        kind = "proven optimum"      # the best found meets a proven bound
     return Reference(value, kind, best, violated, bb)
 
 
