@@ -118,3 +118,14 @@ def test_comparable_drops_measured_times_only():
     assert comparable(row) != comparable({**other, "objective": 3.5})
     assert comparable(row) != comparable({**other, "history": [[0.7, 5.0]]})
     assert comparable(row) != comparable({**other, "extra": {"generations": 8}})
+
+
+def test_every_stage_has_a_solver_with_a_bound(capsys):
+    from hybridfab.cli import main
+
+    rows = describe_all()
+    for stage in {r["stage"] for r in rows}:
+        assert any(r["bound"] == "proven" for r in rows if r["stage"] == stage), stage
+    assert main(["solvers", "--stage", "orient"]) == 0
+    out = capsys.readouterr().out
+    assert "bnb" in out and "bound proven" in out and "work limit in branch-and-bound nodes" in out
