@@ -94,6 +94,18 @@ class Solver(abc.ABC):
     takes any cost (it searches on the recomputed objective, or -- see each solver's doc --
     minimises its own energy and reports the problem's cost). :meth:`solve` refuses any other
     kind with :class:`~formulations.errors.Unsupported` before any work.
+    work_unit : str -- what ``SolveOptions.work_limit`` counts for this solver ("generations",
+        "kicks", "iterations", "deterministic seconds (CP-SAT)", ...); "" when it takes no work
+        limit (a direct method, or one that always stops by its own rule).
+    default_work : float | None -- the work limit a ``budget = "work"`` study uses when its
+        solver entry gives none.
+    bound_kind : str -- what ``Result.bound`` is when there is one: "proven" (a lower bound on
+        this problem's optimum; the default for exact solvers), "same-path" (a bound for answers
+        on the same discretised path only), "" (no bound; the default for heuristics).
+    same_path_as : tuple of str -- solvers of the stage whose "same-path" bound holds for this
+        solver's answers when both ran with the same ``same_path_options`` (the report's
+        certified gap uses it).
+    same_path_options : tuple of str -- the backend options that define that path and grid.
     """
 
     stage: ClassVar[str] = ""
@@ -158,6 +170,11 @@ class Solver(abc.ABC):
                               f"not {type(problem).__name__}")
         cls.check_backend(options.backend)
         cls.check_cost(problem)
+    work_unit: ClassVar[str] = ""
+    default_work: ClassVar[float | None] = None
+    bound_kind: ClassVar[str] = ""
+    same_path_as: ClassVar[tuple] = ()
+    same_path_options: ClassVar[tuple] = ()
 
     @classmethod
     def accepts(cls, problem: Any) -> bool:

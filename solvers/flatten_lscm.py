@@ -24,6 +24,7 @@ class LscmFlatten(Solver):
     supports_costs = ("callable",)   # the map ignores the cost; the objective is recomputed
     requires = ("scipy",)
     backend_options = {}
+    bound_kind = "proven"   # the angle-defect bound of the EBF energy (formulations.flatten.bounds)
     deterministic = True
 
     def _solve(self, problem: FlattenProblem, options, ctx):

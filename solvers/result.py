@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from formulations.gap import gap
+
 
 class Status(enum.Enum):
     OPTIMAL = "optimal"          # proven optimal (exact solver, gap within rel_gap), or a local
@@ -34,6 +36,7 @@ class StopReason:
     PROVEN = "proven"            # optimality or infeasibility proven
     GAP = "gap"                  # rel_gap reached
     ITERATIONS = "iterations"    # iteration/generation limit
+    WORK_LIMIT = "work_limit"    # SolveOptions.work_limit reached (machine-independent)
     ERROR = "error"
 
 
@@ -62,14 +65,9 @@ class Result:
 
     @property
     def gap(self) -> float | None:
-        """Relative gap |objective - bound| / |objective| (0 when both are 0)."""
-        if self.objective is None or self.bound is None:
-            return None
-        if self.objective == self.bound:
-            return 0.0
-        if self.objective == 0:
-            return math.inf
-        return abs(self.objective - self.bound) / abs(self.objective)
+        """(objective - bound) / max(|objective|, |bound|): :func:`formulations.gap.gap`, the one
+        gap definition every report uses."""
+        return gap(self.objective, self.bound)
 
     def summary(self) -> str:
         def f(x):

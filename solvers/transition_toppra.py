@@ -39,6 +39,8 @@ class ToppraTransition(Solver):
     supports_costs = ("duration",)
     requires = ("toppra",)
     backend_options = GRID_DEFAULTS
+    same_path_as = ("socp",)          # the SOCP's optimum on the same rounded path and grid
+    same_path_options = GRID_OPTIONS
     deterministic = True
 
     def _solve(self, problem: TransitionProblem, options, ctx) -> Raw:

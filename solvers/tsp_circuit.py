@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import math
 
+from formulations.gap import gap
 from formulations.tsp.circuit import add_tour_hint, build_circuit
 from formulations.tsp.model_data import BuildTimeout, arc_data, tour_from_successors
 from formulations.tsp.problem import TourProblem
 from solvers._tsp_exact import DECODE_MARGIN_S, nearest_neighbour
 from solvers._tsp_exact import start_only as _start_only
+from solvers._work import cpsat_apply, cpsat_stop
 from solvers.base import Raw, Solver
 from solvers.options import InvalidOptions
 from solvers.registry import register
@@ -46,6 +48,8 @@ class CircuitTsp(Solver):
         return cpsat_parameter_names()
     deterministic = True  # with threads=1 (CP-SAT is deterministic for a fixed worker count)
     max_nodes = 1000
+    work_unit = "CP-SAT deterministic seconds (max_deterministic_time)"
+    default_work = 5.0
 
     def _solve(self, problem, options, ctx):
         from ortools.sat.python import cp_model
@@ -74,6 +78,7 @@ class CircuitTsp(Solver):
             except (TypeError, ValueError) as exc:
                 raise InvalidOptions(f"tsp/circuit: CP-SAT parameter {key}={value!r} has the wrong type "
                                      f"({str(exc).splitlines()[0] or type(exc).__name__})") from None
+        cpsat_apply(prm, options)
         budget = max(ctx.time_left() - DECODE_MARGIN_S, 0.01)  # the time limit always holds
         prm.max_time_in_seconds = min(prm.max_time_in_seconds, budget)
         prm.log_to_stdout = False
@@ -105,13 +110,12 @@ class CircuitTsp(Solver):
         tour = tour_from_successors(data, succ)
         objective = problem.objective(tour)
         if status == Status.OPTIMAL:
-            gap = (objective - bound) / abs(objective) if objective else 0.0
-            if gap <= max(options.rel_gap, 1e-6):
+            if gap(objective, bound) <= max(options.rel_gap, 1e-6):
                 stop = StopReason.PROVEN if options.rel_gap == 0 else StopReason.GAP
             else:  # optimal for the scaled costs only: not a proof for the true ones
                 status, stop = Status.FEASIBLE, StopReason.GAP
         else:
-            stop = StopReason.TIME_LIMIT
+            stop = cpsat_stop(solver, options, StopReason.TIME_LIMIT)
         if bound is not None:
             bound = min(bound, objective)
         return Raw(status, solution=tour, bound=bound, stop_reason=stop, log="\n".join(lines), extra=extra)

@@ -54,6 +54,8 @@ class GeneticTSP(Solver):
     requires = ()
     backend_options = _DEFAULTS
     deterministic = True
+    work_unit = "generations (backend generations)"
+    default_work = 1000
 
     def _solve(self, problem: TourProblem, options, ctx) -> Raw:
         cfg = self.backend(options)
@@ -89,7 +91,10 @@ class GeneticTSP(Solver):
         best, best_len = tours[best_i].copy(), float(fit[best_i])
         ctx.improve(best_len)
         stop, since, gens = StopReason.ITERATIONS, 0, 0
-        while gens < int(cfg["generations"]):
+        max_gens = options.work(int(cfg["generations"]))
+        if options.work_limit is not None:
+            stop = StopReason.WORK_LIMIT
+        while gens < max_gens:
             if ctx.expired():
                 stop = StopReason.TIME_LIMIT
                 break

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from formulations.gap import gap
 from formulations.tsp.model_data import BuildTimeout, arc_data, tour_from_successors
 from formulations.tsp.mtz import BACKENDS, build_mtz
 from formulations.tsp.problem import TourProblem
@@ -36,6 +37,7 @@ class MtzTsp(Solver):
     requires = ("ortools",)
     backend_options = {"backend": "scip"}
     deterministic = True
+    work_unit = "branch-and-bound nodes (SCIP limits/nodes; CP-SAT: deterministic seconds)"
     max_nodes = 300  # N^2 order constraints: beyond this the model alone outgrows any time limit
 
     def _solve(self, problem, options, ctx):
@@ -66,7 +68,10 @@ class MtzTsp(Solver):
         s.SetTimeLimit(max(1, int(1000 * left)))
         s.SetNumThreads(options.threads)
         if backend == "cp-sat":
-            s.SetSolverSpecificParametersAsString(f"random_seed:{options.seed}")
+            work = "" if options.work_limit is None else f" max_deterministic_time:{float(options.work_limit)}"
+            s.SetSolverSpecificParametersAsString(f"random_seed:{options.seed}{work}")
+        elif options.work_limit is not None:
+            s.SetSolverSpecificParametersAsString(f"limits/nodes = {options.work()}\n")
         params = pywraplp.MPSolverParameters()
         params.SetDoubleParam(params.RELATIVE_MIP_GAP, float(options.rel_gap))
         code = s.Solve(params)
@@ -91,12 +96,14 @@ class MtzTsp(Solver):
         objective = problem.objective(tour)
         if bound is not None:
             bound = min(bound, objective)
-        gap = (objective - bound) / abs(objective) if bound is not None and objective else 0.0
-        if status == Status.OPTIMAL and gap <= max(options.rel_gap, 1e-6):
+        g = gap(objective, bound) if bound is not None else 0.0
+        if status == Status.OPTIMAL and g <= max(options.rel_gap, 1e-6):
             stop = StopReason.PROVEN if options.rel_gap == 0 else StopReason.GAP
         else:
             # stopped by the time limit (or optimal only for the scaled costs): not a proof
             status = Status.FEASIBLE
             stop = StopReason.TIME_LIMIT if code == pywraplp.Solver.FEASIBLE else StopReason.GAP
+            if stop == StopReason.TIME_LIMIT and options.work_limit is not None and not ctx.expired():
+                stop = StopReason.WORK_LIMIT   # the node limit stopped it before the clock did
         ctx.improve(objective)
         return Raw(status, solution=tour, bound=bound, stop_reason=stop, extra=extra)

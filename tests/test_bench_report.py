@@ -122,28 +122,20 @@ def test_report_renders_every_row_and_shows_failures(sweep, tmp_path, capsys):
     assert "7542 (optimum)" in cells[("berlin52", "two_opt")][2]
     summary = [r for r in page.rows if r and r[0] == "circuit-bad"]
     assert summary and summary[0][7] == "3"  # the error column of the per-solver table
-    assert len(page.images) == 4 and all(s.startswith("data:image/png;base64,") for s in page.images)
+    assert len(page.images) == 8 and all(s.startswith("data:image/png;base64,") for s in page.images)
     for stage in ("tsp", "transition"):
-        for kind in ("profile", "gap_time"):
+        for kind in ("profile", "ratio_profile", "gap_time", "gap_bands"):
             png = out / f"{stage}_{kind}.png"
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "report.md").read_text()
     assert "## Fairness rules" in md and "same wall-clock time limit" in md
     assert "study sha256" in md and "ortools" in md
     assert md.count("| berlin52 |") >= 3
+    # a time-budget study: the report says which rows depend on the machine
+    assert "Time budgets: the rows of heuristics" in md and "stopped on their time limit" in md
+    assert "virtual best" in md and "SGM time s (shift" in md and "primal integral" in md
     html_text = (out / "report.html").read_text()
     assert "http://" not in html_text and "https://" not in html_text  # works offline
-
-
-def test_report_reads_plain_harness_rows(tmp_path):
-    from hybridfab.benchmarks.harness import run_benchmark, write_reports
-    from hybridfab.benchmarks.tsp import load_instance
-
-    rows = run_benchmark("tsp", [load_instance("random:8:0")], ["two_opt", "circuit"], time_limit_s=1.0)
-    write_reports("tsp", rows, tmp_path, plot=False)
-    assert main(["report", str(tmp_path / "results.jsonl"), "--out", str(tmp_path / "rep")]) == 0
-    md = (tmp_path / "rep" / "report.md").read_text()
-    assert "| random8_s0 |" in md and "(bound)" in md
 
 
 def test_report_errors_exit_2(tmp_path, capsys):

@@ -15,10 +15,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hybridfab.benchmarks.study.environment import environment
-from hybridfab.benchmarks.study.executors import EXECUTORS, run_dask, run_local
+from hybridfab.benchmarks.study.executors import EXECUTORS, run_dask, run_local, run_serial
 from hybridfab.benchmarks.study.rows import plan_rows
 from hybridfab.benchmarks.study.spec import Study, load_study
-from hybridfab.benchmarks.study.store import RowWriter, finished_keys, read_rows, results_path, write_parquet
+from hybridfab.benchmarks.study.store import (
+    RowWriter,
+    finished_keys,
+    read_rows,
+    results_path,
+    write_benchopt_parquet,
+    write_parquet,
+)
 from hybridfab.errors import UserError
 from hybridfab.progress import progress
 
@@ -50,7 +57,7 @@ def _write_sidecar(out: Path, study: Study, executor: str, scheduler: str | None
     doc = {"study": study.study.name, "description": study.study.description,
            "study_file": Path(study.path).name if study.path else "", "study_sha256": study.sha256,
            "time_limit_s": {s: study.time_limit_s(s) for s in study.used_stages},
-           "threads": {s: study.threads(s) for s in study.used_stages},
+           "threads": {s: study.threads(s) for s in study.used_stages}, "budget": study.study.budget,
            "seeds": {s: list(study.seeds(s)) for s in study.used_stages}, "repetitions": study.study.repetitions,
            **env, "runs": runs}
     path.write_text(json.dumps(doc, indent=1, sort_keys=True))
@@ -93,9 +100,12 @@ def run_sweep(study: Study | str | Path, out_dir: str | Path, *, executor: str =
 
         if executor == "local":
             run_local(todo, on_row, workers=workers, threads=threads)
+        elif executor == "serial":
+            run_serial(todo, on_row)
         else:
             run_dask(todo, on_row, scheduler=scheduler, workers=workers, threads=threads)
         ran = writer.count
     rows, _ = read_rows(out)
     write_parquet(rows, out / "results.parquet")
+    write_benchopt_parquet(rows, out / "benchopt.parquet")
     return SweepSummary(len(tasks), skipped, ran, time.perf_counter() - t0, errors, results_path(out))
