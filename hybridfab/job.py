@@ -38,7 +38,7 @@ Chain = str | tuple[str, ...]
 
 STRATEGIES = ("auto", "layer", "band", "sequential")
 PACK_METRICS = ("euclidean", "manhattan", "chebyshev", "time")
-ORIENT_OBJECTIVES = ("robust", "thesis", "support", "contact", "height")
+ORIENT_OBJECTIVES = ("robust", "support_area", "thesis", "support", "contact", "height")
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ class OrientSection:
 
     solver: Chain = "sampled"
     time_limit_s: float = 5.0
-    objective: Literal["robust", "thesis", "support", "contact", "height"] = "robust"
+    objective: Literal["robust", "support_area", "thesis", "support", "contact", "height"] = "robust"
     critical_angle_deg: float = 45.0   # overhangs flatter than this (from horizontal) need support
     margin_deg: float = 10.0           # robust objective: safety margin on the critical angle
     min_contact_mm2: float | None = None  # robust objective: least bed contact (default: automatic)

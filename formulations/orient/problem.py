@@ -17,16 +17,36 @@ Terms (all computed for a batch of directions by :meth:`OrientProblem.terms`):
 ``robust_support_mm3``
     the same with an angle safety margin: faces up to ``critical + margin`` are weighted by a
     ramp that reaches 1 at the critical angle, so that "just inside the limit" is not free.
+``landed_support_mm3``
+    support volume with the columns ending where they land: on the part below or on the bed
+    (:func:`formulations.orient.support.landed_support`), faces weighted by the robust ramp.
+``overhang_proj_mm2``
+    projected area of those faces that need a column (longer than ``contact_gap_mm``): the area
+    a slicer covers with dense interface layers.
 ``contact_mm2``
     projected area of the down-facing faces within ``contact_gap_mm`` of the bed (about a first
     layer) and within ``contact_angle_deg`` of flat: what the first layer sticks to.
+``footing_mm2``
+    ``contact_mm2`` plus the projected area of the support columns that reach the bed: what
+    the part stands on, directly or through its support (a part without flat faces rests on
+    a few points of the bed and on its support).
 ``height_mm``
     height of the part above the bed (print time grows with it).
 
-Objectives: ``"robust"`` (default) = robust support + a large penalty when the contact area is
-below ``min_contact_mm2`` + a small height term; ``"thesis"`` = ``overhang_mm2``; ``"support"``
-= ``support_mm3``; ``"contact"`` = ``-contact_mm2``; ``"height"`` = ``height_mm``; or any
-callable ``cost(problem, up) -> float``.
+Objectives: ``"robust"`` (default) = landed support + ``INTERFACE_MM`` x projected overhang
+area + a large penalty when the footing is below ``min_contact_mm2`` + a small height term;
+``"support_area"`` = the same with the support volume and overhang area of the sliced part
+(:func:`formulations.orient.support.sliced_support`: voxel layers, overhang = layer minus the
+layer below grown by ``dz / tan(critical angle)``, support propagated down to the part or the
+bed), about ten times slower: solvers screen with ``"robust"`` (:meth:`OrientProblem.screen_many`)
+and rank their final candidates with it; ``"thesis"`` = ``overhang_mm2``; ``"support"`` =
+``support_mm3``; ``"contact"`` = ``-contact_mm2``; ``"height"`` = ``height_mm``; or any callable
+``cost(problem, up) -> float``.
+
+An earlier robust objective charged every column down to the bed and asked for
+``min_contact_mm2`` of flat contact: on scanned, organic parts (no flat face) that forced poses
+standing on a small patch with tall support, where a slicer prints the part lying on its support
+for far less material.
 """
 
 from __future__ import annotations
@@ -39,9 +59,28 @@ import numpy as np
 
 from formulations.base import frozen_array
 from formulations.errors import InvalidProblem
+from formulations.orient.support import (
+    CELL_SPACINGS,
+    landed_support,
+    merge_samples,
+    sliced_support,
+    surface_samples,
+)
 
-OBJECTIVES = ("robust", "thesis", "support", "contact", "height")
+OBJECTIVES = ("robust", "support_area", "thesis", "support", "contact", "height")
+#: objectives too slow to score every candidate: solvers screen with "robust" first
+EXPENSIVE_OBJECTIVES = ("support_area",)
 
+#: one mm^2 of projected overhang costs like a column this tall (a slicer's dense interface
+#: layers over a sparse base: PrusaSlicer's 3 solid interface layers vs its 2.5 mm base spacing)
+INTERFACE_MM = 2.0
+#: the surface samples of the landed estimate are about size / this apart, or further apart
+#: so that there are about SAMPLE_TARGET of them (the estimate's cost grows with their number)
+SAMPLES_PER_SIZE = 64
+SAMPLE_TARGET = 3000
+#: the voxels of the sliced estimate are about size / this wide, at least MIN_PIXEL_MM
+PIXELS_PER_SIZE = 96
+MIN_PIXEL_MM = 0.4
 #: weight of the height term in the robust objective, times total area (mm^2 * mm = mm^3)
 HEIGHT_WEIGHT = 2e-3
 #: automatic contact requirement: this many mm^2, at most half the best face-down contact
@@ -129,6 +168,8 @@ class OrientProblem:
     hull_points: np.ndarray = field(init=False, repr=False, compare=False)
     candidates: np.ndarray = field(init=False, repr=False, compare=False)
     contact_required_mm2: float = field(init=False, compare=False)
+    samples: tuple = field(init=False, repr=False, compare=False)   # (points, normals, areas)
+    sample_cell_mm: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         v = frozen_array(self.vertices, float, 2, "vertices")
@@ -163,13 +204,19 @@ class OrientProblem:
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
+        spacing = max(self.size_mm / SAMPLES_PER_SIZE, np.sqrt(areas.sum() / SAMPLE_TARGET), 1e-6)
+        smp = merge_samples(*surface_samples(tri[keep], normals, areas, spacing), spacing)
+        for arr in smp:
+            arr.setflags(write=False)
+        object.__setattr__(self, "samples", smp)
+        object.__setattr__(self, "sample_cell_mm", CELL_SPACINGS * spacing)
         cands = self.candidate_directions()
         cands.setflags(write=False)
         object.__setattr__(self, "candidates", cands)
         object.__setattr__(self, "contact_required_mm2", 0.0)
         req = self.min_contact_mm2
         if req is None:
-            best = float(self.terms(cands)["contact_mm2"].max())
+            best = float(self.terms(cands, landed=False)["contact_mm2"].max())
             req = min(DEFAULT_MIN_CONTACT_MM2, 0.5 * best)
         object.__setattr__(self, "contact_required_mm2", float(req))
 
@@ -205,45 +252,76 @@ class OrientProblem:
         return np.vstack(out)
 
     # -- evaluation -----------------------------------------------------------------------------
-    def terms(self, ups) -> dict[str, np.ndarray]:
-        """Every term for a batch of up directions ``ups : (k, 3)``; each value is (k,)."""
+    def terms(self, ups, landed: bool = True, full: bool = True) -> dict[str, np.ndarray]:
+        """Every term for a batch of up directions ``ups : (k, 3)``; each value is (k,).
+        ``landed=False`` skips the landed estimate (its three terms stay 0); ``full=False``
+        skips the terms the robust objective does not use (overhang, support, robust support)."""
         U = unit(np.atleast_2d(np.asarray(ups, dtype=float)))
         c_crit = np.cos(np.deg2rad(self.critical_angle_deg))
         c_marg = np.cos(np.deg2rad(self.critical_angle_deg + self.margin_deg))
         c_bed = np.cos(np.deg2rad(self.contact_angle_deg))
         # only faces facing down steeply enough matter to any term: work on that subset
-        c_any = min(c_crit, c_marg, c_bed)
+        c_any = min(c_crit, c_marg, c_bed) if full else c_bed
         out = {k: np.zeros(len(U)) for k in ("overhang_mm2", "support_mm3", "robust_support_mm3",
-                                             "contact_mm2", "height_mm")}
-        for k, u in enumerate(U):
-            hz = self.hull_points @ u
-            zmin = hz.min()
-            out["height_mm"][k] = hz.max() - zmin
-            down = -(self.normals @ u)
-            idx = np.flatnonzero(down >= c_any)
-            dc = down[idx]
-            a = self.areas[idx]
-            zc = self.centroids[idx] @ u - zmin                    # face height above the bed
-            on_bed = (dc >= c_bed) & (zc <= self.contact_gap_mm)
-            over = dc > c_crit
-            proj = a * dc * zc                                      # support column volume
-            if self.margin_deg > 0:
-                ramp = np.clip((dc - c_marg) / (c_crit - c_marg), 0.0, 1.0)
-            else:
-                ramp = over.astype(float)
-            out["overhang_mm2"][k] = np.sum(a[over])
-            out["support_mm3"][k] = np.sum(proj[over & ~on_bed])
-            out["robust_support_mm3"][k] = np.sum((proj * ramp)[~on_bed])
-            out["contact_mm2"][k] = np.sum((a * dc)[on_bed])
+                                             "landed_support_mm3", "overhang_proj_mm2",
+                                             "on_part_mm2", "contact_mm2", "footing_mm2", "height_mm")}
+        pts, nrm, wts = self.samples
+        for c0 in range(0, len(U), 32):       # products for a chunk of directions at once
+            Uc = U[c0:c0 + 32]
+            Hz = Uc @ self.hull_points.T
+            Down = -(Uc @ self.normals.T)
+            Cn = Uc @ nrm.T if landed else None
+            for j, u in enumerate(Uc):
+                k = c0 + j
+                zmin = Hz[j].min()
+                out["height_mm"][k] = Hz[j].max() - zmin
+                down = Down[j]
+                idx = np.flatnonzero(down >= c_any)
+                dc = down[idx]
+                a = self.areas[idx]
+                zc = self.centroids[idx] @ u - zmin                    # face height above the bed
+                on_bed = (dc >= c_bed) & (zc <= self.contact_gap_mm)
+                out["contact_mm2"][k] = np.sum((a * dc)[on_bed])
+                if full:
+                    over = dc > c_crit
+                    proj = a * dc * zc                                  # support column volume
+                    if self.margin_deg > 0:
+                        ramp = np.clip((dc - c_marg) / (c_crit - c_marg), 0.0, 1.0)
+                    else:
+                        ramp = over.astype(float)
+                    out["overhang_mm2"][k] = np.sum(a[over])
+                    out["support_mm3"][k] = np.sum(proj[over & ~on_bed])
+                    out["robust_support_mm3"][k] = np.sum((proj * ramp)[~on_bed])
+                if not landed:
+                    continue
+                vol, area, bed, on_part = landed_support(pts, nrm, wts, u, zmin, self.sample_cell_mm, c_crit,
+                                                c_marg, self.contact_gap_mm, cn=Cn[j])
+                out["landed_support_mm3"][k] = vol
+                out["overhang_proj_mm2"][k] = area
+                out["on_part_mm2"][k] = on_part
+                out["footing_mm2"][k] = out["contact_mm2"][k] + bed
         return out
+
+    def sliced_terms(self, up) -> dict[str, float]:
+        """The sliced estimate for one up direction: ``sliced_support_mm3`` and
+        ``sliced_overhang_mm2`` (see :func:`formulations.orient.support.sliced_support`)."""
+        R = rotation_to_up(up)
+        tri = self.vertices[self.faces] @ R.T
+        tri[..., 2] -= tri[..., 2].min()
+        pixel = max(MIN_PIXEL_MM, self.size_mm / PIXELS_PER_SIZE)
+        vol, area, on_part = sliced_support(tri, pixel, self.critical_angle_deg)
+        return {"sliced_support_mm3": vol, "sliced_overhang_mm2": area, "sliced_on_part_mm2": on_part}
 
     def evaluate_many(self, ups) -> np.ndarray:
         """Objective for a batch of up directions (k, 3) -> (k,)."""
         ups = np.atleast_2d(np.asarray(ups, dtype=float))
         if callable(self.objective_name):
             return np.array([float(self.objective_name(self, u)) for u in ups])
-        t = self.terms(ups)
         name = self.objective_name
+        if name in ("robust", "support_area"):
+            t = self.terms(ups, full=False)
+        else:
+            t = self.terms(ups, landed=False)
         if name == "thesis":
             return t["overhang_mm2"]
         if name == "support":
@@ -252,11 +330,42 @@ class OrientProblem:
             return -t["contact_mm2"]
         if name == "height":
             return t["height_mm"]
+        if name == "support_area":
+            sliced = [self.sliced_terms(u) for u in ups]
+            support = np.array([d["sliced_support_mm3"] + INTERFACE_MM * (
+                d["sliced_overhang_mm2"] + d["sliced_on_part_mm2"]) for d in sliced])
+            return self._with_footing(t, support)
+        return self._with_footing(t, self._landed_cost(t))
+
+    @staticmethod
+    def _landed_cost(t: dict) -> np.ndarray:
+        """Landed support volume + the dense interface layers on top (under the overhang) and
+        at the bottom (where a column lands on the part), as mm^3 of column."""
+        return t["landed_support_mm3"] + INTERFACE_MM * (t["overhang_proj_mm2"] + t["on_part_mm2"])
+
+    def _with_footing(self, t: dict, support: np.ndarray) -> np.ndarray:
+        """support + a large penalty for a footing below the requirement + the height term."""
         req = self.contact_required_mm2
-        deficit = np.clip(req - t["contact_mm2"], 0, None) / req if req > 0 else 0.0
+        deficit = np.clip(req - t["footing_mm2"], 0, None) / req if req > 0 else 0.0
         big = self.total_area_mm2 * self.size_mm  # more than any support volume of this part
-        return (t["robust_support_mm3"] + big * deficit
-                + HEIGHT_WEIGHT * self.total_area_mm2 * t["height_mm"])
+        return support + big * deficit + HEIGHT_WEIGHT * self.total_area_mm2 * t["height_mm"]
+
+    @property
+    def expensive(self) -> bool:
+        """Whether the objective is too slow to score every candidate (screen first)."""
+        return not callable(self.objective_name) and self.objective_name in EXPENSIVE_OBJECTIVES
+
+    def screen_many(self, ups) -> np.ndarray:
+        """The objective, or for an expensive one the ``"robust"`` objective it refines: what a
+        solver scores its many candidates with before ranking the last few with
+        :meth:`evaluate_many`."""
+        if not self.expensive:
+            return self.evaluate_many(ups)
+        return self._robust_many(ups)
+
+    def _robust_many(self, ups) -> np.ndarray:
+        t = self.terms(ups, full=False)
+        return self._with_footing(t, self._landed_cost(t))
 
     def objective(self, up) -> float:
         return float(self.evaluate_many(np.asarray(up, dtype=float).reshape(1, 3))[0])

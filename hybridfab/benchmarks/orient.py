@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from formulations.orient import OrientProblem
+from formulations.orient import OBJECTIVES, OrientProblem
 from hybridfab.benchmarks.harness import Instance
 from hybridfab.mesh import load_mesh
 
@@ -16,7 +16,7 @@ DESCRIPTION = "mesh files (default: the bundled example and test meshes)"
 
 def add_arguments(group) -> None:
     group.add_argument("--orient-objective", default="robust",
-                       choices=["robust", "thesis", "support", "contact", "height"],
+                       choices=list(OBJECTIVES),
                        help="orient: objective (default robust)")
 
 

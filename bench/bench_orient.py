@@ -1,0 +1,311 @@
+"""Orientation of organic (scanned, no flat face) parts against PrusaSlicer and Tweaker-3.
+
+Three parts, every part scaled to a 40 mm largest extent:
+
+1. ``sphere``: for a few organic meshes, the objective against PrusaSlicer 2.5's support
+   filament over a Fibonacci sphere of up directions (``--directions``, default 24): the
+   previous robust objective (every column down to the bed, ``min_contact_mm2`` of flat contact
+   required), the current ``robust`` (columns land on the part, interface area, footing) and
+   ``support_area`` (sliced). Spearman's rank correlation per mesh and a scatter plot
+   ``orient_sphere.png`` in the output folder (objective / its median vs support filament).
+2. ``choice``: the support filament of the pose each method chooses: ``sampled`` with the
+   previous robust objective, with ``robust``, with ``support_area``, and Tweaker-3's ``-x``
+   mode when a checkout of it is found (``TWEAKER3_DIR`` or ``--tweaker DIR``, the folder
+   holding ``Tweaker.py``; it is run as a separate program, never imported). Ratios against
+   Tweaker-3 per part and for the total.
+3. ``time``: the orient solve (``sampled``) of the 31k-face cup and of every mesh with at least
+   20k faces, wall and CPU seconds (target < 1 s at 30k faces).
+
+Meshes: ``tests/data/organic/*.stl`` (generated), the moai scan of ``/work/shared/data/models``
+when present, and every STL in ``--scans DIR`` / ``ORGANIC_SCANS`` (e.g. the tue-alga
+``dataset/a.S0`` scans). PrusaSlicer: ``--support-material --support-material-threshold 45``,
+0.2 mm layers, no infill or solid layers (the support does not depend on them; it halves the
+slicing time); support filament = extrusion under ``;TYPE:Support material`` and its interface.
+
+Run: ``PYTHONPATH=$PWD python bench/bench_orient.py [OUT_DIR] [--quick] [--directions N]
+[--scans DIR] [--tweaker DIR] [--no-slicer]``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+ORGANIC = ROOT / "tests" / "data" / "organic"
+SHARED = Path("/work/shared/data/models")
+CUP = ROOT / "tests" / "data" / "layout" / "cup1.stl"
+SIZE_MM = 40.0
+PRUSA_OPTS = ["--support-material", "--support-material-threshold", "45", "--layer-height", "0.2",
+              "--fill-density", "0%", "--perimeters", "1", "--top-solid-layers", "0",
+              "--bottom-solid-layers", "0", "--skirts", "0", "--bed-shape", "0x0,250x0,250x210,0x210"]
+
+
+# -- meshes and measurements -----------------------------------------------------------------------
+def organic_meshes(scans: Path | None) -> dict[str, object]:
+    import trimesh
+
+    paths = sorted(ORGANIC.glob("*.stl"))
+    if (SHARED / "moai.stl").is_file():
+        paths.append(SHARED / "moai.stl")
+    if scans is not None:
+        paths += sorted(Path(scans).glob("*.stl"))
+    out = {}
+    for p in paths:
+        m = trimesh.load(p, force="mesh")
+        m.apply_scale(SIZE_MM / float(np.max(m.extents)))
+        m.apply_translation(-m.bounds[0])
+        out[p.stem] = m
+    return out
+
+
+def posed(mesh, up):
+    from formulations.orient import rotation_to_up
+
+    m = mesh.copy()
+    M = np.eye(4)
+    M[:3, :3] = rotation_to_up(up)
+    m.apply_transform(M)
+    return m
+
+
+def support_filament_mm(gcode: Path) -> float:
+    """Filament extruded under ``;TYPE:Support material`` (and ``...interface``), mm."""
+    total, e_prev, relative, kind = 0.0, 0.0, False, ""
+    with open(gcode) as fh:
+        for line in fh:
+            if line.startswith(";TYPE:"):
+                kind = line[6:]
+                continue
+            if line.startswith("M83"):
+                relative = True
+            elif line.startswith("M82"):
+                relative = False
+            if line.startswith("G92"):
+                for w in line.split():
+                    if w.startswith("E"):
+                        e_prev = float(w[1:])
+                continue
+            if line.startswith(("G1", "G0")) and " E" in line:
+                e = float(line.split(" E")[1].split()[0].split(";")[0])
+                d = e if relative else e - e_prev
+                if not relative:
+                    e_prev = e
+                if d > 0 and kind.startswith("Support material"):
+                    total += d
+    return total
+
+
+def prusa_support(mesh, up, td: Path, tag: str) -> float | None:
+    """PrusaSlicer's support filament (mm) for the mesh with ``up`` turned to +Z, or None."""
+    stl, gcode = td / f"{tag}.stl", td / f"{tag}.gcode"
+    posed(mesh, up).export(stl)
+    try:
+        r = subprocess.run(["prusa-slicer", "--export-gcode", *PRUSA_OPTS, "-o", str(gcode), str(stl)],
+                           capture_output=True, text=True, timeout=900)
+    except subprocess.TimeoutExpired:
+        return None
+    if r.returncode != 0 or not gcode.is_file():
+        print(f"  prusa-slicer failed on {tag}: {r.stderr.strip()[-200:]}", file=sys.stderr)
+        return None
+    v = support_filament_mm(gcode)
+    gcode.unlink()
+    stl.unlink()
+    return v
+
+
+def tweaker_up(tweaker: Path, mesh, td: Path, tag: str) -> np.ndarray | None:
+    """Tweaker-3's ``-x`` choice: the input frame's direction it turns to +Z."""
+    stl = td / f"{tag}_tw.stl"
+    mesh.export(stl)
+    r = subprocess.run([sys.executable, "Tweaker.py", "-i", str(stl), "-x", "-r"], cwd=tweaker,
+                       capture_output=True, text=True, timeout=900)
+    m = re.search(r"Tweaked Z-axis:\s*\[([^\]]*)\]", r.stdout)
+    if m is None:
+        print(f"  Tweaker-3 gave no result for {tag}: {r.stderr.strip()[-200:]}", file=sys.stderr)
+        return None
+    return np.array([float(s) for s in m.group(1).replace(",", " ").split()])
+
+
+def previous_robust(problem, up) -> float:
+    """The robust objective before support landed on the part: every column to the bed, and
+    ``contact_required_mm2`` of flat contact (not footing) required."""
+    t = problem.terms(np.asarray(up, float).reshape(1, 3), landed=False)
+    req = problem.contact_required_mm2
+    deficit = max(req - float(t["contact_mm2"][0]), 0.0) / req if req > 0 else 0.0
+    big = problem.total_area_mm2 * problem.size_mm
+    return float(t["robust_support_mm3"][0] + big * deficit
+                 + 2e-3 * problem.total_area_mm2 * float(t["height_mm"][0]))
+
+
+def solve_up(mesh, objective) -> tuple[np.ndarray, float, float]:
+    from formulations.orient import OrientProblem
+    from solvers import SolveOptions, get_solver
+
+    w, c = time.perf_counter(), time.process_time()
+    p = OrientProblem(mesh.vertices, mesh.faces, objective)
+    r = get_solver("orient", "sampled").solve(p, SolveOptions(time_limit_s=60))
+    return np.asarray(r.solution, float), time.perf_counter() - w, time.process_time() - c
+
+
+# -- 1. the sphere ---------------------------------------------------------------------------------
+def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, rows: list) -> None:
+    from scipy.stats import spearmanr
+
+    from formulations.orient import OrientProblem, fibonacci_sphere
+
+    names = [n for n in ("critter", "moai", "armadillo", "bunny") if n in meshes][:3]
+    if not use_slicer or not names:
+        print("sphere: skipped (no prusa-slicer or no mesh)")
+        return
+    series = {}
+    with tempfile.TemporaryDirectory() as tdir:
+        for name in names:
+            mesh = meshes[name]
+            p = OrientProblem(mesh.vertices, mesh.faces)
+            ps = OrientProblem(mesh.vertices, mesh.faces, "support_area")
+            U = fibonacci_sphere(n_dirs)
+            y = np.array([prusa_support(mesh, u, Path(tdir), f"{name}_{i}") for i, u in enumerate(U)],
+                         dtype=float)
+            objs = {"previous robust": np.array([previous_robust(p, u) for u in U]),
+                    "robust": p.evaluate_many(U), "support_area": ps.evaluate_many(U)}
+            ok = np.isfinite(y)
+            rho = {k: float(spearmanr(v[ok], y[ok])[0]) for k, v in objs.items()}
+            at_min = {k: float(y[ok][np.argmin(v[ok])]) for k, v in objs.items()}
+            series[name] = (y, objs)
+            print(f"sphere {name:10s} {n_dirs} directions: PrusaSlicer support {np.nanmin(y):.0f}.."
+                  f"{np.nanmax(y):.0f} mm; Spearman rho "
+                  + ", ".join(f"{k} {v:+.2f}" for k, v in rho.items())
+                  + "; PrusaSlicer at each objective's best direction: "
+                  + ", ".join(f"{k} {v:.0f}" for k, v in at_min.items()), flush=True)
+            rows.append({"bench": "orient-sphere", "mesh": name, "directions": n_dirs,
+                         "ups": U.tolist(), "prusa_support_mm": y.tolist(), "rho": rho,
+                         "prusa_at_objective_min": at_min,
+                         "objectives": {k: v.tolist() for k, v in objs.items()}})
+    plot_sphere(series, out_dir / "orient_sphere.png")
+
+
+def plot_sphere(series: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(series), figsize=(5 * len(series), 4.2), squeeze=False)
+    marks = {"previous robust": ("x", "tab:red"), "robust": ("o", "tab:blue"),
+             "support_area": ("^", "tab:green")}
+    for ax, (name, (y, objs)) in zip(axes[0], series.items()):
+        for k, v in objs.items():
+            # the penalty of a missing contact is off the chart: clip at 5 x the median
+            med = float(np.median(v))
+            x = np.minimum(v / med, 5.0) if med > 0 else v
+            m, c = marks[k]
+            ax.scatter(x, y, marker=m, color=c, s=18, alpha=0.7, label=k)
+        ax.set_title(f"{name}: objective vs PrusaSlicer support")
+        ax.set_xlabel("objective / its median (clipped at 5)")
+        ax.set_ylabel("PrusaSlicer support filament (mm)")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+# -- 2. the choices --------------------------------------------------------------------------------
+def bench_choice(meshes: dict, tweaker: Path | None, use_slicer: bool, rows: list) -> None:
+    methods = ["previous robust", "robust", "support_area"] + (["tweaker-3 -x"] if tweaker else [])
+    totals = {m: 0.0 for m in methods}
+    worst = {m: (0.0, "") for m in methods}
+    with tempfile.TemporaryDirectory() as tdir:
+        td = Path(tdir)
+        for name, mesh in meshes.items():
+            ups = {"previous robust": solve_up(mesh, previous_robust)[0],
+                   "robust": solve_up(mesh, "robust")[0], "support_area": solve_up(mesh, "support_area")[0]}
+            if tweaker:
+                u = tweaker_up(tweaker, mesh, td, name)
+                if u is not None:
+                    ups["tweaker-3 -x"] = u
+            sup = {k: (prusa_support(mesh, u, td, f"{name}_{i}") if use_slicer else None)
+                   for i, (k, u) in enumerate(ups.items())}
+            ref = sup.get("tweaker-3 -x")
+            for k, v in sup.items():
+                if v is not None and (ref is not None or not tweaker):
+                    totals[k] += v
+                if v is not None and ref:
+                    worst[k] = max(worst[k], (v / ref, name))
+            print(f"choice {name:12s} " + "  ".join(
+                f"{k} {'-' if v is None else f'{v:.0f}'}" for k, v in sup.items())
+                + ("" if not ref else "  (ratio to Tweaker-3: " + ", ".join(
+                    f"{k} {v / ref:.2f}" for k, v in sup.items() if v is not None and k != "tweaker-3 -x") + ")"),
+                flush=True)
+            rows.append({"bench": "orient-choice", "mesh": name, "faces": len(mesh.faces),
+                         "ups": {k: list(map(float, u)) for k, u in ups.items()}, "prusa_support_mm": sup})
+    if use_slicer:
+        ref = totals.get("tweaker-3 -x")
+        print("choice totals (PrusaSlicer support filament, mm): " + ", ".join(
+            f"{k} {v:.0f}" + (f" ({v / ref:.3f}x Tweaker-3, worst part {worst[k][0]:.2f}x on {worst[k][1]})"
+                              if ref and k != "tweaker-3 -x" else "") for k, v in totals.items()), flush=True)
+        rows.append({"bench": "orient-choice-totals", **totals})
+
+
+# -- 3. time ---------------------------------------------------------------------------------------
+def bench_time(meshes: dict, rows: list) -> None:
+    import trimesh
+
+    big = {"cup1": trimesh.load(CUP)} if CUP.is_file() else {}
+    big.update({k: m for k, m in meshes.items() if len(m.faces) >= 20_000})
+    for name, mesh in big.items():
+        for objective in ("robust", "support_area"):
+            _, wall, cpu = solve_up(mesh, objective)
+            print(f"time {name:12s} {len(mesh.faces):6d} faces {objective:12s} wall {wall:6.2f} s "
+                  f"cpu {cpu:6.2f} s", flush=True)
+            rows.append({"bench": "orient-time", "mesh": name, "faces": len(mesh.faces),
+                         "objective": objective, "wall_s": wall, "cpu_s": cpu})
+
+
+def main(out_dir: Path | None = None, quick: bool | None = None, n_dirs: int | None = None,
+         scans: str | None = None, tweaker: str | None = None, use_slicer: bool = True) -> None:
+    out_dir = Path(out_dir or ROOT / "out" / "bench")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    quick = bool(os.environ.get("HYBRIDFAB_BENCH_QUICK")) if quick is None else quick
+    n_dirs = n_dirs or (8 if quick else 24)
+    scans = scans or os.environ.get("ORGANIC_SCANS")
+    tw = Path(tweaker or os.environ.get("TWEAKER3_DIR", "")) if (tweaker or os.environ.get("TWEAKER3_DIR")) else None
+    if tw is not None and not (tw / "Tweaker.py").is_file():
+        print(f"no Tweaker.py in {tw}: Tweaker-3 left out", file=sys.stderr)
+        tw = None
+    use_slicer = use_slicer and shutil.which("prusa-slicer") is not None
+    if not use_slicer:
+        print("prusa-slicer not on the PATH: no support filament measured", file=sys.stderr)
+    meshes = organic_meshes(Path(scans) if scans else None)
+    rows: list = []
+    bench_time(meshes, rows)
+    bench_sphere(meshes, n_dirs, use_slicer, out_dir, rows)
+    bench_choice(meshes, tw, use_slicer, rows)
+    (out_dir / "orient.json").write_text(json.dumps(rows, indent=1))
+    print(f"wrote {out_dir / 'orient.json'}")
+
+
+if __name__ == "__main__":
+    args = sys.argv[1:]
+    opts: dict = {}
+    for flag, key in (("--directions", "n_dirs"), ("--scans", "scans"), ("--tweaker", "tweaker")):
+        if flag in args:
+            k = args.index(flag)
+            opts[key] = args[k + 1]
+            del args[k:k + 2]
+    if "n_dirs" in opts:
+        opts["n_dirs"] = int(opts["n_dirs"])
+    quick = "--quick" in args
+    slicer = "--no-slicer" not in args
+    args = [a for a in args if a not in ("--quick", "--no-slicer")]
+    main(Path(args[0]) if args else None, quick=quick or None, use_slicer=slicer, **opts)
