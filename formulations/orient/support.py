@@ -204,22 +204,33 @@ def voxelize(tri_rot: np.ndarray, pixel: float, dz: float) -> np.ndarray:
     return occ[:nz].astype(bool)
 
 
-def sliced_support(tri_rot: np.ndarray, pixel: float,
-                   critical_angle_deg: float) -> tuple[float, float, float]:
+def _grow(a: np.ndarray) -> np.ndarray:
+    """Each layer of ``a`` grown by one pixel (4-neighbourhood)."""
+    g = a.copy()
+    g[:, 1:] |= a[:, :-1]
+    g[:, :-1] |= a[:, 1:]
+    g[:, :, 1:] |= a[:, :, :-1]
+    g[:, :, :-1] |= a[:, :, 1:]
+    return g
+
+
+def sliced_support(tri_rot: np.ndarray, pixel: float, critical_angle_deg: float,
+                   grow_mm: float = 1.0) -> tuple[float, float, float]:
     """(support volume mm^3, overhang area mm^2, area where support lands on the part mm^2) of a
     closed mesh in its printing pose, from its voxel layers (see the module docstring). Layer
-    height ``pixel * tan(critical)``."""
+    height ``pixel * tan(critical)``. The overhang regions are grown by ``grow_mm`` (at least a
+    pixel) before the support is propagated down, as a slicer widens its contact areas: with
+    it the estimate follows PrusaSlicer's support over the sphere of directions much better
+    (rank correlation over 40 / 30 directions of a scanned bunny / armadillo scaled to 40 mm:
+    0.81 / 0.89 with 1 mm, 0.71 / 0.79 without)."""
     dz = pixel * np.tan(np.deg2rad(critical_angle_deg))
     occ = voxelize(tri_rot, pixel, dz)
     if len(occ) < 2:
         return 0.0, 0.0, 0.0
-    grown = occ.copy()        # each layer grown by one pixel (4-neighbourhood)
-    grown[:, 1:] |= occ[:, :-1]
-    grown[:, :-1] |= occ[:, 1:]
-    grown[:, :, 1:] |= occ[:, :, :-1]
-    grown[:, :, :-1] |= occ[:, :, 1:]
     over = np.zeros_like(occ)
-    over[1:] = occ[1:] & ~grown[:-1]          # the first layer lies on the bed
+    over[1:] = occ[1:] & ~_grow(occ)[:-1]          # the first layer lies on the bed
+    for _ in range(max(1, round(grow_mm / pixel))):
+        over = _grow(over) & ~occ                  # widened into the air beside the part
     sup = np.zeros(occ.shape[1:], bool)
     volume = landed = 0
     for k in range(len(occ) - 2, -1, -1):

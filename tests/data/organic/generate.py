@@ -55,7 +55,7 @@ def mesh_of(sdf, lo, hi, step: float) -> trimesh.Trimesh:
 def critter(p):
     body = ellipsoid(p, (0, 0, 17), (20, 12, 9))
     head = ellipsoid(p, (22, 0, 22), (7, 7, 6))
-    legs = [capsule_z(p, (x, 0, 0), 2.5, 0.0, 12.0) for x in (-10, 10)]
+    legs = [capsule_z(p, (x, 0, 0), 3.5, 0.0, 12.0) for x in (-10, 10)]
     d = smooth_union([body, head, *legs], 2.0)
     return np.maximum(d, -p[..., 2])           # flat feet: cut at z = 0
 
