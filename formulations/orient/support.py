@@ -49,10 +49,12 @@ def surface_samples(tri: np.ndarray, normals: np.ndarray, areas: np.ndarray, spa
 
 
 def merge_samples(points, normals, weights, spacing: float, normal_bin: float = 0.25):
-    """Samples merged per cube of side ``spacing`` and per normal bin (components rounded to
+    """Samples merged per cube of side ``spacing`` (a grid anchored at the samples' lowest
+    corner: moving the part does not change the merge) and per normal bin (components rounded to
     ``normal_bin``, about 14 degrees): area-weighted mean point and normal, summed area. A fine
     mesh keeps its shape at the spacing, sharp edges keep both faces' normals apart."""
-    key = np.c_[np.floor(points / spacing), np.round(normals / normal_bin)].astype(np.int64)
+    key = np.c_[np.floor((points - points.min(axis=0)) / spacing),
+                np.round(normals / normal_bin)].astype(np.int64)
     _, inv = np.unique(key, axis=0, return_inverse=True)
     inv = inv.ravel()
     k = int(inv.max()) + 1
@@ -218,19 +220,19 @@ def sliced_support(tri_rot: np.ndarray, pixel: float, critical_angle_deg: float,
                    grow_mm: float = 1.0) -> tuple[float, float, float]:
     """(support volume mm^3, overhang area mm^2, area where support lands on the part mm^2) of a
     closed mesh in its printing pose, from its voxel layers (see the module docstring). Layer
-    height ``pixel * tan(critical)``. The overhang regions are grown by ``grow_mm`` (at least a
-    pixel) before the support is propagated down, as a slicer widens its contact areas: with
+    height ``pixel * tan(critical)``. The overhang regions are grown by ``grow_mm`` (rounded to
+    whole pixels) before the support is propagated down, as a slicer widens its contact areas: with
     it the estimate follows PrusaSlicer's support over the sphere of directions much better
-    (rank correlation over 40 / 30 directions of a scanned bunny / armadillo scaled to 40 mm:
-    0.81 / 0.89 with 1 mm, 0.71 / 0.79 without)."""
+    (rank correlation of the volume over 40 / 30 directions of a scanned bunny / armadillo
+    scaled to 40 mm: 0.79 / 0.88 with 1 mm, 0.71 / 0.79 without)."""
     dz = pixel * np.tan(np.deg2rad(critical_angle_deg))
     occ = voxelize(tri_rot, pixel, dz)
     if len(occ) < 2:
         return 0.0, 0.0, 0.0
     over = np.zeros_like(occ)
     over[1:] = occ[1:] & ~_grow(occ)[:-1]          # the first layer lies on the bed
-    for _ in range(max(1, round(grow_mm / pixel))):
-        over = _grow(over) & ~occ                  # widened into the air beside the part
+    for _ in range(round(grow_mm / pixel)):
+        over |= _grow(over) & ~occ                 # widened into the air beside the part
     sup = np.zeros(occ.shape[1:], bool)
     volume = landed = 0
     for k in range(len(occ) - 2, -1, -1):
