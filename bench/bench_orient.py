@@ -162,6 +162,7 @@ def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, row
     from scipy.stats import spearmanr
 
     from formulations.orient import OrientProblem, fibonacci_sphere
+    from formulations.orient.problem import INTERFACE_MM
 
     names = [n for n in ("critter", "moai", "armadillo", "bunny") if n in meshes][:3]
     if not use_slicer or not names:
@@ -178,17 +179,27 @@ def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, row
                          dtype=float)
             objs = {"previous robust": np.array([previous_robust(p, u) for u in U]),
                     "robust": p.evaluate_many(U), "support_area": ps.evaluate_many(U)}
+            # the support estimates alone (no contact / footing penalty, no height term)
+            t = p.terms(U)
+            sl = [p.sliced_terms(u) for u in U]
+            ests = {"previous robust": t["robust_support_mm3"],
+                    "robust": t["landed_support_mm3"] + INTERFACE_MM * (t["overhang_proj_mm2"] + t["on_part_mm2"]),
+                    "support_area": np.array([d["sliced_support_mm3"] + INTERFACE_MM * (
+                        d["sliced_overhang_mm2"] + d["sliced_on_part_mm2"]) for d in sl])}
             ok = np.isfinite(y)
             rho = {k: float(spearmanr(v[ok], y[ok])[0]) for k, v in objs.items()}
+            rho_est = {k: float(spearmanr(v[ok], y[ok])[0]) for k, v in ests.items()}
             at_min = {k: float(y[ok][np.argmin(v[ok])]) for k, v in objs.items()}
             series[name] = (y, objs)
             print(f"sphere {name:10s} {n_dirs} directions: PrusaSlicer support {np.nanmin(y):.0f}.."
-                  f"{np.nanmax(y):.0f} mm; Spearman rho "
+                  f"{np.nanmax(y):.0f} mm; Spearman rho objective "
                   + ", ".join(f"{k} {v:+.2f}" for k, v in rho.items())
+                  + "; support estimate alone " + ", ".join(f"{k} {v:+.2f}" for k, v in rho_est.items())
                   + "; PrusaSlicer at each objective's best direction: "
                   + ", ".join(f"{k} {v:.0f}" for k, v in at_min.items()), flush=True)
             rows.append({"bench": "orient-sphere", "mesh": name, "directions": n_dirs,
                          "ups": U.tolist(), "prusa_support_mm": y.tolist(), "rho": rho,
+                         "rho_estimate": rho_est,
                          "prusa_at_objective_min": at_min,
                          "objectives": {k: v.tolist() for k, v in objs.items()}})
     plot_sphere(series, out_dir / "orient_sphere.png")
@@ -261,6 +272,7 @@ def bench_choice(meshes: dict, tweaker: Path | None, use_slicer: bool, rows: lis
 def bench_time(meshes: dict, rows: list) -> None:
     import trimesh
 
+    solve_up(trimesh.creation.icosphere(subdivisions=2, radius=10.0), "robust")   # warm-up
     big = {"cup1": trimesh.load(CUP)} if CUP.is_file() else {}
     big.update({k: m for k, m in meshes.items() if len(m.faces) >= 20_000})
     for name, mesh in big.items():

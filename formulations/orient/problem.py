@@ -169,6 +169,7 @@ class OrientProblem:
     candidates: np.ndarray = field(init=False, repr=False, compare=False)
     contact_required_mm2: float = field(init=False, compare=False)
     samples: tuple = field(init=False, repr=False, compare=False)   # (points, normals, areas)
+    _transposed: tuple = field(init=False, repr=False, compare=False)  # normals.T, sample normals.T
     sample_cell_mm: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -209,6 +210,8 @@ class OrientProblem:
         for arr in smp:
             arr.setflags(write=False)
         object.__setattr__(self, "samples", smp)
+        object.__setattr__(self, "_transposed", (np.ascontiguousarray(normals.T),
+                                                 np.ascontiguousarray(smp[1].T)))
         object.__setattr__(self, "sample_cell_mm", CELL_SPACINGS * spacing)
         cands = self.candidate_directions()
         cands.setflags(write=False)
@@ -261,28 +264,36 @@ class OrientProblem:
         c_marg = np.cos(np.deg2rad(self.critical_angle_deg + self.margin_deg))
         c_bed = np.cos(np.deg2rad(self.contact_angle_deg))
         # only faces facing down steeply enough matter to any term: work on that subset
-        c_any = min(c_crit, c_marg, c_bed) if full else c_bed
+        c_any = min(c_crit, c_marg, c_bed)
         out = {k: np.zeros(len(U)) for k in ("overhang_mm2", "support_mm3", "robust_support_mm3",
                                              "landed_support_mm3", "overhang_proj_mm2",
                                              "on_part_mm2", "contact_mm2", "footing_mm2", "height_mm")}
         pts, nrm, wts = self.samples
         for c0 in range(0, len(U), 32):       # products for a chunk of directions at once
             Uc = U[c0:c0 + 32]
+            ks = np.arange(c0, c0 + len(Uc))
             Hz = Uc @ self.hull_points.T
-            Down = -(Uc @ self.normals.T)
-            Cn = Uc @ nrm.T if landed else None
+            zmins = Hz.min(axis=1)
+            out["height_mm"][ks] = Hz.max(axis=1) - zmins
+            Down = -(Uc @ self._transposed[0])
+            # contact: faces within contact_angle of flat and contact_gap of the bed
+            rows, cols = np.nonzero(Down >= c_bed)
+            zc = np.einsum("ij,ij->i", self.centroids[cols], Uc[rows]) - zmins[rows]
+            near = zc <= self.contact_gap_mm
+            out["contact_mm2"][ks] = np.bincount(
+                rows[near], weights=self.areas[cols[near]] * Down[rows[near], cols[near]],
+                minlength=len(Uc))
+            Cn = Uc @ self._transposed[1] if landed else None
             for j, u in enumerate(Uc):
                 k = c0 + j
-                zmin = Hz[j].min()
-                out["height_mm"][k] = Hz[j].max() - zmin
-                down = Down[j]
-                idx = np.flatnonzero(down >= c_any)
-                dc = down[idx]
-                a = self.areas[idx]
-                zc = self.centroids[idx] @ u - zmin                    # face height above the bed
-                on_bed = (dc >= c_bed) & (zc <= self.contact_gap_mm)
-                out["contact_mm2"][k] = np.sum((a * dc)[on_bed])
+                zmin = zmins[j]
                 if full:
+                    down = Down[j]
+                    idx = np.flatnonzero(down >= c_any)
+                    dc = down[idx]
+                    a = self.areas[idx]
+                    zc = self.centroids[idx] @ u - zmin                # face height above the bed
+                    on_bed = (dc >= c_bed) & (zc <= self.contact_gap_mm)
                     over = dc > c_crit
                     proj = a * dc * zc                                  # support column volume
                     if self.margin_deg > 0:
@@ -294,8 +305,8 @@ class OrientProblem:
                     out["robust_support_mm3"][k] = np.sum((proj * ramp)[~on_bed])
                 if not landed:
                     continue
-                vol, area, bed, on_part = landed_support(pts, nrm, wts, u, zmin, self.sample_cell_mm, c_crit,
-                                                c_marg, self.contact_gap_mm, cn=Cn[j])
+                vol, area, bed, on_part = landed_support(pts, nrm, wts, u, zmin, self.sample_cell_mm,
+                                                         c_crit, c_marg, self.contact_gap_mm, cn=Cn[j])
                 out["landed_support_mm3"][k] = vol
                 out["overhang_proj_mm2"][k] = area
                 out["on_part_mm2"][k] = on_part
