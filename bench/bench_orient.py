@@ -190,7 +190,7 @@ def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, row
             rho = {k: float(spearmanr(v[ok], y[ok])[0]) for k, v in objs.items()}
             rho_est = {k: float(spearmanr(v[ok], y[ok])[0]) for k, v in ests.items()}
             at_min = {k: float(y[ok][np.argmin(v[ok])]) for k, v in objs.items()}
-            series[name] = (y, objs)
+            series[name] = (y, objs, ests)
             print(f"sphere {name:10s} {n_dirs} directions: PrusaSlicer support {np.nanmin(y):.0f}.."
                   f"{np.nanmax(y):.0f} mm; Spearman rho objective "
                   + ", ".join(f"{k} {v:+.2f}" for k, v in rho.items())
@@ -211,20 +211,22 @@ def plot_sphere(series: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(series), figsize=(5 * len(series), 4.2), squeeze=False)
+    fig, axes = plt.subplots(2, len(series), figsize=(5 * len(series), 8.4), squeeze=False)
     marks = {"previous robust": ("x", "tab:red"), "robust": ("o", "tab:blue"),
              "support_area": ("^", "tab:green")}
-    for ax, (name, (y, objs)) in zip(axes[0], series.items()):
-        for k, v in objs.items():
-            # the penalty of a missing contact is off the chart: clip at 5 x the median
-            med = float(np.median(v))
-            x = np.minimum(v / med, 5.0) if med > 0 else v
-            m, c = marks[k]
-            ax.scatter(x, y, marker=m, color=c, s=18, alpha=0.7, label=k)
-        ax.set_title(f"{name}: objective vs PrusaSlicer support")
-        ax.set_xlabel("objective / its median (clipped at 5)")
-        ax.set_ylabel("PrusaSlicer support filament (mm)")
-        ax.legend(fontsize=8)
+    for col, (name, (y, objs, ests)) in enumerate(series.items()):
+        for row, (what, vals) in enumerate((("objective", objs), ("support estimate", ests))):
+            ax = axes[row][col]
+            for k, v in vals.items():
+                # the penalty of a missing contact / footing is off the chart: clip at 5 x the median
+                med = float(np.median(v))
+                x = np.minimum(v / med, 5.0) if med > 0 else v
+                m, c = marks[k]
+                ax.scatter(x, y, marker=m, color=c, s=18, alpha=0.7, label=k)
+            ax.set_title(f"{name}: {what} vs PrusaSlicer support", fontsize=10)
+            ax.set_xlabel(f"{what} / its median (clipped at 5)")
+            ax.set_ylabel("PrusaSlicer support filament (mm)")
+            ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
