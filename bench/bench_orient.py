@@ -162,7 +162,7 @@ def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, row
     from scipy.stats import spearmanr
 
     from formulations.orient import OrientProblem, fibonacci_sphere
-    from formulations.orient.problem import INTERFACE_MM
+    from formulations.orient.problem import INTERFACE_MM, LANDING_MM
 
     names = [n for n in ("critter", "moai", "armadillo", "bunny") if n in meshes][:3]
     if not use_slicer or not names:
@@ -183,9 +183,9 @@ def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, row
             t = p.terms(U)
             sl = [p.sliced_terms(u) for u in U]
             ests = {"previous robust": t["robust_support_mm3"],
-                    "robust": t["landed_support_mm3"] + INTERFACE_MM * (t["overhang_proj_mm2"] + t["on_part_mm2"]),
-                    "support_area": np.array([d["sliced_support_mm3"] + INTERFACE_MM * (
-                        d["sliced_overhang_mm2"] + d["sliced_on_part_mm2"]) for d in sl])}
+                    "robust": p._landed_cost(t),
+                    "support_area": np.array([d["sliced_support_mm3"] + INTERFACE_MM * d["sliced_overhang_mm2"]
+                                              + LANDING_MM * d["sliced_on_part_mm2"] for d in sl])}
             ok = np.isfinite(y)
             rho = {k: float(spearmanr(v[ok], y[ok])[0]) for k, v in objs.items()}
             rho_est = {k: float(spearmanr(v[ok], y[ok])[0]) for k, v in ests.items()}

@@ -34,7 +34,8 @@ Terms (all computed for a batch of directions by :meth:`OrientProblem.terms`):
     height of the part above the bed (print time grows with it).
 
 Objectives: ``"robust"`` (default) = landed support + ``INTERFACE_MM`` x projected overhang
-area + a large penalty when the footing is below ``min_contact_mm2`` + a small height term;
+area + ``LANDING_MM`` x area where columns land on the part + a large penalty when the
+footing is below ``min_contact_mm2`` + a small height term;
 ``"support_area"`` = the same with the support volume and overhang area of the sliced part
 (:func:`formulations.orient.support.sliced_support`: voxel layers, overhang = layer minus the
 layer below grown by ``dz / tan(critical angle)``, support propagated down to the part or the
@@ -74,6 +75,14 @@ EXPENSIVE_OBJECTIVES = ("support_area",)
 #: one mm^2 of projected overhang costs like a column this tall (a slicer's dense interface
 #: layers over a sparse base: PrusaSlicer's 3 solid interface layers vs its 2.5 mm base spacing)
 INTERFACE_MM = 2.0
+#: one mm^2 where a column lands on the part costs like a column this tall. Calibrated against
+#: PrusaSlicer 2.5 (45 deg threshold) over spheres of directions of a scanned bunny and armadillo:
+#: its support filament grows far faster with the landing area than the column and the bottom
+#: interface explain (rank correlation of the landed estimate 0.68 / 0.80 with 2 mm, 0.84 / 0.80
+#: with 60 mm), and with 2 mm a scanned moai and koala stood on their chins / heads with 2.5x /
+#: 1.6x PrusaSlicer's support of the poses chosen with 60 mm; why PrusaSlicer pays that much is
+#: not established
+LANDING_MM = 60.0
 #: the surface samples of the landed estimate are about size / this apart, or further apart
 #: so that there are about SAMPLE_TARGET of them (the estimate's cost grows with their number)
 SAMPLES_PER_SIZE = 64
@@ -343,16 +352,17 @@ class OrientProblem:
             return t["height_mm"]
         if name == "support_area":
             sliced = [self.sliced_terms(u) for u in ups]
-            support = np.array([d["sliced_support_mm3"] + INTERFACE_MM * (
-                d["sliced_overhang_mm2"] + d["sliced_on_part_mm2"]) for d in sliced])
+            support = np.array([d["sliced_support_mm3"] + INTERFACE_MM * d["sliced_overhang_mm2"]
+                                + LANDING_MM * d["sliced_on_part_mm2"] for d in sliced])
             return self._with_footing(t, support)
         return self._with_footing(t, self._landed_cost(t))
 
     @staticmethod
     def _landed_cost(t: dict) -> np.ndarray:
-        """Landed support volume + the dense interface layers on top (under the overhang) and
-        at the bottom (where a column lands on the part), as mm^3 of column."""
-        return t["landed_support_mm3"] + INTERFACE_MM * (t["overhang_proj_mm2"] + t["on_part_mm2"])
+        """Landed support volume + the dense interface layers under the overhang + the cost of
+        the columns that land on the part, as mm^3 of column."""
+        return (t["landed_support_mm3"] + INTERFACE_MM * t["overhang_proj_mm2"]
+                + LANDING_MM * t["on_part_mm2"])
 
     def _with_footing(self, t: dict, support: np.ndarray) -> np.ndarray:
         """support + a large penalty for a footing below the requirement + the height term."""
