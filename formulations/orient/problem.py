@@ -79,9 +79,9 @@ INTERFACE_MM = 2.0
 #: PrusaSlicer 2.5 (45 deg threshold) over spheres of directions of a scanned bunny and armadillo:
 #: its support filament grows far faster with the landing area than the column and the bottom
 #: interface explain (rank correlation of the landed estimate 0.68 / 0.80 with 2 mm, 0.84 / 0.80
-#: with 60 mm), and with 2 mm a scanned moai and koala stood on their chins / heads with 2.5x /
-#: 1.6x PrusaSlicer's support of the poses chosen with 60 mm; why PrusaSlicer pays that much is
-#: not established
+#: with 60 mm), and with 2 mm a scanned moai stood upright with 2.5x PrusaSlicer's support of
+#: the pose chosen with 60 mm (a scanned koala stays on its head with either, 1.6x Tweaker-3's
+#: support); why PrusaSlicer pays that much is not established
 LANDING_MM = 60.0
 #: the surface samples of the landed estimate are about size / this apart, or further apart
 #: so that there are about SAMPLE_TARGET of them (the estimate's cost grows with their number)
