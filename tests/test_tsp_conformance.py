@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conformance import check_conformance
+from tests.conformance import check_conformance
 
 from formulations.tsp import TourProblem
 from formulations.tsp.tsplib import read_tsplib

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conformance import check_conformance
+from tests.conformance import check_conformance
 
 from formulations.errors import Unsupported
 from formulations.tsp import ItemOrder, OrderProblem, TourProblem
