@@ -27,8 +27,8 @@ import heapq
 
 import numpy as np
 
-from formulations.orient.bounds import cap_geometry, objective_lower_bound
-from formulations.orient.problem import OBJECTIVES, OrientProblem, unit
+from formulations.orient.bounds import BOUNDED_OBJECTIVES, cap_geometry, objective_lower_bound
+from formulations.orient.problem import OrientProblem, unit
 from solvers.base import Raw, Solver
 from solvers.registry import register
 from solvers.result import Status, StopReason
@@ -67,18 +67,22 @@ class BranchAndBoundOrient(Solver):
 
     exact = True
     problems = (OrientProblem,)
-    supports_costs = OBJECTIVES          # the built-in objectives; a callable has no derived bound
+    # the objectives whose bounds are derived (formulations.orient.bounds): face-by-face sums;
+    # "robust" and "support_area" (support landing on the part, a footing, slicing) and callables
+    # have none
+    supports_costs = BOUNDED_OBJECTIVES
     requires = ()
     deterministic = True
     work_unit = "branch-and-bound nodes (triangles bounded)"
     default_work = 20_000
+    backend_options = _DEFAULTS
 
     def _solve(self, problem: OrientProblem, options, ctx) -> Raw:
         from formulations.errors import Unsupported
 
         if callable(problem.objective_name):
             raise Unsupported("orient/bnb bounds the built-in objectives only "
-                              f"({', '.join(OBJECTIVES)}); a callable cost has no derived bound")
+                              f"({', '.join(BOUNDED_OBJECTIVES)}); a callable cost has no derived bound")
         opts = options.backend_over(_DEFAULTS, "orient/bnb")
         rel_tol = max(float(options.rel_gap), float(opts["rel_tol"]))
         r_min = float(opts["min_radius_rad"])

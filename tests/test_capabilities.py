@@ -43,6 +43,7 @@ SAMPLES = {
              PackProblem(_SIZES, bed_mm=(150, 120), margin_mm=3, cost=lambda p, xy: float(np.sum(xy))),
              PackProblem(_SIZES[:1], bed_mm=(150, 120), margin_mm=3, cost="chebyshev")],
     "orient": [OrientProblem(_BOX.vertices, _BOX.faces),
+               OrientProblem(_BOX.vertices, _BOX.faces, "support"),
                OrientProblem(_BOX.vertices, _BOX.faces, objective_name=lambda p, up: float(-up[2]))],
     "flatten": [FlattenProblem(*_WAVE, name="wave6"),
                 FlattenProblem(*_WAVE, cost=lambda p, uv: float(np.sum(uv * uv)), name="wave6-callable")],

@@ -122,7 +122,12 @@ def test_callable_objective_and_bad_input():
 
 @pytest.mark.parametrize("name", solvers_for("orient"))
 def test_conformance(name):
-    p = OrientProblem(TABLE.vertices, TABLE.faces)
+    """The default objective, or the first one the solver declares when it cannot encode it."""
+    from solvers import solver_class
+
+    cls = solver_class("orient", name)
+    objective = "robust" if cls.supports_cost("robust") else cls.supports_costs[0]
+    p = OrientProblem(TABLE.vertices, TABLE.faces, objective)
     check_conformance("orient", name, p, time_limit_s=3.0)
 
 

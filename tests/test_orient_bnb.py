@@ -13,7 +13,7 @@ from formulations.orient.problem import OrientProblem, fibonacci_sphere, unit
 from hybridfab.benchmarks.study.gen_orient import primitive
 from solvers import SolveOptions, get_solver
 
-OBJS = ("robust", "support", "thesis", "contact", "height")
+OBJS = ("support", "thesis", "contact", "height")
 
 
 def _problem(shape: str, objective: str, seed: int = 0) -> OrientProblem:
@@ -49,14 +49,14 @@ def test_cap_bound_never_exceeds_the_objective_inside_the_cap(key, seed, r):
 
 
 def test_cap_bound_is_tight_for_a_tiny_cap():
-    p = PROBLEMS[("box", "robust")]
+    p = PROBLEMS[("box", "support")]
     u = unit(np.array([0.3, -0.2, 0.9]))
     lb = objective_lower_bound(p, u[None], np.array([1e-7]))[0]
     assert lb == pytest.approx(p.objective(u), rel=1e-4)
 
 
-@pytest.mark.parametrize("shape,objective", [("box", "robust"), ("box", "contact"), ("cone", "robust"),
-                                             ("cone", "thesis"), ("cylinder", "robust"), ("box", "height")])
+@pytest.mark.parametrize("shape,objective", [("box", "support"), ("box", "contact"), ("cone", "support"),
+                                             ("cone", "thesis"), ("cylinder", "support"), ("box", "height")])
 def test_bnb_bound_below_dense_sampling_and_answer_within_tolerance(shape, objective):
     p = _problem(shape, objective, seed=1)
     res = get_solver("orient", "bnb").solve(p, SolveOptions(time_limit_s=60, rel_gap=1e-3))
@@ -70,7 +70,7 @@ def test_bnb_bound_below_dense_sampling_and_answer_within_tolerance(shape, objec
 
 
 def test_bnb_without_rel_gap_stops_at_its_tolerance_and_is_not_called_optimal():
-    p = _problem("cylinder", "robust", seed=1)
+    p = _problem("cylinder", "support", seed=1)
     res = get_solver("orient", "bnb").solve(p, SolveOptions(time_limit_s=60))
     assert res.bound <= res.objective
     if res.gap > 1e-6:
@@ -93,14 +93,22 @@ class _Shifted(OrientProblem):
 
 
 def test_a_bound_above_the_objective_is_an_error_not_a_certificate():
-    base = PROBLEMS[("box", "robust")]
-    p = _Shifted(base.vertices, base.faces, "robust")
+    base = PROBLEMS[("box", "support")]
+    p = _Shifted(base.vertices, base.faces, "support")
     res = get_solver("orient", "bnb").solve(p, SolveOptions(time_limit_s=20))
     assert res.status.value == "error" and "changed without its bound" in res.log
 
 
 def test_callable_costs_are_refused():
-    base = PROBLEMS[("box", "robust")]
+    base = PROBLEMS[("box", "support")]
     p = OrientProblem(base.vertices, base.faces, lambda prob, u: float(u[2]))
     with pytest.raises(Unsupported, match="callable"):
         get_solver("orient", "bnb").solve(p, SolveOptions(time_limit_s=5))
+
+
+@pytest.mark.parametrize("objective", ["robust", "support_area"])
+def test_objectives_without_a_derived_bound_are_refused(objective):
+    base = PROBLEMS[("box", "support")]
+    with pytest.raises(Unsupported, match=objective):
+        get_solver("orient", "bnb").solve(OrientProblem(base.vertices, base.faces, objective),
+                                          SolveOptions(time_limit_s=5))

@@ -117,7 +117,16 @@ def test_support_area_ranks_final_candidates_with_the_sliced_estimate():
 
 @pytest.mark.parametrize("name", solvers_for("orient"))
 def test_conformance_support_area(name):
+    """Every orient solver either minimises support_area within the common contract, or (as
+    declared by its supported cost kinds) refuses it before any work."""
+    from formulations.errors import Unsupported
+    from solvers import SolveOptions, get_solver, solver_class
+
     p = OrientProblem(MUSHROOM.vertices, MUSHROOM.faces, "support_area")
+    if not solver_class("orient", name).supports_cost("support_area"):
+        with pytest.raises(Unsupported, match="support_area"):
+            get_solver("orient", name).solve(p, SolveOptions(time_limit_s=2.0))
+        return
     check_conformance("orient", name, p, time_limit_s=2.0)
 
 

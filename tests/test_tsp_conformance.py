@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.conformance import check_conformance
 
 from formulations.tsp import TourProblem
 from formulations.tsp.tsplib import read_tsplib
 from solvers import SolveOptions, Status, get_solver, solvers_for
+from tests.conformance import check_conformance
 
 DATA = Path(__file__).parent / "data" / "tsplib"
 _RNG = np.random.default_rng(20240611)

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.conformance import check_conformance
 
 from formulations.errors import Unsupported
 from formulations.tsp import ItemOrder, OrderProblem, TourProblem
@@ -14,6 +13,7 @@ from formulations.tsp.fast import shortest_tour
 from formulations.tsp.tsplib import read_tsplib
 from solvers import SolveOptions, Status, get_solver, is_available, solvers_for
 from solvers.options import InvalidOptions
+from tests.conformance import check_conformance
 
 HEURISTICS = solvers_for("tsp", exact=False)
 DATA = Path(__file__).parent / "data" / "tsplib"

@@ -29,7 +29,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from formulations.orient.problem import HEIGHT_WEIGHT, OrientProblem, unit
+from formulations.orient.problem import OrientProblem, unit
+
+#: the objectives that have a derived bound (see :func:`objective_lower_bound`)
+BOUNDED_OBJECTIVES = ("thesis", "support", "contact", "height")
 
 
 def cap_geometry(problem: OrientProblem) -> dict:
@@ -105,10 +108,7 @@ def objective_lower_bound(problem: OrientProblem, centres, radii, geo: dict | No
         return -t["contact_mm2_ub"]
     if name == "height":
         return t["height_mm_lb"]
-    if name != "robust":
-        raise TypeError(f"no bound is derived for the orient objective {name!r}")
-    req = problem.contact_required_mm2
-    deficit = np.clip(req - t["contact_mm2_ub"], 0, None) / req if req > 0 else 0.0
-    big = problem.total_area_mm2 * problem.size_mm
-    return (t["robust_support_mm3_lb"] + big * deficit
-            + HEIGHT_WEIGHT * problem.total_area_mm2 * t["height_mm_lb"])
+    # "robust" lands support columns on the part and pays a footing penalty, and "support_area"
+    # slices the part: neither is a face-by-face sum of the terms bounded here, so no bound is
+    # derived for them (the solver refuses them before any work)
+    raise TypeError(f"no bound is derived for the orient objective {name!r}")
