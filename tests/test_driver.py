@@ -120,11 +120,13 @@ def test_bad_solvers_entry_on_the_command_line_exits_2_without_traceback(jobdir,
 # -- the run log and the choice it records -------------------------------------------------------
 def test_job_solvers_table_changes_the_chosen_solver_in_plan_json(jobdir, tmp_path):
     from hybridfab.additive.plan import run_plan
+    from hybridfab.report.plan_report import write_report
 
     assert Driver.for_job(_job(jobdir, "")).chain("tsp") == ("circuit",)      # what runs by default
     job = _job(jobdir, '[solvers]\ntsp = "two_opt"\npack = { chain = ["ga"], time_limit_s = 0.5 }\n',
                name="named.toml")
-    data = run_plan(job.replace(plan=dataclasses.replace(job.plan, verify=False)), tmp_path / "b", quiet=True)
+    data = run_plan(job.replace(plan=dataclasses.replace(job.plan, verify=False)), tmp_path / "b", quiet=True,
+                    report=write_report)
     calls = data["run_log"]["calls"]
     assert [c["solver"] for c in calls if c["key"] == "pack"] == ["ga"]
     band = [c for c in calls if c["key"] == "tsp" and "evaluator" not in c]
