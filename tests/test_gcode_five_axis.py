@@ -41,7 +41,7 @@ def test_estimate_of_g93_moves_is_at_least_their_commanded_time(moves):
     p = parse_gcode(_program(lines))
     est = estimate_parsed(p, load_machine("hybrid-gantry"))
     sel = np.isfinite(p.move_time_s)
-    commanded = sum(60.0 / f for _, _, f in moves)
+    commanded = sum(60.0 / float(f"{f:.3f}") for _, _, f in moves)   # the F words as written
     assert est.row_time_s[sel].sum() >= commanded - 1e-9
     # slow moves (> 1 s each) are not stretched by acceleration by more than a few percent
     if all(f < 30 for _, _, f in moves):
