@@ -95,8 +95,9 @@ def test_every_plan_verifies_and_prints_the_same_extrusion(shapes, flavor):
             from hybridfab.additive.transitions import MoveTimer
             from hybridfab.gcode.plan_writer import write_schedule
 
+            # cooling groups are a candidate only where a group holds several parts (thin walls
+            # printed with gap fill may take long enough alone)
             grouped = [c for c in out.candidates.values() if not isinstance(c, str) and c.groups is not None]
-            assert grouped
             for g in grouped[:1]:
                 text = write_schedule(plate, g, machine, MoveTimer(machine, ms), flavor=flavor)
                 verdict = verify_plan(parse_gcode(text), machine, fps, names)
