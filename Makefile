@@ -1,7 +1,7 @@
 # The two commands of the README: `make demo` and `make test`. Both create .venv if needed and
 # install from the committed lock file, so every machine gets the same versions.
 #
-# requirements.lock pins every package (the project's dependencies and its test tools) with
+# requirements.txt pins every package (the project's dependencies and its test tools) with
 # their hashes. It is a plain pip requirements file, installed with pip alone; uv only writes it
 # (`make lock`, fast and platform-independent with --universal). Regenerate it whenever
 # pyproject.toml changes; tests/test_lock.py fails while the lock no longer satisfies it.
@@ -9,7 +9,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
-LOCK   := requirements.lock
+LOCK   := requirements.txt
 PIP_VERSION := 26.3.1
 UV_VERSION  := 0.13.15
 

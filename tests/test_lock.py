@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _pins() -> dict[str, list[tuple[str, str]]]:
     """name -> [(version, marker text)] for every pin of the lock (a universal lock may pin a
     package once per platform)."""
-    text = (ROOT / "requirements.lock").read_text()
+    text = (ROOT / "requirements.txt").read_text()
     pins: dict[str, list[tuple[str, str]]] = {}
     for block in re.split(r"\n(?=\S)", text):
         m = re.match(r"([A-Za-z0-9_.\-]+)==([^\s;\\]+)\s*(?:;\s*([^\\\n]+))?", block)
@@ -45,10 +45,10 @@ def test_lock_pins_every_dependency_within_its_range():
             stale.append(f"{req.name} is not in the lock")
         elif not any(req.specifier.contains(v, prereleases=True) for v in versions):
             stale.append(f"{req} but the lock pins {', '.join(versions)}")
-    assert not stale, "requirements.lock is stale (run `make lock`): " + "; ".join(stale)
+    assert not stale, "requirements.txt is stale (run `make lock`): " + "; ".join(stale)
 
 
 def test_makefile_installs_from_the_lock_with_hashes():
     makefile = (ROOT / "Makefile").read_text()
     assert "--require-hashes -r $(LOCK)" in makefile
-    assert "LOCK   := requirements.lock" in makefile
+    assert "LOCK   := requirements.txt" in makefile
