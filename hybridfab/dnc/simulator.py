@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import random
 import re
+from abc import ABC, abstractmethod
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Literal
@@ -123,7 +124,7 @@ class Cmd:
     dwell_end: float | None = None
 
 
-class SimProtocol:
+class SimProtocol(ABC):
     """What one controller's protocol decides: its banner after a reset, the real-time bytes it
     acts on at once, how a received line enters the command queue. The core (:class:`ControllerSim`)
     owns the receive ring, the queue, the planner, the oks and the faults."""
@@ -149,9 +150,9 @@ class SimProtocol:
     def empty_line(self) -> None:
         """An empty line (or only a comment) was taken from the ring."""
 
+    @abstractmethod
     def take(self, text: str) -> bool:
         """One line from the ring into the command queue; False after an error (ring drained)."""
-        raise NotImplementedError
 
 
 #: protocol name -> module holding its ``Rules`` class
