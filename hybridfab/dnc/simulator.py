@@ -142,6 +142,7 @@ class SimProtocol(ABC):
 
     def banner(self, moving: bool) -> None:
         """What the controller prints after a reset (``moving``: the planner was not empty)."""
+        return None
 
     def realtime(self, data: bytes, now: float) -> bytes:
         """Act on the real-time bytes in ``data``; the rest, which goes to the receive ring."""
@@ -149,6 +150,7 @@ class SimProtocol(ABC):
 
     def empty_line(self) -> None:
         """An empty line (or only a comment) was taken from the ring."""
+        return None
 
     @abstractmethod
     def take(self, text: str) -> bool:
