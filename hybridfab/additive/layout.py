@@ -248,7 +248,10 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, dr
         bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
         offset = np.array([m, m]) - grow
         problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
-        if lay.keep_placement:
+        if choice.name == "sequential" and choice.column_gap_mm is not None and not lay.keep_placement:
+            chosen = _column(problem, sizes, choice, machine, m, offset)
+            driver.record(key, chosen, label=f"{key} ({choice.name}, column along Y in print order)")
+        elif lay.keep_placement:
             rc = np.array([(prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2 for i, _ in inst])
             chosen = _kept(problem, SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads),
                            rc - offset)
@@ -283,6 +286,46 @@ def _kept(problem: PackProblem, opts, centres: np.ndarray) -> Result:
             return Raw(Status.FEASIBLE, solution=np.asarray(centres, dtype=float), stop_reason="kept placement")
 
     return _Kept().solve(problem, opts)
+
+
+def column_centres(sizes, order, gap_mm: float, bed_mm, margin_mm: float) -> np.ndarray | None:
+    """Part centres (bed frame) of a one-by-one column: the parts along Y in print ``order``,
+    ``gap_mm`` apart (part edge to part edge), centred on the bed in X and Y; None when the
+    column is deeper or wider than the bed inside the margin."""
+    S = np.asarray(sizes, dtype=float)
+    depth = float(S[:, 1].sum() + gap_mm * (len(S) - 1))
+    if depth > bed_mm[1] - 2 * margin_mm + 1e-9 or S[:, 0].max() > bed_mm[0] - 2 * margin_mm + 1e-9:
+        return None
+    c = np.zeros((len(S), 2))
+    c[:, 0] = bed_mm[0] / 2
+    y = (bed_mm[1] - depth) / 2
+    for k in order:
+        c[k, 1] = y + S[k, 1] / 2
+        y += S[k, 1] + gap_mm
+    return c
+
+
+def _column(problem: PackProblem, sizes, choice: StrategyChoice, machine: Machine, margin_mm: float,
+            offset) -> Result:
+    """The one-by-one column (:func:`column_centres`) as a pack result, checked by the pack
+    problem as any (the regions may not overlap, the bed holds them)."""
+    from solvers.base import Raw, Solver
+    from solvers.result import Status
+
+    bed = (machine.bed.x_mm, machine.bed.y_mm)
+    centres = column_centres(sizes, choice.order, choice.column_gap_mm, bed, margin_mm)
+
+    class _Column(Solver):
+        stage, name = "pack", "column"
+
+        def _solve(self, p, options, ctx):
+            if centres is None:
+                depth = float(np.asarray(sizes)[:, 1].sum() + choice.column_gap_mm * (len(sizes) - 1))
+                return Raw(Status.INFEASIBLE, stop_reason=f"the column along Y needs {depth:.1f} mm of "
+                                                          f"the {bed[1]:g} mm bed depth")
+            return Raw(Status.FEASIBLE, solution=centres - offset, stop_reason="column along Y in print order")
+
+    return _Column().solve(problem, SolveOptions())
 
 
 def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset, grow, driver) -> Layout:

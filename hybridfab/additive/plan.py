@@ -186,6 +186,12 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     opts = strategy_options(bboxes, heights_mm, machine, names=names, z_clearance_mm=z_clearance_mm,
                             band_height_mm=band_height_mm, divisors=plan.band_divisors,
                             xy_margin_mm=ms.xy_margin_mm)
+    seq_order = None
+    if isinstance(opts.get("sequential"), list):
+        from hybridfab.additive.strategy import sequential_order
+
+        seq_order = [int(k) for k in sequential_order(heights_mm, machine, z_clearance_mm, names, bboxes,
+                                                      margin_mm=ms.xy_margin_mm)[0]]
     if allowed is not None:
         opts = {k: v for k, v in opts.items() if k in allowed or k == requested}
     wanted = list(opts) if (requested == "auto" or compare) else [requested]
@@ -203,7 +209,8 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
             continue
         for dz in o:
             s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
-                               cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm)
+                               cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm,
+                               order=seq_order)
             candidates[s.label] = s
             if name == "band" and plan.cooling and machine.cooling.min_layer_time_s > 0:
                 # the same bands with cooling groups (small parts share their layers' cooling time)
@@ -224,7 +231,8 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         # the chosen order once more through the TSP stage (a Result per band of 2+ parts)
         again = build_schedule(timings, z, clearance, machine, ms, strategy=chosen.strategy,
                                band_height_mm=chosen.band_height_mm, cooling=plan.cooling,
-                               heights_mm=heights_mm, groups=chosen.groups is not None, driver=driver)
+                               heights_mm=heights_mm, groups=chosen.groups is not None, driver=driver,
+                               order=seq_order)
         if again.total_s <= chosen.total_s + 1e-9:
             chosen = candidates[chosen.label] = again
     else:

@@ -10,7 +10,8 @@ Strategies:
     safety), and the scheduler also tries ``dz / m`` for the ``band_divisors`` m: shorter bands
     mean more moves but longer pauses between a small part's layers, i.e. less cooling slowdown;
 ``sequential``
-    one part after another (every part but the last below the gantry clearance).
+    one part after another, in the order :func:`hybridfab.additive.strategy.sequential_order`
+    gives (no head box reaches a finished part while a later one is printed).
 
 Within a band the order of the parts is an open TSP path over the blocks, starting where the
 previous band ended (so the direction alternates by itself where that helps): the TSP stage's
@@ -134,12 +135,8 @@ def strategy_options(bboxes, heights_mm, machine: Machine, *, names, z_clearance
         return out
     from hybridfab.additive.strategy import sequential_order
 
-    _, top, why = sequential_order(H, machine, z_clearance_mm, names)
-    if why:
-        out["sequential"] = why
-    else:
-        why = _separated(bb, reaching_boxes(machine.head.boxes, top, z_clearance_mm), xy_margin_mm, names)
-        out["sequential"] = f"parts too close for one by one: {why}" if why else [None]
+    _, _, why = sequential_order(H, machine, z_clearance_mm, names, bb, margin_mm=xy_margin_mm)
+    out["sequential"] = why if why else [None]
     return out
 
 
@@ -332,11 +329,12 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
                    band_height_mm: float | None = None, cooling: bool = True,
                    min_layer_time_s: float | None = None, tsp_solver: str | None = None,
                    time_limit_s: float = 2.0, start=None, heights_mm=None, groups: bool = False,
-                   driver=None) -> Schedule:
+                   driver=None, order=None) -> Schedule:
     """Order the layers of every part by ``strategy`` and time the result (see the module doc).
 
     groups : band strategy only -- parts of a band may share their layers' cooling time
         (:mod:`hybridfab.additive.cooling_groups`)
+    order : sequential only -- the parts' print order (default: shortest first)
     driver : a :class:`~hybridfab.driver.Driver` whose tsp stage orders the bands (when there are
         at most ``STAGE_MAX_BANDS``); None with ``tsp_solver``: a driver of that one solver
         and ``time_limit_s``; neither: the fast evaluator only
@@ -349,8 +347,7 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
     timer = MoveTimer(machine, settings)
     live = [np.array([np.isfinite(t.start[0]) for t in tk], dtype=bool) for tk in timings]
     z = [np.asarray(zk, dtype=float) for zk in z]
-    order = None
-    if strategy == "sequential":
+    if strategy == "sequential" and order is None:
         H = np.asarray(heights_mm if heights_mm is not None else [zk.max() if len(zk) else 0 for zk in z])
         order = list(np.argsort(H, kind="stable"))
     bands = _bands(z, live, strategy, band_height_mm, order)

@@ -32,7 +32,7 @@ import numpy as np
 
 from hybridfab.additive.collision import head_growth_mm, reaching_boxes
 from hybridfab.errors import UserError
-from hybridfab.machine import Machine
+from hybridfab.machine import HeadBox, Machine
 
 STRATEGY_NAMES = ("layer", "band", "sequential")
 Z_HOP_MM = 0.4
@@ -47,6 +47,7 @@ class StrategyChoice:
     boxes: tuple[str, ...] = ()              # head boxes the regions are grown by
     order: tuple[int, ...] = ()              # sequential: part print order (shortest first)
     estimate_s: float = 0.0                  # estimated inter-part travel time
+    column_gap_mm: float | None = None       # sequential with parts above a box: Y column, this gap
     reason: str = ""
     alternatives: dict = field(default_factory=dict)  # name -> estimate_s or why infeasible
 
@@ -55,6 +56,7 @@ class StrategyChoice:
                 "band_height_mm": self.band_height_mm, "growth_mm": list(self.growth_mm),
                 "boxes": list(self.boxes), "order": list(self.order),
                 "estimate_s": self.estimate_s, "reason": self.reason,
+                "column_gap_mm": self.column_gap_mm,
                 "alternatives": self.alternatives}
 
 
@@ -94,23 +96,181 @@ def _band_options(machine: Machine, z_clearance_mm: float) -> list[tuple[float, 
     return out
 
 
-def sequential_order(heights_mm, machine: Machine, z_clearance_mm: float, names) -> tuple[np.ndarray, float, str]:
-    """One by one, shortest first (the tallest last: nothing is printed after it): the order, the
-    tallest part printed before another (the head boxes reaching below it must clear the
-    others), and why the strategy is impossible ('' if it is not). The one feasibility rule of
-    the strategy for both the layout's estimate and the plan's sequencing."""
+@dataclass(frozen=True)
+class SequentialConflict:
+    """Finished part ``earlier`` meets head box ``box`` while part ``later`` is printed."""
+
+    earlier: int
+    later: int
+    box: str
+    z_min_mm: float
+
+
+def _sweep(b: HeadBox, rect, margin_mm: float) -> tuple[float, float, float, float]:
+    """xy region a head box covers while the nozzle is anywhere over ``rect`` (x0, y0, x1, y1)."""
+    x0, y0, x1, y1 = rect
+    if b.spans_x:
+        return -math.inf, y0 + b.y_min_mm - margin_mm, math.inf, y1 + b.y_max_mm + margin_mm
+    return (x0 + b.x_min_mm - margin_mm, y0 + b.y_min_mm - margin_mm,
+            x1 + b.x_max_mm + margin_mm, y1 + b.y_max_mm + margin_mm)
+
+
+def _overlap(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def pair_conflict(i: int, j: int, heights_mm, bboxes, boxes, *, z_clearance_mm: float = 1.0,
+                  margin_mm: float = 1.0) -> HeadBox | None:
+    """The first head box that hits finished part ``i`` (full height) while part ``j`` is
+    printed after it, or None when ``i`` is safe.
+
+    While the nozzle is over j's rectangle at height z (from j's first layer, about 0, up), a
+    box whose lowest point is ``z_min`` above the tip covers ``rect_j (+) box`` (the whole X
+    for a box spanning X) from ``z + z_min`` up. It misses i when i is lower than
+    ``z_min - z_clearance`` (the lowest nozzle height is the binding one) or when i's rectangle
+    is outside that region (grown by ``margin_mm``). The travel into j is lifted above what it
+    passes (:func:`travel_height_mm`), and its last, vertical leg lies over j's rectangle: it is
+    covered by the same region."""
     H = np.asarray(heights_mm, dtype=float)
+    bb = np.asarray(bboxes, dtype=float)
+    tip = HeadBox(name="nozzle tip", z_min_mm=0.0)
+    for b in (tip, *boxes):
+        if H[i] <= b.z_min_mm - z_clearance_mm + 1e-9:
+            continue
+        if _overlap(bb[i], _sweep(b, bb[j], margin_mm)):
+            return b
+    return None
+
+
+def travel_height_mm(p_rect, q_rect, heights_mm, bboxes, boxes, *, hop_mm: float = 1.0,
+                     margin_mm: float = 1.0) -> float:
+    """Lowest travel height from anywhere over ``p_rect`` to anywhere over ``q_rect`` above parts
+    printed to ``heights_mm`` (0: not printed): every box swept over the two rectangles' bounding
+    box clears every part it passes by ``hop_mm``. A bound of the plan's own travel height
+    (:class:`~hybridfab.additive.transitions.Clearance` takes the real straight path)."""
+    H = np.asarray(heights_mm, dtype=float)
+    bb = np.asarray(bboxes, dtype=float)
+    span = (min(p_rect[0], q_rect[0]), min(p_rect[1], q_rect[1]),
+            max(p_rect[2], q_rect[2]), max(p_rect[3], q_rect[3]))
+    need = 0.0
+    tip = HeadBox(name="nozzle tip", z_min_mm=0.0)
+    for b in (tip, *boxes):
+        region = _sweep(b, span, margin_mm)
+        for k in np.flatnonzero(H > 0):
+            if _overlap(bb[k], region):
+                need = max(need, float(H[k]) + hop_mm - b.z_min_mm)
+    return need
+
+
+def sequential_order(heights_mm, machine: Machine, z_clearance_mm: float, names, bboxes=None, *,
+                     sizes_mm=None, margin_mm: float = 1.0, hop_mm: float = 1.0
+                     ) -> tuple[np.ndarray, float, str]:
+    """One by one: the print order, the tallest part printed before another (the head boxes
+    reaching below it must clear the others), and why the strategy is impossible ('' if it is
+    not). The one feasibility rule of the strategy for the layout's estimate and the plan.
+
+    With the parts' rectangles ``bboxes`` ((n, 4) xmin, ymin, xmax, ymax in the bed frame) the
+    rule is exact for the head boxes: for every pair printed in that order, :func:`pair_conflict`
+    finds no box. A pair safe in one order only fixes that order; a pair safe in neither makes
+    the plate infeasible (the reason names the pair and the box). The order is a topological
+    order of those constraints, shortest part first among the free ones (then by Y), so the
+    tallest parts go last; the travel between consecutive parts must stay below the machine's Z
+    travel (:func:`travel_height_mm`).
+
+    Without positions (the layout's estimate, before packing) the parts taller than a box's
+    reach must be put in a column along Y in print order with gaps of the boxes' Y reach
+    (:func:`column_gap_mm`); ``sizes_mm`` ((n, 2)) says whether that column fits on the bed.
+    Without sizes either: every part but the last below the gantry clearance."""
+    H = np.asarray(heights_mm, dtype=float)
+    n = len(H)
     order = np.argsort(H, kind="stable")
+    if n == 0:
+        return order, 0.0, ""
+    boxes = machine.head.boxes
     gantry = machine.gantry_clearance_mm
     limit = gantry - z_clearance_mm
-    earlier = order[:-1]
-    too_tall = [int(i) for i in earlier if H[i] > limit + 1e-9]
-    if too_tall:
-        i = max(too_tall, key=lambda k: H[k])
-        return order, float("nan"), (f"sequential printing needs every part but the last below the gantry "
-                                     f"clearance {gantry:g} mm - {z_clearance_mm:g} mm of machine "
-                                     f"{machine.name!r}; {names[i]} is {H[i]:.1f} mm tall")
-    return order, float(H[earlier].max()) if len(earlier) else 0.0, ""
+    if bboxes is None:
+        earlier = order[:-1]
+        too_tall = [int(i) for i in earlier if H[i] > limit + 1e-9]
+        top = float(H[earlier].max()) if len(earlier) else 0.0
+        if not too_tall:
+            return order, top, ""
+        if sizes_mm is None:
+            i = max(too_tall, key=lambda k: H[k])
+            return order, float("nan"), (f"sequential printing needs every part but the last below the "
+                                         f"gantry clearance {gantry:g} mm - {z_clearance_mm:g} mm of machine "
+                                         f"{machine.name!r} unless the parts stand in a column along Y; "
+                                         f"{names[i]} is {H[i]:.1f} mm tall")
+        S = np.asarray(sizes_mm, dtype=float)
+        gap = column_gap_mm(machine, top, z_clearance_mm, margin_mm)
+        need = float(S[:, 1].sum() + gap * (n - 1))
+        if need > machine.bed.y_mm + 1e-9 or S[:, 0].max() > machine.bed.x_mm + 1e-9:
+            i = max(too_tall, key=lambda k: H[k])
+            return order, float("nan"), (f"{names[i]} is {H[i]:.1f} mm tall, above the gantry clearance "
+                                         f"{gantry:g} mm - {z_clearance_mm:g} mm of machine {machine.name!r}: "
+                                         f"the {n} parts must stand in a column along Y with {gap:g} mm gaps, "
+                                         f"which needs {need:.1f} mm of the {machine.bed.y_mm:g} mm bed depth")
+        return order, top, ""
+    bb = np.asarray(bboxes, dtype=float)
+    kw = dict(z_clearance_mm=z_clearance_mm, margin_mm=margin_mm)
+    before: list[set[int]] = [set() for _ in range(n)]     # parts that must be printed before k
+    for a in range(n):
+        for b in range(a + 1, n):
+            ab = pair_conflict(a, b, H, bb, boxes, **kw)   # a finished while b is printed
+            ba = pair_conflict(b, a, H, bb, boxes, **kw)
+            if ab is not None and ba is not None:
+                lo, hi = (a, b) if H[a] <= H[b] else (b, a)
+                box = ab if lo == a else ba
+                return order, float("nan"), (
+                    f"{names[lo]} and {names[hi]} cannot be printed one after the other in either "
+                    f"order: head box {box.name!r} ({box.z_min_mm:g} mm above the tip) reaches "
+                    f"{names[lo]} ({H[lo]:.1f} mm tall) while {names[hi]} is printed; move them "
+                    f"apart along Y")
+            if ab is not None:
+                before[a].add(b)
+            elif ba is not None:
+                before[b].add(a)
+    import heapq
+
+    key = [(float(H[k]), float(bb[k, 1]), k) for k in range(n)]
+    heap = [key[k] for k in range(n) if not before[k]]
+    heapq.heapify(heap)
+    done: list[int] = []
+    waiting = {k: set(before[k]) for k in range(n)}
+    while heap:
+        _, _, k = heapq.heappop(heap)
+        done.append(k)
+        for m in range(n):
+            if k in waiting[m]:
+                waiting[m].discard(k)
+                if not waiting[m] and m not in done:
+                    heapq.heappush(heap, key[m])
+    if len(done) < n:
+        rest = [k for k in range(n) if k not in done]
+        a = rest[0]
+        b = next(iter(waiting[a]))
+        return order, float("nan"), (f"no one-by-one order exists: {names[a]} must be printed after "
+                                     f"{names[b]} and, through the other parts, before it")
+    order = np.array(done, dtype=int)
+    Hs = np.zeros(n)
+    z_max = machine.limits[2][1]
+    for p, q in zip(order[:-1], order[1:]):
+        Hs[p] = H[p]
+        zt = travel_height_mm(bb[p], bb[q], Hs, bb, boxes, hop_mm=hop_mm, margin_mm=margin_mm)
+        if zt > z_max + 1e-9:
+            return order, float("nan"), (f"the travel from {names[p]} to {names[q]} must lift to "
+                                         f"{zt:.1f} mm, above the {z_max:g} mm Z travel of machine "
+                                         f"{machine.name!r}")
+    return order, float(H[order[:-1]].max()) if n > 1 else 0.0, ""
+
+
+def column_gap_mm(machine: Machine, top_mm: float, z_clearance_mm: float = 1.0,
+                  margin_mm: float = 1.0) -> float:
+    """Y gap between consecutive parts of a one-by-one column: the largest Y reach of the head
+    boxes that reach below ``top_mm`` (the tallest part printed before another), plus the margin."""
+    reach = [max(abs(b.y_min_mm), abs(b.y_max_mm)) for b in machine.head.boxes
+             if b.z_min_mm < top_mm + z_clearance_mm]
+    return (max(reach) + margin_mm) if reach else 0.0
 
 
 def evaluate_strategies(heights_mm, sizes_mm, machine: Machine, *, spacing_mm: float,
@@ -161,21 +321,26 @@ def evaluate_strategies(heights_mm, sizes_mm, machine: Machine, *, spacing_mm: f
             best = c
     out["band"] = best if best is not None else why_band
     # one by one, shortest first (the tallest last: nothing is printed after it)
-    order, top, why = sequential_order(H, machine, z_clearance_mm, names)
+    order, top, why = sequential_order(H, machine, z_clearance_mm, names, sizes_mm=S)
     if why:
         out["sequential"] = why
     else:
         boxes = reaching_boxes(machine.head.boxes, top, z_clearance_mm)
         g = head_growth_mm(boxes)
-        if not fits(g):
+        column = None
+        if n > 1 and top > machine.gantry_clearance_mm - z_clearance_mm + 1e-9:
+            # the gantry reaches the earlier parts: a column along Y in print order
+            column = max(column_gap_mm(machine, top, z_clearance_mm), 2 * float(g[1]) + spacing_mm)
+        if column is None and not fits(g):
             out["sequential"] = (f"sequential printing grows the regions by "
                                  f"{', '.join(b.name for b in boxes)} and they do not fit on the bed")
         else:
             est = sum(move_s(g) + t.z(float(H[i])) for i in order[:-1]) if n > 1 else 0.0
+            where = f"; a column along Y with {column:g} mm gaps" if column is not None else ""
             out["sequential"] = StrategyChoice(
                 "sequential", (float(g[0]), float(g[1])), boxes=tuple(b.name for b in boxes),
-                order=tuple(int(i) for i in order), estimate_s=float(est),
-                reason=f"{max(n - 1, 0)} inter-part moves (one per part)")
+                order=tuple(int(i) for i in order), estimate_s=float(est), column_gap_mm=column,
+                reason=f"{max(n - 1, 0)} inter-part moves (one per part){where}")
     return out
 
 
