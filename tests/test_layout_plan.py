@@ -31,7 +31,10 @@ def test_band_height_and_growth_from_head_geometry():
     assert band.band_height_mm == 19 and band.growth_mm == (10, 10) and band.boxes == ("extruder",)
     assert band.band_heights_mm[:2] == (19, 38) and band.band_heights_mm[-1] == 100
     assert s["layer"].growth_mm == (0, 0)
-    assert "tower" not in s["sequential"] and "100.0 mm tall" in s["sequential"]
+    # two towers taller than the gantry clearance: one by one in a column along Y, the gap the
+    # gantry's Y reach (20 mm + 1 mm margin) or the grown regions' (2 x 10 + 6 mm), whichever is more
+    seq = s["sequential"]
+    assert seq.order == (0, 1) and seq.column_gap_mm == 26 and "column along Y" in seq.reason
     # the gantry machine: bands under the carriage (39 mm, heater grows) or under the gantry
     # (119 mm, heater and carriage grow); tall parts prefer fewer bands if they fit
     g = evaluate_strategies([300, 300], [[50, 50], [50, 50]], GANTRY, spacing_mm=6)["band"]
@@ -50,10 +53,11 @@ def test_auto_prefers_sequential_for_short_parts_and_says_why():
 
 
 def test_infeasible_requests_name_the_part_and_the_limit():
-    with pytest.raises(UserError, match=r"strategy 'sequential' is impossible.*gantry clearance 20 mm.*"
-                                        r"tower #1 is 100.0 mm tall"):
-        choose_strategy("sequential", [100, 100], [[34, 34]] * 2, DESKTOP, spacing_mm=6,
-                        names=["tower #1", "tower #2"])
+    # six 100 mm towers need 6 x 34 + 5 x 21 mm of Y in a column: more than the 210 mm bed
+    with pytest.raises(UserError, match=r"strategy 'sequential' is impossible.*tower #1 is 100.0 mm tall.*"
+                                        r"gantry clearance 20 mm.*column along Y.*309.0 mm of the 210 mm"):
+        choose_strategy("sequential", [100] * 6, [[34, 34]] * 6, DESKTOP, spacing_mm=6,
+                        names=[f"tower #{k}" for k in range(1, 7)])
     with pytest.raises(UserError, match="giant is 300.0 mm tall, above the 210 mm build height"):
         choose_strategy("layer", [300], [[10, 10]], DESKTOP, spacing_mm=6, names=["giant"])
 
@@ -113,8 +117,9 @@ def test_layout_command_writes_every_output(tmp_path):
     assert main(["layout", str(job), "--out", str(out), "--quiet"]) == 0
     d = json.loads((out / "layout.json").read_text())
     assert d["bed"]["x_mm"] == 250 and d["bed"]["y_mm"] == 210
-    assert d["strategy"]["name"] == "band" and d["strategy"]["band_heights_mm"][0] == 19
-    assert "gantry clearance" in d["strategy"]["reason"]
+    # taller than the gantry clearance, yet one by one: a column along Y, 26 mm apart
+    assert d["strategy"]["name"] == "sequential" and d["strategy"]["column_gap_mm"] == 26
+    assert "column along Y" in d["strategy"]["reason"]
     assert {r["stage"] for r in d["results"]} == {"pack"}
     src = trimesh.load(tmp_path / "tower101.stl")
     rects = []
@@ -154,6 +159,7 @@ mesh = "pawn.stl"
 copies = 2
 orient = [0, 0, 30]
 [layout]
+strategy = "band"      # the packer's chain (one by one would stand them in a column)
 solver = ["cpsat", "ga"]
 metric = "euclidean"
 time_limit_s = 1.5
