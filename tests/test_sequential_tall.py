@@ -1,0 +1,221 @@
+"""One by one with parts taller than the gantry clearance: the pairwise rule, the Y column, the
+verifier's gantry band."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import trimesh
+
+from hybridfab.additive.layout import column_centres
+from hybridfab.additive.plan import StrategyImpossible, move_settings, order_islands, plan_plate
+from hybridfab.additive.slicing import slice_mesh
+from hybridfab.additive.strategy import column_gap_mm, pair_conflict, sequential_order
+from hybridfab.config.plan import PlanSettings
+from hybridfab.config.slicing import SliceSettings
+from hybridfab.gcode.parser import parse_gcode
+from hybridfab.gcode.verify import Verifier
+from hybridfab.machine import Head, load_machine
+from hybridfab.toolpath import Plate
+
+DESKTOP = load_machine("desktop")
+SLICE = SliceSettings(perimeters=1, top_layers=1, bottom_layers=1, infill_density=0.2, layer_height_mm=0.3,
+                      first_layer_height_mm=0.3)
+FAST = PlanSettings(estimate=False, tsp_solver=None, band_divisors=(1,))
+
+
+def low_gantry(clearance_mm: float):
+    """The desktop profile with the gantry lowered, so that few-mm parts are "tall"."""
+    boxes = tuple(dataclasses.replace(b, z_min_mm=clearance_mm) if b.spans_x else b for b in DESKTOP.head.boxes)
+    return dataclasses.replace(DESKTOP, head=Head(boxes))
+
+
+def make_plate(shapes, machine):
+    """shapes: (kind, size_mm, height_mm, x, y) -> a sliced Plate, names, footprints, heights."""
+    parts = []
+    for i, (_, size, h, x, y) in enumerate(shapes):
+        mesh = trimesh.creation.box((size, size, h))
+        mesh.apply_translation((x, y, h / 2))
+        parts.append(order_islands(slice_mesh(mesh, SLICE, machine, name=f"p{i}", cooling=False)))
+    return Plate(parts), [p.name for p in parts], [p.footprint() for p in parts], [p.height_mm for p in parts]
+
+BOXES = DESKTOP.head.boxes          # extruder +-20 mm from the tip, gantry y -20..20 from 20 mm
+
+
+def rect(x, y, size=34.0):
+    return (x, y, x + size, y + size)
+
+
+def test_a_tall_part_behind_beside_or_in_front_of_the_next():
+    H = [100.0, 100.0]
+    a = rect(100, 100)
+    # behind (larger Y), 25 mm apart: outside the gantry's 20 mm band (+1 mm margin)
+    assert pair_conflict(0, 1, H, [a, rect(100, 159)], BOXES) is None
+    # in front (smaller Y), 25 mm apart: the same
+    assert pair_conflict(0, 1, H, [a, rect(100, 41)], BOXES) is None
+    # beside in X, 60 mm away: the extruder misses, the gantry spans X and hits
+    b = pair_conflict(0, 1, H, [a, rect(194, 100)], BOXES)
+    assert b is not None and b.name == "gantry"
+    # in front but only 15 mm away: the extruder box (from the tip up) hits first
+    b = pair_conflict(0, 1, H, [a, rect(100, 51)], BOXES)
+    assert b is not None and b.name == "extruder"
+    # a short finished part (10 mm, below the gantry's 20 mm - 1 mm) beside the next is safe
+    assert pair_conflict(0, 1, [10.0, 100.0], [a, rect(194, 100)], BOXES) is None
+    # ... but not the other way round: the rule depends on the order
+    assert pair_conflict(1, 0, [10.0, 100.0], [a, rect(194, 100)], BOXES).name == "gantry"
+
+
+def test_order_follows_the_pairwise_constraints():
+    # the tall part stands beside the short one (same Y band): the short one must go first even
+    # though it is listed second; the third part is behind in Y and goes last (tallest)
+    H = [100.0, 10.0, 120.0]
+    bb = [rect(100, 40), rect(194, 40), rect(100, 150)]
+    order, top, why = sequential_order(H, DESKTOP, 1.0, ["tall", "short", "back"], bb)
+    assert why == "" and list(order) == [1, 0, 2] and top == 100
+    # two tall parts side by side in X: no order works; the reason names the pair and the box
+    order, _, why = sequential_order([100.0, 90.0], DESKTOP, 1.0, ["left", "right"],
+                                     [rect(20, 80), rect(190, 80)])
+    assert "right and left cannot be printed one after the other in either order" in why
+    assert "head box 'gantry' (20 mm above the tip)" in why and "move them apart along Y" in why
+
+
+def test_column_layout_separates_every_ordered_pair():
+    sizes = np.array([[34.0, 34.0], [20.0, 30.0], [34.0, 34.0]])
+    H = [100.0, 60.0, 80.0]
+    gap = column_gap_mm(DESKTOP, 80.0)
+    assert gap == 21
+    order, _, why = sequential_order(H, DESKTOP, 1.0, ["a", "b", "c"], sizes_mm=sizes)
+    assert why == "" and list(order) == [1, 2, 0]
+    c = column_centres(sizes, order, gap, (250.0, 210.0), 3.0)
+    bb = np.c_[c - sizes / 2, c + sizes / 2]
+    assert np.all(bb[:, :2] >= 3 - 1e-9) and np.all(bb[:, 2] <= 247) and np.all(bb[:, 3] <= 207)
+    # printed in order along Y: no box reaches an earlier part
+    for i, j in zip(order[:-1], order[1:]):
+        assert bb[j, 1] - bb[i, 3] == pytest.approx(gap)
+    o2, _, why = sequential_order(H, DESKTOP, 1.0, ["a", "b", "c"], bb)
+    assert why == "" and list(o2) == list(order)
+    # the column does not fit: the reason says how much Y it needs
+    assert column_centres(np.tile([34.0, 34.0], (6, 1)), range(6), gap, (250.0, 210.0), 3.0) is None
+
+
+def _square(x0, y0, size, z):
+    pts = [(x0, y0), (x0 + size, y0), (x0 + size, y0 + size), (x0, y0 + size), (x0, y0)]
+    return [f"G1 X{x:.2f} Y{y:.2f} Z{z:.2f} E0.5" for x, y in pts[1:]], pts[0]
+
+
+def _two_part_gcode(b_xy) -> str:
+    """Part A (a 20 mm square wall, 30 mm tall, at x 40 y 50) then part B (one layer) at ``b_xy``."""
+    lines = ["G21", "G90", "M83", "G1 Z0.2 F600"]
+    for k in range(15):
+        z = 0.2 + 2.0 * k
+        body, (x, y) = _square(40, 50, 20, z)
+        lines += [f"G0 X{x:.2f} Y{y:.2f} Z{z:.2f}"] + body
+    lines.append("G0 Z31")
+    bx, by = b_xy
+    body, (x, y) = _square(bx, by, 20, 0.2)
+    lines += [f"G0 X{x:.2f} Y{y:.2f} Z31", "G0 Z0.2"] + body
+    return "\n".join(lines) + "\n"
+
+
+def test_verifier_checks_the_gantry_as_a_band_in_y():
+    v = Verifier(DESKTOP, cell_mm=0.5)
+    # 25 mm behind A in Y and 140 mm away in X: outside the 40 mm band, no violation (a slab
+    # model of the gantry would call this a collision)
+    ok = v.verify(parse_gcode(_two_part_gcode((180, 95))))
+    assert ok.ok, ok.violations[:3]
+    # B moved 10 mm behind A: the gantry, 20 mm above the tip, passes over A's 30 mm
+    bad = v.verify(parse_gcode(_two_part_gcode((180, 80))))
+    assert not bad.ok and set(bad.counts) == {"head_collision"}
+    assert all("'gantry'" in x.message for x in bad.violations)
+
+
+def _sequential_column(machine, heights, size=16.0):
+    """A plate in a one-by-one column (parts far apart in X, so only the gantry's band matters)."""
+    ms = move_settings(FAST, SLICE)
+    order, top, why = sequential_order(heights, machine, 1.0, [f"p{i}" for i in range(len(heights))],
+                                       sizes_mm=np.full((len(heights), 2), size))
+    assert why == ""
+    gap = column_gap_mm(machine, top) + 1.0
+    c = column_centres(np.full((len(heights), 2), size), order, gap, (machine.bed.x_mm, machine.bed.y_mm), 3)
+    c[:, 0] = np.where(np.arange(len(heights)) % 2 == 0, 40.0, 200.0)   # alternate far left / right
+    shapes = [("box", size, h, x, y) for h, (x, y) in zip(heights, c)]
+    plate, names, fps, H = make_plate(shapes, machine)
+    return plan_plate(plate, machine, fps, names, H, FAST, ms, requested="sequential")
+
+
+def test_tall_parts_in_a_column_print_one_by_one_and_verify_clean():
+    machine = low_gantry(5.0)          # 8 mm parts are taller than the 5 mm gantry clearance
+    out = _sequential_column(machine, [8.0, 8.0, 6.0])
+    assert out.schedule.strategy == "sequential" and out.schedule.transitions == 2
+    assert out.verdict.ok, out.verdict.violations[:3]
+
+
+def _centre_y(text: str, part: int) -> float:
+    m = parse_gcode(text).moves
+    return float(np.mean(m.end[m.part == part, 1]))
+
+
+def test_verifier_catches_a_planned_part_moved_into_the_band():
+    machine = low_gantry(5.0)
+    out = _sequential_column(machine, [8.0, 8.0])
+    assert out.verdict.ok
+    lines = out.gcode.splitlines()
+    second = out.schedule.sequence[-1][0]
+    label = f"printing object p{second}"
+    start = next(i for i, t in enumerate(lines) if label in t)
+    # the second part moves 12 mm toward the first in Y: now inside the gantry's band
+    first = out.schedule.sequence[0][0]
+    dy = -12.0 if _centre_y(out.gcode, second) > _centre_y(out.gcode, first) else 12.0
+
+    def shift(t):
+        return re.sub(r"(?<=\sY)(-?\d+\.?\d*)", lambda m: f"{float(m.group(1)) + dy:.3f}", t) \
+            if t.startswith(("G0 ", "G1 ")) else t
+
+    moved = "\n".join(lines[:start] + [shift(t) for t in lines[start:]]) + "\n"
+    v = Verifier(machine).verify(parse_gcode(moved))
+    assert not v.ok and "head_collision" in v.counts
+    assert any("'gantry'" in x.message for x in v.violations)
+
+
+@st.composite
+def tall_plates(draw):
+    n = draw(st.integers(2, 3))
+    cells = draw(st.permutations(range(8)))[:n]
+    shapes = []
+    for c in cells:
+        size = draw(st.floats(4.0, 8.0))
+        h = draw(st.sampled_from([1.0, 2.2, 4.0, 7.0]))
+        x, y = 30 + 60 * (c % 4), 30 + 40 * (c // 4) + draw(st.floats(0, 30))
+        shapes.append(("box", size, h, x, y))
+    return shapes
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(tall_plates())
+def test_every_sequential_plan_verifies_clean(shapes):
+    """Parts above and below a 3 mm gantry clearance anywhere on the bed: the planner's one-by-one
+    plan (when it finds one) has n - 1 transitions and the independent verifier finds nothing."""
+    machine = low_gantry(3.0)
+    plate, names, fps, H = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    try:
+        out = plan_plate(plate, machine, fps, names, H, FAST, ms, requested="sequential")
+    except StrategyImpossible as exc:
+        assert "cannot be printed one after the other" in str(exc) or "no one-by-one order" in str(exc)
+        return
+    assert out.schedule.transitions == len(shapes) - 1
+    assert out.verdict.ok, out.verdict.violations[:3]
+
+
+def test_unchanged_rule_for_a_machine_without_a_gantry_band():
+    # the gantry made a slab (Y reach beyond the bed): the old rule falls out of the exact one
+    boxes = tuple(dataclasses.replace(b, y_min_mm=-500, y_max_mm=500) if b.spans_x else b for b in BOXES)
+    m = dataclasses.replace(DESKTOP, head=dataclasses.replace(DESKTOP.head, boxes=boxes))
+    _, _, why = sequential_order([100.0, 100.0], m, 1.0, ["a", "b"], [rect(100, 10), rect(100, 160)])
+    assert "head box 'gantry'" in why
