@@ -8,15 +8,16 @@ import re
 
 import numpy as np
 import pytest
+import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import trimesh
-
 from hybridfab.additive.layout import column_centres
 from hybridfab.additive.plan import StrategyImpossible, move_settings, order_islands, plan_plate
+from hybridfab.additive.sequence import descend_early
 from hybridfab.additive.slicing import slice_mesh
 from hybridfab.additive.strategy import column_gap_mm, pair_conflict, sequential_order
+from hybridfab.additive.transitions import Clearance, MoveTimer, move_waypoints
 from hybridfab.config.plan import PlanSettings
 from hybridfab.config.slicing import SliceSettings
 from hybridfab.gcode.parser import parse_gcode
@@ -154,6 +155,36 @@ def test_tall_parts_in_a_column_print_one_by_one_and_verify_clean():
     out = _sequential_column(machine, [8.0, 8.0, 6.0])
     assert out.schedule.strategy == "sequential" and out.schedule.transitions == 2
     assert out.verdict.ok, out.verdict.violations[:3]
+    # the travel into the next part lifts above the part just finished (+ 1 mm hop), no higher,
+    # and goes down as soon as the boxes clear it: its third waypoint lies before the target
+    sched = out.schedule
+    for i in np.flatnonzero(sched.inter):
+        W = sched.waypoints[i]
+        prev = sched.sequence[i - 1][0]
+        assert W[1, 2] == pytest.approx([8.0, 8.0, 6.0][prev] + 1.0, abs=0.35)
+        assert np.linalg.norm(W[2, :2] - W[3, :2]) > 1.0 and W[3, 2] < W[2, 2]
+
+
+def test_early_descent_is_shorter_and_safe():
+    machine = low_gantry(5.0)
+    shapes = [("box", 16.0, 8.0, 40.0, 40.0), ("box", 16.0, 6.0, 200.0, 120.0)]
+    plate, names, fps, H = make_plate(shapes, machine)
+    clearance = Clearance(fps, machine)
+    p = np.array([40.0, 40.0, 8.0])
+    q = np.array([200.0, 120.0, 0.3])
+    W = move_waypoints(p, q, 9.0)
+    E = descend_early(W, clearance, np.array([8.0, 0.0]), 1.0)
+    # lowered once the gantry's band (20 mm + 1 mm margin, 5 mm above the tip) has left the
+    # 8 mm part 0 (y up to about 48) behind: at about y = 69, not at the target
+    assert np.allclose(E[[0, 1, 3]], W[[0, 1, 3]]) and E[2, 2] == 9.0
+    assert E[2, 1] == pytest.approx(fps[0].bounds[3] + 21, abs=0.1)
+    timer = MoveTimer(machine, move_settings(FAST, SLICE))
+    t = timer.times(np.array([W, E]), np.array([True, True]))
+    assert t[1] < t[0]
+    # a target under a box's reach of a finished part: no early descent (the move stays as it is)
+    near = np.array([40.0, 62.0, 0.3])
+    W2 = move_waypoints(p, near, 9.0)
+    assert np.array_equal(descend_early(W2, clearance, np.array([8.0, 0.0]), 1.0), W2)
 
 
 def _centre_y(text: str, part: int) -> float:

@@ -297,6 +297,37 @@ def _band_orders(bands, timings, z, cur, orderer: _Orderer, use_stage: bool, cle
     return out
 
 
+def descend_early(W: np.ndarray, clearance: Clearance, H: np.ndarray, hop_mm: float,
+                  steps: int = 12) -> np.ndarray:
+    """The move ``W`` (p, lifted p, lifted q, q) lowered as soon as nothing needs the height:
+    p, lifted p, the first point r of the travel from which the straight way on to q needs no
+    lift above q (:meth:`Clearance.required_mm` from r to q at most q's height), then straight
+    down and across to q. Every box over that last leg is at least as high as over q, where
+    nothing is reached, so the leg is safe; the height is only what the boxes require on the way.
+    ``W`` unchanged when the travel is not above q or no such r exists (bisection on the travel,
+    ``steps`` halvings; the required height only falls as r nears q)."""
+    p, q = W[0], W[3]
+    z_t = float(W[2, 2])
+    if z_t <= q[2] + 1e-9 or np.hypot(*(q[:2] - p[:2])) < 1e-6:
+        return W
+    if clearance.required_mm(q, q, H, hop_mm) > q[2] + 1e-9:
+        return W
+    lo, hi = 0.0, 1.0            # r(hi) is safe
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        r = p + (q - p) * mid
+        if clearance.required_mm(r, q, H, hop_mm) <= q[2] + 1e-9:
+            hi = mid
+        else:
+            lo = mid
+    r = p[:2] + (q[:2] - p[:2]) * hi
+    if hi >= 1.0 - 1e-9:
+        return W
+    out = W.copy()
+    out[2] = [r[0], r[1], z_t]
+    return out
+
+
 def _bands(z: list[np.ndarray], live: list[np.ndarray], strategy: str, dz: float | None, order=None):
     """Bands as lists of blocks (part, [layer indices])."""
     n = len(z)
@@ -398,6 +429,8 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
             if same:     # the own part only needs the nozzle above its last layer
                 req = max(req, H[k])
             W[i] = move_waypoints(p, q, max(req, p[2], q[2]))
+            if strategy == "sequential" and not same:
+                W[i] = descend_early(W[i], clearance, H, settings.z_hop_mm)
             has_move[i] = True
             retract[i] = (not same) or np.hypot(*(q[:2] - p[:2])) >= settings.retract_min_travel_mm
             inter[i] = kp is not None and not same
