@@ -1,6 +1,7 @@
 """Print-plan benchmark: inter-part transitions, their time and the total time with cooling,
-layer-by-layer vs band vs sequential, on plates of 2, 5 and 16 parts on the desktop bed
-(250 x 210 mm, 20 mm gantry clearance); our slicing, and ``resequence`` of PrusaSlicer's
+layer-by-layer vs band vs sequential, on plates of 2, 5 and 16 parts up to 100 mm tall on the
+desktop bed (250 x 210 mm; the gantry a 40 mm band in Y from 20 mm above the tip: parts taller
+than that print one by one in a column along Y when the column fits); our slicing, and ``resequence`` of PrusaSlicer's
 layer-by-layer G-code of the same placed parts where ``prusa-slicer`` is installed.
 
 Transition time is counted move by move with the ``stop`` model (rest-to-rest trapezoids at the
@@ -11,6 +12,7 @@ desktop's 150 mm/s travel and 1500 mm/s² in XY, 12 mm/s in Z), as the planner c
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -103,6 +105,15 @@ def main(out_dir: Path) -> None:
             data = run_plan(job, out_dir / tag / "ours", compare=True, quiet=True, report=write_report)
             plan_s = time.perf_counter() - t0
             rows += _row(name, "ours", data, plan_s)
+            seq = data["comparison"].get("sequential", {})
+            if "transitions" in seq and data["strategy"]["label"] != "sequential":
+                # one by one is feasible but not the fastest: plan and verify it too
+                t0 = time.perf_counter()
+                sj = dataclasses.replace(job, plan=dataclasses.replace(job.plan, strategy="sequential"))
+                d_seq = run_plan(sj, out_dir / tag / "ours_sequential", quiet=True, report=None)
+                rows.append({"plate": name, "source": "ours", "strategy": "(plan)",
+                             "verified": d_seq["verdict"]["ok"], "planning_s": time.perf_counter() - t0,
+                             "chosen_label": d_seq["strategy"]["label"] + " (requested)"})
             if prusa:
                 layout = plan_layout(job)
                 p3, _ = write_plate(layout, Path(td))
@@ -137,7 +148,7 @@ def main(out_dir: Path) -> None:
                          f"{r['transitions']} | {r['transition_s'] / 60:.3f} | {r['print_s'] / 60:.2f} | "
                          f"{r['cooling_s'] / 60:.2f} | {r['total_s'] / 60:.2f} | {vs} |")
         elif "infeasible" in r:
-            lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']} | impossible: {r['infeasible'][:80]} |||||| ")
+            lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']} | impossible: {r['infeasible'][:160]} |||||| ")
         elif "planning_s" in r:
             lines.append(f"| {r['plate']} | {r['source']} | plan: {r['chosen_label']}, verified "
                          f"{'OK' if r['verified'] else 'FAILED'}, planning {r['planning_s']:.1f} s |||||||")

@@ -250,3 +250,23 @@ def test_unchanged_rule_for_a_machine_without_a_gantry_band():
     m = dataclasses.replace(DESKTOP, head=dataclasses.replace(DESKTOP.head, boxes=boxes))
     _, _, why = sequential_order([100.0, 100.0], m, 1.0, ["a", "b"], [rect(100, 10), rect(100, 160)])
     assert "head box 'gantry'" in why
+
+
+def test_two_tower_example_lays_out_one_by_one_on_the_desktop_bed():
+    from pathlib import Path
+
+    from hybridfab.additive.layout import plan_layout
+    from hybridfab.config.job import load_job
+
+    job = load_job(Path(__file__).parents[1] / "examples" / "layout" / "two_towers.toml")
+    lay = plan_layout(job)
+    assert lay.strategy.name == "sequential" and lay.strategy.column_gap_mm == 26
+    bb = np.array([p.min_rect for p in lay.parts])
+    H = [p.height_mm for p in lay.parts]
+    assert min(H) > 99
+    # along Y, 26 mm apart, inside the 250 x 210 mm bed; the exact rule accepts the placement
+    lo, hi = sorted(range(2), key=lambda k: bb[k, 1])
+    assert bb[hi, 1] - bb[lo, 3] == pytest.approx(26, abs=1e-6)
+    assert bb[:, :2].min() >= 0 and bb[:, 2].max() <= 250 and bb[:, 3].max() <= 210
+    order, _, why = sequential_order(H, lay.machine, 1.0, ["a", "b"], bb)
+    assert why == "" and len(order) == 2

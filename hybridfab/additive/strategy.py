@@ -331,7 +331,12 @@ def evaluate_strategies(heights_mm, sizes_mm, machine: Machine, *, spacing_mm: f
         if n > 1 and top > machine.gantry_clearance_mm - z_clearance_mm + 1e-9:
             # the gantry reaches the earlier parts: a column along Y in print order
             column = max(column_gap_mm(machine, top, z_clearance_mm), 2 * float(g[1]) + spacing_mm)
-        if column is None and not fits(g):
+            depth = float(S[:, 1].sum() + column * (n - 1))
+        if column is not None and depth > machine.bed.y_mm + 1e-9:
+            out["sequential"] = (f"the parts taller than the gantry clearance {machine.gantry_clearance_mm:g} mm "
+                                 f"- {z_clearance_mm:g} mm must stand in a column along Y with {column:g} mm "
+                                 f"gaps, which needs {depth:.1f} mm of the {machine.bed.y_mm:g} mm bed depth")
+        elif column is None and not fits(g):
             out["sequential"] = (f"sequential printing grows the regions by "
                                  f"{', '.join(b.name for b in boxes)} and they do not fit on the bed")
         else:
