@@ -13,9 +13,12 @@
     band heights are the non-spanning boxes' heights (minus the clearance, a box at exactly
     the band height never reaches) and the gantry's: each trades bigger regions for fewer bands.
 ``sequential``
-    one part after another, shortest first: while part j is printed, the earlier parts stand at
-    full height. Every box lower than the tallest earlier part grows the regions, and every
-    part but the last must stay below the gantry clearance.
+    one part after another: while part j is printed, the earlier parts stand at full height. A
+    finished part is safe when it is lower than a box's lowest point, or outside the region the
+    box covers over j (the gantry spans X but covers only a band in Y): an order-dependent rule
+    per pair (:func:`sequential_order`). Before positions are known, parts taller than the
+    gantry clearance stand in a column along Y in print order (``column_gap_mm``) when it fits
+    on the bed; the other boxes lower than the tallest earlier part grow the regions.
 
 ``choose_strategy`` estimates the inter-part travel time of each feasible strategy (a simple
 model: moves of the average neighbour distance with the machine's travel trapezoid, plus the Z
