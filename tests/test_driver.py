@@ -124,7 +124,9 @@ def test_job_solvers_table_changes_the_chosen_solver_in_plan_json(jobdir, tmp_pa
     assert Driver.for_job(_job(jobdir, "")).chain("tsp") == ("circuit",)      # what runs by default
     job = _job(jobdir, '[solvers]\ntsp = "two_opt"\npack = { chain = ["ga"], time_limit_s = 0.5 }\n',
                name="named.toml")
-    data = run_plan(job.replace(plan=dataclasses.replace(job.plan, verify=False)), tmp_path / "b", quiet=True)
+    # bands: their orders go through the tsp stage (one by one has no band of two parts)
+    data = run_plan(job.replace(plan=dataclasses.replace(job.plan, verify=False, strategy="band")), tmp_path / "b",
+                    quiet=True)
     calls = data["run_log"]["calls"]
     assert [c["solver"] for c in calls if c["key"] == "pack"] == ["ga"]
     band = [c for c in calls if c["key"] == "tsp" and "evaluator" not in c]
