@@ -270,3 +270,48 @@ def test_two_tower_example_lays_out_one_by_one_on_the_desktop_bed():
     assert bb[:, :2].min() >= 0 and bb[:, 2].max() <= 250 and bb[:, 3].max() <= 210
     order, _, why = sequential_order(H, lay.machine, 1.0, ["a", "b"], bb)
     assert why == "" and len(order) == 2
+
+
+def test_an_infeasible_plate_names_the_pair_and_the_box():
+    machine = low_gantry(5.0)
+    # two 8 mm parts side by side in X, 150 mm apart (the extruder misses): the gantry band
+    # covers both Y ranges whichever is printed first
+    plate, names, fps, H = make_plate([("box", 12.0, 8.0, 50.0, 100.0), ("box", 12.0, 7.0, 200.0, 104.0)],
+                                      machine)
+    with pytest.raises(StrategyImpossible, match=r"strategy 'sequential' is impossible on this plate: p1 and "
+                                                 r"p0 cannot be printed one after the other in either order: "
+                                                 r"head box 'gantry' \(5 mm above the tip\) reaches p1"):
+        plan_plate(plate, machine, fps, names, H, FAST, move_settings(FAST, SLICE), requested="sequential")
+    # the same parts 40 mm apart in Y: one by one, the lower first
+    plate, names, fps, H = make_plate([("box", 12.0, 8.0, 50.0, 60.0), ("box", 12.0, 7.0, 200.0, 112.0)],
+                                      machine)
+    out = plan_plate(plate, machine, fps, names, H, FAST, move_settings(FAST, SLICE), requested="sequential")
+    assert [k for k, _ in out.schedule.sequence][0] == 1 and out.schedule.transitions == 1 and out.verdict.ok
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(5, 60), st.floats(5, 40), st.floats(1, 120)), min_size=2, max_size=6),
+       st.sampled_from(["desktop", "hybrid-gantry"]))
+def test_a_column_that_fits_is_always_a_valid_one_by_one_plate(parts, profile):
+    """Whatever the sizes and heights: the layout's column, when it fits, passes the exact
+    pairwise rule in the order the layout assumed."""
+    machine = load_machine(profile)
+    sizes = np.array([[w, d] for w, d, _ in parts])
+    H = [h for _, _, h in parts]
+    names = [f"p{i}" for i in range(len(parts))]
+    order, top, why = sequential_order(H, machine, 1.0, names, sizes_mm=sizes)
+    if why:
+        return
+    gap = max(column_gap_mm(machine, top), 6.0)
+    c = column_centres(sizes, order, gap, (machine.bed.x_mm, machine.bed.y_mm), 3.0)
+    if c is None:
+        return
+    bb = np.c_[c - sizes / 2, c + sizes / 2]
+    o2, _, why2 = sequential_order(H, machine, 1.0, names, bb)
+    assert why2 == ""
+    # the layout's order is valid for the pairs: no box reaches an earlier part
+    pos = {int(k): r for r, k in enumerate(order)}
+    for i in range(len(H)):
+        for j in range(len(H)):
+            if i != j and pos[i] < pos[j]:
+                assert pair_conflict(i, j, H, bb, machine.head.boxes) is None

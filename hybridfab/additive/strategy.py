@@ -118,8 +118,9 @@ def _sweep(b: HeadBox, rect, margin_mm: float) -> tuple[float, float, float, flo
             x1 + b.x_max_mm + margin_mm, y1 + b.y_max_mm + margin_mm)
 
 
-def _overlap(a, b) -> bool:
-    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+def _overlap(a, b, tol: float = 1e-6) -> bool:
+    """Rectangles (x0, y0, x1, y1) share more than a boundary (``tol`` mm of rounding)."""
+    return a[0] < b[2] - tol and b[0] < a[2] - tol and a[1] < b[3] - tol and b[1] < a[3] - tol
 
 
 def pair_conflict(i: int, j: int, heights_mm, bboxes, boxes, *, z_clearance_mm: float = 1.0,

@@ -15,7 +15,9 @@ What it checks, each violation with its line number:
     every extruding move (purge lines included) inside the bed;
 ``head_collision``
     no head box (``Machine.head.boxes``: heater block, carriage, gantry beam spanning X) swept
-    along a move comes below the printed height of material it passes over;
+    along a move comes below the printed height of material it passes over; a box spanning X
+    covers its band ``y_min..y_max`` around the nozzle at every X, not the whole bed (a tall
+    part outside the band is no obstacle to the gantry);
 ``travel_through_part``
     the nozzle tip itself never moves through printed material;
 ``extrusion``
