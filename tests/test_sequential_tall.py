@@ -315,3 +315,14 @@ def test_a_column_that_fits_is_always_a_valid_one_by_one_plate(parts, profile):
         for j in range(len(H)):
             if i != j and pos[i] < pos[j]:
                 assert pair_conflict(i, j, H, bb, machine.head.boxes) is None
+
+
+def test_a_travel_above_the_z_travel_is_refused():
+    # 100 mm parts under a 100.5 mm Z travel: the move between them must lift to 101 mm
+    m = dataclasses.replace(DESKTOP, axes=dataclasses.replace(DESKTOP.axes, z_max_mm=100.5))
+    assert m.limits[2][1] == 100.5
+    _, _, why = sequential_order([100.0, 100.0], m, 1.0, ["a", "b"], [rect(100, 10), rect(100, 100)])
+    assert why == ("the travel from a to b must lift to 101.0 mm, above the 100.5 mm Z travel of "
+                   "machine 'desktop'")
+    _, _, why = sequential_order([100.0, 100.0], DESKTOP, 1.0, ["a", "b"], [rect(100, 10), rect(100, 100)])
+    assert why == ""
