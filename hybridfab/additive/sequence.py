@@ -10,7 +10,8 @@ Strategies:
     safety), and the scheduler also tries ``dz / m`` for the ``band_divisors`` m: shorter bands
     mean more moves but longer pauses between a small part's layers, i.e. less cooling slowdown;
 ``sequential``
-    one part after another (every part but the last below the gantry clearance).
+    one part after another, in the order :func:`hybridfab.additive.strategy.sequential_order`
+    gives (no head box reaches a finished part while a later one is printed).
 
 Within a band the order of the parts is an open TSP path over the blocks, starting where the
 previous band ended (so the direction alternates by itself where that helps): the TSP stage's
@@ -134,12 +135,8 @@ def strategy_options(bboxes, heights_mm, machine: Machine, *, names, z_clearance
         return out
     from hybridfab.additive.strategy import sequential_order
 
-    _, top, why = sequential_order(H, machine, z_clearance_mm, names)
-    if why:
-        out["sequential"] = why
-    else:
-        why = _separated(bb, reaching_boxes(machine.head.boxes, top, z_clearance_mm), xy_margin_mm, names)
-        out["sequential"] = f"parts too close for one by one: {why}" if why else [None]
+    _, _, why = sequential_order(H, machine, z_clearance_mm, names, bb, margin_mm=xy_margin_mm)
+    out["sequential"] = why if why else [None]
     return out
 
 
@@ -300,6 +297,37 @@ def _band_orders(bands, timings, z, cur, orderer: _Orderer, use_stage: bool, cle
     return out
 
 
+def descend_early(W: np.ndarray, clearance: Clearance, H: np.ndarray, hop_mm: float,
+                  steps: int = 12) -> np.ndarray:
+    """The move ``W`` (p, lifted p, lifted q, q) lowered as soon as nothing needs the height:
+    p, lifted p, the first point r of the travel from which the straight way on to q needs no
+    lift above q (:meth:`Clearance.required_mm` from r to q at most q's height), then straight
+    down and across to q. Every box over that last leg is at least as high as over q, where
+    nothing is reached, so the leg is safe; the height is only what the boxes require on the way.
+    ``W`` unchanged when the travel is not above q or no such r exists (bisection on the travel,
+    ``steps`` halvings; the required height only falls as r nears q)."""
+    p, q = W[0], W[3]
+    z_t = float(W[2, 2])
+    if z_t <= q[2] + 1e-9 or np.hypot(*(q[:2] - p[:2])) < 1e-6:
+        return W
+    if clearance.required_mm(q, q, H, hop_mm) > q[2] + 1e-9:
+        return W
+    lo, hi = 0.0, 1.0            # r(hi) is safe
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        r = p + (q - p) * mid
+        if clearance.required_mm(r, q, H, hop_mm) <= q[2] + 1e-9:
+            hi = mid
+        else:
+            lo = mid
+    r = p[:2] + (q[:2] - p[:2]) * hi
+    if hi >= 1.0 - 1e-9:
+        return W
+    out = W.copy()
+    out[2] = [r[0], r[1], z_t]
+    return out
+
+
 def _bands(z: list[np.ndarray], live: list[np.ndarray], strategy: str, dz: float | None, order=None):
     """Bands as lists of blocks (part, [layer indices])."""
     n = len(z)
@@ -332,11 +360,12 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
                    band_height_mm: float | None = None, cooling: bool = True,
                    min_layer_time_s: float | None = None, tsp_solver: str | None = None,
                    time_limit_s: float = 2.0, start=None, heights_mm=None, groups: bool = False,
-                   driver=None) -> Schedule:
+                   driver=None, order=None) -> Schedule:
     """Order the layers of every part by ``strategy`` and time the result (see the module doc).
 
     groups : band strategy only -- parts of a band may share their layers' cooling time
         (:mod:`hybridfab.additive.cooling_groups`)
+    order : sequential only -- the parts' print order (default: shortest first)
     driver : a :class:`~hybridfab.driver.Driver` whose tsp stage orders the bands (when there are
         at most ``STAGE_MAX_BANDS``); None with ``tsp_solver``: a driver of that one solver
         and ``time_limit_s``; neither: the fast evaluator only
@@ -349,8 +378,7 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
     timer = MoveTimer(machine, settings)
     live = [np.array([np.isfinite(t.start[0]) for t in tk], dtype=bool) for tk in timings]
     z = [np.asarray(zk, dtype=float) for zk in z]
-    order = None
-    if strategy == "sequential":
+    if strategy == "sequential" and order is None:
         H = np.asarray(heights_mm if heights_mm is not None else [zk.max() if len(zk) else 0 for zk in z])
         order = list(np.argsort(H, kind="stable"))
     bands = _bands(z, live, strategy, band_height_mm, order)
@@ -401,6 +429,8 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
             if same:     # the own part only needs the nozzle above its last layer
                 req = max(req, H[k])
             W[i] = move_waypoints(p, q, max(req, p[2], q[2]))
+            if strategy == "sequential" and not same:
+                W[i] = descend_early(W[i], clearance, H, settings.z_hop_mm)
             has_move[i] = True
             retract[i] = (not same) or np.hypot(*(q[:2] - p[:2])) >= settings.retract_min_travel_mm
             inter[i] = kp is not None and not same
