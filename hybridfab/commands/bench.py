@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hybridfab.cli import positive_float
+
 
 def register(sub) -> None:
     from hybridfab.benchmarks.study.stage import STAGES
@@ -23,7 +25,7 @@ def register(sub) -> None:
     g = p.add_argument_group("stage runs (hybridfab bench STAGE ...)")
     g.add_argument("--instances", nargs="+", metavar="SPEC", help="instance files or specs of the stage")
     g.add_argument("--solvers", help="comma-separated solver names (default: every available one)")
-    g.add_argument("--time-limit", type=float, default=10.0, metavar="S", help="per run, s (default 10)")
+    g.add_argument("--time-limit", type=positive_float, default=10.0, metavar="S", help="per run, s (default 10)")
     g.add_argument("--seeds", type=int, default=1, metavar="K", help="seeds 0..K-1 per run (default 1)")
     g.add_argument("--threads", type=int, default=1, help="backend threads (default 1)")
     g.add_argument("--budget", choices=["time", "work"], default="time",
