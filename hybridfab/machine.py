@@ -178,6 +178,28 @@ class GCodeSettings:
 
 
 @dataclass(frozen=True)
+class HeadBodies:
+    """The subtractive head's solid bodies, stacked along the tool axis from the tool tip, in
+    the head frame after the B/C rotations (they turn with the head): the tool, a cylinder
+    ``tool_diameter_mm`` wide from the tip to ``tool_length_mm`` up the axis; the holder, a
+    cylinder ``holder_diameter_mm`` wide and ``holder_length_mm`` long above it; the spindle, a
+    box ``spindle_x_mm`` x ``spindle_y_mm`` (along the head frame's x and y) and ``spindle_z_mm``
+    long above the holder, centred on the tool axis."""
+
+    tool_diameter_mm: float = 3.175
+    tool_length_mm: float = 20.0
+    holder_diameter_mm: float = 30.0
+    holder_length_mm: float = 40.0
+    spindle_x_mm: float = 80.0
+    spindle_y_mm: float = 80.0
+    spindle_z_mm: float = 120.0
+
+    def __post_init__(self):
+        _require(self, ("tool_diameter_mm", "tool_length_mm", "holder_diameter_mm", "holder_length_mm",
+                        "spindle_x_mm", "spindle_y_mm", "spindle_z_mm"), positive=True)
+
+
+@dataclass(frozen=True)
 class Subtractive:
     """The 5-axis subtractive head (thesis §4.3): X, Y, Z, then θz about Z, then θy about Y,
     then the tool-tip offset. ``rotary_axes`` names the G-code words for (θy, θz)."""
@@ -198,6 +220,7 @@ class Subtractive:
     # soft limits ([axes]) shifted by -tool_offset_mm, i.e. the travel at theta_y = theta_z = 0
     joint_min_mm: tuple[float, float, float] | None = None
     joint_max_mm: tuple[float, float, float] | None = None
+    bodies: HeadBodies = HeadBodies()          # [subtractive.bodies]: tool, holder, spindle
 
     def __post_init__(self):
         _require(self, ("feed_carve_mm_min", "feed_plunge_mm_min", "feed_travel_mm_min"), positive=True)

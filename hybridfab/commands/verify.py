@@ -13,11 +13,15 @@ def register(sub) -> None:
         "verify", help="check G-code for collisions, limits and extrusion sanity",
         description="Independent verifier: reads any FFF G-code, tracks what has been printed "
                     "where, and checks every move (soft limits, extrusion inside the bed, head "
-                    "boxes and nozzle against printed parts, extrusion sanity). Prints each "
-                    "violation with its line number; exits 1 if there is any.")
+                    "boxes and nozzle against printed parts, extrusion sanity); a 5-axis carve "
+                    "program against the subtractive head's travel and, with --parts, its tool, "
+                    "holder and spindle against the placed parts. Prints each violation with its line number; exits 1 if there is any.")
     p.add_argument("gcode", help="the G-code file")
     p.add_argument("--machine", default="desktop", help="machine profile name or TOML path")
     p.add_argument("--parts", help="layout.json or plan.json with part footprints (optional)")
+    p.add_argument("--depth-mm", type=float,
+                   help="5-axis program: the groove depth the tool may cut into the carved part "
+                        "(default: the program's header)")
     p.add_argument("--cell-mm", type=positive_float, default=0.5,
                    help="height-map resolution in mm (default 0.5)")
     p.add_argument("--max-violations", type=positive_int, default=200, help="report at most this many")
@@ -37,7 +41,7 @@ def run(args) -> int:
         raise missing_file(args.gcode, "G-code file")
     machine = load_machine(args.machine)
     verdict, parsed = verify_file(args.gcode, machine, parts_path=args.parts, cell_mm=args.cell_mm,
-                                  max_violations=args.max_violations)
+                                  max_violations=args.max_violations, depth_mm=args.depth_mm)
     for line in warning_lines(parsed, args.gcode):
         print(line, file=sys.stderr)
     if args.json:

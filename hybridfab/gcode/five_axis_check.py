@@ -5,7 +5,8 @@ and the rotary words (``[subtractive] rotary_axes``, B = theta_y and C = theta_z
 turn the head. The checks: every joint inside its travel (``[subtractive] joint_min_mm`` /
 ``joint_max_mm``, by default the tip's soft limits shifted by the tool offset), the tilt inside
 ``tilt_max_deg``, theta_z inside ``c_min_deg..c_max_deg`` unless the axis wraps, and no rotary
-word the head does not have. The head is not checked for collisions with parts (yet).
+word the head does not have. Given the placed parts (``--parts plan.json``), the head's bodies
+(tool, holder, spindle) are checked against them as well (:mod:`hybridfab.gcode.head_collision`).
 """
 
 from __future__ import annotations
@@ -18,8 +19,20 @@ from hybridfab.errors import UserError
 from hybridfab.gcode.moves import Kind, ParsedGCode
 
 #: the verdict's note on what a 5-axis check covers
-SCOPE_NOTE = ("5-axis program: X/Y/Z and the rotary axes checked against the subtractive head's travel; "
-              "the head is NOT checked for collisions with parts")
+SCOPE_NOTE = "5-axis program: X/Y/Z and the rotary axes checked against the subtractive head's travel"
+#: ... and when no placed parts were given
+NO_PARTS_NOTE = ("the head (tool, holder, spindle) is NOT checked for collisions with parts: give --parts "
+                 "layout.json or plan.json with the placed meshes")
+
+
+def head_collision_violations(parsed: ParsedGCode, machine, placed, violation, depth_mm=None):
+    """(violations, note): the head's bodies against the placed parts (``placed``: a list of
+    :class:`hybridfab.gcode.head_collision.PlacedMesh`), ``violation(line, "head_collision", msg)``
+    per (line, body, part)."""
+    from hybridfab.gcode.head_collision import check_program
+
+    res = check_program(parsed, machine, placed, depth_mm=depth_mm)
+    return [violation(c.line, "head_collision", c.message()) for c in res.contacts], res.note
 
 
 def head_limit_violations(parsed: ParsedGCode, machine, max_violations: int, violation) -> list:

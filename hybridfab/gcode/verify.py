@@ -453,7 +453,11 @@ class Verifier:
             return f" (part {names[p]!r})"
         return ""
 
-    def verify(self, parsed: ParsedGCode, parts: list[PartFootprint] | None = None) -> Verdict:
+    def verify(self, parsed: ParsedGCode, parts: list[PartFootprint] | None = None, *,
+               placed: list | None = None, depth_mm: float | None = None) -> Verdict:
+        """``parts``: footprints for an FFF program; ``placed``: the placed meshes
+        (:func:`hybridfab.gcode.head_collision.load_placed_meshes`) a 5-axis program's head is
+        checked against, with the groove ``depth_mm`` (default: the program's header)."""
         verdict = Verdict(moves_checked=int(np.sum(parsed.moves.kind != Kind.OTHER)))
         out: list[Violation] = []
         # a command the parser could not read is one the model left out: the controller may run
@@ -463,10 +467,16 @@ class Verifier:
                                  f"{w.text.strip()[:60]!r}; the controller would not run what was checked"))
         verdict.not_checked = [w.line for w in parsed.not_modelled]
         if parsed.five_axis:
-            from hybridfab.gcode.five_axis_check import SCOPE_NOTE, head_limit_violations
+            from hybridfab.gcode import five_axis_check as fc
 
-            out += head_limit_violations(parsed, self.machine, self.max_violations, Violation)
-            verdict.notes.append(SCOPE_NOTE)
+            out += fc.head_limit_violations(parsed, self.machine, self.max_violations, Violation)
+            verdict.notes.append(fc.SCOPE_NOTE)
+            if placed:
+                hits, note = fc.head_collision_violations(parsed, self.machine, placed, Violation, depth_mm)
+                out += hits
+                verdict.notes.append(note)
+            else:
+                verdict.notes.append(fc.NO_PARTS_NOTE)
         else:
             self._limits(parsed, out)
             self._extrusion(parsed, out)
@@ -525,5 +535,13 @@ def verify_file(path: str | Path, machine: Machine, *, parts_path: str | Path | 
     from hybridfab.gcode.parser import parse_file
 
     parsed = parse_file(path)
+    depth_mm = options.pop("depth_mm", None)
+    if parsed.five_axis:
+        placed = None
+        if parts_path and machine.subtractive is not None:
+            from hybridfab.gcode.head_collision import load_placed_meshes
+
+            placed = load_placed_meshes(parts_path, machine.subtractive.frame_offset_mm)
+        return Verifier(machine, **options).verify(parsed, placed=placed, depth_mm=depth_mm), parsed
     parts = load_parts(parts_path) if parts_path else None
     return Verifier(machine, **options).verify(parsed, parts), parsed
