@@ -260,6 +260,9 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
               f"joints: X Y Z of the carriage, {b_word} = theta_y and {c_word} = theta_z in degrees"]
     gcode = write_gcode(ik.joints, tp.tip, tp.kinds, settings, header)
     timings["kinematics_gcode_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    head_check = check_head(gcode, machine, job, placed, vertices_bed, np.asarray(mesh.faces))
+    timings["head_check_s"] = time.perf_counter() - t
 
     tp, patch, mapped = frame.back(tp), frame.back_patch(patch), {k: frame.back_mapped(v) for k, v in mapped.items()}
     q = ik.joints
@@ -293,6 +296,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
             "max_axis_error_deg": float(ik.axis_error_deg.max()),
             "pole_ramps": len(ik.ramps),
         },
+        "head_check": head_check,
         "estimated_time_min": move_time_min(tp.tip, tp.kinds, settings, sub.feed_travel_mm_min),
         "mesh_warnings": loaded.warnings,
         "placement": None if placed is None else {
@@ -301,6 +305,31 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
         "timings_s": timings,
     }
     return CarveOutput(summary, gcode, tp, patch, ordered, mapped, q)
+
+
+def check_head(gcode: str, machine, job: CarveJob, placed, vertices_bed, faces) -> dict:
+    """The head's bodies (tool, holder, spindle) against the parts, on the program as written:
+    every placed part of the layout when the job names one (``[part]``), else the job's own
+    part at its pose. A UserError naming the first contact's line, body and part: an unsafe
+    program is not written."""
+    from hybridfab.gcode.head_collision import check_program, load_placed_meshes, placed_mesh
+    from hybridfab.gcode.parser import parse_gcode
+
+    sub = machine.subtractive
+    if placed is not None:
+        parts = load_placed_meshes(placed.source, sub.frame_offset_mm)
+        against = f"every placed part of {Path(placed.source).name}"
+    else:
+        parts = [placed_mesh(Path(job.mesh).stem, vertices_bed + np.asarray(sub.frame_offset_mm, float), faces)]
+        against = "the carved part only (no layout named: its neighbours are unknown)"
+    res = check_program(parse_gcode(gcode), machine, parts, depth_mm=job.depth_mm)
+    if res.contacts:
+        c = res.contacts[0]
+        more = f" ({len(res.contacts)} contacts in all)" if len(res.contacts) > 1 else ""
+        raise UserError(f"unsafe program not written: line {c.line}: {c.message()}{more}; move the part or "
+                        f"the carving (at, width_mm), or leave room around the part in the layout")
+    return {"checked_against": against, "parts": res.parts, "samples": res.samples,
+            "margin_mm": res.margin_mm, "cutting_end_mm": res.cutting_end_mm, "contacts": 0, "note": res.note}
 
 
 def write_path_csv(path: Path, tp: Toolpath) -> None:
