@@ -261,21 +261,41 @@ def _sample_moves(j0: np.ndarray, j1: np.ndarray, lever_mm: float, sweep_mm: flo
     return j0[idx] + f[:, None] * d[idx], idx
 
 
-def _chunks(body: Body, margin: float) -> list[tuple[float, float]]:
-    """Axial pieces of a body short enough that a bounding sphere per piece is tight."""
+#: largest piece a body is cut into for the tree queries, mm (small pieces: tight bounding spheres)
+PIECE_MM = 20.0
+
+
+def _pieces(body: Body, margin: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The body cut into pieces, each (centre (3,), half extents (3,)) in the head frame, grown
+    by ``margin``: a cylinder along its axis (half extents (r, r, hz)), a box in all three
+    directions, no piece longer than :data:`PIECE_MM` (or the cylinder's diameter)."""
     length = body.z1 - body.z0
-    piece = max(2 * (body.half_width + margin), 1e-6) if body.kind == "cylinder" else 2 * min(body.half_x, body.half_y)
-    k = max(int(math.ceil(length / piece)), 1)
-    zs = np.linspace(body.z0, body.z1, k + 1)
-    return list(zip(zs[:-1], zs[1:]))
-
-
-def _inside(local: np.ndarray, body: Body, z_lo: float, z_hi: float, margin: float) -> np.ndarray:
-    """(k,) bool: local head-frame points inside the body's grown shape between z_lo and z_hi."""
-    ok = (local[:, 2] >= z_lo) & (local[:, 2] <= z_hi)
     if body.kind == "cylinder":
-        return ok & (np.hypot(local[:, 0], local[:, 1]) <= body.radius + margin)
-    return ok & (np.abs(local[:, 0]) <= body.half_x + margin) & (np.abs(local[:, 1]) <= body.half_y + margin)
+        step = max(2 * body.radius, PIECE_MM / 4)
+        k = max(int(math.ceil(length / step)), 1)
+        zs = np.linspace(body.z0, body.z1, k + 1)
+        r = body.radius + margin
+        return [(np.array([0.0, 0.0, (z0 + z1) / 2]), np.array([r, r, (z1 - z0) / 2 + margin]))
+                for z0, z1 in zip(zs[:-1], zs[1:])]
+    n = [max(int(math.ceil(e / PIECE_MM)), 1) for e in (2 * body.half_x, 2 * body.half_y, length)]
+    edges = [np.linspace(-body.half_x, body.half_x, n[0] + 1), np.linspace(-body.half_y, body.half_y, n[1] + 1),
+             np.linspace(body.z0, body.z1, n[2] + 1)]
+    out = []
+    for x0, x1 in zip(edges[0][:-1], edges[0][1:]):
+        for y0, y1 in zip(edges[1][:-1], edges[1][1:]):
+            for z0, z1 in zip(edges[2][:-1], edges[2][1:]):
+                out.append((np.array([(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2]),
+                            np.array([(x1 - x0) / 2, (y1 - y0) / 2, (z1 - z0) / 2]) + margin))
+    return out
+
+
+def _inside(local: np.ndarray, kind: str, centre: np.ndarray, half: np.ndarray, z_min: float) -> np.ndarray:
+    """(k,) bool: head-frame points inside a grown piece, and at least ``z_min`` up the axis."""
+    d = local - centre
+    ok = (np.abs(d[:, 2]) <= half[2]) & (local[:, 2] >= z_min)
+    if kind == "cylinder":
+        return ok & (np.hypot(d[:, 0], d[:, 1]) <= half[0])
+    return ok & (np.abs(d[:, 0]) <= half[0]) & (np.abs(d[:, 1]) <= half[1])
 
 
 def check_joints(joints: np.ndarray, lines: np.ndarray, offset_mm, bodies: list[Body],
@@ -297,7 +317,6 @@ def check_joints(joints: np.ndarray, lines: np.ndarray, offset_mm, bodies: list[
     samples, move = _sample_moves(np.r_[q[:1], q[:-1]], q, lever, sweep_mm)
     sample_line = lines[move]
     tip, R = head_frames(samples, offset_mm)
-    axis = R[:, :, 2]
     # the part being carved: the one nearest to the tip
     near = np.stack([p.tree.query(tip, k=1)[0] for p in parts])          # (parts, samples)
     carved = np.argmin(near, axis=0)
@@ -306,36 +325,36 @@ def check_joints(joints: np.ndarray, lines: np.ndarray, offset_mm, bodies: list[
     carved = np.where(near[carved, np.arange(len(tip))] <= reach, carved, -1)
     found: dict[tuple, Contact] = {}
     for body in bodies:
-        margin = margins[body.name]
-        for z_lo, z_hi in _chunks(body, margin):
-            lo, hi = z_lo - margin, z_hi + margin
-            centre = tip + axis * ((lo + hi) / 2)
-            rad = math.hypot((hi - lo) / 2, body.half_width + margin * math.sqrt(2))
+        for c_head, half in _pieces(body, margins[body.name]):
+            centre = tip + np.einsum("nij,j->ni", R, c_head)
+            if body.kind == "cylinder":
+                rad, inner = math.hypot(half[0], half[2]), min(half[0], half[2])
+            else:
+                rad, inner = float(np.linalg.norm(half)), float(half.min())
             for k, part in enumerate(parts):
                 dist, _ = part.tree.query(centre, k=1, distance_upper_bound=rad)
                 hits = np.flatnonzero(dist <= rad)
-                if hits.size == 0:
+                # one contact per (line, body, part) is reported: skip the lines already found
+                hits = [s for s in hits.tolist() if (int(sample_line[s]), body.name, part.name) not in found]
+                shank_of = {s: body.name == "tool" and carved[s] == k for s in hits}
+                # a surface sample inside the piece's inscribed sphere is a contact outright
+                sure = [s for s in hits if dist[s] <= inner and not shank_of[s]]
+                for s in sure:
+                    key = (int(sample_line[s]), body.name, part.name)
+                    found.setdefault(key, Contact(key[0], body.name, part.name, tuple(float(c) for c in tip[s])))
+                rest = [s for s in hits if (int(sample_line[s]), body.name, part.name) not in found]
+                if not rest:
                     continue
-                # keep one sample per line already reported: the rest cannot add a contact
-                hits = np.array([s for s in hits if (int(sample_line[s]), body.name, part.name) not in found],
-                                dtype=np.int64)
-                if hits.size == 0:
-                    continue
-                groups = part.tree.query_ball_point(centre[hits], rad)
-                for s, idx in zip(hits.tolist(), groups):
+                groups = part.tree.query_ball_point(centre[rest], rad)
+                for s, idx in zip(rest, groups):
                     key = (int(sample_line[s]), body.name, part.name)
                     if key in found or not idx:
                         continue
                     local = (part.points[idx] - tip[s]) @ R[s]
-                    z_min = lo
-                    shank = False
-                    if body.name == "tool" and carved[s] == k:
-                        z_min = max(lo, cut_end)
-                        shank = True
-                        if z_min > hi:
-                            continue
-                    if _inside(local, body, z_min, hi, margin).any():
-                        found[key] = Contact(key[0], body.name, part.name, tuple(float(c) for c in tip[s]), shank)
+                    z_min = cut_end if shank_of[s] else -math.inf
+                    if _inside(local, body.kind, c_head, half, z_min).any():
+                        found[key] = Contact(key[0], body.name, part.name, tuple(float(c) for c in tip[s]),
+                                             shank_of[s])
     contacts = sorted(found.values(), key=lambda c: (c.line, c.body, c.part))
     grown = ", ".join(f"{k} {v:.2f}" for k, v in margins.items())
     note = (f"head bodies (tool, holder, spindle) checked against {len(parts)} placed part(s) at "
