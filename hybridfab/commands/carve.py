@@ -34,6 +34,11 @@ def register(sub) -> None:
     p.add_argument("--part", metavar="NAME[#COPY]",
                    help="the placed part of --layout to carve, e.g. tower#2 (default: the file's only part)")
     p.add_argument("--image", help="logo: PNG/JPG or SVG")
+    p.add_argument("--text", help="text to carve instead of an image, e.g. 'SN {copy:03d}' (placeholders "
+                                  "{copy}, {part}, {date})")
+    p.add_argument("--height-mm", type=positive_float, help="the text's cap height (default 5)")
+    p.add_argument("--font", choices=("single", "outline"),
+                   help="single-stroke Hershey font (default: one groove per stroke) or outline font")
     p.add_argument("--width-mm", type=positive_float, help="width of the carved logo (inked bounding box)")
     p.add_argument("--at", type=_xyz, help="surface point x,y,z under the logo's centre (default: top)")
     p.add_argument("--angle", type=float, help="in-plane rotation of the logo, degrees CCW from +X")
@@ -67,7 +72,8 @@ def run(args) -> int:
     if args.flatten_solver:
         names = [n.strip() for n in args.flatten_solver.split(",") if n.strip()]
         chain = names[0] if len(names) == 1 else names
-    overrides = {"mesh": args.mesh, "image": args.image, "width_mm": args.width_mm, "at": args.at,
+    overrides = {"mesh": args.mesh, "image": args.image, "text": args.text, "height_mm": args.height_mm,
+                 "font": args.font, "width_mm": args.width_mm, "at": args.at,
                  "angle_deg": args.angle, "depth_mm": args.depth_mm, "spacing_mm": args.spacing_mm,
                  "projection": args.projection, "flatten_solver": chain, "machine": args.machine,
                  "paths": args.paths, "threshold": args.threshold, "invert": args.invert,
@@ -79,6 +85,10 @@ def run(args) -> int:
             name, copy = parse_part_spec(args.part)
             part.update({"name": name, "copy": copy})
         overrides["part"] = part
+    if args.text is not None and args.image is None:
+        overrides["image"] = ""           # --text replaces the job file's image
+    elif args.image is not None and args.text is None:
+        overrides["text"] = ""
     if args.job:
         job = load_job(args.job, overrides)
         if job.part is not None and not job.part.layout:
@@ -86,8 +96,8 @@ def run(args) -> int:
     else:
         if args.part and not args.layout:
             raise UserError("--part needs --layout FILE (the layout.json or plan.json the part is placed in)")
-        if not (args.mesh or args.layout) or not args.image:
-            raise UserError("give a carve job TOML, or --image with --mesh or --layout")
+        if not (args.mesh or args.layout) or not (args.image or args.text):
+            raise UserError("give a carve job TOML, or --image (or --text) with --mesh or --layout")
         job = from_dict(CarveJob, {k: v for k, v in overrides.items() if v is not None}, "carve flags")
     output_dir(args.out)   # fail before the work, not after it
     with progress("carving", total=5) as advance:

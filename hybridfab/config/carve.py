@@ -27,8 +27,11 @@ class CarveJob:
 
     mesh: str = ""                               # part mesh (STL/OBJ/3MF), in the part's frame;
                                                  # default with [part]: the layout's mesh
-    image: str = ""                              # logo: PNG/JPG (raster) or SVG (required)
-    width_mm: float = 30.0                       # width of what is carved (inked bounding box)
+    image: str = ""                              # logo: PNG/JPG (raster) or SVG (or text, exactly one)
+    width_mm: float = 30.0                       # width of the carved image (inked bounding box)
+    text: str = ""                               # text to carve; placeholders {copy} {part} {date}
+    height_mm: float = 5.0                       # the text's cap height
+    font: Literal["single", "outline"] = "single"  # single-stroke Hershey, or DejaVu Sans outlines
     machine: str = "hybrid-gantry"               # shipped profile name or a profile TOML path
     at: tuple[float, float, float] | None = None  # surface point under the logo's centre (part frame)
     angle_deg: float = 0.0                       # in-plane rotation, CCW seen from outside, from +X
@@ -55,12 +58,15 @@ class CarveJob:
     solvers: dict[str, Any] = field(default_factory=dict)   # [solvers]: flatten, order (hybridfab.driver)
 
     def __post_init__(self):
-        if not self.image:
-            raise UserError("no image: give image = \"logo.png\" (PNG/JPG or SVG) or --image")
+        if not self.image and not self.text:
+            raise UserError("nothing to carve: give image = \"logo.png\" (PNG/JPG or SVG) or text = \"SN {copy:03d}\" "
+                            "(or --image / --text)")
+        if self.image and self.text:
+            raise UserError("give either image or text, not both (one carving per job)")
         if not self.mesh and self.part is None:
             raise UserError("no part: give mesh = \"part.stl\" (or --mesh), or a placed part of a "
                             "layout ([part] layout/name, or --layout FILE --part NAME)")
-        for name in ("width_mm", "spacing_mm", "mesh_scale", "time_limit_s"):
+        for name in ("width_mm", "height_mm", "spacing_mm", "mesh_scale", "time_limit_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise UserError(f"{name} must be a positive number, got {v}")

@@ -204,8 +204,16 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     step(1, "logo -> paths")
 
     t = time.perf_counter()
-    logo = load_paths(job.image, job.width_mm, mode=job.paths, threshold=job.threshold,
-                      invert=job.invert, simplify_mm=job.simplify_mm)
+    text = None
+    if job.text:
+        from hybridfab.subtractive.text import expand_text, text_paths
+
+        text = expand_text(job.text, copy=placed.copy if placed is not None else 1,
+                           part=placed.name if placed is not None else Path(job.mesh).stem)
+        logo = text_paths(text, job.height_mm, font=job.font)
+    else:
+        logo = load_paths(job.image, job.width_mm, mode=job.paths, threshold=job.threshold,
+                          invert=job.invert, simplify_mm=job.simplify_mm)
     timings["image_s"] = time.perf_counter() - t
     t = time.perf_counter()
     driver = carve_driver(job)
@@ -255,8 +263,10 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     check_limits(ik.joints, head, names=("X", "Y", "Z", c_word, b_word), tip=tp.tip)
     settings = GcodeSettings(tuple(sub.rotary_axes), job.feed_mode, sub.feed_carve_mm_min,
                              sub.feed_plunge_mm_min, sub.spindle_rpm, sub.c_modulo)
-    header = [f"hybridfab carve: {Path(job.image).name} on {Path(job.mesh).name}, machine {machine.name}",
-              f"{job.projection} projection, width {job.width_mm:g} mm, depth {job.depth_mm:g} mm",
+    art = f"text {text!r}" if text is not None else Path(job.image).name
+    size = (f"cap height {job.height_mm:g} mm, {job.font} font" if text is not None else f"width {job.width_mm:g} mm")
+    header = [f"hybridfab carve: {art} on {Path(job.mesh).name}, machine {machine.name}".replace("(", "[").replace(")", "]"),
+              f"{job.projection} projection, {size}, depth {job.depth_mm:g} mm",
               f"joints: X Y Z of the carriage, {b_word} = theta_y and {c_word} = theta_z in degrees"]
     gcode = write_gcode(ik.joints, tp.tip, tp.kinds, settings, header)
     timings["kinematics_gcode_s"] = time.perf_counter() - t
@@ -268,7 +278,8 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     q = ik.joints
     dc = np.degrees(np.abs(np.diff(q[:, 3]))) if len(q) > 1 else np.zeros(1)
     summary = {
-        "mesh": str(job.mesh), "image": str(job.image), "machine": machine.name,
+        "mesh": str(job.mesh), "image": str(job.image) if text is None else f"text {text!r}",
+        "text": text, "machine": machine.name,
         "job": {k: v for k, v in asdict(job).items()},
         "logo": {"mode": logo.mode, "size_mm": list(logo.size_mm), "polylines": len(logo.polylines),
                  "notes": logo.notes},
