@@ -46,6 +46,12 @@ def test_single_stroke_letters_are_open_strokes_not_outlines():
     assert h.length_mm < 0.7 * text_paths("H", 5.0, font="outline").length_mm
 
 
+def test_characters_the_single_stroke_font_lacks_are_an_error_not_dropped():
+    with pytest.raises(UserError, match="has no 'é'.*outline"):
+        text_paths("SN é", 5.0)
+    assert text_paths("SN é", 5.0, font="outline").polylines
+
+
 def test_placeholders_expand():
     assert expand_text("SN {copy:03d}", copy=7) == "SN 007"
     assert expand_text("{part}-{copy}", copy=2, part="dome") == "dome-2"

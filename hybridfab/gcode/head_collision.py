@@ -402,6 +402,8 @@ def check_program(parsed, machine, parts: list[PlacedMesh], *, depth_mm: float |
     sub = machine.subtractive
     stated = program_depth_mm(parsed.lines)
     depth = depth_mm if depth_mm is not None else (stated if stated is not None else 0.0)
+    if not (math.isfinite(depth) and depth >= 0):
+        raise UserError(f"the groove depth must be zero or a positive number of mm, got {depth}")
     q, lines = program_joints(parsed, machine)
     res = check_joints(q, lines, sub.tool_offset_mm, head_bodies(sub.bodies), parts, depth_mm=depth,
                        spacing_mm=spacing_mm, sweep_mm=sweep_mm)

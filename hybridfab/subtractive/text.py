@@ -56,6 +56,10 @@ def _single_stroke(text: str) -> tuple[list, float]:
 
     font = HersheyFonts()
     font.load_default_font(HERSHEY_FONT)
+    missing = sorted({c for c in text if c not in font.all_glyphs and c not in "\n"})
+    if missing:
+        raise UserError(f"text {text!r}: the single-stroke font has no {', '.join(repr(c) for c in missing)} "
+                        f"(it draws printable ASCII); use font = \"outline\" or other characters")
     # the font's y axis points down (a 'g' descends to larger y)
     strokes = [np.array(s, float) * (1.0, -1.0) for s in font.strokes_for_text(text) if len(s) >= 2]
     cap = np.vstack([np.array(s, float) for s in font.strokes_for_text("H")])
