@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -252,3 +253,30 @@ def test_carve_refuses_to_write_an_unsafe_program(tmp_path):
                    part=PartRef(str(tmp_path / "layout.json"), "dome"))
     with pytest.raises(UserError, match=r"unsafe program not written: line \d+: (holder|spindle) hits part 'tower#1'"):
         run_job(job)
+
+
+def test_a_real_side_carving_with_a_tall_neighbour_is_refused_and_passes_without_it(tmp_path):
+    """The example cylinder (lying along X, radius 30) carved on its flank (tool tilted ~68 deg
+    towards -Y), with a 150 mm tower 20 mm beside it on that side."""
+    from hybridfab.config.carve import CarveJob, PartRef
+    from hybridfab.errors import UserError
+    from hybridfab.subtractive.carve import run_job
+
+    root = Path(__file__).parent.parent / "examples" / "carve"
+    trimesh.creation.box(extents=(20, 20, 150)).export(tmp_path / "tower.stl")
+    t = np.eye(4)
+    t[:3, 3] = (400, 530, 75)
+    cyl = {"name": "cylinder", "copy": 1, "mesh": str(root / "cylinder.stl"), "transform": np.eye(4).tolist()}
+    (tmp_path / "alone.json").write_text(json.dumps({"parts": [cyl]}))
+    (tmp_path / "plate.json").write_text(json.dumps(
+        {"parts": [cyl, {"name": "tower", "copy": 1, "mesh": "tower.stl", "transform": t.tolist()}]}))
+
+    def job(layout):
+        return CarveJob(image=str(root / "logo.svg"), width_mm=10, at=(400, 574.02, 45), spacing_mm=1.0,
+                        time_limit_s=2, part=PartRef(str(tmp_path / layout), "cylinder"))
+
+    out = run_job(job("alone.json"))
+    assert out.summary["head_check"]["contacts"] == 0
+    assert out.summary["ik"]["max"]["B"] > 60                       # a side carving indeed
+    with pytest.raises(UserError, match=r"line \d+: (holder|spindle) hits part 'tower#1'"):
+        run_job(job("plate.json"))
