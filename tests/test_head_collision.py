@@ -53,10 +53,11 @@ def _side_carving(depth: float):
     return joints, tips, kinds
 
 
-def _check(parts, depth_program=0.3, depth_allowed=0.3, joints=None):
+def _check(parts, depth_program=0.3, depth_allowed=0.3, joints=None, clearance=False):
     q = _side_carving(depth_program)[0] if joints is None else joints
     meshes = [placed_mesh(name, m.vertices, m.faces) for name, m in parts]
-    return check_joints(q, np.arange(1, len(q) + 1), OFFSET, BODIES, meshes, depth_mm=depth_allowed)
+    return check_joints(q, np.arange(1, len(q) + 1), OFFSET, BODIES, meshes, depth_mm=depth_allowed,
+                        clearance=clearance)
 
 
 def test_side_carving_alone_is_clear():
@@ -75,9 +76,14 @@ def test_a_tall_neighbour_next_to_a_side_carving_is_caught_with_the_body_named(t
     assert {c.body for c in res.contacts} <= {body, "spindle"}
 
 
-def test_a_neighbour_just_out_of_reach_is_not_reported():
+def test_a_neighbour_just_out_of_reach_is_not_reported_and_the_clearances_are_measured():
     # the spindle reaches y <= 405 + 40 = 445 mm; this tower starts 15 mm beyond
-    assert _check([("cube", CUBE), ("tower", _box((480, 460, 0), (500, 480, 100)))]).contacts == []
+    res = _check([("cube", CUBE), ("tower", _box((480, 460, 0), (500, 480, 100)))], clearance=True)
+    assert res.contacts == []
+    spindle, holder = res.clearance["spindle"], res.clearance["holder"]
+    assert spindle["part"] == "tower" and 15.0 - res.margin_mm <= spindle["distance_mm"] <= 15.0 + 1e-6
+    # the holder starts 20 mm up the tool, whose tip is 0.3 mm into the cube's face
+    assert holder["part"] == "cube" and holder["distance_mm"] == pytest.approx(19.7, abs=0.01)
 
 
 def test_a_plunge_deeper_than_allowed_is_caught_as_the_tool_shank():

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -247,6 +247,50 @@ class HeadCheck:
     cutting_end_mm: float
     parts: list
     note: str
+    #: when asked for: holder and spindle (those without a contact), {"distance_mm", "part",
+    #: "line"} of their closest approach to any part (sampled: the true distance is at most
+    #: ``margin_mm`` less); distance None when farther than :data:`CLEARANCE_CAP_MM`
+    clearance: dict = field(default_factory=dict)
+
+
+#: clearances are measured up to this far, mm
+CLEARANCE_CAP_MM = 50.0
+
+
+def _piece_distance(local: np.ndarray, kind: str, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """(k,) distance of head-frame points to an (ungrown) piece, 0 inside."""
+    d = local - centre
+    if kind == "cylinder":
+        radial = np.maximum(np.hypot(d[:, 0], d[:, 1]) - half[0], 0.0)
+        return np.hypot(radial, np.maximum(np.abs(d[:, 2]) - half[2], 0.0))
+    return np.linalg.norm(np.maximum(np.abs(d) - half, 0.0), axis=1)
+
+
+def _clearance(body: Body, tip, R, sample_line, parts) -> dict:
+    """Closest approach of ``body`` to any part over the samples: branch and bound over
+    (sample, piece) pairs, ordered by the lower bound (nearest surface sample to the piece's
+    centre minus its bounding radius)."""
+    best, where = CLEARANCE_CAP_MM, None
+    for c_head, half in _pieces(body, 0.0):
+        centre = tip + np.einsum("nij,j->ni", R, c_head)
+        rad = math.hypot(half[0], half[2]) if body.kind == "cylinder" else float(np.linalg.norm(half))
+        for part in parts:
+            dist, _ = part.tree.query(centre, k=1, distance_upper_bound=rad + best)
+            lower = dist - rad
+            order = np.argsort(lower)
+            for s in order.tolist():
+                if not lower[s] < best:
+                    break
+                idx = part.tree.query_ball_point(centre[s], rad + best)
+                if not idx:
+                    continue
+                local = (part.points[idx] - tip[s]) @ R[s]
+                d = float(_piece_distance(local, body.kind, c_head, half).min())
+                if d < best:
+                    best, where = d, (part.name, int(sample_line[s]))
+    if where is None:
+        return {"distance_mm": None, "part": None, "line": None}
+    return {"distance_mm": best, "part": where[0], "line": where[1]}
 
 
 def _sample_moves(j0: np.ndarray, j1: np.ndarray, lever_mm: float, sweep_mm: float):
@@ -300,10 +344,13 @@ def _inside(local: np.ndarray, kind: str, centre: np.ndarray, half: np.ndarray, 
 
 def check_joints(joints: np.ndarray, lines: np.ndarray, offset_mm, bodies: list[Body],
                  parts: list[PlacedMesh], *, depth_mm: float, spacing_mm: float = SPACING_MM,
-                 sweep_mm: float = SWEEP_MM, axial_tol_mm: float = AXIAL_TOL_MM) -> HeadCheck:
+                 sweep_mm: float = SWEEP_MM, axial_tol_mm: float = AXIAL_TOL_MM,
+                 clearance: bool = False) -> HeadCheck:
     """Check the moves between consecutive joint rows (joints (n, 5), rad; ``lines`` (n,) the
     source line of the move into each row). The move into row 0 starts nowhere known: only its
-    end pose is checked."""
+    end pose is checked. ``clearance``: also measure the holder's and the spindle's closest
+    approach to the parts (:attr:`HeadCheck.clearance`; costs several times the check itself
+    when a body passes close to a part all along, as the holder over a carved dome)."""
     q = np.asarray(joints, float)
     lines = np.asarray(lines)
     cut_end = depth_mm + axial_tol_mm
@@ -356,13 +403,15 @@ def check_joints(joints: np.ndarray, lines: np.ndarray, offset_mm, bodies: list[
                         found[key] = Contact(key[0], body.name, part.name, tuple(float(c) for c in tip[s]),
                                              shank_of[s])
     contacts = sorted(found.values(), key=lambda c: (c.line, c.body, c.part))
+    gaps = {} if not clearance else {b.name: _clearance(b, tip, R, sample_line, parts) for b in bodies
+                                     if b.name != "tool" and not any(c.body == b.name for c in contacts)}
     grown = ", ".join(f"{k} {v:.2f}" for k, v in margins.items())
     note = (f"head bodies (tool, holder, spindle) checked against {len(parts)} placed part(s) at "
             f"{len(samples)} joint-space samples (<= {sweep_mm:g} mm of body travel apart), every surface "
             f"point within {rho:.2f} mm of a sample, bodies grown by (mm) {grown}; the tool may touch the "
             f"carved part only up to {cut_end:.2f} mm above its tip")
     return HeadCheck(contacts, len(samples), max(margins.values(), default=rho), cut_end,
-                     [p.name for p in parts], note)
+                     [p.name for p in parts], note, gaps)
 
 
 # -- a parsed program --------------------------------------------------------------------------

@@ -340,7 +340,8 @@ def check_head(gcode: str, machine, job: CarveJob, placed, vertices_bed, faces) 
         raise UserError(f"unsafe program not written: line {c.line}: {c.message()}{more}; move the part or "
                         f"the carving (at, width_mm), or leave room around the part in the layout")
     return {"checked_against": against, "parts": res.parts, "samples": res.samples,
-            "margin_mm": res.margin_mm, "cutting_end_mm": res.cutting_end_mm, "contacts": 0, "note": res.note}
+            "margin_mm": res.margin_mm, "cutting_end_mm": res.cutting_end_mm, "contacts": 0,
+            "note": res.note}
 
 
 def write_path_csv(path: Path, tp: Toolpath) -> None:
