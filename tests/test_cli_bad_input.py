@@ -457,7 +457,7 @@ PHRASES = {
     "verify 5-axis on a printer": "machine 'desktop' has no [subtractive] head to check it against",
     "carve missing job": "carve job '",
     "carve binary job": "junk.toml: not a text TOML file",
-    "carve empty job": "no image: give image =",
+    "carve empty job": "nothing to carve: give image =",
     "carve no job no flags": "give a carve job TOML, or --image",
     "carve key typo": "unknown key 'widht_mm'",
     "carve missing mesh": "missing.stl' not found",
