@@ -165,6 +165,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
     pos = None
+    sparse_below = shapely.Polygon()      # the sparse infill printed on the previous layer
     for i in range(n):
         z, h = float(tops[i]), float(hs[i])
         first = i == 0
@@ -194,6 +195,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 islands.append(Island(b.paths, outline=_union([body, iface])))
                 pos = b.pos
         # islands in nearest-neighbour order from the nozzle
+        sparse_here: list = []
         polys = polygons(region)
         order = []
         while polys:
@@ -237,10 +239,13 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             if s.perimeters > 0:
                 _gap_fill(b, s, poly, shells, h)
             bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
-            _fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle, first, i, bridges)
+            sparse_here.append(_fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle,
+                                     first, i, bridges, sparse_below))
             if b.paths:
                 islands.append(Island(b.paths, outline=poly))
                 pos = b.pos
+        sparse_below = _union(sparse_here)
+        shapely.prepare(sparse_below)
         layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
         if cooling:
             layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
@@ -333,12 +338,13 @@ def _centre_lines(piece, w: float, h: float) -> list[tuple[np.ndarray, np.ndarra
 
 
 def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
-          angle: float, first: bool, i: int, bridges=()) -> None:
-    """Solid (top / bottom / internal) and sparse fill of one island."""
+          angle: float, first: bool, i: int, bridges=(), sparse_below=None):
+    """Solid (top / bottom / internal) and sparse fill of one island; returns the region of its
+    sparse infill (for the layer above: solid fill over it is an internal bridge)."""
     import shapely
 
     if fill_sparse.is_empty:
-        return
+        return None
     sp = s.spacing_mm
     min_area = max(s.min_feature_area_mm2, sp * sp)
     # below/above: the region common to the next k layers; None: fewer than k layers there
@@ -372,6 +378,10 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
         for seg in fill_lines(zone, w, a):
             b.add(seg, Feature.BRIDGE_INFILL, flow=flow)
+    if sparse_below is not None and not sparse_below.is_empty:
+        zones = [rest, top]
+        _internal_bridge(b, s, sparse_below, angle, min_area, zones)
+        rest, top = zones
     for zone, feat in ((bottom, Feature.BOTTOM), (rest, Feature.SOLID_INFILL), (top, Feature.TOP)):
         zone = _clean(zone, min_area)
         if zone.is_empty:
@@ -381,7 +391,7 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
             b.add(pl, feat)
     sparse = _clean(sparse, min_area)
     if s.infill_density <= 0 or sparse.is_empty:
-        return
+        return None
     if s.solid_infill_below_area_mm2 > 0 and s.infill_density < 0.999:
         # small infill regions are printed solid (PrusaSlicer's solid_infill_below_area)
         small = [p for p in polygons(sparse) if p.area < s.solid_infill_below_area_mm2]
@@ -393,20 +403,46 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
                 for pl in link_lines(fill_lines(zone, sp, angle), zone, 2.5 * sp, b.pos):
                     b.add(pl, Feature.SOLID_INFILL)
             if sparse.is_empty:
-                return
+                return None
     if s.infill_density >= 0.999:
+        printed = None                   # full density: solid, carries the layer above
         segs = fill_lines(sparse, sp, angle)
         link = 2.5 * sp
     elif s.infill_pattern == "grid":
         gap = 2 * sp / s.infill_density
+        printed = sparse
         segs = fill_lines(sparse, gap, math.pi / 4) + fill_lines(sparse, gap, -math.pi / 4)
         link = 0.0          # crossing lines: linking along the outline would cross the other set
     else:
         gap = sp / s.infill_density
+        printed = sparse
         segs = fill_lines(sparse, gap, angle)
         link = 2.5 * gap
     for pl in link_lines(segs, sparse, link, b.pos):
         b.add(pl, Feature.SPARSE_INFILL)
+    return printed
+
+
+def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, min_area: float,
+                     zones: list) -> None:
+    """The solid fill over the sparse infill of the layer below, printed as a bridge (PrusaSlicer's
+    internal bridge): round threads one width apart at the bridge flow and speed, straight
+    across the sparse lines below (this layer's fill angle, perpendicular to the previous
+    layer's rectilinear lines; across one of the two sets of a grid), each line reaching one
+    spacing past the sparse region so that both its ends rest on the perimeters or the solid
+    fill below. ``zones`` (internal solid, top) lose the bridged part, in place."""
+    sp, w = s.spacing_mm, s.extrusion_width_mm
+    grow = sparse_below.buffer(sp, quad_segs=2)
+    flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
+    for k, zone in enumerate(zones):
+        if zone.is_empty or not zone.intersects(sparse_below):
+            continue
+        part = _clean(zone.intersection(grow), min_area)
+        if part.is_empty:
+            continue
+        zones[k] = zone.difference(part)
+        for pl in link_lines(fill_lines(part, w, angle), part, 2.5 * w, b.pos):
+            b.add(pl, Feature.BRIDGE_INFILL, flow=flow)
 
 
 def _clean(g, min_area: float):
