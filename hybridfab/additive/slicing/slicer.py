@@ -165,7 +165,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
     pos = None
-    sparse_below = shapely.Polygon()      # the sparse infill printed on the previous layer
+    sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)))   # the previous layer's sparse infill (region, lines)
     for i in range(n):
         z, h = float(tops[i]), float(hs[i])
         first = i == 0
@@ -244,8 +244,10 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             if b.paths:
                 islands.append(Island(b.paths, outline=poly))
                 pos = b.pos
-        sparse_below = _union(sparse_here)
-        shapely.prepare(sparse_below)
+        sparse_here = [f for f in sparse_here if f is not None]
+        sparse_below = (_union([f[0] for f in sparse_here]),
+                        np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)))
+        shapely.prepare(sparse_below[0])
         layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
         if cooling:
             layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
@@ -339,8 +341,9 @@ def _centre_lines(piece, w: float, h: float) -> list[tuple[np.ndarray, np.ndarra
 
 def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
           angle: float, first: bool, i: int, bridges=(), sparse_below=None):
-    """Solid (top / bottom / internal) and sparse fill of one island; returns the region of its
-    sparse infill (for the layer above: solid fill over it is an internal bridge)."""
+    """Solid (top / bottom / internal) and sparse fill of one island; returns its sparse infill
+    (region, (k, 2, 2) line segments) or None: for the layer above, solid fill over it is an
+    internal bridge."""
     import shapely
 
     if fill_sparse.is_empty:
@@ -378,9 +381,9 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
         for seg in fill_lines(zone, w, a):
             b.add(seg, Feature.BRIDGE_INFILL, flow=flow)
-    if sparse_below is not None and not sparse_below.is_empty:
+    if sparse_below is not None and not sparse_below[0].is_empty:
         zones = [rest, top]
-        _internal_bridge(b, s, sparse_below, angle, min_area, zones)
+        _internal_bridge(b, s, sparse_below, angle, min_area, zones, fill_sparse)
         rest, top = zones
     for zone, feat in ((bottom, Feature.BOTTOM), (rest, Feature.SOLID_INFILL), (top, Feature.TOP)):
         zone = _clean(zone, min_area)
@@ -420,29 +423,78 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         link = 2.5 * gap
     for pl in link_lines(segs, sparse, link, b.pos):
         b.add(pl, Feature.SPARSE_INFILL)
-    return printed
+    return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
 
 
 def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, min_area: float,
-                     zones: list) -> None:
+                     zones: list, fill_region) -> None:
     """The solid fill over the sparse infill of the layer below, printed as a bridge (PrusaSlicer's
     internal bridge): round threads one width apart at the bridge flow and speed, straight
     across the sparse lines below (this layer's fill angle, perpendicular to the previous
     layer's rectilinear lines; across one of the two sets of a grid), each line reaching one
-    spacing past the sparse region so that both its ends rest on the perimeters or the solid
-    fill below. ``zones`` (internal solid, top) lose the bridged part, in place."""
+    spacing past the sparse region so that its ends rest on the perimeters or the solid fill
+    below. A line end that still lies over the sparse infill (the inner edge of a ledge's solid
+    ring) is carried on, inside ``fill_region``, to the next sparse line below it (at most two
+    sparse gaps), so that it is anchored there. ``zones`` (internal solid, top) lose the bridged
+    part, in place."""
+    import shapely
+
+    region, lines = sparse_below
     sp, w = s.spacing_mm, s.extrusion_width_mm
-    grow = sparse_below.buffer(sp, quad_segs=2)
+    grow = region.buffer(sp, quad_segs=2)
+    deep = region.buffer(-0.5 * w)
+    shapely.prepare(deep)
     flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
+    reach = w / 2 + b.h
+    gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
     for k, zone in enumerate(zones):
-        if zone.is_empty or not zone.intersects(sparse_below):
+        if zone.is_empty or not zone.intersects(region):
             continue
         part = _clean(zone.intersection(grow), min_area)
         if part.is_empty:
             continue
         zones[k] = zone.difference(part)
-        for pl in link_lines(fill_lines(part, w, angle), part, 2.5 * w, b.pos):
+        segs = fill_lines(part, w, angle)
+        if len(lines) and segs and not deep.is_empty:
+            segs = _anchor_ends(np.array(segs), lines, deep, fill_region, reach, 2 * gap)
+        for pl in link_lines(list(segs), part, 2.5 * w, b.pos):
             b.add(pl, Feature.BRIDGE_INFILL, flow=flow)
+
+
+def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: float,
+                 longest: float) -> np.ndarray:
+    """Move each end of ``segs`` ((n, 2, 2)) that lies over ``deep`` (the inside of the sparse
+    infill below) and farther than ``reach`` from its ``lines`` outwards along the segment to
+    the nearest crossing of one of those lines (within ``longest``, staying in ``fill_region``)."""
+    import shapely
+
+    out = segs.copy()
+    p, q = lines[:, 0], lines[:, 1]
+    e = q - p
+    for end in (0, 1):
+        pts = segs[:, end]
+        d = segs[:, end] - segs[:, 1 - end]
+        d = d / np.maximum(np.hypot(*d.T), 1e-12)[:, None]
+        free = shapely.contains_xy(deep, pts[:, 0], pts[:, 1])
+        for j in np.flatnonzero(free):
+            a = pts[j]
+            # distance to the lines below
+            t = np.clip(np.einsum("ij,ij->i", a - p, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0, 1)
+            if np.hypot(*(p + e * t[:, None] - a).T).min() <= reach:
+                continue
+            # ray a + u d against the segments p + v e
+            den = d[j, 0] * e[:, 1] - d[j, 1] * e[:, 0]
+            ok = np.abs(den) > 1e-9
+            r = p - a
+            u = np.where(ok, (r[:, 0] * e[:, 1] - r[:, 1] * e[:, 0]) / np.where(ok, den, 1), np.inf)
+            v = np.where(ok, (r[:, 0] * d[j, 1] - r[:, 1] * d[j, 0]) / np.where(ok, den, 1), -1)
+            hit = ok & (u > 0) & (u <= longest) & (v >= 0) & (v <= 1)
+            if not hit.any():
+                continue
+            new = a + d[j] * (u[hit].min() + 0.1)
+            if fill_region.contains(shapely.LineString([a, new])):
+                out[j, end] = new
+    return out
 
 
 def _clean(g, min_area: float):
