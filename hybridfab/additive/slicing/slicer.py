@@ -421,7 +421,15 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         printed = sparse
         segs = fill_lines(sparse, gap, angle)
         link = 2.5 * gap
-    for pl in link_lines(segs, sparse, link, b.pos):
+    link_zone = sparse
+    if link > 0 and sparse_below is not None and not sparse_below[0].is_empty:
+        # no connector along an edge of this layer's sparse infill that lies over the inside of
+        # the sparse infill below (where a solid zone starts): it would hang between the ends
+        # of the lines below; along the perimeters and over solid fill it rests on them
+        deep = sparse_below[0].buffer(-s.extrusion_width_mm, quad_segs=2)
+        if not deep.is_empty:
+            link_zone = sparse.difference(deep)
+    for pl in link_lines(segs, link_zone, link, b.pos):
         b.add(pl, Feature.SPARSE_INFILL)
     return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
 
