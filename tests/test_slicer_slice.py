@@ -45,7 +45,7 @@ def cube_sparse():
 def test_cube_layers_perimeters_and_solid_counts(cube_sparse):
     part = cube_sparse
     assert len(part.layers) == 100 and part.height_mm == pytest.approx(20)
-    solid = {Feature.TOP, Feature.BOTTOM, Feature.SOLID_INFILL}
+    solid = {Feature.TOP, Feature.BOTTOM, Feature.SOLID_INFILL, Feature.BRIDGE_INFILL}
     for i, lay in enumerate(part.layers):
         f = features(lay)
         assert f.count(Feature.EXTERNAL_PERIMETER) == 1 and f.count(Feature.PERIMETER) == 1
@@ -57,6 +57,10 @@ def test_cube_layers_perimeters_and_solid_counts(cube_sparse):
             assert has_sparse and not has_solid, i
     assert Feature.BOTTOM in features(part.layers[0]) and Feature.TOP in features(part.layers[-1])
     assert Feature.TOP not in features(part.layers[50])
+    # the first solid layer over the sparse infill is an internal bridge, the next ones solid
+    assert Feature.BRIDGE_INFILL in features(part.layers[97])
+    assert Feature.SOLID_INFILL not in features(part.layers[97])
+    assert Feature.BRIDGE_INFILL not in features(part.layers[98])
 
 
 def test_cube_volume_at_full_infill_within_3_percent(cube_full):

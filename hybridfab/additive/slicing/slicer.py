@@ -403,6 +403,10 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
                                            if p.area >= s.solid_infill_below_area_mm2])
             for p in small:
                 zone = _clean(inset(p, sp / 2), min_area)
+                if sparse_below is not None and not sparse_below[0].is_empty:
+                    zones = [zone]                # over the sparse infill below: a bridge too
+                    _internal_bridge(b, s, sparse_below, angle, min_area, zones, fill_sparse)
+                    zone = _clean(zones[0], min_area)
                 for pl in link_lines(fill_lines(zone, sp, angle), zone, 2.5 * sp, b.pos):
                     b.add(pl, Feature.SOLID_INFILL)
             if sparse.is_empty:
