@@ -87,11 +87,13 @@ def fill_lines(region, spacing_mm: float, angle_rad: float, *, phase_mm: float =
 
 
 def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
-               start: np.ndarray | None = None) -> list[np.ndarray]:
+               start: np.ndarray | None = None, avoid=None) -> list[np.ndarray]:
     """Chain segments into few polylines: greedy nearest end, joined by a connector when the
-    connector is short and stays inside ``region`` (else a new polyline starts).
+    connector is short and stays inside ``region`` and out of ``avoid`` (else a new polyline
+    starts).
 
     segments : list of (2, 2) arrays; returns a list of (k, 2) polylines
+    avoid : optional (prepared) geometry no connector may enter
     """
     import shapely
 
@@ -122,7 +124,10 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
         a, b = order[cand - 1, 1], order[cand, 0]           # previous end -> next start
         t = np.linspace(0.0, 1.0, 9)[None, :, None]
         pts = (a[:, None, :] + t * (b - a)[:, None, :]).reshape(-1, 2)
-        ok = shapely.contains_xy(inside, pts[:, 0], pts[:, 1]).reshape(len(cand), 9).all(axis=1)
+        inn = shapely.contains_xy(inside, pts[:, 0], pts[:, 1])
+        if avoid is not None and not avoid.is_empty:
+            inn &= ~shapely.contains_xy(avoid, pts[:, 0], pts[:, 1])
+        ok = inn.reshape(len(cand), 9).all(axis=1)
         link[cand[ok]] = True
     out: list[list[np.ndarray]] = []
     for i in range(n):

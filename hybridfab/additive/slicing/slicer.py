@@ -165,7 +165,8 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
     pos = None
-    sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)))   # the previous layer's sparse infill (region, lines)
+    # the previous layer's sparse infill: region, (k, 2, 2) lines, cache of its inside (_deep)
+    sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
     for i in range(n):
         z, h = float(tops[i]), float(hs[i])
         first = i == 0
@@ -246,7 +247,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 pos = b.pos
         sparse_here = [f for f in sparse_here if f is not None]
         sparse_below = (_union([f[0] for f in sparse_here]),
-                        np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)))
+                        np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)), {})
         shapely.prepare(sparse_below[0])
         layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
         if cooling:
@@ -425,15 +426,12 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         printed = sparse
         segs = fill_lines(sparse, gap, angle)
         link = 2.5 * gap
-    link_zone = sparse
-    if link > 0 and sparse_below is not None and not sparse_below[0].is_empty:
-        # no connector along an edge of this layer's sparse infill that lies over the inside of
-        # the sparse infill below (where a solid zone starts): it would hang between the ends
-        # of the lines below; along the perimeters and over solid fill it rests on them
-        deep = sparse_below[0].buffer(-s.extrusion_width_mm, quad_segs=2)
-        if not deep.is_empty:
-            link_zone = sparse.difference(deep)
-    for pl in link_lines(segs, link_zone, link, b.pos):
+    # no connector along an edge of this layer's sparse infill that lies over the inside of the
+    # sparse infill below (where a solid zone starts): it would hang between the ends of the
+    # lines below; along the perimeters and over solid fill it rests on them
+    avoid = (_deep(sparse_below, s.extrusion_width_mm)
+             if link > 0 and sparse_below is not None and not sparse_below[0].is_empty else None)
+    for pl in link_lines(segs, sparse, link, b.pos, avoid):
         b.add(pl, Feature.SPARSE_INFILL)
     return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
 
@@ -449,19 +447,18 @@ def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, 
     ring) is carried on, inside ``fill_region``, to the next sparse line below it (at most two
     sparse gaps), so that it is anchored there. ``zones`` (internal solid, top) lose the bridged
     part, in place."""
-    import shapely
 
-    region, lines = sparse_below
+    region, lines, _ = sparse_below
     sp, w = s.spacing_mm, s.extrusion_width_mm
-    grow = region.buffer(sp, quad_segs=2)
-    deep = region.buffer(-0.5 * w)
-    shapely.prepare(deep)
+    grow = deep = None
     flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
     reach = w / 2 + b.h
     gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
     for k, zone in enumerate(zones):
         if zone.is_empty or not zone.intersects(region):
             continue
+        if grow is None:
+            grow, deep = region.buffer(sp, quad_segs=2), _deep(sparse_below, w)
         part = _clean(zone.intersection(grow), min_area)
         if part.is_empty:
             continue
@@ -471,6 +468,17 @@ def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, 
             segs = _anchor_ends(np.array(segs), lines, deep, fill_region, reach, 2 * gap)
         for pl in link_lines(list(segs), part, 2.5 * w, b.pos):
             b.add(pl, Feature.BRIDGE_INFILL, flow=flow)
+
+
+def _deep(sparse_below, w: float):
+    """The inside of the sparse infill region below (half a width in from its edge), cached."""
+    import shapely
+
+    region, _, cache = sparse_below
+    if "deep" not in cache:
+        cache["deep"] = region.buffer(-0.5 * w, quad_segs=2)
+        shapely.prepare(cache["deep"])
+    return cache["deep"]
 
 
 def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: float,
