@@ -3,7 +3,11 @@ across the sparse lines below and anchored at both ends."""
 
 import numpy as np
 import pytest
+import shapely
+import shapely.affinity
 import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from hybridfab.additive.slicing import slice_mesh
 from hybridfab.config.slicing import SliceSettings
@@ -86,3 +90,32 @@ def test_stepped_tower_has_no_unsupported_solid_or_bridge_infill():
     assert r.unsupported_mm < 5.0, r.by_feature
     # the ledges' rings were bridged where they lie over the sparse infill
     assert r.excused_bridge_mm > 0
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(outer=st.floats(12, 22), inner=st.floats(5, 10), dx=st.floats(-2, 2), dy=st.floats(-2, 2),
+       yaw=st.floats(0, 90))
+def test_internal_bridges_stay_in_the_part_and_are_anchored(outer, inner, dx, dy, yaw):
+    base = block(outer, outer, 0, 2.4)
+    top = trimesh.creation.box((inner, inner, 1.2))
+    top.apply_translation((C[0] + dx, C[1] + dy, 3.0))
+    mesh = trimesh.util.concatenate([base, top])
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(np.radians(yaw), (0, 0, 1), (*C, 0)))
+    s = SliceSettings()
+    part = slice_mesh(mesh, s, MACHINE, name="ledge")
+    w = s.extrusion_width_mm
+    seen = 0
+    for lay in part.layers:
+        pts = np.array([xy for p in lay.paths() if p.feature == Feature.BRIDGE_INFILL for xy in p.xyz[:, :2]])
+        if not len(pts):
+            continue
+        seen += 1
+        zmid = lay.z_mm - lay.height_mm / 2
+        poly = (shapely.box(C[0] - outer / 2, C[1] - outer / 2, C[0] + outer / 2, C[1] + outer / 2) if zmid < 2.4
+                else shapely.box(C[0] + dx - inner / 2, C[1] + dy - inner / 2, C[0] + dx + inner / 2, C[1] + dy + inner / 2))
+        poly = shapely.affinity.rotate(poly, yaw, origin=C)
+        # inside the inner perimeter's outer edge
+        assert np.all(shapely.contains_xy(poly.buffer(-1.5 * w + 1e-3), pts[:, 0], pts[:, 1]))
+    assert seen                       # the base's first solid layer under the ledge at least
+    r = check_overhangs(parse_gcode(write_plate(Plate([part]), MACHINE)))
+    assert r.by_feature.get("Bridge infill", 0) < 1.0, r.by_feature
