@@ -465,6 +465,15 @@ def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, 
         if part.is_empty:
             continue
         zones[k] = zone.difference(part)
+        # the solid fill stops a spacing short of the inner perimeter; the bridge reaches on
+        # into the strip the sparse infill overlaps, to rest on the perimeter (not past the rest
+        # of the solid fill)
+        reach_in = part.buffer(w, quad_segs=2).intersection(fill_region)
+        if not zones[k].is_empty:
+            reach_in = reach_in.difference(zones[k])
+        part = _clean(reach_in, min_area)
+        if part.is_empty:
+            continue
         segs = fill_lines(part, w, angle)
         if len(lines) and segs and not deep.is_empty:
             segs = _anchor_ends(np.array(segs), lines, deep, fill_region, reach, 2 * gap)
