@@ -428,11 +428,15 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         printed = sparse
         segs = fill_lines(sparse, gap, angle)
         link = 2.5 * gap
-    # no connector along an edge of this layer's sparse infill that lies over the inside of the
-    # sparse infill below (where a solid zone starts): it would hang between the ends of the
+    # no connector along the edge of this layer's solid zone where it lies over the inside of
+    # the sparse infill below (where a solid zone starts): it would hang between the ends of the
     # lines below; along the perimeters and over solid fill it rests on them
-    avoid = (_deep(sparse_below, s.extrusion_width_mm)
-             if link > 0 and sparse_below is not None and not sparse_below[0].is_empty else None)
+    avoid = None
+    if link > 0 and not solid_zone.is_empty and sparse_below is not None and not sparse_below[0].is_empty:
+        deep = _deep(sparse_below, s.extrusion_width_mm)
+        if not deep.is_empty and solid_zone.buffer(sp, quad_segs=2).intersects(deep):
+            avoid = solid_zone.buffer(sp, quad_segs=2).intersection(deep)
+            shapely.prepare(avoid)
     for pl in link_lines(segs, sparse, link, b.pos, avoid):
         b.add(pl, Feature.SPARSE_INFILL)
     return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
