@@ -458,7 +458,7 @@ def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, 
     sp, w = s.spacing_mm, s.extrusion_width_mm
     grow = deep = None
     flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
-    reach = w / 2 + b.h
+    reach = w / 2                # well inside the check's w/2 + h: an end this close is anchored
     gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
     for k, zone in enumerate(zones):
         if zone.is_empty or not zone.intersects(region):
@@ -480,7 +480,7 @@ def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, 
             continue
         segs = fill_lines(part, w, angle)
         if len(lines) and segs and not deep.is_empty:
-            segs = _anchor_ends(np.array(segs), lines, deep, fill_region, reach, 2 * gap)
+            segs = _anchor_ends(np.array(segs), lines, deep, fill_region, reach, 2 * gap, w)
         for pl in link_lines(list(segs), part, 2.5 * w, b.pos):
             b.add(pl, Feature.BRIDGE_INFILL, flow=flow)
 
@@ -497,10 +497,11 @@ def _deep(sparse_below, w: float):
 
 
 def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: float,
-                 longest: float) -> np.ndarray:
+                 longest: float, min_len: float) -> np.ndarray:
     """Move each end of ``segs`` ((n, 2, 2)) that lies over ``deep`` (the inside of the sparse
     infill below) and farther than ``reach`` from its ``lines`` outwards along the segment to
-    the nearest crossing of one of those lines (within ``longest``, staying in ``fill_region``)."""
+    the nearest crossing of one of those lines (within ``longest``, staying in ``fill_region``),
+    else back to the nearest crossing inwards (the segment keeping ``min_len``)."""
     import shapely
 
     out = segs.copy()
@@ -524,11 +525,17 @@ def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: 
             u = np.where(ok, (r[:, 0] * e[:, 1] - r[:, 1] * e[:, 0]) / np.where(ok, den, 1), np.inf)
             v = np.where(ok, (r[:, 0] * d[j, 1] - r[:, 1] * d[j, 0]) / np.where(ok, den, 1), -1)
             hit = ok & (u > 0) & (u <= longest) & (v >= 0) & (v <= 1)
-            if not hit.any():
-                continue
-            new = a + d[j] * (u[hit].min() + 0.1)
-            if fill_region.contains(shapely.LineString([a, new])):
-                out[j, end] = new
+            if hit.any():
+                new = a + d[j] * (u[hit].min() + 0.1)
+                if fill_region.contains(shapely.LineString([a, new])):
+                    out[j, end] = new
+                    continue
+            # no room to go on (the fill's edge comes first): end instead just past the last
+            # crossing before this end, if the line keeps at least ``min_len``
+            length = float(np.hypot(*(segs[j, 1] - segs[j, 0])))
+            back = ok & (u < -0.1) & (u >= -(length - min_len)) & (v >= 0) & (v <= 1)
+            if back.any():
+                out[j, end] = a + d[j] * (u[back].max() + 0.1)
     return out
 
 
