@@ -119,3 +119,14 @@ def test_internal_bridges_stay_in_the_part_and_are_anchored(outer, inner, dx, dy
     assert seen                       # the base's first solid layer under the ledge at least
     r = check_overhangs(parse_gcode(write_plate(Plate([part]), MACHINE)))
     assert r.by_feature.get("Bridge infill", 0) < 1.0, r.by_feature
+
+
+def test_link_lines_keeps_connectors_out_of_avoid():
+    from hybridfab.additive.slicing.fill import link_lines
+
+    segs = [np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[10.0, 1.0], [0.0, 1.0]])]
+    region = shapely.box(-0.1, -0.1, 10.1, 1.1)
+    assert len(link_lines(segs, region, 2.0)) == 1                       # joined at x = 10
+    avoid = shapely.box(9.5, 0.2, 11, 0.8)
+    assert len(link_lines(segs, region, 2.0, avoid=avoid)) == 2          # the connector would cross it
+    assert len(link_lines(segs, region, 2.0, avoid=shapely.box(-5, 5, -4, 6))) == 1
