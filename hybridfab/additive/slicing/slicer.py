@@ -6,7 +6,9 @@ apart); solid fill where the part has nothing above or below within ``top_layers
 ``bottom_layers``; sparse rectilinear or grid fill elsewhere, the angle alternating per layer and
 the lines linked into few paths (infill regions under ``solid_infill_below_area_mm2`` solid, top
 and bottom areas grown ``external_infill_margin_mm`` into the infill); gap fill along walls too
-narrow for the external perimeter; bridges across short anchored spans and support material
+narrow for the external perimeter; internal bridges (the solid fill over the previous layer's
+sparse infill, at bridge flow and speed across the sparse lines, each end anchored on the
+perimeters, solid fill or a sparse line below); bridges across short anchored spans and support material
 under the other overhangs (:mod:`~hybridfab.additive.slicing.support`), the support an island of
 the part's own layers; skirt or brim on the first layer. Extrusion per segment comes
 from the bead cross-section (w − h)·h + π(h/2)² over the filament area. Layers faster than the
@@ -165,6 +167,8 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
     pos = None
+    # the previous layer's sparse infill: region, (k, 2, 2) lines, cache of its inside (_deep)
+    sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
     for i in range(n):
         z, h = float(tops[i]), float(hs[i])
         first = i == 0
@@ -194,6 +198,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 islands.append(Island(b.paths, outline=_union([body, iface])))
                 pos = b.pos
         # islands in nearest-neighbour order from the nozzle
+        sparse_here: list = []
         polys = polygons(region)
         order = []
         while polys:
@@ -237,10 +242,15 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             if s.perimeters > 0:
                 _gap_fill(b, s, poly, shells, h)
             bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
-            _fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle, first, i, bridges)
+            sparse_here.append(_fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle,
+                                     first, i, bridges, sparse_below))
             if b.paths:
                 islands.append(Island(b.paths, outline=poly))
                 pos = b.pos
+        sparse_here = [f for f in sparse_here if f is not None]
+        sparse_below = (_union([f[0] for f in sparse_here]),
+                        np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)), {})
+        shapely.prepare(sparse_below[0])
         layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
         if cooling:
             layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
@@ -333,12 +343,14 @@ def _centre_lines(piece, w: float, h: float) -> list[tuple[np.ndarray, np.ndarra
 
 
 def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
-          angle: float, first: bool, i: int, bridges=()) -> None:
-    """Solid (top / bottom / internal) and sparse fill of one island."""
+          angle: float, first: bool, i: int, bridges=(), sparse_below=None):
+    """Solid (top / bottom / internal) and sparse fill of one island; returns its sparse infill
+    (region, (k, 2, 2) line segments) or None: for the layer above, solid fill over it is an
+    internal bridge."""
     import shapely
 
     if fill_sparse.is_empty:
-        return
+        return None
     sp = s.spacing_mm
     min_area = max(s.min_feature_area_mm2, sp * sp)
     # below/above: the region common to the next k layers; None: fewer than k layers there
@@ -372,6 +384,10 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
         for seg in fill_lines(zone, w, a):
             b.add(seg, Feature.BRIDGE_INFILL, flow=flow)
+    if sparse_below is not None and not sparse_below[0].is_empty:
+        zones = [rest, top]
+        _internal_bridge(b, s, sparse_below, angle, min_area, zones, fill_sparse)
+        rest, top = zones
     for zone, feat in ((bottom, Feature.BOTTOM), (rest, Feature.SOLID_INFILL), (top, Feature.TOP)):
         zone = _clean(zone, min_area)
         if zone.is_empty:
@@ -381,7 +397,7 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
             b.add(pl, feat)
     sparse = _clean(sparse, min_area)
     if s.infill_density <= 0 or sparse.is_empty:
-        return
+        return None
     if s.solid_infill_below_area_mm2 > 0 and s.infill_density < 0.999:
         # small infill regions are printed solid (PrusaSlicer's solid_infill_below_area)
         small = [p for p in polygons(sparse) if p.area < s.solid_infill_below_area_mm2]
@@ -390,23 +406,137 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
                                            if p.area >= s.solid_infill_below_area_mm2])
             for p in small:
                 zone = _clean(inset(p, sp / 2), min_area)
+                if sparse_below is not None and not sparse_below[0].is_empty:
+                    zones = [zone]                # over the sparse infill below: a bridge too
+                    _internal_bridge(b, s, sparse_below, angle, min_area, zones, fill_sparse)
+                    zone = _clean(zones[0], min_area)
                 for pl in link_lines(fill_lines(zone, sp, angle), zone, 2.5 * sp, b.pos):
                     b.add(pl, Feature.SOLID_INFILL)
             if sparse.is_empty:
-                return
+                return None
     if s.infill_density >= 0.999:
+        printed = None                   # full density: solid, carries the layer above
         segs = fill_lines(sparse, sp, angle)
         link = 2.5 * sp
     elif s.infill_pattern == "grid":
         gap = 2 * sp / s.infill_density
+        printed = sparse
         segs = fill_lines(sparse, gap, math.pi / 4) + fill_lines(sparse, gap, -math.pi / 4)
         link = 0.0          # crossing lines: linking along the outline would cross the other set
     else:
         gap = sp / s.infill_density
+        printed = sparse
         segs = fill_lines(sparse, gap, angle)
         link = 2.5 * gap
-    for pl in link_lines(segs, sparse, link, b.pos):
+    # no connector along the edge of this layer's solid zone where it lies over the inside of
+    # the sparse infill below (where a solid zone starts): it would hang between the ends of the
+    # lines below; along the perimeters and over solid fill it rests on them
+    avoid = None
+    if link > 0 and not solid_zone.is_empty and sparse_below is not None and not sparse_below[0].is_empty:
+        deep = _deep(sparse_below, s.extrusion_width_mm)
+        if not deep.is_empty and solid_zone.buffer(sp, quad_segs=2).intersects(deep):
+            avoid = solid_zone.buffer(sp, quad_segs=2).intersection(deep)
+            shapely.prepare(avoid)
+    for pl in link_lines(segs, sparse, link, b.pos, avoid):
         b.add(pl, Feature.SPARSE_INFILL)
+    return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
+
+
+def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, min_area: float,
+                     zones: list, fill_region) -> None:
+    """The solid fill over the sparse infill of the layer below, printed as a bridge (PrusaSlicer's
+    internal bridge): round threads one width apart at the bridge flow and speed, straight
+    across the sparse lines below (this layer's fill angle, perpendicular to the previous
+    layer's rectilinear lines; across one of the two sets of a grid), each line reaching one
+    spacing past the sparse region so that its ends rest on the perimeters or the solid fill
+    below. A line end that still lies over the sparse infill (the inner edge of a ledge's solid
+    ring) is carried on, inside ``fill_region``, to the next sparse line below it (at most two
+    sparse gaps), so that it is anchored there. ``zones`` (internal solid, top) lose the bridged
+    part, in place."""
+
+    region, lines, _ = sparse_below
+    sp, w = s.spacing_mm, s.extrusion_width_mm
+    grow = deep = None
+    flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
+    reach = w / 2                # well inside the check's w/2 + h: an end this close is anchored
+    gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
+    for k, zone in enumerate(zones):
+        if zone.is_empty or not zone.intersects(region):
+            continue
+        if grow is None:
+            grow, deep = region.buffer(sp, quad_segs=2), _deep(sparse_below, w)
+        part = _clean(zone.intersection(grow), min_area)
+        if part.is_empty:
+            continue
+        zones[k] = zone.difference(part)
+        # the solid fill stops a spacing short of the inner perimeter; the bridge reaches on
+        # into the strip the sparse infill overlaps, to rest on the perimeter (not past the rest
+        # of the solid fill)
+        reach_in = part.buffer(w, quad_segs=2).intersection(fill_region)
+        if not zones[k].is_empty:
+            reach_in = reach_in.difference(zones[k])
+        part = _clean(reach_in, min_area)
+        if part.is_empty:
+            continue
+        segs = fill_lines(part, w, angle)
+        if len(lines) and segs and not deep.is_empty:
+            segs = _anchor_ends(np.array(segs), lines, deep, fill_region, reach, 2 * gap, w)
+        for pl in link_lines(list(segs), part, 2.5 * w, b.pos):
+            b.add(pl, Feature.BRIDGE_INFILL, flow=flow)
+
+
+def _deep(sparse_below, w: float):
+    """The inside of the sparse infill region below (half a width in from its edge), cached."""
+    import shapely
+
+    region, _, cache = sparse_below
+    if "deep" not in cache:
+        cache["deep"] = region.buffer(-0.5 * w, quad_segs=2)
+        shapely.prepare(cache["deep"])
+    return cache["deep"]
+
+
+def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: float,
+                 longest: float, min_len: float) -> np.ndarray:
+    """Move each end of ``segs`` ((n, 2, 2)) that lies over ``deep`` (the inside of the sparse
+    infill below) and farther than ``reach`` from its ``lines`` outwards along the segment to
+    the nearest crossing of one of those lines (within ``longest``, staying in ``fill_region``),
+    else back to the nearest crossing inwards (the segment keeping ``min_len``)."""
+    import shapely
+
+    out = segs.copy()
+    p, q = lines[:, 0], lines[:, 1]
+    e = q - p
+    for end in (0, 1):
+        pts = segs[:, end]
+        d = segs[:, end] - segs[:, 1 - end]
+        d = d / np.maximum(np.hypot(*d.T), 1e-12)[:, None]
+        free = shapely.contains_xy(deep, pts[:, 0], pts[:, 1])
+        for j in np.flatnonzero(free):
+            a = pts[j]
+            # distance to the lines below
+            t = np.clip(np.einsum("ij,ij->i", a - p, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0, 1)
+            if np.hypot(*(p + e * t[:, None] - a).T).min() <= reach:
+                continue
+            # ray a + u d against the segments p + v e
+            den = d[j, 0] * e[:, 1] - d[j, 1] * e[:, 0]
+            ok = np.abs(den) > 1e-9
+            r = p - a
+            u = np.where(ok, (r[:, 0] * e[:, 1] - r[:, 1] * e[:, 0]) / np.where(ok, den, 1), np.inf)
+            v = np.where(ok, (r[:, 0] * d[j, 1] - r[:, 1] * d[j, 0]) / np.where(ok, den, 1), -1)
+            hit = ok & (u > 0) & (u <= longest) & (v >= 0) & (v <= 1)
+            if hit.any():
+                new = a + d[j] * (u[hit].min() + 0.1)
+                if fill_region.contains(shapely.LineString([a, new])):
+                    out[j, end] = new
+                    continue
+            # no room to go on (the fill's edge comes first): end instead just past the last
+            # crossing before this end, if the line keeps at least ``min_len``
+            length = float(np.hypot(*(segs[j, 1] - segs[j, 0])))
+            back = ok & (u < -0.1) & (u >= -(length - min_len)) & (v >= 0) & (v <= 1)
+            if back.any():
+                out[j, end] = a + d[j] * (u[back].max() + 0.1)
+    return out
 
 
 def _clean(g, min_area: float):
