@@ -84,12 +84,16 @@ def test_bench_stage_runs_a_study_and_writes_the_report(tmp_path, capsys):
 @pytest.mark.parametrize("args, fragment", [
     (["bench", "nostage", "--instances", "random:5"], "unknown benchmark stage 'nostage'"),
     (["bench", "tsp", "--instances", "random:5", "--solvers", "nope"], "no solver 'nope'"),
-    (["bench", "tsp", "--instances", "random:5", "--time-limit", "-2"], "time_limit_s must be > 0"),
+    (["bench", "tsp", "--instances", "random:5", "--time-limit", "-2"], "--time-limit: must be a positive number"),
     (["bench", "tsp", "--instances", "random:x"], "bad instance 'random:x'"),
     (["bench", "tsp", "--instances", "random:5", "--seeds", "0"], "--seeds must be at least 1"),
     (["bench", "tsp", "--instances", "random:5", "--budget", "work", "--work-limit", "0"], "work_limit must be > 0"),
 ])
 def test_bench_bad_input(tmp_path, capsys, args, fragment):
-    assert main(args + ["--out", str(tmp_path)]) == 2
+    try:
+        code = main(args + ["--out", str(tmp_path)])
+    except SystemExit as exc:          # argparse's own one-line error (a bad option value)
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and fragment in err, err
