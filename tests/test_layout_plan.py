@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from hybridfab.additive.collision import collision_rect, head_growth_mm, reaching_boxes
 from hybridfab.additive.layout import plan_layout
-from hybridfab.additive.strategy import choose_strategy, evaluate_strategies
+from hybridfab.additive.sequence import strategy_options
+from hybridfab.additive.strategy import band_infeasible, choose_strategy, evaluate_strategies
 from hybridfab.cli import main
 from hybridfab.config.job import load_job
 from hybridfab.errors import UserError
@@ -253,3 +254,24 @@ def test_layout_warnings_go_to_stderr_even_when_quiet(tmp_path, capsys):
     assert main(["layout", str(job), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     cap = capsys.readouterr()
     assert "warning: " in cap.err and "inverted normals fixed" in cap.err and cap.out == ""
+
+
+def test_one_band_rule_before_and_after_placement():
+    # desktop, 19 mm bands: the extruder box (+-20 mm) reaches the neighbours. Before placement
+    # (strategy choice) and after it (print plan) the same function decides, in the same words.
+    assert band_infeasible(DESKTOP, 19, sizes_mm=[[34, 34]] * 2, spacing_mm=6) == ""
+    crowded = band_infeasible(DESKTOP, 19, sizes_mm=[[100, 100]] * 4, spacing_mm=6)
+    assert crowded.startswith("with 19 mm bands head box extruder") and "do not fit on the bed" in crowded
+    near = [[0, 0, 30, 30], [40, 0, 70, 30]]         # 10 mm apart, inside the 21 mm reach
+    far = [[0, 0, 30, 30], [60, 0, 90, 30]]
+    why = band_infeasible(DESKTOP, 19, bboxes=near, names=["a", "b"])
+    assert why.startswith("with 19 mm bands head box extruder") and "a and b are only 10.0 mm apart" in why
+    assert band_infeasible(DESKTOP, 19, bboxes=far, names=["a", "b"]) == ""
+    # the print plan's options carry that very sentence
+    opts = strategy_options(near, [30, 30], DESKTOP, names=["a", "b"], divisors=(1,))
+    assert opts["band"] == why and strategy_options(far, [30, 30], DESKTOP, names=["a", "b"],
+                                                    divisors=(1,))["band"] == [19.0]
+    # nothing left under the gantry: the same sentence from both
+    low = band_infeasible(DESKTOP, 19, 25.0, sizes_mm=[[10, 10]])
+    assert "leaves no room for a band" in low
+    assert evaluate_strategies([10], [[10, 10]], DESKTOP, spacing_mm=6, z_clearance_mm=25.0)["band"] == low

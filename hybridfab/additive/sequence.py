@@ -32,8 +32,8 @@ import numpy as np
 
 from formulations.transition import rest_to_rest_time
 from formulations.tsp.fast import shortest_tour, tour_length
-from hybridfab.additive.collision import reaching_boxes
 from hybridfab.additive.layer_timing import LayerTiming
+from hybridfab.additive.strategy import band_infeasible, band_limit_mm, sequential_order
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer, move_waypoints
 from hybridfab.machine import Machine
 
@@ -93,24 +93,6 @@ class Schedule:
 
 
 # -- feasibility from the geometry ---------------------------------------------------------------
-def _separated(bboxes: np.ndarray, boxes, margin_mm: float, names) -> str:
-    """'' if every pair of parts is farther apart than every given head box reaches, else why."""
-    if not boxes:
-        return ""
-    rx = max(max(abs(b.x_min_mm), abs(b.x_max_mm)) for b in boxes) + margin_mm
-    ry = max(max(abs(b.y_min_mm), abs(b.y_max_mm)) for b in boxes) + margin_mm
-    n = len(bboxes)
-    for i in range(n):
-        for j in range(i + 1, n):
-            a, b = bboxes[i], bboxes[j]
-            gx = max(b[0] - a[2], a[0] - b[2])
-            gy = max(b[1] - a[3], a[1] - b[3])
-            if gx <= rx and gy <= ry:
-                return (f"{names[i]} and {names[j]} are only {max(gx, gy):.1f} mm apart; head box "
-                        f"{'/'.join(b.name for b in boxes)} reaches {max(rx, ry):.1f} mm")
-    return ""
-
-
 def strategy_options(bboxes, heights_mm, machine: Machine, *, names, z_clearance_mm: float = 1.0,
                      band_height_mm: float | None = None, divisors=(1, 2, 3),
                      xy_margin_mm: float = 1.0, min_band_mm: float = 0.0) -> dict:
@@ -119,22 +101,16 @@ def strategy_options(bboxes, heights_mm, machine: Machine, *, names, z_clearance
     bb = np.asarray(bboxes, dtype=float)
     out: dict = {"layer": [None]}
     n = len(H)
-    gantry = machine.gantry_clearance_mm
-    dz_max = gantry - z_clearance_mm if np.isfinite(gantry) else float(machine.bed.z_mm)
+    dz_max = band_limit_mm(machine, z_clearance_mm)
     if band_height_mm is not None:
         dz_max = min(dz_max, band_height_mm)
-    if dz_max <= 0:
-        out["band"] = f"the gantry clearance {gantry:g} mm leaves no room for a band"
-    else:
-        why = _separated(bb, reaching_boxes(machine.head.boxes, dz_max, z_clearance_mm), xy_margin_mm, names)
-        cands = sorted({round(dz_max / d, 6) for d in divisors if dz_max / d > max(min_band_mm, 0.0)},
-                       reverse=True)
-        out["band"] = f"parts too close for bands: {why}" if why else cands
+    why = band_infeasible(machine, dz_max, z_clearance_mm, bboxes=bb, margin_mm=xy_margin_mm, names=names)
+    cands = sorted({round(dz_max / d, 6) for d in divisors if dz_max / d > max(min_band_mm, 0.0)},
+                   reverse=True)
+    out["band"] = why if why else cands
     if n == 0:
         out["sequential"] = "no parts"
         return out
-    from hybridfab.additive.strategy import sequential_order
-
     _, _, why = sequential_order(H, machine, z_clearance_mm, names, bb, margin_mm=xy_margin_mm)
     out["sequential"] = why if why else [None]
     return out

@@ -84,15 +84,64 @@ class _Timer:
         return _move_time_s(d, self.v_z, self.a_z)
 
 
+def band_limit_mm(machine: Machine, z_clearance_mm: float = 1.0) -> float:
+    """The tallest band: under the boxes spanning X (the gantry) less the vertical clearance,
+    or the build height when nothing spans X. Not positive: no band is possible."""
+    g = machine.gantry_clearance_mm
+    return g - z_clearance_mm if math.isfinite(g) else float(machine.bed.z_mm)
+
+
+def band_infeasible(machine: Machine, dz_mm: float, z_clearance_mm: float = 1.0, *, bboxes=None,
+                    sizes_mm=None, spacing_mm: float = 0.0, margin_mm: float = 1.0, names=None) -> str:
+    """'' when the parts may be printed in bands of ``dz_mm``, else why (one sentence).
+
+    The one band rule, before and after placement: ``dz_mm`` must fit under the gantry
+    (:func:`band_limit_mm`), and the head boxes that reach a neighbour at most ``dz_mm``
+    higher than the tip (:func:`~hybridfab.additive.collision.reaching_boxes`) must miss every
+    other part. On a placed plate (``bboxes``, rows x0, y0, x1, y1) each pair of parts must be
+    farther apart than those boxes reach plus ``margin_mm``; before placement (``sizes_mm``)
+    the parts' regions, grown per side by half that reach plus ``spacing_mm``, must fit on the
+    bed (else no placement can keep them apart)."""
+    limit = band_limit_mm(machine, z_clearance_mm)
+    if limit <= 0:
+        return (f"the gantry clearance {machine.gantry_clearance_mm:g} mm less the {z_clearance_mm:g} mm "
+                f"vertical clearance leaves no room for a band")
+    if dz_mm <= 0:
+        return f"a band height must be positive, got {dz_mm:g} mm"
+    boxes = reaching_boxes(machine.head.boxes, dz_mm, z_clearance_mm)
+    if not boxes:
+        return ""
+    which = f"with {dz_mm:g} mm bands head box {'/'.join(b.name for b in boxes)}"
+    if bboxes is not None:
+        bb = np.asarray(bboxes, dtype=float)
+        names = list(names) if names is not None else [f"part {i}" for i in range(len(bb))]
+        rx = max(max(abs(b.x_min_mm), abs(b.x_max_mm)) for b in boxes) + margin_mm
+        ry = max(max(abs(b.y_min_mm), abs(b.y_max_mm)) for b in boxes) + margin_mm
+        for i in range(len(bb)):
+            for j in range(i + 1, len(bb)):
+                a, b = bb[i], bb[j]
+                gx = max(b[0] - a[2], a[0] - b[2])
+                gy = max(b[1] - a[3], a[1] - b[3])
+                if gx <= rx and gy <= ry:
+                    return (f"{which} reaches {max(rx, ry):.1f} mm (margin included): parts too close "
+                            f"for bands, {names[i]} and {names[j]} are only {max(gx, gy):.1f} mm apart")
+        return ""
+    S = np.asarray(sizes_mm, dtype=float)
+    usable = np.array([machine.bed.x_mm, machine.bed.y_mm], float)
+    reg = S + 2 * head_growth_mm(boxes) + spacing_mm
+    if (np.sum(np.prod(reg, axis=1)) <= np.prod(usable)
+            and np.all((reg <= usable).all(axis=1) | (reg[:, ::-1] <= usable).all(axis=1))):
+        return ""
+    return f"{which} grows the parts' regions so that they do not fit on the bed"
+
+
 def _band_options(machine: Machine, z_clearance_mm: float) -> list[tuple[float, list]]:
-    """(band height, boxes that grow the regions) per candidate band height."""
+    """(band height, boxes that grow the regions) per candidate band height: the non-spanning
+    boxes' heights less the clearance, and :func:`band_limit_mm`."""
     boxes = machine.head.boxes
     limit = machine.gantry_clearance_mm - z_clearance_mm
     cands = {b.z_min_mm - z_clearance_mm for b in boxes if not b.spans_x and b.z_min_mm > z_clearance_mm}
-    if math.isfinite(limit):
-        cands.add(limit)
-    else:
-        cands.add(float(machine.bed.z_mm))
+    cands.add(band_limit_mm(machine, z_clearance_mm))
     out = []
     for dz in sorted(c for c in cands if 0 < c <= limit + 1e-9):
         out.append((dz, reaching_boxes(boxes, dz, z_clearance_mm)))
@@ -307,12 +356,13 @@ def evaluate_strategies(heights_mm, sizes_mm, machine: Machine, *, spacing_mm: f
                                   reason=f"{moves:.0f} inter-part moves (one per part and layer)")
     # bands
     best = None
-    why_band = "no head box leaves room for a band (gantry clearance too low)"
+    why_band = band_infeasible(machine, band_limit_mm(machine, z_clearance_mm), z_clearance_mm, sizes_mm=S,
+                               spacing_mm=spacing_mm)
     for dz, boxes in _band_options(machine, z_clearance_mm):
         g = head_growth_mm(boxes)
-        if not fits(g):
-            why_band = (f"with {dz:g} mm bands the regions grown by {', '.join(b.name for b in boxes)} "
-                        f"do not fit on the bed")
+        why = band_infeasible(machine, dz, z_clearance_mm, sizes_mm=S, spacing_mm=spacing_mm)
+        if why:
+            why_band = why
             continue
         n_bands = np.ceil(H / dz)
         moves = float(np.sum(n_bands)) if n > 1 else 0.0
