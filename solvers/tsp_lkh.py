@@ -75,7 +75,7 @@ def _cut(problem: TourProblem, cyc: np.ndarray) -> np.ndarray:
     n = cyc.size
     s, e = problem.start, problem.end
     nxt = np.roll(cyc, -1)
-    arcs = problem.cost(cyc, nxt)
+    arcs = problem.pair_cost(cyc, nxt)
     if s is not None or e is not None:
         v = s if s is not None else e
         i = int(np.flatnonzero(cyc == v)[0])

@@ -61,7 +61,7 @@ def nearest_tour(problem: TourProblem, expired=lambda: False) -> np.ndarray | No
         if len(tour) % 64 == 0 and expired():
             return None
         idx = np.flatnonzero(free)
-        c = np.asarray(problem.cost(np.full(len(idx), cur), idx), dtype=float)
+        c = np.asarray(problem.pair_cost(np.full(len(idx), cur), idx), dtype=float)
         cur = int(idx[int(np.argmin(c))])
         free[cur] = False
         tour.append(cur)

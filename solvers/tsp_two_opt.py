@@ -40,7 +40,7 @@ def _is_symmetric(problem: TourProblem) -> bool:
     if callable(problem.metric):
         i = np.arange(min(problem.n, 20))
         j = (i * 7 + 3) % problem.n
-        return bool(np.allclose(problem.cost(i, j), problem.cost(j, i)))
+        return bool(np.allclose(problem.pair_cost(i, j), problem.pair_cost(j, i)))
     return True
 
 

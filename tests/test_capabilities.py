@@ -122,3 +122,19 @@ def test_conformance_from_declarations(stage, name, k):
 
 def test_every_solver_gets_a_conformance_case():
     assert {(s, n) for s, n, _ in _conformance_cases()} == set(SOLVERS)
+
+
+def test_one_cost_protocol_for_every_stage():
+    # problem.cost is the cost itself (a name, a callable, the tsp stage's explicit matrix),
+    # never a method to call with arguments; cost_kind() names it
+    for stage, problems in SAMPLES.items():
+        for p in problems:
+            c, kind = p.cost, p.cost_kind()
+            assert (kind == "callable") == callable(c), (stage, p.name, kind)
+            if isinstance(c, str):
+                assert kind == c, (stage, p.name)
+    tour = SAMPLES["tsp"][0]
+    assert tour.cost == "euclidean" and SAMPLES["tsp"][2].cost is SAMPLES["tsp"][2].matrix
+    # the pairwise evaluation has its own name
+    assert tour.pair_cost(0, 1) == pytest.approx(np.hypot(*(_PTS[0] - _PTS[1])))
+    assert np.allclose(tour.pair_cost([0, 1], [1, 2]), [tour.pair_cost(0, 1), tour.pair_cost(1, 2)])

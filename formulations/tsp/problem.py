@@ -119,15 +119,19 @@ class TourProblem:
         return self.metric if isinstance(self.metric, str) else getattr(
             self.metric, "__name__", "callable")
 
-    def cost_kind(self) -> str:
-        """The metric's name (``"matrix"`` for explicit costs), or ``"callable"`` for a function.
+    @property
+    def cost(self):
+        """The tour's cost: the explicit ``matrix``, else the ``metric`` (a name or a callable),
+        as every problem's ``cost``; :meth:`pair_cost` evaluates it between nodes."""
+        return self.matrix if self.matrix is not None else self.metric
 
-        (The metric is the tour's cost; ``cost(i, j)`` evaluates it between nodes.)"""
+    def cost_kind(self) -> str:
+        """The metric's name (``"matrix"`` for explicit costs), or ``"callable"`` for a function."""
         if self.matrix is not None:
             return "matrix"
         return self.metric if isinstance(self.metric, str) else "callable"
 
-    def cost(self, i, j) -> np.ndarray:
+    def pair_cost(self, i, j) -> np.ndarray:
         """Costs of the arcs i -> j (arrays of node indices, broadcast together)."""
         if self.matrix is not None:
             return self.matrix[np.asarray(i), np.asarray(j)]
@@ -142,7 +146,7 @@ class TourProblem:
             raise InvalidProblem(f"{n} nodes is too many for a full distance matrix "
                                  f"(limit {MAX_MATRIX_NODES}); use a neighbour-list solver")
         idx = np.arange(n)
-        return self.cost(idx[:, None], idx[None, :])
+        return self.pair_cost(idx[:, None], idx[None, :])
 
     # -- evaluation ---------------------------------------------------------------------------
     def arcs(self, tour) -> tuple[np.ndarray, np.ndarray]:
@@ -154,7 +158,7 @@ class TourProblem:
     def objective(self, tour) -> float:
         """Tour (or path) length in the instance's own metric."""
         i, j = self.arcs(tour)
-        return float(np.sum(self.cost(i, j)))
+        return float(np.sum(self.pair_cost(i, j)))
 
     def violations(self, tour) -> list[str]:
         try:
