@@ -88,22 +88,14 @@ def patch_subtours(data: ArcData, succ) -> np.ndarray | None:
 
 def nearest_neighbour(data: ArcData) -> np.ndarray | None:
     """A feasible model cycle by nearest neighbour from the dummy (or node 0), as successors."""
+    from solvers.tsp_nearest_neighbour import nearest_walk
+
     cost = _arc_cost(data)
     n = data.n_nodes
     first = data.dummy if data.dummy is not None else 0
-    visited = np.zeros(n, bool)
-    visited[first] = True
-    order = [first]
-    for _ in range(n - 1):
-        row = np.where(visited, np.inf, cost[order[-1]])
-        if data.dummy is not None and data.end is not None and np.sum(~visited) > 1:
-            row[data.end] = np.inf  # keep the fixed end for last
-        nxt = int(np.argmin(row))
-        if not np.isfinite(row[nxt]):
-            return None
-        visited[nxt] = True
-        order.append(nxt)
-    if not np.isfinite(cost[order[-1], first]):
+    last = data.end if data.dummy is not None and data.end is not None and data.end != first else None
+    order = nearest_walk(n, first, lambda cur, idx: cost[cur, idx], last=last)
+    if order is None or not np.isfinite(cost[order[-1], first]):
         return None
     succ = np.empty(n, dtype=np.int64)
     succ[order] = np.roll(order, -1)

@@ -78,7 +78,11 @@ def sort_neighbours(neigh, X, mcode, M, R, dcost):
 @njit
 def nearest_neighbour(first, neigh, partner, entry_ok, X, mcode, M, R, dcost):
     """Nearest-neighbour cycle from ``first``; a node's partner always follows it, and a pair
-    is only entered at a node with ``entry_ok`` (the start of a non-reversible item)."""
+    is only entered at a node with ``entry_ok`` (the start of a non-reversible item).
+
+    The fast walk of tsp/two_opt (neighbour lists, costs on the fly, forced pairs); the dense
+    walk inside objectives is ``formulations.tsp.fast._nn_tour``, the pure-Python one of
+    tsp/nearest_neighbour and the exact solvers' start tour ``solvers.tsp_nearest_neighbour.nearest_walk``."""
     N = neigh.shape[0]
     tour = np.empty(N, dtype=np.int64)
     unvisited = np.arange(N)  # compact list with swap-remove, so fallback scans shrink
@@ -347,7 +351,11 @@ def _run_queue(t, pos, neigh, partner, nonrev, n_nonrev, max_seg, X, mcode, M, R
 
 @njit
 def local_search(t, neigh, partner, nonrev, max_seg, X, mcode, M, R, dcost):
-    """2-opt + Or-opt from the cycle ``t`` (modified in place) to a local optimum."""
+    """2-opt + Or-opt from the cycle ``t`` (modified in place) to a local optimum.
+
+    The search of tsp/two_opt (neighbour lists, don't-look bits, symmetric metric, large n);
+    the evaluator inside objectives has its own, ``formulations.tsp.fast._local_search``
+    (dense, exact asymmetric deltas, and formulations may not import solvers)."""
     N = t.size
     pos = np.empty(N, dtype=np.int64)
     for k in range(N):

@@ -20,7 +20,10 @@ _METRICS = ("euclidean", "manhattan", "chebyshev", "euc_2d", "ceil_2d", "att", "
 
 
 def nearest_item_order(problem: OrderProblem) -> ItemOrder:
-    """Greedy item order: from the origin (or item 0's start), always to the nearest free end."""
+    """Greedy item order: from the origin (or item 0's start), always to the nearest free end.
+
+    Its own walk, not :func:`nearest_walk`: a step chooses an item and its direction (a
+    reversible item is entered at its nearer end) over the problem's point distances."""
     n = problem.n
     free = np.ones(n, bool)
     order, rev = [], []
@@ -47,27 +50,47 @@ def nearest_item_order(problem: OrderProblem) -> ItemOrder:
     return ItemOrder(np.array(order, np.int64), np.array(rev, bool))
 
 
+def nearest_walk(n: int, first: int, costs, *, last: int | None = None,
+                 expired=lambda: False) -> list[int] | None:
+    """The one greedy node walk of the pure-Python solvers: from ``first``, always to the
+    cheapest unvisited node (the lowest index on a tie), ``last`` kept for the end.
+
+    costs(cur, idx) -> costs of the arcs cur -> idx[k] (idx ascending); an infinite cost is a
+    forbidden arc. Returns the visiting order, or None when every remaining arc is forbidden
+    or ``expired()`` turns true first. Used by the ``tsp/nearest_neighbour`` tour and by the
+    exact solvers' start tour (:func:`solvers._tsp_exact.nearest_neighbour`); the numba walks
+    of ``formulations.tsp.fast`` and ``solvers._tsp_ls`` are separate, see there."""
+    free = np.ones(n, bool)
+    free[first] = False
+    if last is not None:
+        free[last] = False
+    order = [first]
+    cur = first
+    while free.any():
+        if len(order) % 64 == 0 and expired():
+            return None
+        idx = np.flatnonzero(free)
+        c = np.asarray(costs(cur, idx), dtype=float)
+        k = int(np.argmin(c))
+        if not np.isfinite(c[k]):
+            return None
+        cur = int(idx[k])
+        free[cur] = False
+        order.append(cur)
+    if last is not None:
+        if not np.isfinite(float(np.asarray(costs(cur, np.array([last])), dtype=float)[0])):
+            return None
+        order.append(int(last))
+    return order
+
+
 def nearest_tour(problem: TourProblem, expired=lambda: False) -> np.ndarray | None:
     """Greedy tour (or path) over the problem's own costs, fixed start and end respected
     (None when ``expired()`` turns true before the walk is complete)."""
-    n = problem.n
-    cur = 0 if problem.start is None else int(problem.start)
-    free = np.ones(n, bool)
-    free[cur] = False
-    if problem.end is not None:
-        free[int(problem.end)] = False
-    tour = [cur]
-    while free.any():
-        if len(tour) % 64 == 0 and expired():
-            return None
-        idx = np.flatnonzero(free)
-        c = np.asarray(problem.pair_cost(np.full(len(idx), cur), idx), dtype=float)
-        cur = int(idx[int(np.argmin(c))])
-        free[cur] = False
-        tour.append(cur)
-    if problem.end is not None:
-        tour.append(int(problem.end))
-    return np.array(tour, np.int64)
+    first = 0 if problem.start is None else int(problem.start)
+    order = nearest_walk(problem.n, first, lambda cur, idx: problem.pair_cost(np.full(len(idx), cur), idx),
+                         last=None if problem.end is None else int(problem.end), expired=expired)
+    return None if order is None else np.array(order, np.int64)
 
 
 @register("tsp", "nearest_neighbour")

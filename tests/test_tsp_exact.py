@@ -208,3 +208,19 @@ def test_successors_from_edges_orients_fixed_start():
     data = arc_data(p, max_nodes=10, model="t")
     succ = successors_from_edges(data, [(0, 1), (1, 2), (0, 3), (2, 4), (3, 4)])
     assert succ[4] == 2
+
+
+def test_exact_start_tour_is_the_nearest_neighbour_walk():
+    # the exact models' start tour and the tsp/nearest_neighbour solver walk the same way
+    from formulations.tsp.model_data import tour_from_successors
+    from solvers._tsp_exact import nearest_neighbour
+    from solvers.tsp_nearest_neighbour import nearest_tour
+
+    pts = np.random.default_rng(11).uniform(0, 100, (14, 2))
+    for p in (TourProblem(points=pts), TourProblem(points=pts, closed=False, start=3, end=9),
+              TourProblem(points=pts, metric="manhattan", closed=False, start=5)):
+        data = arc_data(p, max_nodes=100, model="test")
+        start = tour_from_successors(data, nearest_neighbour(data))
+        walk = nearest_tour(p)
+        assert p.violations(walk) == []
+        assert list(start) == list(walk)      # an open path: the same walk, closed through the dummy

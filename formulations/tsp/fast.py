@@ -183,7 +183,10 @@ def _heuristic(D, closed, s, e):
 
 @njit
 def _nn_tour(C, first):
-    """Nearest neighbour from node 0 through ``first`` (node 0 stays at position 0)."""
+    """Nearest neighbour from node 0 through ``first`` (node 0 stays at position 0).
+
+    Kept apart from ``solvers._tsp_ls.nearest_neighbour`` (the tsp/two_opt walk): this one is
+    inside objectives, so it may not import solvers, and it reads a small dense matrix."""
     N = C.shape[0]
     t = np.empty(N, dtype=np.int64)
     used = np.zeros(N, dtype=np.bool_)
@@ -217,7 +220,9 @@ def _length(C, t):
 def _local_search(C, t):
     """2-opt + Or-opt (segments of 1-3, both orientations) to a local optimum, t[0] fixed.
 
-    Deltas are exact for asymmetric C (the reversed segment's inner arcs are summed)."""
+    Deltas are exact for asymmetric C (the reversed segment's inner arcs are summed). Kept apart
+    from ``solvers._tsp_ls.local_search`` (the tsp/two_opt search), which assumes a symmetric
+    metric, works on neighbour lists and forced pairs, and may not be imported from here."""
     N = t.size
     eps = 1e-10
     improved = True
