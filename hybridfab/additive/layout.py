@@ -213,16 +213,10 @@ def pack_cost(job: Job, machine: Machine):
     return TourCost(metric)
 
 
-def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, driver=None) -> Layout:
-    """Run orientation, footprints, strategy and packing for a job; see the module doc.
-
-    driver : the run's :class:`~hybridfab.driver.Driver` (default: the job's); every orient and
-        pack call goes through it and lands in its run log."""
-    from hybridfab.driver import Driver
-
-    advance = progress or (lambda n=1, description=None: None)
+def _prepare(job: Job, advance, driver):
+    """Orientation and footprint of every [[parts]] entry, the copies' names, heights and sizes,
+    and the strategies to lay out for (best estimate first)."""
     machine = job.load_machine()
-    driver = Driver.for_job(job) if driver is None else driver
     prepared = []
     for spec in job.parts:
         advance(0, f"orienting {spec.label}")
@@ -236,41 +230,98 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, dr
     choices = choose_strategy(lay.strategy, heights, sizes, machine, spacing_mm=lay.spacing_mm,
                               z_clearance_mm=lay.z_clearance_mm, layer_height_mm=lay.layer_height_mm,
                               names=names)
+    return machine, prepared, inst, names, sizes, choices
+
+
+def _pack_for(job: Job, machine: Machine, choice: StrategyChoice, prepared, inst, names, sizes, driver,
+              threads: int) -> Layout | str:
+    """The layout packed for one strategy's collision regions, or why none was found."""
+    lay = job.layout
     key = "place" if len(inst) == 1 else "pack"
     cost = driver.cost(key) or driver.cost("pack") or pack_cost(job, machine)   # cost.pack: one part too
     m = lay.margin_mm
+    grow = np.asarray(choice.growth_mm) + lay.spacing_mm / 2
+    csizes = sizes + 2 * grow
+    # the part (not its region) keeps the margin: widen the packing bed by the growth
+    bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
+    offset = np.array([m, m]) - grow
+    problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
+    if choice.name == "sequential" and choice.column_gap_mm is not None and not lay.keep_placement:
+        chosen = _column(problem, sizes, choice, machine, m, offset)
+        driver.record(key, chosen, label=f"{key} ({choice.name}, column along Y in print order)")
+    elif lay.keep_placement:
+        rc = np.array([(prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2 for i, _ in inst])
+        chosen = _kept(problem, SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads),
+                       rc - offset)
+        driver.record(key, chosen, label=f"{key} ({choice.name}, placement kept from the file)")
+    else:
+        chosen = driver.solve(key, problem, label=f"{key} ({choice.name})", threads=threads)
+    if chosen.status.has_solution:
+        return _assemble(job, machine, choice, prepared, inst, names, problem, chosen, offset, grow, driver)
+    why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
+    if lay.keep_placement and chosen.extra.get("violations"):
+        why = "; ".join(map(str, chosen.extra["violations"][:2]))
+    return f"{choice.name}: {chosen.status.value} ({why})"
+
+
+def _no_layout(job: Job, machine: Machine, n: int, tried: list[str]) -> UserError:
+    lay = job.layout
+    if lay.keep_placement:
+        return UserError(f"the kept placement of the {n} parts leaves no room for any print strategy: "
+                         + "; ".join(tried) + "; lay them out afresh (without keep_placement)")
+    return UserError(f"the {n} parts do not fit on the {machine.bed.x_mm:g} x {machine.bed.y_mm:g} mm "
+                     f"bed with spacing {lay.spacing_mm:g} mm and margin {lay.margin_mm:g} mm: " + "; ".join(tried))
+
+
+def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, driver=None) -> Layout:
+    """Run orientation, footprints, strategy and packing for a job; see the module doc. The
+    layout is packed for the first strategy (best estimate) whose regions fit.
+
+    driver : the run's :class:`~hybridfab.driver.Driver` (default: the job's); every orient and
+        pack call goes through it and lands in its run log."""
+    from hybridfab.driver import Driver
+
+    advance = progress or (lambda n=1, description=None: None)
+    driver = Driver.for_job(job) if driver is None else driver
+    machine, prepared, inst, names, sizes, choices = _prepare(job, advance, driver)
     tried = []
     advance(0, "packing")
     for choice in choices:
-        grow = np.asarray(choice.growth_mm) + lay.spacing_mm / 2
-        csizes = sizes + 2 * grow
-        # the part (not its region) keeps the margin: widen the packing bed by the growth
-        bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
-        offset = np.array([m, m]) - grow
-        problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
-        if choice.name == "sequential" and choice.column_gap_mm is not None and not lay.keep_placement:
-            chosen = _column(problem, sizes, choice, machine, m, offset)
-            driver.record(key, chosen, label=f"{key} ({choice.name}, column along Y in print order)")
-        elif lay.keep_placement:
-            rc = np.array([(prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2 for i, _ in inst])
-            chosen = _kept(problem, SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads),
-                           rc - offset)
-            driver.record(key, chosen, label=f"{key} ({choice.name}, placement kept from the file)")
-        else:
-            chosen = driver.solve(key, problem, label=f"{key} ({choice.name})", threads=threads)
-        if chosen.status.has_solution:
+        out = _pack_for(job, machine, choice, prepared, inst, names, sizes, driver, threads)
+        if isinstance(out, Layout):
             advance(1)
-            return _assemble(job, machine, choice, prepared, inst, names, problem, chosen, offset,
-                             grow, driver)
-        why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
-        if lay.keep_placement and chosen.extra.get("violations"):
-            why = "; ".join(map(str, chosen.extra["violations"][:2]))
-        tried.append(f"{choice.name}: {chosen.status.value} ({why})")
-    if lay.keep_placement:
-        raise UserError(f"the kept placement of the {len(inst)} parts leaves no room for any print strategy: "
-                        + "; ".join(tried) + "; lay them out afresh (without keep_placement)")
-    raise UserError(f"the {len(inst)} parts do not fit on the {machine.bed.x_mm:g} x {machine.bed.y_mm:g} mm "
-                    f"bed with spacing {lay.spacing_mm:g} mm and margin {m:g} mm: " + "; ".join(tried))
+            return out
+        tried.append(out)
+    raise _no_layout(job, machine, len(inst), tried)
+
+
+def plan_layouts(job: Job, progress: Callable | None = None, threads: int = 1,
+                 driver=None) -> tuple[list[Layout], dict[str, str]]:
+    """One layout per strategy that can be feasible (each packed for its own collision regions,
+    the orientation done once), best estimate first, and {strategy: why not} for the others
+    (infeasible before packing, or no packing found). Raises UserError when none packs."""
+    from hybridfab.driver import Driver
+
+    advance = progress or (lambda n=1, description=None: None)
+    driver = Driver.for_job(job) if driver is None else driver
+    machine, prepared, inst, names, sizes, choices = _prepare(job, advance, driver)
+    layouts, why, tried = [], {}, []
+    advance(0, "packing")
+    for choice in choices:
+        out = _pack_for(job, machine, choice, prepared, inst, names, sizes, driver, threads)
+        if isinstance(out, Layout):
+            layouts.append(out)
+        else:
+            why[choice.name] = out
+            tried.append(out)
+    if choices:
+        for k, v in choices[0].alternatives.items():
+            if isinstance(v, str):
+                why.setdefault(k, v)
+    if not layouts:
+        raise _no_layout(job, machine, len(inst), tried)
+    advance(1)
+    return layouts, why
 
 
 def _kept(problem: PackProblem, opts, centres: np.ndarray) -> Result:
@@ -372,4 +423,4 @@ def write_plate(layout: Layout, out_dir: Path) -> tuple[Path, Path]:
     return p3, ps
 
 
-__all__ = ["Layout", "PlacedPart", "orient_problem", "plan_layout", "write_plate"]
+__all__ = ["Layout", "PlacedPart", "orient_problem", "plan_layout", "plan_layouts", "write_plate"]
