@@ -156,31 +156,17 @@ def _timed_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: P
     return out
 
 
-def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
-               *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
-               z_clearance_mm: float = 1.0, advance=None, stage_s=None,
-               allowed: tuple[str, ...] | None = None, states: dict | None = None, driver=None) -> PlanOutcome:
-    """Time, sequence, write and verify a plate; see the module doc.
-
-    allowed : the strategies ``auto`` may choose from (default every one); the others are not
-        evaluated. When none of them is feasible, :class:`StrategyImpossible` names why.
-    states : an imported plate's temperatures and fan per block in its own order
-        (:func:`hybridfab.gcode.plan_writer.slicer_states`), restored in the new order
-    driver : the run's :class:`~hybridfab.driver.Driver` (default: one from ``plan``): the tsp
-        and transition stages go through it, and its run log is the outcome's ``results``."""
-    from hybridfab.driver import Driver
-
-    driver = Driver.from_sections(plan=plan) if driver is None else driver
-    n_calls = len(driver.log.calls)
-    advance = advance or (lambda n=1, description=None: None)
-    stage_s = {} if stage_s is None else stage_s
-    t0 = time.perf_counter()
-    advance(0, "timing layers")
+def _layer_timings(plate: Plate, machine: Machine, ms: MoveSettings):
     timings = [time_part(p, machine, travel_speed_mm_s=ms.travel_speed_mm_s) for p in plate.parts]
     z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
-    stage_s["timing"] = time.perf_counter() - t0
-    advance(1)
-    t0 = time.perf_counter()
+    return timings, z
+
+
+def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
+                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
+                z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None):
+    """Every schedule to compare on this placement ({label: Schedule or why impossible}), the
+    placement's Clearance and the one-by-one order (None when sequential is impossible)."""
     clearance = Clearance(footprints, machine, ms.xy_margin_mm)
     bboxes = np.array([f.bounds for f in footprints])
     opts = strategy_options(bboxes, heights_mm, machine, names=names, z_clearance_mm=z_clearance_mm,
@@ -201,7 +187,6 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         raise StrategyImpossible("no strategy is possible on this plate: "
                                  + "; ".join(f"{k}: {v}" for k, v in opts.items()))
     candidates: dict = {}
-    advance(0, "sequencing")
     for name in wanted:
         o = opts[name]
         if isinstance(o, str):
@@ -218,6 +203,47 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
                                    cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True)
                 if any(len(g) > 1 for band in s.groups for g in band):    # else: the plain bands
                     candidates[s.label] = s
+    return candidates, clearance, seq_order
+
+
+def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
+               *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
+               z_clearance_mm: float = 1.0, advance=None, stage_s=None,
+               allowed: tuple[str, ...] | None = None, states: dict | None = None, driver=None,
+               scored: tuple | None = None) -> PlanOutcome:
+    """Time, sequence, write and verify a plate; see the module doc.
+
+    allowed : the strategies ``auto`` may choose from (default every one); the others are not
+        evaluated. When none of them is feasible, :class:`StrategyImpossible` names why.
+    states : an imported plate's temperatures and fan per block in its own order
+        (:func:`hybridfab.gcode.plan_writer.slicer_states`), restored in the new order
+    driver : the run's :class:`~hybridfab.driver.Driver` (default: one from ``plan``): the tsp
+        and transition stages go through it, and its run log is the outcome's ``results``.
+    scored : (timings, z, candidates, clearance, seq_order) already computed for this plate with
+        the same settings (:func:`score_layout`): not timed and sequenced again"""
+    from hybridfab.driver import Driver
+
+    driver = Driver.from_sections(plan=plan) if driver is None else driver
+    n_calls = len(driver.log.calls)
+    advance = advance or (lambda n=1, description=None: None)
+    stage_s = {} if stage_s is None else stage_s
+    t0 = time.perf_counter()
+    advance(0, "timing layers")
+    if scored is None:
+        timings, z = _layer_timings(plate, machine, ms)
+    else:
+        timings, z = scored[0], scored[1]
+    stage_s["timing"] = time.perf_counter() - t0
+    advance(1)
+    t0 = time.perf_counter()
+    advance(0, "sequencing")
+    if scored is None:
+        candidates, clearance, seq_order = _candidates(timings, z, machine, footprints, names, heights_mm, plan,
+                                                       ms, requested=requested, compare=compare,
+                                                       band_height_mm=band_height_mm,
+                                                       z_clearance_mm=z_clearance_mm, allowed=allowed)
+    else:
+        candidates, clearance, seq_order = dict(scored[2]), scored[3], scored[4]
     feasible = [s for s in candidates.values() if isinstance(s, Schedule)]
     # a requested strategy means exactly it; auto may also take bands with cooling groups
     pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested and s.groups is None]
@@ -483,6 +509,71 @@ def _write_outputs(out_dir: Path, outcome: PlanOutcome, data: dict, plate: Plate
         report(out_dir / "report.html", data, outcome, plate, machine, footprints, names, layout)
 
 
+def _moved_plate(plate: Plate, src, dst) -> Plate:
+    """The sliced plate of layout ``src`` moved to layout ``dst``: the same parts, each translated
+    by the difference of its placements (the orientation is shared, only the packing differs)."""
+    parts = []
+    for tp, a, b in zip(plate.parts, src.parts, dst.parts):
+        d = b.transform[:3, 3] - a.transform[:3, 3]
+        moved = tp.translated(float(d[0]), float(d[1]))
+        moved.name = tp.name
+        parts.append(moved)
+    import dataclasses
+
+    return dataclasses.replace(plate, parts=parts)
+
+
+def layout_spacing_mm(layout, spacing_mm: float) -> list[float]:
+    """The least part-to-part gap (x, y) the layout's collision regions keep: spacing plus twice
+    the head growth of the strategy it was packed for."""
+    g = layout.strategy.growth_mm
+    return [float(spacing_mm + 2 * g[0]), float(spacing_mm + 2 * g[1])]
+
+
+def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, ms: MoveSettings):
+    """``auto`` over layouts: every schedule on every layout (one per strategy) timed with the same
+    model; the layout of the least total time, its plate, its scored schedules (for
+    :func:`plan_plate`) and the table of every (layout, strategy) pair."""
+    import shapely
+
+    table, best = [], None
+    for lay in layouts:
+        plate = plate0 if lay is layouts[0] else _moved_plate(plate0, layouts[0], lay)
+        names = [tp.name for tp in plate.parts]
+        fps = [shapely.Polygon(p.footprint) for p in lay.parts]
+        if job.slicing.engine == "prusaslicer":
+            fps, _ = _grow_footprints(fps, plate)
+        heights = [tp.height_mm for tp in plate.parts]
+        timings, z = _layer_timings(plate, machine, ms)
+        spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
+        try:
+            cands, clearance, seq_order = _candidates(timings, z, machine, fps, names, heights, job.plan, ms,
+                                                      band_height_mm=lay.strategy.band_height_mm,
+                                                      z_clearance_mm=job.layout.z_clearance_mm)
+        except StrategyImpossible as exc:
+            table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
+                          "infeasible": str(exc)})
+            continue
+        for label, v in cands.items():
+            if isinstance(v, Schedule):
+                table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
+                              "transitions": v.transitions, "total_time_s": v.total_s})
+                if best is None or v.total_s < best[0] - 1e-9:
+                    best = (v.total_s, lay, plate, (timings, z, cands, clearance, seq_order))
+            else:
+                table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
+                              "infeasible": v})
+    for name, why in unpacked.items():
+        table.append({"layout": name, "spacing_mm": None, "strategy": name, "infeasible": why})
+    if best is None:
+        raise StrategyImpossible("no strategy is possible on any layout: "
+                                 + "; ".join(f"{r['layout']} layout: {r['infeasible']}" for r in table))
+    _, lay, plate, scored = best
+    for r in table:
+        r["chosen"] = r["layout"] == lay.strategy.name and r.get("total_time_s") == best[0]
+    return lay, plate, scored, table
+
+
 def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report=None) -> dict:
     """The whole pipeline for a job; returns the plan.json dict.
 
@@ -499,14 +590,26 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
     driver = Driver.for_job(job)
     stage_s: dict = {}
     requested = job.plan.strategy or job.layout.strategy
+    ms = move_settings(job.plan, job.slicing)
+    table, scored = None, None
     with progress("layout", total=len(job.parts) + 1, quiet=quiet) as adv:
         t0 = time.perf_counter()
-        layout = plan_layout(job, progress=adv, driver=driver)
+        if requested == "auto" and job.layout.strategy == "auto" and not job.layout.keep_placement:
+            from hybridfab.additive.layout import plan_layouts
+
+            layouts, unpacked = plan_layouts(job, progress=adv, driver=driver)
+        else:
+            layouts, unpacked = [plan_layout(job, progress=adv, driver=driver)], {}
         stage_s["layout"] = time.perf_counter() - t0
-    with progress("slicing", total=len(layout.parts), quiet=quiet) as adv:
+    with progress("slicing", total=len(layouts[0].parts), quiet=quiet) as adv:
         t0 = time.perf_counter()
-        plate = slice_layout(layout, job.slicing, machine, adv, per_spec=part_settings(job))
+        plate = slice_layout(layouts[0], job.slicing, machine, adv, per_spec=part_settings(job))
         stage_s["slicing"] = time.perf_counter() - t0
+    layout = layouts[0]
+    if len(layouts) > 1 or unpacked:
+        t0 = time.perf_counter()
+        layout, plate, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms)
+        stage_s["layout_choice"] = time.perf_counter() - t0
     import shapely
 
     names = [tp.name for tp in plate.parts]
@@ -515,14 +618,20 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
     if job.slicing.engine == "prusaslicer":
         footprints, slice_warnings = _grow_footprints(footprints, plate)
     heights = [tp.height_mm for tp in plate.parts]
-    ms = move_settings(job.plan, job.slicing)
     with progress("plan", total=6, quiet=quiet) as adv:
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,
                              z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s,
-                             driver=driver)
+                             driver=driver, scored=scored)
+    if table is not None:
+        outcome.reason = (f"auto over {len(layouts)} layout{'s' if len(layouts) != 1 else ''} "
+                          f"(one per strategy, each spaced for its own collision regions): "
+                          f"least total time on the {layout.strategy.name} layout; " + outcome.reason)
     t0 = time.perf_counter()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
+    if table is not None:
+        data["strategy"]["reason"] = outcome.reason
+        data["auto_table"] = table
     data["warnings"] = (list(layout.warnings) + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
                         + list(plate.warnings) + slice_warnings)
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout, report)
