@@ -1,0 +1,60 @@
+"""``strategy = "auto"`` chooses the (layout, strategy) pair by total time: one layout per
+strategy that can be feasible, each packed for its own collision regions, every schedule on
+each timed with the same model; the table is in plan.json."""
+
+from __future__ import annotations
+
+import json
+
+import trimesh
+
+from hybridfab.cli import main
+
+JOB = """machine = "hybrid-gantry"
+[[parts]]
+mesh = "cube.stl"
+orient = "keep"
+copies = 4
+[layout]
+time_limit_s = 0.5
+strategy = "{strategy}"
+[slicing]
+layer_height_mm = 0.3
+first_layer_height_mm = 0.3
+[plan]
+band_divisors = [1]
+tsp_solver = ""
+"""
+
+
+def _plan(tmp_path, strategy: str) -> dict:
+    trimesh.creation.box((12, 12, 3)).apply_translation((0, 0, 1.5)).export(tmp_path / "cube.stl")
+    (tmp_path / "job.toml").write_text(JOB.format(strategy=strategy))
+    assert main(["plan", str(tmp_path / "job.toml"), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    return json.loads((tmp_path / "o" / "plan.json").read_text())
+
+
+def test_auto_tries_a_layout_per_strategy_and_keeps_the_least_total_time(tmp_path):
+    d = _plan(tmp_path, "auto")
+    table = d["auto_table"]
+    assert {r["layout"] for r in table} == {"layer", "band", "sequential"}
+    feasible = [r for r in table if "total_time_s" in r]
+    best = min(feasible, key=lambda r: r["total_time_s"])
+    chosen = [r for r in table if r["chosen"]]
+    assert len(chosen) == 1 and chosen[0]["total_time_s"] == best["total_time_s"]
+    assert d["total_time_s"] <= best["total_time_s"] + 1e-6
+    # the small parts are packed tight for layer by layer: bands and one-by-one do not fit there
+    tight = [r for r in table if r["layout"] == "layer"]
+    assert any(r["strategy"] == "band" and "infeasible" in r for r in tight)
+    # the plan is the one on the chosen layout, fewer moves than layer by layer, and verified
+    layer = next(r for r in tight if r["strategy"] == "layer")
+    assert chosen[0]["layout"] != "layer" and d["transitions"] <= layer["transitions"] / 10
+    assert d["layout"]["strategy"]["name"] == chosen[0]["layout"]
+    assert d["verdict"]["ok"]
+    assert "auto over 3 layouts" in d["strategy"]["reason"]
+
+
+def test_explicit_strategy_keeps_one_layout(tmp_path):
+    d = _plan(tmp_path, "layer")
+    assert "auto_table" not in d and d["strategy"]["name"] == "layer"
+    assert d["layout"]["strategy"]["name"] == "layer"
