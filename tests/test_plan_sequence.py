@@ -239,3 +239,37 @@ def test_band_plan_changes_band_on_a_part_that_goes_on():
     # inter-part moves: the blocks of every band but one per band change
     n_blocks = sum(len(set(parts[bands == b])) for b in range(bands.max() + 1))
     assert s.transitions == n_blocks - 1 - bands.max()
+
+
+def test_sequential_cooling_groups_are_runs_of_the_order_and_verify():
+    machine = low_gantry(20.0)
+    # small parts far apart (one by one is possible): alone, each layer waits for the minimum
+    # layer time; printed in runs, layer by layer within a run, they share it
+    shapes = [("box", 4.0, 1.4, 40 + 45 * (c % 4), 40 + 45 * (c // 4)) for c in range(5)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    out = plan_plate(plate, machine, fps, names, heights, FAST, ms, requested="auto", compare=True)
+    plain, grouped = out.candidates["sequential"], out.candidates["sequential, cooling groups"]
+    assert grouped.strategy == "sequential" and grouped.total_s < plain.total_s
+    assert grouped.cooling_s < plain.cooling_s
+    (runs,) = grouped.groups
+    order = list(dict.fromkeys(k for k, _ in plain.sequence))
+    assert [k for run in runs for k in run] == order and any(len(r) > 1 for r in runs)
+    # every run is finished before the next one starts
+    first = {k: grouped.sequence.index(next(s for s in grouped.sequence if s[0] == k)) for k in order}
+    last = {k: max(i for i, s in enumerate(grouped.sequence) if s[0] == k) for k in order}
+    for a, b in zip(runs[:-1], runs[1:]):
+        assert max(last[k] for k in a) < min(first[k] for k in b)
+    from hybridfab.additive.plan import verify_plan
+    from hybridfab.additive.transitions import MoveTimer
+    from hybridfab.gcode.plan_writer import write_schedule
+
+    text = write_schedule(plate, grouped, machine, MoveTimer(machine, ms))
+    verdict = verify_plan(parse_gcode(text), machine, fps, names)
+    assert verdict.ok, [str(v) for v in verdict.violations[:5]]
+    expected = {p.name: p.extruded_mm for p in plate.parts}
+    for k, v in printed_per_part(text).items():
+        assert v == pytest.approx(expected[k], rel=1e-4, abs=1e-3)
+    # an explicit sequential request keeps the plain one-by-one plan
+    exp = plan_plate(plate, machine, fps, names, heights, FAST, ms, requested="sequential")
+    assert exp.schedule.groups is None and exp.schedule.label == "sequential"

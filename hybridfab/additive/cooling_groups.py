@@ -166,3 +166,61 @@ def grouped_sequence(bands, timings, z, cur, orderer, timer: MoveTimer, t_min: f
                     cur = timings[k][j].end
                     last_part = k
     return seq, band_of, chosen
+
+
+def choose_runs(model: _BandModel) -> list[list[int]]:
+    """Greedy grouping like :func:`choose_groups`, but only of neighbours in the blocks' order: the
+    groups are runs of consecutive blocks (a one-by-one plan keeps its print order)."""
+    groups = [[i] for i in range(len(model.blocks))]
+    cost = [model.cost(g) for g in groups]
+    while len(groups) > 1:
+        best = None
+        for a in range(len(groups) - 1):
+            merged = model.cost(groups[a] + groups[a + 1])
+            gain = cost[a] + cost[a + 1] + model.c_band - merged
+            if gain > 1e-9 and (best is None or gain > best[0]):
+                best = (gain, a, merged)
+        if best is None:
+            break
+        _, a, merged = best
+        groups[a] = groups[a] + groups[a + 1]
+        cost[a] = merged
+        del groups[a + 1], cost[a + 1]
+    return groups
+
+
+def grouped_sequential(bands, timings, z, cur, orderer, timer: MoveTimer, t_min: float, hop_mm: float):
+    """(sequence, band of each item, groups) of a one-by-one plan with cooling groups: runs of
+    consecutive parts of the print order, a run of several printed layer by layer among its
+    members, one run after another.
+
+    Safe as the one-by-one plan: every member of a run is printed before every part of a later
+    run (the order's constraints still hold), and within a run every part rises one layer at a
+    time as in the layer strategy (the nozzle is at the top of the run's print). ``bands`` are the
+    one-by-one bands (one block per part, in print order)."""
+    blocks = [b[0] for b in bands]
+    model = _BandModel(blocks, timings, z, timer, t_min, hop_mm)
+    groups = choose_runs(model)
+    seq: list[tuple[int, int]] = []
+    band_of: list[int] = []
+    for gi, g in enumerate(groups):
+        if len(g) == 1:
+            k, js = blocks[g[0]]
+            seq.extend((k, j) for j in js)
+            band_of.extend([gi] * len(js))
+            cur = timings[k][js[-1]].end
+            continue
+        at = {i: dict(zip(model.cols[i], blocks[i][1])) for i in g}
+        for c in range(model.t.shape[1]):
+            here = [i for i in g if c in at[i]]
+            if not here:
+                continue
+            starts = np.array([timings[blocks[i][0]][at[i][c]].start for i in here])
+            ends = np.array([timings[blocks[i][0]][at[i][c]].end for i in here])
+            idx, _ = orderer.order(starts, ends, cur, False)
+            for a in idx:
+                k, j = blocks[here[a]][0], at[here[a]][c]
+                seq.append((k, j))
+                band_of.append(gi)
+                cur = timings[k][j].end
+    return seq, band_of, [[[blocks[i][0] for i in g] for g in groups]]

@@ -203,6 +203,12 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
                                    cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True)
                 if any(len(g) > 1 for band in s.groups for g in band):    # else: the plain bands
                     candidates[s.label] = s
+            if name == "sequential" and plan.cooling and machine.cooling.min_layer_time_s > 0:
+                # runs of consecutive parts of the order printed layer by layer (shared cooling)
+                s = build_schedule(timings, z, clearance, machine, ms, strategy=name, cooling=True,
+                                   tsp_solver=None, heights_mm=heights_mm, order=seq_order, groups=True)
+                if s.groups is not None and any(len(g) > 1 for band in s.groups for g in band):
+                    candidates[s.label] = s
     return candidates, clearance, seq_order
 
 

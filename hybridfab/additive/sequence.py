@@ -80,6 +80,8 @@ class Schedule:
     def label(self) -> str:
         if self.strategy == "band" and self.band_height_mm is not None:
             return f"band {self.band_height_mm:.3g} mm" + (", cooling groups" if self.groups is not None else "")
+        if self.strategy == "sequential" and self.groups is not None:
+            return "sequential, cooling groups"
         return self.strategy
 
     def summary(self) -> dict:
@@ -363,8 +365,9 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
                    driver=None, order=None) -> Schedule:
     """Order the layers of every part by ``strategy`` and time the result (see the module doc).
 
-    groups : band strategy only -- parts of a band may share their layers' cooling time
-        (:mod:`hybridfab.additive.cooling_groups`)
+    groups : band strategy -- parts of a band may share their layers' cooling time
+        (:mod:`hybridfab.additive.cooling_groups`); sequential -- runs of consecutive parts of
+        the print order may be printed layer by layer among themselves
     order : sequential only -- the parts' print order (default: shortest first)
     driver : a :class:`~hybridfab.driver.Driver` whose tsp stage orders the bands (when there are
         at most ``STAGE_MAX_BANDS``); None with ``tsp_solver``: a driver of that one solver
@@ -398,6 +401,11 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
 
         seq, band_of, grouping = grouped_sequence(bands, timings, z, cur, orderer, timer,
                                                   t_min if cooling else 0.0, settings.z_hop_mm, planned)
+    if strategy == "sequential" and groups and len(bands) > 1:
+        from hybridfab.additive.cooling_groups import grouped_sequential
+
+        seq, band_of, grouping = grouped_sequential(bands, timings, z, cur, orderer, timer,
+                                                    t_min if cooling else 0.0, settings.z_hop_mm)
     for b, blocks in enumerate(bands if grouping is None else []):
         if strategy == "sequential":
             idx = [0]
