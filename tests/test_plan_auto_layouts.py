@@ -58,3 +58,19 @@ def test_explicit_strategy_keeps_one_layout(tmp_path):
     d = _plan(tmp_path, "layer")
     assert "auto_table" not in d and d["strategy"]["name"] == "layer"
     assert d["layout"]["strategy"]["name"] == "layer"
+
+
+def test_the_summary_prints_the_table():
+    from hybridfab.commands.plan import summary_lines
+
+    table = [{"layout": "layer", "spacing_mm": [6.0, 6.0], "strategy": "layer", "transitions": 90,
+              "total_time_s": 600.0, "chosen": False},
+             {"layout": "band", "spacing_mm": [36.0, 36.0], "strategy": "band 39 mm", "transitions": 4,
+              "total_time_s": 540.0, "chosen": True},
+             {"layout": "sequential", "spacing_mm": None, "strategy": "sequential", "infeasible": "no room"}]
+    d = {"strategy": {"label": "band 39 mm", "reason": "r"}, "print_time_s": 1, "cooling_s": 0,
+         "transitions": 4, "transition_time_s": 1, "total_time_s": 540.0, "auto_table": table}
+    lines = summary_lines(d, "o")
+    rows = [ln for ln in lines if ln.startswith((" * ", "   "))]
+    assert len(rows) == 3 and rows[1].startswith(" * band") and "36/36" in rows[1] and "9.00 min" in rows[1]
+    assert "impossible: no room" in rows[2]

@@ -31,6 +31,7 @@ def summary_lines(data: dict, out) -> list[str]:
              f"printing {data['print_time_s'] / 60:.2f} min, cooling slowdown {data['cooling_s'] / 60:.2f} min, "
              f"{data['transitions']} inter-part transitions {data['transition_time_s'] / 60:.3f} min, "
              f"total {data['total_time_s'] / 60:.2f} min"]
+    lines.extend(auto_table_lines(data.get("auto_table")))
     v = data.get("verdict")
     if v is not None:
         lines.append("verifier: " + ("OK, no violation" if v["ok"] else
@@ -41,6 +42,20 @@ def summary_lines(data: dict, out) -> list[str]:
             lines.append(describe(v["overhangs"]))
     lines.append(f"wrote {out}/plate.gcode, {out}/plan.json, {out}/report.html")
     return lines
+
+
+def auto_table_lines(table) -> list[str]:
+    """``auto``'s table: every (layout, strategy) pair, its transitions and total time."""
+    if not table:
+        return []
+    out = ["auto: layout (spacing x/y mm) / strategy / transitions / total"]
+    for r in table:
+        sp = "-" if r.get("spacing_mm") is None else "/".join(f"{v:g}" for v in r["spacing_mm"])
+        what = (f"{r['transitions']:>7} {r['total_time_s'] / 60:10.2f} min" if "total_time_s" in r
+                else f"impossible: {r['infeasible']}")
+        mark = "*" if r.get("chosen") else " "
+        out.append(f" {mark} {r['layout']:<10} {sp:>11}  {str(r['strategy'] or '-'):<28} {what}")
+    return out
 
 
 def warning_lines(data: dict, out) -> list[str]:
