@@ -10,7 +10,7 @@ import trimesh
 
 from hybridfab.cli import main
 
-JOB = """machine = "hybrid-gantry"
+JOB = """machine = "{machine}"
 [[parts]]
 mesh = "cube.stl"
 orient = "keep"
@@ -27,9 +27,9 @@ tsp_solver = ""
 """
 
 
-def _plan(tmp_path, strategy: str) -> dict:
-    trimesh.creation.box((12, 12, 3)).apply_translation((0, 0, 1.5)).export(tmp_path / "cube.stl")
-    (tmp_path / "job.toml").write_text(JOB.format(strategy=strategy))
+def _plan(tmp_path, strategy: str, machine: str = "hybrid-gantry", size_mm: float = 12) -> dict:
+    trimesh.creation.box((size_mm, size_mm, 3)).apply_translation((0, 0, 1.5)).export(tmp_path / "cube.stl")
+    (tmp_path / "job.toml").write_text(JOB.format(strategy=strategy, machine=machine))
     assert main(["plan", str(tmp_path / "job.toml"), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     return json.loads((tmp_path / "o" / "plan.json").read_text())
 
@@ -52,6 +52,21 @@ def test_auto_tries_a_layout_per_strategy_and_keeps_the_least_total_time(tmp_pat
     assert d["layout"]["strategy"]["name"] == chosen[0]["layout"]
     assert d["verdict"]["ok"]
     assert "auto over 3 layouts" in d["strategy"]["reason"]
+
+
+def test_auto_takes_the_tight_layout_when_layer_by_layer_there_is_faster(tmp_path):
+    # desktop: small cubes whose layers are shorter than the minimum layer time. The estimate
+    # ranks one by one first, but printed one by one (or in bands) every layer waits to cool;
+    # layer by layer is fastest, and fastest of all on the layout packed tight for it
+    d = _plan(tmp_path, "auto", machine="desktop", size_mm=10)
+    table = d["auto_table"]
+    by = {(r["layout"], r["strategy"]): r for r in table}
+    tight = by[("layer", "layer")]
+    assert tight["chosen"] and d["layout"]["strategy"]["name"] == "layer"
+    assert tight["spacing_mm"][0] < by[("sequential", "layer")]["spacing_mm"][0]
+    wide = [r["total_time_s"] for r in table if r["layout"] == "sequential" and "total_time_s" in r]
+    assert tight["total_time_s"] < min(wide)
+    assert d["total_time_s"] <= tight["total_time_s"] + 1e-6 and d["verdict"]["ok"]
 
 
 def test_explicit_strategy_keeps_one_layout(tmp_path):
