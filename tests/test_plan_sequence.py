@@ -90,7 +90,7 @@ def test_every_plan_verifies_and_prints_the_same_extrusion(shapes, flavor):
         if strategy != "layer":
             assert out.schedule.transitions <= out.candidates.get("layer", out.schedule).transitions or \
                 "layer" not in out.candidates
-        if strategy == "band":      # the same bands with cooling groups: written and verified too
+        if strategy in ("band", "sequential"):   # the same with cooling groups: written and verified too
             from hybridfab.additive.plan import verify_plan
             from hybridfab.additive.transitions import MoveTimer
             from hybridfab.gcode.plan_writer import write_schedule
@@ -102,7 +102,7 @@ def test_every_plan_verifies_and_prints_the_same_extrusion(shapes, flavor):
                 text = write_schedule(plate, g, machine, MoveTimer(machine, ms), flavor=flavor)
                 verdict = verify_plan(parse_gcode(text), machine, fps, names)
                 assert verdict.ok, [str(v) for v in verdict.violations[:5]]
-                totals["band, cooling groups"] = printed_per_part(text)
+                totals[f"{strategy}, cooling groups"] = printed_per_part(text)
     ref = totals["layer"]
     for s, t in totals.items():
         assert t.keys() == ref.keys()
