@@ -299,17 +299,26 @@ def plan_layouts(job: Job, progress: Callable | None = None, threads: int = 1,
                  driver=None) -> tuple[list[Layout], dict[str, str]]:
     """One layout per strategy that can be feasible (each packed for its own collision regions,
     the orientation done once), best estimate first, and {strategy: why not} for the others
-    (infeasible before packing, or no packing found). Raises UserError when none packs."""
+    (infeasible before packing, or no packing found). Strategies whose regions are the same share
+    one packing (a copy of the layout names each). Raises UserError when none packs."""
     from hybridfab.driver import Driver
 
     advance = progress or (lambda n=1, description=None: None)
     driver = Driver.for_job(job) if driver is None else driver
     machine, prepared, inst, names, sizes, choices = _prepare(job, advance, driver)
     layouts, why, tried = [], {}, []
+    packed: dict = {}     # the same regions pack the same way: (growth, column gap) -> Layout
     advance(0, "packing")
     for choice in choices:
+        same = (tuple(choice.growth_mm), choice.column_gap_mm if choice.name == "sequential" else None)
+        if same in packed:
+            import dataclasses
+
+            layouts.append(dataclasses.replace(packed[same], strategy=choice))
+            continue
         out = _pack_for(job, machine, choice, prepared, inst, names, sizes, driver, threads)
         if isinstance(out, Layout):
+            packed[same] = out
             layouts.append(out)
         else:
             why[choice.name] = out
