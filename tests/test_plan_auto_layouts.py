@@ -1,0 +1,91 @@
+"""``strategy = "auto"`` chooses the (layout, strategy) pair by total time: one layout per
+strategy that can be feasible, each packed for its own collision regions, every schedule on
+each timed with the same model; the table is in plan.json."""
+
+from __future__ import annotations
+
+import json
+
+import trimesh
+
+from hybridfab.cli import main
+
+JOB = """machine = "{machine}"
+[[parts]]
+mesh = "cube.stl"
+orient = "keep"
+copies = 4
+[layout]
+time_limit_s = 0.5
+strategy = "{strategy}"
+[slicing]
+layer_height_mm = 0.3
+first_layer_height_mm = 0.3
+[plan]
+band_divisors = [1]
+tsp_solver = ""
+"""
+
+
+def _plan(tmp_path, strategy: str, machine: str = "hybrid-gantry", size_mm: float = 12) -> dict:
+    trimesh.creation.box((size_mm, size_mm, 3)).apply_translation((0, 0, 1.5)).export(tmp_path / "cube.stl")
+    (tmp_path / "job.toml").write_text(JOB.format(strategy=strategy, machine=machine))
+    assert main(["plan", str(tmp_path / "job.toml"), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    return json.loads((tmp_path / "o" / "plan.json").read_text())
+
+
+def test_auto_tries_a_layout_per_strategy_and_keeps_the_least_total_time(tmp_path):
+    d = _plan(tmp_path, "auto")
+    table = d["auto_table"]
+    assert {r["layout"] for r in table} == {"layer", "band", "sequential"}
+    feasible = [r for r in table if "total_time_s" in r]
+    best = min(feasible, key=lambda r: r["total_time_s"])
+    chosen = [r for r in table if r["chosen"]]
+    assert len(chosen) == 1 and chosen[0]["total_time_s"] == best["total_time_s"]
+    assert d["total_time_s"] <= best["total_time_s"] + 1e-6
+    # the small parts are packed tight for layer by layer: bands and one-by-one do not fit there
+    tight = [r for r in table if r["layout"] == "layer"]
+    assert any(r["strategy"] == "band" and "infeasible" in r for r in tight)
+    # the plan is the one on the chosen layout, fewer moves than layer by layer, and verified
+    layer = next(r for r in tight if r["strategy"] == "layer")
+    assert chosen[0]["layout"] != "layer" and d["transitions"] <= layer["transitions"] / 10
+    assert d["layout"]["strategy"]["name"] == chosen[0]["layout"]
+    assert d["verdict"]["ok"]
+    assert "auto over 3 layouts" in d["strategy"]["reason"]
+
+
+def test_auto_takes_the_tight_layout_when_layer_by_layer_there_is_faster(tmp_path):
+    # desktop: small cubes whose layers are shorter than the minimum layer time. The estimate
+    # ranks one by one first, but printed one by one (or in bands) every layer waits to cool;
+    # layer by layer is fastest, and fastest of all on the layout packed tight for it
+    d = _plan(tmp_path, "auto", machine="desktop", size_mm=10)
+    table = d["auto_table"]
+    by = {(r["layout"], r["strategy"]): r for r in table}
+    tight = by[("layer", "layer")]
+    assert tight["chosen"] and d["layout"]["strategy"]["name"] == "layer"
+    assert tight["spacing_mm"][0] < by[("sequential", "layer")]["spacing_mm"][0]
+    wide = [r["total_time_s"] for r in table if r["layout"] == "sequential" and "total_time_s" in r]
+    assert tight["total_time_s"] < min(wide)
+    assert d["total_time_s"] <= tight["total_time_s"] + 1e-6 and d["verdict"]["ok"]
+
+
+def test_explicit_strategy_keeps_one_layout(tmp_path):
+    d = _plan(tmp_path, "layer")
+    assert "auto_table" not in d and d["strategy"]["name"] == "layer"
+    assert d["layout"]["strategy"]["name"] == "layer"
+
+
+def test_the_summary_prints_the_table():
+    from hybridfab.commands.plan import summary_lines
+
+    table = [{"layout": "layer", "spacing_mm": [6.0, 6.0], "strategy": "layer", "transitions": 90,
+              "total_time_s": 600.0, "chosen": False},
+             {"layout": "band", "spacing_mm": [36.0, 36.0], "strategy": "band 39 mm", "transitions": 4,
+              "total_time_s": 540.0, "chosen": True},
+             {"layout": "sequential", "spacing_mm": None, "strategy": "sequential", "infeasible": "no room"}]
+    d = {"strategy": {"label": "band 39 mm", "reason": "r"}, "print_time_s": 1, "cooling_s": 0,
+         "transitions": 4, "transition_time_s": 1, "total_time_s": 540.0, "auto_table": table}
+    lines = summary_lines(d, "o")
+    rows = [ln for ln in lines if ln.startswith((" * ", "   "))]
+    assert len(rows) == 3 and rows[1].startswith(" * band") and "36/36" in rows[1] and "9.00 min" in rows[1]
+    assert "impossible: no room" in rows[2]
