@@ -253,7 +253,8 @@ def test_the_fast_measure_equals_brute_force(seed):
         p.new_layer()
         segs = []
         for _ in range(int(rng.integers(1, 5))):
-            a, b = rng.uniform(40, 52, 2), rng.uniform(40, 52, 2)
+            # as the G-code writes them (3 decimals): a piece near the reach flips with rounding
+            a, b = np.round(rng.uniform(40, 52, 2), 3), np.round(rng.uniform(40, 52, 2), 3)
             if np.hypot(*(b - a)) < 0.5:
                 continue
             p.path([tuple(a), tuple(b)])
