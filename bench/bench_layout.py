@@ -119,28 +119,9 @@ def support_filament_mm(mesh, td: Path, tag: str) -> float | None:
         return None
     if r.returncode != 0 or not gcode.is_file():
         return None
-    total, e_prev, relative, kind = 0.0, 0.0, False, ""
-    for line in gcode.read_text().splitlines():
-        if line.startswith(";TYPE:"):
-            kind = line[6:]
-            continue
-        if line.startswith("M83"):
-            relative = True
-        elif line.startswith("M82"):
-            relative = False
-        if line.startswith("G92"):
-            for w in line.split():
-                if w.startswith("E"):
-                    e_prev = float(w[1:])
-            continue
-        if line.startswith(("G1", "G0")) and " E" in line:
-            e = float(line.split(" E")[1].split()[0].split(";")[0])
-            d = e if relative else e - e_prev
-            if not relative:
-                e_prev = e
-            if d > 0 and kind.startswith("Support material"):
-                total += d
-    return total
+    from hybridfab.gcode.parser import parse_file
+
+    return parse_file(gcode).support_filament_mm()
 
 
 def exhaustive_up(problem, n: int = 6000) -> np.ndarray:

@@ -80,29 +80,9 @@ def posed(mesh, up):
 
 def support_filament_mm(gcode: Path) -> float:
     """Filament extruded under ``;TYPE:Support material`` (and ``...interface``), mm."""
-    total, e_prev, relative, kind = 0.0, 0.0, False, ""
-    with open(gcode) as fh:
-        for line in fh:
-            if line.startswith(";TYPE:"):
-                kind = line[6:]
-                continue
-            if line.startswith("M83"):
-                relative = True
-            elif line.startswith("M82"):
-                relative = False
-            if line.startswith("G92"):
-                for w in line.split():
-                    if w.startswith("E"):
-                        e_prev = float(w[1:])
-                continue
-            if line.startswith(("G1", "G0")) and " E" in line:
-                e = float(line.split(" E")[1].split()[0].split(";")[0])
-                d = e if relative else e - e_prev
-                if not relative:
-                    e_prev = e
-                if d > 0 and kind.startswith("Support material"):
-                    total += d
-    return total
+    from hybridfab.gcode.parser import parse_file
+
+    return parse_file(gcode).support_filament_mm()
 
 
 def prusa_support(mesh, up, td: Path, tag: str) -> float | None:

@@ -54,12 +54,6 @@ def _parser_speed() -> dict:
 TARGETS = {"unsupported": "<= PS + 10 %", "support": "<= 1.5 x", "filament": "+-10 %", "time": "<= 3 x"}
 
 
-def support_filament_mm(parsed) -> float:
-    """Filament fed under ``;TYPE:Support material`` and ``;TYPE:Support material interface``."""
-    return float(sum(v for (_, label), v in parsed.extruded_by(part=False).items()
-                     if label and label.lower().startswith("support material")))
-
-
 def _judge(row: dict) -> None:
     """Ratios and PASS/FAIL per target (a target with nothing to compare says so)."""
     ok = []
@@ -115,7 +109,7 @@ def main(out_dir: Path) -> None:
         oh = check_overhangs(ours, filament_mm=ex.filament_diameter_mm, nozzle_mm=ex.nozzle_diameter_mm)
         row = {"part": name, "faces": len(mesh.faces), "layers": len(part.layers),
                "ours_filament_mm": round(ours.total_extruded_mm, 1), "ours_time_s": round(ours_s, 2),
-               "ours_support_mm": round(support_filament_mm(ours), 1),
+               "ours_support_mm": round(ours.support_filament_mm(), 1),
                "ours_unsupported_mm": round(oh.unsupported_mm, 1)}
         if has_ps:
             with tempfile.TemporaryDirectory() as tmp:
@@ -127,7 +121,7 @@ def main(out_dir: Path) -> None:
                 ps = parse_file(g)
             poh = check_overhangs(ps, filament_mm=ex.filament_diameter_mm, nozzle_mm=ex.nozzle_diameter_mm)
             row.update(ps_filament_mm=round(ps.total_extruded_mm, 1), ps_time_s=round(ps_s, 2),
-                       ps_support_mm=round(support_filament_mm(ps), 1),
+                       ps_support_mm=round(ps.support_filament_mm(), 1),
                        ps_unsupported_mm=round(poh.unsupported_mm, 1))
             _judge(row)
         rows.append(row)

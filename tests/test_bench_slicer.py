@@ -24,8 +24,8 @@ def test_support_filament_is_read_by_feature_label(bench):
     text = "\n".join(["G90", "M83", "G1 Z0.2", ";TYPE:External perimeter", "G1 X10 Y0 E1.0",
                       ";TYPE:Support material", "G1 X10 Y10 E0.5", ";TYPE:Support material interface",
                       "G1 X0 Y10 E0.25", ";TYPE:Solid infill", "G1 X0 Y0 E2.0"])
-    assert bench.support_filament_mm(parse_gcode(text)) == pytest.approx(0.75)
-    assert bench.support_filament_mm(parse_gcode("G90\nM83\nG1 Z0.2\nG1 X10 E1\n")) == 0.0
+    assert parse_gcode(text).support_filament_mm() == pytest.approx(0.75)
+    assert parse_gcode("G90\nM83\nG1 Z0.2\nG1 X10 E1\n").support_filament_mm() == 0.0
 
 
 def _row(**kw):

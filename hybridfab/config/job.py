@@ -87,6 +87,15 @@ def _check_time(t: float) -> None:
         raise ValueError(f"time_limit_s must be a positive number of seconds, got {t}")
 
 
+def _section_chain(solver, stage: str) -> tuple[str, ...]:
+    """A section's ``solver`` as a chain; None: the driver's default chain for ``stage``."""
+    if solver is None:
+        from hybridfab.driver import DEFAULT_CHAINS
+
+        return DEFAULT_CHAINS[stage]
+    return (solver,) if isinstance(solver, str) else tuple(solver)
+
+
 @dataclass(frozen=True)
 class LayoutSection:
     """``[layout]``: strategy, and the pack stage's solver chain, time limit and cost."""
@@ -120,11 +129,7 @@ class LayoutSection:
 
     @property
     def chain(self) -> tuple[str, ...]:
-        if self.solver is None:
-            from hybridfab.driver import DEFAULT_CHAINS
-
-            return DEFAULT_CHAINS[self.STAGE]
-        return (self.solver,) if isinstance(self.solver, str) else tuple(self.solver)
+        return _section_chain(self.solver, self.STAGE)
 
 
 @dataclass(frozen=True)
@@ -155,11 +160,7 @@ class OrientSection:
 
     @property
     def chain(self) -> tuple[str, ...]:
-        if self.solver is None:
-            from hybridfab.driver import DEFAULT_CHAINS
-
-            return DEFAULT_CHAINS[self.STAGE]
-        return (self.solver,) if isinstance(self.solver, str) else tuple(self.solver)
+        return _section_chain(self.solver, self.STAGE)
 
 
 @dataclass(frozen=True)

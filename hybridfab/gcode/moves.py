@@ -244,6 +244,11 @@ class ParsedGCode:
         lut = np.array([feature_from_label(s) for s in self.feature_labels] + [None], dtype=object)
         return lut[self.moves.feature]
 
+    def support_filament_mm(self) -> float:
+        """Filament (mm) extruded under ``;TYPE:Support material`` and ``...interface``."""
+        return float(sum(v for (_, label), v in self.extruded_by(part=False).items()
+                         if label and label.lower().startswith("support material")))
+
     def extruded_by(self, *, part: bool = True, feature: bool = True) -> dict:
         """Filament (mm) extruded by print rows, keyed by (part name, feature label)."""
         m = self.moves
