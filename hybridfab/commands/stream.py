@@ -1,4 +1,8 @@
-"""``hybridfab stream FILE.gcode --port URL``: stream G-code with flow control and recovery."""
+"""``hybridfab stream FILE.gcode --port URL``: stream G-code with flow control and recovery.
+
+``hybridfab stream DIR/run.json --port URL``: stream a run list (several programs in order, each
+with its own protocol, one checkpoint); see :mod:`hybridfab.dnc.runlist` and ``_run_list``.
+"""
 
 from __future__ import annotations
 
@@ -11,15 +15,25 @@ import time
 from hybridfab.cli import positive_float, positive_int
 from hybridfab.errors import UserError
 
+HEADS = ("additive", "subtractive")
+#: exit code of a run list that stopped before a program with a manual step (0: completed, 1: a
+#: program failed, 2: a user error, 130: stopped by Ctrl-C)
+MANUAL_STEP_EXIT = 3
+
 
 def register(sub) -> None:
     p = sub.add_parser(
         "stream", help="stream a G-code file to the controller (DNC)",
         description="Stream G-code over serial (a device, a pty path or socket://host:port) with "
                     "numbered, checksummed lines, flow control from the controller's own buffer "
-                    "report, resend handling, lost-ok recovery, reconnect and resume after a reset.")
-    p.add_argument("gcode", metavar="FILE.gcode")
-    p.add_argument("--port", help="serial device or pyserial URL (/dev/ttyUSB0, socket://host:port)")
+                    "report, resend handling, lost-ok recovery, reconnect and resume after a reset. "
+                    "Given DIR/run.json (written by `hybridfab plan`), streams its programs in order, "
+                    "each with its own protocol, stopping before a manual step (exit code 3; continue "
+                    "with --step-done), with one checkpoint for the whole list.")
+    p.add_argument("gcode", metavar="FILE", help="a G-code file, or a run list DIR/run.json")
+    p.add_argument("--port", action="append", metavar="[HEAD=]URL",
+                   help="serial device or pyserial URL (/dev/ttyUSB0, socket://host:port); for a run list "
+                        "also additive=URL / subtractive=URL for one head's programs (repeatable)")
     p.add_argument("--baud", type=positive_int, help="baud rate (default: the machine profile's, 115200)")
     p.add_argument("--protocol", choices=["marlin", "grbl", "buffered"], help="default: the profile's")
     p.add_argument("--machine", help="machine profile name or TOML path for the [dnc] settings")
@@ -30,6 +44,12 @@ def register(sub) -> None:
     p.add_argument("--checkpoint", help="checkpoint file (default FILE.gcode.dnc.json)")
     p.add_argument("--quiet-s", type=positive_float, help="seconds without ok/busy before a prod")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--step-done", action="store_true",
+                   help="run list: the manual step the list stopped before is done; continue from the checkpoint")
+    p.add_argument("--program", metavar="NAME", help="run list: start at this program (with --from-line K: at its "
+                                                     "line K), whatever the checkpoint says")
+    p.add_argument("--restart", action="store_true", help="run list: start at the first program, ignoring the "
+                                                          "checkpoint")
     p.set_defaults(func=run)
 
 
@@ -136,11 +156,26 @@ def _dry_run(args, job, cfg, start, parsed) -> int:
     return 0
 
 
+def _single_port(args) -> str | None:
+    ports = args.port or []
+    if len(ports) > 1 or any(p.startswith(tuple(f"{h}=" for h in HEADS)) for p in ports):
+        raise UserError("one G-code file streams to one --port URL; HEAD=URL and several ports are for a "
+                        "run list (DIR/run.json)")
+    return ports[0] if ports else None
+
+
 def run(args) -> int:
     from hybridfab.dnc import StreamConfig, Streamer, load_job
     from hybridfab.dnc.checkpoint import default_path
+    from hybridfab.dnc.runlist import is_runlist
     from hybridfab.progress import progress
 
+    if is_runlist(args.gcode):
+        return _run_list(args)
+    for opt in ("step_done", "program", "restart"):
+        if getattr(args, opt):
+            raise UserError(f"--{opt.replace('_', '-')} is for a run list (DIR/run.json), not a G-code file")
+    args.port = _single_port(args)
     job = load_job(args.gcode)
     parsed = _checked(args.gcode)
     cfg: StreamConfig = _config(args)
@@ -199,3 +234,226 @@ def run(args) -> int:
             print(f"resume with: hybridfab stream {args.gcode} --port {args.port} --resume "
                   f"(next line {result.resume_index + 1}, {how})")
     return {"completed": 0, "stopped": 130}.get(result.status, 1)
+
+
+# ---- run lists ---------------------------------------------------------------------------------
+def _ports(args) -> dict:
+    """--port values: ``URL`` for every program, ``additive=URL`` / ``subtractive=URL`` for one head's."""
+    ports: dict[str | None, str] = {}
+    for raw in args.port or []:
+        head, sep, url = raw.partition("=")
+        key = head if sep and head in HEADS else None
+        url = url if key else raw
+        if not url:
+            raise UserError(f"--port {raw}: give a URL after '='")
+        if key in ports and ports[key] != url:
+            raise UserError(f"--port given twice for {'the ' + key + ' head' if key else 'every program'} "
+                            f"({ports[key]} and {url}); give one")
+        ports[key] = url
+    return ports
+
+
+def _command(args, extra: str) -> str:
+    ports = " ".join(f"--port {p}" for p in args.port) if args.port else "--port URL"
+    machine = f" --machine {args.machine}" if args.machine else ""
+    cp = f" --checkpoint {args.checkpoint}" if args.checkpoint else ""
+    return f"hybridfab stream {args.gcode} {ports}{machine}{cp} {extra}"
+
+
+def _run_start(args, run, progs, cp_path):
+    """(program, first line, step already confirmed): from --program/--from-line, --restart, the
+    checkpoint (--resume, --step-done), or the first program of a fresh run."""
+    from hybridfab.dnc.runlist import RunCheckpoint, check_unchanged, resume_point
+
+    if args.restart and (args.resume or args.program):
+        raise UserError("--restart starts at the first program; do not combine it with --resume or --program")
+    if args.program and args.resume:
+        raise UserError("--program chooses the start itself; do not combine it with --resume")
+    if args.from_line is not None and not args.program:
+        raise UserError("--from-line K on a run list needs --program NAME (the program whose line K it is)")
+    if args.program:
+        k = run.index(args.program)
+        n = len(progs[k].job)
+        if args.from_line is not None and not 1 <= args.from_line <= n:
+            raise UserError(f"--from-line {args.from_line} is outside program {args.program!r} (1..{n})")
+        return k, (args.from_line or 1) - 1, False
+    if args.restart:
+        return 0, 0, False
+    if not (args.resume or args.step_done):
+        if cp_path.exists():
+            cp = RunCheckpoint.load(cp_path)
+            if cp.state != "completed" or cp.program + 1 < len(cp.programs):
+                what = (f"waits for a manual step before program {cp.program + 1} ({cp.programs[cp.program]['name']!r})"
+                        if cp.state == "manual_step" and cp.program < len(cp.programs) else
+                        f"stopped in program {cp.program + 1} of {len(cp.programs)} ({cp.state})")
+                cont = "--step-done once the step is done" if cp.state == "manual_step" else "--resume"
+                raise UserError(f"checkpoint {cp_path}: the run list {what}; continue with {cont}, "
+                                f"or stream it all again with --restart")
+        return 0, 0, False
+    cp = RunCheckpoint.load(cp_path)
+    check_unchanged(cp, run, progs, cp_path)
+    rp = resume_point(cp, run, progs)
+    if rp is None:
+        raise UserError(f"checkpoint {cp_path} says the run list completed; nothing to resume "
+                        f"(--restart streams it all again)")
+    if rp.exact:
+        return rp.program, rp.line, rp.step_confirmed
+    name = run.programs[rp.program].name
+    choose = f"choose the start with --program {name} --from-line K"
+    if args.yes:
+        raise UserError(f"{rp.note}; {choose}")
+    choice = _ask(rp.note, rp.line, False, len(progs[rp.program].job))
+    if choice is None:
+        raise UserError(f"{rp.note}; stopped ({choose})")
+    return rp.program, choice, True
+
+
+def _fmt_s(s: float | None) -> str:
+    if s is None:
+        return "?"
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.2f} h"
+
+
+def _expected(prep, machine) -> float | None:
+    """run.json's expected time of a program, else hybridfab.gcode.estimate's (None: unknown)."""
+    if prep.program.expected_s is not None:
+        return prep.program.expected_s
+    try:
+        from hybridfab.gcode.estimate import estimate_file
+
+        est = estimate_file(str(prep.program.path), machine)
+        return float(est.total_s) if est.total_s and est.total_s > 0 else None
+    except Exception:  # the estimate is a nicety: a program it cannot time still streams
+        return None
+
+
+def _run_dry(args, run, progs, start, expected) -> int:
+    k0, line0, _ = start
+    n_lines = sum(len(q.job) for q in progs)
+    print(f"{run.path}: {len(progs)} programs, {n_lines} lines, machine {args.machine or run.machine or '(default)'}")
+    width = max(len(q.program.name) for q in progs)
+    for k, (q, t) in enumerate(zip(progs, expected, strict=True)):
+        mark = ">" if k == k0 else " "
+        port = q.port or "(no port)"
+        print(f"{mark}{k + 1:>3}  {q.program.name:<{width}}  {q.program.head:<11}  {q.cfg.protocol:<8}  "
+              f"{len(q.job):>7} lines  {_fmt_s(t):>9}  {q.program.file}  port {port}")
+        if q.program.manual_step:
+            print(f"       manual step first: {q.program.manual_step}")
+        if q.not_modelled:
+            print(f"       {len(q.not_modelled)} line(s) not understood by the G-code model, sent as written")
+    known = [t for t in expected if t is not None]
+    total = sum(known) if len(known) == len(expected) else None
+    extra = ""
+    if run.total_s is not None:
+        extra = f"; run.json's total {_fmt_s(run.total_s)}"
+        if run.switches:
+            extra += f" with {run.switches} head switch(es)"
+    print(f"total: programs {_fmt_s(total)}{extra}; manual steps "
+          f"{sum(1 for q in progs if q.program.manual_step)}")
+    print(f"start: program {k0 + 1} ({progs[k0].program.name!r}) at line {line0 + 1}")
+    return 0
+
+
+def _run_list(args) -> int:
+    from pathlib import Path
+
+    from hybridfab.dnc import StreamConfig
+    from hybridfab.dnc.runlist import RunStreamer, checkpoint_path, load_runlist, prepare
+    from hybridfab.machine import DNC, load_machine
+    from hybridfab.progress import progress
+
+    run = load_runlist(args.gcode)
+    if args.protocol:
+        raise UserError("--protocol: a run list gives every program its own protocol; edit run.json instead")
+    name = args.machine or run.machine
+    machine = load_machine(name) if name else None
+    dnc = machine.dnc if machine else DNC()
+
+    def config(protocol):
+        return StreamConfig.from_machine(dnc, protocol=protocol, baud=args.baud, quiet_s=args.quiet_s)
+
+    ports = _ports(args)
+    progs = prepare(run, config, ports)          # every program checked before anything is sent
+    cp_path = Path(args.checkpoint) if args.checkpoint else checkpoint_path(run.path)
+    k0, line0, confirmed = _run_start(args, run, progs, cp_path)
+    if args.step_done and not (line0 == 0 and progs[k0].program.manual_step):
+        raise UserError(f"--step-done: the run list goes on at program {k0 + 1} ({progs[k0].program.name!r}) "
+                        f"line {line0 + 1}, which waits for no manual step; continue with --resume")
+    expected = [_expected(q, machine) for q in progs]
+    if args.dry_run:
+        return _run_dry(args, run, progs, (k0, line0, confirmed), expected)
+    if not ports:
+        raise UserError("--port is required (a device such as /dev/ttyUSB0, or socket://host:port; "
+                        "additive=URL / subtractive=URL for one head's programs)")
+    for q in progs[k0:]:
+        if q.port is None:
+            raise UserError(f"no port for program {q.program.name!r} ({q.program.head} head): give --port URL or "
+                            f"--port {q.program.head}=URL")
+
+    stop = threading.Event()
+    state = {"k": k0}
+
+    def confirm(message, idx, exact):
+        if exact and args.yes:
+            return idx
+        return _ask(message, idx, exact, len(progs[state["k"]].job))
+
+    def on_sigint(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        print("\nstopping: no new lines; finishing the lines in flight (Ctrl-C again: quick stop)",
+              file=sys.stderr)
+
+    total = sum(len(q.job) for q in progs)
+    offsets = [sum(len(q.job) for q in progs[:k]) for k in range(len(progs) + 1)]
+    eta_known = all(t is not None for t in expected)
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        with progress(f"run list: {len(progs)} programs, {total} lines", total=total) as advance:
+            done0 = offsets[k0] + line0
+            advance(done0)
+            shown = {"done": done0}
+
+            def on_progress(done, total_lines, k):
+                state["k"] = k
+                q = progs[k]
+                frac = (done - offsets[k]) / max(1, len(q.job))
+                eta = ""
+                if eta_known:
+                    left = expected[k] * (1 - frac) + sum(expected[k + 1:])
+                    eta = f" list ETA {_fmt_s(left)}"
+                advance(done - shown["done"], description=f"{q.program.name} ({k + 1}/{len(progs)}) "
+                                                          f"{done - offsets[k]}/{len(q.job)} lines{eta}")
+                shown["done"] = done
+
+            streamer = RunStreamer(run, progs, checkpoint=cp_path, confirm=confirm, stop=stop, progress=on_progress,
+                                   log=lambda m: print(f"hybridfab: {m}", file=sys.stderr))
+            result = streamer.run(k0, line0, step_done=args.step_done, step_confirmed=confirmed)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    where = progs[result.program].program.name if result.program < len(progs) else None
+    if args.json:
+        print(json.dumps({"status": result.status, "message": result.message, "program": where,
+                          "program_index": result.program + 1, "resume_line": result.resume_line + 1,
+                          "resume_exact": result.resume_exact, "step": result.step,
+                          "programs": [{"name": n, "status": r.status, "message": r.message, **r.stats.as_dict()}
+                                       for n, r in result.results]}, indent=1))
+    elif result.status == "manual_step":
+        print(f"manual step before program {result.program + 1} of {len(progs)} ({where!r}): {result.step}; "
+              f"when it is done: {_command(args, '--step-done')}")
+    else:
+        for n, r in result.results:
+            st = r.stats
+            print(f"{n}: {r.status}, lines {st.lines}, resend requests {st.resend_requests}, timeouts {st.timeouts}, "
+                  f"reconnects {st.reconnects}, resets {st.resets}, wall {st.wall_s:.1f} s")
+        print(f"{result.status}: {result.message}")
+        if not result.ok:
+            if result.resume_exact:
+                print(f"resume with: {_command(args, '--resume')} (program {where!r}, next line "
+                      f"{result.resume_line + 1}, exact)")
+            else:
+                print(f"resume with: {_command(args, f'--program {where} --from-line K')} (program {where!r}: "
+                      f"the resume point is uncertain, last reported executed line {result.resume_line}; "
+                      f"check the part)")
+    return {"completed": 0, "manual_step": MANUAL_STEP_EXIT, "stopped": 130}.get(result.status, 1)

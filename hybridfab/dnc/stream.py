@@ -57,14 +57,18 @@ class Streamer:
                  confirm: Confirm | None = None, log: Callable[[str], None] | None = None,
                  progress: Callable[[int, int], None] | None = None,
                  stop: threading.Event | None = None, checkpoint: str | Path | None = None,
-                 job_name: str = "job"):
+                 job_name: str = "job", link: Link | None = None,
+                 on_checkpoint: Callable[[Checkpoint], None] | None = None):
         if cfg is None:
             cfg = StreamConfig()
         if cfg.protocol not in PROTOCOLS:
             raise UserError(f"unknown protocol {cfg.protocol!r}; known: {', '.join(PROTOCOLS)}")
         self.events: list[str] = []
         self._log = log
-        self.link = Link(port, cfg.baud)
+        # a link given by the caller stays open after the job (a run list's next program on the
+        # same port: reopening a USB serial port resets many boards, which loses their position)
+        self._own_link = link is None
+        self.link = Link(port, cfg.baud) if link is None else link
         self.s = Session(job, cfg, self.link, self.log)
         try:
             self.proto = PROTOCOLS[cfg.protocol](self.s)
@@ -74,6 +78,7 @@ class Streamer:
         self.progress = progress
         self.stop = stop or threading.Event()
         self.cp_path = Path(checkpoint) if checkpoint else None
+        self._on_checkpoint = on_checkpoint   # instead of the file: the caller stores the checkpoint
         self.cp = Checkpoint(job_name, job_digest(job), len(job))
         self._cp_t = 0.0
         self._after_reset: tuple[int, bool] | None = None
@@ -88,15 +93,18 @@ class Streamer:
         return self.link.read_lines()
 
     def _save(self, state: str, exact: bool, message: str = "") -> None:
-        if self.cp_path is None:
+        if self.cp_path is None and self._on_checkpoint is None:
             return
         self.cp.executed, self.cp.acked = self.s.executed_index, self.s.acked_index
         self.cp.exact, self.cp.state, self.cp.message = exact, state, message
         try:
-            self.cp.save(self.cp_path)
+            if self._on_checkpoint is not None:
+                self._on_checkpoint(self.cp)
+            else:
+                self.cp.save(self.cp_path)
         except OSError as exc:
-            self.log(f"warning: cannot write checkpoint {self.cp_path}: {exc.strerror}")
-            self.cp_path = None
+            self.log(f"warning: cannot write checkpoint {exc.filename or self.cp_path}: {exc.strerror}")
+            self.cp_path = self._on_checkpoint = None
 
     def _reconnect(self, why: str) -> None:
         s = self.s
@@ -151,7 +159,8 @@ class Streamer:
         status, message = "completed", "job completed"
         try:
             try:
-                self.link.open()
+                if self.link.ser is None:
+                    self.link.open()
             except PortUnavailable as exc:
                 # nothing was sent: a user error (wrong --port), not a job to resume
                 raise UserError(f"cannot open port {exc.url}: {exc.reason}; check --port (a device such "
@@ -210,7 +219,8 @@ class Streamer:
                 pass
         finally:
             s.stats.wall_s = s.clock() - t0
-            self.link.close()
+            if self._own_link or status != "completed":
+                self.link.close()
         if self.progress:
             self.progress(s.acked_index + 1, len(s.job))
         if status == "completed":
