@@ -42,9 +42,10 @@ class GrblProtocol:
         self.last_status = 0.0
         self.last_ok = s.clock()
         self.held = False
+        self.bf_max = 0                # most free planner blocks seen: the planner's size when idle
 
     def _frame(self, index: int) -> bytes:
-        n = index + 1 if self.cfg.grbl_line_numbers else None
+        n = index + 1 + self.cfg.grbl_line_offset if self.cfg.grbl_line_numbers else None
         return frame_plain(self.s.job[index], n)
 
     def is_banner(self, line: str) -> bool:
@@ -79,7 +80,7 @@ class GrblProtocol:
 
     def resume_point(self) -> tuple[int, bool]:
         # Ln is the line executing at the last report; it may have finished since (uncertain)
-        if self.ln is None:
+        if self.ln is None or self.ln <= 0:
             return self.s.executed_index + 1, False
         return max(0, self.ln - 1), False
 
@@ -143,12 +144,20 @@ class GrblProtocol:
             bf = _BF.search(low)
             if bf:
                 self.bf = (int(bf.group(1)), int(bf.group(2)))
+                self.bf_max = max(self.bf_max, self.bf[0])
             ln = _LN.search(low)
             if ln:
-                self.ln = int(ln.group(1))
+                # Ln of another program (the one before on this link, with lower N words) is <= 0
+                self.ln = int(ln.group(1)) - self.cfg.grbl_line_offset
                 done = self.ln if self.state == "Idle" else self.ln - 1
                 if 0 < done <= len(self.s.job):
                     self.s.executed(done - 1)
+            if (self.state == "Idle" and not self.out and self.s.next_index > 0 and self.bf is not None
+                    and self.bf[0] >= self.bf_max):
+                # every line sent was acknowledged before this report and the planner is empty: all
+                # ran. Ln names the last motion block only, so a program ending in M5/M2 (as every
+                # carve program does) would otherwise never be reported finished.
+                self.s.executed(self.s.next_index - 1)
             self._recover_lost_ok(now)
             return
         self.s.stats.ignored_lines += 1

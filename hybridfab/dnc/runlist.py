@@ -34,7 +34,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from hybridfab.dnc.checkpoint import Checkpoint, job_digest
@@ -179,7 +179,7 @@ def _grbl_words(program: RunProgram, job: list[str]) -> None:
                                 f"program")
 
 
-def check_program(program: RunProgram, cfg: StreamConfig, port: str | None) -> Prepared:
+def check_program(program: RunProgram, cfg: StreamConfig, port: str | None, line_offset: int = 0) -> Prepared:
     """The program loaded and checked as ``hybridfab stream`` checks one file: every command
     readable by the G-code model, every framed line within the controller's receive buffer, and
     for GRBL only words GRBL takes. A UserError names the program and the line."""
@@ -189,7 +189,7 @@ def check_program(program: RunProgram, cfg: StreamConfig, port: str | None) -> P
     parsed = parse_gcode(read_gcode_text(program.path))
     refuse_unreadable(parsed, program.path, "streaming the run list")
     framed = [frame_marlin(i + 1, c) if cfg.protocol == "marlin"
-              else frame_plain(c, i + 1 if cfg.protocol == "grbl" else None) for i, c in enumerate(job)]
+              else frame_plain(c, i + 1 + line_offset if cfg.protocol == "grbl" else None) for i, c in enumerate(job)]
     longest = max(len(f) for f in framed)
     if longest > cfg.rx_buffer_bytes - 8:
         k = max(range(len(framed)), key=lambda i: len(framed[i]))
@@ -209,7 +209,11 @@ def port_for(program: RunProgram, ports: dict[str | None, str]) -> str | None:
 def prepare(run: RunList, config: Callable[[str], StreamConfig],
             ports: dict[str | None, str]) -> list[Prepared]:
     """Every program checked, in order, before the first line of any is sent."""
-    return [check_program(p, config(p.protocol), port_for(p, ports)) for p in run.programs]
+    out: list[Prepared] = []
+    for p in run.programs:
+        # GRBL lines are numbered on from the lines before (see RunStreamer): frame them so
+        out.append(check_program(p, config(p.protocol), port_for(p, ports), sum(len(q.job) for q in out)))
+    return out
 
 
 # ---- the checkpoint ----------------------------------------------------------------------------
@@ -394,7 +398,8 @@ class RunStreamer:
                     if self.progress:
                         self.progress(off + done, self.offsets[-1], k)
 
-                streamer = Streamer(q.job, q.port, q.cfg, confirm=self.confirm, log=self._log,
+                cfg = replace(q.cfg, grbl_line_offset=off) if q.cfg.protocol == "grbl" else q.cfg
+                streamer = Streamer(q.job, q.port, cfg, confirm=self.confirm, log=self._log,
                                     progress=on_progress, stop=self.stop, link=link,
                                     on_checkpoint=self._program_checkpoint(k),
                                     job_name=f"{self.run_list.path}:{names[k]}")

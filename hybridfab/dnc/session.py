@@ -41,6 +41,9 @@ class StreamConfig:
     drain_wait_s: float = 30.0         # at the end, wait this long for executed reports
     status_every_s: float = 0.2        # GRBL '?' polling
     grbl_line_numbers: bool = True     # send N words so GRBL reports Ln:
+    # N of job line i is i + 1 + this: a run list numbers its programs' lines one after the other,
+    # so that the Ln: GRBL keeps reporting from the program before is never read as this one's
+    grbl_line_offset: int = 0
     queue_query: str = "M400"          # buffered protocol
     queue_reply: str = r"queue:(\d+)"
     queue_low: int = 8
