@@ -154,14 +154,20 @@ def test_an_interrupt_in_program_two_resumes_there_exactly(tmp_path):
     with SimServer(sim, "pty") as server:
         progs = prepare(run, lambda protocol: cfg, {None: server.url})
         stop = threading.Event()
+        seen = []
 
         def progress(done, total, k):
+            seen.append((done, total, k))
             if k == 1 and done - len(PLATE) > 60:
                 stop.set()
 
         r = RunStreamer(run, progs, checkpoint=checkpoint_path(run_path), stop=stop, progress=progress).run()
         assert r.status == "stopped" and r.program == 1 and r.resume_exact
         assert 60 < r.resume_line < len(CARVE_A)
+        # one progress over the whole list: lines of every program, never going back
+        n_all = len(PLATE) + len(CARVE_A) + len(CARVE_B)
+        assert {t for _, t, _ in seen} == {n_all} and [d for d, _, _ in seen] == sorted(d for d, _, _ in seen)
+        assert seen[-1][0] == len(PLATE) + r.resume_line and {k for *_, k in seen} == {0, 1}
         cp = RunCheckpoint.load(checkpoint_path(run_path))
         assert cp.program == 1 and cp.exact and cp.executed + 1 == r.resume_line
         code = main(["stream", str(run_path), "--port", server.url, "--resume"])
@@ -217,6 +223,7 @@ def test_a_rotary_word_in_a_grbl_program_is_refused_up_front(hybrid, capsys):
     (lambda d: d["programs"][1].update(name="plate"), "used twice"),
     (lambda d: d["programs"][0].update(protcol="x"), "unknown key 'protcol'"),
     (lambda d: d.update(programs=[]), "non-empty list"),
+    (lambda d: d.pop("programs"), "not a run list"),
 ])
 def test_bad_run_lists_are_one_line_and_exit_2(hybrid, capsys, change, expect):
     data = json.loads(hybrid.read_text())
@@ -299,3 +306,46 @@ def test_grbl_lines_are_numbered_on_so_the_previous_programs_ln_is_not_read_as_e
     assert s.executed_index == -1
     p.on_line(f"<Run|MPos:0,0,0|Bf:14,40|Ln:{len(CARVE_A) + 3}|FS:0,0>", 0.0)
     assert s.executed_index == 1                      # job lines 1 and 2 ran, line 3 is running
+
+
+def test_an_uncertain_point_asks_for_the_line_and_the_program(tmp_path, capsys):
+    write_program(tmp_path / "p1.gcode", PLATE)
+    write_program(tmp_path / "p2.gcode", CARVE_A)
+    write_program(tmp_path / "p3.gcode", CARVE_B)
+    run_path = make_run(tmp_path, [entry("p1", "p1.gcode", "additive", "marlin", 10.0),
+                                   entry("p2", "p2.gcode", "subtractive", "marlin", 10.0),
+                                   entry("p3", "p3.gcode", "subtractive", "marlin", 10.0)])
+    run = load_runlist(run_path)
+    progs = prepare(run, lambda protocol: StreamConfig(protocol=protocol), {None: "loop://"})
+    streamer = RunStreamer(run, progs, checkpoint=checkpoint_path(run_path))
+    streamer._write(1, "running", False, 99, 120, "", True)     # the host died in program 2
+    assert main(["stream", str(run_path), "--port", "loop://", "--resume", "--yes"]) == 2
+    err = capsys.readouterr().err
+    assert "uncertain (lines 101..121 may have run)" in err and "--program p2 --from-line K" in err
+    sim = ControllerSim(SimConfig(move_s=0.0))
+    with SimServer(sim, "pty") as server:
+        assert main(["stream", str(run_path), "--port", server.url, "--program", "p2", "--from-line", "101"]) == 0
+        time.sleep(0.1)
+    assert in_order(executed_job_lines(sim).lines, CARVE_A[100:] + CARVE_B)
+
+
+def test_dry_run_times_a_program_without_expected_s_with_the_estimate(hybrid, capsys):
+    data = json.loads(hybrid.read_text())
+    data["programs"][2]["expected_s"] = None
+    data["programs"][2]["file"] = "short.ngc"
+    (hybrid.parent / "short.ngc").write_text("G21\nG90\nG1 X10 Y0 F600\nG1 X10 Y10 F600\n")
+    hybrid.write_text(json.dumps(data))
+    assert main(["stream", str(hybrid), "--dry-run"]) == 0
+    row = [x for x in capsys.readouterr().out.splitlines() if "dome-2-1" in x][0]
+    assert " 2 s " in row                              # 20 mm at 600 mm/min
+
+
+def test_a_port_that_cannot_be_opened_leaves_a_list_that_runs_again_plainly(hybrid, capsys, monkeypatch):
+    """Nothing was sent: after fixing --port, the same command (no --resume) streams the list."""
+    monkeypatch.setattr(sys.stdin, "isatty", lambda: False)
+    assert main(["stream", str(hybrid), "--port", "/dev/ttyUSB9"]) == 2
+    assert "cannot open port /dev/ttyUSB9" in capsys.readouterr().err
+    add, sub = sims()
+    with SimServer(add, "pty") as a, SimServer(sub, "pty") as b:
+        assert main(["stream", str(hybrid), *ports(a, b)]) == 3          # the plate, then the step
+    assert executed_job_lines(add).lines == PLATE

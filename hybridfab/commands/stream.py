@@ -41,7 +41,7 @@ def register(sub) -> None:
     p.add_argument("--from-line", type=int, metavar="K", help="start at job line K (1-based, comments excluded)")
     p.add_argument("--yes", action="store_true", help="do not ask before resuming after a controller reset")
     p.add_argument("--dry-run", action="store_true", help="check the file and show what would be sent")
-    p.add_argument("--checkpoint", help="checkpoint file (default FILE.gcode.dnc.json)")
+    p.add_argument("--checkpoint", help="checkpoint file (default FILE.gcode.dnc.json; a run list: DIR/run.json.dnc.json)")
     p.add_argument("--quiet-s", type=positive_float, help="seconds without ok/busy before a prod")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--step-done", action="store_true",
@@ -282,7 +282,8 @@ def _run_start(args, run, progs, cp_path):
     if not (args.resume or args.step_done):
         if cp_path.exists():
             cp = RunCheckpoint.load(cp_path)
-            if cp.state != "completed" or cp.program + 1 < len(cp.programs):
+            untouched = cp.program == 0 and cp.executed < 0 and cp.exact     # nothing of the list ran
+            if not untouched and (cp.state != "completed" or cp.program + 1 < len(cp.programs)):
                 what = (f"waits for a manual step before program {cp.program + 1} ({cp.programs[cp.program]['name']!r})"
                         if cp.state == "manual_step" and cp.program < len(cp.programs) else
                         f"stopped in program {cp.program + 1} of {len(cp.programs)} ({cp.state})")

@@ -107,8 +107,9 @@ def load_runlist(path: str | Path) -> RunList:
         data = json.loads(raw)
     except ValueError as exc:
         raise _fail(p, f"not valid JSON ({exc}); give the run.json that `hybridfab plan` wrote") from None
-    if not isinstance(data, dict):
-        raise _fail(p, "not a run list (expected a JSON object with \"version\" and \"programs\")")
+    if not isinstance(data, dict) or "programs" not in data:
+        raise _fail(p, "not a run list (a JSON object with \"version\" and \"programs\"); give the run.json "
+                       "that `hybridfab plan` wrote")
     if data.get("version") != VERSION:
         raise _fail(p, f"run list version {data.get('version')!r} is not supported (this hybridfab reads "
                        f"version {VERSION}); write it again with this version's `hybridfab plan`")
