@@ -312,6 +312,8 @@ def _run_start(args, run, progs, cp_path):
 def _fmt_s(s: float | None) -> str:
     if s is None:
         return "?"
+    if s < 10:
+        return f"{s:.1f} s"
     return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.2f} h"
 
 

@@ -383,8 +383,7 @@ class RunStreamer:
                     return RunResult("stopped", msg, k, line0, True, results=results)
                 if q.program.manual_step and not confirmed:
                     msg = (f"before program {k + 1} of {len(progs)} ({names[k]!r}): {q.program.manual_step}")
-                    self._write(k, "manual_step", True, -1, -1, msg)
-                    self.log(msg)
+                    self._write(k, "manual_step", True, -1, -1, msg)    # the caller says it, once
                     return RunResult("manual_step", msg, k, 0, True, q.program.manual_step, results)
                 if q.port is None:
                     raise UserError(f"no port for program {names[k]!r} ({q.program.head} head): give --port URL "
