@@ -249,6 +249,7 @@ class DNC:
     quiet_s: float = 2.5                       # no ok/busy this long with lines in flight: prod (lost ok)
     history_lines: int = 1000                  # sent lines kept for resend requests
     numbered_prods: bool = True                # lost-ok prods numbered + checksummed (false: plain M105)
+    grbl_axes: str = "XYZ"                     # axis words a GRBL controller takes (grblHAL with 5 axes: "XYZBC")
 
     def __post_init__(self):
         _require(self, ("baud", "rx_buffer_bytes", "command_queue", "queue_size"), positive=True)

@@ -212,6 +212,15 @@ def test_a_rotary_word_in_a_grbl_program_is_refused_up_front(hybrid, capsys):
     assert main(["stream", str(hybrid), "--port", "loop://"]) == 2
     err = capsys.readouterr().err
     assert "word B" in err and "GRBL" in err and "dome-2-1.ngc" in err
+    # a profile whose GRBL controller has the rotary axes (grblHAL) takes it
+    from pathlib import Path
+    base = Path(load_machine("hybrid-gantry").source).read_text()
+    profile = hybrid.parent / "grblhal.toml"
+    profile.write_text(base.replace("[dnc]\n", '[dnc]\ngrbl_axes = "XYZBC"\n', 1))
+    assert main(["stream", str(hybrid), "--machine", str(profile), "--dry-run"]) == 0
+    # and the same check guards one G-code file streamed with GRBL
+    assert main(["stream", str(carve), "--protocol", "grbl", "--port", "loop://"]) == 2
+    assert "word B" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("change,expect", [
@@ -337,7 +346,7 @@ def test_dry_run_times_a_program_without_expected_s_with_the_estimate(hybrid, ca
     hybrid.write_text(json.dumps(data))
     assert main(["stream", str(hybrid), "--dry-run"]) == 0
     row = [x for x in capsys.readouterr().out.splitlines() if "dome-2-1" in x][0]
-    assert " 2 s " in row                              # 20 mm at 600 mm/min
+    assert " 2.0 s " in row                            # 20 mm at 600 mm/min
 
 
 def test_a_port_that_cannot_be_opened_leaves_a_list_that_runs_again_plainly(hybrid, capsys, monkeypatch):

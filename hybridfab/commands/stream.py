@@ -179,6 +179,10 @@ def run(args) -> int:
     job = load_job(args.gcode)
     parsed = _checked(args.gcode)
     cfg: StreamConfig = _config(args)
+    if cfg.protocol == "grbl":
+        from hybridfab.dnc.runlist import check_grbl_words
+
+        check_grbl_words(args.gcode, job, cfg.grbl_axes)
     cp_path = default_path(args.gcode) if not args.checkpoint else args.checkpoint
     start = _start_index(args, job, cp_path)
     if args.dry_run:

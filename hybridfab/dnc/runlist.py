@@ -48,9 +48,9 @@ VERSION = 1
 HEADS = ("additive", "subtractive")
 _PROGRAM_KEYS = {"name", "file", "head", "protocol", "expected_s", "manual_step"}
 _TOP_KEYS = {"version", "machine", "programs", "switches", "total_s"}
-#: the words GRBL 1.1's parser takes; any other letter is answered with error:20 (it has no
-#: rotary axes: a B or C word stops the program at that line)
-GRBL_WORDS = set("FGIJKLMNPRSTXYZ")
+#: the words GRBL 1.1's parser takes besides its axis words (``[dnc] grbl_axes``, "XYZ"); it
+#: answers any other letter with error:20 and stops the program at that line
+GRBL_WORDS = set("FGIJKLMNPRST")
 
 
 @dataclass(frozen=True)
@@ -170,14 +170,18 @@ class Prepared:
     not_modelled: list = field(default_factory=list)
 
 
-def _grbl_words(program: RunProgram, job: list[str]) -> None:
+def check_grbl_words(path, job: list[str], axes: str = "XYZ") -> None:
+    """A UserError for the first job line with a word the GRBL controller does not take (it would
+    answer error:20 there, mid-job): GRBL 1.1 has the axes X Y Z only; ``axes`` widens that
+    (``[dnc] grbl_axes``, e.g. "XYZBC" for grblHAL with two rotary axes)."""
+    allowed = GRBL_WORDS | set(axes.upper())
     for i, line in enumerate(job, 1):
         for ch in line.upper():
-            if ch.isalpha() and ch not in GRBL_WORDS:
-                raise UserError(f"{program.path}: job line {i} {line[:60]!r} has the word {ch}, which GRBL 1.1 "
-                                f"does not take (it answers error:20 and stops there; GRBL has no rotary "
-                                f"axes); give this program a protocol its controller speaks, or a 3-axis "
-                                f"program")
+            if ch.isalpha() and ch not in allowed:
+                raise UserError(f"{path}: job line {i} {line[:60]!r} has the word {ch}, which this GRBL "
+                                f"controller does not take (axes {axes.upper()}: it would answer error:20 and stop "
+                                f"there); set [dnc] grbl_axes in the profile if it has that axis (grblHAL), "
+                                f"or give the program a protocol its controller speaks")
 
 
 def check_program(program: RunProgram, cfg: StreamConfig, port: str | None, line_offset: int = 0) -> Prepared:
@@ -197,7 +201,7 @@ def check_program(program: RunProgram, cfg: StreamConfig, port: str | None, line
         raise UserError(f"{program.path}: job line {k + 1} is {longest} bytes framed and does not fit the "
                         f"controller's {cfg.rx_buffer_bytes}-byte receive buffer; shorten it")
     if cfg.protocol == "grbl":
-        _grbl_words(program, job)
+        check_grbl_words(program.path, job, cfg.grbl_axes)
     return Prepared(program, job, cfg, port, job_digest(job), sum(map(len, framed)), longest,
                     list(parsed.not_modelled))
 

@@ -44,6 +44,7 @@ class StreamConfig:
     # N of job line i is i + 1 + this: a run list numbers its programs' lines one after the other,
     # so that the Ln: GRBL keeps reporting from the program before is never read as this one's
     grbl_line_offset: int = 0
+    grbl_axes: str = "XYZ"             # axis words the GRBL controller takes (GRBL 1.1: X Y Z only)
     queue_query: str = "M400"          # buffered protocol
     queue_reply: str = r"queue:(\d+)"
     queue_low: int = 8
@@ -57,7 +58,7 @@ class StreamConfig:
                   command_queue=dnc.command_queue, checksum_every_line=dnc.checksum_every_line,
                   queue_query=dnc.queue_query, queue_reply=dnc.queue_reply, queue_low=dnc.queue_low,
                   queue_size=dnc.queue_size)
-        for name in ("advanced_ok", "quiet_s", "history_lines", "numbered_prods"):
+        for name in ("advanced_ok", "quiet_s", "history_lines", "numbered_prods", "grbl_axes"):
             if getattr(dnc, name, None) is not None:
                 kw[name] = getattr(dnc, name)
         kw.update({k: v for k, v in overrides.items() if v is not None})
