@@ -222,3 +222,22 @@ def test_ok_before_the_m105_report_completes(advanced):
                            sim_cfg=SimConfig(advanced_ok=advanced, move_s=0.00005, ok_before_output=True))
     assert_exact(r, sim, ex, lines)
     assert wall < 30
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("reset_after", [500, 777])
+def test_a_reset_loses_no_move_when_commands_that_are_not_moves_ran_ahead(reset_after):
+    """A command that is not a move (M106) runs when it leaves the queue, ahead of the moves still
+    in the planner. A reset then loses those moves: the resume point is the executed prefix, not
+    the highest line reported (that skipped 9-23 moves per reset). A command that ran ahead may
+    run again; the reset message names it."""
+    lines = ["M106 S128" if i % 50 == 49 else f"G1 X{i % 100} Y{i // 100} F6000" for i in range(1500)]
+    r, sim, ex, _ = run("pty", False, Faults(reset_after_moves=reset_after), lines=lines,
+                        sim_cfg=SimConfig(move_s=0.0005), confirm=lambda msg, idx, exact: idx if exact else None)
+    assert r.status == "completed" and r.stats.resets == 1, r.message
+    moves = [x for x in ex.lines if x.startswith("G1")]
+    assert moves == [x for x in lines if x.startswith("G1")]          # every move once, in order
+    twice = len(ex.lines) - len(lines)
+    assert sorted(set(ex.lines)) == sorted(set(lines)) and twice >= 0
+    reset_msg = next(e for e in r.events if e.startswith("controller reset"))
+    assert (twice > 0) == ("ran ahead" in reset_msg)

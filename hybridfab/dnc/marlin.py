@@ -263,6 +263,7 @@ class MarlinProtocol:
     def __init__(self, s: Session):
         self.s = s
         self.cfg = s.cfg
+        self.ran_ahead: set[int] = set()    # job lines reported executed past the executed prefix
         self._reset_state()
 
     def _reset_state(self) -> None:
@@ -310,6 +311,23 @@ class MarlinProtocol:
     def on_reset(self) -> None:
         self.win.out.clear()
         self.rs.clear()
+
+    def _executed(self, index: int) -> None:
+        """One job line reported executed. The executed index is the prefix every line of which
+        ran: a command that is not a move runs when it leaves the queue, ahead of the moves still
+        in the planner (M106, M3, M5...), and a reset then loses those moves. Taking its report
+        as "everything up to here ran" made the resume point skip them (9-23 moves lost per reset
+        with an M106 every 50 lines)."""
+        s = self.s
+        s.executed_known = True
+        if index <= s.executed_index:
+            return
+        self.ran_ahead.add(index)
+        nxt = s.executed_index + 1
+        while nxt in self.ran_ahead:
+            self.ran_ahead.discard(nxt)
+            nxt += 1
+        s.executed(nxt - 1)
 
     def on_reconnect(self) -> None:
         """Terminate any half-sent line, then prod: the line-number check finds what was lost."""
@@ -461,7 +479,7 @@ class MarlinProtocol:
         if m:
             entry = self.win.history.get(int(m.group(1)))
             if entry is not None and entry.index is not None:
-                self.s.executed(entry.index)
+                self._executed(entry.index)
             return
         if lower == "wait" and self.win.out:
             self.last_progress = min(self.last_progress, now - self.cfg.quiet_s - 1)

@@ -133,8 +133,13 @@ class Streamer:
         self.proto.on_reset()
         idx, exact = self.proto.resume_point()
         done = f"acknowledged up to line {s.acked_index + 1}, executed up to line {s.executed_index + 1}"
+        ahead = sorted(i for i in getattr(self.proto, "ran_ahead", ()) if i >= idx)
         if exact:
             msg = f"controller reset during the job ({done}); resume from line {idx + 1}"
+            if ahead:
+                shown = ", ".join(f"{i + 1} ({s.job[i][:20]})" for i in ahead[:4]) + (" ..." if len(ahead) > 4 else "")
+                msg += (f"; line(s) {shown} ran ahead of the moves before them (not a move: run when "
+                        f"they left the queue) and will run again")
         else:
             lo = max(0, idx)
             msg = (f"controller reset during the job ({done}); the resume point is uncertain: "
