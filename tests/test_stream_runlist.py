@@ -353,7 +353,8 @@ def test_a_port_that_cannot_be_opened_leaves_a_list_that_runs_again_plainly(hybr
     """Nothing was sent: after fixing --port, the same command (no --resume) streams the list."""
     monkeypatch.setattr(sys.stdin, "isatty", lambda: False)
     assert main(["stream", str(hybrid), "--port", "/dev/ttyUSB9"]) == 2
-    assert "cannot open port /dev/ttyUSB9" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hybridfab: error: cannot open port /dev/ttyUSB9: ")
     add, sub = sims()
     with SimServer(add, "pty") as a, SimServer(sub, "pty") as b:
         assert main(["stream", str(hybrid), *ports(a, b)]) == 3          # the plate, then the step

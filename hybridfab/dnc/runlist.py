@@ -39,9 +39,9 @@ from pathlib import Path
 
 from hybridfab.dnc.checkpoint import Checkpoint, job_digest
 from hybridfab.dnc.framing import frame_marlin, frame_plain, load_job
-from hybridfab.dnc.link import Link
+from hybridfab.dnc.link import Link, LinkLost, PortUnavailable
 from hybridfab.dnc.session import StreamConfig
-from hybridfab.dnc.stream import PROTOCOLS, Confirm, Streamer, StreamResult
+from hybridfab.dnc.stream import PROTOCOLS, Confirm, Streamer, StreamResult, port_error
 from hybridfab.errors import UserError, missing_file
 
 VERSION = 1
@@ -392,10 +392,17 @@ class RunStreamer:
                 if q.port is None:
                     raise UserError(f"no port for program {names[k]!r} ({q.program.head} head): give --port URL "
                                     f"or --port {q.program.head}=URL")
+                link = links.setdefault(q.port, Link(q.port, q.cfg.baud))
+                if link.ser is None:
+                    try:
+                        link.open()
+                    except PortUnavailable as exc:      # nothing of this program sent: a user error
+                        raise port_error(exc) from None
+                    except LinkLost:
+                        pass                             # the streamer reconnects and reports
                 self.log(f"program {k + 1} of {len(progs)}: {names[k]} ({q.program.head} head, "
                          f"{q.cfg.protocol}, {len(q.job)} lines) on {q.port}, from line {line0 + 1}")
                 self._write(k, "running", True, line0 - 1, line0 - 1, "", True)   # nothing of it sent yet
-                link = links.setdefault(q.port, Link(q.port, q.cfg.baud))
                 off = self.offsets[k]
 
                 def on_progress(done, total, off=off, k=k):

@@ -52,6 +52,11 @@ class StreamResult:
         return self.status == "completed"
 
 
+def port_error(exc: PortUnavailable) -> UserError:
+    return UserError(f"cannot open port {exc.url}: {exc.reason}; check --port (a device such "
+                     f"as /dev/ttyUSB0, a pty path or socket://host:port)")
+
+
 class Streamer:
     def __init__(self, job: list[str], port: str, cfg: StreamConfig | None = None, *,
                  confirm: Confirm | None = None, log: Callable[[str], None] | None = None,
@@ -168,8 +173,7 @@ class Streamer:
                     self.link.open()
             except PortUnavailable as exc:
                 # nothing was sent: a user error (wrong --port), not a job to resume
-                raise UserError(f"cannot open port {exc.url}: {exc.reason}; check --port (a device such "
-                                f"as /dev/ttyUSB0, a pty path or socket://host:port)") from None
+                raise port_error(exc) from None
             except LinkLost as exc:
                 raise StreamAbort(str(exc)) from None
             self.proto.start(start_index, self._read)
