@@ -1,5 +1,6 @@
 """Machine profiles (TOML): bed and axes, motion limits, extrusion, head collision geometry,
-G-code start/end code, the subtractive head's kinematics and the DNC link.
+G-code start/end code, the subtractive head's kinematics, the DNC link and (``[hybrid]``) how
+the two heads of a hybrid machine hand over.
 
 Coordinates are millimetres in the bed frame: origin at the bed's front-left corner, X to the
 right, Y to the back, Z up from the bed surface. Collision boxes are relative to the nozzle
@@ -256,6 +257,46 @@ class DNC:
 
 
 @dataclass(frozen=True)
+class Hybrid:
+    """``[hybrid]``: how the two heads of a hybrid machine hand over (the plan's run list and,
+    with one controller, its single program ``hybrid.gcode``).
+
+    controller : "one" -- one controller runs both heads: the plan writes ``hybrid.gcode`` and
+        each head's first program starts with the switch G-code; "separate" -- each head has
+        its own controller and a person does the switch (``manual_to_*``, in the run list)
+    to_subtractive, to_additive : the switch G-code; ``{park_x}``, ``{park_y}``, ``{park_z}``
+        (``park_additive_mm``) and ``{spindle_rpm}`` are filled in
+    """
+
+    controller: Literal["one", "separate"] = "one"
+    switch_s: float = 30.0                     # time of one head switch, s
+    park_additive_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)   # the additive head waits here
+    to_subtractive: str = ""
+    to_additive: str = ""
+    manual_to_subtractive: str = "switch to the subtractive head: park the additive head and start the spindle"
+    manual_to_additive: str = "switch to the additive head: stop the spindle and park the subtractive head"
+    subtractive_protocol: Literal["marlin", "grbl", "buffered"] = "grbl"   # DNC protocol of the spindle's controller
+
+    def __post_init__(self):
+        _require(self, ("switch_s",), positive=False)
+        if not all(math.isfinite(v) for v in self.park_additive_mm):
+            raise ValueError(f"park_additive_mm must be three finite numbers, got {list(self.park_additive_mm)}")
+        for name in ("to_subtractive", "to_additive"):
+            try:
+                self.switch_code(name, 0.0)
+            except (KeyError, IndexError, ValueError) as exc:
+                raise ValueError(f"{name}: bad placeholder {exc}; use {{park_x}}, {{park_y}}, {{park_z}}, "
+                                 f"{{spindle_rpm}} (a literal brace as {{{{ or }}}})") from None
+
+    def switch_code(self, name: str, spindle_rpm: float) -> str:
+        """``to_subtractive`` or ``to_additive`` with its placeholders filled in (no blank edges)."""
+        x, y, z = self.park_additive_mm
+        text = getattr(self, name).format(park_x=f"{x:g}", park_y=f"{y:g}", park_z=f"{z:g}",
+                                          spindle_rpm=f"{spindle_rpm:g}")
+        return text.strip("\n")
+
+
+@dataclass(frozen=True)
 class Machine:
     name: str
     bed: Bed
@@ -268,6 +309,7 @@ class Machine:
     gcode: GCodeSettings = GCodeSettings()
     subtractive: Subtractive | None = None
     dnc: DNC = DNC()
+    hybrid: Hybrid | None = None               # [hybrid]: head switches (profiles with both heads)
     source: str = field(default="", compare=False)
 
     @property

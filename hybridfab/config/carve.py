@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -121,3 +122,71 @@ def carve_driver(job: CarveJob):
         plans[key] = StagePlan(key, names, t, seed=job.seed, backend={} if p is None else p.backend,
                                source=src if chain else "default")
     return Driver(plans)
+
+
+# -- carvings in the print job ([[parts.carve]]) ------------------------------------------------
+
+#: CarveJob keys the print plan supplies for a carving (the placed part's mesh, pose and scale,
+#: the job's machine): not allowed in a ``[[parts.carve]]`` table
+PLAN_SUPPLIED = ("mesh", "machine", "part", "pose", "mesh_scale")
+
+
+def _carve_spec_fields():
+    out = []
+    for f in dataclasses.fields(CarveJob):
+        if f.name in PLAN_SUPPLIED:
+            continue
+        if f.name == "at":
+            out.append(("at", "str | tuple[float, float, float] | None", dataclasses.field(default="top")))
+        elif f.default_factory is not dataclasses.MISSING:
+            out.append((f.name, f.type, dataclasses.field(default_factory=f.default_factory)))
+        else:
+            out.append((f.name, f.type, dataclasses.field(default=f.default)))
+    return out
+
+
+def _carve_spec_post_init(self):
+    if isinstance(self.at, str) and self.at != "top":
+        raise UserError(f"at must be \"top\" or [x, y, z] on the part (its mesh frame), got {self.at!r}")
+    # every check of the carve job file, on the keys given here (the mesh is the placed part's)
+    job = self.carve_job(mesh="(the placed part)", machine="hybrid-gantry")
+    if job.text:
+        check_text(job.text)
+    carve_driver(job)
+
+
+def check_text(template: str) -> None:
+    """A carving's text fills in {copy}, {part} and {date} per copy (the carve pipeline's
+    ``expand_text``): a bad placeholder fails when the job is read, not at the carving."""
+    import difflib
+    import string
+
+    names = ("copy", "part", "date")
+    try:
+        fields = [f for _, f, _, _ in string.Formatter().parse(template) if f is not None]
+    except ValueError as exc:
+        raise UserError(f"text {template!r}: {exc}; write a literal brace as {{{{ or }}}}") from None
+    for name in fields:
+        if name not in names:
+            close = difflib.get_close_matches(name, names, n=1)
+            hint = f"did you mean {{{close[0]}}}? " if close else ""
+            raise UserError(f"text {template!r}: unknown placeholder {{{name}}}; {hint}use {{copy}}, {{part}}, {{date}}")
+    try:
+        template.format(copy=1, part="part", date="2026-01-01")
+    except (ValueError, TypeError, IndexError, KeyError) as exc:
+        raise UserError(f"text {template!r}: {exc}") from None
+
+
+def _carve_job(self, *, mesh: str = "", machine: str = "hybrid-gantry", part: PartRef | None = None) -> CarveJob:
+    """The :class:`CarveJob` of this carving on a placed part (``part``: its layout entry)."""
+    kw = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+    kw["at"] = None if kw["at"] == "top" else kw["at"]
+    return CarveJob(mesh=mesh, machine=machine, part=part, **kw)
+
+
+CarveSpec = dataclasses.make_dataclass(
+    "CarveSpec", _carve_spec_fields(), frozen=True,
+    namespace={"__module__": __name__, "__post_init__": _carve_spec_post_init, "carve_job": _carve_job,
+               "__doc__": "One ``[[parts.carve]]`` table of the print job: every :class:`CarveJob` key "
+                          "except those the plan supplies (:data:`PLAN_SUPPLIED`); ``at`` is \"top\" "
+                          "(the default) or a point [x, y, z] on the part, in its mesh frame."})

@@ -13,6 +13,8 @@ Minimal job::
     copies = 2                     # default 1
     orient = "keep"                # "auto" (default) | "keep" | [rx, ry, rz] in degrees
     scale = 1.0                    # default 1
+    [[parts.carve]]                # optional: carved into every copy once printed (hybridfab plan)
+    text = "SN {copy:03d}"         # or image = "logo.svg"; the keys of a carve job file
     [layout]
     strategy = "auto"              # "auto" | "layer" | "band" | "sequential"
     solver = ["cpsat", "ga"]       # a name or a fallback chain, for the pack stage
@@ -30,6 +32,7 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 from hybridfab.config import from_dict, load_toml
+from hybridfab.config.carve import CarveSpec
 from hybridfab.config.plan import PlanSettings
 from hybridfab.config.slicing import SliceSettings
 from hybridfab.errors import UserError
@@ -51,6 +54,9 @@ class PartSpec:
     scale: float = 1.0
     name: str = ""                 # default: the mesh file's stem
     object: str = ""               # a 3MF plate: the object (or "NAME #K" instance) to take
+    #: [[parts.carve]]: carvings cut into every copy once the plate is printed (the carve job's
+    #: keys; text placeholders {copy} {part} {date} are filled in per copy)
+    carve: tuple[CarveSpec, ...] = ()
     #: per-part slicing settings (SliceSettings keys), from a 3MF's per-object settings
     slicing: tuple = field(default=(), metadata={"config": False})
 
@@ -218,6 +224,7 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
         raise UserError(f"{where}: no [[parts]]; add at least one [[parts]] table with a mesh")
     if not isinstance(data["parts"], list) or not data["parts"]:
         raise UserError(f"{where}: 'parts' must be a non-empty list of [[parts]] tables")
+    _refuse_plan_keys(data["parts"], where)
     job = from_dict(Job, data, where)
     base = Path(path).resolve().parent if path else Path.cwd()
     parts = []
@@ -226,7 +233,7 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
         if not mesh.is_file():
             raise UserError(f"{where}: parts[{i}].mesh {part.mesh!r} not found "
                             f"(looked for {mesh}; paths are relative to the job file)")
-        part = dataclasses.replace(part, mesh=str(mesh))
+        part = dataclasses.replace(part, mesh=str(mesh), carve=_resolve_carvings(base, part.carve, f"{where}: parts[{i}]"))
         parts.extend(expand_plate(part, f"{where}: parts[{i}]") if part.is_plate else [part])
     machine = job.machine
     if _looks_like_path(machine):
@@ -248,6 +255,36 @@ def job_from_dict(data: dict, path: str | Path | None = None) -> Job:
                               path=str(Path(path).resolve()) if path else "")
     object.__setattr__(job, "solver_plans", parse_solvers(job.solvers, "solvers", base))
     return job
+
+
+def _refuse_plan_keys(parts: list, where: str) -> None:
+    """A carving's mesh, pose, scale and machine are the placed part's: say so, rather than
+    "unknown key"."""
+    from hybridfab.config.carve import PLAN_SUPPLIED
+
+    for i, part in enumerate(parts):
+        carvings = part.get("carve") if isinstance(part, dict) else None
+        if not isinstance(carvings, list):
+            continue
+        for k, c in enumerate(carvings):
+            bad = [key for key in PLAN_SUPPLIED if isinstance(c, dict) and key in c]
+            if bad:
+                raise UserError(f"{where}: parts[{i}].carve[{k}].{bad[0]}: a carving in the print job cuts "
+                                f"the placed part (its mesh, pose and scale, the job's machine); remove {bad[0]}")
+
+
+def _resolve_carvings(base: Path, carvings, where: str) -> tuple:
+    """The carvings' image files resolved against the job file's folder (and present)."""
+    out = []
+    for k, c in enumerate(carvings):
+        if c.image:
+            img = _resolve(base, c.image)
+            if not img.is_file():
+                raise UserError(f"{where}.carve[{k}].image {c.image!r} not found (looked for {img}; paths are "
+                                f"relative to the job file)")
+            c = dataclasses.replace(c, image=str(img))
+        out.append(c)
+    return tuple(out)
 
 
 def expand_plate(part: PartSpec, where: str) -> list[PartSpec]:
