@@ -580,8 +580,13 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     return lay, plate, scored, table
 
 
-def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report=None) -> dict:
+def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report=None,
+             keep: dict | None = None) -> dict:
     """The whole pipeline for a job; returns the plan.json dict.
+
+    ``keep``: a dict filled with what the plan was made of -- ``layout``, ``plate`` (the placed
+    parts' PartToolpaths, bed frame), ``outcome``, ``machine``, ``driver`` -- for a caller that
+    goes on with the printed plate (the hybrid job carves its parts where they stand).
 
     ``report``: the writer of ``report.html``, called as ``report(path, data, outcome, plate, machine,
     footprints, names, layout)`` (the commands pass :func:`hybridfab.report.plan_report.write_report`,
@@ -642,6 +647,9 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
                         + list(plate.warnings) + slice_warnings)
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout, report)
     stage_s["outputs"] = time.perf_counter() - t0
+    if keep is not None:
+        keep.update(layout=layout, plate=plate, outcome=outcome, machine=machine, driver=driver,
+                    footprints=footprints, names=names)
     return data
 
 

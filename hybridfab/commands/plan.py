@@ -1,7 +1,9 @@
 """``hybridfab plan JOB.toml --out DIR [--compare]``: the whole print plan.
 
 layout -> slicing -> sequencing -> transitions -> G-code -> verify; writes DIR/plate.gcode,
-DIR/plan.json and DIR/report.html.
+DIR/plan.json and DIR/report.html. A job whose parts carry carvings ([[parts.carve]]) then carves
+the printed parts in place (:mod:`hybridfab.hybrid`): DIR/carve/*.ngc, DIR/run.json and, with one
+controller for both heads, DIR/hybrid.gcode.
 """
 
 from __future__ import annotations
@@ -40,7 +42,16 @@ def summary_lines(data: dict, out) -> list[str]:
             from hybridfab.gcode.overhang import describe
 
             lines.append(describe(v["overhangs"]))
-    lines.append(f"wrote {out}/plate.gcode, {out}/plan.json, {out}/report.html")
+    h = data.get("hybrid")
+    if h is not None:
+        from hybridfab.hybrid import timeline_lines
+
+        lines.extend(timeline_lines(h))
+        extra = ", " + ", ".join(f"{out}/{f}" for f in ("run.json", h["files"]["hybrid_gcode"]) if f)
+        lines.append(f"wrote {out}/plate.gcode, {out}/carve/ ({len(h['carvings'])} programs){extra}, "
+                     f"{out}/plan.json, {out}/report.html")
+    else:
+        lines.append(f"wrote {out}/plate.gcode, {out}/plan.json, {out}/report.html")
     return lines
 
 
@@ -78,12 +89,14 @@ def print_outcome(data: dict, out, quiet: bool) -> None:
 
 def run(args) -> int:
     from hybridfab.additive.plan import run_plan
+    from hybridfab.hybrid import has_carvings, run_hybrid
     from hybridfab.report.plan_report import write_report
 
     job = load_job_or_plate(args)
     if args.strategy:
         job = job.replace(plan=__import__("dataclasses").replace(job.plan, strategy=args.strategy))
-    data = run_plan(job, args.out, compare=args.compare, quiet=args.quiet, report=write_report)
+    plan = run_hybrid if has_carvings(job) else run_plan
+    data = plan(job, args.out, compare=args.compare, quiet=args.quiet, report=write_report)
     print_outcome(data, args.out, args.quiet)
     v = data.get("verdict")
     return 0 if v is None or v["ok"] else 1
