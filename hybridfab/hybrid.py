@@ -407,7 +407,8 @@ def run_hybrid(job, out_dir, *, compare: bool = False, quiet: bool = False, repo
     (out / "run.json").write_text(json.dumps(run, indent=1))
     if hyb.controller == "one":
         (out / "hybrid.gcode").write_text(joined_program((out / "plate.gcode").read_text(), carvings, hyb, sub))
-    data["hybrid"] = hybrid_entry(data, carvings, run, hyb, order_info, note, time.perf_counter() - t0)
+    data["hybrid"] = hybrid_entry(data, carvings, run, hyb, order_info, note, time.perf_counter() - t0,
+                                  sub.frame_offset_mm)
     if note:
         data.setdefault("warnings", []).append(note)
     data["run_log"] = driver.to_dict()
@@ -443,7 +444,20 @@ def joined_program(plate_gcode: str, carvings: list[Carving], hyb, sub) -> str:
     return "\n".join(parts) + "\n"
 
 
-def hybrid_entry(data: dict, carvings: list[Carving], run: dict, hyb, order_info: dict, note, wall_s: float) -> dict:
+def _trace(c: Carving, offset, max_points: int = 300) -> list:
+    """The carved points' XY in the bed frame, thinned to at most ``max_points`` (NaN rows
+    between strokes), for the report's plan view."""
+    tp = c.out.toolpath
+    xy = np.where(tp.carve[:, None], tp.tip[:, :2] - np.asarray(offset, float)[:2], np.nan)
+    step = max(int(math.ceil(len(xy) / max_points)), 1)
+    keep = np.zeros(len(xy), bool)
+    keep[::step] = True
+    keep |= ~tp.carve | np.r_[~tp.carve[1:], True] | np.r_[True, ~tp.carve[:-1]]   # stroke ends
+    return [None if not np.isfinite(p[0]) else [round(float(p[0]), 3), round(float(p[1]), 3)] for p in xy[keep]]
+
+
+def hybrid_entry(data: dict, carvings: list[Carving], run: dict, hyb, order_info: dict, note, wall_s: float,
+                 offset=(0.0, 0.0, 0.0)) -> dict:
     carve_s = float(sum(c.time_s for c in carvings))
     switch_s = run["switches"] * hyb.switch_s
     rows = []
@@ -457,6 +471,7 @@ def hybrid_entry(data: dict, carvings: list[Carving], run: dict, hyb, order_info
                      "travel_rows": c.travel_rows, "start_tip_mm": c.tips[0].tolist(),
                      "first_cut_tip_mm": c.out.toolpath.tip[0].tolist(), "end_tip_mm": c.tips[-1].tolist(),
                      "head_check": c.head_check, "depth": s.get("depth"),
+                     "trace_xy": _trace(c, offset),
                      "placement": s.get("placement")})
     return {"controller": hyb.controller, "print_s": float(data["total_time_s"]), "switch_s": switch_s,
             "carve_s": carve_s, "total_s": float(data["total_time_s"]) + switch_s + carve_s,

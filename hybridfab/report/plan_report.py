@@ -55,6 +55,51 @@ def _layout_png(layout, machine, footprints, names) -> str:
     return _png(fig)
 
 
+def _carvings_png(h: dict, machine, footprints, names) -> str:
+    """Plan view: the parts' footprints and, on them, the carved strokes."""
+    from matplotlib.patches import Polygon
+
+    plt = _plt()
+    polys = [np.asarray(f.exterior.coords) for f in footprints if f.geom_type == "Polygon"]
+    lo = np.min([p.min(0) for p in polys], axis=0) - 10 if polys else np.zeros(2)
+    hi = np.max([p.max(0) for p in polys], axis=0) + 10 if polys else np.array([machine.bed.x_mm, machine.bed.y_mm])
+    fig, ax = plt.subplots(figsize=(7, 7 * (hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-9) + 0.6))
+    for f, n in zip(footprints, names):
+        if f.geom_type == "Polygon":
+            ax.add_patch(Polygon(np.asarray(f.exterior.coords), alpha=0.25, color="tab:blue"))
+            ax.text(f.centroid.x, f.bounds[1] - 2, n, ha="center", va="top", fontsize=7)
+    for k, c in enumerate(h["carvings"]):
+        xy = np.array([[np.nan, np.nan] if p is None else p for p in c.get("trace_xy") or []], float)
+        if len(xy):
+            ax.plot(xy[:, 0], xy[:, 1], lw=0.8, color="k")
+            i = int(np.flatnonzero(np.isfinite(xy[:, 0]))[0])
+            ax.annotate(f"{k + 1}", xy[i], fontsize=7, color="tab:red")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_title("carvings on the placed parts (bed frame; numbers: carving order)")
+    return _png(fig)
+
+
+def _hybrid_section(h, machine, footprints, names) -> str:
+    """The hybrid job: the carvings on the parts and the job's timeline."""
+    if not h:
+        return ""
+    rows, t = [], h["print_s"] + h["switch_s"]
+    for c in h["carvings"]:
+        what = f"text {c['text']!r}" if c.get("text") else Path(c.get("image") or "").name
+        rows.append(f"<tr><td>{html.escape(c['name'])}</td><td>{html.escape(what)}</td><td>{c['depth_mm']:g}</td>"
+                    f"<td>{t / 60:.2f}</td><td>{c['time_s'] / 60:.2f}</td><td>{html.escape(c['file'])}</td></tr>")
+        t += c["time_s"]
+    return f"""<h2>Hybrid job</h2>
+<p>Printing {h['print_s'] / 60:.2f} min, {h['switches']} head switch(es) {h['switch_s'] / 60:.2f} min,
+{len(h['carvings'])} carvings {h['carve_s'] / 60:.2f} min; total <b>{h['total_s'] / 60:.2f} min</b>
+(controller: {html.escape(h['controller'])}).</p>
+{_img(_carvings_png(h, machine, footprints, names), 'carvings')}
+<table><tr><th>carving</th><th>what</th><th>depth (mm)</th><th>starts at (min)</th><th>time (min)</th><th>program</th></tr>
+{''.join(rows)}</table>"""
+
+
 def _toolpath_png(plate, schedule, max_points: int = 150_000) -> str:
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
@@ -188,6 +233,7 @@ total <b>{s.total_s / 60:.2f} min</b>.</p>{est_s}
 <h2>Solver results</h2><table><tr><th>stage</th><th>call</th><th>solver</th><th>status</th><th>objective</th><th>bound</th><th>time (s)</th></tr>{res_rows}</table>
 {_img(conv, 'convergence') if conv else '<p>No iterative solver history.</p>'}
 <h2>Verifier</h2><p>{html.escape(verdict)}</p>{vlist}
+{_hybrid_section(data.get("hybrid"), machine, footprints, names)}
 </body></html>"""
     Path(path).write_text(doc)
     return Path(path)
