@@ -353,15 +353,16 @@ def test_programs_read_by_rs274(planned):
 
 
 def test_a_carving_next_to_a_tall_neighbour_is_refused(tmp_path, capsys):
-    """A tower standing 22 mm from a tag's centre: the spindle body over the tag's top reaches
-    it. The plan stops at that carving with the line, the body and the part, and writes no
+    """A tower standing 35 mm from a tag's centre (21 mm between them): the spindle body over
+    the tag's top (80 mm wide, from 60 mm above the tip) reaches it. The plan stops at that carving with the line, the body and the part, and writes no
     carving program."""
     tag_mesh().apply_translation((700, 900, 0)).export(tmp_path / "tag.stl")
-    trimesh.creation.box((8, 8, 75)).apply_translation((722, 900, 37.5)).export(tmp_path / "tower.stl")
+    trimesh.creation.box((8, 8, 75)).apply_translation((735, 900, 37.5)).export(tmp_path / "tower.stl")
     p = tmp_path / "job.toml"
     p.write_text('machine = "hybrid-gantry"\n[[parts]]\nmesh = "tag.stl"\norient = "keep"\n[[parts.carve]]\n'
                  'text = "1"\nheight_mm = 3\nat = [700, 900, 3]\n[[parts]]\nmesh = "tower.stl"\norient = "keep"\n'
-                 + FAST.replace('strategy = "layer"', 'strategy = "layer"\nkeep_placement = true'))
+                 + FAST.replace('strategy = "layer"', 'strategy = "layer"\nkeep_placement = true')
+                 .replace("spacing_mm = 40", "spacing_mm = 0"))
     code = run_cli(["plan", p, "--out", tmp_path / "out", "--quiet"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "Traceback" not in err, err
