@@ -370,3 +370,62 @@ def test_a_carving_next_to_a_tall_neighbour_is_refused(tmp_path, capsys):
     assert line.startswith("hybridfab: error: carving tag-1-1: unsafe program not written: line ")
     assert "'tower#1'" in line and any(b in line for b in ("holder", "spindle"))
     assert not (tmp_path / "out" / "carve").exists() and not (tmp_path / "out" / "run.json").exists()
+
+
+def test_the_first_program_starts_above_where_printing_ended(planned):
+    from hybridfab.gcode.moves import Kind
+    from hybridfab.gcode.parser import parse_file
+
+    m = load_machine("hybrid-gantry")
+    moves = parse_file(planned / "plate.gcode").moves
+    last = moves.end[np.flatnonzero(moves.kind == Kind.PRINT)[-1]] + np.asarray(m.subtractive.frame_offset_mm)
+    h = json.loads((planned / "plan.json").read_text())["hybrid"]
+    start = np.array(h["carvings"][0]["start_tip_mm"])
+    assert np.allclose(start[:2], last[:2], atol=1e-3) and start[2] > last[2]
+
+
+def _fake(name, copy, time_s):
+    from hybridfab.hybrid import Carving
+
+    c = Carving(name, "tag", copy, 1, copy - 1, None, time_s=time_s)
+    c.file = f"carve/{name}.ngc"
+    return c
+
+
+def test_run_list_with_separate_controllers():
+    """Each head on its own controller: the first subtractive program carries the manual step,
+    the others none; the total counts one switch."""
+    import dataclasses
+
+    from hybridfab.hybrid import run_list
+
+    m = load_machine("hybrid-gantry")
+    hyb = dataclasses.replace(m.hybrid, controller="separate", switch_s=40.0)
+    run = run_list({"total_time_s": 1000.0}, [_fake("tag-1-1", 1, 20.0), _fake("tag-2-1", 2, 30.0)], m, hyb)
+    steps = [p["manual_step"] for p in run["programs"]]
+    assert steps == [None, hyb.manual_to_subtractive, None]
+    assert run["switches"] == 1 and run["total_s"] == pytest.approx(1000 + 20 + 30 + 40)
+    assert run["controller"] == "separate" and run["programs"][1]["protocol"] == hyb.subtractive_protocol
+
+
+def test_carving_poses_in_the_oriented_frame(tmp_path):
+    """The head-room hook's carve poses are in the oriented part's frame before packing: a tag
+    tilted 60 deg (orient [60, 0, 0]) carved on its flat face has its tips on that face, as
+    turned, and its axes along the face's turned normal."""
+    from hybridfab.additive.layout import prepare_part
+    from hybridfab.driver import Driver
+    from hybridfab.hybrid import carving_poses
+
+    p = write_job(tmp_path, '[[parts]]\nmesh = "tag.stl"\norient = [60, 0, 0]\n[[parts.carve]]\ntext = "5"\n'
+                            'height_mm = 3\nat = [0, 0, 3]\n')
+    job = load_job(p)
+    m = load_machine("hybrid-gantry")
+    prep = prepare_part(job.parts[0], job, m, Driver.for_job(job))
+    tips, axes = carving_poses(job.parts[0], prep, m)
+    R = np.asarray(prep.rotation)
+    normal = R @ np.array([0.0, 0.0, 1.0])
+    assert normal[2] == pytest.approx(0.5, abs=1e-6)                  # the face tilted 60 deg
+    face = R @ np.array([0.0, 0.0, 3.0]) - [0, 0, prep.z_min_mm]
+    assert np.allclose((tips - face) @ normal, 0.0, atol=1e-6)        # on the turned face
+    assert np.all(axes @ normal > 0.99)
+    assert tips[:, 2].min() >= -1e-9 and len(tips) >= 10
