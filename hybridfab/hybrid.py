@@ -135,17 +135,19 @@ def carving_poses(spec, prepared, machine):
 
 
 def carving_keepouts(job, machine):
-    """The layout's per-part keep-out hook: ``keepout(spec_index, prepared)`` -> the XY region
-    (oriented part frame) the head's bodies cover while carving that part, for the bodies lower
-    than the tallest part on the plate, or None for a part without carvings."""
+    """The layout's per-part keep-out hook: ``keepout(spec_index, prepared, tallest_mm=None)`` ->
+    the XY region (the oriented part's frame) the head's bodies cover while carving that part,
+    for the bodies lower than ``tallest_mm`` (the tallest part on the plate; default the bed's
+    height), or None for a part without carvings."""
     from hybridfab.gcode.head_collision import head_keepout
 
-    def keepout(spec_index: int, prepared):
+    def keepout(spec_index: int, prepared, tallest_mm: float | None = None):
         spec = job.parts[spec_index]
         if not spec.carve:
             return None
         tips, axes = carving_poses(spec, prepared, machine)
-        return head_keepout(tips, axes, machine, below_z_mm=machine.bed.z_mm)
+        below = machine.bed.z_mm if tallest_mm is None else float(tallest_mm)
+        return head_keepout(tips, axes, machine, below_z_mm=below)
 
     return keepout
 

@@ -429,3 +429,10 @@ def test_carving_poses_in_the_oriented_frame(tmp_path):
     assert np.allclose((tips - face) @ normal, 0.0, atol=1e-6)        # on the turned face
     assert np.all(axes @ normal > 0.99)
     assert tips[:, 2].min() >= -1e-9 and len(tips) >= 10
+
+
+def test_the_example_job_loads():
+    job = load_job(Path(__file__).resolve().parents[1] / "examples" / "hybrid" / "job.toml")
+    dome, tag = job.parts
+    assert Path(dome.carve[0].image).is_file() and tag.copies == 4 and tag.carve[0].text == "SN {copy:03d}"
+    assert load_machine(job.machine).hybrid.controller == "one"

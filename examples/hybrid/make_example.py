@@ -2,8 +2,8 @@
 
     PYTHONPATH=. python examples/hybrid/make_example.py
 
-dome.stl  a sphere cap (R 30 mm, 16 mm high) standing on z = 0, centred on the origin
-tag.stl   a round tag (R 16 mm, 5 mm high) with a 1 mm chamfer round its top, standing on z = 0
+dome.stl  a sphere cap (R 25 mm, 12 mm high) standing on z = 0, centred on the origin
+tag.stl   a round tag (R 12 mm, 4 mm high) with a 1 mm chamfer round its top, standing on z = 0
 
 logo.svg is the carving example's logo.
 """
@@ -17,15 +17,15 @@ HERE = Path(__file__).parent
 
 
 def make_parts() -> None:
-    dome = trimesh.creation.icosphere(subdivisions=4, radius=30.0)
-    dome = dome.slice_plane([0, 0, 14.0], [0, 0, 1.0], cap=True)
-    dome.apply_translation([0.0, 0.0, -14.0])
+    dome = trimesh.creation.icosphere(subdivisions=4, radius=25.0)
+    dome = dome.slice_plane([0, 0, 13.0], [0, 0, 1.0], cap=True)
+    dome.apply_translation([0.0, 0.0, -13.0])
     dome.export(HERE / "dome.stl")
     # a tag: a cylinder with a 1 mm chamfer on top (a revolved profile)
     # (rings across the flat top keep its vertex normals vertical up to the chamfer: the carving's
     # tool axis follows the interpolated normals)
-    top = [[r, 5.0] for r in (14.8, 14, 12, 10, 8, 6, 4, 2, 0)]
-    profile = np.array([[0, 0], [16, 0], [16, 4], [15, 5]] + top, float)
+    top = [[r, 4.0] for r in (10.8, 10, 8, 6, 4, 2, 0)]
+    profile = np.array([[0, 0], [12, 0], [12, 3], [11, 4]] + top, float)
     tag = trimesh.creation.revolve(profile, sections=64)
     tag.export(HERE / "tag.stl")
 

@@ -73,7 +73,7 @@ def _carvings_png(h: dict, machine, footprints, names) -> str:
         if len(xy):
             ax.plot(xy[:, 0], xy[:, 1], lw=0.8, color="k")
             i = int(np.flatnonzero(np.isfinite(xy[:, 0]))[0])
-            ax.annotate(f"{k + 1}", xy[i], fontsize=7, color="tab:red")
+            ax.annotate(f"{k + 1}", xy[i], fontsize=9, color="tab:red", fontweight="bold")
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
