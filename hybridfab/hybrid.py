@@ -192,7 +192,7 @@ def travel_joints(q0: np.ndarray, q1: np.ndarray, machine, top_mm: float,
     surface) to pose ``q1`` (where the next one starts), both (5,), q1 excluded: rise with the
     tool as it is until every body is ``clearance_mm`` above ``top_mm`` (the tallest printed
     part), turn the tool upright, travel at that height, turn to the next carving's axis, and
-    descend. Rows include q0's successors only."""
+    descend (the move into q1). Rows after q0, none repeating the one before it."""
     from hybridfab.kinematics import fk
 
     off = machine.subtractive.tool_offset_mm
@@ -211,9 +211,9 @@ def travel_joints(q0: np.ndarray, q1: np.ndarray, machine, top_mm: float,
             _turn(up0, (a0[0], 0.0), (a1[0], 0.0), off),               # theta_z turned, upright
             _at(up1, a1[0], 0.0, off)[None],                           # travel
             _turn(up1, (a1[0], 0.0), a1, off)]                         # the next carving's axis
-    q = np.vstack(rows)
-    keep = np.r_[True, np.any(np.abs(np.diff(q, axis=0)) > 1e-9, axis=1)]
-    return q[keep]
+    q = np.vstack([np.asarray(q0, float)[None], *rows])
+    keep = np.any(np.abs(np.diff(q, axis=0)) > 1e-9, axis=1)       # no row repeating the one before
+    return q[1:][keep]
 
 
 def _unwind_to(q: np.ndarray, theta_z: float) -> np.ndarray:
