@@ -494,6 +494,15 @@ def timeline_lines(h: dict) -> list[str]:
         t += c["time_s"]
     if len(h["carvings"]) > len(shown):
         out.append(f"  ... {len(h['carvings']) - len(shown)} more carvings in plan.json")
+    checked = [c["head_check"] for c in h["carvings"]]
+    if checked:
+        out.append(f"head check: {len(checked)} program{'s' if len(checked) != 1 else ''} against "
+                   f"{checked[0]['parts']} placed part{'s' if checked[0]['parts'] != 1 else ''} "
+                   f"(tool, holder, spindle; {sum(c['samples'] for c in checked)} samples): no contact")
+    o = h.get("order") or {}
+    if o.get("solver"):
+        out.append(f"carving order: {o['solver']} ({o['status']}), travel {o['travel_mm']:.0f} mm "
+                   f"(listed order {o['listed_order_travel_mm']:.0f} mm)")
     return out
 
 

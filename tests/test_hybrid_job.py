@@ -436,3 +436,34 @@ def test_the_example_job_loads():
     dome, tag = job.parts
     assert Path(dome.carve[0].image).is_file() and tag.copies == 4 and tag.carve[0].text == "SN {copy:03d}"
     assert load_machine(job.machine).hybrid.controller == "one"
+
+
+def test_a_profile_without_hybrid_table_switches_by_hand(tmp_path, capsys):
+    """A spindle but no [hybrid] table: each head on its own controller, with a warning; the
+    run list carries the manual step, no hybrid.gcode, no switch code in the programs."""
+    src = Path(load_machine("hybrid-gantry").source).read_text()
+    start, end = src.index("[hybrid]"), src.index("[dnc]")
+    (tmp_path / "gantry.toml").write_text(src[:start] + src[end:])
+    p = write_job(tmp_path, '[[parts]]\nmesh = "tag.stl"\norient = "keep"\n[[parts.carve]]\ntext = "4"\n'
+                            'height_mm = 3\nat = [0, 0, 3]\n' + FAST, machine="gantry.toml")
+    out = tmp_path / "out"
+    assert run_cli(["plan", p, "--out", out, "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "has no [hybrid] table" in err
+    run = json.loads((out / "run.json").read_text())
+    assert run["controller"] == "separate" and not (out / "hybrid.gcode").exists()
+    assert [p["manual_step"] is not None for p in run["programs"]] == [False, True]
+    text = (out / run["programs"][1]["file"]).read_text()
+    assert text.startswith("(hybridfab plan: carving tag-1-1") and "M6" not in text
+
+
+def test_summary_prints_the_timeline(planned):
+    from hybridfab.hybrid import timeline_lines
+
+    h = json.loads((planned / "plan.json").read_text())["hybrid"]
+    lines = timeline_lines(h)
+    assert lines[0].startswith(f"hybrid job: print {h['print_s'] / 60:.2f} min, 1 head switch")
+    starts = [float(ln.split()[0]) for ln in lines[1:4]]
+    assert starts[0] == pytest.approx((h["print_s"] + h["switch_s"]) / 60, abs=0.006) and starts == sorted(starts)
+    assert [ln.split()[2] for ln in lines[1:4]] == [c["name"] for c in h["carvings"]]
+    assert "3 programs against 3 placed parts" in lines[4] and lines[5].startswith("carving order: circuit")
