@@ -408,7 +408,7 @@ def run_hybrid(job, out_dir, *, compare: bool = False, quiet: bool = False, repo
     run = run_list(data, carvings, machine, hyb)
     (out / "run.json").write_text(json.dumps(run, indent=1))
     if hyb.controller == "one":
-        (out / "hybrid.gcode").write_text(joined_program((out / "plate.gcode").read_text(), carvings, hyb, sub))
+        (out / "hybrid.gcode").write_text(joined_program((out / "plate.gcode").read_text(), carvings, hyb, machine))
     data["hybrid"] = hybrid_entry(data, carvings, run, hyb, order_info, note, time.perf_counter() - t0,
                                   sub.frame_offset_mm)
     if note:
@@ -437,10 +437,23 @@ def run_list(data: dict, carvings: list[Carving], machine, hyb) -> dict:
             "switches": switches, "switch_s": hyb.switch_s, "total_s": total}
 
 
-def joined_program(plate_gcode: str, carvings: list[Carving], hyb, sub) -> str:
-    """The whole job as one program (one controller runs both heads): the plate, the switch to
-    the subtractive head, every carving in order (each without its program end), the end."""
-    parts = [plate_gcode.rstrip("\n"), hyb.switch_code("to_subtractive", sub.spindle_rpm)]
+def plate_for_joining(plate_gcode: str, machine) -> str:
+    """The plate's program without the profile's end code (``[gcode] end``: on hybrid-gantry it
+    switches the motors off, which would lose the position the carvings rely on); the head
+    switch follows it instead."""
+    text = plate_gcode.rstrip("\n")
+    end = machine.gcode.end.strip("\n")
+    if end.strip() and text.endswith(end):
+        text = text[: len(text) - len(end)].rstrip("\n")
+    return text
+
+
+def joined_program(plate_gcode: str, carvings: list[Carving], hyb, machine) -> str:
+    """The whole job as one program (one controller runs both heads): the plate (without its end
+    code), the switch to the subtractive head, every carving in order (each without its program
+    end), the end."""
+    sub = machine.subtractive
+    parts = [plate_for_joining(plate_gcode, machine), hyb.switch_code("to_subtractive", sub.spindle_rpm)]
     parts += [f"(--- {c.name} ---)\n" + _strip_end(c.body) for c in carvings]
     parts.append("M5\nM2")
     return "\n".join(parts) + "\n"

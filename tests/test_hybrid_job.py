@@ -283,8 +283,11 @@ def test_hybrid_gcode_joins_both_heads(planned):
     m = load_machine("hybrid-gantry")
     text = (planned / "hybrid.gcode").read_text()
     plate = (planned / "plate.gcode").read_text().rstrip("\n")
+    end = m.gcode.end.strip("\n")
+    assert "M84" in end and plate.endswith(end)
+    plate = plate[: -len(end)].rstrip("\n")          # no motors off between printing and carving
     switch = m.hybrid.switch_code("to_subtractive", m.subtractive.spindle_rpm)
-    assert text.startswith(plate + "\n" + switch + "\n")
+    assert text.startswith(plate + "\n" + switch + "\n") and "M84" not in text
     h = json.loads((planned / "plan.json").read_text())["hybrid"]
     at = [text.index(f"(--- {c['name']} ---)") for c in h["carvings"]]
     assert at == sorted(at) and at[0] > len(plate)
