@@ -17,7 +17,9 @@ def register(sub) -> None:
     p = sub.add_parser("plan", help="plan a print end to end (layout, slicing, sequencing, G-code, verify)",
                        description="Lay out, slice and sequence the parts of a job, plan safe time-optimal "
                                    "moves between them, write the G-code and verify it. Writes plate.gcode, "
-                                   "plan.json and report.html into --out.")
+                                   "plan.json and report.html into --out. Parts with carvings "
+                                   "([[parts.carve]]) are then carved in place: carve/*.ngc, run.json "
+                                   "and, with one controller for both heads, hybrid.gcode.")
     add_job_arguments(p)
     p.add_argument("--out", required=True, help="output folder (created if needed)")
     p.add_argument("--compare", action="store_true",
