@@ -470,3 +470,10 @@ def test_summary_prints_the_timeline(planned):
     assert starts[0] == pytest.approx((h["print_s"] + h["switch_s"]) / 60, abs=0.006) and starts == sorted(starts)
     assert [ln.split()[2] for ln in lines[1:4]] == [c["name"] for c in h["carvings"]]
     assert "3 programs against 3 placed parts" in lines[4] and lines[5].startswith("carving order: circuit")
+
+
+def test_layout_says_it_does_not_carve(tmp_path, capsys):
+    p = write_job(tmp_path, '[[parts]]\nmesh = "tag.stl"\ncopies = 2\n[[parts.carve]]\ntext = "{copy}"\n' + FAST)
+    assert run_cli(["layout", p, "--out", tmp_path / "out", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "the job's 2 carving(s) ([[parts.carve]]) are not cut by 'hybridfab layout'" in err

@@ -44,6 +44,10 @@ def run(args) -> int:
         advance(1)
     for w in layout.warnings:     # warnings go to stderr, --quiet or not
         print(f"warning: {w}", file=sys.stderr)
+    carved = sum(len(p.carve) * p.copies for p in job.parts)
+    if carved:
+        print(f"warning: the job's {carved} carving(s) ([[parts.carve]]) are not cut by 'hybridfab layout'; "
+              f"'hybridfab plan' prints the plate and carves them", file=sys.stderr)
     if not args.quiet:
         r = layout.pack_result
         print(f"{len(layout.parts)} parts, strategy {layout.strategy.name}: {layout.strategy.reason}")
