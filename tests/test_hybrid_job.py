@@ -220,6 +220,11 @@ def test_carving_order_starts_nearest_where_printing_ended():
     assert driver.log.calls[-1].stage == "tsp"                    # through the driver's tsp stage
     order, _ = order_carvings(cs, (0.0, 0.0), Driver())
     assert [xs[k] for k in order] == [100.0, 350.0, 600.0, 850.0]
+    # the job's tsp stage switched off (tsp_solver = ""): the carve order's chain (two_opt) orders them
+    from hybridfab.driver import StagePlan
+
+    order, info = order_carvings(cs, (900.0, 0.0), Driver({"tsp": StagePlan("tsp", (), 2.0)}))
+    assert [xs[k] for k in order] == [850.0, 600.0, 350.0, 100.0] and info["solver"] == "two_opt"
 
 
 # -- the whole job ---------------------------------------------------------------------------------
