@@ -47,7 +47,7 @@ from hybridfab.errors import UserError, missing_file
 VERSION = 1
 HEADS = ("additive", "subtractive")
 _PROGRAM_KEYS = {"name", "file", "head", "protocol", "expected_s", "manual_step"}
-_TOP_KEYS = {"version", "machine", "programs", "switches", "total_s"}
+_TOP_KEYS = {"version", "machine", "programs", "switches", "total_s", "controller", "switch_s"}
 #: the words GRBL 1.1's parser takes besides its axis words (``[dnc] grbl_axes``, "XYZ"); it
 #: answers any other letter with error:20 and stops the program at that line
 GRBL_WORDS = set("FGIJKLMNPRST")
