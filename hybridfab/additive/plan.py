@@ -401,6 +401,17 @@ def part_settings(job) -> dict:
     return out
 
 
+def slicing_record(job) -> dict:
+    """plan.json's ``slicing``: the settings every part was sliced with (``settings``; ``parts``:
+    the parts with their own, by name), so that the printed layers can be rebuilt later (carving
+    measures its depth from them)."""
+    import dataclasses
+
+    per = part_settings(job)
+    return {"settings": dataclasses.asdict(job.slicing),
+            "parts": {job.parts[i].label: dataclasses.asdict(s) for i, s in per.items()}}
+
+
 def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int = 0,
                  per_spec: dict | None = None) -> Plate:
     """Slice every placed part (copies of one [[parts]] entry are sliced once and moved), with the
@@ -635,6 +646,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
                           f"least total time on the {layout.strategy.name} layout; " + outcome.reason)
     t0 = time.perf_counter()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
+    data["slicing"] = slicing_record(job)
     if table is not None:
         data["strategy"]["reason"] = outcome.reason
         data["auto_table"] = table

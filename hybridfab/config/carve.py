@@ -38,6 +38,9 @@ class CarveJob:
     depth_mm: float = 0.3                        # groove depth along the tool axis
     spacing_mm: float = 0.5                      # path point spacing (before splitting at edges)
     projection: Literal["flatten", "orthogonal"] = "flatten"
+    surface: Literal["as-printed", "mesh"] | None = None   # the surface the depth is measured from:
+                                                 # the printed layers (as-printed) or the mesh;
+                                                 # None: as-printed for a part of a plan, else mesh
     flatten_solver: str | tuple[str, ...] | None = None   # default: the driver's flatten chain
     paths: Literal["contours", "edges", "centerline"] = "contours"
     threshold: float | None = None               # gray level 1..255 below which a pixel is ink; None: Otsu

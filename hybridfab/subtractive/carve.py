@@ -47,8 +47,12 @@ class Toolpath:
     """The whole sequence of tool-tip targets: carving points and the transitions between them.
 
     logo (n, 2), part (n, 3) -- the surface point (carve) or the lifted point (transition) in
-    the part frame; axis (n, 3); tip (n, 3) -- tool-tip target in the machine frame (carve
-    points at depth); kinds (n,) -- how the tool moves into each point; carve (n,) bool.
+    the part frame; axis (n, 3) -- the surface normal the point was placed along (part frame);
+    tip (n, 3) -- tool-tip target in the machine frame (carve points at depth); axis_machine
+    (n, 3) -- that normal in the machine frame (what the IK is asked for); kinds (n,) -- how
+    the tool moves into each point; carve (n,) bool; commanded (n, 3) -- the tool axis the
+    program really commands (forward kinematics of its joints: the normal except where the
+    pole hold and ramp tilt it), in the part frame; None until the joints are known.
     """
 
     logo: np.ndarray
@@ -58,6 +62,7 @@ class Toolpath:
     axis_machine: np.ndarray
     kinds: list
     carve: np.ndarray
+    commanded: np.ndarray | None = None
 
 
 def build_toolpath(mapped, depth_mm: float, safe_mm: float, pose, frame_offset) -> Toolpath:
@@ -133,7 +138,8 @@ class _BedFrame:
     def back(self, tp: Toolpath) -> Toolpath:
         import dataclasses
 
-        return dataclasses.replace(tp, part=self.back_points(tp.part), axis=self.back_dirs(tp.axis))
+        return dataclasses.replace(tp, part=self.back_points(tp.part), axis=self.back_dirs(tp.axis),
+                                   commanded=None if tp.commanded is None else self.back_dirs(tp.commanded))
 
     def back_mapped(self, m):
         import dataclasses
@@ -174,10 +180,24 @@ class CarveOutput:
     joints: np.ndarray | None = None
 
 
-def run_job(job: CarveJob, progress=None) -> CarveOutput:
-    """Plan the carving (no files written): see :func:`write_outputs`."""
+def run_job(job: CarveJob, progress=None, *, surface=None, printed=None) -> CarveOutput:
+    """Plan the carving (no files written): see :func:`write_outputs`.
+
+    surface : the printed part's surface (a closed trimesh in the bed frame, e.g.
+    :func:`hybridfab.subtractive.as_printed.as_printed_mesh` of its sliced toolpath): the
+    artwork is laid out on the mesh (patch, flattening, projection: the designed surface, whose
+    normals are smooth) and every point then moved along its normal onto ``surface``, so that the
+    groove is ``depth_mm`` deep along the tool axis from the surface that was printed; the tool
+    axis stays the mesh's normal (the stepped surface's own normals flip between vertical and
+    horizontal from one layer to the next). ``job.surface = "mesh"`` keeps the program on the
+    mesh (``surface`` is then only measured).
+    printed : the part's sliced toolpath (bed frame): ``summary["depth"]`` reports the depth
+    along the commanded tool axis against its beads
+    (:func:`~hybridfab.subtractive.as_printed.bead_depth`) for the as-printed mapping and for
+    the mapping onto the mesh, side by side.
+    """
     from hybridfab.gcode.five_axis import GcodeSettings, move_time_min, write_gcode
-    from hybridfab.kinematics import HeadGeometry, check_limits, ik_path
+    from hybridfab.kinematics import HeadGeometry, check_limits, fk, ik_path
     from hybridfab.machine import load_machine
     from hybridfab.mesh import load_mesh
     from hybridfab.subtractive.image import load_paths
@@ -187,6 +207,10 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
 
     step = progress or (lambda *a, **k: None)
     _check_solver_names(job)
+    if job.surface == "as-printed" and surface is None:
+        raise UserError("surface = \"as-printed\" needs the printed part: carve a placed part of a plan "
+                        "(hybridfab carve --layout plan.json --part NAME), or pass surface= and printed= "
+                        "to run_job; surface = \"mesh\" carves the mesh")
     timings = {}
     t0 = time.perf_counter()
     machine = load_machine(job.machine)
@@ -256,9 +280,25 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
 
     t = time.perf_counter()
     chosen = mapped[job.projection]
-    tp = build_toolpath(chosen, job.depth_mm, sub.safe_height_mm, None, sub.frame_offset_mm)
-    ik = ik_path(tp.tip, tp.axis_machine, head.offset_mm, pole_deg=job.pole_deg, ramp_deg=job.ramp_deg,
-                 max_rate_deg_mm=job.max_c_rate_deg_mm)
+    mappings = {"stl": chosen}
+    surface_info = {"mapped_onto": "mesh", "reason": "no printed surface given" if surface is None
+                    else "surface = \"mesh\""}
+    if surface is not None:
+        mappings["as_printed"], info = _onto_surface(chosen, surface, job)
+        surface_info = info if job.surface != "mesh" else {**surface_info, "as_printed_offset_mm": info["offset_mm"]}
+    use = "as_printed" if surface is not None and job.surface != "mesh" else "stl"
+    timings["surface_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+
+    def program(m):
+        tp_ = build_toolpath(m, job.depth_mm, sub.safe_height_mm, None, sub.frame_offset_mm)
+        ik_ = ik_path(tp_.tip, tp_.axis_machine, head.offset_mm, pole_deg=job.pole_deg, ramp_deg=job.ramp_deg,
+                      max_rate_deg_mm=job.max_c_rate_deg_mm)
+        import dataclasses
+
+        return dataclasses.replace(tp_, commanded=fk(ik_.joints, head.offset_mm)[1]), ik_
+
+    tp, ik = program(mappings[use])
     b_word, c_word = sub.rotary_axes
     check_limits(ik.joints, head, names=("X", "Y", "Z", c_word, b_word), tip=tp.tip)
     settings = GcodeSettings(tuple(sub.rotary_axes), job.feed_mode, sub.feed_carve_mm_min,
@@ -266,13 +306,19 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     art = f"text {text!r}" if text is not None else Path(job.image).name
     size = (f"cap height {job.height_mm:g} mm, {job.font} font" if text is not None else f"width {job.width_mm:g} mm")
     header = [f"hybridfab carve: {art} on {Path(job.mesh).name}, machine {machine.name}".replace("(", "[").replace(")", "]"),
-              f"{job.projection} projection, {size}, depth {job.depth_mm:g} mm",
+              f"{job.projection} projection, {size}, depth {job.depth_mm:g} mm along the tool axis from the "
+              f"{'printed layers' if use == 'as_printed' else 'mesh'}",
               f"joints: X Y Z of the carriage, {b_word} = theta_y and {c_word} = theta_z in degrees"]
     gcode = write_gcode(ik.joints, tp.tip, tp.kinds, settings, header)
     timings["kinematics_gcode_s"] = time.perf_counter() - t
     t = time.perf_counter()
     head_check = check_head(gcode, machine, job, placed, vertices_bed, np.asarray(mesh.faces))
     timings["head_check_s"] = time.perf_counter() - t
+    depth = None
+    if printed is not None:
+        t = time.perf_counter()
+        depth = _depth_report(mappings, use, tp, program, printed, job, sub.frame_offset_mm)
+        timings["depth_report_s"] = time.perf_counter() - t
 
     tp, patch, mapped = frame.back(tp), frame.back_patch(patch), {k: frame.back_mapped(v) for k, v in mapped.items()}
     q = ik.joints
@@ -308,6 +354,8 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
             "pole_ramps": len(ik.ramps),
         },
         "head_check": head_check,
+        "surface": surface_info,
+        "depth": depth,
         "estimated_time_min": move_time_min(tp.tip, tp.kinds, settings, sub.feed_travel_mm_min),
         "mesh_warnings": loaded.warnings,
         "placement": None if placed is None else {
@@ -316,6 +364,52 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
         "timings_s": timings,
     }
     return CarveOutput(summary, gcode, tp, patch, ordered, mapped, q)
+
+
+def _onto_surface(mapped, surface, job: CarveJob):
+    """The mapped points moved along their normals onto ``surface`` (bed frame); (MappedPath,
+    summary entry). A point whose normal line does not leave the surface within the reach is an
+    error: the printed part is not where the mesh is."""
+    import dataclasses
+
+    from hybridfab.subtractive.as_printed import snap_to_surface
+
+    reach = SNAP_REACH_MM
+    pts, t = snap_to_surface(mapped.points, mapped.normals, surface, reach_mm=reach)
+    lost = ~np.isfinite(t)
+    if lost.any():
+        k = int(np.flatnonzero(lost)[0])
+        raise UserError(f"{int(lost.sum())} of {len(t)} carve points have no printed surface within {reach:g} mm "
+                        f"along their tool axis, the first at {np.round(mapped.points[k], 3).tolist()} (bed frame): "
+                        f"the printed part is not where the mesh is (other slicing settings?); "
+                        f"surface = \"mesh\" (--surface mesh) carves the mesh")
+    info = {"mapped_onto": "as-printed",
+            "offset_mm": {"min": float(t.min()), "max": float(t.max()), "mean": float(t.mean()),
+                          "mean_abs": float(np.abs(t).mean())},
+            "axis": "the mesh's normal at the mapped point (smooth); the position from the printed surface",
+            "surface_faces": int(len(surface.faces)), "reach_mm": reach}
+    return dataclasses.replace(mapped, points=pts), info
+
+
+#: how far along the tool axis the printed surface is looked for from the mesh's surface (mm)
+SNAP_REACH_MM = 2.0
+
+
+def _depth_report(mappings: dict, use: str, tp: Toolpath, program, printed, job: CarveJob, frame_offset) -> dict:
+    """The depth along the commanded tool axis against the printed beads, per mapping."""
+    from hybridfab.subtractive.as_printed import Beads, bead_depth, depth_stats
+
+    beads = Beads.of(printed)
+    off = np.asarray(frame_offset, float)
+    out = {"requested_mm": job.depth_mm, "program": "as_printed" if use == "as_printed" else "stl",
+           "as_printed": None, "stl": None,
+           "measure": "along the commanded tool axis from the tip to where it leaves the printed beads"}
+    for name, m in mappings.items():
+        t = tp if name == use else program(m)[0]
+        c = t.carve
+        d = bead_depth(t.tip[c] - off, t.commanded[c], beads)
+        out[name] = depth_stats(d, job.depth_mm)
+    return out
 
 
 def check_head(gcode: str, machine, job: CarveJob, placed, vertices_bed, faces) -> dict:
@@ -344,13 +438,21 @@ def check_head(gcode: str, machine, job: CarveJob, placed, vertices_bed, faces) 
             "note": res.note}
 
 
+#: path.csv's columns
+PATH_CSV_COLUMNS = ("u", "v", "x", "y", "z", "nx", "ny", "nz", "normal_x", "normal_y", "normal_z", "carve")
+
+
 def write_path_csv(path: Path, tp: Toolpath) -> None:
-    """One row per toolpath point: ``u,v,x,y,z,nx,ny,nz,carve`` (part frame, 12 significant digits)."""
+    """One row per toolpath point (part frame, 12 significant digits): ``u,v`` the logo-plane
+    point, ``x,y,z`` the surface point (or the lifted transition point), ``nx,ny,nz`` the tool
+    axis the program commands (after the pole hold and ramp), ``normal_x..z`` the surface normal
+    the point was placed along, ``carve`` 1 while cutting."""
+    axis = tp.axis if tp.commanded is None else tp.commanded
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["u", "v", "x", "y", "z", "nx", "ny", "nz", "carve"])
-        for lg, p, n, c in zip(tp.logo, tp.part, tp.axis, tp.carve):
-            w.writerow([f"{x:.12g}" for x in (*lg, *p, *n)] + [int(c)])
+        w.writerow(PATH_CSV_COLUMNS)
+        for lg, p, a, n, c in zip(tp.logo, tp.part, axis, tp.axis, tp.carve):
+            w.writerow([f"{x:.12g}" for x in (*lg, *p, *a, *n)] + [int(c)])
 
 
 def write_outputs(out: CarveOutput, out_dir: Path, *, report: bool = True) -> dict:
