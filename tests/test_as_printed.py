@@ -312,3 +312,81 @@ def test_as_printed_needs_the_printed_part(dome):
         run_job(job)
     with pytest.raises(UserError, match="extrudes nothing"):
         as_printed_mesh(PartToolpath("empty", []))
+
+
+# -- hybridfab carve --layout plan.json: the placed part sliced again -------------------------------
+def _plan_json(d, *, slicing=None, source=None, name="plan.json"):
+    """A plan.json holding the dome at its place (identity transform), as ``hybridfab plan``
+    writes it: ``layout.parts[]``, ``source`` (the job file) and ``slicing``."""
+    data = {"machine": "hybrid-gantry", "source": source or "",
+            "layout": {"parts": [{"name": "dome", "copy": 1, "mesh": str(d / "dome.stl"),
+                                  "transform": np.eye(4).tolist()}]}}
+    if slicing is not None:
+        data["slicing"] = slicing
+    (d / name).write_text(json.dumps(data))
+    return d / name
+
+
+def _carve_cli(d, layout, out, *extra):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "hybridfab", "carve", "--layout", str(layout), "--part", "dome",
+                           "--text", "I", "--height-mm", "4", "--order-solver", "two_opt", "--time-limit", "2",
+                           "--out", str(out), "--no-report", *extra], capture_output=True, text=True)
+
+
+def test_cli_carves_a_plan_part_on_its_printed_layers(dome, tmp_path):
+    import dataclasses
+
+    from hybridfab.config.slicing import SliceSettings
+
+    d, part, _ = dome
+    plan = _plan_json(d, slicing={"settings": dataclasses.asdict(SliceSettings()), "parts": {}})
+    r = _carve_cli(d, plan, tmp_path / "a")
+    assert r.returncode == 0, r.stderr
+    assert "as-printed mapping (the program): mean" in r.stdout and "STL mapping: mean" in r.stdout
+    s = json.loads((tmp_path / "a" / "carve.json").read_text())
+    assert s["surface"]["mapped_onto"] == "as-printed" and "slicing record" in s["surface"]["sliced_with"]
+    assert s["depth"]["as_printed"]["within"] > s["depth"]["stl"]["within"]
+    assert "from the printed layers" in (tmp_path / "a" / "carve.gcode").read_text().splitlines()[1]
+    # --surface mesh: the program on the mesh, no slicing, no depth report
+    r = _carve_cli(d, plan, tmp_path / "b", "--surface", "mesh")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "b" / "carve.json").read_text())
+    assert s["surface"]["mapped_onto"] == "mesh" and s["depth"] is None
+    assert "depth: not measured" in r.stdout
+
+
+def test_cli_takes_the_slicing_from_the_plans_job_file(dome, tmp_path):
+    d, _, _ = dome
+    (d / "job.toml").write_text('machine = "hybrid-gantry"\n[[parts]]\nmesh = "dome.stl"\nname = "dome"\n'
+                                '[slicing]\nlayer_height_mm = 0.3\nfirst_layer_height_mm = 0.3\n')
+    plan = _plan_json(d, source=str(d / "job.toml"), name="old-plan.json")
+    r = _carve_cli(d, plan, tmp_path / "c")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "c" / "carve.json").read_text())
+    assert s["surface"]["sliced_with"] == "the [slicing] of job.toml"
+    # 0.3 mm layers: the text on the flat top is cut into the top of the highest 0.3 mm layer
+    from hybridfab.additive.slicing.sections import layer_heights
+
+    top = layer_heights(7.0, 0.3, 0.3)[-1]
+    assert abs(top - 7.0) > 0.05
+    assert max(r_["z"] for r_ in _rows(tmp_path / "c")) == pytest.approx(top, abs=1e-9)
+
+
+def _rows(folder):
+    return [{k: float(v) for k, v in r.items()} for r in csv.DictReader((folder / "path.csv").open())
+            if r["carve"] == "1"]
+
+
+def test_cli_without_slicing_settings_warns_or_refuses(dome, tmp_path):
+    d, _, _ = dome
+    layout = _plan_json(d, name="layout.json")      # like layout.json: no source, no slicing record
+    r = _carve_cli(d, layout, tmp_path / "d")
+    assert r.returncode == 0, r.stderr
+    assert "warning: layout.json does not say how its parts are sliced" in r.stderr
+    assert json.loads((tmp_path / "d" / "carve.json").read_text())["surface"]["mapped_onto"] == "mesh"
+    r = _carve_cli(d, layout, tmp_path / "e", "--surface", "as-printed")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "surface = as-printed: layout.json does not say how its parts are sliced" in r.stderr

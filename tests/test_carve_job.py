@@ -86,17 +86,21 @@ def test_inverse_time_f_matches_tip_speed(carved):
     is_carve = carve & np.r_[False, carve[:-1]] & (step > 0.05)  # short moves: print rounding dominates
     speed = f[is_carve] * step[is_carve]
     assert np.allclose(speed, 600.0, rtol=5e-3)  # the profile's feed_carve_mm_min
-    # the tool axis written is the surface normal of path.csv (identity pose, no frame offset)
+    # path.csv's axis columns are the tool axis the program commands (identity pose, no frame
+    # offset; the G-code's angles are rounded to 4 decimals), its normal columns the surface's
     n = np.array([[float(x) for x in r[5:8]] for r in rows[1:]])
-    assert np.max(np.degrees(np.arccos(np.clip(np.sum(axis * n, 1), -1, 1)))) < summary["ik"]["max_axis_error_deg"] + 0.01
+    assert np.max(np.degrees(np.arccos(np.clip(np.sum(axis * n, 1), -1, 1)))) < 1e-3
+    normal = np.array([[float(x) for x in r[8:11]] for r in rows[1:]])
+    assert np.max(np.degrees(np.arccos(np.clip(np.sum(axis * normal, 1), -1, 1)))) < summary["ik"]["max_axis_error_deg"] + 0.01
 
 
 def test_path_csv(carved):
     rows = list(csv.reader((carved / "path.csv").open()))
-    assert rows[0] == ["u", "v", "x", "y", "z", "nx", "ny", "nz", "carve"]
+    assert rows[0] == ["u", "v", "x", "y", "z", "nx", "ny", "nz", "normal_x", "normal_y", "normal_z", "carve"]
     data = np.array([[float(x) for x in r] for r in rows[1:]])
-    assert set(np.unique(data[:, 8])) == {0.0, 1.0}
+    assert set(np.unique(data[:, 11])) == {0.0, 1.0}
     assert np.allclose(np.linalg.norm(data[:, 5:8], axis=1), 1.0, atol=1e-9)
+    assert np.allclose(np.linalg.norm(data[:, 8:11], axis=1), 1.0, atol=1e-9)
     digits = [len(re.sub(r"[-.]|e.*", "", x).lstrip("0")) for r in rows[1:50] for x in r[2:5]]
     assert max(digits) >= 9
 

@@ -61,6 +61,8 @@ def test_plan_writes_gcode_json_and_report(job, tmp_path):
     stages = {x["stage"] for x in data["results"]}
     assert {"pack", "transition"} <= stages
     assert len(data["parts"]) == 3 and all(len(p["footprint"]) >= 3 for p in data["parts"])
+    # the settings the parts were sliced with, so that carving can rebuild the printed layers
+    assert data["slicing"]["settings"]["perimeters"] == 1 and data["slicing"]["parts"] == {}
     html = (tmp_path / "o" / "report.html").read_text()
     assert "data:image/png;base64," in html and "Verifier" in html and "<table>" in html
     # the verify command agrees, reading the footprints from plan.json
