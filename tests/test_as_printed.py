@@ -15,8 +15,14 @@ from hypothesis import strategies as st
 from hybridfab.config.carve import CarveJob
 from hybridfab.errors import UserError
 from hybridfab.kinematics import fk
-from hybridfab.subtractive.as_printed import (Beads, as_printed_mesh, bead_depth, depth_stats, layer_regions,
-                                              snap_to_surface)
+from hybridfab.subtractive.as_printed import (
+    Beads,
+    as_printed_mesh,
+    bead_depth,
+    depth_stats,
+    layer_regions,
+    snap_to_surface,
+)
 from hybridfab.subtractive.carve import PATH_CSV_COLUMNS, run_job, write_outputs
 from hybridfab.toolpath import Island, Layer, PartToolpath, Path
 from hybridfab.toolpath.features import Feature
