@@ -35,13 +35,15 @@ def _loop(cx, cy, r, n):
     return np.c_[cx + r * np.cos(a), cy + r * np.sin(a)]
 
 
-def _disc_part(radii, n_sides, w, h, centre=(0.0, 0.0)):
+def _disc_part(radii, n_sides, w, h, shift=0.0):
     """Layers of concentric loops (the outer one the external perimeter) filling discs of the
-    given radii, bottom to top: a synthetic toolpath with no voids between its beads."""
+    given radii, bottom to top, each ``shift`` further along +X (outlines that cross): a
+    synthetic toolpath with no voids between its beads."""
     sp = 0.8 * w
     layers = []
     for i, R in enumerate(radii):
         z = h * (i + 1)
+        centre = (shift * i, 0.3 * shift * (i % 2))
         paths = []
         k, r = 0, R
         while r > 0.3 * w:
@@ -74,14 +76,22 @@ def _bead_xy_distance(part, z, xy, features=None, pick="below"):
 
 @FAST
 @given(n_layers=st.integers(2, 6), r0=st.floats(3.0, 8.0), shrink=st.floats(0.0, 0.6), sides=st.integers(5, 40),
-       w=st.floats(0.3, 0.6), h=st.floats(0.1, 0.3), seed=st.integers(0, 1000))
-def test_the_mesh_is_closed_and_lies_on_the_beads_boundary(n_layers, r0, shrink, sides, w, h, seed):
+       w=st.floats(0.3, 0.6), h=st.floats(0.1, 0.3), shift=st.sampled_from([0.0, 0.0, 0.37, 1.3]),
+       seed=st.integers(0, 1000))
+def test_the_mesh_is_closed_and_lies_on_the_beads_boundary(n_layers, r0, shrink, sides, w, h, shift, seed):
+    from hybridfab.subtractive.as_printed import _united_mesh
+
     radii = [r0 - shrink * i for i in range(n_layers)]
-    part = _disc_part(radii, sides, w, h)
+    part = _disc_part(radii, sides, w, h, shift)
     mesh = as_printed_mesh(part)
     assert mesh.is_watertight and mesh.is_winding_consistent
     regions = layer_regions(part)
     np.testing.assert_allclose(mesh.volume, sum(r.region.area * r.height for r in regions), rtol=2e-3)
+    # built directly, it is the prisms' boolean union (manifold3d), surface for surface
+    stacks = [[r.z_top - r.height, r.z_top, r.region.simplify(0.002)] for r in layer_regions(part, quad_segs=4)]
+    united = _united_mesh(stacks)
+    assert mesh.metadata["as_printed"]["built"] == "stacked"
+    np.testing.assert_allclose([mesh.volume, mesh.area], [united.volume, united.area], rtol=1e-7)
     pts, faces = trimesh.sample.sample_surface(mesh, 150, seed=seed)
     nz = mesh.face_normals[faces, 2]
     tol = 0.01   # arcs drawn with 4 segments a quarter, outlines simplified by 0.002 mm

@@ -10,8 +10,9 @@ the external perimeter's bead is: the perimeter's centre line offset outwards by
   beads (each loop offset by its half width), plus the beads of gap fill and of islands printed
   without an external perimeter (walls too thin for one). Skirt, brim, support and wipe tower
   are not the part: they are removed after printing.
-- :func:`as_printed_mesh`: the watertight surface of the stacked layer prisms (manifold3d
-  extrudes each region and unites them; layers with equal regions are merged first).
+- :func:`as_printed_mesh`: the watertight surface of the stacked layer prisms (side walls, and
+  between two layers the part of each region the other does not cover; layers with equal
+  regions are merged first).
 - :func:`bead_depth`: the reference depth at a carve point, independent of any mesh: the
   distance along the tool axis from the tip up to where the ray leaves the beads. Each bead is a
   convex solid (a 2D capsule around the segment times the slab), so the ray meets it in one
@@ -139,18 +140,17 @@ def _contours(region) -> list[np.ndarray]:
     return [r for r in rings if len(r) >= 3]
 
 
-#: outlines are simplified this much (mm) before the prisms are united: it halves the vertices
-#: (the slicer's loops are dense) and the union's time with them
+#: outlines are simplified this much (mm) before the mesh is built: it halves the vertices (the
+#: slicer's loops are dense) and the time
 SIMPLIFY_MM = 0.002
 
 
 def as_printed_mesh(part: PartToolpath, *, simplify_mm: float = SIMPLIFY_MM):
     """The printed part's surface (trimesh, watertight) from its own sliced toolpath, in the
     toolpath's frame: each layer's :func:`layer_regions` region (simplified by ``simplify_mm``)
-    as a prism of its slab, united."""
-    import manifold3d
+    as a prism of its slab, the prisms' union built directly (:func:`_stacked_mesh`; manifold3d's
+    boolean union where that fails). 0.74 s of CPU for a 74 mm dome of 125 layers (machine loaded)."""
     import shapely
-    import trimesh
 
     layers = layer_regions(part, quad_segs=4)
     if simplify_mm > 0:
@@ -167,17 +167,157 @@ def as_printed_mesh(part: PartToolpath, *, simplify_mm: float = SIMPLIFY_MM):
             last[1] = lay.z_top
         else:
             stacks.append([lay.z_top - lay.height, lay.z_top, lay.region])
+    mesh = _stacked_mesh(stacks)
+    how = "stacked"
+    if mesh is None:        # the layers' outlines touch along a line: let manifold3d unite them
+        mesh, how = _united_mesh(stacks), "united"
+    mesh.metadata["as_printed"] = {"part": part.name, "layers": len(layers), "prisms": len(stacks), "built": how}
+    return mesh
+
+
+def _united_mesh(stacks):
+    """The union of the prisms by manifold3d (robust, about 3x slower than :func:`_stacked_mesh`)."""
+    import manifold3d
+    import trimesh
+
     solids = []
     for z0, z1, region in stacks:
         cs = manifold3d.CrossSection(_contours(region))
-        if cs.is_empty():
-            continue
-        solids.append(manifold3d.Manifold.extrude(cs, z1 - z0).translate((0.0, 0.0, z0)))
+        if not cs.is_empty():
+            solids.append(manifold3d.Manifold.extrude(cs, z1 - z0).translate((0.0, 0.0, z0)))
     solid = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
     m = solid.to_mesh64() if hasattr(solid, "to_mesh64") else solid.to_mesh()
-    mesh = trimesh.Trimesh(np.asarray(m.vert_properties, float)[:, :3], np.asarray(m.tri_verts, np.int64),
+    return trimesh.Trimesh(np.asarray(m.vert_properties, float)[:, :3], np.asarray(m.tri_verts, np.int64),
                            process=True)
-    mesh.metadata["as_printed"] = {"part": part.name, "layers": len(layers), "prisms": len(solids)}
+
+
+def _rings(region) -> list[np.ndarray]:
+    """Closed rings (k + 1, 2) of a region, exteriors counter-clockwise, holes clockwise."""
+    import shapely
+
+    out = []
+    oriented = shapely.orient_polygons(region, exterior_cw=False)
+    for poly in getattr(oriented, "geoms", [oriented]):
+        out.append(np.asarray(poly.exterior.coords))
+        out.extend(np.asarray(h.coords) for h in poly.interiors)
+    return out
+
+
+def _splits(rings: list[np.ndarray], points: np.ndarray) -> dict:
+    """{(ring, edge): sorted params in (0, 1)} of the ``points`` lying on the rings' edges."""
+    import shapely
+
+    if not len(points):
+        return {}
+    segs = [(i, j) for i, r in enumerate(rings) for j in range(len(r) - 1)]
+    lines = shapely.linestrings(np.stack([np.stack([rings[i][j], rings[i][j + 1]]) for i, j in segs]))
+    tree = shapely.STRtree(lines)
+    pi, si = tree.query(shapely.points(points), predicate="dwithin", distance=1e-9)
+    out: dict = {}
+    for p, k in zip(pi, si):
+        i, j = segs[k]
+        a, b = rings[i][j], rings[i][j + 1]
+        e = b - a
+        t = float(np.dot(points[p] - a, e) / np.dot(e, e))
+        if np.hypot(*(points[p] - a)) > 1e-9 and np.hypot(*(points[p] - b)) > 1e-9 and 0 < t < 1:
+            out.setdefault((i, j), {})[t] = points[p]
+    return {k: sorted(v.items()) for k, v in out.items()}
+
+
+def _stacked_mesh(stacks):
+    """The stacked prisms' surface built directly: per layer its side walls, per interface
+    between layers the part of each region the other does not cover (up-facing for the layer
+    below, down-facing above), the walls split where the two outlines cross so that every edge
+    is shared by two triangles. None when the result is not a closed 2-manifold (outlines that
+    touch along a line)."""
+    import manifold3d
+    import shapely
+    import trimesh
+
+    stacks = [list(x) for x in stacks]
+    for below, above in zip(stacks, stacks[1:]):    # touching slabs share one height exactly
+        if abs(above[0] - below[1]) <= 1e-6:
+            above[0] = below[1]
+    rings = [_rings(region) for _, _, region in stacks]
+    # interfaces: (z, lower stack or None, upper stack or None)
+    faces_at = []
+    for i, (z0, z1, _) in enumerate(stacks):
+        if i == 0 or abs(stacks[i - 1][1] - z0) > 1e-9:
+            faces_at.append((z0, None, i))
+        nxt = i + 1 < len(stacks) and abs(stacks[i + 1][0] - z1) <= 1e-9
+        faces_at.append((z1, i, i + 1 if nxt else None))
+    top_split = [dict() for _ in stacks]
+    bottom_split = [dict() for _ in stacks]
+    verts, tris = [], []
+    count = 0
+
+    def emit(xyz, tri):
+        nonlocal count
+        verts.append(xyz)
+        tris.append(tri + count)
+        count += len(xyz)
+
+    for z, lo, up in faces_at:
+        if lo is not None and up is not None:
+            a, b = stacks[lo][2], stacks[up][2]
+            if shapely.intersects(a.boundary, b.boundary):
+                sym = shapely.symmetric_difference(a, b)
+                pieces = [g for g in getattr(sym, "geoms", [sym]) if isinstance(g, shapely.Polygon) and not g.is_empty]
+                pts = np.vstack([np.vstack([np.asarray(g.exterior.coords)] + [np.asarray(h.coords) for h in g.interiors])
+                                 for g in pieces] + [np.zeros((0, 2))])
+                top_split[lo] = _splits(rings[lo], np.vstack([pts] + [r for r in rings[up]]))
+                bottom_split[up] = _splits(rings[up], np.vstack([pts] + [r for r in rings[lo]]))
+                marks = [bool(a.contains(g.representative_point())) for g in pieces]
+            else:
+                pieces, marks = [], []
+                for g, mark in ((shapely.difference(a, b), True), (shapely.difference(b, a), False)):
+                    for q in getattr(g, "geoms", [g]):
+                        if isinstance(q, shapely.Polygon) and not q.is_empty:
+                            pieces.append(q)
+                            marks.append(mark)
+        else:
+            k = lo if lo is not None else up
+            pieces = list(getattr(stacks[k][2], "geoms", [stacks[k][2]]))
+            marks = [lo is not None] * len(pieces)
+        for g, upward in zip(pieces, marks):
+            loops = [r[:-1] for r in _rings(g)]
+            tri = np.asarray(manifold3d.triangulate(loops), np.int64).reshape(-1, 3)
+            xy = np.vstack(loops)
+            emit(np.c_[xy, np.full(len(xy), z)], tri if upward else tri[:, ::-1])
+    for i, (z0, z1, _) in enumerate(stacks):
+        for ri, ring in enumerate(rings[i]):
+            a, b = ring[:-1], ring[1:]
+            m = len(a)
+            plain = np.array([(ri, j) not in top_split[i] and (ri, j) not in bottom_split[i] for j in range(m)])
+            ja = np.flatnonzero(plain)
+            if ja.size:
+                quad = np.concatenate([np.c_[a[ja], np.full(ja.size, z0)], np.c_[b[ja], np.full(ja.size, z0)],
+                                       np.c_[b[ja], np.full(ja.size, z1)], np.c_[a[ja], np.full(ja.size, z1)]])
+                n = ja.size
+                k = np.arange(n)
+                emit(quad, np.concatenate([np.c_[k, n + k, 2 * n + k], np.c_[k, 2 * n + k, 3 * n + k]]))
+            for j in np.flatnonzero(~plain):
+                bot = [(0.0, a[j])] + bottom_split[i].get((ri, j), []) + [(1.0, b[j])]
+                top = [(0.0, a[j])] + top_split[i].get((ri, j), []) + [(1.0, b[j])]
+                xyz = np.array([[*p, z0] for _, p in bot] + [[*p, z1] for _, p in top])
+                nb = len(bot)
+                u, v, tri = 0, 0, []
+                while u < nb - 1 or v < len(top) - 1:   # zip the two rows together
+                    if v == len(top) - 1 or (u < nb - 1 and bot[u + 1][0] <= top[v + 1][0]):
+                        tri.append((u, u + 1, nb + v))
+                        u += 1
+                    else:
+                        tri.append((u, nb + v + 1, nb + v))
+                        v += 1
+                emit(xyz, np.array(tri))
+    V = np.vstack(verts)
+    F = np.vstack(tris)
+    uniq, inv = np.unique(V, axis=0, return_inverse=True)
+    F = inv.reshape(-1)[F]
+    F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
+    mesh = trimesh.Trimesh(uniq, F, process=False)
+    if not (mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0):
+        return None
     return mesh
 
 
