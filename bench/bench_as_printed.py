@@ -7,7 +7,10 @@ tool axis against the printed beads (``bead_depth``). Cases:
 1. the example dome (74 mm, 25 mm high), the example logo on top;
 2. the example cylinder lying on the bed (R 30), a 20 mm logo 65 deg down its side (tool 65 deg
    from vertical);
-3. a small dome cap (R 12, 7 mm high) with the serial number "SN 007", 3 mm high (single-stroke font).
+3. a small dome cap (R 12, 7 mm high) with the serial number "SN 007", 3 mm high (single-stroke font);
+4. the same sliced by PrusaSlicer, where it is installed (its infill overlaps the perimeters: the
+   built-in slicer's solid infill does not, and the beads leave gaps there that the reference
+   depth counts as air).
 
 Target: >= 95 % of the carve points within ±0.05 mm of the requested 0.3 mm with the
 as-printed mapping. Also: CPU time of ``as_printed_mesh`` (target < 1 s on the example dome)
@@ -29,11 +32,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _slice(mesh, name):
+def _slice(mesh, name, engine="builtin"):
     from hybridfab.additive.slicing import slice_mesh
     from hybridfab.config.slicing import SliceSettings
     from hybridfab.machine import load_machine
 
+    if engine == "prusaslicer":
+        from hybridfab.additive.prusaslicer import slice_part
+
+        return slice_part(mesh, SliceSettings(engine="prusaslicer"), load_machine("hybrid-gantry"), name)
     return slice_mesh(mesh, SliceSettings(), load_machine("hybrid-gantry"), name=name, cooling=False)
 
 
@@ -44,14 +51,23 @@ def _cases(tmp: Path):
     small = trimesh.creation.icosphere(subdivisions=4, radius=12.0).slice_plane([0, 0, 5.0], [0, 0, 1.0], cap=True)
     small.apply_translation([400.0, 300.0, -5.0])
     small.export(tmp / "small_dome.stl")
+    from hybridfab.additive import prusaslicer
+
     tilt = math.radians(65)
-    return [
-        ("dome top", ex / "dome.stl", {"image": str(ex / "logo.png"), "width_mm": 40.0, "at": (400.0, 400.0, 25.0)}),
+    cases = [
+        ("dome top", ex / "dome.stl", {"image": str(ex / "logo.png"), "width_mm": 40.0, "at": (400.0, 400.0, 25.0)},
+         "builtin"),
         ("cylinder side", ex / "cylinder.stl",
          {"image": str(ex / "logo.png"), "width_mm": 20.0, "angle_deg": 90.0,
-          "at": (400.0, 600.0 - 30 * math.sin(tilt), 30.0 + 30 * math.cos(tilt))}),
-        ("small part, serial", tmp / "small_dome.stl", {"text": "SN 007", "height_mm": 3.0}),
+          "at": (400.0, 600.0 - 30 * math.sin(tilt), 30.0 + 30 * math.cos(tilt))}, "builtin"),
+        ("small part, serial", tmp / "small_dome.stl", {"text": "SN 007", "height_mm": 3.0}, "builtin"),
     ]
+    if prusaslicer.available():   # PrusaSlicer overlaps its infill with the perimeters (infill_overlap)
+        cases.append(("small, PrusaSlicer", tmp / "small_dome.stl", {"text": "SN 007", "height_mm": 3.0},
+                      "prusaslicer"))
+    else:
+        print("PrusaSlicer not installed: its case is skipped")
+    return cases
 
 
 def main(out_dir=None) -> dict:
@@ -67,10 +83,10 @@ def main(out_dir=None) -> dict:
     results = {}
     print("machine loaded by other work: CPU times (process_time), not wall clock")
     print(f"{'case':<20} {'mapping':<11} {'mean':>6} {'p5':>6} {'p95':>6} {'within':>7} {'air':>4}  n")
-    for name, mesh_path, keys in _cases(out):
+    for name, mesh_path, keys, engine in _cases(out):
         mesh = load_mesh(mesh_path).mesh
         t = time.process_time()
-        part = _slice(mesh, name)
+        part = _slice(mesh, name, engine)
         slice_s = time.process_time() - t
         t = time.process_time()
         surface = as_printed_mesh(part)
