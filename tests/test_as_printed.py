@@ -239,7 +239,8 @@ def test_snapped_points_lie_on_the_printed_surface_and_leave_it_up_the_axis(dome
     stl = trimesh.load(dome[0] / "dome.stl")
     rng = np.random.default_rng(k)
     pts, faces = trimesh.sample.sample_surface(stl, 30, seed=k)
-    up = stl.face_normals[faces, 2] > 0.3
+    # (at the foot of the part the normal's line runs under the bed: no printed surface on it)
+    up = (stl.face_normals[faces, 2] > 0.3) & (pts[:, 2] > 0.5)
     pts, nrm = pts[up], stl.face_normals[faces[up]]
     snapped, t = snap_to_surface(pts, nrm, mesh)
     ok = np.isfinite(t)
@@ -406,3 +407,36 @@ def test_cli_without_slicing_settings_warns_or_refuses(dome, tmp_path):
     r = _carve_cli(d, layout, tmp_path / "e", "--surface", "as-printed")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "surface = as-printed: layout.json does not say how its parts are sliced" in r.stderr
+
+
+def test_cli_as_printed_needs_a_part_of_a_plan(dome, tmp_path):
+    import subprocess
+    import sys
+
+    d, _, _ = dome
+    r = subprocess.run([sys.executable, "-m", "hybridfab", "carve", "--mesh", str(d / "dome.stl"), "--text", "I",
+                        "--surface", "as-printed", "--out", str(tmp_path / "f"), "--no-report"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "surface = as-printed needs the print job" in r.stderr
+
+
+def test_surface_mesh_keeps_the_program_on_the_mesh_and_still_measures_both(dome, carved):
+    import dataclasses
+
+    _, part, surface = dome
+    job, as_printed = carved
+    out = run_job(dataclasses.replace(job, surface="mesh"), surface=surface, printed=part)
+    assert out.summary["surface"]["mapped_onto"] == "mesh" and "as_printed_offset_mm" in out.summary["surface"]
+    d = out.summary["depth"]
+    assert d["program"] == "stl"
+    # the same two mappings, measured the same way, whichever the program is (the path order
+    # may differ if the ordering ran out of time; the statistics do not depend on it)
+    for key in ("as_printed", "stl"):
+        a, b = d[key], as_printed.summary["depth"][key]
+        assert a["count"] == b["count"]
+        assert a["within"] == pytest.approx(b["within"], abs=0.01)
+        assert a["mean_mm"] == pytest.approx(b["mean_mm"], abs=2e-3)
+    stl = trimesh.load(dome[0] / "dome.stl")
+    _, dist, _ = trimesh.proximity.closest_point(stl, out.toolpath.part[out.toolpath.carve])
+    assert dist.max() < 1e-6

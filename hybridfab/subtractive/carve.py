@@ -283,9 +283,14 @@ def run_job(job: CarveJob, progress=None, *, surface=None, printed=None) -> Carv
     mappings = {"stl": chosen}
     surface_info = {"mapped_onto": "mesh", "reason": "no printed surface given" if surface is None
                     else "surface = \"mesh\""}
-    if surface is not None:
-        mappings["as_printed"], info = _onto_surface(chosen, surface, job)
-        surface_info = info if job.surface != "mesh" else {**surface_info, "as_printed_offset_mm": info["offset_mm"]}
+    if surface is not None and job.surface != "mesh":
+        mappings["as_printed"], surface_info = _onto_surface(chosen, surface, job)
+    elif surface is not None:         # the program stays on the mesh; the other mapping is only measured
+        try:
+            mappings["as_printed"], info = _onto_surface(chosen, surface, job)
+            surface_info["as_printed_offset_mm"] = info["offset_mm"]
+        except UserError as exc:
+            surface_info["as_printed_error"] = str(exc)
     use = "as_printed" if surface is not None and job.surface != "mesh" else "stl"
     timings["surface_s"] = time.perf_counter() - t
     t = time.perf_counter()
