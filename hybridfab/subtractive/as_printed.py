@@ -350,7 +350,7 @@ class Beads:
                 seg = np.diff(xy, axis=0)
                 length = np.hypot(seg[:, 0], seg[:, 1])
                 k = np.maximum(1, np.ceil(length / piece_mm).astype(np.int64))
-                k = np.where((length > 1e-9) | (p.e_mm > 0), k, 0)
+                k = np.where(p.e_mm > 0, k, 0)      # a move that does not extrude lays no bead (wipes)
                 if not k.sum():
                     continue
                 owner = np.repeat(np.arange(len(seg)), k)
