@@ -96,10 +96,13 @@ def carvings_of(job, layout, plan_json: Path) -> list[Carving]:
 def carve_placed(cjob, printed, progress=None):
     """The carve pipeline on one placed part. ``printed``: the part's PartToolpath as sliced and
     placed (bed frame), for the as-printed surface."""
+    from hybridfab.subtractive.as_printed import as_printed_mesh
     from hybridfab.subtractive.carve import run_job
 
-    # as-printed surface: surface=as_printed_mesh(printed), printed=<part's PartToolpath>
-    return run_job(cjob, progress)
+    # The groove is cut into the surface the printer made (the part's own beads), not the STL;
+    # the summary reports both mappings' depths against the printed beads. ``surface = "mesh"``
+    # keeps the program on the STL (the printed surface is then only measured).
+    return run_job(cjob, progress, surface=as_printed_mesh(printed), printed=printed)
 
 
 def carving_poses(spec, prepared, machine):
@@ -512,6 +515,14 @@ def timeline_lines(h: dict) -> list[str]:
         out.append(f"head check: {len(checked)} program{'s' if len(checked) != 1 else ''} against "
                    f"{checked[0]['parts']} placed part{'s' if checked[0]['parts'] != 1 else ''} "
                    f"(tool, holder, spindle; {sum(c['samples'] for c in checked)} samples): no contact")
+    depths = [c["depth"] for c in h["carvings"] if c.get("depth")]
+    if depths:
+        def share(key):
+            n = sum(d[key]["count"] for d in depths if d.get(key))
+            w = sum((d[key]["within"] or 0.0) * d[key]["count"] for d in depths if d.get(key))
+            return w / n if n else float("nan")
+        out.append(f"groove depth along the tool axis, against the printed beads: {share('as_printed'):.1%} of "
+                   f"carve points within 0.05 mm of the requested depth (mapped onto the STL: {share('stl'):.1%})")
     o = h.get("order") or {}
     if o.get("solver"):
         out.append(f"carving order: {o['solver']} ({o['status']}), travel {o['travel_mm']:.0f} mm "

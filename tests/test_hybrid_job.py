@@ -484,7 +484,21 @@ def test_summary_prints_the_timeline(planned):
     starts = [float(ln.split()[0]) for ln in lines[1:4]]
     assert starts[0] == pytest.approx((h["print_s"] + h["switch_s"]) / 60, abs=0.006) and starts == sorted(starts)
     assert [ln.split()[2] for ln in lines[1:4]] == [c["name"] for c in h["carvings"]]
-    assert "3 programs against 3 placed parts" in lines[4] and lines[5].startswith("carving order: circuit")
+    assert "3 programs against 3 placed parts" in lines[4]
+    assert lines[5].startswith("groove depth along the tool axis") and lines[6].startswith("carving order: circuit")
+
+
+def test_plan_carves_the_printed_surface(planned):
+    """The plan maps every carving onto the part as it was sliced (its beads), and reports the
+    depth along the tool axis against those beads for both mappings: the as-printed one is the
+    requested depth on (nearly) every point; the carve summary says which surface was cut."""
+    h = json.loads((planned / "plan.json").read_text())["hybrid"]
+    for c in h["carvings"]:
+        d = c["depth"]
+        assert d["requested_mm"] == pytest.approx(0.3)
+        assert d["as_printed"]["count"] > 0 and d["stl"]["count"] == d["as_printed"]["count"]
+        assert d["as_printed"]["within"] >= 0.9
+        assert abs(d["as_printed"]["mean_mm"] - 0.3) < abs(d["stl"]["mean_mm"] - 0.3) + 1e-9
 
 
 def test_layout_says_it_does_not_carve(tmp_path, capsys):
