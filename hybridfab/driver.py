@@ -16,9 +16,11 @@ A job file's ``[solvers]`` table (every key optional)::
     pack.backend.ga = { population = 60 }         # backend options of one solver of the chain
     cost.pack = "mymodule:my_cost"                # a custom cost (module next to the job file)
 
-A plan key is a stage of the solver toolkit (``orient``, ``pack``, ``tsp``, ``transition``,
-``flatten``) or a named use of one (``place``: a plate of one part, a pack problem with no tour
-to optimise; ``order``: the carving's pen-up order, a tsp problem).
+A plan key is a stage of the solver toolkit (``orient``, ``pack``, ``sequential``, ``tsp``,
+``transition``, ``flatten``) or a named use of one (``place``: a plate of one part, a pack
+problem with no tour to optimise; ``order``: the carving's pen-up order, a tsp problem).
+``sequential`` packs a one-by-one plate whose parts stand above a head box: positions and print
+order together (:mod:`formulations.pack.sequential`).
 
 Fast evaluators stay what they are: :func:`formulations.tsp.fast.shortest_tour` (Held-Karp /
 ILS on a small matrix) scores candidate strategies inside the sequencing objective and orders
@@ -44,6 +46,7 @@ DEFAULT_CHAINS: dict[str, tuple[str, ...]] = {
     "orient": ("sampled",),
     "pack": ("cpsat", "decomp"),
     "place": ("centre", "ga"),          # a single part: no tour to optimise (ga for a custom cost)
+    "sequential": ("cpsat", "column"),  # one by one with tall parts: positions and print order together
     "tsp": ("circuit",),
     "transition": ("stop",),
     "flatten": ("arap", "lscm"),
@@ -51,10 +54,11 @@ DEFAULT_CHAINS: dict[str, tuple[str, ...]] = {
     "tsplib": ("two_opt", "circuit", "dfj"),   # `hybridfab tsp`: the first registered one
 }
 #: The solver-toolkit stage each plan key runs.
-STAGE_OF: dict[str, str] = {"orient": "orient", "pack": "pack", "place": "pack", "tsp": "tsp", "transition": "transition",
-                            "flatten": "flatten", "order": "tsp", "tsplib": "tsp"}
+STAGE_OF: dict[str, str] = {"orient": "orient", "pack": "pack", "place": "pack", "sequential": "sequential",
+                            "tsp": "tsp", "transition": "transition", "flatten": "flatten", "order": "tsp",
+                            "tsplib": "tsp"}
 #: Default time limit of one solve per plan key, s (job sections may set their own).
-DEFAULT_TIME_S: dict[str, float] = {"orient": 5.0, "pack": 30.0, "place": 30.0, "tsp": 2.0, "transition": 2.0,
+DEFAULT_TIME_S: dict[str, float] = {"orient": 5.0, "pack": 30.0, "place": 30.0, "sequential": 30.0, "tsp": 2.0, "transition": 2.0,
                                     "flatten": 30.0, "order": 5.0, "tsplib": 10.0}
 #: Plan keys whose problem takes a custom cost from a job file, and the callable's signature
 #: (``cost.pack`` also prices a single part's placement, the ``place`` key).
@@ -178,7 +182,7 @@ def load_cost(spec: str, key: str, base_dir: Path | None = None, where: str = "c
 
 
 #: the plan keys a print job's [solvers] table may name (a carve job: CARVE_KEYS)
-PRINT_KEYS = ("orient", "pack", "place", "tsp", "transition")
+PRINT_KEYS = ("orient", "pack", "place", "sequential", "tsp", "transition")
 CARVE_KEYS = ("flatten", "order")
 
 
@@ -323,6 +327,7 @@ class Driver:
         if layout is not None:
             legacy["pack"] = (layout.solver, layout.time_limit_s, layout.seed, "layout.solver")
             legacy["place"] = (None, layout.time_limit_s, layout.seed, "layout")
+            legacy["sequential"] = (None, layout.time_limit_s, layout.seed, "layout")
         if orient is not None:
             legacy["orient"] = (orient.solver, orient.time_limit_s, orient.seed, "orient.solver")
         if plan is not None:

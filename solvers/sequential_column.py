@@ -18,7 +18,7 @@ class ColumnSequential(Solver):
 
     exact = False
     problems = (SequentialPackProblem,)
-    supports_costs = ("manhattan path", "chebyshev path", "euclidean path")
+    supports_costs = ("manhattan", "chebyshev", "euclidean")
     backend_options = {"step_mm": 1.0}
 
     def _solve(self, problem: SequentialPackProblem, options, ctx) -> Raw:

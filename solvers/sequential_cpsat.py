@@ -109,7 +109,7 @@ class CpSatSequential(Solver):
 
     exact = True
     problems = (SequentialPackProblem,)
-    supports_costs = ("manhattan path", "chebyshev path")
+    supports_costs = ("manhattan", "chebyshev")
     requires = ("ortools",)
     backend_options = {"grid_mm": 1.0, "hint": None, "explain": True}   # and any CP-SAT parameter
     deterministic = True

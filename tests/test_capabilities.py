@@ -18,6 +18,7 @@ from formulations.flatten import FlattenProblem
 from formulations.flatten import meshes as M
 from formulations.orient import OrientProblem
 from formulations.pack import PackProblem
+from formulations.pack.sequential import ClearanceBox, SequentialPackProblem
 from formulations.transition import TransitionProblem
 from formulations.tsp import OrderProblem, TourProblem
 from solvers import InvalidOptions, SolveOptions, describe_all, is_available, solver_class
@@ -47,6 +48,9 @@ SAMPLES = {
                OrientProblem(_BOX.vertices, _BOX.faces, objective_name=lambda p, up: float(-up[2]))],
     "flatten": [FlattenProblem(*_WAVE, name="wave6"),
                 FlattenProblem(*_WAVE, cost=lambda p, uv: float(np.sum(uv * uv)), name="wave6-callable")],
+    "sequential": [SequentialPackProblem(_SIZES, [30.0, 5.0, 30.0], (ClearanceBox("gantry", 20.0, y_min_mm=-20,
+                                                                                   y_max_mm=20, spans_x=True),),
+                                         bed_mm=(150, 120), edge_mm=2, cost=c) for c in ("manhattan", "euclidean")],
     "transition": [TransitionProblem([[0, 0, 0.2], [80, 40, 0.2]], (300, 300, 12, 120), (3000, 3000, 200, 1250))],
 }
 SOLVERS = [(r["stage"], r["name"]) for r in describe_all()]

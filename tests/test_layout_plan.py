@@ -121,7 +121,8 @@ def test_layout_command_writes_every_output(tmp_path):
     # taller than the gantry clearance, yet one by one: a column along Y, 26 mm apart
     assert d["strategy"]["name"] == "sequential" and d["strategy"]["column_gap_mm"] == 26
     assert "column along Y" in d["strategy"]["reason"]
-    assert {r["stage"] for r in d["results"]} == {"pack"}
+    # positions and print order come from the sequential pack stage (CP-SAT first)
+    assert {r["stage"] for r in d["results"]} == {"sequential"} and d["results"][0]["solver"] == "cpsat"
     src = trimesh.load(tmp_path / "tower101.stl")
     rects = []
     for p in d["parts"]:

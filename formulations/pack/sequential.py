@@ -169,6 +169,15 @@ class SequentialPackProblem:
         """Least X or Y gap between any two footprints (spacing, and the tip's margin)."""
         return max(self.spacing_mm, self.margin_mm)
 
+    def guaranteed_gap_mm(self) -> float:
+        """The least X-or-Y gap every valid placement keeps between any two parts: the spacing
+        and tip margin, or a finite box's least side gap when the box reaches every part."""
+        g = self.gap_mm
+        for b in self.boxes:
+            if not b.spans_x and all(self.active(b, i) for i in range(self.n)):
+                g = max(g, min(b.gaps(self.margin_mm)))
+        return g
+
     def active(self, b: ClearanceBox, i: int) -> bool:
         """Whether box ``b`` can reach part ``i`` once it is finished (i taller than its reach)."""
         return bool(self.heights[i] > b.z_min_mm - self.z_clearance_mm + 1e-9)
@@ -192,7 +201,7 @@ class SequentialPackProblem:
         return replace(self, boxes=tuple(b for b in self.boxes if b.name != name))
 
     def cost_kind(self) -> str:
-        return f"{self.cost} path"
+        return self.cost
 
     def describe(self) -> dict:
         """What the formulation is: variables, constraints, objective and cost kind."""
@@ -260,6 +269,25 @@ class SequentialPackProblem:
         return out[:20]
 
     # -- necessary conditions -------------------------------------------------------------------
+    def pair_separation_mm(self) -> np.ndarray:
+        """(n, n) least L-infinity distance between the centres of two parts in any valid
+        placement: in the better order, every box reaching the first (and the tip) needs the
+        gap of one of its sides, so at least the least of them (a valid bound for the path)."""
+        n = self.n
+        half = (self.sizes[:, None, :] + self.sizes[None, :, :]) / 2
+        g = self.gap_mm
+        base = np.minimum(half[..., 0], half[..., 1]) + g
+        need = np.stack([base, base])                    # [order: i first, j first]
+        for b in self.boxes:
+            gl, gr, gf, gb = b.gaps(self.margin_mm)
+            side = np.minimum(half[..., 0] + min(gl, gr), half[..., 1] + min(gf, gb))
+            act = np.array([self.active(b, i) for i in range(n)])
+            need[0] = np.where(act[:, None], np.maximum(need[0], side), need[0])
+            need[1] = np.where(act[None, :], np.maximum(need[1], side), need[1])
+        L = np.minimum(need[0], need[1])
+        np.fill_diagonal(L, 0.0)
+        return L
+
     def pair_separable(self, i: int, j: int) -> ClearanceBox | str | None:
         """None when parts i and j alone can be placed on the bed in some order; else what stops
         them (the box that collides in both orders, or a string for the bed). Exact for two parts:

@@ -208,8 +208,9 @@ def build_sequential_cpsat(problem: SequentialPackProblem, grid_mm: float = 1.0,
         model.Add(pos[i] == n - 1).OnlyEnforceIf(e)
         lits.append((i, n, e))
     model.AddCircuit(lits)
-    sep = np.minimum(W[:, None] + W[None, :], H[:, None] + H[None, :]) + 2 * G
-    np.fill_diagonal(sep, 0)
+    sep = np.floor(problem.pair_separation_mm() * 2 / u + 1e-9).astype(np.int64)
+    if not up:
+        sep = np.zeros_like(sep)
     costs = []
     for i in range(n):
         for j in range(i + 1, n):
@@ -254,11 +255,8 @@ def build_sequential_cpsat(problem: SequentialPackProblem, grid_mm: float = 1.0,
 
 def separation_bound_mm(problem: SequentialPackProblem) -> float:
     """A valid lower bound of the real path (mm): the shortest path over the pairwise least
-    L-infinity centre separations (no overlap with the least gap); valid for every metric here."""
+    L-infinity centre separations (:meth:`SequentialPackProblem.pair_separation_mm`); valid for
+    every metric here (each dominates L-infinity)."""
     if problem.n < 2:
         return 0.0
-    s = problem.sizes
-    g = problem.gap_mm
-    sep = np.minimum((s[:, None, 0] + s[None, :, 0]) / 2, (s[:, None, 1] + s[None, :, 1]) / 2) + g
-    np.fill_diagonal(sep, 0.0)
-    return float(tour_lower_bound(sep, closed=False))
+    return float(tour_lower_bound(problem.pair_separation_mm(), closed=False))

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from formulations.pack import PackProblem, TourCost, TransitionTime
+from formulations.pack.sequential import ClearanceBox, SequentialPackProblem
 from hybridfab.additive.collision import collision_rect
 from hybridfab.additive.footprint import Footprint, convex_hull_2d, footprint, min_area_rect
 from hybridfab.additive.orient import orient_part, orient_problem
@@ -246,10 +247,11 @@ def _pack_for(job: Job, machine: Machine, choice: StrategyChoice, prepared, inst
     bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
     offset = np.array([m, m]) - grow
     problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
-    if choice.name == "sequential" and choice.column_gap_mm is not None and not lay.keep_placement:
-        chosen = _column(problem, sizes, choice, machine, m, offset)
-        driver.record(key, chosen, label=f"{key} ({choice.name}, column along Y in print order)")
-    elif lay.keep_placement:
+    if choice.name == "sequential" and choice.column_gap_mm is not None and not lay.keep_placement \
+            and len(inst) > 1:
+        return _sequential(job, machine, choice, prepared, inst, names, sizes, problem, offset, grow, driver,
+                           threads)
+    if lay.keep_placement:
         rc = np.array([(prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2 for i, _ in inst])
         chosen = _kept(problem, SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads),
                        rc - offset)
@@ -365,27 +367,51 @@ def column_centres(sizes, order, gap_mm: float, bed_mm, margin_mm: float) -> np.
     return c
 
 
-def _column(problem: PackProblem, sizes, choice: StrategyChoice, machine: Machine, margin_mm: float,
-            offset) -> Result:
-    """The one-by-one column (:func:`column_centres`) as a pack result, checked by the pack
-    problem as any (the regions may not overlap, the bed holds them)."""
-    from solvers.base import Raw, Solver
-    from solvers.result import Status
+def sequential_problem(job: Job, machine: Machine, sizes, heights, names) -> SequentialPackProblem:
+    """The one-by-one pack problem of a plate: footprints, heights, the machine's head boxes, the
+    bed less the margin. ``spacing_mm`` is kept on top of what the head requires: it is the
+    boxes' xy margin when larger than the plan's (the plan checks with its own, smaller one)."""
+    lay = job.layout
+    boxes = tuple(ClearanceBox(b.name, b.z_min_mm, b.x_min_mm, b.x_max_mm, b.y_min_mm, b.y_max_mm, b.spans_x)
+                  for b in machine.head.boxes)
+    # "time": the XY travel time grows with the longer axis move (equal axis limits): chebyshev
+    cost = lay.metric if lay.metric in ("manhattan", "chebyshev", "euclidean") else "chebyshev"
+    return SequentialPackProblem(np.asarray(sizes, float), np.asarray(heights, float), boxes,
+                                 bed_mm=(machine.bed.x_mm, machine.bed.y_mm), edge_mm=lay.margin_mm,
+                                 spacing_mm=lay.spacing_mm, margin_mm=max(job.plan.xy_margin_mm, lay.spacing_mm),
+                                 z_clearance_mm=lay.z_clearance_mm, cost=cost, names=tuple(names))
 
-    bed = (machine.bed.x_mm, machine.bed.y_mm)
-    centres = column_centres(sizes, choice.order, choice.column_gap_mm, bed, margin_mm)
 
-    class _Column(Solver):
-        stage, name = "pack", "column"
+def _sequential(job, machine, choice, prepared, inst, names, sizes, problem, offset, grow, driver,
+                threads) -> Layout | str:
+    """The one-by-one layout of a plate with parts above a head box: the sequential pack stage
+    chooses positions and print order together (``[solvers] sequential``, default CP-SAT then
+    the column heuristic); the layout keeps its order. Its regions are grown by half the least
+    gap the stage keeps between any two parts (beyond the spacing), so they do not overlap."""
+    import dataclasses
 
-        def _solve(self, p, options, ctx):
-            if centres is None:
-                depth = float(np.asarray(sizes)[:, 1].sum() + choice.column_gap_mm * (len(sizes) - 1))
-                return Raw(Status.INFEASIBLE, stop_reason=f"the column along Y needs {depth:.1f} mm of "
-                                                          f"the {bed[1]:g} mm bed depth")
-            return Raw(Status.FEASIBLE, solution=centres - offset, stop_reason="column along Y in print order")
-
-    return _Column().solve(problem, SolveOptions())
+    heights = [prepared[i].height_mm for i, _ in inst]
+    sp = sequential_problem(job, machine, sizes, heights, names)
+    chosen = driver.solve("sequential", sp, label=f"pack ({choice.name}: positions and print order together)",
+                          threads=threads)
+    if not chosen.status.has_solution:
+        attempts = driver.log.calls[-1].attempts if driver.log.calls else [chosen]
+        proof = next((a for a in attempts if a.status.value == "infeasible"), chosen)
+        why = proof.log.splitlines()[0] if proof.log else proof.stop_reason
+        return f"{choice.name}: {proof.status.value} ({proof.solver}: {why})"
+    sol = chosen.solution
+    g = max(0.0, (sp.guaranteed_gap_mm() - job.layout.spacing_mm) / 2)
+    choice = dataclasses.replace(choice, growth_mm=(g, g), order=tuple(int(k) for k in sol.order))
+    grow = np.array([g, g]) + job.layout.spacing_mm / 2
+    csizes = np.asarray(sizes, float) + 2 * grow
+    m = job.layout.margin_mm
+    bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
+    offset = np.array([m, m]) - grow
+    pack = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=problem.cost, names=tuple(names))
+    res = dataclasses.replace(chosen, solution=np.asarray(sol.centres, float) - offset)
+    out = _assemble(job, machine, choice, prepared, inst, names, pack, res, offset, grow, driver)
+    out.tour = list(choice.order)
+    return out
 
 
 def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset, grow, driver) -> Layout:
@@ -410,7 +436,7 @@ def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset,
     if isinstance(problem.cost_fn, TourCost) and len(parts) > 1:
         tour = [int(t) for t in problem.cost_fn.tour(res.solution)[0]]
     warnings = [f"{p.label}: {w}" for p in prepared for w in p.warnings]
-    stages = ("orient", "pack")
+    stages = ("orient", "pack", "sequential")
     return Layout(machine=machine, strategy=choice, parts=parts, prepared=prepared,
                   results=driver.log.results(stages=stages), result_parts=driver.log.result_parts(stages=stages),
                   tour=tour, pack_problem=problem, pack_result=res, warnings=warnings, driver=driver)

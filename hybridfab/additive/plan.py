@@ -164,7 +164,7 @@ def _layer_timings(plate: Plate, machine: Machine, ms: MoveSettings):
 
 def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
                 *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
-                z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None):
+                z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None, prefer_order=None):
     """Every schedule to compare on this placement ({label: Schedule or why impossible}), the
     placement's Clearance and the one-by-one order (None when sequential is impossible)."""
     clearance = Clearance(footprints, machine, ms.xy_margin_mm)
@@ -177,7 +177,7 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
         from hybridfab.additive.strategy import sequential_order
 
         seq_order = [int(k) for k in sequential_order(heights_mm, machine, z_clearance_mm, names, bboxes,
-                                                      margin_mm=ms.xy_margin_mm)[0]]
+                                                      margin_mm=ms.xy_margin_mm, prefer=prefer_order)[0]]
     if allowed is not None:
         opts = {k: v for k, v in opts.items() if k in allowed or k == requested}
     wanted = list(opts) if (requested == "auto" or compare) else [requested]
@@ -216,7 +216,7 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
                z_clearance_mm: float = 1.0, advance=None, stage_s=None,
                allowed: tuple[str, ...] | None = None, states: dict | None = None, driver=None,
-               scored: tuple | None = None) -> PlanOutcome:
+               scored: tuple | None = None, prefer_order=None) -> PlanOutcome:
     """Time, sequence, write and verify a plate; see the module doc.
 
     allowed : the strategies ``auto`` may choose from (default every one); the others are not
@@ -226,7 +226,8 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     driver : the run's :class:`~hybridfab.driver.Driver` (default: one from ``plan``): the tsp
         and transition stages go through it, and its run log is the outcome's ``results``.
     scored : (timings, z, candidates, clearance, seq_order) already computed for this plate with
-        the same settings (:func:`score_layout`): not timed and sequenced again"""
+        the same settings (:func:`score_layout`): not timed and sequenced again
+    prefer_order : a one-by-one print order to keep when every pair allows it (the layout's)"""
     from hybridfab.driver import Driver
 
     driver = Driver.from_sections(plan=plan) if driver is None else driver
@@ -247,7 +248,8 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         candidates, clearance, seq_order = _candidates(timings, z, machine, footprints, names, heights_mm, plan,
                                                        ms, requested=requested, compare=compare,
                                                        band_height_mm=band_height_mm,
-                                                       z_clearance_mm=z_clearance_mm, allowed=allowed)
+                                                       z_clearance_mm=z_clearance_mm, allowed=allowed,
+                                                       prefer_order=prefer_order)
     else:
         candidates, clearance, seq_order = dict(scored[2]), scored[3], scored[4]
     feasible = [s for s in candidates.values() if isinstance(s, Schedule)]
@@ -529,6 +531,14 @@ def _moved_plate(plate: Plate, src, dst) -> Plate:
     return dataclasses.replace(plate, parts=parts)
 
 
+def _layout_order(layout):
+    """The print order the sequential pack stage chose with a one-by-one layout's positions (the
+    plate has parts above a head box), else None."""
+    s = layout.strategy
+    ok = s.name == "sequential" and s.column_gap_mm is not None and len(s.order) == len(layout.parts)
+    return tuple(s.order) if ok else None
+
+
 def layout_spacing_mm(layout, spacing_mm: float) -> list[float]:
     """The least part-to-part gap (x, y) the layout's collision regions keep: spacing plus twice
     the head growth of the strategy it was packed for."""
@@ -555,7 +565,8 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
         try:
             cands, clearance, seq_order = _candidates(timings, z, machine, fps, names, heights, job.plan, ms,
                                                       band_height_mm=lay.strategy.band_height_mm,
-                                                      z_clearance_mm=job.layout.z_clearance_mm)
+                                                      z_clearance_mm=job.layout.z_clearance_mm,
+                                                      prefer_order=_layout_order(lay))
         except StrategyImpossible as exc:
             table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
                           "infeasible": str(exc)})
@@ -628,7 +639,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,
                              z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s,
-                             driver=driver, scored=scored)
+                             driver=driver, scored=scored, prefer_order=_layout_order(layout))
     if table is not None:
         outcome.reason = (f"auto over {len(layouts)} layout{'s' if len(layouts) != 1 else ''} "
                           f"(one per strategy, each spaced for its own collision regions): "

@@ -216,7 +216,7 @@ def travel_height_mm(p_rect, q_rect, heights_mm, bboxes, boxes, *, hop_mm: float
 
 
 def sequential_order(heights_mm, machine: Machine, z_clearance_mm: float, names, bboxes=None, *,
-                     sizes_mm=None, margin_mm: float = 1.0, hop_mm: float = 1.0
+                     sizes_mm=None, margin_mm: float = 1.0, hop_mm: float = 1.0, prefer=None
                      ) -> tuple[np.ndarray, float, str]:
     """One by one: the print order, the tallest part printed before another (the head boxes
     reaching below it must clear the others), and why the strategy is impossible ('' if it is
@@ -228,7 +228,8 @@ def sequential_order(heights_mm, machine: Machine, z_clearance_mm: float, names,
     the plate infeasible (the reason names the pair and the box). The order is a topological
     order of those constraints, shortest part first among the free ones (then by Y), so the
     tallest parts go last; the travel between consecutive parts must stay below the machine's Z
-    travel (:func:`travel_height_mm`).
+    travel (:func:`travel_height_mm`). ``prefer`` (a print order, e.g. the layout's) is kept when
+    every pair allows it.
 
     Without positions (the layout's estimate, before packing) the parts taller than a box's
     reach must be put in a column along Y in print order with gaps of the boxes' Y reach
@@ -256,13 +257,18 @@ def sequential_order(heights_mm, machine: Machine, z_clearance_mm: float, names,
                                          f"{names[i]} is {H[i]:.1f} mm tall")
         S = np.asarray(sizes_mm, dtype=float)
         gap = column_gap_mm(machine, top, z_clearance_mm, margin_mm)
-        need = float(S[:, 1].sum() + gap * (n - 1))
+        # the parts above the gantry clearance must stand apart along Y pairwise, whichever is
+        # printed first (the others only keep clear of the finite boxes): a necessary condition
+        tall = H > limit + 1e-9
+        k = int(np.count_nonzero(tall))
+        need = float(S[tall, 1].sum() + gap * (k - 1))
         if need > machine.bed.y_mm + 1e-9 or S[:, 0].max() > machine.bed.x_mm + 1e-9:
             i = max(too_tall, key=lambda k: H[k])
             return order, float("nan"), (f"{names[i]} is {H[i]:.1f} mm tall, above the gantry clearance "
                                          f"{gantry:g} mm - {z_clearance_mm:g} mm of machine {machine.name!r}: "
-                                         f"the {n} parts must stand in a column along Y with {gap:g} mm gaps, "
-                                         f"which needs {need:.1f} mm of the {machine.bed.y_mm:g} mm bed depth")
+                                         f"the {k} parts above it must stand apart along Y (a column along Y) "
+                                         f"with {gap:g} mm gaps, which needs {need:.1f} mm of the "
+                                         f"{machine.bed.y_mm:g} mm bed depth")
         return order, top, ""
     bb = np.asarray(bboxes, dtype=float)
     kw = dict(z_clearance_mm=z_clearance_mm, margin_mm=margin_mm)
@@ -285,13 +291,19 @@ def sequential_order(heights_mm, machine: Machine, z_clearance_mm: float, names,
                 before[b].add(a)
     import heapq
 
-    key = [(float(H[k]), float(bb[k, 1]), k) for k in range(n)]
+    # the order the layout chose (the sequential pack stage's tour), when every pair allows it
+    pos = {int(k): r for r, k in enumerate(prefer)} if prefer is not None and len(prefer) == n else None
+    if pos is not None and sorted(pos) == list(range(n)) and all(pos[b] < pos[k] for k in range(n) for b in before[k]):
+        rank = [pos[k] for k in range(n)]
+    else:
+        rank = [0] * n
+    key = [(rank[k], float(H[k]), float(bb[k, 1]), k) for k in range(n)]
     heap = [key[k] for k in range(n) if not before[k]]
     heapq.heapify(heap)
     done: list[int] = []
     waiting = {k: set(before[k]) for k in range(n)}
     while heap:
-        _, _, k = heapq.heappop(heap)
+        *_, k = heapq.heappop(heap)
         done.append(k)
         for m in range(n):
             if k in waiting[m]:
@@ -385,17 +397,20 @@ def evaluate_strategies(heights_mm, sizes_mm, machine: Machine, *, spacing_mm: f
         if n > 1 and top > machine.gantry_clearance_mm - z_clearance_mm + 1e-9:
             # the gantry reaches the earlier parts: a column along Y in print order
             column = max(column_gap_mm(machine, top, z_clearance_mm), 2 * float(g[1]) + spacing_mm)
-            depth = float(S[:, 1].sum() + column * (n - 1))
+            tall = H > machine.gantry_clearance_mm - z_clearance_mm + 1e-9
+            depth = float(S[tall, 1].sum() + column * (np.count_nonzero(tall) - 1))
         if column is not None and depth > machine.bed.y_mm + 1e-9:
             out["sequential"] = (f"the parts taller than the gantry clearance {machine.gantry_clearance_mm:g} mm "
-                                 f"- {z_clearance_mm:g} mm must stand in a column along Y with {column:g} mm "
-                                 f"gaps, which needs {depth:.1f} mm of the {machine.bed.y_mm:g} mm bed depth")
+                                 f"- {z_clearance_mm:g} mm must stand apart along Y (a column along Y) with "
+                                 f"{column:g} mm gaps, which needs {depth:.1f} mm of the {machine.bed.y_mm:g} mm "
+                                 f"bed depth")
         elif column is None and not fits(g):
             out["sequential"] = (f"sequential printing grows the regions by "
                                  f"{', '.join(b.name for b in boxes)} and they do not fit on the bed")
         else:
             est = sum(move_s(g) + t.z(float(H[i])) for i in order[:-1]) if n > 1 else 0.0
-            where = f"; a column along Y with {column:g} mm gaps" if column is not None else ""
+            where = (f"; the tall parts apart along Y (a column along Y) with {column:g} mm gaps, positions and "
+                     f"order chosen by the sequential pack stage" if column is not None else "")
             out["sequential"] = StrategyChoice(
                 "sequential", (float(g[0]), float(g[1])), boxes=tuple(b.name for b in boxes),
                 order=tuple(int(i) for i in order), estimate_s=float(est), column_gap_mm=column,
