@@ -7,7 +7,11 @@ layer-by-layer G-code of the same placed parts where ``prusa-slicer`` is install
 Transition time is counted move by move with the ``stop`` model (rest-to-rest trapezoids at the
 desktop's 150 mm/s travel and 1500 mm/s² in XY, 12 mm/s in Z), as the planner counts it.
 
-    PYTHONPATH=$PWD python bench/bench_plan.py [out_dir]
+The one-by-one pack stage (positions and print order together, ``sequential/cpsat``) also runs
+on every plate by itself, whatever the strategy stage's pre-check says: its status (a proven
+infeasibility names the parts and the head box), path, bound, wall and CPU time.
+
+    PYTHONPATH=$PWD python bench/bench_plan.py [out_dir] [--no-prusa]
 """
 
 from __future__ import annotations
@@ -82,7 +86,25 @@ def _row(plate: str, source: str, data: dict, plan_s: float) -> list[dict]:
     return rows
 
 
-def main(out_dir: Path) -> None:
+def _sequential_stage(plate: str, job) -> dict:
+    """The sequential pack stage on the plate's parts, run directly (CP-SAT, the job's time limit)."""
+    from hybridfab.additive.layout import _prepare, sequential_problem
+    from hybridfab.driver import Driver
+    from solvers import SolveOptions, get_solver
+
+    machine, prepared, inst, names, sizes, _ = _prepare(job, lambda *a, **k: None, Driver.for_job(job))
+    heights = [prepared[i].height_mm for i, _ in inst]
+    sp = sequential_problem(job, machine, sizes, heights, names)
+    t0 = time.process_time()
+    r = get_solver("sequential", "cpsat").solve(sp, SolveOptions(time_limit_s=job.layout.time_limit_s))
+    return {"plate": plate, "source": "ours", "strategy": "(sequential pack)", "solver": "cpsat",
+            "status": r.status.value, "stop_reason": r.stop_reason, "objective_mm": r.objective,
+            "bound_mm": r.bound, "gap": r.gap, "wall_s": r.wall_time_s, "cpu_s": time.process_time() - t0,
+            "order": None if r.solution is None else list(r.solution.order), "core": r.extra.get("core"),
+            "boxes": r.extra.get("boxes"), "why": r.log.splitlines()[0] if r.log else "", "n": len(inst)}
+
+
+def main(out_dir: Path, use_prusa: bool = True) -> None:
     from hybridfab.additive.layout import plan_layout, write_plate
     from hybridfab.additive.plan import run_plan, run_resequence
     from hybridfab.config.job import load_job
@@ -94,13 +116,14 @@ def main(out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     machine = load_machine("desktop")
-    prusa = shutil.which("prusa-slicer")
+    prusa = shutil.which("prusa-slicer") if use_prusa else None
     for name, text in PLATES.items():
         tag = name.replace(" ", "_")
         with tempfile.TemporaryDirectory() as td:
             jp = Path(td) / "job.toml"
             jp.write_text(text.format(ex=EX))
             job = load_job(jp)
+            rows.append(_sequential_stage(name, job))
             t0 = time.perf_counter()
             data = run_plan(job, out_dir / tag / "ours", compare=True, quiet=True, report=write_report)
             plan_s = time.perf_counter() - t0
@@ -152,6 +175,11 @@ def main(out_dir: Path) -> None:
         elif "planning_s" in r:
             lines.append(f"| {r['plate']} | {r['source']} | plan: {r['chosen_label']}, verified "
                          f"{'OK' if r['verified'] else 'FAILED'}, planning {r['planning_s']:.1f} s |||||||")
+        elif r.get("strategy") == "(sequential pack)":
+            num = (f"path {r['objective_mm']:.1f} mm, bound {r['bound_mm']:.1f} mm, order {r['order']}"
+                   if r["objective_mm"] is not None else r["why"][:200])
+            lines.append(f"| {r['plate']} | sequential pack stage (cpsat) | {r['status']} ({r['stop_reason']}) | "
+                         f"{num}; {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU |||||| ")
         elif "prusa_slicing_s" in r:
             lines.append(f"| {r['plate']} | prusaslicer | slicing {r['prusa_slicing_s']:.1f} s |||||||")
         else:
@@ -162,4 +190,5 @@ def main(out_dir: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "out" / "bench" / "plan")
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    main(Path(args[0]) if args else ROOT / "out" / "bench" / "plan", use_prusa="--no-prusa" not in sys.argv)

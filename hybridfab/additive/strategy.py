@@ -16,9 +16,11 @@
     one part after another: while part j is printed, the earlier parts stand at full height. A
     finished part is safe when it is lower than a box's lowest point, or outside the region the
     box covers over j (the gantry spans X but covers only a band in Y): an order-dependent rule
-    per pair (:func:`sequential_order`). Before positions are known, parts taller than the
-    gantry clearance stand in a column along Y in print order (``column_gap_mm``) when it fits
-    on the bed; the other boxes lower than the tallest earlier part grow the regions.
+    per pair (:func:`sequential_order`). Before positions are known, the parts taller than the
+    gantry clearance must be able to stand apart along Y (their depths and ``column_gap_mm``
+    gaps within the bed depth); the layout's sequential pack stage then chooses positions and
+    print order together. Without such parts the boxes lower than the tallest earlier part grow
+    the regions.
 
 ``choose_strategy`` estimates the inter-part travel time of each feasible strategy (a simple
 model: moves of the average neighbour distance with the machine's travel trapezoid, plus the Z
@@ -231,9 +233,10 @@ def sequential_order(heights_mm, machine: Machine, z_clearance_mm: float, names,
     travel (:func:`travel_height_mm`). ``prefer`` (a print order, e.g. the layout's) is kept when
     every pair allows it.
 
-    Without positions (the layout's estimate, before packing) the parts taller than a box's
-    reach must be put in a column along Y in print order with gaps of the boxes' Y reach
-    (:func:`column_gap_mm`); ``sizes_mm`` ((n, 2)) says whether that column fits on the bed.
+    Without positions (the layout's estimate, before packing) the parts taller than the gantry
+    clearance must stand apart along Y pairwise, with gaps of the boxes' Y reach
+    (:func:`column_gap_mm`); ``sizes_mm`` ((n, 2)) says whether their column fits the bed depth
+    (a necessary condition: the sequential pack stage decides).
     Without sizes either: every part but the last below the gantry clearance."""
     H = np.asarray(heights_mm, dtype=float)
     n = len(H)
