@@ -1,7 +1,7 @@
 """The one-by-one pack heuristic (``sequential/column``): shortest parts first, each placed on a
-grid where every part printed before it is clear of the head boxes (bottom-left, which stacks
-the tall parts along Y, or nearest to the previous part), or all in a column along Y; the
-cheapest feasible one. No bound: a heuristic."""
+grid (``step_mm``: 1 mm, coarser on beds over 300 mm) where every part printed before it is
+clear of the head boxes (bottom-left, which stacks the tall parts along Y, or nearest to the
+previous part), or all in a column along Y; the cheapest feasible one. No bound: a heuristic."""
 
 from __future__ import annotations
 
@@ -19,10 +19,11 @@ class ColumnSequential(Solver):
     exact = False
     problems = (SequentialPackProblem,)
     supports_costs = ("manhattan", "chebyshev", "euclidean")
-    backend_options = {"step_mm": 1.0}
+    backend_options = {"step_mm": None}   # grid step; None: 1 mm, coarser on beds over 300 mm
 
     def _solve(self, problem: SequentialPackProblem, options, ctx) -> Raw:
-        step = float(self.backend(options)["step_mm"])
+        step = self.backend(options)["step_mm"]
+        step = max(1.0, max(problem.bed_mm) / 300) if step is None else float(step)
         if not step > 0:
             from solvers.options import InvalidOptions
 

@@ -153,7 +153,7 @@ class CpSatSequential(Solver):
             return Raw(Status.OPTIMAL, solution=SequentialLayout(lo.copy(), (0,)), bound=0.0,
                        stop_reason=StopReason.PROVEN, extra=extra)
         if hint is None:
-            hint = best_greedy(problem)
+            hint = best_greedy(problem, max(1.0, max(problem.bed_mm) / 300))
             extra["hint_objective_mm"] = None if hint is None else problem.objective(hint)
         sm = build_sequential_cpsat(problem, grid, hint=hint)
         extra["model_exact"] = sm.exact
@@ -164,11 +164,12 @@ class CpSatSequential(Solver):
             solver.parameters.log_to_stdout = False
             solver.log_callback = lines.append
         # keep a share of the budget to prove infeasibility on the relaxed model and explain it
+        # (an infeasible plate is usually proven early, leaving the rest)
         main_s = ctx.time_left() - 0.1
         if not sm.fits:
             code = cp_model.INFEASIBLE
         else:
-            _params(solver, options, be, main_s * (0.6 if want_core else 0.9))
+            _params(solver, options, be, main_s * (0.85 if want_core else 0.95))
 
             class _Cb(cp_model.CpSolverSolutionCallback):
                 def on_solution_callback(self_cb):

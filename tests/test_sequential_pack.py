@@ -189,3 +189,20 @@ def test_the_job_names_the_sequential_chain(tmp_path):
     calls = [c for c in lay.driver.log.calls if c.key == "sequential"]
     assert len(calls) == 1 and calls[0].chosen.solver == "column" and lay.strategy.name == "sequential"
     assert lay.tour == list(lay.strategy.order)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.tuples(st.integers(5, 60), st.integers(5, 60)), st.tuples(st.integers(5, 60), st.integers(5, 60)),
+       st.sampled_from([5.0, 30.0]), st.sampled_from([5.0, 30.0]), st.integers(40, 160), st.integers(40, 160),
+       st.integers(0, 40))
+def test_the_closed_form_pair_check_agrees_with_cpsat(a, b, ha, hb, bx, by, reach):
+    """Two parts alone: the closed-form verdict (used to call a plate infeasible before any
+    search) is CP-SAT's on integer data, where the model is exact."""
+    from solvers.sequential_cpsat import _infeasible
+
+    boxes = (ClearanceBox("carriage", 0, -reach, reach // 2, -reach // 2, reach),
+             ClearanceBox("gantry", 20, y_min_mm=-20, y_max_mm=10, spans_x=True))
+    p = SequentialPackProblem(np.array([a, b], float), [ha, hb], boxes, bed_mm=(bx, by))
+    verdict = p.pair_separable(0, 1)
+    proof = _infeasible(p, 1.0, SolveOptions(), {}, 5.0)
+    assert proof is (verdict is not None), (verdict, proof)
