@@ -326,3 +326,35 @@ def test_a_travel_above_the_z_travel_is_refused():
                    "machine 'desktop'")
     _, _, why = sequential_order([100.0, 100.0], DESKTOP, 1.0, ["a", "b"], [rect(100, 10), rect(100, 100)])
     assert why == ""
+
+
+def test_short_parts_beside_the_tall_ones_print_one_by_one():
+    """Two 24 mm parts and three 3 mm ones, 30 mm squares: all five in one column along Y would
+    need 5 x 30 + 4 x 21 mm, more than the 210 mm bed; only the tall ones must stand apart along
+    Y, so the sequential pack stage places them and the plan prints one by one, n - 1 moves,
+    verified."""
+    from formulations.pack.sequential import ClearanceBox, SequentialPackProblem
+    from hybridfab.additive.strategy import evaluate_strategies
+    from solvers import SolveOptions, get_solver
+
+    H = [24.0, 3.0, 24.0, 3.0, 3.0]
+    sizes = np.full((5, 2), 30.0)
+    seq = evaluate_strategies(H, sizes, DESKTOP, spacing_mm=0.0)["sequential"]
+    assert not isinstance(seq, str) and seq.column_gap_mm == 21
+    boxes = tuple(ClearanceBox(b.name, b.z_min_mm, b.x_min_mm, b.x_max_mm, b.y_min_mm, b.y_max_mm, b.spans_x)
+                  for b in DESKTOP.head.boxes)
+    p = SequentialPackProblem(sizes, H, boxes, bed_mm=(250, 210), edge_mm=3, margin_mm=2.0)
+    r = get_solver("sequential", "cpsat").solve(p, SolveOptions(time_limit_s=1.5))
+    assert r.status.has_solution, r.log
+    c = r.solution.centres
+    shapes = [("box", 30.0, h, x, y) for h, (x, y) in zip(H, c)]
+    plate, names, fps, heights = make_plate(shapes, DESKTOP)
+    out = plan_plate(plate, DESKTOP, fps, names, heights, FAST, move_settings(FAST, SLICE), requested="sequential",
+                     prefer_order=r.solution.order)
+    assert out.schedule.transitions == 4 and out.verdict.ok, out.verdict.violations[:3]
+    # printed in the stage's order
+    seen = []
+    for k, _ in out.schedule.sequence:
+        if not seen or seen[-1] != k:
+            seen.append(k)
+    assert seen == list(r.solution.order)
