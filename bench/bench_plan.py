@@ -184,6 +184,24 @@ def main(out_dir: Path, use_prusa: bool = True) -> None:
             lines.append(f"| {r['plate']} | prusaslicer | slicing {r['prusa_slicing_s']:.1f} s |||||||")
         else:
             lines.append(f"| {r['plate']} | {r.get('source')} | error {r.get('error', '')[:80]} |||||||")
+    lines += ["", "Target: a plate whose parts can be separated along Y prints one by one with n - 1 transitions "
+                  "and zero violations."]
+    for plate in PLATES:
+        st = next((r for r in rows if r["plate"] == plate and r.get("strategy") == "(sequential pack)"), None)
+        seq = next((r for r in rows if r["plate"] == plate and r.get("source") == "ours"
+                    and r.get("strategy") == "sequential"), None)
+        ver = [r for r in rows if r["plate"] == plate and r.get("source") == "ours" and "verified" in r
+               and str(r.get("chosen_label", "")).startswith("sequential")]
+        if st is None:
+            continue
+        if seq is not None and "transitions" in seq:
+            ok = seq["transitions"] == st["n"] - 1 and bool(ver) and all(r["verified"] for r in ver)
+            lines.append(f"- {plate}: one by one, {seq['transitions']} transitions for {st['n']} parts, verifier "
+                         f"{'OK' if ver and all(r['verified'] for r in ver) else 'not run or FAILED'}: "
+                         f"{'met' if ok else 'NOT met'}")
+        else:
+            lines.append(f"- {plate}: not one by one; the sequential pack stage says {st['status']} "
+                         f"({st['stop_reason']}){': ' + st['why'][:400] if st['status'] == 'infeasible' else ''}")
     md = "\n".join(lines)
     (out_dir / "bench_plan.md").write_text(md + "\n")
     print(md)
