@@ -98,8 +98,10 @@ def explain(problem: SequentialPackProblem, grid: float, options, be: dict, dead
         b = spans[0]
         g = min(b.gaps(problem.margin_mm)[2:])
         need = float(problem.sizes[tall, 1].sum() + g * (len(tall) - 1))
-        msg += (f"; the {len(tall)} parts taller than its {b.z_min_mm:g} mm must stand apart along Y by "
-                f"{g:g} mm: {need:.1f} mm of the {problem.bed_mm[1] - 2 * problem.edge_mm:g} mm usable depth")
+        reach = b.z_min_mm - problem.z_clearance_mm
+        msg += (f"; the {len(tall)} parts taller than {reach:g} mm (its {b.z_min_mm:g} mm above the tip less the "
+                f"{problem.z_clearance_mm:g} mm clearance) must stand apart along Y by {g:g} mm: {need:.1f} mm "
+                f"of the {problem.bed_mm[1] - 2 * problem.edge_mm:g} mm usable depth")
     return {"core": names, "boxes": boxes, "message": msg}
 
 
@@ -132,6 +134,9 @@ class CpSatSequential(Solver):
         want_core = bool(be.pop("explain", True))
         if not grid > 0:
             raise InvalidOptions(f"sequential/cpsat: grid_mm must be positive, got {grid}")
+        if hint is not None and not isinstance(hint, SequentialLayout):
+            raise InvalidOptions(f"sequential/cpsat: hint must be a SequentialLayout (centres, order), "
+                                 f"got {type(hint).__name__}")
         cont = separation_bound_mm(problem)
         extra = {"grid_mm": grid, "separation_bound_mm": cont}
         # a pair no placement separates (exact, closed form): infeasible, named
@@ -202,6 +207,11 @@ class CpSatSequential(Solver):
         model_bound = solver.BestObjectiveBound() * sm.objective_scale
         extra.update(model_objective_mm=model_obj, model_bound_mm=model_bound, path_cut_mm=sm.path_lb_mm)
         obj = problem.objective(sol)
+        if hint is not None and not problem.violations(hint) and problem.objective(hint) < obj - 1e-9:
+            # the start is better than what the rounded model found (grid rounding, or no
+            # improvement in time): keep it
+            sol, obj = hint, problem.objective(hint)
+            extra["returned_start"] = True
         bound = min(max(cont, model_bound) if sm.exact else cont, obj)
         tol = max(options.rel_gap, 1e-6) * max(1.0, abs(obj))
         proven = obj - bound <= tol

@@ -206,3 +206,15 @@ def test_the_closed_form_pair_check_agrees_with_cpsat(a, b, ha, hb, bx, by, reac
     verdict = p.pair_separable(0, 1)
     proof = _infeasible(p, 1.0, SolveOptions(), {}, 5.0)
     assert proof is (verdict is not None), (verdict, proof)
+
+
+def test_cpsat_never_returns_worse_than_its_start_and_checks_it():
+    from solvers import InvalidOptions
+
+    start = SequentialLayout(np.array([[18.0, 18.0], [18.0, 80.0]]), (0, 1))     # valid, 62 mm
+    r = get_solver("sequential", "cpsat").solve(TWO_TOWERS, SolveOptions(time_limit_s=5, backend={"hint": start}))
+    assert r.status == Status.OPTIMAL and r.objective == pytest.approx(55.0)
+    with pytest.raises(InvalidOptions, match="hint must be a SequentialLayout"):
+        get_solver("sequential", "cpsat").solve(TWO_TOWERS, SolveOptions(backend={"hint": [[0, 0], [1, 1]]}))
+    assert "clearance_ordered_pair_boxes" in MIXED.describe()["constraints"]
+    assert MIXED.describe()["cost_kind"] == "manhattan"
