@@ -63,6 +63,26 @@ def _infeasible(problem: SequentialPackProblem, grid: float, options, be: dict, 
     return False if code in (cp_model.FEASIBLE, cp_model.OPTIMAL) else None
 
 
+def _improve_in_order(problem: SequentialPackProblem, grid: float, start: SequentialLayout, options, be: dict,
+                      time_s: float, extra: dict) -> SequentialLayout:
+    """The start's print order kept, its positions re-optimised by CP-SAT; the better of the two."""
+    from ortools.sat.python import cp_model
+
+    sm = build_sequential_cpsat(problem, grid, hint=start, fixed_order=start.order)
+    if not sm.fits or time_s <= 0.05:
+        return start
+    s = cp_model.CpSolver()
+    _params(s, options, be, time_s)
+    code = s.Solve(sm.model)
+    if code not in (cp_model.FEASIBLE, cp_model.OPTIMAL):
+        return start
+    sol = SequentialLayout(sm.centres(s), tuple(int(k) for k in start.order))
+    if problem.violations(sol) or problem.objective(sol) >= problem.objective(start) - 1e-9:
+        return start
+    extra["start_improved_mm"] = (problem.objective(start), problem.objective(sol))
+    return sol
+
+
 def explain(problem: SequentialPackProblem, grid: float, options, be: dict, deadline_s: float, clock) -> dict:
     """The parts that cannot be placed together and the boxes that make it so: a deletion filter
     (drop a part while the rest stays proven infeasible, shortest first) then, per box, whether
@@ -160,6 +180,9 @@ class CpSatSequential(Solver):
         if hint is None:
             hint = best_greedy(problem, max(1.0, max(problem.bed_mm) / 300))
             extra["hint_objective_mm"] = None if hint is None else problem.objective(hint)
+        if hint is not None and problem.n > 3 and not problem.violations(hint):
+            # improve the start's positions in its own order first (no tour to choose: quick)
+            hint = _improve_in_order(problem, grid, hint, options, be, 0.25 * (ctx.time_left() - 0.1), extra)
         sm = build_sequential_cpsat(problem, grid, hint=hint)
         extra["model_exact"] = sm.exact
         solver = cp_model.CpSolver()

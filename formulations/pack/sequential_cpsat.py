@@ -84,9 +84,10 @@ def check_metric(problem: SequentialPackProblem) -> str:
 
 
 def build_sequential_cpsat(problem: SequentialPackProblem, grid_mm: float = 1.0, *, rounding: str = "safe",
-                           hint=None, objective: bool = True) -> SequentialModel:
+                           hint=None, objective: bool = True, fixed_order=None) -> SequentialModel:
     """Build the model (see the module doc). ``hint``: a :class:`SequentialLayout` to start from;
-    ``objective=False`` builds the feasibility model only (infeasibility proofs)."""
+    ``objective=False`` builds the feasibility model only (infeasibility proofs); ``fixed_order``
+    fixes the print order (only the positions remain: an improvement step for a start)."""
     from ortools.sat.python import cp_model
 
     metric = check_metric(problem) if objective else "manhattan"
@@ -174,8 +175,11 @@ def build_sequential_cpsat(problem: SequentialPackProblem, grid_mm: float = 1.0,
                 model.Add(Y[j] + int(H[j] + gb) <= Y[i]).OnlyEnforceIf(s)
                 sides.append(s)
                 model.AddBoolOr([before(i, j).Not(), *sides])
+    if fixed_order is not None:
+        for r, i in enumerate(fixed_order):
+            model.Add(pos[int(i)] == r)
     # identical parts are interchangeable: print them in index order
-    for i in range(n):
+    for i in range(n if fixed_order is None else 0):
         for j in range(i + 1, n):
             if W[i] == W[j] and H[i] == H[j] and problem.heights[i] == problem.heights[j]:
                 model.Add(pos[i] < pos[j])
