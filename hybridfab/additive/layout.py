@@ -249,8 +249,7 @@ def _pack_for(job: Job, machine: Machine, choice: StrategyChoice, prepared, inst
     problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
     if choice.name == "sequential" and choice.column_gap_mm is not None and not lay.keep_placement \
             and len(inst) > 1:
-        return _sequential(job, machine, choice, prepared, inst, names, sizes, problem, offset, grow, driver,
-                           threads)
+        return _sequential(job, machine, choice, prepared, inst, names, sizes, problem.cost, driver, threads)
     if lay.keep_placement:
         rc = np.array([(prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2 for i, _ in inst])
         chosen = _kept(problem, SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads),
@@ -382,8 +381,7 @@ def sequential_problem(job: Job, machine: Machine, sizes, heights, names) -> Seq
                                  z_clearance_mm=lay.z_clearance_mm, cost=cost, names=tuple(names))
 
 
-def _sequential(job, machine, choice, prepared, inst, names, sizes, problem, offset, grow, driver,
-                threads) -> Layout | str:
+def _sequential(job, machine, choice, prepared, inst, names, sizes, cost, driver, threads) -> Layout | str:
     """The one-by-one layout of a plate with parts above a head box: the sequential pack stage
     chooses positions and print order together (``[solvers] sequential``, default CP-SAT then
     the column heuristic); the layout keeps its order. Its regions are grown by half the least
@@ -407,7 +405,7 @@ def _sequential(job, machine, choice, prepared, inst, names, sizes, problem, off
     m = job.layout.margin_mm
     bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
     offset = np.array([m, m]) - grow
-    pack = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=problem.cost, names=tuple(names))
+    pack = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
     res = dataclasses.replace(chosen, solution=np.asarray(sol.centres, float) - offset)
     out = _assemble(job, machine, choice, prepared, inst, names, pack, res, offset, grow, driver)
     out.tour = list(choice.order)
