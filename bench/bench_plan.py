@@ -1,8 +1,9 @@
 """Print-plan benchmark: inter-part transitions, their time and the total time with cooling,
-layer-by-layer vs band vs sequential, on plates of 2, 5 and 16 parts up to 100 mm tall on the
+layer-by-layer vs band vs sequential, on plates of 2, 5, 6 and 16 parts up to 100 mm tall on the
 desktop bed (250 x 210 mm; the gantry a 40 mm band in Y from 20 mm above the tip: parts taller
-than that print one by one in a column along Y when the column fits); our slicing, and ``resequence`` of PrusaSlicer's
-layer-by-layer G-code of the same placed parts where ``prusa-slicer`` is installed.
+than that print one by one when they can stand apart along Y, placed with the print order by
+the sequential pack stage); our slicing, and ``resequence`` of PrusaSlicer's layer-by-layer
+G-code of the same placed parts where ``prusa-slicer`` is installed.
 
 Transition time is counted move by move with the ``stop`` model (rest-to-rest trapezoids at the
 desktop's 150 mm/s travel and 1500 mm/s² in XY, 12 mm/s in Z), as the planner counts it.
@@ -42,6 +43,22 @@ layer_height_mm = 0.25
 first_layer_height_mm = 0.25
 """,
     "5 parts": (EX / "five_parts.toml").read_text().replace('mesh = "', 'mesh = "{ex}/'),
+    # short parts beside the tall ones: a single Y column of all six would need 258 mm of depth
+    "2 towers + 4 B2": """machine = "desktop"
+[[parts]]
+mesh = "{ex}/tower101.stl"
+copies = 2
+orient = "keep"
+[[parts]]
+mesh = "{ex}/B2.stl"
+copies = 4
+orient = "keep"
+[layout]
+time_limit_s = 10
+[slicing]
+layer_height_mm = 0.25
+first_layer_height_mm = 0.25
+""",
     "16 parts": """machine = "desktop"
 [[parts]]
 mesh = "{ex}/tower101.stl"
