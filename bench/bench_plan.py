@@ -146,14 +146,23 @@ def main(out_dir: Path, use_prusa: bool = True) -> None:
             plan_s = time.perf_counter() - t0
             rows += _row(name, "ours", data, plan_s)
             seq = data["comparison"].get("sequential", {})
-            if "transitions" in seq and data["strategy"]["label"] != "sequential":
+            # auto packs one layout per strategy: one by one may be feasible on its own layout only
+            own = [r for r in data.get("auto_table", []) if r.get("layout") == "sequential"
+                   and r.get("strategy") == "sequential" and "transitions" in r]
+            if own and "transitions" not in seq:
+                rows.append({"plate": name, "source": "ours", "strategy": "sequential (its own layout)",
+                             "transitions": own[0]["transitions"], "total_s": own[0]["total_time_s"],
+                             "own_layout": True})
+            if ("transitions" in seq or own) and data["strategy"]["label"] != "sequential":
                 # one by one is feasible but not the fastest: plan and verify it too
                 t0 = time.perf_counter()
-                sj = dataclasses.replace(job, plan=dataclasses.replace(job.plan, strategy="sequential"))
+                sj = dataclasses.replace(job, plan=dataclasses.replace(job.plan, strategy="sequential"),
+                                         layout=dataclasses.replace(job.layout, strategy="sequential"))
                 d_seq = run_plan(sj, out_dir / tag / "ours_sequential", quiet=True, report=None)
                 rows.append({"plate": name, "source": "ours", "strategy": "(plan)",
                              "verified": d_seq["verdict"]["ok"], "planning_s": time.perf_counter() - t0,
-                             "chosen_label": d_seq["strategy"]["label"] + " (requested)"})
+                             "chosen_label": d_seq["strategy"]["label"] + " (requested)",
+                             "plan_transitions": d_seq["transitions"]})
             if prusa:
                 layout = plan_layout(job)
                 p3, _ = write_plate(layout, Path(td))
@@ -172,7 +181,7 @@ def main(out_dir: Path, use_prusa: bool = True) -> None:
     layer = {(r["plate"], r["source"]): r for r in rows if r.get("strategy") == "layer" and "transitions" in r}
     for r in rows:
         ref = layer.get((r["plate"], r.get("source")))
-        if "transitions" in r and ref is not None and ref["transitions"]:
+        if "transitions" in r and not r.get("own_layout") and ref is not None and ref["transitions"]:
             r["transitions_vs_layer"] = r["transitions"] / ref["transitions"] - 1.0
             r["transition_s_vs_layer"] = r["transition_s"] / ref["transition_s"] - 1.0
             r["total_vs_layer"] = r["total_s"] / ref["total_s"] - 1.0
@@ -181,6 +190,10 @@ def main(out_dir: Path, use_prusa: bool = True) -> None:
              "total (min) | vs layer: transitions / transition time / total |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        if r.get("own_layout"):
+            lines.append(f"| {r['plate']} | ours | {r['strategy']} | {r['transitions']} | | | | "
+                         f"{r['total_s'] / 60:.2f} | |")
+            continue
         if "transitions" in r:
             vs = (f"{100 * r['transitions_vs_layer']:+.1f} % / {100 * r['transition_s_vs_layer']:+.1f} % / "
                   f"{100 * r['total_vs_layer']:+.2f} %") if "total_vs_layer" in r else ""
@@ -206,13 +219,14 @@ def main(out_dir: Path, use_prusa: bool = True) -> None:
     for plate in PLATES:
         st = next((r for r in rows if r["plate"] == plate and r.get("strategy") == "(sequential pack)"), None)
         seq = next((r for r in rows if r["plate"] == plate and r.get("source") == "ours"
-                    and r.get("strategy") == "sequential"), None)
+                    and str(r.get("strategy", "")).startswith("sequential") and "transitions" in r), None)
         ver = [r for r in rows if r["plate"] == plate and r.get("source") == "ours" and "verified" in r
                and str(r.get("chosen_label", "")).startswith("sequential")]
         if st is None:
             continue
         if seq is not None and "transitions" in seq:
-            ok = seq["transitions"] == st["n"] - 1 and bool(ver) and all(r["verified"] for r in ver)
+            ok = (seq["transitions"] == st["n"] - 1 and bool(ver) and all(r["verified"] for r in ver)
+                  and all(r.get("plan_transitions", st["n"] - 1) == st["n"] - 1 for r in ver))
             lines.append(f"- {plate}: one by one, {seq['transitions']} transitions for {st['n']} parts, verifier "
                          f"{'OK' if ver and all(r['verified'] for r in ver) else 'not run or FAILED'}: "
                          f"{'met' if ok else 'NOT met'}")
