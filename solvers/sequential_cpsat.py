@@ -159,6 +159,12 @@ class CpSatSequential(Solver):
                                  f"got {type(hint).__name__}")
         cont = separation_bound_mm(problem)
         extra = {"grid_mm": grid, "separation_bound_mm": cont}
+        lo, hi = problem.centre_bounds()
+        for i in np.flatnonzero(np.any(hi < lo - 1e-9, axis=1)):
+            w, d = problem.sizes[i]
+            return Raw(Status.INFEASIBLE, stop_reason=StopReason.PROVEN, extra={**extra, "core": [problem.name(i)]},
+                       log=f"{problem.name(i)} ({w:.1f} x {d:.1f} mm) does not fit on the bed "
+                           f"({problem.bed_mm[0]:g} x {problem.bed_mm[1]:g} mm, {problem.edge_mm:g} mm edges)")
         # a pair no placement separates (exact, closed form): infeasible, named
         for i in range(problem.n):
             for j in range(i + 1, problem.n):
@@ -174,7 +180,6 @@ class CpSatSequential(Solver):
                 return Raw(Status.INFEASIBLE, stop_reason=StopReason.PROVEN, log=msg,
                            extra={**extra, "core": [problem.name(i), problem.name(j)], "boxes": [why.name]})
         if problem.n == 1:
-            lo, _ = problem.centre_bounds()
             return Raw(Status.OPTIMAL, solution=SequentialLayout(lo.copy(), (0,)), bound=0.0,
                        stop_reason=StopReason.PROVEN, extra=extra)
         if hint is None:

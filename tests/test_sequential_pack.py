@@ -218,3 +218,15 @@ def test_cpsat_never_returns_worse_than_its_start_and_checks_it():
         get_solver("sequential", "cpsat").solve(TWO_TOWERS, SolveOptions(backend={"hint": [[0, 0], [1, 1]]}))
     assert "clearance_ordered_pair_boxes" in MIXED.describe()["constraints"]
     assert MIXED.describe()["cost_kind"] == "manhattan"
+
+
+def test_a_part_larger_than_the_bed_is_named():
+    for sizes in ([[300, 20]], [[20, 20], [20, 300]]):
+        p = plate(sizes, [50.0] * len(sizes), names=tuple(f"p{k}" for k in range(len(sizes))))
+        r = get_solver("sequential", "cpsat").solve(p, SolveOptions(time_limit_s=2))
+        big = f"p{len(sizes) - 1}"
+        assert r.status == Status.INFEASIBLE and r.extra["core"] == [big] and f"{big} (" in r.log
+        assert "does not fit on the bed" in r.log
+    one = plate([[30, 20]], [50.0])
+    r = get_solver("sequential", "cpsat").solve(one, SolveOptions(time_limit_s=2))
+    assert r.status == Status.OPTIMAL and r.objective == 0.0 and one.violations(r.solution) == []
