@@ -1,13 +1,18 @@
 """Print-plan benchmark: inter-part transitions, their time and the total time with cooling,
-layer-by-layer vs band vs sequential, on plates of 2, 5 and 16 parts up to 100 mm tall on the
+layer-by-layer vs band vs sequential, on plates of 2, 5, 6 and 16 parts up to 100 mm tall on the
 desktop bed (250 x 210 mm; the gantry a 40 mm band in Y from 20 mm above the tip: parts taller
-than that print one by one in a column along Y when the column fits); our slicing, and ``resequence`` of PrusaSlicer's
-layer-by-layer G-code of the same placed parts where ``prusa-slicer`` is installed.
+than that print one by one when they can stand apart along Y, placed with the print order by
+the sequential pack stage); our slicing, and ``resequence`` of PrusaSlicer's layer-by-layer
+G-code of the same placed parts where ``prusa-slicer`` is installed.
 
 Transition time is counted move by move with the ``stop`` model (rest-to-rest trapezoids at the
 desktop's 150 mm/s travel and 1500 mm/s² in XY, 12 mm/s in Z), as the planner counts it.
 
-    PYTHONPATH=$PWD python bench/bench_plan.py [out_dir]
+The one-by-one pack stage (positions and print order together, ``sequential/cpsat``) also runs
+on every plate by itself, whatever the strategy stage's pre-check says: its status (a proven
+infeasibility names the parts and the head box), path, bound, wall and CPU time.
+
+    PYTHONPATH=$PWD python bench/bench_plan.py [out_dir] [--no-prusa]
 """
 
 from __future__ import annotations
@@ -38,6 +43,22 @@ layer_height_mm = 0.25
 first_layer_height_mm = 0.25
 """,
     "5 parts": (EX / "five_parts.toml").read_text().replace('mesh = "', 'mesh = "{ex}/'),
+    # short parts beside the tall ones: a single Y column of all six would need 258 mm of depth
+    "2 towers + 4 B2": """machine = "desktop"
+[[parts]]
+mesh = "{ex}/tower101.stl"
+copies = 2
+orient = "keep"
+[[parts]]
+mesh = "{ex}/B2.stl"
+copies = 4
+orient = "keep"
+[layout]
+time_limit_s = 10
+[slicing]
+layer_height_mm = 0.25
+first_layer_height_mm = 0.25
+""",
     "16 parts": """machine = "desktop"
 [[parts]]
 mesh = "{ex}/tower101.stl"
@@ -82,7 +103,25 @@ def _row(plate: str, source: str, data: dict, plan_s: float) -> list[dict]:
     return rows
 
 
-def main(out_dir: Path) -> None:
+def _sequential_stage(plate: str, job) -> dict:
+    """The sequential pack stage on the plate's parts, run directly (CP-SAT, the job's time limit)."""
+    from hybridfab.additive.layout import _prepare, sequential_problem
+    from hybridfab.driver import Driver
+    from solvers import SolveOptions, get_solver
+
+    machine, prepared, inst, names, sizes, _ = _prepare(job, lambda *a, **k: None, Driver.for_job(job))
+    heights = [prepared[i].height_mm for i, _ in inst]
+    sp = sequential_problem(job, machine, sizes, heights, names)
+    t0 = time.process_time()
+    r = get_solver("sequential", "cpsat").solve(sp, SolveOptions(time_limit_s=job.layout.time_limit_s))
+    return {"plate": plate, "source": "ours", "strategy": "(sequential pack)", "solver": "cpsat",
+            "status": r.status.value, "stop_reason": r.stop_reason, "objective_mm": r.objective,
+            "bound_mm": r.bound, "gap": r.gap, "wall_s": r.wall_time_s, "cpu_s": time.process_time() - t0,
+            "order": None if r.solution is None else list(r.solution.order), "core": r.extra.get("core"),
+            "boxes": r.extra.get("boxes"), "why": r.log.splitlines()[0] if r.log else "", "n": len(inst)}
+
+
+def main(out_dir: Path, use_prusa: bool = True) -> None:
     from hybridfab.additive.layout import plan_layout, write_plate
     from hybridfab.additive.plan import run_plan, run_resequence
     from hybridfab.config.job import load_job
@@ -94,26 +133,36 @@ def main(out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
     machine = load_machine("desktop")
-    prusa = shutil.which("prusa-slicer")
+    prusa = shutil.which("prusa-slicer") if use_prusa else None
     for name, text in PLATES.items():
         tag = name.replace(" ", "_")
         with tempfile.TemporaryDirectory() as td:
             jp = Path(td) / "job.toml"
             jp.write_text(text.format(ex=EX))
             job = load_job(jp)
+            rows.append(_sequential_stage(name, job))
             t0 = time.perf_counter()
             data = run_plan(job, out_dir / tag / "ours", compare=True, quiet=True, report=write_report)
             plan_s = time.perf_counter() - t0
             rows += _row(name, "ours", data, plan_s)
             seq = data["comparison"].get("sequential", {})
-            if "transitions" in seq and data["strategy"]["label"] != "sequential":
+            # auto packs one layout per strategy: one by one may be feasible on its own layout only
+            own = [r for r in data.get("auto_table", []) if r.get("layout") == "sequential"
+                   and r.get("strategy") == "sequential" and "transitions" in r]
+            if own and "transitions" not in seq:
+                rows.append({"plate": name, "source": "ours", "strategy": "sequential (its own layout)",
+                             "transitions": own[0]["transitions"], "total_s": own[0]["total_time_s"],
+                             "own_layout": True})
+            if ("transitions" in seq or own) and data["strategy"]["label"] != "sequential":
                 # one by one is feasible but not the fastest: plan and verify it too
                 t0 = time.perf_counter()
-                sj = dataclasses.replace(job, plan=dataclasses.replace(job.plan, strategy="sequential"))
+                sj = dataclasses.replace(job, plan=dataclasses.replace(job.plan, strategy="sequential"),
+                                         layout=dataclasses.replace(job.layout, strategy="sequential"))
                 d_seq = run_plan(sj, out_dir / tag / "ours_sequential", quiet=True, report=None)
                 rows.append({"plate": name, "source": "ours", "strategy": "(plan)",
                              "verified": d_seq["verdict"]["ok"], "planning_s": time.perf_counter() - t0,
-                             "chosen_label": d_seq["strategy"]["label"] + " (requested)"})
+                             "chosen_label": d_seq["strategy"]["label"] + " (requested)",
+                             "plan_transitions": d_seq["transitions"]})
             if prusa:
                 layout = plan_layout(job)
                 p3, _ = write_plate(layout, Path(td))
@@ -132,7 +181,7 @@ def main(out_dir: Path) -> None:
     layer = {(r["plate"], r["source"]): r for r in rows if r.get("strategy") == "layer" and "transitions" in r}
     for r in rows:
         ref = layer.get((r["plate"], r.get("source")))
-        if "transitions" in r and ref is not None and ref["transitions"]:
+        if "transitions" in r and not r.get("own_layout") and ref is not None and ref["transitions"]:
             r["transitions_vs_layer"] = r["transitions"] / ref["transitions"] - 1.0
             r["transition_s_vs_layer"] = r["transition_s"] / ref["transition_s"] - 1.0
             r["total_vs_layer"] = r["total_s"] / ref["total_s"] - 1.0
@@ -141,6 +190,10 @@ def main(out_dir: Path) -> None:
              "total (min) | vs layer: transitions / transition time / total |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        if r.get("own_layout"):
+            lines.append(f"| {r['plate']} | ours | {r['strategy']} | {r['transitions']} | | | | "
+                         f"{r['total_s'] / 60:.2f} | |")
+            continue
         if "transitions" in r:
             vs = (f"{100 * r['transitions_vs_layer']:+.1f} % / {100 * r['transition_s_vs_layer']:+.1f} % / "
                   f"{100 * r['total_vs_layer']:+.2f} %") if "total_vs_layer" in r else ""
@@ -152,14 +205,39 @@ def main(out_dir: Path) -> None:
         elif "planning_s" in r:
             lines.append(f"| {r['plate']} | {r['source']} | plan: {r['chosen_label']}, verified "
                          f"{'OK' if r['verified'] else 'FAILED'}, planning {r['planning_s']:.1f} s |||||||")
+        elif r.get("strategy") == "(sequential pack)":
+            num = (f"path {r['objective_mm']:.1f} mm, bound {r['bound_mm']:.1f} mm, order {r['order']}"
+                   if r["objective_mm"] is not None else r["why"][:200])
+            lines.append(f"| {r['plate']} | sequential pack stage (cpsat) | {r['status']} ({r['stop_reason']}) | "
+                         f"{num}; {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU |||||| ")
         elif "prusa_slicing_s" in r:
             lines.append(f"| {r['plate']} | prusaslicer | slicing {r['prusa_slicing_s']:.1f} s |||||||")
         else:
             lines.append(f"| {r['plate']} | {r.get('source')} | error {r.get('error', '')[:80]} |||||||")
+    lines += ["", "Target: a plate whose parts can be separated along Y prints one by one with n - 1 transitions "
+                  "and zero violations."]
+    for plate in PLATES:
+        st = next((r for r in rows if r["plate"] == plate and r.get("strategy") == "(sequential pack)"), None)
+        seq = next((r for r in rows if r["plate"] == plate and r.get("source") == "ours"
+                    and str(r.get("strategy", "")).startswith("sequential") and "transitions" in r), None)
+        ver = [r for r in rows if r["plate"] == plate and r.get("source") == "ours" and "verified" in r
+               and str(r.get("chosen_label", "")).startswith("sequential")]
+        if st is None:
+            continue
+        if seq is not None and "transitions" in seq:
+            ok = (seq["transitions"] == st["n"] - 1 and bool(ver) and all(r["verified"] for r in ver)
+                  and all(r.get("plan_transitions", st["n"] - 1) == st["n"] - 1 for r in ver))
+            lines.append(f"- {plate}: one by one, {seq['transitions']} transitions for {st['n']} parts, verifier "
+                         f"{'OK' if ver and all(r['verified'] for r in ver) else 'not run or FAILED'}: "
+                         f"{'met' if ok else 'NOT met'}")
+        else:
+            lines.append(f"- {plate}: not one by one; the sequential pack stage says {st['status']} "
+                         f"({st['stop_reason']}){': ' + st['why'][:400] if st['status'] == 'infeasible' else ''}")
     md = "\n".join(lines)
     (out_dir / "bench_plan.md").write_text(md + "\n")
     print(md)
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "out" / "bench" / "plan")
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    main(Path(args[0]) if args else ROOT / "out" / "bench" / "plan", use_prusa="--no-prusa" not in sys.argv)
