@@ -23,11 +23,14 @@ when present, and every STL in ``--scans DIR`` / ``ORGANIC_SCANS`` (e.g. the tue
 slicing time); support filament = extrusion under ``;TYPE:Support material`` and its interface.
 
 Run: ``PYTHONPATH=$PWD python bench/bench_orient.py [OUT_DIR] [--quick] [--directions N]
-[--scans DIR] [--tweaker DIR] [--no-slicer]``.
+[--scans DIR] [--tweaker DIR] [--no-slicer] [--cache DIR] [--sphere all|NAME,NAME]``.
+PrusaSlicer's support filament and Tweaker-3's choices are cached by a hash of the posed STL and
+the options (default ``$TMPDIR/hybridfab-orient-cache``; ``--cache ""`` turns it off).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -78,17 +81,60 @@ def posed(mesh, up):
     return m
 
 
-def support_filament_mm(gcode: Path) -> float:
-    """Filament extruded under ``;TYPE:Support material`` (and ``...interface``), mm."""
+def support_filament_mm(gcode: Path) -> dict[str, float]:
+    """Filament extruded under ``;TYPE:Support material`` (``support_mm``, interface included)
+    and under ``;TYPE:Support material interface`` alone (``interface_mm``), mm."""
     from hybridfab.gcode.parser import parse_file
 
-    return parse_file(gcode).support_filament_mm()
+    g = parse_file(gcode)
+    by = g.extruded_by(part=False)
+    return {"support_mm": g.support_filament_mm(),
+            "interface_mm": float(sum(v for (_, label), v in by.items()
+                                      if label and label.lower() == "support material interface"))}
+
+
+#: PrusaSlicer's and Tweaker-3's answers, keyed by a hash of the posed STL and the options: the
+#: bench slices the same poses again and again (``ORIENT_CACHE`` or ``--cache DIR``; ``--cache ""``
+#: turns it off)
+CACHE_DIR: Path | None = Path(tempfile.gettempdir()) / "hybridfab-orient-cache"
+
+
+def _cache_key(kind: str, stl: Path, *opts: str) -> str:
+    h = hashlib.sha256(kind.encode())
+    h.update("\0".join(opts).encode())
+    h.update(stl.read_bytes())
+    return h.hexdigest()[:32]
+
+
+def _cache_get(key: str):
+    if CACHE_DIR is None:
+        return None
+    f = CACHE_DIR / f"{key}.json"
+    return json.loads(f.read_text()) if f.is_file() else None
+
+
+def _cache_put(key: str, value) -> None:
+    if CACHE_DIR is not None:
+        CACHE_DIR.mkdir(parents=True, exist_ok=True)
+        (CACHE_DIR / f"{key}.json").write_text(json.dumps(value))
 
 
 def prusa_support(mesh, up, td: Path, tag: str) -> float | None:
     """PrusaSlicer's support filament (mm) for the mesh with ``up`` turned to +Z, or None."""
+    d = prusa_support_detail(mesh, up, td, tag)
+    return None if d is None else d["support_mm"]
+
+
+def prusa_support_detail(mesh, up, td: Path, tag: str) -> dict | None:
+    """:func:`support_filament_mm` of PrusaSlicer's G-code for the mesh with ``up`` turned to +Z
+    (``interface_mm`` may be missing from an older cache entry), or None."""
     stl, gcode = td / f"{tag}.stl", td / f"{tag}.gcode"
     posed(mesh, up).export(stl)
+    key = _cache_key("prusa-support", stl, *PRUSA_OPTS)
+    hit = _cache_get(key)
+    if hit is not None:
+        stl.unlink()
+        return hit
     try:
         r = subprocess.run(["prusa-slicer", "--export-gcode", *PRUSA_OPTS, "-o", str(gcode), str(stl)],
                            capture_output=True, text=True, timeout=900)
@@ -100,6 +146,7 @@ def prusa_support(mesh, up, td: Path, tag: str) -> float | None:
     v = support_filament_mm(gcode)
     gcode.unlink()
     stl.unlink()
+    _cache_put(key, v)
     return v
 
 
@@ -107,13 +154,19 @@ def tweaker_up(tweaker: Path, mesh, td: Path, tag: str) -> np.ndarray | None:
     """Tweaker-3's ``-x`` choice: the input frame's direction it turns to +Z."""
     stl = td / f"{tag}_tw.stl"
     mesh.export(stl)
+    key = _cache_key("tweaker-x", stl, str(tweaker.resolve()))
+    hit = _cache_get(key)
+    if hit is not None:
+        return np.array(hit["up"])
     r = subprocess.run([sys.executable, "Tweaker.py", "-i", str(stl), "-x", "-r"], cwd=tweaker,
                        capture_output=True, text=True, timeout=900)
     m = re.search(r"Tweaked Z-axis:\s*\[([^\]]*)\]", r.stdout)
     if m is None:
         print(f"  Tweaker-3 gave no result for {tag}: {r.stderr.strip()[-200:]}", file=sys.stderr)
         return None
-    return np.array([float(s) for s in m.group(1).replace(",", " ").split()])
+    up = [float(s) for s in m.group(1).replace(",", " ").split()]
+    _cache_put(key, {"up": up})
+    return np.array(up)
 
 
 def previous_robust(problem, up) -> float:
@@ -138,13 +191,16 @@ def solve_up(mesh, objective) -> tuple[np.ndarray, float, float]:
 
 
 # -- 1. the sphere ---------------------------------------------------------------------------------
-def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, rows: list) -> None:
+def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, rows: list,
+                 names: list[str] | None = None) -> None:
     from scipy.stats import spearmanr
 
     from formulations.orient import OrientProblem, fibonacci_sphere
     from formulations.orient.problem import INTERFACE_MM, LANDING_MM
 
-    names = [n for n in ("critter", "moai", "armadillo", "bunny") if n in meshes][:3]
+    if names is None:
+        names = [n for n in ("critter", "moai", "armadillo", "bunny") if n in meshes][:3]
+    names = [n for n in names if n in meshes]
     if not use_slicer or not names:
         print("sphere: skipped (no prusa-slicer or no mesh)")
         return
@@ -267,7 +323,12 @@ def bench_time(meshes: dict, rows: list) -> None:
 
 
 def main(out_dir: Path | None = None, quick: bool | None = None, n_dirs: int | None = None,
-         scans: str | None = None, tweaker: str | None = None, use_slicer: bool = True) -> None:
+         scans: str | None = None, tweaker: str | None = None, use_slicer: bool = True,
+         cache: str | None = None, sphere: str | None = None) -> None:
+    global CACHE_DIR
+    cache = os.environ.get("ORIENT_CACHE") if cache is None else cache
+    if cache is not None:
+        CACHE_DIR = Path(cache) if cache else None
     out_dir = Path(out_dir or ROOT / "out" / "bench")
     out_dir.mkdir(parents=True, exist_ok=True)
     quick = bool(os.environ.get("HYBRIDFAB_BENCH_QUICK")) if quick is None else quick
@@ -283,7 +344,8 @@ def main(out_dir: Path | None = None, quick: bool | None = None, n_dirs: int | N
     meshes = organic_meshes(Path(scans) if scans else None)
     rows: list = []
     bench_time(meshes, rows)
-    bench_sphere(meshes, n_dirs, use_slicer, out_dir, rows)
+    names = None if not sphere else (list(meshes) if sphere == "all" else sphere.split(","))
+    bench_sphere(meshes, n_dirs, use_slicer, out_dir, rows, names)
     bench_choice(meshes, tw, use_slicer, rows)
     (out_dir / "orient.json").write_text(json.dumps(rows, indent=1))
     print(f"wrote {out_dir / 'orient.json'}")
@@ -292,7 +354,8 @@ def main(out_dir: Path | None = None, quick: bool | None = None, n_dirs: int | N
 if __name__ == "__main__":
     args = sys.argv[1:]
     opts: dict = {}
-    for flag, key in (("--directions", "n_dirs"), ("--scans", "scans"), ("--tweaker", "tweaker")):
+    for flag, key in (("--directions", "n_dirs"), ("--scans", "scans"), ("--tweaker", "tweaker"),
+                      ("--cache", "cache"), ("--sphere", "sphere")):
         if flag in args:
             k = args.index(flag)
             opts[key] = args[k + 1]

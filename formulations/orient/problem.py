@@ -62,10 +62,12 @@ from formulations.base import frozen_array
 from formulations.errors import InvalidProblem
 from formulations.orient.support import (
     CELL_SPACINGS,
+    contact_area,
     landed_support,
     merge_samples,
     sliced_support,
     surface_samples,
+    unique_rows_inverse,
 )
 
 OBJECTIVES = ("robust", "support_area", "thesis", "support", "contact", "height")
@@ -136,11 +138,9 @@ def cluster_normals(normals, areas, bin_deg: float = 2.0):
     n = unit(np.asarray(normals, float))
     a = np.asarray(areas, float)
     q = np.round(n / np.deg2rad(bin_deg)).astype(np.int64)
-    _, inv = np.unique(q, axis=0, return_inverse=True)
-    inv = inv.ravel()
+    inv = unique_rows_inverse(q)
     k = int(inv.max()) + 1 if len(inv) else 0
-    sums = np.zeros((k, 3))
-    np.add.at(sums, inv, n * a[:, None])
+    sums = np.stack([np.bincount(inv, weights=n[:, d] * a, minlength=k) for d in range(3)], 1)
     tot = np.bincount(inv, weights=a, minlength=k)
     order = np.argsort(-tot, kind="stable")
     return unit(sums[order]), tot[order]
@@ -284,18 +284,13 @@ class OrientProblem:
             Hz = Uc @ self.hull_points.T
             zmins = Hz.min(axis=1)
             out["height_mm"][ks] = Hz.max(axis=1) - zmins
-            Down = -(Uc @ self._transposed[0])
-            # contact: faces within contact_angle of flat and contact_gap of the bed
-            rows, cols = np.nonzero(Down >= c_bed)
-            zc = np.einsum("ij,ij->i", self.centroids[cols], Uc[rows]) - zmins[rows]
-            near = zc <= self.contact_gap_mm
-            out["contact_mm2"][ks] = np.bincount(
-                rows[near], weights=self.areas[cols[near]] * Down[rows[near], cols[near]],
-                minlength=len(Uc))
-            Cn = Uc @ self._transposed[1] if landed else None
+            Down = -(Uc @ self._transposed[0]) if full else None
             for j, u in enumerate(Uc):
                 k = c0 + j
                 zmin = zmins[j]
+                # contact: faces within contact_angle of flat and contact_gap of the bed
+                out["contact_mm2"][k] = contact_area(self.normals, self.centroids, self.areas, u,
+                                                     zmin, c_bed, self.contact_gap_mm)
                 if full:
                     down = Down[j]
                     idx = np.flatnonzero(down >= c_any)
@@ -315,7 +310,7 @@ class OrientProblem:
                 if not landed:
                     continue
                 vol, area, bed, on_part = landed_support(pts, nrm, wts, u, zmin, self.sample_cell_mm,
-                                                         c_crit, c_marg, self.contact_gap_mm, cn=Cn[j])
+                                                         c_crit, c_marg, self.contact_gap_mm)
                 out["landed_support_mm3"][k] = vol
                 out["overhang_proj_mm2"][k] = area
                 out["on_part_mm2"][k] = on_part

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from formulations._jit import njit
+
 #: the sources' columns are looked up in cells this many sample spacings wide
 CELL_SPACINGS = 2.0
 #: at most this many sub-triangles per side when a large face is split
@@ -55,14 +57,30 @@ def merge_samples(points, normals, weights, spacing: float, normal_bin: float = 
     mesh keeps its shape at the spacing, sharp edges keep both faces' normals apart."""
     key = np.c_[np.floor((points - points.min(axis=0)) / spacing),
                 np.round(normals / normal_bin)].astype(np.int64)
-    _, inv = np.unique(key, axis=0, return_inverse=True)
-    inv = inv.ravel()
+    inv = unique_rows_inverse(key)
     k = int(inv.max()) + 1
     w = np.bincount(inv, weights=weights, minlength=k)
     p = np.stack([np.bincount(inv, weights=weights * points[:, d], minlength=k) for d in range(3)], 1)
     n = np.stack([np.bincount(inv, weights=weights * normals[:, d], minlength=k) for d in range(3)], 1)
     nn = np.linalg.norm(n, axis=1, keepdims=True)
     return p / w[:, None], n / np.where(nn > 0, nn, 1.0), w
+
+
+def unique_rows_inverse(key: np.ndarray) -> np.ndarray:
+    """``np.unique(key, axis=0, return_inverse=True)[1]`` for an (n, d) int64 array, through one
+    int64 code per row (mixed radix over the column ranges) when that fits, which is several
+    times faster than the row-wise unique."""
+    key = np.asarray(key, np.int64)
+    if len(key) == 0:
+        return np.zeros(0, np.int64)
+    lo = key.min(axis=0)
+    span = key.max(axis=0) - lo + 1
+    if np.sum(np.log2(span.astype(float))) < 62:
+        code = np.zeros(len(key), np.int64)
+        for d in range(key.shape[1]):
+            code = code * span[d] + (key[:, d] - lo[d])
+        return np.unique(code, return_inverse=True)[1].ravel()
+    return np.unique(key, axis=0, return_inverse=True)[1].ravel()
 
 
 def _sub_centroids(k: int) -> np.ndarray:
@@ -96,59 +114,20 @@ def landed_support(points, normals, weights, u, zmin: float, cell: float, c_crit
     Sources: samples with ``-n.u >= c_marg``, weighted by a ramp reaching 1 at ``c_crit`` (a step
     when they are equal). A column shorter than ``gap_mm`` (on the bed or touching the part
     below) needs nothing. The landing sample must be at least one cell below the source, so that
-    a source does not land on its own neighbours. ``cn``: ``normals @ u`` when already known.
+    a source does not land on its own neighbours. ``cn`` (``normals @ u``) is accepted for
+    backward compatibility and not needed: the kernel computes it on the fly.
     """
-    if cn is None:
-        cn = normals @ u
-    src = np.flatnonzero(cn <= -c_marg)
+    u = np.asarray(u, dtype=float)
+    src, zs, z_land, hit = _landing(np.ascontiguousarray(points, dtype=float),
+                                    np.ascontiguousarray(normals, dtype=float),
+                                    frame(u), float(zmin), float(cell), float(c_marg))
     if len(src) == 0:
         return 0.0, 0.0, 0.0, 0.0
-    F = frame(u)
-    qs = points[src] @ F
-    zs = qs[:, 2] - zmin
-    land = np.flatnonzero(cn > 0.0)
-    ql = points[land] @ F
-    zl = ql[:, 2] - zmin
-    below = zl < zs.max() - cell
-    ql, zl = ql[below], zl[below]
-    dc = -cn[src]
+    dc = -(normals[src] @ u)
     if c_crit > c_marg:
         ramp = np.clip((dc - c_marg) / (c_crit - c_marg), 0.0, 1.0)
     else:
         ramp = (dc >= c_crit).astype(float)
-    z_land = np.zeros(len(src))
-    hit = np.zeros(len(src), bool)
-    if len(zl):
-        x0 = min(qs[:, 0].min(), ql[:, 0].min())
-        y0 = min(qs[:, 1].min(), ql[:, 1].min())
-        isx = ((qs[:, 0] - x0) / cell).astype(np.int64)
-        isy = ((qs[:, 1] - y0) / cell).astype(np.int64)
-        ilx = ((ql[:, 0] - x0) / cell).astype(np.int64)
-        ily = ((ql[:, 1] - y0) / cell).astype(np.int64)
-        ny = int(max(isy.max(), ily.max())) + 1
-        cs = isx * ny + isy
-        cl = ilx * ny + ily
-        # only landing samples in a cell that holds a source can matter
-        occupied = np.zeros(int(max(cs.max(), cl.max())) + 1, bool)
-        occupied[cs] = True
-        useful = occupied[cl]
-        cl, zl = cl[useful], zl[useful]
-    if len(zl):
-        # one sort of landing samples and queries by (cell, height): the last landing sample
-        # before a query (height = source height - one cell) is the highest one below it
-        res = 1024.0 / max(cell, 1e-9)
-        kl = (cl << 26) + (np.clip(zl * res, 0, 2**24).astype(np.int64) << 1)
-        ks = (cs << 26) + (np.clip((zs - cell) * res, -1, 2**24).astype(np.int64) << 1) + 1
-        key = np.concatenate([kl, ks])
-        order = np.argsort(key)
-        nl = len(kl)
-        pos = np.where(order < nl, np.arange(len(order)), -1)
-        last = np.maximum.accumulate(pos)
-        lp = last[_rank(order)[nl:]]
-        hit = lp >= 0
-        li = np.where(hit, order[np.maximum(lp, 0)], 0)
-        hit &= cl[li] == cs
-        z_land = np.where(hit, zl[li], 0.0)
     h = zs - z_land
     col = weights[src] * dc * (h > gap_mm)
     proj = col * ramp
@@ -157,10 +136,98 @@ def landed_support(points, normals, weights, u, zmin: float, cell: float, c_crit
             float(proj[hit].sum()))
 
 
-def _rank(order: np.ndarray) -> np.ndarray:
-    rank = np.empty(len(order), np.int64)
-    rank[order] = np.arange(len(order))
-    return rank
+@njit
+def _landing(points, normals, f, zmin, cell, c_marg):
+    """The landing search of :func:`landed_support` for the frame ``f`` (columns e1, e2, u):
+    the sources (samples with ``n.u <= -c_marg``: index, height above the bed), and for each the
+    height of the highest up-facing sample (``n.u > 0``) at least one ``cell`` below it in its
+    cell of a grid of side ``cell`` perpendicular to u, and whether there is one. Up-facing
+    samples are bucketed by cell once (a counting sort), then each source scans its bucket."""
+    m = points.shape[0]
+    ux, uy, uz = f[0, 2], f[1, 2], f[2, 2]
+    kind = np.zeros(m, np.int8)                 # 1 source, 2 landing candidate
+    qx = np.empty(m)
+    qy = np.empty(m)
+    qz = np.empty(m)
+    ns = 0
+    zsmax = -1e300
+    for i in range(m):
+        c = normals[i, 0] * ux + normals[i, 1] * uy + normals[i, 2] * uz
+        if c <= -c_marg or c > 0.0:
+            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+            qx[i] = px * f[0, 0] + py * f[1, 0] + pz * f[2, 0]
+            qy[i] = px * f[0, 1] + py * f[1, 1] + pz * f[2, 1]
+            qz[i] = px * ux + py * uy + pz * uz - zmin
+            if c <= -c_marg:
+                kind[i] = 1
+                ns += 1
+                zsmax = max(zsmax, qz[i])
+            else:
+                kind[i] = 2
+    src = np.empty(ns, np.int64)
+    zs = np.empty(ns)
+    z_land = np.zeros(ns)
+    hit = np.zeros(ns, np.bool_)
+    if ns == 0:
+        return src, zs, z_land, hit
+    x0, y0, x1, y1 = 1e300, 1e300, -1e300, -1e300
+    for i in range(m):
+        if kind[i] == 2 and qz[i] >= zsmax - cell:
+            kind[i] = 0                         # above every source's reach
+        if kind[i] != 0:
+            x0 = min(x0, qx[i])
+            y0 = min(y0, qy[i])
+            x1 = max(x1, qx[i])
+            y1 = max(y1, qy[i])
+    ny = int((y1 - y0) / cell) + 1
+    nc = (int((x1 - x0) / cell) + 1) * ny
+    start = np.zeros(nc + 1, np.int64)
+    cid = np.empty(m, np.int64)
+    for i in range(m):
+        if kind[i] != 0:
+            cid[i] = int((qx[i] - x0) / cell) * ny + int((qy[i] - y0) / cell)
+            if kind[i] == 2:
+                start[cid[i] + 1] += 1
+    for k in range(nc):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    lz = np.empty(start[nc])
+    j = 0
+    for i in range(m):
+        if kind[i] == 2:
+            lz[fill[cid[i]]] = qz[i]
+            fill[cid[i]] += 1
+    for i in range(m):
+        if kind[i] == 1:
+            src[j] = i
+            z = qz[i]
+            zs[j] = z
+            best = -1e300
+            lim = z - cell
+            k = cid[i]
+            for t in range(start[k], start[k + 1]):
+                if best < lz[t] <= lim:
+                    best = lz[t]
+            if best > -1e300:
+                hit[j] = True
+                z_land[j] = best
+            j += 1
+    return src, zs, z_land, hit
+
+
+@njit
+def contact_area(normals, centroids, areas, u, zmin, c_bed, gap_mm):
+    """Projected area of the faces within ``contact_angle`` of facing straight down
+    (``-n.u >= c_bed``) and with their centroid within ``gap_mm`` of the bed."""
+    ux, uy, uz = u[0], u[1], u[2]
+    total = 0.0
+    for i in range(normals.shape[0]):
+        d = -(normals[i, 0] * ux + normals[i, 1] * uy + normals[i, 2] * uz)
+        if d >= c_bed:
+            z = centroids[i, 0] * ux + centroids[i, 1] * uy + centroids[i, 2] * uz - zmin
+            if z <= gap_mm:
+                total += areas[i] * d
+    return total
 
 
 def voxelize(tri_rot: np.ndarray, pixel: float, dz: float) -> np.ndarray:
