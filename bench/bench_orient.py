@@ -180,6 +180,21 @@ def previous_robust(problem, up) -> float:
                  + 2e-3 * problem.total_area_mm2 * float(t["height_mm"][0]))
 
 
+def landing_60(problem, up) -> float:
+    """``robust`` as it was with 60 mm of column per mm^2 of landing (a value fitted to a G-code
+    measure that counted every de-retraction inside the support as support filament)."""
+    from formulations.orient.problem import INTERFACE_MM
+
+    t = problem.terms(np.asarray(up, float).reshape(1, 3), full=False)
+    support = t["landed_support_mm3"] + INTERFACE_MM * t["overhang_proj_mm2"] + 60.0 * t["on_part_mm2"]
+    return float(problem._with_footing(t, support)[0])
+
+
+#: the meshes the support costs were checked on while they were chosen (the rest is held out):
+#: every other one of the 11 scans in name order, and the three generated meshes
+TUNED = ("armadillo", "bunny", "cat", "dino2", "goathead", "spot", "critter", "lumpy", "mushroom")
+
+
 def solve_up(mesh, objective) -> tuple[np.ndarray, float, float]:
     from formulations.orient import OrientProblem
     from solvers import SolveOptions, get_solver
@@ -214,11 +229,13 @@ def bench_sphere(meshes: dict, n_dirs: int, use_slicer: bool, out_dir: Path, row
             y = np.array([prusa_support(mesh, u, Path(tdir), f"{name}_{i}") for i, u in enumerate(U)],
                          dtype=float)
             objs = {"previous robust": np.array([previous_robust(p, u) for u in U]),
+                    "robust, landing 60": np.array([landing_60(p, u) for u in U]),
                     "robust": p.evaluate_many(U), "support_area": ps.evaluate_many(U)}
             # the support estimates alone (no contact / footing penalty, no height term)
             t = p.terms(U)
             sl = [p.sliced_terms(u) for u in U]
             ests = {"previous robust": t["robust_support_mm3"],
+                    "robust, landing 60": p._landed_cost(t) + (60.0 - LANDING_MM) * t["on_part_mm2"],
                     "robust": p._landed_cost(t),
                     "support_area": np.array([d["sliced_support_mm3"] + INTERFACE_MM * d["sliced_overhang_mm2"]
                                               + LANDING_MM * d["sliced_on_part_mm2"] for d in sl])}
@@ -248,7 +265,8 @@ def plot_sphere(series: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, len(series), figsize=(5 * len(series), 8.4), squeeze=False)
-    marks = {"previous robust": ("x", "tab:red"), "robust": ("o", "tab:blue"),
+    marks = {"previous robust": ("x", "tab:red"), "robust, landing 60": ("s", "tab:orange"),
+             "robust": ("o", "tab:blue"),
              "support_area": ("^", "tab:green")}
     for col, (name, (y, objs, ests)) in enumerate(series.items()):
         for row, (what, vals) in enumerate((("objective", objs), ("support estimate", ests))):
@@ -271,13 +289,14 @@ def plot_sphere(series: dict, path: Path) -> None:
 
 # -- 2. the choices --------------------------------------------------------------------------------
 def bench_choice(meshes: dict, tweaker: Path | None, use_slicer: bool, rows: list) -> None:
-    methods = ["previous robust", "robust", "support_area"] + (["tweaker-3 -x"] if tweaker else [])
-    totals = {m: 0.0 for m in methods}
-    worst = {m: (0.0, "") for m in methods}
+    methods = ["previous robust", "robust, landing 60", "robust", "support_area"]
+    methods += ["tweaker-3 -x"] if tweaker else []
+    sup_by: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tdir:
         td = Path(tdir)
         for name, mesh in meshes.items():
             ups = {"previous robust": solve_up(mesh, previous_robust)[0],
+                   "robust, landing 60": solve_up(mesh, landing_60)[0],
                    "robust": solve_up(mesh, "robust")[0], "support_area": solve_up(mesh, "support_area")[0]}
             if tweaker:
                 u = tweaker_up(tweaker, mesh, td, name)
@@ -285,25 +304,37 @@ def bench_choice(meshes: dict, tweaker: Path | None, use_slicer: bool, rows: lis
                     ups["tweaker-3 -x"] = u
             sup = {k: (prusa_support(mesh, u, td, f"{name}_{i}") if use_slicer else None)
                    for i, (k, u) in enumerate(ups.items())}
+            sup_by[name] = sup
             ref = sup.get("tweaker-3 -x")
-            for k, v in sup.items():
-                if v is not None and (ref is not None or not tweaker):
-                    totals[k] += v
-                if v is not None and ref:
-                    worst[k] = max(worst[k], (v / ref, name))
             print(f"choice {name:12s} " + "  ".join(
                 f"{k} {'-' if v is None else f'{v:.0f}'}" for k, v in sup.items())
                 + ("" if not ref else "  (ratio to Tweaker-3: " + ", ".join(
                     f"{k} {v / ref:.2f}" for k, v in sup.items() if v is not None and k != "tweaker-3 -x") + ")"),
                 flush=True)
             rows.append({"bench": "orient-choice", "mesh": name, "faces": len(mesh.faces),
+                         "tuned": name in TUNED,
                          "ups": {k: list(map(float, u)) for k, u in ups.items()}, "prusa_support_mm": sup})
-    if use_slicer:
+    if not use_slicer:
+        return
+    groups = {"all": list(sup_by), "tuned": [n for n in sup_by if n in TUNED],
+              "held out": [n for n in sup_by if n not in TUNED]}
+    for group, names in groups.items():
+        if not names:
+            continue
+        # a part counts in a total only when every method has a measure for it
+        names = [n for n in names if all(sup_by[n].get(m) is not None for m in methods)]
+        totals = {m: sum(sup_by[n][m] for n in names) for m in methods}
         ref = totals.get("tweaker-3 -x")
-        print("choice totals (PrusaSlicer support filament, mm): " + ", ".join(
-            f"{k} {v:.0f}" + (f" ({v / ref:.3f}x Tweaker-3, worst part {worst[k][0]:.2f}x on {worst[k][1]})"
-                              if ref and k != "tweaker-3 -x" else "") for k, v in totals.items()), flush=True)
-        rows.append({"bench": "orient-choice-totals", **totals})
+        parts = []
+        for m in methods:
+            txt = f"{m} {totals[m]:.0f}"
+            if ref and m != "tweaker-3 -x":
+                worst = max((sup_by[n][m] / sup_by[n]["tweaker-3 -x"], n) for n in names)
+                txt += f" ({totals[m] / ref:.3f}x Tweaker-3, worst part {worst[0]:.2f}x on {worst[1]})"
+            parts.append(txt)
+        print(f"choice totals, {group} ({len(names)} parts; PrusaSlicer support filament, mm): "
+              + ", ".join(parts), flush=True)
+        rows.append({"bench": "orient-choice-totals", "group": group, "parts": names, **totals})
 
 
 # -- 3. time ---------------------------------------------------------------------------------------

@@ -47,7 +47,11 @@ and rank their final candidates with it; ``"thesis"`` = ``overhang_mm2``; ``"sup
 An earlier robust objective charged every column down to the bed and asked for
 ``min_contact_mm2`` of flat contact: on scanned, organic parts (no flat face) that forced poses
 standing on a small patch with tall support, where a slicer prints the part lying on its support
-for far less material.
+for far less material. A later one charged 60 mm of column per mm^2 of landing, fitted to a
+G-code measure that counted every de-retraction inside the support as support filament (support
+landing on the part is split into many small islands, each with its retraction): with the
+filament PrusaSlicer really extrudes, it put a scanned Chinese lion on its side with 1.27x the
+support of the pose it rejected.
 """
 
 from __future__ import annotations
@@ -74,17 +78,27 @@ OBJECTIVES = ("robust", "support_area", "thesis", "support", "contact", "height"
 #: objectives too slow to score every candidate: solvers screen with "robust" first
 EXPENSIVE_OBJECTIVES = ("support_area",)
 
-#: one mm^2 of projected overhang costs like a column this tall (a slicer's dense interface
-#: layers over a sparse base: PrusaSlicer's 3 solid interface layers vs its 2.5 mm base spacing)
-INTERFACE_MM = 2.0
-#: one mm^2 where a column lands on the part costs like a column this tall. Calibrated against
-#: PrusaSlicer 2.5 (45 deg threshold) over spheres of directions of a scanned bunny and armadillo:
-#: its support filament grows far faster with the landing area than the column and the bottom
-#: interface explain (rank correlation of the landed estimate 0.68 / 0.80 with 2 mm, 0.84 / 0.80
-#: with 60 mm), and with 2 mm a scanned moai stood upright with 2.5x PrusaSlicer's support of
-#: the pose chosen with 60 mm (a scanned koala stays on its head with either, 1.6x Tweaker-3's
-#: support); why PrusaSlicer pays that much is not established
-LANDING_MM = 60.0
+#: PrusaSlicer 2.5's defaults (0.4 mm nozzle) the support costs below are derived from: dense
+#: interface layers (``support_material_interface_layers``, ``..._interface_spacing`` = 0) between
+#: the support and the part, the base being lines ``support_material_spacing`` apart, of the
+#: default extrusion width (1.125 x the nozzle), at the job's 0.2 mm layers
+SLICER_INTERFACE_LAYERS = 3
+SLICER_LAYER_MM = 0.2
+SLICER_SUPPORT_SPACING_MM = 2.5
+SLICER_LINE_MM = 0.45
+#: one mm^2 of projected overhang costs like a column this tall: the interface layers hold
+#: ``spacing / line`` times the filament of base column of their height, which they replace:
+#: 3 x 0.2 x (2.5 / 0.45 - 1) = 2.7 mm. Measured with PrusaSlicer 2.5 over a sphere of directions
+#: of a scanned bunny: its interface filament is 2.0 mm^3 per mm^2 of estimated overhang, its base
+#: 0.72 mm^3 per mm^3 of estimated column: 2.8 mm of column.
+INTERFACE_MM = SLICER_INTERFACE_LAYERS * SLICER_LAYER_MM * (SLICER_SUPPORT_SPACING_MM / SLICER_LINE_MM - 1)
+#: one mm^2 where a column lands on the part costs like a column this tall: where its support
+#: stands on the part PrusaSlicer prints as many dense interface layers again
+#: (``support_material_bottom_interface_layers`` = -1, "as many as on top"), so the same cost as
+#: :data:`INTERFACE_MM` (a 30 x 30 mm cap over a plate: 1.23 mm^3 of bottom interface per mm^2
+#: against 1.36 on top). Otherwise support landing on the part is cheaper than support down to the
+#: bed: its column is shorter.
+LANDING_MM = INTERFACE_MM
 #: the surface samples of the landed estimate are about size / this apart, or further apart
 #: so that there are about SAMPLE_TARGET of them (the estimate's cost grows with their number)
 SAMPLES_PER_SIZE = 64
