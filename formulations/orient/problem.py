@@ -192,7 +192,7 @@ class OrientProblem:
     candidates: np.ndarray = field(init=False, repr=False, compare=False)
     contact_required_mm2: float = field(init=False, compare=False)
     samples: tuple = field(init=False, repr=False, compare=False)   # (points, normals, areas)
-    _transposed: tuple = field(init=False, repr=False, compare=False)  # normals.T, sample normals.T
+    _transposed: tuple = field(init=False, repr=False, compare=False)  # (normals.T,)
     sample_cell_mm: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -233,8 +233,7 @@ class OrientProblem:
         for arr in smp:
             arr.setflags(write=False)
         object.__setattr__(self, "samples", smp)
-        object.__setattr__(self, "_transposed", (np.ascontiguousarray(normals.T),
-                                                 np.ascontiguousarray(smp[1].T)))
+        object.__setattr__(self, "_transposed", (np.ascontiguousarray(normals.T),))
         object.__setattr__(self, "sample_cell_mm", CELL_SPACINGS * spacing)
         cands = self.candidate_directions()
         cands.setflags(write=False)

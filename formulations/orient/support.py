@@ -3,8 +3,8 @@
 Two estimates, both for one up direction ``u`` (unit, mesh frame) of a mesh:
 
 :func:`landed_support`
-    the mesh estimate, vectorised (a few ms at 30k faces). The surface is sampled once
-    (:func:`surface_samples`: face centroids, large faces split into sub-triangles). For a
+    the mesh estimate, a compiled kernel (about 0.5 ms a direction at 30k faces). The surface
+    is sampled once (:func:`surface_samples`: face centroids, large faces split). For a
     direction, every sample on a face that faces down steeply enough is a *source*; its support
     column goes straight down to the highest up-facing sample below it in the same cell of a
     grid perpendicular to ``u`` (the part itself), or to the bed when there is none. It returns
