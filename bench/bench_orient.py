@@ -8,10 +8,12 @@ Three parts, every part scaled to a 40 mm largest extent:
    required), ``robust`` as it was with 60 mm of column per mm^2 of landing on the part, the
    current ``robust`` (columns land on the part, interface and landing costs derived from the
    slicer's settings, footing) and ``support_area`` (sliced). ``--sphere all|NAME,...`` picks the
-   meshes (default: three of critter, moai, armadillo, bunny). Spearman's rank correlation per mesh and a scatter plot
-   ``orient_sphere.png`` in the output folder (objective / its median vs support filament).
+   meshes (default: three of critter, moai, armadillo, bunny). Spearman's rank correlation per
+   mesh and a scatter plot ``orient_sphere.png`` in the output folder (objective / its median vs
+   support filament).
 2. ``choice``: the support filament of the pose each method chooses: ``sampled`` with the
-   previous robust objective, with ``robust``, with ``support_area``, and Tweaker-3's ``-x``
+   previous robust objective, with ``robust`` with landing 60 mm, with ``robust``, with
+   ``support_area``, and Tweaker-3's ``-x``
    mode when a checkout of it is found (``TWEAKER3_DIR`` or ``--tweaker DIR``, the folder
    holding ``Tweaker.py``; it is run as a separate program, never imported). Ratios against
    Tweaker-3 per part and for the totals: of every part, of the meshes the costs were checked on
