@@ -48,10 +48,10 @@ An earlier robust objective charged every column down to the bed and asked for
 ``min_contact_mm2`` of flat contact: on scanned, organic parts (no flat face) that forced poses
 standing on a small patch with tall support, where a slicer prints the part lying on its support
 for far less material. A later one charged 60 mm of column per mm^2 of landing, fitted to a
-G-code measure that counted every de-retraction inside the support as support filament (support
-landing on the part is split into many small islands, each with its retraction): with the
-filament PrusaSlicer really extrudes, it put a scanned Chinese lion on its side with 1.27x the
-support of the pose it rejected.
+G-code measure that counted every de-retraction inside the support as support filament (most
+likely: support landing on the part is split into many small islands, each with its
+retraction): with the filament PrusaSlicer really extrudes, it put a scanned Chinese lion on
+its side with 1.27x Tweaker-3's support.
 """
 
 from __future__ import annotations
