@@ -116,7 +116,8 @@ def _signatures() -> dict[str, int]:
 
 def test_warmup_compiles_what_real_calls_use():
     """`hybridfab warmup` (run by make after the install) leaves nothing to compile on first
-    use: after it, a real two_opt solve, the plan's tour evaluator and a G-code estimate add no
+    use: after it, a real two_opt solve, the plan's tour evaluator, a G-code estimate and an
+    orientation add no
     compiled signature to any kernel."""
     from formulations.tsp import TourProblem
     from formulations.tsp.fast import shortest_tour
@@ -137,6 +138,12 @@ def test_warmup_compiles_what_real_calls_use():
         shortest_tour(rng.random((n, n)) * 10)
     for path in sorted((REPO / "tests" / "data" / "gcode").glob("*.gcode"))[:3]:
         estimate_file(path)
+    import trimesh
+
+    from hybridfab.additive.orient import orient_part
+    from hybridfab.config.job import OrientSection
+
+    orient_part(trimesh.creation.cylinder(radius=8.0, height=30.0, sections=24), "auto", OrientSection())
     after = _signatures()
     new = {k: after[k] - before.get(k, 0) for k in after if after[k] != before.get(k, 0)}
     assert not new, f"compiled on first use, after the warm-up: {new}"

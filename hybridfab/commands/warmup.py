@@ -46,9 +46,18 @@ def steps():
         from hybridfab.gcode.parser import parse_gcode
         estimate_parsed(parse_gcode(_TOY_GCODE))
 
+    def orient_support():
+        import trimesh
+
+        from hybridfab.additive.orient import orient_part
+        from hybridfab.config.job import OrientSection
+
+        orient_part(trimesh.creation.icosphere(subdivisions=1, radius=10.0), "auto", OrientSection())
+
     return [("TSP evaluator (Held-Karp, nearest neighbour, 2-opt)", tsp_fast),
             ("TSP local search (2-opt, Or-opt, kicks)", tsp_local_search),
-            ("G-code motion planner", gcode_planner)]
+            ("G-code motion planner", gcode_planner),
+            ("orientation support estimate (landing search, bed contact)", orient_support)]
 
 
 def run(args) -> int:
