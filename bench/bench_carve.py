@@ -104,8 +104,7 @@ def mapping_speed(n_points: int = 20_000, repeats: int = 5) -> dict:
         tri, bary = mesh.locate(q)
         fv = patch.faces[tri]
         np.einsum("ni,nij->nj", bary, patch.vertices[fv])
-        nrm = np.einsum("ni,nij->nj", bary, patch.normals[fv])
-        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        patch.axis_at(tri, bary)
         best_locate = min(best_locate, time.perf_counter() - t0)
     t0 = time.perf_counter()
     PlaneMesh.build(patch.uv, patch.faces)

@@ -141,11 +141,13 @@ class _BedFrame:
         return dataclasses.replace(m, points=self.back_points(m.points), normals=self.back_dirs(m.normals))
 
     def back_patch(self, p):
-        from hybridfab.subtractive.patch import Patch
+        import dataclasses
 
-        return Patch(self.back_points(p.vertices), p.faces, self.back_dirs(p.normals), p.mesh_faces,
-                     self.back_points(p.point[None])[0], p.face, self.back_dirs(p.normal[None])[0], p.uv,
-                     p.flatten, list(p.notes))
+        cn = None if p.corner_normals is None else self.back_dirs(p.corner_normals)
+        return dataclasses.replace(p, vertices=self.back_points(p.vertices), normals=self.back_dirs(p.normals),
+                                   point=self.back_points(p.point[None])[0],
+                                   normal=self.back_dirs(p.normal[None])[0], notes=list(p.notes),
+                                   corner_normals=cn)
 
 
 def _check_solver_names(job: CarveJob) -> None:

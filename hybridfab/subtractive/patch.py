@@ -4,9 +4,13 @@ Reachable faces are those whose outward normal lies within the head's tilt range
 thesis keeps n_z > 0, i.e. a tilt range of 90 deg). The patch is the edge-connected component
 of reachable faces that contains the placement point, optionally trimmed to a radius around it
 (a smaller patch flattens with less distortion on doubly-curved parts). It is flattened by the
-flatten stage (:func:`solvers.solve_with_chain`) and carries angle-weighted vertex normals from
-the reachable faces (interpolating them is ~50x closer to the true normal than the face normal
-on a 1 mm mesh).
+flatten stage (:func:`solvers.solve_with_chain`) and carries the tool axis at each face's
+corners: the angle-weighted normals of the reachable faces round that corner's vertex that lie
+within :data:`CREASE_DEG` of the face's own normal (interpolating them is ~50x closer to the true
+normal than the face normal on a 1 mm mesh). Normals are split at sharp edges: a flat face next
+to a chamfer or a wall keeps its own normal at every corner, so the axis on a flat top is the
+plane's normal however the top is triangulated (one fan, rings, two triangles), while on a smooth
+surface the corners of neighbouring faces share one normal and the axis varies continuously.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ class Patch:
     vertices : (n, 3) float, mm (part frame); faces : (m, 3) int; normals : (n, 3) unit vertex
     normals; uv : (n, 2) float, mm, flattened (None until flattened); mesh_faces : (m,) int --
     index of each face in the source mesh; point : (3,) placement point on the surface;
-    face : int -- patch face containing it; normal : (3,) surface normal there.
+    face : int -- patch face containing it; normal : (3,) surface normal there;
+    corner_normals : (m, 3, 3) unit normal at each face's corners, split at sharp edges
+    (:func:`corner_normals`; None: the vertex normals). :meth:`axis_at` interpolates them.
     """
 
     vertices: np.ndarray
@@ -39,10 +45,19 @@ class Patch:
     uv: np.ndarray | None = None
     flatten: dict = field(default_factory=dict)   # the flattening Result (to_dict) + attempts
     notes: list = field(default_factory=list)
+    corner_normals: np.ndarray | None = None
 
     def with_uv(self, uv: np.ndarray, flatten: dict) -> Patch:
-        return Patch(self.vertices, self.faces, self.normals, self.mesh_faces, self.point, self.face,
-                     self.normal, np.asarray(uv, float), flatten, list(self.notes))
+        import dataclasses
+
+        return dataclasses.replace(self, uv=np.asarray(uv, float), flatten=flatten, notes=list(self.notes))
+
+    def axis_at(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """Unit surface normals (N, 3) at points given by patch face ``tri`` (N,) and barycentric
+        coordinates ``bary`` (N, 3): the blend of that face's corner normals."""
+        cn = self.normals[self.faces] if self.corner_normals is None else self.corner_normals
+        n = np.einsum("ni,nij->nj", np.asarray(bary, float), cn[np.asarray(tri)])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
 #: margin of the default patch around the logo's circumscribed circle (mm)
@@ -78,6 +93,56 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
         np.add.at(out, faces[:, k], fn * ang[:, None])
     norm = np.linalg.norm(out, axis=1, keepdims=True)
     return np.divide(out, norm, out=np.zeros_like(out), where=norm > 0)
+
+
+#: normals of faces meeting at a vertex at more than this angle are not blended (a sharp edge:
+#: a 45 deg chamfer, a wall); smooth meshes meet at far less (a 64-sided cylinder: 5.6 deg)
+CREASE_DEG = 30.0
+
+
+def corner_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Interior angle (m, 3), rad, of each face at each of its corners."""
+    v = vertices[faces]
+    out = np.empty(faces.shape, float)
+    for k in range(3):
+        e1 = v[:, (k + 1) % 3] - v[:, k]
+        e2 = v[:, (k + 2) % 3] - v[:, k]
+        cos = np.sum(e1 * e2, 1) / np.maximum(np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1), 1e-300)
+        out[:, k] = np.arccos(np.clip(cos, -1, 1))
+    return out
+
+
+def corner_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = CREASE_DEG) -> np.ndarray:
+    """Unit normal (m, 3, 3) at each face's corners: the angle-weighted mean of the normals of
+    the faces round that vertex whose normal is within ``crease_deg`` of this face's normal
+    (the face itself always counts, so a corner never gets a zero normal)."""
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    m = len(f)
+    fn = face_normals(v, f)
+    vert = f.ravel()
+    face = np.repeat(np.arange(m), 3)
+    w = corner_angles(v, f).ravel()
+    order = np.argsort(vert, kind="stable")
+    vs, fs, ws = vert[order], face[order], w[order]
+    first = np.r_[True, vs[1:] != vs[:-1]]
+    start = np.flatnonzero(first)
+    size = np.diff(np.r_[start, len(vs)])
+    grp = np.cumsum(first) - 1
+    s, d = start[grp], size[grp]                    # each sorted corner's vertex group
+    ii = np.repeat(np.arange(len(vs)), d)
+    off = np.arange(len(ii)) - np.repeat(np.cumsum(d) - d, d)
+    jj = s[ii] + off
+    fi, fj = fs[ii], fs[jj]
+    keep = np.sum(fn[fi] * fn[fj], axis=1) >= math.cos(math.radians(crease_deg))
+    acc = np.zeros((len(vs), 3))
+    np.add.at(acc, ii[keep], fn[fj[keep]] * ws[jj[keep], None])
+    out = np.empty_like(acc)
+    out[order] = acc
+    out = out.reshape(m, 3, 3)
+    norm = np.linalg.norm(out, axis=2, keepdims=True)
+    flat = np.broadcast_to(fn[:, None, :], out.shape)
+    return np.where(norm > 1e-12, out / np.maximum(norm, 1e-300), flat)
 
 
 def reachable_mask(vertices: np.ndarray, faces: np.ndarray, tilt_max_deg: float) -> np.ndarray:
@@ -201,13 +266,15 @@ def extract_patch(vertices, faces, at, tilt_max_deg: float, radius_mm: float | N
     used, inv = np.unique(f[ids], return_inverse=True)
     pf = inv.reshape(-1, 3)
     normals_all = vertex_normals(v, f[reach])
+    row = np.cumsum(reach) - 1                       # face index -> row of f[reach]
+    corners = corner_normals(v, f[reach])[row[ids]]
     pv = v[used]
     pn = normals_all[used]
     local = int(np.flatnonzero(ids == face)[0])
     bary = barycentric_3d(pv[pf[local]], point)
-    n0 = bary @ pn[pf[local]]
+    n0 = bary @ corners[local]
     n0 = n0 / np.linalg.norm(n0)
-    return Patch(pv, pf, pn, ids, point, local, n0, notes=notes)
+    return Patch(pv, pf, pn, ids, point, local, n0, notes=notes, corner_normals=corners)
 
 
 def barycentric_3d(tri: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -5,7 +5,8 @@ the placement point's image, rotated by the in-plane angle from the surface's +X
 each segment is split where it crosses a triangle edge of the flattened mesh (so that every
 segment lies in one triangle), each point's triangle is found with a KD-tree over triangle
 centroids plus a vectorised barycentric test, and the point is mapped back with its barycentric
-coordinates to the 3D triangle; its tool axis is the barycentric blend of the vertex normals.
+coordinates to the 3D triangle; its tool axis is the barycentric blend of the triangle's corner
+normals (vertex normals split at sharp edges: :func:`hybridfab.subtractive.patch.corner_normals`).
 
 Orthogonal projection (the baseline): the same steps with the mesh's own XY coordinates as
 the plane, i.e. the logo dropped straight down onto the surface.
@@ -268,8 +269,7 @@ def map_paths(polylines: list, patch, plane_xy: np.ndarray, placement: Placement
                         f"move it (--at) or use a machine with more tilt")
     f = patch.faces[tri]
     pts = np.einsum("ni,nij->nj", bary, patch.vertices[f])
-    nrm = np.einsum("ni,nij->nj", bary, patch.normals[f])
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    nrm = patch.axis_at(tri, bary)
     return MappedPath(method, logo2, pts, nrm, tri, path)
 
 
