@@ -105,7 +105,8 @@ def carve_placed(cjob, printed, progress=None):
 def carving_poses(spec, prepared, machine):
     """Tool tips and axes a part's carvings may take, in the oriented part's frame before packing
     (the prepared part's rotation, standing on z = 0): the reachable surface patch under each
-    carving, vertices and normals, (tips (n, 3), axes (n, 3)). For the layout's head room."""
+    carving, its faces' corners and the tool axis there (split at sharp edges, as the carving's
+    axis), (tips (n, 3), axes (n, 3)). For the layout's head room."""
     from hybridfab.subtractive.carve import _BedFrame
     from hybridfab.subtractive.image import load_paths
     from hybridfab.subtractive.patch import default_radius_mm, extract_patch
@@ -129,8 +130,9 @@ def carving_poses(spec, prepared, machine):
         at = None if job.at is None else frame.to_bed(np.asarray(job.at, float)[None])[0]
         radius = job.patch_radius_mm if job.patch_radius_mm is not None else 1.5 * default_radius_mm(logo.size_mm)
         patch = extract_patch(v, np.asarray(mesh.faces), at, machine.subtractive.tilt_max_deg, radius or None)
-        tips.append(patch.vertices)
-        axes.append(patch.normals)
+        t, a = patch.corner_poses()
+        tips.append(t)
+        axes.append(a)
     return np.vstack(tips), np.vstack(axes)
 
 

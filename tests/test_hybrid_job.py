@@ -46,9 +46,9 @@ tsp_solver = "circuit"
 
 
 def tag_mesh(radius: float = 10.0, height: float = 3.0) -> trimesh.Trimesh:
-    """A round tag with a flat top (rings keep its vertex normals vertical) and a small chamfer."""
-    top = [[r, height] for r in np.r_[np.arange(radius - 1.2, 0, -2.0), 0.0]]
-    profile = np.array([[0, 0], [radius, 0], [radius, height - 0.5], [radius - 0.5, height]] + top, float)
+    """A round tag with a small chamfer round its flat top; the top is one triangle fan (the
+    chamfer's faces must not tilt the tool on it: the head check would find the shank in the part)."""
+    profile = np.array([[0, 0], [radius, 0], [radius, height - 0.5], [radius - 0.5, height], [0, height]], float)
     return trimesh.creation.revolve(profile, sections=48)
 
 
@@ -262,6 +262,16 @@ def test_outputs_exist_and_agree(planned):
     assert h["total_s"] == pytest.approx(run["total_s"])
     assert h["print_s"] == pytest.approx(plan["total_time_s"])
     assert h["carve_s"] == pytest.approx(sum(c["time_s"] for c in h["carvings"]))
+
+
+def test_flat_fan_top_is_carved_upright(planned):
+    """The tag's flat top is one triangle fan next to a chamfer: the tool stays vertical on it
+    (the chamfer's faces must not tilt the interpolated axis)."""
+    h = json.loads((planned / "plan.json").read_text())["hybrid"]
+    for c in h["carvings"]:
+        rows = np.genfromtxt(planned / c["path_csv"], delimiter=",", names=True)
+        axis = np.c_[rows["nx"], rows["ny"], rows["nz"]]
+        assert np.abs(axis - [0, 0, 1]).max() < 1e-6
 
 
 def test_the_run_list_is_what_stream_reads(planned, capsys):

@@ -21,11 +21,8 @@ def make_parts() -> None:
     dome = dome.slice_plane([0, 0, 13.0], [0, 0, 1.0], cap=True)
     dome.apply_translation([0.0, 0.0, -13.0])
     dome.export(HERE / "dome.stl")
-    # a tag: a cylinder with a 1 mm chamfer on top (a revolved profile)
-    # (rings across the flat top keep its vertex normals vertical up to the chamfer: the carving's
-    # tool axis follows the interpolated normals)
-    top = [[r, 4.0] for r in (10.8, 10, 8, 6, 4, 2, 0)]
-    profile = np.array([[0, 0], [12, 0], [12, 3], [11, 4]] + top, float)
+    # a tag: a cylinder with a 1 mm chamfer on top (a revolved profile; its flat top is one fan)
+    profile = np.array([[0, 0], [12, 0], [12, 3], [11, 4], [0, 4]], float)
     tag = trimesh.creation.revolve(profile, sections=64)
     tag.export(HERE / "tag.stl")
 

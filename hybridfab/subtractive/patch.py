@@ -52,6 +52,13 @@ class Patch:
 
         return dataclasses.replace(self, uv=np.asarray(uv, float), flatten=flatten, notes=list(self.notes))
 
+    def corner_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every distinct (vertex, corner normal) pair of the patch: (points (k, 3), axes (k, 3))."""
+        cn = self.normals[self.faces] if self.corner_normals is None else self.corner_normals
+        both = np.c_[self.vertices[self.faces].reshape(-1, 3), cn.reshape(-1, 3)]
+        both = np.unique(both, axis=0)
+        return both[:, :3], both[:, 3:]
+
     def axis_at(self, tri: np.ndarray, bary: np.ndarray) -> np.ndarray:
         """Unit surface normals (N, 3) at points given by patch face ``tri`` (N,) and barycentric
         coordinates ``bary`` (N, 3): the blend of that face's corner normals."""
