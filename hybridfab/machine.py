@@ -222,9 +222,17 @@ class Subtractive:
     joint_min_mm: tuple[float, float, float] | None = None
     joint_max_mm: tuple[float, float, float] | None = None
     bodies: HeadBodies = HeadBodies()          # [subtractive.bodies]: tool, holder, spindle
+    # the rotary axes' limits, (theta_y, theta_z) i.e. the words of rotary_axes: the estimator
+    # times every move so that each rotary axis stays within them, as a controller does
+    rotary_feed_deg_s: tuple[float, float] = (90.0, 180.0)
+    rotary_accel_deg_s2: tuple[float, float] = (360.0, 720.0)
 
     def __post_init__(self):
         _require(self, ("feed_carve_mm_min", "feed_plunge_mm_min", "feed_travel_mm_min"), positive=True)
+        for key in ("rotary_feed_deg_s", "rotary_accel_deg_s2"):
+            vals = getattr(self, key)
+            if len(vals) != 2 or not all(math.isfinite(v) and v > 0 for v in vals):
+                raise ValueError(f"{key} must be two positive numbers (theta_y, theta_z), got {list(vals)}")
         _require(self, ("safe_height_mm", "spindle_rpm"), positive=False)
         if not 0 < self.tilt_max_deg <= 180:
             raise ValueError(f"tilt_max_deg must be in (0, 180], got {self.tilt_max_deg}")

@@ -51,7 +51,8 @@ def test_estimate_of_g93_moves_is_at_least_their_commanded_time(moves):
 def test_a_rotary_only_move_takes_its_commanded_time():
     p = parse_gcode(_program(["G0 X200 Y200 Z-50", "G1 X200 Y200 Z-50 C90 F6"]))   # 10 s turning C
     est = estimate_parsed(p, load_machine("hybrid-gantry"))
-    assert est.row_time_s[np.flatnonzero(p.moves.is_motion)[-1]] == pytest.approx(10.0)
+    # commanded 10 s (C at 9 deg/s), plus C's ramps up and down at 720 deg/s^2
+    assert est.row_time_s[np.flatnonzero(p.moves.is_motion)[-1]] == pytest.approx(10.0 + 9 / 720)
 
 
 def test_g93_g1_without_f_is_unreadable():
@@ -93,3 +94,65 @@ def test_verify_refuses_a_5_axis_program_on_a_machine_without_a_head(tmp_path, c
 def test_a_marlin_file_is_not_5_axis():
     p = parse_gcode("G21\nG90\nM83\nG1 X10 Y10 F3000\nG1 X20 Y20 E1\n")
     assert not p.five_axis and p.move_time_s is None
+
+
+# -- rotary axes within the profile's limits ([subtractive] rotary_feed_deg_s, rotary_accel_deg_s2)
+
+def _rotary_time(moves: list[str], machine="hybrid-gantry", head=None) -> float:
+    p = parse_gcode("\n".join((head or HEAD) + ["G0 X200 Y200 Z-50 B0 C0"] + moves + ["M5", "G94", "M2"]) + "\n")
+    est = estimate_parsed(p, load_machine(machine))
+    mv = np.flatnonzero(p.moves.is_motion)
+    return float(est.row_time_s[mv[1:]].sum())
+
+
+def test_hybrid_gantry_has_rotary_limits():
+    sub = load_machine("hybrid-gantry").subtractive
+    assert sub.rotary_feed_deg_s == (90.0, 180.0) and sub.rotary_accel_deg_s2 == (360.0, 720.0)
+
+
+@pytest.mark.parametrize("move", ["G0 X200 Y200 Z-50 B90 C0",          # a rapid (G93 mode)
+                                  "G1 X200 Y200 Z-50 B90 C0 F6000"])  # commanded 0.01 s
+def test_a_pure_b_move_of_90_deg_takes_90_over_its_rate_plus_the_ramps(move):
+    v, a = 90.0, 360.0                                            # hybrid-gantry's B limits
+    assert _rotary_time([move]) == pytest.approx(90 / v + v / a)  # 1.25 s
+
+
+def test_a_short_rotary_move_never_reaches_full_speed():
+    assert _rotary_time(["G0 X200 Y200 Z-50 B10 C0"]) == pytest.approx(2 * (10 / 360) ** 0.5)
+
+
+def test_the_slower_axis_sets_the_time_and_commanded_time_is_the_floor():
+    # B 90 deg (1.25 s) and C 90 deg (0.5 + 0.25 = 0.75 s) together: B's time
+    assert _rotary_time(["G0 X200 Y200 Z-50 B90 C90"]) == pytest.approx(1.25)
+    # G93 F6: 10 s commanded, the axis turns at 9 deg/s and ramps up and down (9/360 s)
+    assert _rotary_time(["G1 X200 Y200 Z-50 B90 C0 F6"]) == pytest.approx(10 + 9 / 360)
+
+
+def test_a_run_of_small_steps_cruises_at_the_axis_speed():
+    steps = [f"G0 X200 Y200 Z-50 B{k} C0" for k in range(1, 91)]
+    assert _rotary_time(steps) == pytest.approx(90 / 90 + 90 / 360)
+    back = steps + [f"G0 X200 Y200 Z-50 B{90 - k} C0" for k in range(1, 91)]   # turns back: stops
+    assert _rotary_time(back) == pytest.approx(2 * 1.25)
+
+
+def test_g94_rotary_only_feed_is_degrees_per_minute():
+    head = ["G21", "G90", "G17", "G94", "M3 S12000"]
+    # F600 deg/min = 10 deg/s: 9 s, plus the ramps at 10 deg/s
+    assert _rotary_time(["G1 X200 Y200 Z-50 B90 C0 F600"], head=head) == pytest.approx(9 + 10 / 360)
+
+
+def test_rotary_limits_are_checked_on_load(tmp_path):
+    from importlib.resources import files
+
+    from hybridfab.errors import UserError
+
+    text = (files("hybridfab") / "profiles" / "hybrid-gantry.toml").read_text()
+    p = tmp_path / "m.toml"
+    p.write_text(text.replace("rotary_feed_deg_s = [90, 180]", "rotary_feed_deg_s = [90, 0]"))
+    with pytest.raises(UserError, match="rotary_feed_deg_s must be two positive numbers"):
+        load_machine(p)
+
+
+def test_g94_moves_keep_their_rotary_positions():
+    p = parse_gcode("G21\nG90\nG94\nG0 X200 Y200 Z-50 B0 C0\nG1 X200 Y200 Z-50 B90 C0 F600\nG1 X210 C30\nM2\n")
+    assert np.allclose(p.rotary_deg[np.flatnonzero(p.moves.is_motion)], [[0, 0, 0], [0, 90, 0], [0, 90, 30]])

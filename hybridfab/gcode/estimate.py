@@ -392,28 +392,90 @@ def estimate_parsed(parsed: ParsedGCode, machine=None, *, use_file_limits: bool 
                          min_layer_time_s=machine.cooling.min_layer_time_s if cooling else None,
                          min_print_speed_mm_s=machine.cooling.min_print_speed_mm_s, lookahead=lookahead,
                          engine=engine)
+    rotary = rotary_limits(machine) if parsed.rotary_deg is not None else None
     if parsed.move_time_s is not None:
-        _inverse_time(est, parsed)
+        _five_axis_floor(est, parsed, rotary)
     est.limits_source = source
     est.limits = {"max_feed_mm_s": base.max_feed_mm_s, "max_accel_mm_s2": base.max_accel_mm_s2,
                   "jerk_mm_s": base.jerk_mm_s, "accel_print_mm_s2": base.accel_print_mm_s2,
                   "accel_travel_mm_s2": base.accel_travel_mm_s2, "accel_retract_mm_s2": base.accel_retract_mm_s2,
                   "corner_model": base.corner_model, "lookahead": lookahead}
+    if rotary is not None:
+        est.limits["rotary"] = {w: {"max_feed_deg_s": v, "max_accel_deg_s2": a} for w, (v, a) in rotary.items()}
     est.reference_s = parsed.estimated_time_s
     return est
 
 
-def _inverse_time(est: Estimate, parsed: ParsedGCode) -> None:
-    """G93 moves last 1 / F minutes: the parser gave them the feed that takes that long, and
-    here a row the planner timed shorter (a rotary-only move has no X/Y/Z length; acceleration
-    is accounted already) is given its commanded duration. Rows are timed, then totals."""
+def rotary_limits(machine) -> dict | None:
+    """{word: (max speed deg/s, max acceleration deg/s^2)} of the profile's rotary axes (the
+    ``[subtractive]`` table's ``rotary_axes``, ``rotary_feed_deg_s``, ``rotary_accel_deg_s2``),
+    or None for a profile without a subtractive head."""
+    sub = getattr(machine, "subtractive", None)
+    if sub is None:
+        return None
+    return {w.upper(): (float(v), float(a))
+            for w, v, a in zip(sub.rotary_axes, sub.rotary_feed_deg_s, sub.rotary_accel_deg_s2)}
+
+
+def trapezoid_s(distance, v_max, a_max):
+    """Time (s) to move ``distance`` from rest to rest at up to ``v_max`` and ``a_max``."""
+    d = np.abs(np.asarray(distance, float))
+    full = d >= v_max * v_max / a_max
+    return np.where(full, d / v_max + v_max / a_max, 2.0 * np.sqrt(d / a_max))
+
+
+def rotary_floor_s(delta_deg: np.ndarray, row_s: np.ndarray, v_max: float, a_max: float) -> np.ndarray:
+    """The shortest time (N,) each row can take for one rotary axis turning ``delta_deg`` (N,)
+    in it, given the rows' times so far ``row_s`` (N,).
+
+    The axis turns a row at ``u = |delta| / max(row_s, |delta| / v_max)``, never faster than
+    ``v_max``. A run is a stretch of consecutive rows turning it the same way (a row that does
+    not turn it, or turns it back, ends the run: the axis stops there). The run's first row
+    speeds the axis up from rest and its last slows it to rest, each ``u / (2 a_max)`` longer
+    than turning at ``u`` throughout; a run of one row is a move from rest to rest (a 90 deg
+    move alone at full speed: ``90 / v_max + v_max / a_max``; :func:`trapezoid_s`). A controller
+    with look-ahead blends the rows of a run the same way."""
+    d = np.asarray(delta_deg, float)
+    ad = np.abs(d)
+    moving = ad > 1e-12
+    sign = np.where(moving, np.sign(d), 0.0)
+    cruise = np.where(moving, np.maximum(ad / v_max, row_s), 0.0)
+    u = np.divide(ad, cruise, out=np.zeros_like(ad), where=cruise > 0)
+    prev = np.r_[0.0, sign[:-1]]
+    nxt = np.r_[sign[1:], 0.0]
+    ends = ((prev != sign).astype(float) + (nxt != sign).astype(float)) * moving
+    floor = cruise + ends * u / (2.0 * a_max)
+    alone = (ends == 2) & (cruise * cruise * a_max < ad)     # too short to reach u: a triangle
+    return np.where(alone, 2.0 * np.sqrt(ad / a_max), floor)
+
+
+def _five_axis_floor(est: Estimate, parsed: ParsedGCode, rotary: dict | None) -> None:
+    """The times of an RS274/NGC 5-axis program's rows, as a controller runs them: no row is
+    shorter than the planner's X/Y/Z(E) time, its G93 commanded duration (1 / F minutes), the
+    time every rotary axis needs within its profile limits (:func:`rotary_floor_s`), or, for a
+    G1 turning only rotary axes in G94 mode, its rotary length at F (degrees per minute, as
+    LinuxCNC reads F on a rotary-only move). Rows are timed, then totals."""
     t = parsed.move_time_s
-    sel = np.isfinite(t)
+    rows = est.row_time_s
+    floor = np.where(np.isfinite(t), t, 0.0)
+    m = parsed.moves
+    if rotary:
+        rot = np.asarray(parsed.rotary_deg, float)
+        drot = np.diff(np.vstack([np.zeros((1, 3)), rot]), axis=0)
+        g94 = ~np.isfinite(t) & (m.code == "G1")
+        xyz = np.linalg.norm(m.end - m.start, axis=1)
+        pure = g94 & (xyz == 0) & np.any(drot != 0, axis=1) & (m.feed_mm_s > 0)
+        if pure.any():
+            floor[pure] = np.maximum(floor[pure], np.linalg.norm(drot[pure], axis=1) / m.feed_mm_s[pure])
+        base = np.maximum(rows, floor)
+        for k, word in enumerate("ABC"):
+            if word in rotary and np.any(drot[:, k] != 0):
+                floor = np.maximum(floor, rotary_floor_s(drot[:, k], base, *rotary[word]))
+    sel = floor > rows
     if not sel.any():
         return
-    rows = est.row_time_s
     add = np.zeros(len(rows))
-    add[sel] = np.maximum(t[sel] - rows[sel], 0.0)
+    add[sel] = floor[sel] - rows[sel]
     est.row_time_s = rows + add
     extra = float(add.sum())
     is_print = parsed.moves.kind == Kind.PRINT

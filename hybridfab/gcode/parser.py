@@ -390,6 +390,8 @@ class _Parser:
         # add_row inlined: this is the line most files are made of
         self.rows.append((i, _classify(start, end, de), start, end, de, self.e_pos, self.feed * self.feed_factor,
                           0.0, self.part, self.layer, self.feat, self.width, self.height, -1, g))
+        if self.five_axis:       # G94 moves of a 5-axis program: their rotary positions too
+            self.extra.append((len(self.rows) - 1, *self.rot, math.nan))
 
     # -- RS274/NGC 5-axis moves ----------------------------------------------------------------
 
