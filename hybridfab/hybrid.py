@@ -95,11 +95,12 @@ def carvings_of(job, layout, plan_json: Path) -> list[Carving]:
 
 def carve_placed(cjob, printed, progress=None):
     """The carve pipeline on one placed part. ``printed``: the part's PartToolpath as sliced and
-    placed (bed frame), for the as-printed surface."""
+    placed (bed frame), for the as-printed surface. The head is not checked here: the plan
+    checks each program as it writes it (:func:`head_check`, the .ngc's own line numbers)."""
     from hybridfab.subtractive.carve import run_job
 
     # as-printed surface: surface=as_printed_mesh(printed), printed=<part's PartToolpath>
-    return run_job(cjob, progress)
+    return run_job(cjob, progress, head_check=False)
 
 
 def carving_poses(spec, prepared, machine):

@@ -397,6 +397,10 @@ def test_a_carving_next_to_a_tall_neighbour_is_refused(tmp_path, capsys):
     line = err.splitlines()[-1]
     assert line.startswith("hybridfab: error: carving tag-1-1: unsafe program not written: line ")
     assert "'tower#1'" in line and any(b in line for b in ("holder", "spindle"))
+    # checked once, by the plan, on the program as it would be written (the .ngc's own lines,
+    # with the switch code and the move from where printing ended): the message says which part
+    assert err.count("unsafe") == 1
+    assert "(the carving)" in line or "(the move from the previous carving)" in line
     assert not (tmp_path / "out" / "carve").exists() and not (tmp_path / "out" / "run.json").exists()
 
 
@@ -502,3 +506,29 @@ def test_layout_says_it_does_not_carve(tmp_path, capsys):
     assert run_cli(["layout", p, "--out", tmp_path / "out", "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "the job's 2 carving(s) ([[parts.carve]]) are not cut by 'hybridfab layout'" in err
+
+
+def test_plan_checks_the_head_once_per_program(tmp_path, monkeypatch):
+    """The carve pipeline does not check the head inside the plan (the plan checks the program
+    it writes, once); ``hybridfab carve`` keeps its own check."""
+    import hybridfab.gcode.head_collision as hc
+
+    calls = []
+    real = hc.check_program
+
+    def counting(parsed, *a, **k):
+        calls.append(len(parsed.moves))
+        return real(parsed, *a, **k)
+
+    monkeypatch.setattr(hc, "check_program", counting)
+    p = write_job(tmp_path, '[[parts]]\nmesh = "tag.stl"\ncopies = 2\norient = "keep"\n[[parts.carve]]\n'
+                            'text = "{copy}"\nheight_mm = 3\nat = [0, 0, 3]\n' + FAST)
+    assert run_cli(["plan", p, "--out", tmp_path / "out", "--quiet"]) == 0
+    plan = json.loads((tmp_path / "out" / "plan.json").read_text())
+    assert len(calls) == 2 == len(plan["hybrid"]["carvings"])
+    for c in plan["hybrid"]["carvings"]:
+        assert c["head_check"]["contacts"] == 0
+    from hybridfab.gcode.parser import parse_file
+
+    rows = sorted(len(parse_file(tmp_path / "out" / c["file"]).moves) for c in plan["hybrid"]["carvings"])
+    assert sorted(calls) == rows                       # the programs as written, travel moves included

@@ -176,8 +176,12 @@ class CarveOutput:
     joints: np.ndarray | None = None
 
 
-def run_job(job: CarveJob, progress=None) -> CarveOutput:
-    """Plan the carving (no files written): see :func:`write_outputs`."""
+def run_job(job: CarveJob, progress=None, *, head_check: bool = True) -> CarveOutput:
+    """Plan the carving (no files written): see :func:`write_outputs`.
+
+    head_check : check the head's bodies against the parts on this program (:func:`check_head`);
+    False when the caller checks the program it really writes (``hybridfab plan`` checks each
+    carving's program, with the moves from the previous carving, once, on its own lines)."""
     from hybridfab.gcode.five_axis import GcodeSettings, move_time_min, write_gcode
     from hybridfab.kinematics import HeadGeometry, check_limits, ik_path
     from hybridfab.machine import load_machine
@@ -273,7 +277,11 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
     gcode = write_gcode(ik.joints, tp.tip, tp.kinds, settings, header)
     timings["kinematics_gcode_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    head_check = check_head(gcode, machine, job, placed, vertices_bed, np.asarray(mesh.faces))
+    if head_check:
+        checked = check_head(gcode, machine, job, placed, vertices_bed, np.asarray(mesh.faces))
+    else:
+        checked = {"checked_against": None, "contacts": None,
+                   "note": "not checked here: the caller checks the program it writes"}
     timings["head_check_s"] = time.perf_counter() - t
 
     tp, patch, mapped = frame.back(tp), frame.back_patch(patch), {k: frame.back_mapped(v) for k, v in mapped.items()}
@@ -309,7 +317,7 @@ def run_job(job: CarveJob, progress=None) -> CarveOutput:
             "max_axis_error_deg": float(ik.axis_error_deg.max()),
             "pole_ramps": len(ik.ramps),
         },
-        "head_check": head_check,
+        "head_check": checked,
         "estimated_time_min": move_time_min(tp.tip, tp.kinds, settings, sub.feed_travel_mm_min),
         "mesh_warnings": loaded.warnings,
         "placement": None if placed is None else {
