@@ -111,3 +111,31 @@ def test_bad_plan_section_is_rejected(job, tmp_path):
     bad.write_text(job.read_text().replace("band_divisors = [1]", "band_divisor = [1]"))
     r = cli("plan", bad, "--out", tmp_path / "o")
     assert r.returncode == 2 and "band_divisors" in r.stderr
+
+
+def test_demo_plans_the_hybrid_example_too(tmp_path, monkeypatch, capsys):
+    """``hybridfab demo`` plans the hybrid example (print, then carve in place) with the hybrid
+    job (no strategy comparison), into DIR/hybrid; the print examples with --compare."""
+    import hybridfab.additive.plan as plan_mod
+    import hybridfab.commands.plan as plan_cmd
+    import hybridfab.hybrid as hybrid_mod
+    from hybridfab.commands.demo import JOB_FILES
+
+    calls = []
+
+    def fake(kind):
+        def run(job, out, *, compare, quiet, report):
+            calls.append((kind, Path(job.parts[0].mesh).name, Path(out).name, compare))
+            return {"comparison": {}, "verdict": None}
+        return run
+
+    monkeypatch.setattr(plan_mod, "run_plan", fake("plan"))
+    monkeypatch.setattr(hybrid_mod, "run_hybrid", fake("hybrid"))
+    monkeypatch.setattr(plan_cmd, "summary_lines", lambda data, out: [])
+    from hybridfab.cli import main
+
+    assert main(["demo", "--out", str(tmp_path), "--quiet"]) == 0
+    assert [(k, o, c) for k, _, o, c in calls] == [("plan", "two_towers", True), ("plan", "five_parts", True),
+                                                   ("hybrid", "hybrid", False)]
+    assert calls[-1][1] == "dome.stl" and JOB_FILES["hybrid"][0].parent.name == "hybrid"
+    assert str(tmp_path / "hybrid" / "report.html") in capsys.readouterr().out
