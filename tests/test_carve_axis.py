@@ -135,3 +135,23 @@ def test_a_crease_below_the_threshold_is_blended():
     assert np.allclose(cn[0, 0], cn[1, 1]) and np.allclose(cn[0, 1], cn[1, 0])
     assert math.isclose(math.degrees(math.acos(cn[0, 0] @ [0, 0, 1])), 5.0, abs_tol=1e-9) or \
         math.isclose(math.degrees(math.acos(cn[0, 0] @ [0, 0, -1])), 5.0, abs_tol=1e-9)
+
+
+def test_corner_normals_chunked_equal_direct():
+    """A fan with a 3000-face hub (9M corner pairs, several chunks) gives the plane's normal on
+    its top and the brute-force sum elsewhere."""
+    m = _fan_tag(3000, 1.0)
+    cn = corner_normals(m.vertices, m.faces)
+    fn = m.face_normals
+    top = np.all(np.isclose(m.vertices[m.faces][:, :, 2], 4.0), axis=1)
+    assert np.abs(cn[top] - [0, 0, 1]).max() < 1e-9
+    ang = corner_angles(m.vertices, m.faces)
+    rng = np.random.default_rng(0)
+    for f in rng.choice(len(m.faces), 20, replace=False):
+        for k in range(3):
+            v = m.faces[f, k]
+            near = np.flatnonzero(np.any(m.faces == v, axis=1))
+            near = near[fn[near] @ fn[f] >= math.cos(math.radians(30))]
+            w = ang[near, np.argmax(m.faces[near] == v, axis=1)]
+            want = (fn[near] * w[:, None]).sum(0)
+            assert np.allclose(cn[f, k], want / np.linalg.norm(want), atol=1e-9)

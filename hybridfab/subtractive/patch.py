@@ -137,13 +137,20 @@ def corner_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = 
     size = np.diff(np.r_[start, len(vs)])
     grp = np.cumsum(first) - 1
     s, d = start[grp], size[grp]                    # each sorted corner's vertex group
-    ii = np.repeat(np.arange(len(vs)), d)
-    off = np.arange(len(ii)) - np.repeat(np.cumsum(d) - d, d)
-    jj = s[ii] + off
-    fi, fj = fs[ii], fs[jj]
-    keep = np.sum(fn[fi] * fn[fj], axis=1) >= math.cos(math.radians(crease_deg))
+    cos_crease = math.cos(math.radians(crease_deg))
     acc = np.zeros((len(vs), 3))
-    np.add.at(acc, ii[keep], fn[fj[keep]] * ws[jj[keep], None])
+    # every pair of corners at one vertex, in chunks of at most ~4M pairs (a fan's hub has many)
+    ends = np.cumsum(d)
+    lo = 0
+    while lo < len(vs):
+        hi = max(lo + 1, int(np.searchsorted(ends, ends[lo] - d[lo] + 4_000_000, side="right")))
+        dd = d[lo:hi]
+        ii = np.repeat(np.arange(lo, hi), dd)
+        off = np.arange(len(ii)) - np.repeat(np.cumsum(dd) - dd, dd)
+        jj = s[ii] + off
+        keep = np.sum(fn[fs[ii]] * fn[fs[jj]], axis=1) >= cos_crease
+        np.add.at(acc, ii[keep], fn[fs[jj[keep]]] * ws[jj[keep], None])
+        lo = hi
     out = np.empty_like(acc)
     out[order] = acc
     out = out.reshape(m, 3, 3)
