@@ -137,10 +137,13 @@ def test_a_crease_below_the_threshold_is_blended():
         math.isclose(math.degrees(math.acos(cn[0, 0] @ [0, 0, -1])), 5.0, abs_tol=1e-9)
 
 
-def test_corner_normals_chunked_equal_direct():
-    """A fan with a 3000-face hub (9M corner pairs, several chunks) gives the plane's normal on
-    its top and the brute-force sum elsewhere."""
-    m = _fan_tag(3000, 1.0)
+def test_corner_normals_chunked_equal_direct(monkeypatch):
+    """Corner pairs taken in small chunks (a 200-face hub alone is 40 000 pairs, more than one
+    chunk): the plane's normal on the fan top, the brute-force sum everywhere."""
+    import hybridfab.subtractive.patch as patch_mod
+
+    monkeypatch.setattr(patch_mod, "PAIRS_PER_CHUNK", 5000)
+    m = _fan_tag(200, 1.0)
     cn = corner_normals(m.vertices, m.faces)
     fn = m.face_normals
     top = np.all(np.isclose(m.vertices[m.faces][:, :, 2], 4.0), axis=1)

@@ -105,6 +105,8 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 #: normals of faces meeting at a vertex at more than this angle are not blended (a sharp edge:
 #: a 45 deg chamfer, a wall); smooth meshes meet at far less (a 64-sided cylinder: 5.6 deg)
 CREASE_DEG = 30.0
+#: corner pairs handled at once by :func:`corner_normals` (memory: ~100 bytes a pair)
+PAIRS_PER_CHUNK = 4_000_000
 
 
 def corner_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -139,11 +141,11 @@ def corner_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = 
     s, d = start[grp], size[grp]                    # each sorted corner's vertex group
     cos_crease = math.cos(math.radians(crease_deg))
     acc = np.zeros((len(vs), 3))
-    # every pair of corners at one vertex, in chunks of at most ~4M pairs (a fan's hub has many)
+    # every pair of corners at one vertex, in chunks of PAIRS_PER_CHUNK (a fan's hub has many)
     ends = np.cumsum(d)
     lo = 0
     while lo < len(vs):
-        hi = max(lo + 1, int(np.searchsorted(ends, ends[lo] - d[lo] + 4_000_000, side="right")))
+        hi = max(lo + 1, int(np.searchsorted(ends, ends[lo] - d[lo] + PAIRS_PER_CHUNK, side="right")))
         dd = d[lo:hi]
         ii = np.repeat(np.arange(lo, hi), dd)
         off = np.arange(len(ii)) - np.repeat(np.cumsum(dd) - dd, dd)
