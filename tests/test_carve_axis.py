@@ -158,3 +158,11 @@ def test_corner_normals_chunked_equal_direct(monkeypatch):
             w = ang[near, np.argmax(m.faces[near] == v, axis=1)]
             want = (fn[near] * w[:, None]).sum(0)
             assert np.allclose(cn[f, k], want / np.linalg.norm(want), atol=1e-9)
+
+
+def test_crease_180_blends_every_face_as_vertex_normals():
+    m = _fan_tag(48, 1.0)
+    patch = extract_patch(m.vertices, m.faces, [0, 0, 4], 90.0, crease_deg=180.0)
+    assert np.allclose(patch.corner_normals, patch.normals[patch.faces], atol=1e-12)
+    rim = np.flatnonzero(np.isclose(np.hypot(*patch.vertices[:, :2].T), 11.0))
+    assert rim.size and np.all(patch.normals[rim, 2] < math.cos(math.radians(10)))   # tilted by the chamfer

@@ -240,11 +240,14 @@ def default_placement(vertices: np.ndarray, faces: np.ndarray, reach: np.ndarray
 
 
 def extract_patch(vertices, faces, at, tilt_max_deg: float, radius_mm: float | None = None,
-                  snap_mm: float = 2.0) -> Patch:
+                  snap_mm: float = 2.0, crease_deg: float = CREASE_DEG) -> Patch:
     """The reachable patch under ``at`` (None: :func:`default_placement`).
 
     radius_mm : keep faces that come within this distance of the placement point (None or
     0: the whole reachable component). snap_mm : ``at`` may lie this far off the surface.
+    crease_deg : faces meeting at more than this are not blended into the tool axis
+    (:func:`corner_normals`; 180: every reachable face round a vertex is, as plain vertex
+    normals -- for a surface whose every edge is sharp, such as layers as stacked slabs).
     """
     v = np.asarray(vertices, float)
     f = np.asarray(faces, np.int64)
@@ -283,7 +286,7 @@ def extract_patch(vertices, faces, at, tilt_max_deg: float, radius_mm: float | N
     pf = inv.reshape(-1, 3)
     normals_all = vertex_normals(v, f[reach])
     row = np.cumsum(reach) - 1                       # face index -> row of f[reach]
-    corners = corner_normals(v, f[reach])[row[ids]]
+    corners = corner_normals(v, f[reach], crease_deg)[row[ids]]
     pv = v[used]
     pn = normals_all[used]
     local = int(np.flatnonzero(ids == face)[0])
