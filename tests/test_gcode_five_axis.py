@@ -156,3 +156,13 @@ def test_rotary_limits_are_checked_on_load(tmp_path):
 def test_g94_moves_keep_their_rotary_positions():
     p = parse_gcode("G21\nG90\nG94\nG0 X200 Y200 Z-50 B0 C0\nG1 X200 Y200 Z-50 B90 C0 F600\nG1 X210 C30\nM2\n")
     assert np.allclose(p.rotary_deg[np.flatnonzero(p.moves.is_motion)], [[0, 0, 0], [0, 90, 0], [0, 90, 30]])
+
+
+def test_estimate_cli_names_the_rotary_limits(tmp_path, capsys):
+    f = tmp_path / "b.ngc"
+    f.write_text(_program(["G0 X200 Y200 Z-50 B0 C0", "G0 X200 Y200 Z-50 B90 C0"]))
+    assert main(["estimate", str(f), "--machine", "hybrid-gantry"]) == 0
+    out = capsys.readouterr()
+    assert "rotary axes: B 90 deg/s, 360 deg/s^2, C 180 deg/s, 720 deg/s^2" in out.out
+    assert main(["estimate", str(f), "--machine", "desktop"]) == 0
+    assert "has no [subtractive] head: their speed is not limited" in capsys.readouterr().err

@@ -45,6 +45,10 @@ def run(args) -> int:
                           heating_s=args.heating_s, cooling=args.cooling)
     for line in warning_lines(parsed, args.file):
         print(line, file=sys.stderr)
+    if parsed.rotary_deg is not None and "rotary" not in est.limits:
+        print(f"warning: {args.file} turns rotary axes, but machine {machine.name} has no [subtractive] head: "
+              f"their speed is not limited in this estimate; give a profile with one (--machine hybrid-gantry)",
+              file=sys.stderr)
     if args.json:
         d = est.to_dict()
         d["file"] = str(args.file)
@@ -60,6 +64,9 @@ def run(args) -> int:
         share = 100.0 * v / est.total_s if est.total_s else 0.0
         print(f"  {name:<34} {v:10.1f} s  {share:5.1f} %")
     print(f"  limits: {est.limits_source}; corner model {est.limits['corner_model']}")
+    if "rotary" in est.limits:
+        print("  rotary axes: " + ", ".join(f"{w} {r['max_feed_deg_s']:g} deg/s, {r['max_accel_deg_s2']:g} deg/s^2"
+                                            for w, r in est.limits["rotary"].items()))
     if est.reference_s:
         print(f"  the file's own estimate: {_hms(est.reference_s)} "
               f"({100.0 * (est.total_s / est.reference_s - 1):+.2f} %)")
