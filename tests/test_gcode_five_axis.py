@@ -166,3 +166,13 @@ def test_estimate_cli_names_the_rotary_limits(tmp_path, capsys):
     assert "rotary axes: B 90 deg/s, 360 deg/s^2, C 180 deg/s, 720 deg/s^2" in out.out
     assert main(["estimate", str(f), "--machine", "desktop"]) == 0
     assert "has no [subtractive] head: their speed is not limited" in capsys.readouterr().err
+
+
+def test_verify_sees_the_tilt_of_g94_moves(tmp_path, capsys):
+    """A units-per-minute (G94) program's moves carry their B/C positions (they used to read 0)."""
+    g94 = ["G21", "G90", "G17", "G94", "M3 S12000", "G0 X400 Y300 Z-84.625 B-6 C-31",
+           "G1 X401 Y300 Z-90 B95 C-30 F600", "M5", "M2"]
+    f = tmp_path / "g94.ngc"
+    f.write_text("\n".join(g94) + "\n")
+    assert main(["verify", str(f), "--machine", "hybrid-gantry", "--json"]) == 1
+    assert any("tilt B=95.000 deg" in x["message"] for x in json.loads(capsys.readouterr().out)["violations"])
