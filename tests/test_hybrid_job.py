@@ -46,9 +46,9 @@ tsp_solver = "circuit"
 
 
 def tag_mesh(radius: float = 10.0, height: float = 3.0) -> trimesh.Trimesh:
-    """A round tag with a flat top (rings keep its vertex normals vertical) and a small chamfer."""
-    top = [[r, height] for r in np.r_[np.arange(radius - 1.2, 0, -2.0), 0.0]]
-    profile = np.array([[0, 0], [radius, 0], [radius, height - 0.5], [radius - 0.5, height]] + top, float)
+    """A round tag with a small chamfer round its flat top; the top is one triangle fan (the
+    chamfer's faces must not tilt the tool on it: the head check would find the shank in the part)."""
+    profile = np.array([[0, 0], [radius, 0], [radius, height - 0.5], [radius - 0.5, height], [0, height]], float)
     return trimesh.creation.revolve(profile, sections=48)
 
 
@@ -264,6 +264,16 @@ def test_outputs_exist_and_agree(planned):
     assert h["carve_s"] == pytest.approx(sum(c["time_s"] for c in h["carvings"]))
 
 
+def test_flat_fan_top_is_carved_upright(planned):
+    """The tag's flat top is one triangle fan next to a chamfer: the tool stays vertical on it
+    (the chamfer's faces must not tilt the interpolated axis)."""
+    h = json.loads((planned / "plan.json").read_text())["hybrid"]
+    for c in h["carvings"]:
+        rows = np.genfromtxt(planned / c["path_csv"], delimiter=",", names=True)
+        axis = np.c_[rows["nx"], rows["ny"], rows["nz"]]
+        assert np.abs(axis - [0, 0, 1]).max() < 1e-6
+
+
 def test_the_run_list_is_what_stream_reads(planned, capsys):
     """The plan's run.json goes straight to ``hybridfab stream``: its dry run checks every
     program (readable, fits the controller's buffer, words the protocol takes) and lists them."""
@@ -387,6 +397,10 @@ def test_a_carving_next_to_a_tall_neighbour_is_refused(tmp_path, capsys):
     line = err.splitlines()[-1]
     assert line.startswith("hybridfab: error: carving tag-1-1: unsafe program not written: line ")
     assert "'tower#1'" in line and any(b in line for b in ("holder", "spindle"))
+    # checked once, by the plan, on the program as it would be written (the .ngc's own lines,
+    # with the switch code and the move from where printing ended): the message says which part
+    assert err.count("unsafe") == 1
+    assert "(the carving)" in line or "(the move from the previous carving)" in line
     assert not (tmp_path / "out" / "carve").exists() and not (tmp_path / "out" / "run.json").exists()
 
 
@@ -506,3 +520,29 @@ def test_layout_says_it_does_not_carve(tmp_path, capsys):
     assert run_cli(["layout", p, "--out", tmp_path / "out", "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "the job's 2 carving(s) ([[parts.carve]]) are not cut by 'hybridfab layout'" in err
+
+
+def test_plan_checks_the_head_once_per_program(tmp_path, monkeypatch):
+    """The carve pipeline does not check the head inside the plan (the plan checks the program
+    it writes, once); ``hybridfab carve`` keeps its own check."""
+    import hybridfab.gcode.head_collision as hc
+
+    calls = []
+    real = hc.check_program
+
+    def counting(parsed, *a, **k):
+        calls.append(len(parsed.moves))
+        return real(parsed, *a, **k)
+
+    monkeypatch.setattr(hc, "check_program", counting)
+    p = write_job(tmp_path, '[[parts]]\nmesh = "tag.stl"\ncopies = 2\norient = "keep"\n[[parts.carve]]\n'
+                            'text = "{copy}"\nheight_mm = 3\nat = [0, 0, 3]\n' + FAST)
+    assert run_cli(["plan", p, "--out", tmp_path / "out", "--quiet"]) == 0
+    plan = json.loads((tmp_path / "out" / "plan.json").read_text())
+    assert len(calls) == 2 == len(plan["hybrid"]["carvings"])
+    for c in plan["hybrid"]["carvings"]:
+        assert c["head_check"]["contacts"] == 0
+    from hybridfab.gcode.parser import parse_file
+
+    rows = sorted(len(parse_file(tmp_path / "out" / c["file"]).moves) for c in plan["hybrid"]["carvings"])
+    assert sorted(calls) == rows                       # the programs as written, travel moves included

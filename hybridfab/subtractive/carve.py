@@ -147,11 +147,13 @@ class _BedFrame:
         return dataclasses.replace(m, points=self.back_points(m.points), normals=self.back_dirs(m.normals))
 
     def back_patch(self, p):
-        from hybridfab.subtractive.patch import Patch
+        import dataclasses
 
-        return Patch(self.back_points(p.vertices), p.faces, self.back_dirs(p.normals), p.mesh_faces,
-                     self.back_points(p.point[None])[0], p.face, self.back_dirs(p.normal[None])[0], p.uv,
-                     p.flatten, list(p.notes))
+        cn = None if p.corner_normals is None else self.back_dirs(p.corner_normals)
+        return dataclasses.replace(p, vertices=self.back_points(p.vertices), normals=self.back_dirs(p.normals),
+                                   point=self.back_points(p.point[None])[0],
+                                   normal=self.back_dirs(p.normal[None])[0], notes=list(p.notes),
+                                   corner_normals=cn)
 
 
 def _check_solver_names(job: CarveJob) -> None:
@@ -180,7 +182,7 @@ class CarveOutput:
     joints: np.ndarray | None = None
 
 
-def run_job(job: CarveJob, progress=None, *, surface=None, printed=None) -> CarveOutput:
+def run_job(job: CarveJob, progress=None, *, surface=None, printed=None, head_check: bool = True) -> CarveOutput:
     """Plan the carving (no files written): see :func:`write_outputs`.
 
     surface : the printed part's surface (a closed trimesh in the bed frame, e.g.
@@ -195,6 +197,9 @@ def run_job(job: CarveJob, progress=None, *, surface=None, printed=None) -> Carv
     along the commanded tool axis against its beads
     (:func:`~hybridfab.subtractive.as_printed.bead_depth`) for the as-printed mapping and for
     the mapping onto the mesh, side by side.
+    head_check : check the head's bodies against the parts on this program (:func:`check_head`);
+    False when the caller checks the program it really writes (``hybridfab plan`` checks each
+    carving's program, with the moves from the previous carving, once, on its own lines).
     """
     from hybridfab.gcode.five_axis import GcodeSettings, move_time_min, write_gcode
     from hybridfab.kinematics import HeadGeometry, check_limits, fk, ik_path
@@ -317,7 +322,11 @@ def run_job(job: CarveJob, progress=None, *, surface=None, printed=None) -> Carv
     gcode = write_gcode(ik.joints, tp.tip, tp.kinds, settings, header)
     timings["kinematics_gcode_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    head_check = check_head(gcode, machine, job, placed, vertices_bed, np.asarray(mesh.faces))
+    if head_check:
+        checked = check_head(gcode, machine, job, placed, vertices_bed, np.asarray(mesh.faces))
+    else:
+        checked = {"checked_against": None, "contacts": None,
+                   "note": "not checked here: the caller checks the program it writes"}
     timings["head_check_s"] = time.perf_counter() - t
     depth = None
     if printed is not None:
@@ -358,7 +367,7 @@ def run_job(job: CarveJob, progress=None, *, surface=None, printed=None) -> Carv
             "max_axis_error_deg": float(ik.axis_error_deg.max()),
             "pole_ramps": len(ik.ramps),
         },
-        "head_check": head_check,
+        "head_check": checked,
         "surface": surface_info,
         "depth": depth,
         "estimated_time_min": move_time_min(tp.tip, tp.kinds, settings, sub.feed_travel_mm_min),
