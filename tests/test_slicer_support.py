@@ -62,7 +62,7 @@ def test_support_under_the_cap_up_to_the_z_gap(capped):
     assert iface > 2 * body                                  # the body is sparse, the interface dense
     on_bed = sum(p.extruded_mm for lay, p in sup if lay.index == 0)
     above = sum(p.extruded_mm for lay, p in sup if lay.index == 5)
-    assert on_bed > 3 * above                                # a solid first layer holds on the bed
+    assert on_bed > 2.5 * above                              # a solid first layer holds on the bed (both sheathed)
 
 
 def test_support_keeps_the_xy_gap_and_stays_in_the_footprint(capped):

@@ -443,8 +443,9 @@ def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int =
 
 
 def _grow_footprints(footprints, plate: Plate):
-    """An external slicer's support material and skirt may reach beyond the layout's footprints:
-    sequence and verify against the union of both (convex hull), and say by how much."""
+    """Support material (PrusaSlicer's and ours: whole grid cells, a base flange on the bed) and
+    an external slicer's skirt may reach beyond the layout's footprints: sequence and verify
+    against the union of both (convex hull), and say by how much."""
     out, warnings = [], []
     for f, tp in zip(footprints, plate.parts):
         real = tp.footprint()
@@ -547,8 +548,7 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
         plate = plate0 if lay is layouts[0] else _moved_plate(plate0, layouts[0], lay)
         names = [tp.name for tp in plate.parts]
         fps = [shapely.Polygon(p.footprint) for p in lay.parts]
-        if job.slicing.engine == "prusaslicer":
-            fps, _ = _grow_footprints(fps, plate)
+        fps, _ = _grow_footprints(fps, plate)
         heights = [tp.height_mm for tp in plate.parts]
         timings, z = _layer_timings(plate, machine, ms)
         spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
@@ -620,9 +620,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
 
     names = [tp.name for tp in plate.parts]
     footprints = [shapely.Polygon(p.footprint) for p in layout.parts]
-    slice_warnings = []
-    if job.slicing.engine == "prusaslicer":
-        footprints, slice_warnings = _grow_footprints(footprints, plate)
+    footprints, slice_warnings = _grow_footprints(footprints, plate)
     heights = [tp.height_mm for tp in plate.parts]
     with progress("plan", total=6, quiet=quiet) as adv:
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,

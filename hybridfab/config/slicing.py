@@ -74,6 +74,7 @@ class SliceSettings:
     support_spacing_mm: float = 2.0          # line spacing of the sparse support body
     support_interface_layers: int = 2        # dense layers under the supported surface
     support_speed_mm_s: float = 60.0
+    support_base_expansion_mm: float = 3.0   # the first support layer grows this far on the bed
     # bridges: a surface over the void anchored on two sides, printed straight across
     bridge_max_span_mm: float = 10.0         # longer spans get support under them
     bridge_speed_mm_s: float = 25.0
@@ -100,6 +101,7 @@ class SliceSettings:
             (self.support_spacing_mm >= self.extrusion_width_mm,
              "support_spacing_mm must be at least the extrusion width"),
             (self.support_interface_layers >= 0, "support_interface_layers must be >= 0"),
+            (self.support_base_expansion_mm >= 0, "support_base_expansion_mm must be >= 0"),
             (self.bridge_max_span_mm >= 0, "bridge_max_span_mm must be >= 0"),
             (self.bridge_flow_ratio > 0, "bridge_flow_ratio must be > 0"),
             (self.solid_infill_below_area_mm2 >= 0 and self.external_infill_margin_mm >= 0,

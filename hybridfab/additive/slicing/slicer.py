@@ -268,17 +268,26 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
 
 def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False) -> None:
     """One layer of support: the interface solid (touching lines, as PrusaSlicer's default) and
-    across the body's lines, the body lines ``support_spacing_mm`` apart along X (the same on
-    every layer, so that they stack)."""
-    # the first layer solid too, for the columns to hold on the bed
-    for zone, feat, gap, ang in ((body, Feature.SUPPORT, s.spacing_mm if first else s.support_spacing_mm, 0.0),
-                                 (iface, Feature.SUPPORT_INTERFACE, s.spacing_mm, math.pi / 2)):
+    the body as PrusaSlicer's base with a sheath: a loop round each body region (its outline is
+    where line centres may run), then, half a spacing inside it, lines ``support_spacing_mm``
+    apart along X (the same on every layer, so that they stack) across the interface's lines."""
+    # the first layer at 90 % (PrusaSlicer's first-layer density), for the columns to hold on the bed
+    sp = s.spacing_mm
+    for zone, feat, gap, ang in ((body, Feature.SUPPORT, sp / 0.9 if first else s.support_spacing_mm, 0.0),
+                                 (iface, Feature.SUPPORT_INTERFACE, sp, math.pi / 2)):
         for inner in polygons(zone):
-            segs = fill_lines(inner, gap, ang)
-            if not segs:                     # narrower than the spacing across the lines
-                segs = fill_lines(inner, gap, ang + math.pi / 2)
-            for pl in link_lines(segs, inner, 2.5 * gap, b.pos):
-                b.add(pl, feat)
+            if feat is Feature.SUPPORT:
+                for lp in loops(inner):
+                    b.add(seam_start(lp, "nearest", b.pos), feat)
+                inner = _clean(inner.buffer(-0.4 * sp, join_style="mitre", mitre_limit=3.0), 0.5 * sp * sp)
+                if inner.is_empty:
+                    continue
+            for piece in polygons(inner):
+                segs = fill_lines(piece, gap, ang)
+                if not segs:                     # narrower than the spacing across the lines
+                    segs = fill_lines(piece, gap, ang + math.pi / 2)
+                for pl in link_lines(segs, piece, 2.5 * gap, b.pos):
+                    b.add(pl, feat)
 
 
 def _gap_fill(b: _Builder, s: SliceSettings, poly, shells, h: float) -> None:

@@ -155,10 +155,64 @@ def _solid(g, min_area: float):
     return shapely.MultiPolygon(out)
 
 
+def _cells(g, pitch: float):
+    """The cells of the plate's fixed square grid (``pitch`` apart, through the origin) that
+    ``g`` touches, as one geometry (PrusaSlicer's grid-style support stretches every support
+    island to whole cells of its pattern's grid)."""
+    import shapely
+
+    if g.is_empty:
+        return _empty()
+    x0, y0, x1, y1 = g.bounds
+    i = np.arange(math.floor(x0 / pitch), math.floor(x1 / pitch) + 1)
+    j = np.arange(math.floor(y0 / pitch), math.floor(y1 / pitch) + 1)
+    ii, jj = (a.ravel() for a in np.meshgrid(i, j))
+    boxes = shapely.box(ii * pitch, jj * pitch, (ii + 1) * pitch, (jj + 1) * pitch)
+    # a cell the geometry only touches (a shared edge, a cell filled before) is not hit
+    core = g.buffer(-1e-4, quad_segs=1)
+    if core.is_empty:
+        core = g
+    shapely.prepare(core)
+    hit = boxes[shapely.intersects(core, boxes)]
+    if not len(hit):
+        return _empty()
+    return shapely.coverage_union_all(hit)
+
+
+def _gridded(g, trim, pitch: float):
+    """``g`` stretched to the grid cells it touches, minus ``trim`` (the part, with its gap), and
+    only the pieces that hold some of ``g`` (a cell cut in two by a wall keeps the side with the
+    overhang)."""
+    import shapely
+
+    if g.is_empty:
+        return _empty()
+    cells = _cells(g, pitch)
+    if trim is not None and not trim.is_empty and trim.intersects(cells):
+        cells = cells.difference(trim)
+    pieces = [p for p in polygons(cells)]
+    if len(pieces) > 1:
+        probe = g.buffer(-1e-4) if g.area > 1e-3 else g
+        probe = g if probe.is_empty else probe
+        shapely.prepare(probe)
+        pieces = [p for p in pieces if probe.intersects(p)]
+    return _union(pieces)
+
+
 def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
     """Per layer (body, interface) support regions (shapely geometries, possibly empty), kept
     ``support_xy_gap_mm`` plus half an extrusion width away from the part: the regions where
-    support lines may run."""
+    support lines may run (their centres).
+
+    As PrusaSlicer's grid-style support: every contact area is stretched to the cells of a fixed
+    grid of the body's line pitch (``support_spacing_mm``) that it touches, minus the layer below
+    (and its gap), and carried down layer by layer, stretched to the grid again below each layer
+    of the part it passes (the column widens back round a narrower part below), until it meets
+    the part ("auto") or the bed. The printed region is the cells grown by half a width. The
+    interface: the layers within ``support_interface_layers`` under a *dense* contact -- where
+    the surface overhangs the layer below by more than 0.6 extrusion widths (a slope just past
+    the threshold rests on its own perimeters and gets sparse support only).
+    """
     import shapely
 
     n = len(regions)
@@ -166,13 +220,31 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
     if s.support == "none" or all(c.is_empty for c in contact):
         return out
     w = s.extrusion_width_mm
+    pitch = s.support_spacing_mm
     n_gap = int(math.floor(s.support_z_gap_mm / s.layer_height_mm + 0.5))
+    tan = math.tan(math.radians(s.support_threshold_deg))
     tops = [[] for _ in range(n)]
+    dense = [[] for _ in range(n)]
     for i, c in enumerate(contact):
         j = i - 1 - n_gap
-        if not c.is_empty and j >= 0:      # j < 0: the overhang is within the gap above the bed
+        if c.is_empty or j < 0:      # j < 0: the overhang is within the gap above the bed
+            continue
+        below = regions[i - 1]
+        if below.is_empty:
             tops[j].append(c)
+            dense[j].append(c)
+            continue
+        # the contact stretched to the grid, minus the layer below grown by the overhang step
+        # (or the XY gap, the smaller): PrusaSlicer's "slices margin"
+        trim = below.buffer(min(s.layer_height_mm * tan, s.support_xy_gap_mm), quad_segs=2)
+        g = _gridded(c.difference(trim), trim, pitch)
+        g = _union([g, c])                  # the overhang itself, snug to the part
+        tops[j].append(g)
+        d = c.difference(below.buffer(0.6 * w, quad_segs=2))
+        if d.area > 1e-3:
+            dense[j].append(_gridded(d, trim, pitch).intersection(g))
     tops = [_union(t) for t in tops]
+    dense = [_union(t) for t in dense]
     sup = [_empty() for _ in range(n)]
     carried = _empty()
     min_area = 2 * w * w
@@ -184,23 +256,37 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
         r = regions[j]
         if not r.is_empty and r.intersects(carried):
             carried = carried.difference(r)          # the column stops on the part
+            carried = _gridded(carried, r, pitch)    # and widens back round it, cell by cell
         carried = _solid(carried, 0.25 * w * w)      # slivers between the unions' outlines
         if shapely.get_num_coordinates(carried) > 4000:
             # the union of many outlines grows; simplifying cuts corners inwards, so seldom
             carried = shapely.simplify(carried, 0.01 * w)
-        here = carried
+        here = carried.buffer(w / 2, quad_segs=2, join_style="mitre")
         keep_out = [regions[k] for k in range(max(0, j - n_gap), j) if not regions[k].is_empty]
         if keep_out:
             foot = _union(keep_out)
             if foot.intersects(here):
                 here = here.difference(foot)        # the Z gap where the support stands on the part
-        if not r.is_empty:
+        near = [regions[k] for k in range(j, min(n, j + 1 + n_gap)) if not regions[k].is_empty]
+        if near:
             # support lines are clipped to the region: their centres keep the gap plus half a width
-            # (the chords of a 2-segment quarter circle, pushed out to circumscribe it)
-            near = r.buffer((s.support_xy_gap_mm + w / 2) / math.cos(math.pi / 8), quad_segs=2)
+            # from the part at this layer and in the Z gap above it (the chords of a 2-segment
+            # quarter circle, pushed out to circumscribe it)
+            near = _union(near).buffer((s.support_xy_gap_mm + w / 2) / math.cos(math.pi / 8), quad_segs=2)
             if near.intersects(here):
                 here = here.difference(near)
         sup[j] = _solid(shapely.simplify(here, 0.1 * w), min_area)
+    if not sup[0].is_empty and s.support_base_expansion_mm > 0:
+        # PrusaSlicer's base flange: the first layer of the columns grows on the bed, in steps
+        # of at most a width so that it does not leak through the part's walls
+        trim = regions[0].buffer(s.support_xy_gap_mm + w / 2, quad_segs=2) if not regions[0].is_empty else None
+        steps = max(5, math.ceil(s.support_base_expansion_mm / w))
+        base = sup[0]
+        for _ in range(steps):
+            base = base.buffer(s.support_base_expansion_mm / steps, quad_segs=2, join_style="mitre")
+            if trim is not None and trim.intersects(base):
+                base = base.difference(trim)
+        sup[0] = _solid(shapely.simplify(base, 0.1 * w), min_area)
     if s.support == "buildplate":
         for j in range(1, n):
             if not sup[j].is_empty:
@@ -210,18 +296,13 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
     for j in range(n):
         if sup[j].is_empty:
             continue
-        # the interface: where the support ends within k layers above (the part is there)
+        iface = _empty()
         if k > 0:
-            above = sup[j + 1:j + 1 + k]
-            if len(above) < k or any(a.is_empty for a in above):
-                iface = sup[j]
-            else:
-                held = above[0]
-                for a in above[1:]:
-                    held = held.intersection(a)
-                iface = sup[j].difference(held) if not held.is_empty else sup[j]
-        else:
-            iface = _empty()
+            # the interface: under a dense contact within k layers above, and where the column
+            # stands on the part within k layers under the Z gap (PrusaSlicer's bottom interface)
+            held = _union(dense[j:j + k] + [regions[m] for m in range(max(0, j - n_gap - k), max(0, j - n_gap))])
+            if not held.is_empty:
+                iface = sup[j].intersection(held.buffer(w / 2, quad_segs=2, join_style="mitre"))
         iface = shapely.MultiPolygon([p for p in polygons(iface) if p.area >= w * w])
         body = sup[j].difference(iface) if not iface.is_empty else sup[j]
         body = shapely.MultiPolygon([p for p in polygons(body) if p.area >= w * w])
