@@ -33,6 +33,15 @@ def mushroom(stem=4.0, cap=14.0, h=4.0, t=1.6, dx=0.0, dy=0.0):
                                      block(cap, cap, h, h + t, (C[0] + dx, C[1] + dy))])
 
 
+def grid_cover(poly, pitch):
+    """The cells of the plate's grid of ``pitch`` (through the origin) that ``poly`` overlaps."""
+    x0, y0, x1, y1 = poly.bounds
+    cells = [shapely.box(i * pitch, j * pitch, (i + 1) * pitch, (j + 1) * pitch)
+             for i in range(int(np.floor(x0 / pitch)), int(np.floor(x1 / pitch)) + 1)
+             for j in range(int(np.floor(y0 / pitch)), int(np.floor(y1 / pitch)) + 1)]
+    return shapely.unary_union([c for c in cells if c.intersection(poly).area > 1e-6])
+
+
 def paths_of(part, feats):
     return [(lay, p) for lay in part.layers for p in lay.paths() if p.feature in feats]
 
@@ -69,10 +78,12 @@ def test_support_keeps_the_xy_gap_and_stays_in_the_footprint(capped):
     s = SliceSettings()
     stem = shapely.box(C[0] - 2, C[1] - 2, C[0] + 2, C[1] + 2)
     cap = shapely.box(C[0] - 7, C[1] - 7, C[0] + 7, C[1] + 7)
-    for _, p in paths_of(capped, SUPPORT):
+    cover = grid_cover(cap, s.support_spacing_mm).buffer(s.extrusion_width_mm / 2 + 1e-4, join_style="mitre")
+    for lay, p in paths_of(capped, SUPPORT):
         pts = shapely.points(p.xyz[:, :2])
         assert shapely.distance(stem, pts).min() >= s.support_xy_gap_mm + s.extrusion_width_mm / 2 - 1e-6
-        assert shapely.contains(cap.buffer(1e-4), pts).all()
+        if lay.index > 0:                 # the first layer is the base flange
+            assert shapely.contains(cover, pts).all()
     fp = capped.footprint()
     assert fp.buffer(1e-4).contains(shapely.MultiPoint(np.vstack(
         [p.xyz[:, :2] for _, p in paths_of(capped, SUPPORT)])))
@@ -229,10 +240,12 @@ def test_xy_gap_holds_for_any_mushroom(stem, cap, dx, dy, gap):
     assert sup
     body = shapely.box(C[0] - stem / 2, C[1] - stem / 2, C[0] + stem / 2, C[1] + stem / 2)
     top = shapely.box(C[0] + dx - cap / 2, C[1] + dy - cap / 2, C[0] + dx + cap / 2, C[1] + dy + cap / 2)
-    for _, p in sup:
+    for lay, p in sup:
         pts = shapely.points(p.xyz[:, :2])
         assert shapely.distance(body, pts).min() >= gap + s.extrusion_width_mm / 2 - 1e-3
-        assert shapely.contains(top.buffer(1e-4), pts).all()
+        if lay.index > 0:
+            cover = grid_cover(top, s.support_spacing_mm).buffer(s.extrusion_width_mm / 2 + 1e-3, join_style="mitre")
+            assert shapely.contains(cover, pts).all()
 
 
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -249,3 +262,59 @@ def test_gap_fill_of_any_thin_wall_stays_in_the_wall(thin, yaw):
         for p in gf:
             assert shapely.distance(section, shapely.points(p.xyz[:, :2])).max() <= 1e-3
             assert (p.width_mm <= thin + 1e-3).all()             # no wider than the wall
+
+
+def _support_points(part, index=None):
+    return np.vstack([p.xyz[:, :2] for lay, p in paths_of(part, SUPPORT) if index is None or lay.index == index])
+
+
+def test_support_fills_whole_grid_cells_beyond_the_overhang():
+    # a cap off the grid by half a millimetre: its support is stretched to the cells it touches,
+    # out past the cap's outline (PrusaSlicer's grid-style support), and the footprint grows with it
+    s = SliceSettings(support_base_expansion_mm=0.0)
+    part = slice_mesh(mushroom(dx=0.5, dy=0.5), s, MACHINE, name="m")
+    cap = shapely.box(C[0] + 0.5 - 7, C[1] + 0.5 - 7, C[0] + 0.5 + 7, C[1] + 0.5 + 7)
+    pts = _support_points(part, 10)
+    assert pts[:, 0].max() > cap.bounds[2] + 1.0 and pts[:, 1].max() > cap.bounds[3] + 1.0
+    assert part.footprint().buffer(1e-4).contains(shapely.MultiPoint(_support_points(part)))
+    snug = slice_mesh(mushroom(), s, MACHINE, name="m")        # on the grid: nothing sticks out
+    assert _support_points(snug, 10)[:, 0].max() <= C[0] + 7 + s.extrusion_width_mm / 2 + 1e-6
+
+
+def test_the_first_support_layer_is_a_flange_on_the_bed():
+    flat = slice_mesh(mushroom(), SliceSettings(support_base_expansion_mm=0.0), MACHINE, name="m")
+    flange = slice_mesh(mushroom(), SliceSettings(support_base_expansion_mm=3.0), MACHINE, name="m")
+    assert _support_points(flange, 0)[:, 0].max() == pytest.approx(_support_points(flat, 0)[:, 0].max() + 3.0, abs=0.2)
+    assert _support_points(flange, 1)[:, 0].max() == pytest.approx(_support_points(flat, 1)[:, 0].max())
+    stem = shapely.box(C[0] - 2, C[1] - 2, C[0] + 2, C[1] + 2)
+    s = SliceSettings()
+    assert shapely.distance(stem, shapely.points(_support_points(flange, 0))).min() >= \
+        s.support_xy_gap_mm + s.extrusion_width_mm / 2 - 1e-6
+
+
+def test_the_support_body_has_a_sheath(capped):
+    lay = capped.layers[8]
+    body = [p for p in lay.paths() if p.feature is Feature.SUPPORT]
+    closed = [p for p in body if np.allclose(p.xyz[0], p.xyz[-1]) and len(p.xyz) >= 4]
+    assert closed
+    ring = max((shapely.Polygon(p.xyz[:, :2]) for p in closed), key=lambda g: g.area)
+    lines = [p for p in body if not any(p is c for c in closed)]
+    assert lines and all(ring.buffer(1e-3).contains(shapely.LineString(p.xyz[:, :2])) for p in lines)
+
+
+def test_a_slope_just_past_the_threshold_gets_no_interface():
+    # an upside-down cone at 48 deg from the vertical: each layer overhangs the one below by
+    # 0.22 mm, under 0.6 widths: sparse support, no dense interface (as PrusaSlicer)
+    import math
+
+    h = 5.0
+    cone = trimesh.creation.cone(radius=h * math.tan(math.radians(48)), height=h, sections=96)
+    cone.apply_transform(trimesh.transformations.rotation_matrix(math.pi, (1, 0, 0)))
+    cone.apply_translation((C[0], C[1], h))
+    cone = cone.slice_plane((0, 0, 0.6), (0, 0, 1), cap=True)
+    cone.apply_translation((0, 0, -0.6))
+    part = slice_mesh(cone, SliceSettings(), MACHINE, name="c")
+    feats = {p.feature for lay, p in paths_of(part, SUPPORT)}
+    assert Feature.SUPPORT in feats and Feature.SUPPORT_INTERFACE not in feats
+    steep = slice_mesh(mushroom(), SliceSettings(), MACHINE, name="m")
+    assert Feature.SUPPORT_INTERFACE in {p.feature for lay, p in paths_of(steep, SUPPORT)}

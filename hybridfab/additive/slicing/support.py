@@ -82,7 +82,9 @@ def overhangs(regions, hs, s: SliceSettings, same) -> Overhangs:
             over = raw.intersection(over.buffer(d, quad_segs=2))
         sup = []
         for p in polygons(over):
-            if p.area < w * w:
+            # PrusaSlicer supports every overhang piece, however small (stretched to grid cells,
+            # even a short strip gets a column); only the tessellation's slivers are left out
+            if p.area < 0.05 * w * w:
                 continue
             angle = _bridge_angle(p, below, s, hs[i] * tan) if not below.is_empty else None
             if angle is None:
@@ -240,8 +242,9 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
         g = _gridded(c.difference(trim), trim, pitch)
         g = _union([g, c])                  # the overhang itself, snug to the part
         tops[j].append(g)
-        d = c.difference(below.buffer(0.6 * w, quad_segs=2))
-        if d.area > 1e-3:
+        d = c.difference(below.buffer(0.6 * w, quad_segs=8))
+        d = _union([p for p in polygons(d) if p.area >= 0.1 * w * w])   # not the buffer's chords
+        if not d.is_empty:
             dense[j].append(_gridded(d, trim, pitch).intersection(g))
     tops = [_union(t) for t in tops]
     dense = [_union(t) for t in dense]
