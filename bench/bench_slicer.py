@@ -10,7 +10,9 @@ slicing time, as ratios against the targets, PASS/FAIL per row:
 * unsupported: ours <= PrusaSlicer's + 10 %  (path length resting on nothing)
 * support filament: ours <= 1.5 x PrusaSlicer's
 * total filament: within +-10 % of PrusaSlicer's
-* slicing time: ours <= 3 x PrusaSlicer's (PrusaSlicer: the whole executable run)
+* slicing time: ours <= 3 x PrusaSlicer's (PrusaSlicer: the whole executable run); also the
+  CPU-time ratio (process_time for ours, user + sys of the prusa-slicer child), steadier than
+  wall time on a loaded machine
 
 Also the parser's speed on a synthetic 200k-line file. Without prusa-slicer only our columns
 are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR]`` or
@@ -20,6 +22,7 @@ are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR]`` or
 from __future__ import annotations
 
 import json
+import resource
 import sys
 import tempfile
 import time
@@ -102,25 +105,29 @@ def main(out_dir: Path) -> None:
     for path in models:
         name = path.name
         mesh = place_centred(trimesh.load(path), machine)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         part = slice_mesh(mesh, settings, machine, name=path.stem)
-        ours_s = time.perf_counter() - t
+        ours_s, ours_cpu = time.perf_counter() - t, time.process_time() - c
         ours = parse_gcode(write_plate(Plate(parts=[part], source="bench"), machine))
         oh = check_overhangs(ours, filament_mm=ex.filament_diameter_mm, nozzle_mm=ex.nozzle_diameter_mm)
         row = {"part": name, "faces": len(mesh.faces), "layers": len(part.layers),
                "ours_filament_mm": round(ours.total_extruded_mm, 1), "ours_time_s": round(ours_s, 2),
+               "ours_cpu_s": round(ours_cpu, 2),
                "ours_support_mm": round(ours.support_filament_mm(), 1),
                "ours_unsupported_mm": round(oh.unsupported_mm, 1)}
         if has_ps:
             with tempfile.TemporaryDirectory() as tmp:
                 stl = Path(tmp) / name
                 mesh.export(stl)
-                t = time.perf_counter()
+                t, ru = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
                 g = prusaslicer.run_prusaslicer([stl], settings, machine, Path(tmp) / "ps.gcode", supports=True)
                 ps_s = time.perf_counter() - t
+                ru2 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                ps_cpu = (ru2.ru_utime - ru.ru_utime) + (ru2.ru_stime - ru.ru_stime)   # user + sys
                 ps = parse_file(g)
             poh = check_overhangs(ps, filament_mm=ex.filament_diameter_mm, nozzle_mm=ex.nozzle_diameter_mm)
             row.update(ps_filament_mm=round(ps.total_extruded_mm, 1), ps_time_s=round(ps_s, 2),
+                       ps_cpu_s=round(ps_cpu, 2), cpu_ratio=round(ours_cpu / max(ps_cpu, 1e-9), 2),
                        ps_support_mm=round(ps.support_filament_mm(), 1),
                        ps_unsupported_mm=round(poh.unsupported_mm, 1))
             _judge(row)
@@ -150,7 +157,8 @@ def main(out_dir: Path) -> None:
                   f"({r['support_ratio'] if r['support_ratio'] is not None else '-'}, {flag(r['support_ok'])}) | "
                   f"{r['ours_unsupported_mm']} / {r['ps_unsupported_mm']} ({flag(r['unsupported_ok'])}) | "
                   f"{r['filament_ratio']} ({flag(r['filament_ok'])}) | {r['ours_time_s']} / {r['ps_time_s']} "
-                  f"({r['time_ratio']}, {flag(r['time_ok'])}) | {r['verdict']} |")
+                  f"({r['time_ratio']}, {flag(r['time_ok'])}; CPU {r['ours_cpu_s']} / {r['ps_cpu_s']} = "
+                  f"{r['cpu_ratio']}) | {r['verdict']} |")
     md.append(f"\nParser: {parser['lines']} lines in {parser['parse_s']} s.")
     text = "\n".join(md) + "\n"
     (out_dir / "bench_slicer.md").write_text(text)

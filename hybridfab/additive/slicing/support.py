@@ -279,6 +279,33 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
             if near.intersects(here):
                 here = here.difference(near)
         sup[j] = _solid(shapely.simplify(here, 0.1 * w), min_area)
+    reach = w / 2 + s.layer_height_mm * tan     # how far a bead may stick out past the lines below
+    if s.support == "buildplate":
+        # only what stands on the bed: from the bed up, a layer keeps what the layer below holds
+        for j in range(1, n):
+            if not sup[j].is_empty:
+                sup[j] = shapely.MultiPolygon([p for p in polygons(sup[j].intersection(sup[j - 1]))
+                                               if p.area >= min_area])
+    else:
+        # nothing floats: where the XY gap (or the size filter) ends a column above a slope of the
+        # part, the column goes on down, now only clear of the part's beads, until it stands on
+        # the support below or on the part (under the Z gap, or one overhang step away)
+        for j in reversed(range(1, n)):
+            if sup[j].is_empty:
+                continue
+            held = [sup[j - 1].buffer(reach, quad_segs=2, join_style="mitre")] if not sup[j - 1].is_empty else []
+            held += [regions[m].buffer(s.layer_height_mm * tan, quad_segs=2)
+                     for m in range(max(0, j - 1 - n_gap), j) if not regions[m].is_empty]
+            held = _union(held)
+            free = sup[j].difference(held) if not held.is_empty else sup[j]
+            free = [p for p in polygons(free) if p.area >= 0.25 * w * w]
+            if not free:
+                continue
+            foot = _union(free)
+            if not regions[j - 1].is_empty:
+                foot = foot.difference(regions[j - 1].buffer(w / 2 + 0.05, quad_segs=2))
+            if not foot.is_empty:
+                sup[j - 1] = _solid(_union([sup[j - 1], foot]), 0.25 * w * w)
     if not sup[0].is_empty and s.support_base_expansion_mm > 0:
         # PrusaSlicer's base flange: the first layer of the columns grows on the bed, in steps
         # of at most a width so that it does not leak through the part's walls
@@ -290,11 +317,6 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
             if trim is not None and trim.intersects(base):
                 base = base.difference(trim)
         sup[0] = _solid(shapely.simplify(base, 0.1 * w), min_area)
-    if s.support == "buildplate":
-        for j in range(1, n):
-            if not sup[j].is_empty:
-                sup[j] = shapely.MultiPolygon([p for p in polygons(sup[j].intersection(sup[j - 1]))
-                                               if p.area >= min_area])
     k = s.support_interface_layers
     for j in range(n):
         if sup[j].is_empty:
