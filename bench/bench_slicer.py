@@ -1,8 +1,11 @@
 """Slicer benchmark: ours versus PrusaSlicer on every shipped model (/work/shared/data/models).
 
 Same settings for both: 2 perimeters, 3 top / 3 bottom layers, 17 % infill, 0.2 mm layers,
-0.4 mm width, automatic support material at 45 deg from vertical (PrusaSlicer:
-``--support-material --support-material-auto --support-material-threshold 45``). Per model:
+0.4 mm width, automatic support material at 45 deg from vertical with our ``[slicing]`` support
+settings (XY gap 0.6 mm, Z gap 0.2 mm, 2 interface layers, lines 2 mm apart: PrusaSlicer gets
+them through :func:`hybridfab.additive.prusaslicer.support_options`; ``--ps-support-defaults``
+gives PrusaSlicer only the threshold and leaves the rest of its support at its own defaults,
+XY gap 50 % of the external perimeter width, 3 interface layers, 2.5 mm between the lines). Per model:
 support filament (mm of filament under ``;TYPE:Support material*`` in each G-code), extrusion
 resting on nothing (the verifier's overhang check run on both G-code files), total filament and
 slicing time, as ratios against the targets, PASS/FAIL per row:
@@ -15,7 +18,7 @@ slicing time, as ratios against the targets, PASS/FAIL per row:
   wall time on a loaded machine
 
 Also the parser's speed on a synthetic 200k-line file. Without prusa-slicer only our columns
-are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR]`` or
+are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR] [--ps-support-defaults]`` or
 ``python bench/run.py --only slicer``.
 """
 
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import json
 import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -120,7 +124,14 @@ def main(out_dir: Path) -> None:
                 stl = Path(tmp) / name
                 mesh.export(stl)
                 t, ru = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
-                g = prusaslicer.run_prusaslicer([stl], settings, machine, Path(tmp) / "ps.gcode", supports=True)
+                if PS_DEFAULTS:
+                    g = Path(tmp) / "ps.gcode"
+                    subprocess.run([prusaslicer.BINARY, "--export-gcode", "--merge", "--dont-arrange",
+                                    *prusaslicer.command_line(settings, machine), "--support-material",
+                                    "--support-material-auto", "--support-material-threshold", "45",
+                                    "--output", str(g), str(stl)], capture_output=True, check=True)
+                else:
+                    g = prusaslicer.run_prusaslicer([stl], settings, machine, Path(tmp) / "ps.gcode", supports=True)
                 ps_s = time.perf_counter() - t
                 ru2 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 ps_cpu = (ru2.ru_utime - ru.ru_utime) + (ru2.ru_stime - ru.ru_stime)   # user + sys
@@ -165,5 +176,8 @@ def main(out_dir: Path) -> None:
     print(text)
 
 
+PS_DEFAULTS = "--ps-support-defaults" in sys.argv
+
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else Path("out/bench"))
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    main(Path(args[0]) if args else Path("out/bench"))

@@ -4,7 +4,8 @@ Per model: filament (total and support), slicing wall time, and the unsupported 
 point of layer k further than w/2 + h*tan(threshold) from every extrusion of layer k-1, support
 included), counted on perimeters, bottom surfaces and gap fill (not on
 infill, support or bridges). Both slicers get 2 perimeters, 3 top / 3 bottom layers,
-17 % infill, 0.2 mm layers; PrusaSlicer runs with ``--support-material``.
+17 % infill, 0.2 mm layers; PrusaSlicer runs with automatic support and our support settings
+(:func:`hybridfab.additive.prusaslicer.support_options`).
 Run: ``PYTHONPATH=$PWD python bench/measure_support.py [model.stl | blob ...] [--set key=value ...]``
 (``--set`` changes our settings only, e.g. ``support_xy_gap_mm=0.2`` as PrusaSlicer's default).
 """
@@ -107,7 +108,7 @@ def main(names: list[str], overrides: list[str]) -> None:
                 mesh.export(stl)
                 out = Path(tmp) / "ps.gcode"
                 cmd = ["prusa-slicer", "--export-gcode", "--merge", "--dont-arrange",
-                       *prusaslicer.command_line(s, machine), "--support-material",
+                       *prusaslicer.command_line(s, machine, supports=True),
                        "--output", str(out), str(stl)]
                 t = time.perf_counter()
                 subprocess.run(cmd, capture_output=True, check=True)

@@ -6,8 +6,9 @@ imported :class:`~hybridfab.toolpath.Plate`; :func:`slice_part` slices one place
 (``[slicing] engine = "prusaslicer"`` in ``plan``). ``available()`` says whether the
 ``prusa-slicer`` binary is on the PATH.
 
-Settings: without a profile, our ``[slicing]`` values are translated (:func:`command_line`) and
-automatic support material at 45 deg from vertical is on (``supports=True``). With the user's
+Settings: without a profile, our ``[slicing]`` values are translated (:func:`command_line`),
+the support settings included (automatic support material unless ``support = "none"``, with
+``supports=True``). With the user's
 own exported profile (``prusaslicer_config``, loaded with ``--load``), the profile decides the
 slicing and only the machine's bed, nozzle, filament diameter, E mode and object labels are set
 (PrusaSlicer lets command-line options override a loaded profile).
@@ -36,9 +37,26 @@ def available() -> bool:
 MISSING = ('[slicing] engine = "prusaslicer" needs the prusa-slicer executable, which is not on the PATH: '
            'install it (apt install prusa-slicer) or set engine = "builtin"')
 
-#: automatic support material, on overhangs steeper than 45 deg from vertical (PrusaSlicer's
-#: threshold is the slope from horizontal under which support is generated: the same 45 deg)
-SUPPORT_OPTIONS = ["--support-material", "--support-material-auto", "--support-material-threshold", "45"]
+def support_options(settings: SliceSettings) -> list[str]:
+    """PrusaSlicer's automatic support material with our ``[slicing]`` support settings: the
+    threshold (PrusaSlicer's is the slope from the horizontal under which support is generated:
+    90 deg minus ours, from the vertical), the XY gap, the contact (Z) distance, the interface
+    layers, the line spacing (PrusaSlicer's is the gap between the lines: our pitch minus the bead
+    spacing), the speed, and "buildplate" as ``--support-material-buildplate-only``. None for
+    ``support = "none"``."""
+    s = settings
+    if s.support == "none":
+        return []
+    opts = ["--support-material", "--support-material-auto",
+            "--support-material-threshold", f"{90 - s.support_threshold_deg:g}",
+            "--support-material-xy-spacing", f"{s.support_xy_gap_mm:g}",
+            "--support-material-contact-distance", f"{s.support_z_gap_mm:g}",
+            "--support-material-interface-layers", str(s.support_interface_layers),
+            "--support-material-spacing", f"{max(0.0, s.support_spacing_mm - s.spacing_mm):.4g}",
+            "--support-material-speed", f"{s.support_speed_mm_s:g}"]
+    if s.support == "buildplate":
+        opts.append("--support-material-buildplate-only")
+    return opts
 
 
 def machine_options(machine: Machine) -> list[str]:
@@ -54,7 +72,8 @@ def machine_options(machine: Machine) -> list[str]:
 
 def command_line(settings: SliceSettings, machine: Machine, *, supports: bool = False) -> list[str]:
     """PrusaSlicer options equivalent to our settings (the ones both slicers share); with
-    ``supports``, automatic support material at 45 deg. With ``settings.prusaslicer_config``:
+    ``supports``, automatic support material with our support settings (:func:`support_options`).
+    With ``settings.prusaslicer_config``:
     ``--load`` it, plus the machine's options only."""
     s = settings
     if s.prusaslicer_config:
@@ -74,7 +93,7 @@ def command_line(settings: SliceSettings, machine: Machine, *, supports: bool = 
         "--top-solid-infill-speed", f"{s.top_speed_mm_s:g}",
         "--first-layer-speed", f"{s.first_layer_speed_mm_s:g}",
     ]
-    return opts + machine_options(machine) + (SUPPORT_OPTIONS if supports else [])
+    return opts + machine_options(machine) + (support_options(s) if supports else [])
 
 
 def run_prusaslicer(stl_paths: list[Path], settings: SliceSettings, machine: Machine, out: Path,
