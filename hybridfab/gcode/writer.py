@@ -57,6 +57,7 @@ class GCodeEmitter:
         self.retracted_mm = 0.0
         self._label: str | None = None
         self._width: float | None = None
+        self._height: float | None = None     # the last ;HEIGHT: written
         self._objects: list[str] = []
         self._m486_named: set[int] = set()
         self.auto_retract = True     # off for imported plates: their paths carry every retraction
@@ -129,6 +130,7 @@ class GCodeEmitter:
         self.raw(";LAYER_CHANGE")
         self.raw(f";Z:{fmt(z_mm, 3)}")
         self.raw(f";HEIGHT:{fmt(height_mm, 3)}")
+        self._height = float(height_mm)
 
     def move(self, xyz, de: float = 0.0, feed_mm_s: float | None = None) -> None:
         """One G1 to ``xyz`` feeding ``de`` mm of filament (only the words that change)."""
@@ -200,6 +202,12 @@ class GCodeEmitter:
             if path.label != self._label:
                 self.comment(f"TYPE:{path.label}")
                 self._label = path.label
+            # a bead thicker than the layer (PrusaSlicer's overhang perimeters: round threads)
+            # says so, as PrusaSlicer writes it, and the layer's height comes back after it
+            h = float(np.max(path.height_mm)) if np.ndim(path.height_mm) else float(path.height_mm)
+            if self._height is not None and abs(h - self._height) > 1e-6 and h > 0:
+                self.raw(f";HEIGHT:{fmt(h, 3)}")
+                self._height = h
         self._segments(path)
 
     def _segments(self, path: Path) -> None:

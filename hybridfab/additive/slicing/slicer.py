@@ -42,6 +42,7 @@ def _speed(settings: SliceSettings, feature: Feature, first: bool) -> float:
          Feature.BRIM: settings.skirt_speed_mm_s,
          Feature.GAP_FILL: settings.gap_fill_speed_mm_s,
          Feature.BRIDGE_INFILL: settings.bridge_speed_mm_s,
+         Feature.OVERHANG_PERIMETER: settings.bridge_speed_mm_s,
          Feature.SUPPORT: settings.support_speed_mm_s,
          Feature.SUPPORT_INTERFACE: settings.support_speed_mm_s}[feature]
     return min(v, settings.first_layer_speed_mm_s) if first else v
@@ -56,9 +57,11 @@ class _Builder:
         self.paths: list[Path] = []
         self.pos = pos
 
-    def add(self, xy: np.ndarray, feature: Feature, *, width_mm=None, flow: float = 1.0) -> None:
+    def add(self, xy: np.ndarray, feature: Feature, *, width_mm=None, flow: float = 1.0,
+            height_mm: float | None = None) -> None:
         """An extrusion along ``xy``; width_mm: one width or one per segment (default: the
-        extrusion width); flow: a factor on the extrusion multiplier."""
+        extrusion width); flow: a factor on the extrusion multiplier; height_mm: the bead's
+        height (default: the layer's; a round thread: the width)."""
         if len(xy) < 2:
             return
         s = self.s
@@ -77,7 +80,7 @@ class _Builder:
         if width_mm is None or np.ndim(width_mm) == 0:
             self.paths.append(Path.extrusion(
                 xy, self.z, feature=feature, width_mm=s.extrusion_width_mm if width_mm is None else width_mm,
-                height_mm=self.h, speed_mm_s=v, filament_diameter_mm=self.m.extrusion.filament_diameter_mm,
+                height_mm=self.h if height_mm is None else height_mm, speed_mm_s=v, filament_diameter_mm=self.m.extrusion.filament_diameter_mm,
                 flow=s.extrusion_multiplier * flow))
         else:
             wd = np.asarray(width_mm, float)
@@ -178,6 +181,12 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         above = (_window_intersection(regions, same, i + 1, i + 1 + s.top_layers, cache)
                  if i + s.top_layers < n and s.top_layers > 0 else None if s.top_layers else False)
         under = regions[i - 1] if i > 0 else None
+        # PrusaSlicer's overhang perimeters: the perimeter runs farther than half a nozzle
+        # outside the layer below are round threads at bridge flow and speed
+        lower = None
+        if under is not None and not under.is_empty:
+            lower = under.buffer(machine.extrusion.nozzle_diameter_mm / 2, quad_segs=4)
+            shapely.prepare(lower)
         over = regions[i + 1] if i + 1 < n else None
         angle = angle0 if i % 2 == 0 else -angle0
         islands: list[Island] = []
@@ -229,7 +238,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 feat = Feature.EXTERNAL_PERIMETER if k == 0 else Feature.PERIMETER
                 for pg in polygons(g):
                     for lp in loops(pg):
-                        b.add(seam_start(lp, s.seam, b.pos), feat)
+                        _perimeter(b, s, seam_start(lp, s.seam, b.pos), feat, lower)
             if s.perimeters == 0:
                 fill_solid, fill_sparse = inset(poly, sp / 2), inset(poly, sp / 2)
             elif len(shells) == s.perimeters:
@@ -264,6 +273,64 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         part.warnings.append(f"{thin} islands are thinner than two extrusion widths: printed with "
                              f"fewer perimeters, and gap fill where even one does not fit")
     return part
+
+
+def _perimeter(b: _Builder, s: SliceSettings, ring: np.ndarray, feat: Feature, lower) -> None:
+    """One perimeter loop; with ``lower`` (the layer below grown by half a nozzle), the runs
+    outside it (at least a width long) as overhang perimeters: round threads one width across
+    at the bridge flow ratio and speed, labelled ``;TYPE:Overhang perimeter``."""
+    import shapely
+
+    if lower is None or lower.contains(shapely.LineString(ring)):
+        b.add(ring, feat)
+        return
+    w = s.extrusion_width_mm
+    for xy, over in _runs(ring, lower, w):
+        if over:
+            b.add(xy, Feature.OVERHANG_PERIMETER, width_mm=w, height_mm=w, flow=s.bridge_flow_ratio)
+        else:
+            b.add(xy, feat)
+
+
+def _runs(ring: np.ndarray, region, min_len: float) -> list[tuple[np.ndarray, bool]]:
+    """``ring`` ((k, 2), a polyline) cut where it crosses the outline of ``region``, in order:
+    (points, outside) runs; an outside run shorter than ``min_len`` joins its neighbours."""
+    import shapely
+
+    seg_len = np.hypot(*np.diff(ring, axis=0).T)
+    cum = np.r_[0.0, np.cumsum(seg_len)]
+    total = float(cum[-1])
+    line = shapely.LineString(ring)
+    hits = shapely.get_coordinates(shapely.intersection(line, region.boundary))
+    ds = np.unique(np.r_[0.0, shapely.line_locate_point(line, shapely.points(hits)) if len(hits) else [], total])
+    ds = ds[np.r_[True, np.diff(ds) > 1e-6]]
+    if len(ds) < 2:
+        return [(ring, False)]
+    mids = shapely.line_interpolate_point(line, (ds[:-1] + ds[1:]) / 2)
+    out_flags = ~shapely.contains_xy(region, shapely.get_x(mids), shapely.get_y(mids))
+    # an outside run too short to matter stays in the perimeter
+    for k in np.flatnonzero(out_flags):
+        if ds[k + 1] - ds[k] < min_len:
+            out_flags[k] = False
+    runs = []
+    a = 0
+    for k in range(1, len(out_flags) + 1):
+        if k == len(out_flags) or out_flags[k] != out_flags[a]:
+            runs.append((ds[a], ds[k], bool(out_flags[a])))
+            a = k
+    out = []
+    for d0, d1, flag in runs:
+        inner = (cum > d0 + 1e-9) & (cum < d1 - 1e-9)
+        pts = np.vstack([_at(ring, cum, d0), ring[inner], _at(ring, cum, d1)])
+        out.append((pts, flag))
+    return out
+
+
+def _at(ring: np.ndarray, cum: np.ndarray, d: float) -> np.ndarray:
+    """The point ``d`` mm along the polyline ``ring`` (cumulative lengths ``cum``)."""
+    k = int(np.clip(np.searchsorted(cum, d, side="right") - 1, 0, len(ring) - 2))
+    t = 0.0 if cum[k + 1] <= cum[k] else (d - cum[k]) / (cum[k + 1] - cum[k])
+    return ring[k] + (ring[k + 1] - ring[k]) * min(max(t, 0.0), 1.0)
 
 
 def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False) -> None:
