@@ -1,11 +1,12 @@
 """Slicer benchmark: ours versus PrusaSlicer on every shipped model (/work/shared/data/models).
 
 Same settings for both: 2 perimeters, 3 top / 3 bottom layers, 17 % infill, 0.2 mm layers,
-0.4 mm width, automatic support material at 45 deg from vertical with our ``[slicing]`` support
-settings (XY gap 0.6 mm, Z gap 0.2 mm, 2 interface layers, lines 2 mm apart: PrusaSlicer gets
-them through :func:`hybridfab.additive.prusaslicer.support_options`; ``--ps-support-defaults``
-gives PrusaSlicer only the threshold and leaves the rest of its support at its own defaults,
-XY gap 50 % of the external perimeter width, 3 interface layers, 2.5 mm between the lines). Per model:
+0.4 mm width, automatic support material at 45 deg from vertical (PrusaSlicer:
+``--support-material --support-material-auto --support-material-threshold 45``, the rest of its
+support at its own defaults: XY gap 50 % of the external perimeter width, 3 interface layers,
+2.5 mm between the lines; ours at the ``[slicing]`` defaults). ``--ps-same-support`` gives
+PrusaSlicer our support settings too (XY gap 0.6 mm, Z gap 0.2 mm, 2 interface layers, lines 2 mm
+apart, through :func:`hybridfab.additive.prusaslicer.support_options`). Per model:
 support filament (mm of filament under ``;TYPE:Support material*`` in each G-code), extrusion
 resting on nothing (the verifier's overhang check run on both G-code files), total filament and
 slicing time, as ratios against the targets, PASS/FAIL per row:
@@ -18,7 +19,7 @@ slicing time, as ratios against the targets, PASS/FAIL per row:
   wall time on a loaded machine
 
 Also the parser's speed on a synthetic 200k-line file. Without prusa-slicer only our columns
-are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR] [--ps-support-defaults]`` or
+are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR] [--ps-same-support]`` or
 ``python bench/run.py --only slicer``.
 """
 
@@ -124,7 +125,7 @@ def main(out_dir: Path) -> None:
                 stl = Path(tmp) / name
                 mesh.export(stl)
                 t, ru = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
-                if PS_DEFAULTS:
+                if not PS_SAME:
                     g = Path(tmp) / "ps.gcode"
                     subprocess.run([prusaslicer.BINARY, "--export-gcode", "--merge", "--dont-arrange",
                                     *prusaslicer.command_line(settings, machine), "--support-material",
@@ -176,7 +177,7 @@ def main(out_dir: Path) -> None:
     print(text)
 
 
-PS_DEFAULTS = "--ps-support-defaults" in sys.argv
+PS_SAME = "--ps-same-support" in sys.argv
 
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if not a.startswith("--")]

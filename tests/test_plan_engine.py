@@ -75,6 +75,27 @@ def test_profile_is_loaded_and_only_machine_options_are_added(tmp_path):
     assert "--perimeters" not in with_profile and "--bed-shape" in with_profile
 
 
+def test_our_support_settings_reach_prusaslicer():
+    def opt(opts, name):
+        return opts[opts.index(name) + 1]
+
+    m = load_machine("desktop")
+    s = SliceSettings(support_threshold_deg=30, support_xy_gap_mm=0.8, support_z_gap_mm=0.1,
+                      support_interface_layers=4, support_spacing_mm=3.0, support_speed_mm_s=45)
+    opts = prusaslicer.command_line(s, m, supports=True)
+    assert opt(opts, "--support-material-threshold") == "60"         # from the horizontal
+    assert opt(opts, "--support-material-xy-spacing") == "0.8"
+    assert opt(opts, "--support-material-contact-distance") == "0.1"
+    assert opt(opts, "--support-material-interface-layers") == "4"
+    assert float(opt(opts, "--support-material-spacing")) == pytest.approx(3.0 - s.spacing_mm, abs=1e-3)
+    assert opt(opts, "--support-material-speed") == "45"
+    assert "--support-material-buildplate-only" not in opts
+    plate_only = prusaslicer.command_line(SliceSettings(support="buildplate"), m, supports=True)
+    assert "--support-material-buildplate-only" in plate_only
+    assert not any(o.startswith("--support") for o in prusaslicer.command_line(SliceSettings(support="none"), m,
+                                                                                 supports=True))
+
+
 def test_missing_executable_says_how_to_install(tmp_path, monkeypatch, capsys):
     job = _job(tmp_path)
     monkeypatch.setenv("PATH", str(tmp_path))             # no prusa-slicer here

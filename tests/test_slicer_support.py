@@ -318,3 +318,53 @@ def test_a_slope_just_past_the_threshold_gets_no_interface():
     assert Feature.SUPPORT in feats and Feature.SUPPORT_INTERFACE not in feats
     steep = slice_mesh(mushroom(), SliceSettings(), MACHINE, name="m")
     assert Feature.SUPPORT_INTERFACE in {p.feature for lay, p in paths_of(steep, SUPPORT)}
+
+
+def test_perimeters_over_air_are_overhang_perimeters_with_their_height_written():
+    # a ledge sticking out 1.5 mm from a block: the ledge's first layer's outer perimeter runs
+    # over nothing there (PrusaSlicer's overhang perimeter: a round thread at bridge flow)
+    from hybridfab.gcode.parser import parse_gcode
+
+    s = SliceSettings(support="none")
+    m = trimesh.util.concatenate([block(8, 8, 0, 3), block(11, 8, 3, 3.6, (C[0] + 1.5, C[1]))])
+    part = slice_mesh(m, s, MACHINE, name="ledge", cooling=False)
+    over = [(lay, p) for lay, p in paths_of(part, {Feature.OVERHANG_PERIMETER})]
+    assert over and {round(lay.z_mm, 2) for lay, _ in over} == {3.2}
+    w = s.extrusion_width_mm
+    for _, p in over:
+        assert p.xyz[:, 0].min() >= C[0] + 4 + MACHINE.extrusion.nozzle_diameter_mm / 2 - 1e-6   # over air only
+        assert np.all(p.height_mm == pytest.approx(w)) and np.allclose(p.feed_mm_s, s.bridge_speed_mm_s)
+    # a round thread: pi (w/2)^2 per mm
+    p = over[0][1]
+    length = float(np.hypot(*np.diff(p.xyz[:, :2], axis=0).T).sum())
+    area = np.pi * (w / 2) ** 2 * s.bridge_flow_ratio
+    assert p.extruded_mm == pytest.approx(length * area / (np.pi * (MACHINE.extrusion.filament_diameter_mm / 2) ** 2),
+                                          rel=1e-3)
+    lay = over[0][0]
+    plain = [q for q in lay.paths() if q.feature is Feature.EXTERNAL_PERIMETER]
+    assert plain                                      # the rest of the loop is a normal perimeter
+    text = write_plate(Plate([part]), MACHINE)
+    assert ";TYPE:Overhang perimeter\n;HEIGHT:0.4\n" in text.replace(";WIDTH:0.4\n", "")
+    parsed = parse_gcode(text)
+    feats = parsed.features()
+    rows = [i for i in range(len(parsed.moves.line)) if feats[i] is Feature.OVERHANG_PERIMETER and parsed.moves.de[i] > 0]
+    assert rows and np.allclose(parsed.moves.height_mm[rows], w)
+    after = [i for i in range(rows[-1] + 1, len(parsed.moves.line))
+             if parsed.moves.de[i] > 0 and abs(parsed.moves.end[i][2] - 3.2) < 1e-6]
+    assert after and np.allclose(parsed.moves.height_mm[after], 0.2)   # the layer's height again
+
+
+def test_runs_cut_a_ring_where_it_leaves_the_region():
+    from hybridfab.additive.slicing.slicer import _runs
+
+    ring = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]], float)
+    region = shapely.box(-1, -1, 6, 11)                 # the ring's right part is outside
+    runs = _runs(ring, region, 0.4)
+    assert [o for _, o in runs] == [False, True, False]
+    out = runs[1][0]
+    assert out[0] == pytest.approx([6, 0]) and out[-1] == pytest.approx([6, 10])
+    assert np.vstack([r[0] for r in runs])[0] == pytest.approx([0, 0])
+    total = sum(float(np.hypot(*np.diff(r, axis=0).T).sum()) for r, _ in runs)
+    assert total == pytest.approx(40.0)
+    corner = shapely.box(-1, -1, 11, 11).difference(shapely.box(9.9, -1, 11, 0.1))
+    assert [o for _, o in _runs(ring, corner, 0.4)] == [False]     # 0.2 mm out at a corner: too short
