@@ -353,7 +353,15 @@ def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False) ->
                 segs = fill_lines(piece, gap, ang)
                 if not segs:                     # narrower than the spacing across the lines
                     segs = fill_lines(piece, gap, ang + math.pi / 2)
-                for pl in link_lines(segs, piece, 2.5 * gap, b.pos):
+                avoid = None
+                if feat is Feature.SUPPORT and not first:
+                    # the body's lines are linked only along the region's edge, over the sheath
+                    # of the layer below: a connector across the inside would rest on nothing
+                    import shapely
+
+                    avoid = piece.buffer(-0.5 * s.extrusion_width_mm)
+                    shapely.prepare(avoid)
+                for pl in link_lines(segs, piece, 2.5 * gap, b.pos, avoid):
                     b.add(pl, feat)
 
 
