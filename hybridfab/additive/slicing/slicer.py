@@ -184,7 +184,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         # PrusaSlicer's overhang perimeters: the perimeter runs farther than half a nozzle
         # outside the layer below are round threads at bridge flow and speed
         lower = None
-        if under is not None and not under.is_empty:
+        if under is not None and not under.is_empty and not same[i - 1]:   # a prism has none
             lower = under.buffer(machine.extrusion.nozzle_diameter_mm / 2, quad_segs=4)
             shapely.prepare(lower)
         over = regions[i + 1] if i + 1 < n else None
