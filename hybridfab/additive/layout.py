@@ -199,8 +199,22 @@ def prepare_part(spec, job: Job, machine: Machine, driver) -> PreparedPart:
         if _fits_somehow(lm.mesh, usable, machine.bed.z_mm):
             raise UserError(f"{what}; another orientation fits: set orient = \"auto\" or other angles")
         raise UserError(f"{what}, in any orientation: scale it down or use a bigger machine")
+    fp = _with_support(fp, vb, lm.mesh.faces, job)
     return PreparedPart(label=spec.label, path=spec.mesh, mesh=lm.mesh, scale=spec.scale, rotation=rot,
                         z_min_mm=z_min, height_mm=height, fp=fp, warnings=list(lm.warnings))
+
+
+def _with_support(fp: Footprint, vb: np.ndarray, faces, job: Job) -> Footprint:
+    """The footprint grown to hold the part's support material (whole grid cells and the base
+    flange may reach past the part's outline: :func:`support_reach_points`), which belongs to
+    the part and so to its footprint and collision region."""
+    from hybridfab.additive.slicing.support import support_reach_points
+
+    pts = support_reach_points(vb, faces, job.slicing)
+    if not len(pts):
+        return fp
+    allp = np.vstack([vb[:, :2], pts])
+    return Footprint(outline=convex_hull_2d(allp), rect_min=allp.min(0), rect_max=allp.max(0), yaw_rad=0.0)
 
 
 def pack_cost(job: Job, machine: Machine):

@@ -333,3 +333,29 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
         body = shapely.MultiPolygon([p for p in polygons(body) if p.area >= w * w])
         out[j] = (body, iface)
     return out
+
+
+def support_reach_points(vertices, faces, s: SliceSettings) -> np.ndarray:
+    """XY points bounding where a part's support may reach ((k, 2), empty without support): the
+    corners of the faces that overhang about the threshold or more (off the bed), pushed out in 8
+    directions by a grid cell's diagonal, half a width and the base flange. The layout grows the
+    part's footprint to hold them, so that the support stays on the bed and off the neighbours."""
+    if s.support == "none":
+        return np.zeros((0, 2))
+    v = np.asarray(vertices, float)
+    tri = v[np.asarray(faces)]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(n, axis=1)
+    ok = length > 1e-12
+    nz = np.where(ok, n[:, 2] / np.where(ok, length, 1), 0.0)
+    z0 = float(v[:, 2].min())
+    # faces a little less steep than the threshold too: their slices' steps can pass it
+    down = ok & (nz < -math.sin(math.radians(max(0.0, s.support_threshold_deg - 10.0)))) \
+        & (tri[:, :, 2].min(axis=1) > z0 + s.first_layer_height_mm + 1e-6)
+    if not down.any():
+        return np.zeros((0, 2))
+    pts = np.unique(np.round(tri[down][:, :, :2].reshape(-1, 2), 3), axis=0)
+    r = s.support_spacing_mm * math.sqrt(2) + s.extrusion_width_mm / 2 + s.support_base_expansion_mm
+    ang = np.arange(8) * math.pi / 4
+    ring = r / math.cos(math.pi / 8) * np.c_[np.cos(ang + math.pi / 8), np.sin(ang + math.pi / 8)]
+    return (pts[:, None, :] + ring[None]).reshape(-1, 2)
