@@ -368,3 +368,19 @@ def test_runs_cut_a_ring_where_it_leaves_the_region():
     assert total == pytest.approx(40.0)
     corner = shapely.box(-1, -1, 11, 11).difference(shapely.box(9.9, -1, 11, 0.1))
     assert [o for _, o in _runs(ring, corner, 0.4)] == [False]     # 0.2 mm out at a corner: too short
+
+
+def test_the_footprint_holds_the_support_it_will_get():
+    from hybridfab.additive.slicing.support import support_reach_points
+
+    s = SliceSettings()
+    m = mushroom()
+    pts = support_reach_points(m.vertices, m.faces, s)
+    part = slice_mesh(m, s, MACHINE, name="m")
+    grown = shapely.MultiPoint(np.vstack([m.vertices[:, :2], pts])).convex_hull
+    assert grown.buffer(1e-3).contains(shapely.MultiPoint(_support_points(part)))
+    assert not shapely.MultiPoint(m.vertices[:, :2]).convex_hull.buffer(0.5).contains(
+        shapely.MultiPoint(_support_points(part)))                         # the flange reaches out
+    # no overhang (a plain block) or no support: nothing to hold
+    assert len(support_reach_points(block(6, 6, 0, 4).vertices, block(6, 6, 0, 4).faces, s)) == 0
+    assert len(support_reach_points(m.vertices, m.faces, SliceSettings(support="none"))) == 0
