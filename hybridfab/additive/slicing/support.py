@@ -313,7 +313,8 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
         steps = max(5, math.ceil(s.support_base_expansion_mm / w))
         base = sup[0]
         for _ in range(steps):
-            base = base.buffer(s.support_base_expansion_mm / steps, quad_segs=2, join_style="mitre")
+            # round (inscribed) joins: the flange stays within its width of the columns
+            base = base.buffer(s.support_base_expansion_mm / steps, quad_segs=2)
             if trim is not None and trim.intersects(base):
                 base = base.difference(trim)
         sup[0] = _solid(shapely.simplify(base, 0.1 * w), min_area)
@@ -355,7 +356,8 @@ def support_reach_points(vertices, faces, s: SliceSettings) -> np.ndarray:
     if not down.any():
         return np.zeros((0, 2))
     pts = np.unique(np.round(tri[down][:, :, :2].reshape(-1, 2), 3), axis=0)
-    r = s.support_spacing_mm * math.sqrt(2) + s.extrusion_width_mm / 2 + s.support_base_expansion_mm
+    # a cell's diagonal, the half width the cells grow by (mitred: at a corner, times sqrt 2)
+    r = (s.support_spacing_mm + s.extrusion_width_mm / 2) * math.sqrt(2) + s.support_base_expansion_mm
     ang = np.arange(8) * math.pi / 4
     ring = r / math.cos(math.pi / 8) * np.c_[np.cos(ang + math.pi / 8), np.sin(ang + math.pi / 8)]
     return (pts[:, None, :] + ring[None]).reshape(-1, 2)
