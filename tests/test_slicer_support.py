@@ -33,6 +33,15 @@ def mushroom(stem=4.0, cap=14.0, h=4.0, t=1.6, dx=0.0, dy=0.0):
                                      block(cap, cap, h, h + t, (C[0] + dx, C[1] + dy))])
 
 
+def grid_cover(poly, pitch):
+    """The cells of the plate's grid of ``pitch`` (through the origin) that ``poly`` overlaps."""
+    x0, y0, x1, y1 = poly.bounds
+    cells = [shapely.box(i * pitch, j * pitch, (i + 1) * pitch, (j + 1) * pitch)
+             for i in range(int(np.floor(x0 / pitch)), int(np.floor(x1 / pitch)) + 1)
+             for j in range(int(np.floor(y0 / pitch)), int(np.floor(y1 / pitch)) + 1)]
+    return shapely.unary_union([c for c in cells if c.intersection(poly).area > 1e-6])
+
+
 def paths_of(part, feats):
     return [(lay, p) for lay in part.layers for p in lay.paths() if p.feature in feats]
 
@@ -62,17 +71,19 @@ def test_support_under_the_cap_up_to_the_z_gap(capped):
     assert iface > 2 * body                                  # the body is sparse, the interface dense
     on_bed = sum(p.extruded_mm for lay, p in sup if lay.index == 0)
     above = sum(p.extruded_mm for lay, p in sup if lay.index == 5)
-    assert on_bed > 3 * above                                # a solid first layer holds on the bed
+    assert on_bed > 2.5 * above                              # a solid first layer holds on the bed (both sheathed)
 
 
 def test_support_keeps_the_xy_gap_and_stays_in_the_footprint(capped):
     s = SliceSettings()
     stem = shapely.box(C[0] - 2, C[1] - 2, C[0] + 2, C[1] + 2)
     cap = shapely.box(C[0] - 7, C[1] - 7, C[0] + 7, C[1] + 7)
-    for _, p in paths_of(capped, SUPPORT):
+    cover = grid_cover(cap, s.support_spacing_mm).buffer(s.extrusion_width_mm / 2 + 1e-4, join_style="mitre")
+    for lay, p in paths_of(capped, SUPPORT):
         pts = shapely.points(p.xyz[:, :2])
         assert shapely.distance(stem, pts).min() >= s.support_xy_gap_mm + s.extrusion_width_mm / 2 - 1e-6
-        assert shapely.contains(cap.buffer(1e-4), pts).all()
+        if lay.index > 0:                 # the first layer is the base flange
+            assert shapely.contains(cover, pts).all()
     fp = capped.footprint()
     assert fp.buffer(1e-4).contains(shapely.MultiPoint(np.vstack(
         [p.xyz[:, :2] for _, p in paths_of(capped, SUPPORT)])))
@@ -229,10 +240,12 @@ def test_xy_gap_holds_for_any_mushroom(stem, cap, dx, dy, gap):
     assert sup
     body = shapely.box(C[0] - stem / 2, C[1] - stem / 2, C[0] + stem / 2, C[1] + stem / 2)
     top = shapely.box(C[0] + dx - cap / 2, C[1] + dy - cap / 2, C[0] + dx + cap / 2, C[1] + dy + cap / 2)
-    for _, p in sup:
+    for lay, p in sup:
         pts = shapely.points(p.xyz[:, :2])
         assert shapely.distance(body, pts).min() >= gap + s.extrusion_width_mm / 2 - 1e-3
-        assert shapely.contains(top.buffer(1e-4), pts).all()
+        if lay.index > 0:
+            cover = grid_cover(top, s.support_spacing_mm).buffer(s.extrusion_width_mm / 2 + 1e-3, join_style="mitre")
+            assert shapely.contains(cover, pts).all()
 
 
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -249,3 +262,125 @@ def test_gap_fill_of_any_thin_wall_stays_in_the_wall(thin, yaw):
         for p in gf:
             assert shapely.distance(section, shapely.points(p.xyz[:, :2])).max() <= 1e-3
             assert (p.width_mm <= thin + 1e-3).all()             # no wider than the wall
+
+
+def _support_points(part, index=None):
+    return np.vstack([p.xyz[:, :2] for lay, p in paths_of(part, SUPPORT) if index is None or lay.index == index])
+
+
+def test_support_fills_whole_grid_cells_beyond_the_overhang():
+    # a cap off the grid by half a millimetre: its support is stretched to the cells it touches,
+    # out past the cap's outline (PrusaSlicer's grid-style support), and the footprint grows with it
+    s = SliceSettings(support_base_expansion_mm=0.0)
+    part = slice_mesh(mushroom(dx=0.5, dy=0.5), s, MACHINE, name="m")
+    cap = shapely.box(C[0] + 0.5 - 7, C[1] + 0.5 - 7, C[0] + 0.5 + 7, C[1] + 0.5 + 7)
+    pts = _support_points(part, 10)
+    assert pts[:, 0].max() > cap.bounds[2] + 1.0 and pts[:, 1].max() > cap.bounds[3] + 1.0
+    assert part.footprint().buffer(1e-4).contains(shapely.MultiPoint(_support_points(part)))
+    snug = slice_mesh(mushroom(), s, MACHINE, name="m")        # on the grid: nothing sticks out
+    assert _support_points(snug, 10)[:, 0].max() <= C[0] + 7 + s.extrusion_width_mm / 2 + 1e-6
+
+
+def test_the_first_support_layer_is_a_flange_on_the_bed():
+    flat = slice_mesh(mushroom(), SliceSettings(support_base_expansion_mm=0.0), MACHINE, name="m")
+    flange = slice_mesh(mushroom(), SliceSettings(support_base_expansion_mm=3.0), MACHINE, name="m")
+    assert _support_points(flange, 0)[:, 0].max() == pytest.approx(_support_points(flat, 0)[:, 0].max() + 3.0, abs=0.2)
+    assert _support_points(flange, 1)[:, 0].max() == pytest.approx(_support_points(flat, 1)[:, 0].max())
+    stem = shapely.box(C[0] - 2, C[1] - 2, C[0] + 2, C[1] + 2)
+    s = SliceSettings()
+    assert shapely.distance(stem, shapely.points(_support_points(flange, 0))).min() >= \
+        s.support_xy_gap_mm + s.extrusion_width_mm / 2 - 1e-6
+
+
+def test_the_support_body_has_a_sheath(capped):
+    lay = capped.layers[8]
+    body = [p for p in lay.paths() if p.feature is Feature.SUPPORT]
+    closed = [p for p in body if np.allclose(p.xyz[0], p.xyz[-1]) and len(p.xyz) >= 4]
+    assert closed
+    ring = max((shapely.Polygon(p.xyz[:, :2]) for p in closed), key=lambda g: g.area)
+    lines = [p for p in body if not any(p is c for c in closed)]
+    assert lines and all(ring.buffer(1e-3).contains(shapely.LineString(p.xyz[:, :2])) for p in lines)
+
+
+def test_a_slope_just_past_the_threshold_gets_no_interface():
+    # an upside-down cone at 48 deg from the vertical: each layer overhangs the one below by
+    # 0.22 mm, under 0.6 widths: sparse support, no dense interface (as PrusaSlicer)
+    import math
+
+    h = 5.0
+    cone = trimesh.creation.cone(radius=h * math.tan(math.radians(48)), height=h, sections=96)
+    cone.apply_transform(trimesh.transformations.rotation_matrix(math.pi, (1, 0, 0)))
+    cone.apply_translation((C[0], C[1], h))
+    cone = cone.slice_plane((0, 0, 0.6), (0, 0, 1), cap=True)
+    cone.apply_translation((0, 0, -0.6))
+    part = slice_mesh(cone, SliceSettings(), MACHINE, name="c")
+    feats = {p.feature for lay, p in paths_of(part, SUPPORT)}
+    assert Feature.SUPPORT in feats and Feature.SUPPORT_INTERFACE not in feats
+    steep = slice_mesh(mushroom(), SliceSettings(), MACHINE, name="m")
+    assert Feature.SUPPORT_INTERFACE in {p.feature for lay, p in paths_of(steep, SUPPORT)}
+
+
+def test_perimeters_over_air_are_overhang_perimeters_with_their_height_written():
+    # a ledge sticking out 1.5 mm from a block: the ledge's first layer's outer perimeter runs
+    # over nothing there (PrusaSlicer's overhang perimeter: a round thread at bridge flow)
+    from hybridfab.gcode.parser import parse_gcode
+
+    s = SliceSettings(support="none")
+    m = trimesh.util.concatenate([block(8, 8, 0, 3), block(11, 8, 3, 3.6, (C[0] + 1.5, C[1]))])
+    part = slice_mesh(m, s, MACHINE, name="ledge", cooling=False)
+    over = [(lay, p) for lay, p in paths_of(part, {Feature.OVERHANG_PERIMETER})]
+    assert over and {round(lay.z_mm, 2) for lay, _ in over} == {3.2}
+    w = s.extrusion_width_mm
+    for _, p in over:
+        assert p.xyz[:, 0].min() >= C[0] + 4 + MACHINE.extrusion.nozzle_diameter_mm / 2 - 1e-6   # over air only
+        assert np.all(p.height_mm == pytest.approx(w)) and np.allclose(p.feed_mm_s, s.bridge_speed_mm_s)
+    # a round thread: pi (w/2)^2 per mm
+    p = over[0][1]
+    length = float(np.hypot(*np.diff(p.xyz[:, :2], axis=0).T).sum())
+    area = np.pi * (w / 2) ** 2 * s.bridge_flow_ratio
+    assert p.extruded_mm == pytest.approx(length * area / (np.pi * (MACHINE.extrusion.filament_diameter_mm / 2) ** 2),
+                                          rel=1e-3)
+    lay = over[0][0]
+    plain = [q for q in lay.paths() if q.feature is Feature.EXTERNAL_PERIMETER]
+    assert plain                                      # the rest of the loop is a normal perimeter
+    text = write_plate(Plate([part]), MACHINE)
+    assert ";TYPE:Overhang perimeter\n;HEIGHT:0.4\n" in text.replace(";WIDTH:0.4\n", "")
+    parsed = parse_gcode(text)
+    feats = parsed.features()
+    rows = [i for i in range(len(parsed.moves.line)) if feats[i] is Feature.OVERHANG_PERIMETER and parsed.moves.de[i] > 0]
+    assert rows and np.allclose(parsed.moves.height_mm[rows], w)
+    after = [i for i in range(rows[-1] + 1, len(parsed.moves.line))
+             if parsed.moves.de[i] > 0 and abs(parsed.moves.end[i][2] - 3.2) < 1e-6]
+    assert after and np.allclose(parsed.moves.height_mm[after], 0.2)   # the layer's height again
+
+
+def test_runs_cut_a_ring_where_it_leaves_the_region():
+    from hybridfab.additive.slicing.slicer import _runs
+
+    ring = np.array([[0, 0], [10, 0], [10, 10], [0, 10], [0, 0]], float)
+    region = shapely.box(-1, -1, 6, 11)                 # the ring's right part is outside
+    runs = _runs(ring, region, 0.4)
+    assert [o for _, o in runs] == [False, True, False]
+    out = runs[1][0]
+    assert out[0] == pytest.approx([6, 0]) and out[-1] == pytest.approx([6, 10])
+    assert np.vstack([r[0] for r in runs])[0] == pytest.approx([0, 0])
+    total = sum(float(np.hypot(*np.diff(r, axis=0).T).sum()) for r, _ in runs)
+    assert total == pytest.approx(40.0)
+    corner = shapely.box(-1, -1, 11, 11).difference(shapely.box(9.9, -1, 11, 0.1))
+    assert [o for _, o in _runs(ring, corner, 0.4)] == [False]     # 0.2 mm out at a corner: too short
+
+
+def test_the_footprint_holds_the_support_it_will_get():
+    from hybridfab.additive.slicing.support import support_reach_points
+
+    s = SliceSettings()
+    m = mushroom()
+    pts = support_reach_points(m.vertices, m.faces, s)
+    part = slice_mesh(m, s, MACHINE, name="m")
+    grown = shapely.MultiPoint(np.vstack([m.vertices[:, :2], pts])).convex_hull
+    assert grown.buffer(1e-3).contains(shapely.MultiPoint(_support_points(part)))
+    assert not shapely.MultiPoint(m.vertices[:, :2]).convex_hull.buffer(0.5).contains(
+        shapely.MultiPoint(_support_points(part)))                         # the flange reaches out
+    # no overhang (a plain block) or no support: nothing to hold
+    assert len(support_reach_points(block(6, 6, 0, 4).vertices, block(6, 6, 0, 4).faces, s)) == 0
+    assert len(support_reach_points(m.vertices, m.faces, SliceSettings(support="none"))) == 0

@@ -42,6 +42,7 @@ def _speed(settings: SliceSettings, feature: Feature, first: bool) -> float:
          Feature.BRIM: settings.skirt_speed_mm_s,
          Feature.GAP_FILL: settings.gap_fill_speed_mm_s,
          Feature.BRIDGE_INFILL: settings.bridge_speed_mm_s,
+         Feature.OVERHANG_PERIMETER: settings.bridge_speed_mm_s,
          Feature.SUPPORT: settings.support_speed_mm_s,
          Feature.SUPPORT_INTERFACE: settings.support_speed_mm_s}[feature]
     return min(v, settings.first_layer_speed_mm_s) if first else v
@@ -56,9 +57,11 @@ class _Builder:
         self.paths: list[Path] = []
         self.pos = pos
 
-    def add(self, xy: np.ndarray, feature: Feature, *, width_mm=None, flow: float = 1.0) -> None:
+    def add(self, xy: np.ndarray, feature: Feature, *, width_mm=None, flow: float = 1.0,
+            height_mm: float | None = None) -> None:
         """An extrusion along ``xy``; width_mm: one width or one per segment (default: the
-        extrusion width); flow: a factor on the extrusion multiplier."""
+        extrusion width); flow: a factor on the extrusion multiplier; height_mm: the bead's
+        height (default: the layer's; a round thread: the width)."""
         if len(xy) < 2:
             return
         s = self.s
@@ -77,7 +80,7 @@ class _Builder:
         if width_mm is None or np.ndim(width_mm) == 0:
             self.paths.append(Path.extrusion(
                 xy, self.z, feature=feature, width_mm=s.extrusion_width_mm if width_mm is None else width_mm,
-                height_mm=self.h, speed_mm_s=v, filament_diameter_mm=self.m.extrusion.filament_diameter_mm,
+                height_mm=self.h if height_mm is None else height_mm, speed_mm_s=v, filament_diameter_mm=self.m.extrusion.filament_diameter_mm,
                 flow=s.extrusion_multiplier * flow))
         else:
             wd = np.asarray(width_mm, float)
@@ -178,6 +181,12 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         above = (_window_intersection(regions, same, i + 1, i + 1 + s.top_layers, cache)
                  if i + s.top_layers < n and s.top_layers > 0 else None if s.top_layers else False)
         under = regions[i - 1] if i > 0 else None
+        # PrusaSlicer's overhang perimeters: the perimeter runs farther than half a nozzle
+        # outside the layer below are round threads at bridge flow and speed
+        lower = None
+        if under is not None and not under.is_empty and not same[i - 1]:   # a prism has none
+            lower = under.buffer(machine.extrusion.nozzle_diameter_mm / 2, quad_segs=4)
+            shapely.prepare(lower)
         over = regions[i + 1] if i + 1 < n else None
         angle = angle0 if i % 2 == 0 else -angle0
         islands: list[Island] = []
@@ -229,7 +238,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 feat = Feature.EXTERNAL_PERIMETER if k == 0 else Feature.PERIMETER
                 for pg in polygons(g):
                     for lp in loops(pg):
-                        b.add(seam_start(lp, s.seam, b.pos), feat)
+                        _perimeter(b, s, seam_start(lp, s.seam, b.pos), feat, lower)
             if s.perimeters == 0:
                 fill_solid, fill_sparse = inset(poly, sp / 2), inset(poly, sp / 2)
             elif len(shells) == s.perimeters:
@@ -266,19 +275,94 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     return part
 
 
+def _perimeter(b: _Builder, s: SliceSettings, ring: np.ndarray, feat: Feature, lower) -> None:
+    """One perimeter loop; with ``lower`` (the layer below grown by half a nozzle), the runs
+    outside it (at least a width long) as overhang perimeters: round threads one width across
+    at the bridge flow ratio and speed, labelled ``;TYPE:Overhang perimeter``."""
+    import shapely
+
+    if lower is None or lower.contains(shapely.LineString(ring)):
+        b.add(ring, feat)
+        return
+    w = s.extrusion_width_mm
+    for xy, over in _runs(ring, lower, w):
+        if over:
+            b.add(xy, Feature.OVERHANG_PERIMETER, width_mm=w, height_mm=w, flow=s.bridge_flow_ratio)
+        else:
+            b.add(xy, feat)
+
+
+def _runs(ring: np.ndarray, region, min_len: float) -> list[tuple[np.ndarray, bool]]:
+    """``ring`` ((k, 2), a polyline) cut where it crosses the outline of ``region``, in order:
+    (points, outside) runs; an outside run shorter than ``min_len`` joins its neighbours."""
+    import shapely
+
+    seg_len = np.hypot(*np.diff(ring, axis=0).T)
+    cum = np.r_[0.0, np.cumsum(seg_len)]
+    total = float(cum[-1])
+    line = shapely.LineString(ring)
+    hits = shapely.get_coordinates(shapely.intersection(line, region.boundary))
+    ds = np.unique(np.r_[0.0, shapely.line_locate_point(line, shapely.points(hits)) if len(hits) else [], total])
+    ds = ds[np.r_[True, np.diff(ds) > 1e-6]]
+    if len(ds) < 2:
+        return [(ring, False)]
+    mids = shapely.line_interpolate_point(line, (ds[:-1] + ds[1:]) / 2)
+    out_flags = ~shapely.contains_xy(region, shapely.get_x(mids), shapely.get_y(mids))
+    # an outside run too short to matter stays in the perimeter
+    for k in np.flatnonzero(out_flags):
+        if ds[k + 1] - ds[k] < min_len:
+            out_flags[k] = False
+    runs = []
+    a = 0
+    for k in range(1, len(out_flags) + 1):
+        if k == len(out_flags) or out_flags[k] != out_flags[a]:
+            runs.append((ds[a], ds[k], bool(out_flags[a])))
+            a = k
+    out = []
+    for d0, d1, flag in runs:
+        inner = (cum > d0 + 1e-9) & (cum < d1 - 1e-9)
+        pts = np.vstack([_at(ring, cum, d0), ring[inner], _at(ring, cum, d1)])
+        out.append((pts, flag))
+    return out
+
+
+def _at(ring: np.ndarray, cum: np.ndarray, d: float) -> np.ndarray:
+    """The point ``d`` mm along the polyline ``ring`` (cumulative lengths ``cum``)."""
+    k = int(np.clip(np.searchsorted(cum, d, side="right") - 1, 0, len(ring) - 2))
+    t = 0.0 if cum[k + 1] <= cum[k] else (d - cum[k]) / (cum[k + 1] - cum[k])
+    return ring[k] + (ring[k + 1] - ring[k]) * min(max(t, 0.0), 1.0)
+
+
 def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False) -> None:
     """One layer of support: the interface solid (touching lines, as PrusaSlicer's default) and
-    across the body's lines, the body lines ``support_spacing_mm`` apart along X (the same on
-    every layer, so that they stack)."""
-    # the first layer solid too, for the columns to hold on the bed
-    for zone, feat, gap, ang in ((body, Feature.SUPPORT, s.spacing_mm if first else s.support_spacing_mm, 0.0),
-                                 (iface, Feature.SUPPORT_INTERFACE, s.spacing_mm, math.pi / 2)):
+    the body as PrusaSlicer's base with a sheath: a loop round each body region (its outline is
+    where line centres may run), then, half a spacing inside it, lines ``support_spacing_mm``
+    apart along X (the same on every layer, so that they stack) across the interface's lines."""
+    # the first layer at 90 % (PrusaSlicer's first-layer density), for the columns to hold on the bed
+    sp = s.spacing_mm
+    for zone, feat, gap, ang in ((body, Feature.SUPPORT, sp / 0.9 if first else s.support_spacing_mm, 0.0),
+                                 (iface, Feature.SUPPORT_INTERFACE, sp, math.pi / 2)):
         for inner in polygons(zone):
-            segs = fill_lines(inner, gap, ang)
-            if not segs:                     # narrower than the spacing across the lines
-                segs = fill_lines(inner, gap, ang + math.pi / 2)
-            for pl in link_lines(segs, inner, 2.5 * gap, b.pos):
-                b.add(pl, feat)
+            if feat is Feature.SUPPORT:
+                for lp in loops(inner):
+                    b.add(seam_start(lp, "nearest", b.pos), feat)
+                inner = _clean(inner.buffer(-0.4 * sp, join_style="mitre", mitre_limit=3.0), 0.5 * sp * sp)
+                if inner.is_empty:
+                    continue
+            for piece in polygons(inner):
+                segs = fill_lines(piece, gap, ang)
+                if not segs:                     # narrower than the spacing across the lines
+                    segs = fill_lines(piece, gap, ang + math.pi / 2)
+                avoid = None
+                if feat is Feature.SUPPORT and not first:
+                    # the body's lines are linked only along the region's edge, over the sheath
+                    # of the layer below: a connector across the inside would rest on nothing
+                    import shapely
+
+                    avoid = piece.buffer(-0.5 * s.extrusion_width_mm)
+                    shapely.prepare(avoid)
+                for pl in link_lines(segs, piece, 2.5 * gap, b.pos, avoid):
+                    b.add(pl, feat)
 
 
 def _gap_fill(b: _Builder, s: SliceSettings, poly, shells, h: float) -> None:
