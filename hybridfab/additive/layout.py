@@ -9,6 +9,7 @@ coordinates (before ``scale``) to the bed frame.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +41,8 @@ class PreparedPart:
     height_mm: float
     fp: Footprint                  # in the rotated frame
     warnings: list[str] = field(default_factory=list)
+    #: XY region (shapely, rotated frame) kept free of taller neighbours for the subtractive head
+    keepout: object = None
 
 
 @dataclass
@@ -53,16 +56,21 @@ class PlacedPart:
     min_rect: tuple[float, float, float, float]
     collision_rect: tuple[float, float, float, float]
     height_mm: float
+    #: the bounds of the region kept free for the subtractive head (bed frame), None: not carved
+    head_room: tuple[float, float, float, float] | None = None
 
     def to_dict(self) -> dict:
         def box(r):
             return dict(zip(("xmin", "ymin", "xmax", "ymax"), (float(v) for v in r)))
 
-        return {"name": self.name, "mesh": self.mesh, "copy": self.copy,
-                "transform": np.round(self.transform, 12).tolist(),
-                "footprint": np.round(self.footprint, 6).tolist(),
-                "min_rect": box(self.min_rect), "collision_rect": box(self.collision_rect),
-                "height_mm": self.height_mm}
+        d = {"name": self.name, "mesh": self.mesh, "copy": self.copy,
+             "transform": np.round(self.transform, 12).tolist(),
+             "footprint": np.round(self.footprint, 6).tolist(),
+             "min_rect": box(self.min_rect), "collision_rect": box(self.collision_rect),
+             "height_mm": self.height_mm}
+        if self.head_room is not None:
+            d["head_room"] = box(self.head_room)
+        return d
 
 
 @dataclass
@@ -203,6 +211,105 @@ def prepare_part(spec, job: Job, machine: Machine, driver) -> PreparedPart:
                         z_min_mm=z_min, height_mm=height, fp=fp, warnings=list(lm.warnings))
 
 
+@dataclass(frozen=True)
+class CarvePoses:
+    """Where the subtractive head will stand to carve a part: tool tips (n, 3) on the surface
+    and unit tool axes (n, 3) (tip -> spindle), in the part's mesh file coordinates (the frame
+    a placed part's ``transform`` starts from), and the groove depth."""
+
+    tips: np.ndarray
+    axes: np.ndarray
+    depth_mm: float = 0.0
+
+
+def _top_point(v: np.ndarray, mesh) -> np.ndarray:
+    """The highest surface point on the vertical line through the bounding box's centre (the
+    highest vertex when the line misses), in the rotated vertices ``v``."""
+    import trimesh
+
+    m = trimesh.Trimesh(v, np.asarray(mesh.faces), process=False)
+    c = (v.min(axis=0) + v.max(axis=0)) / 2
+    loc, _, _ = m.ray.intersects_location([[c[0], c[1], v[:, 2].max() + 10.0]], [[0.0, 0.0, -1.0]])
+    return loc[np.argmax(loc[:, 2])] if len(loc) else v[np.argmax(v[:, 2])]
+
+
+def head_room_poses(spec, prep: PreparedPart, machine: Machine, spacing_mm: float = 1.0) -> CarvePoses:
+    """The poses a ``[[layout.head_room]]`` entry stands for: the part's reachable surface within
+    ``radius_mm`` of ``at`` (the tool tilted at most the profile's tilt range from vertical),
+    sampled about ``spacing_mm`` apart, each with its face's outward normal as the tool axis.
+    Every point the carving can use is among them (a superset: the keep-out is conservative)."""
+    import trimesh
+
+    rot = prep.rotation
+    vf = np.asarray(prep.mesh.vertices, float)          # scaled, file orientation
+    v = vf @ rot.T
+    if isinstance(spec.at, str):
+        at = _top_point(v, prep.mesh)
+    else:
+        at = (np.asarray(spec.at, float) * prep.scale) @ rot.T
+    m = trimesh.Trimesh(v, np.asarray(prep.mesh.faces), process=False)
+    tilt = math.radians(machine.subtractive.tilt_max_deg) if machine.subtractive else math.pi / 2
+    near = np.linalg.norm(m.triangles - at, axis=2).min(axis=1) <= spec.radius_mm
+    ok = near & (m.face_normals[:, 2] >= math.cos(tilt) - 1e-9)
+    if not ok.any():
+        raise UserError(f"layout.head_room: no surface of part {prep.label!r} the head can reach lies within "
+                        f"{spec.radius_mm:g} mm of {np.round(at, 2).tolist()}; give a point on the part "
+                        "(at, mesh file coordinates) or a larger radius_mm")
+    sub = m.submesh([np.flatnonzero(ok)], append=True)
+    count = int(min(max(sub.area / spacing_mm ** 2, 50), 20000))
+    pts, face = trimesh.sample.sample_surface_even(sub, count, seed=0) if count else ([], [])
+    pts = np.r_[np.asarray(pts, float).reshape(-1, 3), sub.vertices]
+    normals = np.r_[sub.face_normals[np.asarray(face, np.int64)], sub.vertex_normals]
+    back = rot / prep.scale                              # rotated -> file: p = R^T q / s
+    return CarvePoses(pts @ back, normals @ rot, spec.depth_mm)
+
+
+def part_keepout(prep: PreparedPart, poses, machine: Machine, below_z_mm: float, margin_mm: float | None = None):
+    """The XY region (shapely, the prepared part's rotated frame, as its footprint) that the
+    head's bodies cover below ``below_z_mm`` above the bed while carving at ``poses`` (a
+    :class:`CarvePoses` or a list of them), for :func:`hybridfab.gcode.head_room.head_keepout`."""
+    import shapely
+
+    from hybridfab.gcode.head_room import KEEPOUT_MARGIN_MM, head_keepout
+
+    regions = []
+    for cp in ([poses] if isinstance(poses, CarvePoses) else poses):
+        tips = (np.atleast_2d(np.asarray(cp.tips, float)) * prep.scale) @ prep.rotation.T
+        tips[:, 2] -= prep.z_min_mm
+        axes = np.atleast_2d(np.asarray(cp.axes, float)) @ prep.rotation.T
+        regions.append(head_keepout(tips, axes, machine, below_z_mm, depth_mm=cp.depth_mm,
+                                    margin_mm=KEEPOUT_MARGIN_MM if margin_mm is None else margin_mm))
+    return shapely.union_all(regions) if regions else shapely.Polygon()
+
+
+def _keepouts(job: Job, machine: Machine, prepared: list[PreparedPart], inst, head_room) -> None:
+    """Set each carved part's ``keepout``: the head's bodies below the tallest other part on
+    the plate (plus the vertical clearance), from ``[[layout.head_room]]`` and ``head_room``
+    ({[[parts]] index: CarvePoses or a list of them})."""
+    poses: dict[int, list] = {}
+    labels = {p.label: i for i, p in enumerate(prepared)}
+    for k, spec in enumerate(job.layout.head_room):
+        if spec.part not in labels:
+            raise UserError(f"layout.head_room[{k}].part {spec.part!r} is not a part of the job; parts: "
+                            f"{', '.join(sorted(labels))}")
+        i = labels[spec.part]
+        poses.setdefault(i, []).append(head_room_poses(spec, prepared[i], machine))
+    for i, cp in (head_room or {}).items():
+        poses.setdefault(int(i), []).extend([cp] if isinstance(cp, CarvePoses) else list(cp))
+    if not poses:
+        return
+    if machine.subtractive is None:
+        raise UserError(f"room for the subtractive head was asked for, but machine {machine.name!r} has no "
+                        "[subtractive] head")
+    heights = [prepared[i].height_mm for i, _ in inst]
+    for i, cps in poses.items():
+        others = list(heights)
+        others.remove(prepared[i].height_mm)        # one instance is the carved part itself
+        if not others:
+            continue                                 # alone on the plate: nothing to keep out
+        prepared[i].keepout = part_keepout(prepared[i], cps, machine, max(others) + job.layout.z_clearance_mm)
+
+
 def pack_cost(job: Job, machine: Machine):
     metric = job.layout.metric
     if metric == "time":
@@ -213,9 +320,10 @@ def pack_cost(job: Job, machine: Machine):
     return TourCost(metric)
 
 
-def _prepare(job: Job, advance, driver):
-    """Orientation and footprint of every [[parts]] entry, the copies' names, heights and sizes,
-    and the strategies to lay out for (best estimate first)."""
+def _prepare(job: Job, advance, driver, head_room=None):
+    """Orientation and footprint of every [[parts]] entry (and the head's keep-out of the
+    carved ones), the copies' names, heights and sizes, and the strategies to lay out for (best
+    estimate first)."""
     machine = job.load_machine()
     prepared = []
     for spec in job.parts:
@@ -223,6 +331,7 @@ def _prepare(job: Job, advance, driver):
         prepared.append(prepare_part(spec, job, machine, driver))
         advance(1)
     inst = [(i, k) for i, spec in enumerate(job.parts) for k in range(1, spec.copies + 1)]
+    _keepouts(job, machine, prepared, inst, head_room)
     names = [f"{prepared[i].label} #{k}" for i, k in inst]
     heights = np.array([prepared[i].height_mm for i, _ in inst])
     sizes = np.array([prepared[i].fp.size for i, _ in inst])
@@ -241,27 +350,46 @@ def _pack_for(job: Job, machine: Machine, choice: StrategyChoice, prepared, inst
     cost = driver.cost(key) or driver.cost("pack") or pack_cost(job, machine)   # cost.pack: one part too
     m = lay.margin_mm
     grow = np.asarray(choice.growth_mm) + lay.spacing_mm / 2
-    csizes = sizes + 2 * grow
+    lo, hi, shift = _regions(prepared, inst, sizes, grow)
+    csizes = hi - lo
     # the part (not its region) keeps the margin: widen the packing bed by the growth
     bed = (machine.bed.x_mm - 2 * m + 2 * grow[0], machine.bed.y_mm - 2 * m + 2 * grow[1])
     offset = np.array([m, m]) - grow
     problem = PackProblem(csizes, bed_mm=bed, margin_mm=0.0, cost=cost, names=tuple(names))
     if choice.name == "sequential" and choice.column_gap_mm is not None and not lay.keep_placement:
-        chosen = _column(problem, sizes, choice, machine, m, offset)
+        chosen = _column(problem, csizes - 2 * grow, choice, machine, m, offset)
         driver.record(key, chosen, label=f"{key} ({choice.name}, column along Y in print order)")
     elif lay.keep_placement:
         rc = np.array([(prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2 for i, _ in inst])
         chosen = _kept(problem, SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads),
-                       rc - offset)
+                       rc + shift - offset)
         driver.record(key, chosen, label=f"{key} ({choice.name}, placement kept from the file)")
     else:
         chosen = driver.solve(key, problem, label=f"{key} ({choice.name})", threads=threads)
     if chosen.status.has_solution:
-        return _assemble(job, machine, choice, prepared, inst, names, problem, chosen, offset, grow, driver)
+        return _assemble(job, machine, choice, prepared, inst, names, problem, chosen, offset, shift, driver)
     why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
     if lay.keep_placement and chosen.extra.get("violations"):
         why = "; ".join(map(str, chosen.extra["violations"][:2]))
     return f"{choice.name}: {chosen.status.value} ({why})"
+
+
+def _regions(prepared, inst, sizes, grow) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each copy's collision region relative to its footprint rectangle's centre, (lo (n, 2),
+    hi (n, 2), centre shift (n, 2)): the rectangle grown by ``grow``, and for a carved part
+    also the bounds of its head keep-out (:attr:`PreparedPart.keepout`). The shift is the
+    region's centre minus the rectangle's (nonzero when the keep-out is lopsided)."""
+    lo = -np.asarray(sizes, float) / 2 - grow
+    hi = np.asarray(sizes, float) / 2 + grow
+    for n_idx, (i, _) in enumerate(inst):
+        ko = prepared[i].keepout
+        if ko is None or ko.is_empty:
+            continue
+        rc = (prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2
+        b = np.asarray(ko.bounds, float)
+        lo[n_idx] = np.minimum(lo[n_idx], b[:2] - rc)
+        hi[n_idx] = np.maximum(hi[n_idx], b[2:] - rc)
+    return lo, hi, (lo + hi) / 2
 
 
 def _no_layout(job: Job, machine: Machine, n: int, tried: list[str]) -> UserError:
@@ -273,17 +401,22 @@ def _no_layout(job: Job, machine: Machine, n: int, tried: list[str]) -> UserErro
                      f"bed with spacing {lay.spacing_mm:g} mm and margin {lay.margin_mm:g} mm: " + "; ".join(tried))
 
 
-def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, driver=None) -> Layout:
+def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, driver=None,
+                head_room=None) -> Layout:
     """Run orientation, footprints, strategy and packing for a job; see the module doc. The
     layout is packed for the first strategy (best estimate) whose regions fit.
 
     driver : the run's :class:`~hybridfab.driver.Driver` (default: the job's); every orient and
-        pack call goes through it and lands in its run log."""
+        pack call goes through it and lands in its run log.
+    head_room : {[[parts]] index: :class:`CarvePoses` or a list of them}: parts carved in place;
+        each copy's collision region also covers the XY region the subtractive head's bodies
+        sweep below the tallest other part (:func:`part_keepout`), so no neighbour that could
+        reach them is placed there. ``[[layout.head_room]]`` entries of the job add to it."""
     from hybridfab.driver import Driver
 
     advance = progress or (lambda n=1, description=None: None)
     driver = Driver.for_job(job) if driver is None else driver
-    machine, prepared, inst, names, sizes, choices = _prepare(job, advance, driver)
+    machine, prepared, inst, names, sizes, choices = _prepare(job, advance, driver, head_room)
     tried = []
     advance(0, "packing")
     for choice in choices:
@@ -296,16 +429,17 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, dr
 
 
 def plan_layouts(job: Job, progress: Callable | None = None, threads: int = 1,
-                 driver=None) -> tuple[list[Layout], dict[str, str]]:
+                 driver=None, head_room=None) -> tuple[list[Layout], dict[str, str]]:
     """One layout per strategy that can be feasible (each packed for its own collision regions,
     the orientation done once), best estimate first, and {strategy: why not} for the others
     (infeasible before packing, or no packing found). Strategies whose regions are the same share
-    one packing (a copy of the layout names each). Raises UserError when none packs."""
+    one packing (a copy of the layout names each). Raises UserError when none packs.
+    ``head_room``: as :func:`plan_layout`."""
     from hybridfab.driver import Driver
 
     advance = progress or (lambda n=1, description=None: None)
     driver = Driver.for_job(job) if driver is None else driver
-    machine, prepared, inst, names, sizes, choices = _prepare(job, advance, driver)
+    machine, prepared, inst, names, sizes, choices = _prepare(job, advance, driver, head_room)
     layouts, why, tried = [], {}, []
     packed: dict = {}     # the same regions pack the same way: (growth, column gap) -> Layout
     advance(0, "packing")
@@ -388,8 +522,8 @@ def _column(problem: PackProblem, sizes, choice: StrategyChoice, machine: Machin
     return _Column().solve(problem, SolveOptions())
 
 
-def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset, grow, driver) -> Layout:
-    centres = np.asarray(res.solution) + offset
+def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset, region_shift, driver) -> Layout:
+    centres = np.asarray(res.solution) + offset - region_shift      # the footprint rectangles' centres
     parts = []
     for n_idx, (i, k) in enumerate(inst):
         prep = prepared[i]
@@ -401,11 +535,16 @@ def _assemble(job, machine, choice, prepared, inst, names, problem, res, offset,
         rmin = prep.fp.rect_min + shift
         rmax = prep.fp.rect_max + shift
         cmin, cmax = collision_rect(rmin, rmax, np.asarray(choice.growth_mm), job.layout.spacing_mm)
+        room = None
+        if prep.keepout is not None and not prep.keepout.is_empty:
+            b = np.asarray(prep.keepout.bounds, float) + np.r_[shift, shift]
+            room = tuple(b.tolist())
+            cmin, cmax = np.minimum(cmin, b[:2]), np.maximum(cmax, b[2:])
         parts.append(PlacedPart(name=prep.label, mesh=prep.path, copy=k, spec=i, transform=M,
                                 footprint=prep.fp.outline + shift,
                                 min_rect=(*rmin.tolist(), *rmax.tolist()),
                                 collision_rect=(*cmin.tolist(), *cmax.tolist()),
-                                height_mm=prep.height_mm))
+                                height_mm=prep.height_mm, head_room=room))
     tour = list(range(len(parts)))
     if isinstance(problem.cost_fn, TourCost) and len(parts) > 1:
         tour = [int(t) for t in problem.cost_fn.tour(res.solution)[0]]
@@ -432,4 +571,4 @@ def write_plate(layout: Layout, out_dir: Path) -> tuple[Path, Path]:
     return p3, ps
 
 
-__all__ = ["Layout", "PlacedPart", "orient_problem", "plan_layout", "plan_layouts", "write_plate"]
+__all__ = ["CarvePoses", "Layout", "PlacedPart", "part_keepout", "orient_problem", "plan_layout", "plan_layouts", "write_plate"]

@@ -97,6 +97,28 @@ def _section_chain(solver, stage: str) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
+class HeadRoomSpec:
+    """``[[layout.head_room]]``: a part that will be carved where it is printed. The layout keeps
+    every neighbour that could reach the subtractive head's bodies out of the region they cover
+    while carving the part's surface within ``radius_mm`` of ``at``."""
+
+    part: str                                            # the [[parts]] entry's name (mesh stem)
+    at: str | tuple[float, float, float] = "top"         # "top", or a surface point (mesh file frame)
+    radius_mm: float = 20.0                              # the carving covers the surface this close
+    depth_mm: float = 0.3                                # groove depth (the tool's plunge)
+
+    def __post_init__(self):
+        if isinstance(self.at, str) and self.at != "top":
+            raise ValueError(f"at must be \"top\" or a point [x, y, z] in mm, got {self.at!r}")
+        if isinstance(self.at, tuple) and not all(math.isfinite(c) for c in self.at):
+            raise ValueError(f"at must be three finite numbers, got {list(self.at)}")
+        if not (math.isfinite(self.radius_mm) and self.radius_mm > 0):
+            raise ValueError(f"radius_mm must be a positive number, got {self.radius_mm}")
+        if not (math.isfinite(self.depth_mm) and self.depth_mm >= 0):
+            raise ValueError(f"depth_mm must be zero or positive, got {self.depth_mm}")
+
+
+@dataclass(frozen=True)
 class LayoutSection:
     """``[layout]``: strategy, and the pack stage's solver chain, time limit and cost."""
 
@@ -113,6 +135,8 @@ class LayoutSection:
     keep_placement: bool = False   # keep the parts where their files put them (no orient, no packing)
     layer_height_mm: float = 0.2   # for the strategy time estimate only
     seed: int = 0
+    #: parts carved in place: room for the subtractive head around them ([[layout.head_room]])
+    head_room: tuple[HeadRoomSpec, ...] = ()
 
     def __post_init__(self):
         if self.solver is not None:
