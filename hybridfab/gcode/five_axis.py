@@ -51,7 +51,8 @@ def write_gcode(joints: np.ndarray, tip: np.ndarray, kinds: list, settings: Gcod
             raise ValueError(f"rotary word {w!r} is not allowed (use B and C)")
     b_word, c_word = (w.upper() for w in settings.rotary_axes)
     inverse = settings.feed_mode == "inverse_time"
-    lines = [f"({h})" for h in (header or [])]
+    # an RS274 comment runs to the first ")" and may not hold "(" (LinuxCNC: "Nested comment found")
+    lines = [f"({h.replace('(', '[').replace(')', ']')})" for h in (header or [])]
     lines += ["G21 (millimetres)", "G90 (absolute)", "G17",
               "G93 (inverse-time feed: F = 1 / minutes per move)" if inverse else "G94 (units per minute)",
               f"M3 S{_fmt(settings.spindle_rpm, 0)}"]
