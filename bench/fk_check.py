@@ -9,16 +9,17 @@ profile (body sizes, tool-tip offset, rotary words) and the profile's forward ki
 * every move is interpolated linearly in joint space, as a controller does, in steps such that
   no point of the head moves more than ``step_mm``;
 * the bodies are exact solids (two finite cylinders and a box in the head frame) and the parts
-  are their meshes, subdivided until no edge is longer than ``surface_mm`` (so every surface
-  point is within ``surface_mm`` of a vertex): the signed distance of every nearby vertex to
-  every body is computed analytically at every pose (negative inside);
-* a body wholly inside a part has no surface vertex in it: the bodies' axis points are also
-  tested with ``trimesh``'s ``contains`` against each part at every pose.
+  are points on their meshes' triangles (:func:`surface_points`: every surface point is within
+  ``surface_mm`` of one): the signed
+  distance of every nearby point to every body is computed analytically at every pose
+  (negative inside);
+* a body wholly inside a part has no surface point in it: the bodies' axis points are also
+  tested at every pose, signed by the nearest surface point's face normal.
 
 Only the tool's cutting end may touch the part being carved (the part nearest to the tip): the
 tool up to ``depth + axial_tol_mm`` above its tip. Anything else inside a part is a contact.
 Clearances: the smallest distance from the holder and the spindle to any part's surface
-vertices over all poses (up to ``cap_mm``).
+surface points over all poses (up to ``cap_mm``).
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ class Piece:
         return math.hypot(self.radius, half[2]) if self.kind == "cylinder" else float(np.linalg.norm(half))
 
 
-def pieces(s: Solid, size_mm: float = 20.0) -> list[Piece]:
+def pieces(s: Solid, size_mm: float = 40.0) -> list[Piece]:
     """The solid cut into slices no longer than its radius (cylinders) or ``size_mm`` cubes
     (boxes), so that each slice's bounding sphere is tight."""
     if s.kind == "cylinder":
@@ -145,21 +146,66 @@ def read_program(text: str, rotary_axes=("B", "C")) -> tuple[np.ndarray, np.ndar
 @dataclass
 class Part:
     name: str
-    points: np.ndarray      # surface vertices, edges <= spacing (a surface point is within spacing / sqrt 3)
-    normals: np.ndarray     # their outward vertex normals
+    mesh: object            # trimesh, machine frame
+    points: np.ndarray      # surface points (every surface point within spacing of one)
+    normals: np.ndarray     # their faces' outward normals
     spacing: float
     tree: object
 
 
+def surface_points(vertices: np.ndarray, faces: np.ndarray, spacing_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """(points (k, 3), their faces' unit normals (k, 3)) covering every triangle: from the
+    corner C opposite its longest edge AB, the grid ``C + i/na (A - C) + j/nb (B - C)`` with
+    ``na = ceil(|CA| / s)``, ``nb = ceil(|CB| / s)`` (cells at most s along each side, so a
+    point of a whole cell is within s of a corner), and AB sampled at most s apart for the cells
+    it cuts: every surface point is within ``spacing_mm`` of a point. About one point per
+    ``s^2 / 2`` of area for slivers too (the two short edges span the grid)."""
+    tri = np.asarray(vertices, float)[np.asarray(faces, np.int64)]
+    e = np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2)          # edge k: corner k -> k + 1
+    k = np.argmax(e, axis=1)
+    c = tri[np.arange(len(tri)), (k + 2) % 3]
+    a = tri[np.arange(len(tri)), k] - c
+    b = tri[np.arange(len(tri)), (k + 1) % 3] - c
+    nrm = np.cross(a, b)
+    ln = np.linalg.norm(nrm, axis=1)
+    ok = ln > 0
+    nrm = nrm / np.where(ln > 0, ln, 1.0)[:, None]
+    na = np.maximum(np.ceil(np.linalg.norm(a, axis=1) / spacing_mm).astype(np.int64), 1)
+    nb = np.maximum(np.ceil(np.linalg.norm(b, axis=1) / spacing_mm).astype(np.int64), 1)
+    nab = np.maximum(np.ceil(e.max(axis=1) / spacing_mm).astype(np.int64), 1)
+    pts, nrms = [], []
+    # triangles no longer than s: their corners cover them (the mesh's vertices, once each, with
+    # the mean normal of those triangles)
+    small = ok & (e.max(axis=1) <= spacing_mm)
+    if small.any():
+        f = np.asarray(faces, np.int64)[small]
+        vn = np.zeros((len(vertices), 3))
+        np.add.at(vn, f.ravel(), np.repeat(nrm[small], 3, axis=0))
+        used = np.unique(f)
+        vl = np.linalg.norm(vn[used], axis=1)
+        pts.append(np.asarray(vertices, float)[used])
+        nrms.append(vn[used] / np.where(vl > 0, vl, 1.0)[:, None])
+        ok = ok & ~small
+    keys = np.unique(np.c_[na, nb, nab][ok], axis=0)
+    for ka, kb, kab in keys.tolist():
+        sel = np.flatnonzero(ok & (na == ka) & (nb == kb) & (nab == kab))
+        ij = np.array([(i / ka, j / kb) for i in range(ka + 1) for j in range(kb + 1) if i / ka + j / kb <= 1 + 1e-12])
+        t = np.arange(kab + 1) / kab
+        ij = np.r_[ij, np.c_[1 - t, t]]                            # the edge AB
+        pts.append((c[sel, None, :] + ij[None, :, :1] * a[sel, None, :] + ij[None, :, 1:] * b[sel, None, :])
+                   .reshape(-1, 3))
+        nrms.append(np.repeat(nrm[sel], len(ij), axis=0))
+    p, n = np.concatenate(pts), np.concatenate(nrms)
+    _, first = np.unique(np.round(p, 6), axis=0, return_index=True)      # shared corners and edges once
+    return p[first], n[first]
+
+
 def part(name: str, mesh, surface_mm: float = 1.0) -> Part:
-    """A placed mesh (machine frame) subdivided until no edge is longer than ``surface_mm``."""
-    import trimesh
+    """A placed mesh (machine frame) as its :func:`surface_points` at ``surface_mm``."""
     from scipy.spatial import cKDTree
 
-    v, f = trimesh.remesh.subdivide_to_size(np.asarray(mesh.vertices, float), np.asarray(mesh.faces),
-                                            max_edge=surface_mm, max_iter=20)
-    m = trimesh.Trimesh(v, f, process=False)
-    return Part(name, v, np.asarray(m.vertex_normals), surface_mm, cKDTree(v))
+    v, nrm = surface_points(mesh.vertices, mesh.faces, surface_mm)
+    return Part(name, mesh, v, nrm, surface_mm, cKDTree(v))
 
 
 def placed_parts(path, frame_offset_mm=(0.0, 0.0, 0.0)) -> list[tuple[str, object]]:
@@ -215,9 +261,9 @@ def check(text: str, machine, meshes, *, depth_mm: float, surface_mm: float = 1.
           coarse: list[Part] | None = None) -> Verdict:
     """The program's moves against ``meshes`` ((name, trimesh) in the machine frame), or
     ``parts`` / ``coarse`` built once with :func:`part` (at ``surface_mm`` and ``clearance_mm``);
-    see the module doc. The clearances are measured on the parts subdivided to
+    see the module doc. The clearances are measured on the parts gridded at
     ``clearance_mm`` at poses about ``clearance_step_mm`` of head travel apart: each is at most
-    ``clearance_mm / sqrt 3 + clearance_step_mm / 2`` above the true one."""
+    ``clearance_mm + clearance_step_mm / 2`` above the true one."""
     from hybridfab.kinematics import rotation
 
     sub = machine.subtractive
@@ -244,11 +290,13 @@ def check(text: str, machine, meshes, *, depth_mm: float, surface_mm: float = 1.
             centre = tip + R @ pc.centre
             rad = pc.bound_radius
             for k, p in enumerate(parts):
-                # contacts: every vertex within the piece's bounding sphere, at every pose
-                groups = p.tree.query_ball_point(centre, rad)
+                # contacts: every surface point within the piece's bounding sphere, at every pose
+                d_near, _ = p.tree.query(centre, distance_upper_bound=rad)
+                near_poses = np.flatnonzero(np.isfinite(d_near))
+                groups = p.tree.query_ball_point(centre[near_poses], rad) if len(near_poses) else []
                 sizes = np.fromiter((len(g) for g in groups), np.int64, len(groups))
                 if sizes.sum():
-                    pose = np.repeat(np.arange(len(tip)), sizes)
+                    pose = np.repeat(near_poses, sizes)
                     idx = np.concatenate([np.asarray(g, np.int64) for g in groups if g])
                     local = np.einsum("kji,kj->ki", R[pose], p.points[idx] - tip[pose])
                     sd = signed_distance(local, pc)
@@ -266,13 +314,16 @@ def check(text: str, machine, meshes, *, depth_mm: float, surface_mm: float = 1.
                             contacts[key] = max(contacts.get(key, 0.0), float(by_line[ln]))
                 if s.name == "tool":
                     continue
-                # clearance, on the coarser vertices at every ``stride``-th pose: the nearest
-                # vertex to the piece's centre gives an upper bound at every pose, its distance
+                # clearance, on the coarser grid at every ``stride``-th pose: the nearest
+                # surface point to the piece's centre gives an upper bound at every pose, its distance
                 # minus the bounding radius a lower bound; the poses whose lower bound beats the
                 # best so far are measured exactly, nearest first
                 pcoarse = coarse[k]
                 sel = np.arange(0, len(tip), stride)
-                d0, j0 = pcoarse.tree.query(centre[sel])
+                d0, j0 = pcoarse.tree.query(centre[sel], distance_upper_bound=rad + best[0])
+                if not np.isfinite(d0).any():
+                    continue
+                sel, d0, j0 = sel[np.isfinite(d0)], d0[np.isfinite(d0)], j0[np.isfinite(d0)]
                 upper = signed_distance(np.einsum("kji,kj->ki", R[sel], pcoarse.points[j0] - tip[sel]), pc)
                 i = int(np.argmin(upper))
                 if upper[i] < best[0]:
@@ -297,8 +348,8 @@ def check(text: str, machine, meshes, *, depth_mm: float, surface_mm: float = 1.
         if s.name != "tool":
             clearance[s.name] = {"distance_mm": None if best[1] is None else max(best[0], 0.0),
                                  "part": best[1], "line": best[2]}
-    # a body wholly inside a part has no surface vertex in it: its axis points, signed by the
-    # nearest vertex's normal (the surface vertices near the axis are tested above)
+    # a body wholly inside a part has no surface point in it: its axis points, signed by the
+    # nearest surface point's face normal (the surface points near the axis are tested above)
     swallowed = 0
     for s in bodies:
         zs = np.linspace(s.z0, s.z1, 9)
@@ -309,6 +360,9 @@ def check(text: str, machine, meshes, *, depth_mm: float, surface_mm: float = 1.
             d, j = p.tree.query(pts)
             inward = np.einsum("ij,ij->i", pts - p.points[j], p.normals[j]) < 0
             deep = inward & (d > 2 * p.spacing)
+            if deep.any():
+                # the nearest point's face normal can mislead beside an edge: confirm by rays
+                deep[deep] = p.mesh.contains(pts[deep])
             for i in np.unique(np.flatnonzero(deep) // len(zs)).tolist():
                 key = (int(lines[i]), s.name, p.name)
                 if key not in contacts:
@@ -316,7 +370,7 @@ def check(text: str, machine, meshes, *, depth_mm: float, surface_mm: float = 1.
                     swallowed += 1
     found = [{"line": ln, "body": b, "part": pn, "depth_mm": d} for (ln, b, pn), d in sorted(contacts.items())]
     note = (f"independent check: {len(q)} joint-space poses (<= {step_mm:g} mm of head travel apart), exact "
-            f"cylinder/box bodies against {len(parts)} part(s) subdivided to <= {surface_mm:g} mm edges; "
+            f"cylinder/box bodies against {len(parts)} part(s) gridded at <= {surface_mm:g} mm; "
             f"the tool may touch the carved part up to {shank:.2f} mm above its tip; clearances within "
-            f"{clearance_mm / math.sqrt(3) + clearance_step_mm / 2:.1f} mm (up to {cap_mm:g} mm)")
+            f"{clearance_mm + clearance_step_mm / 2:.1f} mm (up to {cap_mm:g} mm)")
     return Verdict(found, clearance, len(q), note, shank, {"swallowed": swallowed})

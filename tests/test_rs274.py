@@ -103,7 +103,7 @@ def test_the_writer_keeps_comments_flat():
     assert text.splitlines()[0] == "(logo [v2] on part)"
 
 
-@pytest.mark.parametrize("name", ["image-g93", "text-g94", "side-g93"])
+@pytest.mark.parametrize("name", ["text-g93", "text-g94", "side-g93"])
 def test_verify_and_estimate_read_the_same_programs(programs, name, capsys):
     p = str(programs[name])
     assert main(["verify", p, "--machine", "hybrid-gantry"]) == 0, capsys.readouterr().out
