@@ -1,0 +1,59 @@
+"""Room for the subtractive head in the layout: ``[[layout.head_room]]`` reserves it around a
+part carved in place, so that the example plate's dome-top carve passes the head check (the
+spindle entered the neighbouring cylinder without it), and bad entries are one-line errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from hybridfab.cli import main
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "carve"
+
+
+def _plate(tmp_path: Path, room: str) -> Path:
+    for f in ("dome.stl", "cylinder.stl"):
+        shutil.copy(EXAMPLES / f, tmp_path / f)
+    text = (EXAMPLES / "plate.toml").read_text()
+    text = text.split("[[layout.head_room]]")[0] + room
+    (tmp_path / "plate.toml").write_text(text)
+    return tmp_path / "plate.toml"
+
+
+def test_the_example_plate_reserves_room_and_the_dome_top_carve_passes(tmp_path, capsys):
+    assert "[[layout.head_room]]" in (EXAMPLES / "plate.toml").read_text()
+    job = _plate(tmp_path, (EXAMPLES / "plate.toml").read_text().split("# The dome's top will be")[1]
+                 .split("\n", 2)[2])
+    assert main(["layout", str(job), "--out", str(tmp_path / "lay")]) == 0
+    parts = {p["name"]: p for p in json.loads((tmp_path / "lay" / "layout.json").read_text())["parts"]}
+    room, cyl = parts["dome"]["head_room"], parts["cylinder"]["min_rect"]
+    assert "head_room" not in parts["cylinder"]
+    assert (cyl["xmax"] <= room["xmin"] or cyl["xmin"] >= room["xmax"] or cyl["ymax"] <= room["ymin"]
+            or cyl["ymin"] >= room["ymax"]), "the cylinder stands in the dome's head room"
+    # the region covers more than the dome's own collision rectangle (the spindle's reach)
+    dome = parts["dome"]["min_rect"]
+    assert room["xmax"] - room["xmin"] > dome["xmax"] - dome["xmin"] + 100
+    capsys.readouterr()
+    assert main(["carve", "--layout", str(tmp_path / "lay" / "layout.json"), "--part", "dome",
+                 "--image", str(EXAMPLES / "logo.svg"), "--width-mm", "40", "--spacing-mm", "1.0",
+                 "--time-limit", "3", "--no-report", "--out", str(tmp_path / "carve")]) == 0
+    hc = json.loads((tmp_path / "carve" / "carve.json").read_text())["head_check"]
+    assert hc["contacts"] == 0 and sorted(hc["parts"]) == ["cylinder#1", "dome#1"]
+
+
+@pytest.mark.parametrize("room, message", [
+    ('[[layout.head_room]]\npart = "cone"\n', "layout.head_room[0].part 'cone' is not a part of the job; "
+                                              "parts: cylinder, dome"),
+    ('[[layout.head_room]]\npart = "dome"\nat = "bottom"\n', 'at must be "top" or a point'),
+    ('[[layout.head_room]]\npart = "dome"\nradius = 3\n', "did you mean 'radius_mm'"),
+    ('[[layout.head_room]]\npart = "dome"\nat = [0, 0, 500]\nradius_mm = 5\n', "no surface of part 'dome'"),
+])
+def test_bad_head_room_entries_are_one_line_errors(tmp_path, capsys, room, message):
+    job = _plate(tmp_path, room)
+    assert main(["layout", str(job), "--out", str(tmp_path / "lay")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
