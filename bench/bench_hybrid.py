@@ -137,7 +137,7 @@ def _toml(d: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _carve_job(part: dict, carving: dict, base: Path, **extra):
+def _carve_job(spec: dict, carving: dict, base: Path, **extra):
     from hybridfab.config.carve import CarveJob
 
     kw = {k: v for k, v in carving.items() if k != "at"}
@@ -151,11 +151,19 @@ def _carve_job(part: dict, carving: dict, base: Path, **extra):
 
 def carve_poses(part: dict, carving: dict, base: Path):
     """The carving's tool tips (on the surface) and axes in the part's mesh frame: the carve
-    mapped onto the part alone, where its file puts it."""
+    mapped onto the part alone, moved to mid-bed (the tips and axes come back in its frame)."""
+    import trimesh
+
     from hybridfab.additive.layout import CarvePoses
+    from hybridfab.machine import load_machine
     from hybridfab.subtractive.carve import run_job
 
-    out = run_job(_carve_job(part, carving, base, mesh=str(base / part["mesh"])))
+    bed = load_machine(MACHINE).bed
+    lo, hi = trimesh.load(base / part["mesh"], force="mesh").bounds
+    pose = np.eye(4)                   # mid-bed, within the head's travel; the poses come back in the part frame
+    pose[:2, 3] = np.array([bed.x_mm / 2, bed.y_mm / 2]) - (lo[:2] + hi[:2]) / 2
+    out = run_job(_carve_job(part, carving, base, mesh=str(base / part["mesh"]),
+                             pose=tuple(tuple(float(v) for v in r) for r in pose)))
     tp = out.toolpath
     return CarvePoses(tp.part[tp.carve], tp.axis[tp.carve], float(carving.get("depth_mm", 0.3)))
 
