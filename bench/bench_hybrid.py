@@ -38,6 +38,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 EXAMPLES = ROOT / "examples" / "carve"
 MACHINE = "hybrid-gantry"
+#: clearances are measured up to this far (as the head check's), mm
+CAP_MM = 50.0
 
 
 def _fk():
@@ -257,8 +259,12 @@ def check_programs(run: dict, machine) -> list[dict]:
             continue
         text = Path(p["file"]).read_text()
         t = time.process_time()
-        v = fc.check(text, machine, None, depth_mm=p["depth_mm"], parts=parts, coarse=coarse)
+        v = fc.check(text, machine, None, depth_mm=p["depth_mm"], parts=parts, coarse=coarse, cap_mm=CAP_MM)
         t_fk = time.process_time() - t
+        # the same against the neighbours only: how close holder and spindle come to the other parts
+        others = [k for k, x in enumerate(parts) if x.name != p["part"]]
+        nb = fc.check(text, machine, None, depth_mm=p["depth_mm"], parts=[parts[k] for k in others],
+                      coarse=[coarse[k] for k in others], cap_mm=CAP_MM) if others else None
         hc = p["summary"]["head_check"]
         q, lines = program_joints(parse_gcode(text), machine)
         hc_clear = check_joints(q, lines, sub.tool_offset_mm, head_bodies(sub.bodies), placed,
@@ -267,6 +273,7 @@ def check_programs(run: dict, machine) -> list[dict]:
                      "head_check_clearance": hc_clear,
                      "independent": "clear" if v.clear else f"{len(v.contacts)} contacts, first {v.contacts[0]}",
                      "independent_clearance": v.clearance, "independent_cpu_s": t_fk, "poses": v.poses,
+                     "neighbour_clearance": None if nb is None else nb.clearance,
                      "rs274": rs274_verdict(p["file"]),
                      "estimated_min": p["summary"].get("estimated_time_min"),
                      "carve_cpu_s": p["cpu_s"], "depth": as_printed_depth(p)})
@@ -276,7 +283,7 @@ def check_programs(run: dict, machine) -> list[dict]:
 def _fmt_clear(c) -> str:
     if not c:
         return "-"
-    return ", ".join(f"{b} {'>cap' if d.get('distance_mm') is None else format(d['distance_mm'], '.1f')}"
+    return ", ".join(f"{b} {'>50 mm' if d.get('distance_mm') is None else format(d['distance_mm'], '.1f')}"
                      f"{'' if not d.get('part') else ' (' + d['part'] + ')'}" for b, d in c.items())
 
 
@@ -291,7 +298,8 @@ def _print_rows(rows) -> None:
         print(f"  {r['name']:<12} head check {r['head_check']}; independent {r['independent']} "
               f"({r['poses']} poses, {r['independent_cpu_s']:.1f} s CPU); rs274 {r['rs274']}")
         print(f"  {'':<12} clearance (independent): {_fmt_clear(r['independent_clearance'])}; "
-              f"(head check): {_fmt_clear(r['head_check_clearance'])}")
+              f"(head check): {_fmt_clear(r['head_check_clearance'])}; to the neighbours (independent): "
+              f"{_fmt_clear(r['neighbour_clearance'])}")
         print(f"  {'':<12} estimated {r['estimated_min']:.2f} min, carve run {r['carve_cpu_s']:.1f} s CPU; depth: {dtxt}")
 
 
