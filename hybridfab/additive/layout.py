@@ -295,6 +295,8 @@ def _keepouts(job: Job, machine: Machine, prepared: list[PreparedPart], inst, he
         i = labels[spec.part]
         poses.setdefault(i, []).append(head_room_poses(spec, prepared[i], machine))
     for i, cp in (head_room or {}).items():
+        if not 0 <= int(i) < len(prepared):
+            raise ValueError(f"head_room: no [[parts]] entry {i} (the job has {len(prepared)})")
         poses.setdefault(int(i), []).extend([cp] if isinstance(cp, CarvePoses) else list(cp))
     if not poses:
         return
