@@ -158,24 +158,32 @@ def check_collisions(verifier: Verifier, parsed: ParsedGCode, parts: list[PartFo
             for p in np.unique(m.part[pr]):
                 mask = part_masks.get(int(p))
                 if mask is not None:
-                    grid.raise_mask(mask, float(m.end[pr][m.part[pr] == p, 2].max()), int(p))
-            hmax = max(hmax, float(grid.h.max()))
+                    grid.raise_window(mask[0], mask[1], mask[2], float(m.end[pr][m.part[pr] == p, 2].max()),
+                                      int(p))
+            hmax = grid.hmax
     verdict.max_height_mm = hmax
 
-def _part_masks(grid: _Grid, parts: list[PartFootprint], names: list[str]) -> dict[int, np.ndarray]:
+def _part_masks(grid: _Grid, parts: list[PartFootprint], names: list[str]) -> dict[int, tuple]:
+    """{object index: (mask of the footprint's cells over its bounding box, first row, first column)}."""
     from matplotlib.path import Path as MplPath
 
     ys = grid.y0 + (np.arange(grid.ny) + 0.5) * grid.cell
     xs = grid.x0 + (np.arange(grid.nx) + 0.5) * grid.cell
-    cx, cy = np.meshgrid(xs, ys)
-    centres = np.c_[cx.ravel(), cy.ravel()]
     masks = {}
     for fp in parts:
         idx = _match_label(fp.name, names)
         if idx is None:
             continue
-        inside = MplPath(fp.polygon).contains_points(centres).reshape(grid.ny, grid.nx)
-        masks[idx] = inside
+        # only the cell centres inside the polygon's bounding box can be inside the polygon
+        lo, hi = fp.polygon.min(axis=0), fp.polygon.max(axis=0)
+        x0, x1 = np.searchsorted(xs, lo[0], "left"), np.searchsorted(xs, hi[0], "right")
+        y0, y1 = np.searchsorted(ys, lo[1], "left"), np.searchsorted(ys, hi[1], "right")
+        if x1 <= x0 or y1 <= y0:
+            continue
+        cx, cy = np.meshgrid(xs[x0:x1], ys[y0:y1])
+        inside = MplPath(fp.polygon).contains_points(np.c_[cx.ravel(), cy.ravel()]).reshape(y1 - y0, x1 - x0)
+        if inside.any():
+            masks[idx] = (inside, int(y0), int(x0))
     return masks
 
 def _owner_name(grid: _Grid, box: HeadBox, xy, z, names, parts) -> str:

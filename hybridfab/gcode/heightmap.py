@@ -28,6 +28,7 @@ class _Grid:
         self.nx = int(math.ceil((max(x1, machine.bed.x_mm) + 1.0 - self.x0) / self.cell)) + 1
         self.ny = int(math.ceil((max(y1, machine.bed.y_mm) + 1.0 - self.y0) / self.cell)) + 1
         self.h = np.zeros((self.ny, self.nx))
+        self.hmax = 0.0       # == h.max(), kept as cells are raised (h never goes down)
         self.owner = np.full((self.ny, self.nx), -1, dtype=np.int32)
         self.version = 0
         self._dirty: list[tuple[int, int, int, int, int]] = []   # (version, y0, y1, x0, x1), end exclusive
@@ -64,9 +65,11 @@ class _Grid:
             return
         self.h[iy[higher], ix[higher]] = z[higher]
         self.owner[iy[higher], ix[higher]] = part[higher]
+        self.hmax = max(self.hmax, float(z[higher].max()))
         self._touched(iy[higher], ix[higher])
 
     def raise_mask(self, mask: np.ndarray, z: float, part: int) -> None:
+        """Raise to ``z`` the cells of a boolean mask of the whole grid."""
         bb = self._mask_boxes.get(id(mask))
         if bb is None:
             iy, ix = np.nonzero(mask)
@@ -75,11 +78,17 @@ class _Grid:
         if bb[1] is None:
             return
         y0, y1, x0, x1 = bb[1]
+        self.raise_window(mask[y0:y1, x0:x1], y0, x0, z, part)
+
+    def raise_window(self, sub: np.ndarray, y0: int, x0: int, z: float, part: int) -> None:
+        """Raise to ``z`` the cells of the boolean mask ``sub`` whose corner cell is (y0, x0)."""
+        y1, x1 = y0 + sub.shape[0], x0 + sub.shape[1]
         h = self.h[y0:y1, x0:x1]
-        higher = mask[y0:y1, x0:x1] & (h < z)
+        higher = sub & (h < z)
         if np.any(higher):
             h[higher] = z
             self.owner[y0:y1, x0:x1][higher] = part
+            self.hmax = max(self.hmax, float(z))
             iy, ix = np.nonzero(higher)
             self._touched(iy + y0, ix + x0)
 
