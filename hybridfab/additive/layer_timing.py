@@ -101,6 +101,32 @@ def _endpoints(layer: Layer) -> tuple[np.ndarray, np.ndarray]:
     return paths[0].start.copy(), paths[-1].end.copy()
 
 
+def shifted(timings: list[LayerTiming], d) -> list[LayerTiming]:
+    """The timings of the part translated by ``d`` (dx, dy, dz): the same times, the layers'
+    start and end points moved (the arrays of times are shared, not copied)."""
+    return [LayerTiming(t.time_s, t.print_row_s, t.kmax, t.start + d, t.end + d) for t in timings]
+
+
+def time_parts(parts: list[PartToolpath], machine: Machine, *, travel_speed_mm_s: float | None = None,
+               cache: dict | None = None) -> list[list[LayerTiming]]:
+    """:func:`time_part` of every part, timed once per distinct toolpath: a translated copy
+    (:meth:`PartToolpath.translated`) takes the timings of the part it was translated from, its
+    start and end points moved by the same offsets, in the same order (the same arithmetic as
+    the translation). ``cache``: {id(part): (part, timings)} shared between calls."""
+    cache = {} if cache is None else cache
+    out = []
+    for p in parts:
+        root, shifts = p.origin if p.origin is not None else (p, ())
+        ent = cache.get(id(root))
+        if ent is None or ent[0] is not root:
+            ent = cache[id(root)] = (root, time_part(root, machine, travel_speed_mm_s=travel_speed_mm_s))
+        t = ent[1]
+        for d in shifts:
+            t = shifted(t, d)
+        out.append(t)
+    return out
+
+
 def time_part(part: PartToolpath, machine: Machine, *, travel_speed_mm_s: float | None = None,
               min_print_speed_mm_s: float | None = None) -> list[LayerTiming]:
     """:class:`LayerTiming` of every layer of ``part`` (one planner run over the whole part)."""

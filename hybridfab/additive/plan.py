@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridfab.additive.layer_timing import time_part
+from hybridfab.additive.layer_timing import shifted, time_parts
 from hybridfab.additive.sequence import STAGE_MAX_BANDS, Schedule, build_schedule, strategy_options
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
 from hybridfab.config.plan import PlanSettings
@@ -157,7 +157,8 @@ def _timed_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: P
 
 
 def _layer_timings(plate: Plate, machine: Machine, ms: MoveSettings):
-    timings = [time_part(p, machine, travel_speed_mm_s=ms.travel_speed_mm_s) for p in plate.parts]
+    """Layer timings of every part (once per distinct toolpath: copies share them) and layer heights."""
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
     z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
     return timings, z
 
@@ -515,13 +516,21 @@ def _write_outputs(out_dir: Path, outcome: PlanOutcome, data: dict, plate: Plate
         report(out_dir / "report.html", data, outcome, plate, machine, footprints, names, layout)
 
 
+def _offsets(src, dst) -> list[tuple[float, float, float]]:
+    """How far each part of layout ``src`` moves to its place in layout ``dst`` (x, y, 0)."""
+    out = []
+    for a, b in zip(src.parts, dst.parts):
+        d = b.transform[:3, 3] - a.transform[:3, 3]
+        out.append((float(d[0]), float(d[1]), 0.0))
+    return out
+
+
 def _moved_plate(plate: Plate, src, dst) -> Plate:
     """The sliced plate of layout ``src`` moved to layout ``dst``: the same parts, each translated
     by the difference of its placements (the orientation is shared, only the packing differs)."""
     parts = []
-    for tp, a, b in zip(plate.parts, src.parts, dst.parts):
-        d = b.transform[:3, 3] - a.transform[:3, 3]
-        moved = tp.translated(float(d[0]), float(d[1]))
+    for tp, d in zip(plate.parts, _offsets(src, dst)):
+        moved = tp.translated(d[0], d[1], d[2])
         moved.name = tp.name
         parts.append(moved)
     import dataclasses
@@ -543,14 +552,18 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     import shapely
 
     table, best = [], None
+    # the layers are timed once, on the first layout's plate; on another layout the same parts
+    # are only moved: their timings are moved with them, and the plate is moved for the winner only
+    timings0, z = _layer_timings(plate0, machine, ms)
+    names = [tp.name for tp in plate0.parts]
+    heights = [tp.height_mm for tp in plate0.parts]
     for lay in layouts:
-        plate = plate0 if lay is layouts[0] else _moved_plate(plate0, layouts[0], lay)
-        names = [tp.name for tp in plate.parts]
         fps = [shapely.Polygon(p.footprint) for p in lay.parts]
         if job.slicing.engine == "prusaslicer":
-            fps, _ = _grow_footprints(fps, plate)
-        heights = [tp.height_mm for tp in plate.parts]
-        timings, z = _layer_timings(plate, machine, ms)
+            # its support and skirt may reach beyond the footprints: grown from the moved plate
+            fps, _ = _grow_footprints(fps, plate0 if lay is layouts[0] else _moved_plate(plate0, layouts[0], lay))
+        timings = timings0 if lay is layouts[0] else [shifted(t, d) for t, d in
+                                                      zip(timings0, _offsets(layouts[0], lay))]
         spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
         try:
             cands, clearance, seq_order = _candidates(timings, z, machine, fps, names, heights, job.plan, ms,
@@ -565,7 +578,7 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
                 table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
                               "transitions": v.transitions, "total_time_s": v.total_s})
                 if best is None or v.total_s < best[0] - 1e-9:
-                    best = (v.total_s, lay, plate, (timings, z, cands, clearance, seq_order))
+                    best = (v.total_s, lay, (timings, z, cands, clearance, seq_order))
             else:
                 table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
                               "infeasible": v})
@@ -574,7 +587,8 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     if best is None:
         raise StrategyImpossible("no strategy is possible on any layout: "
                                  + "; ".join(f"{r['layout']} layout: {r['infeasible']}" for r in table))
-    _, lay, plate, scored = best
+    _, lay, scored = best
+    plate = plate0 if lay is layouts[0] else _moved_plate(plate0, layouts[0], lay)
     for r in table:
         r["chosen"] = r["layout"] == lay.strategy.name and r.get("total_time_s") == best[0]
     return lay, plate, scored, table

@@ -53,7 +53,7 @@ class Clearance:
         for p in self.polys:
             shapely.prepare(p)
         b = np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf) for p in self.polys])
-        self.ymin, self.ymax = b[:, 1], b[:, 3]
+        self.xmin, self.ymin, self.xmax, self.ymax = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
         tip = HeadBox(name="nozzle tip", z_min_mm=0.0)
         m = xy_margin_mm
         self.boxes = [(box, (box.x_min_mm - m, box.x_max_mm + m, box.y_min_mm - m, box.y_max_mm + m))
@@ -81,10 +81,14 @@ class Clearance:
             else:
                 corners = np.array([[x0, by0], [x1, by0], [x1, by1], [x0, by1]])
                 pts = np.vstack([corners + p[:2], corners + q[:2]])
-                swept = shapely.MultiPoint(pts).convex_hull
-                idx = np.flatnonzero(cand)
+                lo, hi = pts.min(axis=0), pts.max(axis=0)
+                # only a part whose bounding box meets the swept box's can meet the swept region
+                idx = np.flatnonzero(cand & (self.xmin <= hi[0]) & (self.xmax >= lo[0]) &
+                                     (self.ymin <= hi[1]) & (self.ymax >= lo[1]))
                 hit = np.zeros(len(H), dtype=bool)
-                hit[idx] = shapely.intersects(swept, self.polys[idx])
+                if len(idx):
+                    swept = shapely.convex_hull(shapely.multipoints(pts))
+                    hit[idx] = shapely.intersects(swept, self.polys[idx])
             if np.any(hit):
                 need = max(need, float(np.max(H[hit])) + hop_mm - box.z_min_mm)
         return need

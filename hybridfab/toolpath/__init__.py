@@ -248,6 +248,10 @@ class PartToolpath:
     layers: list[Layer] = field(default_factory=list)
     source: str = ""                 # mesh file, or "gcode:<file>" for an import
     warnings: list[str] = field(default_factory=list)
+    #: set by :meth:`translated`: (the part this one was first translated from, the (dx, dy, dz)
+    #: offsets applied one after the other). Whatever depends only on relative positions (layer
+    #: times) is computed once on that part; toolpaths are not changed in place once translated
+    origin: tuple | None = field(default=None, compare=False, repr=False)
 
     @property
     def height_mm(self) -> float:
@@ -298,9 +302,11 @@ class PartToolpath:
         return out
 
     def translated(self, dx: float, dy: float, dz: float = 0.0) -> PartToolpath:
+        root, shifts = self.origin if self.origin is not None else (self, ())
         return PartToolpath(self.name, [Layer(lay.z_mm + dz, lay.height_mm,
                                               [i.translated(dx, dy, dz) for i in lay.islands], lay.index)
-                                        for lay in self.layers], self.source, list(self.warnings))
+                                        for lay in self.layers], self.source, list(self.warnings),
+                            origin=(root, (*shifts, (dx, dy, dz))))
 
 
 @dataclass
