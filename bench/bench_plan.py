@@ -7,7 +7,18 @@ layer-by-layer G-code of the same placed parts where ``prusa-slicer`` is install
 Transition time is counted move by move with the ``stop`` model (rest-to-rest trapezoids at the
 desktop's 150 mm/s travel and 1500 mm/s² in XY, 12 mm/s in Z), as the planner counts it.
 
-    PYTHONPATH=$PWD python bench/bench_plan.py [out_dir]
+Print-farm scale (``FARM``): 100 parts (40 cubes of 20 mm, 30 B2, 30 pawns, oriented by
+``auto``) and a 30-part plate of the same mix on ``hybrid-gantry`` (1.5 x 1.8 m), ``strategy =
+"auto"`` choosing layout and strategy together. Per plate: planning wall and CPU time (this
+process and its slicing workers), the verifier's share (parse + checks), the chosen plan's
+inter-part moves and total time against layer by layer on its own tight layout, and the
+target's verdict: at most a tenth of the layer-by-layer moves, total no longer, planning
+<= 60 s. The machine is shared: the wall time is inflated by the load, the CPU time is the
+estimate of the unloaded wall time (the stages after slicing run in one process). The pack
+stage's time limit is set to 5 s per layout (the default, 30 s per layout, alone spends 60 s
+of wall on the two layouts).
+
+    PYTHONPATH=$PWD python bench/bench_plan.py [out_dir] [--farm-only | --no-farm]
 """
 
 from __future__ import annotations
@@ -62,6 +73,27 @@ first_layer_height_mm = 0.25
 """,
 }
 
+FARM = {
+    "100 parts": (40, 30, 30),
+    "30 parts": (12, 9, 9),
+}
+FARM_JOB = """machine = "hybrid-gantry"
+[[parts]]
+mesh = "{root}/tests/data/layout/xyzcube20.stl"
+copies = {cubes}
+[[parts]]
+mesh = "{root}/examples/plan/B2.stl"
+copies = {b2}
+[[parts]]
+mesh = "{root}/examples/plan/pawn.stl"
+copies = {pawns}
+[layout]
+time_limit_s = 5
+[plan]
+strategy = "auto"
+"""
+TARGET_S = 60.0
+
 PRUSA = ["--export-gcode", "--gcode-label-objects", "--layer-height", "0.25", "--first-layer-height", "0.25",
          "--perimeters", "2", "--top-solid-layers", "3", "--bottom-solid-layers", "3", "--fill-density", "17%",
          "--travel-speed", "150", "--bed-shape", "0x0,250x0,250x210,0x210", "--dont-arrange",
@@ -82,7 +114,58 @@ def _row(plate: str, source: str, data: dict, plan_s: float) -> list[dict]:
     return rows
 
 
-def main(out_dir: Path) -> None:
+def farm_rows(out_dir: Path) -> list[dict]:
+    """The print-farm plates (module doc): one row each."""
+    from hybridfab.additive.plan import cpu_time, run_plan
+    from hybridfab.config.job import load_job
+
+    rows = []
+    for name, (cubes, b2, pawns) in FARM.items():
+        with tempfile.TemporaryDirectory() as td:
+            jp = Path(td) / "job.toml"
+            jp.write_text(FARM_JOB.format(root=ROOT, cubes=cubes, b2=b2, pawns=pawns))
+            job = load_job(jp)
+            t0, c0 = time.perf_counter(), cpu_time()
+            data = run_plan(job, out_dir / name.replace(" ", "_"), quiet=True, report=None)
+            wall, cpu = time.perf_counter() - t0, cpu_time() - c0
+        table = data["auto_table"]
+        layer = [r for r in table if r["layout"] == "layer" and r["strategy"] == "layer" and "transitions" in r]
+        ref = layer[0] if layer else None
+        st, sc = data["stage_time_s"], data["stage_cpu_s"]
+        row = {"plate": name, "parts": cubes + b2 + pawns, "machine": "hybrid-gantry", "chosen": data["strategy"]["label"],
+               "layout": data["layout"]["strategy"]["name"], "transitions": data["transitions"],
+               "total_s": data["total_time_s"], "verified": data["verdict"]["ok"],
+               "planning_wall_s": wall, "planning_cpu_s": cpu,
+               "verifier_wall_s": st.get("parse", 0.0) + st.get("verify", 0.0),
+               "verifier_cpu_s": sc.get("parse", 0.0) + sc.get("verify", 0.0),
+               "stage_time_s": st, "stage_cpu_s": sc}
+        if ref is not None:
+            row.update(layer_transitions=ref["transitions"], layer_total_s=ref["total_time_s"],
+                       moves_ok=data["transitions"] <= ref["transitions"] / 10,
+                       total_ok=data["total_time_s"] <= ref["total_time_s"] + 1e-6)
+        row["time_ok_cpu"] = cpu <= TARGET_S
+        rows.append(row)
+    return rows
+
+
+def farm_table(rows: list[dict]) -> str:
+    lines = ["| plate | chosen (layout) | inter-part moves (layer by layer) | total h (layer by layer) | "
+             "planning wall / CPU s | verifier wall / CPU s | verified | target: moves <= 1/10, total <= layer, "
+             f"CPU <= {TARGET_S:g} s |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        yes = {True: "yes", False: "NO", None: "-"}
+        lines.append(
+            f"| {r['plate']} | {r['chosen']} ({r['layout']}) | {r['transitions']} ({r.get('layer_transitions', '-')}) | "
+            f"{r['total_s'] / 3600:.2f} ({r.get('layer_total_s', float('nan')) / 3600:.2f}) | "
+            f"{r['planning_wall_s']:.1f} / {r['planning_cpu_s']:.1f} | {r['verifier_wall_s']:.1f} / "
+            f"{r['verifier_cpu_s']:.1f} | {'OK' if r['verified'] else 'FAILED'} | "
+            f"{yes[r.get('moves_ok')]}, {yes[r.get('total_ok')]}, {yes[r['time_ok_cpu']]} |")
+    stages = "\n".join(f"- {r['plate']}: " + ", ".join(f"{k} {r['stage_time_s'][k]:.1f}/{r['stage_cpu_s'].get(k, 0):.1f}"
+                                                      for k in r["stage_time_s"]) for r in rows)
+    return "\n".join(lines) + "\n\nstage wall/CPU s:\n" + stages
+
+
+def main(out_dir: Path, farm: str = "yes") -> None:
     from hybridfab.additive.layout import plan_layout, write_plate
     from hybridfab.additive.plan import run_plan, run_resequence
     from hybridfab.config.job import load_job
@@ -92,6 +175,14 @@ def main(out_dir: Path) -> None:
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if farm != "no":
+        frows = farm_rows(out_dir / "farm")
+        (out_dir / "bench_plan_farm.json").write_text(json.dumps(frows, indent=1))
+        md = farm_table(frows)
+        (out_dir / "bench_plan_farm.md").write_text(md + "\n")
+        print(md)
+        if farm == "only":
+            return
     rows: list[dict] = []
     machine = load_machine("desktop")
     prusa = shutil.which("prusa-slicer")
@@ -162,4 +253,6 @@ def main(out_dir: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "out" / "bench" / "plan")
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    main(Path(args[0]) if args else ROOT / "out" / "bench" / "plan",
+         farm="only" if "--farm-only" in sys.argv else "no" if "--no-farm" in sys.argv else "yes")

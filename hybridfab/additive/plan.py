@@ -42,7 +42,16 @@ class PlanOutcome:
     result_parts: list = field(default_factory=list)
     stage_s: dict = field(default_factory=dict)
     reason: str = ""
+    stage_cpu_s: dict = field(default_factory=dict)   # CPU time per stage, s (this process and its workers)
     driver: object = None          # the run's hybridfab.driver.Driver: its run log has every call
+
+
+def cpu_time() -> float:
+    """CPU seconds used so far by this process and its waited-for children (the slicing workers)."""
+    import os
+
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def order_islands(part: PartToolpath) -> PartToolpath:
@@ -217,7 +226,7 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
                z_clearance_mm: float = 1.0, advance=None, stage_s=None,
                allowed: tuple[str, ...] | None = None, states: dict | None = None, driver=None,
-               scored: tuple | None = None) -> PlanOutcome:
+               scored: tuple | None = None, stage_cpu_s: dict | None = None) -> PlanOutcome:
     """Time, sequence, write and verify a plate; see the module doc.
 
     allowed : the strategies ``auto`` may choose from (default every one); the others are not
@@ -234,15 +243,17 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     n_calls = len(driver.log.calls)
     advance = advance or (lambda n=1, description=None: None)
     stage_s = {} if stage_s is None else stage_s
-    t0 = time.perf_counter()
+    stage_cpu_s = {} if stage_cpu_s is None else stage_cpu_s
+    t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "timing layers")
     if scored is None:
         timings, z = _layer_timings(plate, machine, ms)
     else:
         timings, z = scored[0], scored[1]
     stage_s["timing"] = time.perf_counter() - t0
+    stage_cpu_s["timing"] = cpu_time() - c0
     advance(1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "sequencing")
     if scored is None:
         candidates, clearance, seq_order = _candidates(timings, z, machine, footprints, names, heights_mm, plan,
@@ -274,13 +285,15 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         driver.evaluated("tsp", "shortest_tour", label="band orders",
                          summary={"bands": n_bands, "why": why})
     stage_s["sequencing"] = time.perf_counter() - t0
+    stage_cpu_s["sequencing"] = cpu_time() - c0
     advance(1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "transitions")
     shaped = _timed_moves(chosen, machine, ms, plan, driver)
     stage_s["transitions"] = time.perf_counter() - t0
+    stage_cpu_s["transitions"] = cpu_time() - c0
     advance(1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "writing G-code")
     from hybridfab.gcode.plan_writer import write_schedule
 
@@ -288,33 +301,38 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
                           header=header_lines(chosen, machine, reason), label_objects=plan.label_objects,
                           shaped=shaped, states=states)
     stage_s["gcode"] = time.perf_counter() - t0
+    stage_cpu_s["gcode"] = cpu_time() - c0
     advance(1)
     verdict, est = None, None
     if plan.verify or plan.estimate:
         from hybridfab.gcode.parser import parse_gcode
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_time()
         parsed = parse_gcode(text)
         stage_s["parse"] = time.perf_counter() - t0
+        stage_cpu_s["parse"] = cpu_time() - c0
         if plan.verify:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), cpu_time()
             advance(0, "verifying")
             verdict = verify_plan(parsed, machine, footprints, names)
             stage_s["verify"] = time.perf_counter() - t0
+            stage_cpu_s["verify"] = cpu_time() - c0
+            stage_cpu_s.update({f"verify.{k}": v for k, v in verdict.cpu_s.items()})
         if plan.estimate:
             from hybridfab.gcode.estimate import estimate_parsed
 
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), cpu_time()
             e = estimate_parsed(parsed, machine, use_file_limits=False)
             est = {"total_s": e.total_s, "print_s": e.print_s, "travel_s": e.travel_s,
                    "transition_s": e.transition_s, "transitions": e.transitions,
                    "plan_total_s": chosen.total_s, "relative_difference": e.total_s / chosen.total_s - 1.0
                    if chosen.total_s > 0 else 0.0}
             stage_s["estimate"] = time.perf_counter() - t0
+            stage_cpu_s["estimate"] = cpu_time() - c0
     advance(1)
     results = [a for c in driver.log.calls[n_calls:] for a in c.attempts]
     return PlanOutcome(chosen, candidates, text, verdict, est, results, [""] * len(results), stage_s, reason,
-                       driver=driver)
+                       driver=driver, stage_cpu_s=stage_cpu_s)
 
 
 def _stop_check(s: Schedule, machine: Machine, ms: MoveSettings, driver) -> None:
@@ -501,7 +519,7 @@ def plan_dict(outcome: PlanOutcome, machine: Machine, names, footprints, plate: 
         "transition_time_s": s.transition_s, "transitions": s.transitions, "total_time_s": s.total_s,
         "parts": parts, "comparison": comparison, "results": results,
         "verdict": outcome.verdict.to_dict() if outcome.verdict is not None else None,
-        "estimate": outcome.estimate, "stage_time_s": outcome.stage_s,
+        "estimate": outcome.estimate, "stage_time_s": outcome.stage_s, "stage_cpu_s": outcome.stage_cpu_s,
         "run_log": outcome.driver.to_dict() if outcome.driver is not None else None,
         "layout": layout.to_dict() if layout is not None else None,
     }
@@ -609,11 +627,12 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
     machine = job.load_machine()
     driver = Driver.for_job(job)
     stage_s: dict = {}
+    stage_cpu_s: dict = {}
     requested = job.plan.strategy or job.layout.strategy
     ms = move_settings(job.plan, job.slicing)
     table, scored = None, None
     with progress("layout", total=len(job.parts) + 1, quiet=quiet) as adv:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_time()
         if requested == "auto" and job.layout.strategy == "auto" and not job.layout.keep_placement:
             from hybridfab.additive.layout import plan_layouts
 
@@ -621,15 +640,18 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
         else:
             layouts, unpacked = [plan_layout(job, progress=adv, driver=driver)], {}
         stage_s["layout"] = time.perf_counter() - t0
+        stage_cpu_s["layout"] = cpu_time() - c0
     with progress("slicing", total=len(layouts[0].parts), quiet=quiet) as adv:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_time()
         plate = slice_layout(layouts[0], job.slicing, machine, adv, per_spec=part_settings(job))
         stage_s["slicing"] = time.perf_counter() - t0
+        stage_cpu_s["slicing"] = cpu_time() - c0
     layout = layouts[0]
     if len(layouts) > 1 or unpacked:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_time()
         layout, plate, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms)
         stage_s["layout_choice"] = time.perf_counter() - t0
+        stage_cpu_s["layout_choice"] = cpu_time() - c0
     import shapely
 
     names = [tp.name for tp in plate.parts]
@@ -642,12 +664,12 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,
                              z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s,
-                             driver=driver, scored=scored)
+                             driver=driver, scored=scored, stage_cpu_s=stage_cpu_s)
     if table is not None:
         outcome.reason = (f"auto over {len(layouts)} layout{'s' if len(layouts) != 1 else ''} "
                           f"(one per strategy, each spaced for its own collision regions): "
                           f"least total time on the {layout.strategy.name} layout; " + outcome.reason)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_time()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
     if table is not None:
         data["strategy"]["reason"] = outcome.reason
@@ -656,6 +678,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
                         + list(plate.warnings) + slice_warnings)
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout, report)
     stage_s["outputs"] = time.perf_counter() - t0
+    stage_cpu_s["outputs"] = cpu_time() - c0
     return data
 
 
@@ -673,7 +696,8 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     if not p.is_file():
         raise missing_file(p, "G-code file")
     stage_s: dict = {}
-    t0 = time.perf_counter()
+    stage_cpu_s: dict = {}
+    t0, c0 = time.perf_counter(), cpu_time()
     parsed = parse_file(p)
     refuse_unreadable(parsed, p, "resequencing")
     odd = parsed.not_modelled
@@ -684,6 +708,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
                         f"remove them or move them to the start or end code")
     plate = import_gcode(parsed, name=str(p))
     stage_s["import"] = time.perf_counter() - t0
+    stage_cpu_s["import"] = cpu_time() - c0
     from hybridfab.gcode.plan_writer import slicer_states
 
     states = slicer_states(plate)      # by layer object: still right after parts are left out
@@ -699,7 +724,8 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     ms = move_settings(plan, None, machine)
     with progress("resequence", total=6, quiet=quiet) as adv:
         outcome = plan_plate(plate, machine, footprints, names, heights, plan, ms, requested=strategy,
-                             compare=compare, advance=adv, stage_s=stage_s, states=states)
+                             compare=compare, advance=adv, stage_s=stage_s, states=states,
+                             stage_cpu_s=stage_cpu_s)
     data = plan_dict(outcome, machine, names, footprints, plate, None, source=str(p))
     data["warnings"] = warnings + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
     _write_outputs(out, outcome, data, plate, machine, footprints, names, None, report)

@@ -33,6 +33,7 @@ edge are not told apart.
 
 
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,6 +70,8 @@ class Verdict:
     #: what the check covered when it is not the whole FFF check (a 5-axis program)
     notes: list[str] = field(default_factory=list)
     overhangs: OverhangReport | None = None     # None: the overhang check was not run
+    #: CPU seconds of each check (limits, extrusion, collisions, overhangs); not part of the answer
+    cpu_s: dict = field(default_factory=dict, compare=False)
 
     @property
     def ok(self) -> bool:
@@ -152,14 +155,20 @@ class Verifier:
             else:
                 verdict.notes.append(fc.NO_PARTS_NOTE)
         else:
+            c0 = time.process_time()
             check_limits(self, parsed, out)
+            c1 = time.process_time()
             check_extrusion(self, parsed, out)
+            c2 = time.process_time()
             check_collisions(self, parsed, parts, out, verdict)
+            c3 = time.process_time()
+            verdict.cpu_s.update(limits=c1 - c0, extrusion=c2 - c1, collisions=c3 - c2)
             if self.overhang_deg is not None:
                 ex = self.machine.extrusion
                 rep = verdict.overhangs = check_overhangs(parsed, threshold_deg=self.overhang_deg,
                                                           filament_mm=ex.filament_diameter_mm,
                                                           nozzle_mm=ex.nozzle_diameter_mm)
+                verdict.cpu_s["overhangs"] = time.process_time() - c3
                 if self.strict_overhangs:
                     for line, length in zip(rep.lines, rep.lengths_mm):
                         out.append(Violation(line, "overhang", f"{length:.2f} mm of extrusion rests on "
