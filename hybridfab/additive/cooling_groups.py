@@ -57,16 +57,31 @@ class _BandModel:
         np.fill_diagonal(D, np.inf)
         self.dist = D
         self.timer, self.hop = timer, hop_mm
+        self._moves: dict = {}      # (d, z_from, z_to) -> time: the greedy merges ask again and again
+        self._costs: dict = {}      # members (in the order given) -> cost
         z_lo = min(float(z[k][js[0]]) for k, js in blocks)
         z_hi = max(float(z[k][js[-1]]) for k, js in blocks)
         d = float(np.mean(np.min(D, axis=1))) if m > 1 else 0.0
         self.c_band = self._move(d, z_hi, z_lo)
 
     def _move(self, d_mm: float, z_from: float, z_to: float) -> float:
-        W = move_waypoints(np.array([0.0, 0.0, z_from]), np.array([d_mm, 0.0, z_to]), max(z_from, z_to) + self.hop)
-        return float(self.timer.times(W[None], np.array([True]))[0])
+        key = (d_mm, z_from, z_to)
+        t = self._moves.get(key)
+        if t is None:
+            W = move_waypoints(np.array([0.0, 0.0, z_from]), np.array([d_mm, 0.0, z_to]),
+                               max(z_from, z_to) + self.hop)
+            t = self._moves[key] = float(self.timer.times(W[None], np.array([True]))[0])
+        return t
 
     def cost(self, members: list[int]) -> float:
+        """The model's time of a group (memoised: the greedy merges price the same groups again)."""
+        key = tuple(members)
+        c = self._costs.get(key)
+        if c is None:
+            c = self._costs[key] = self._cost(members)
+        return c
+
+    def _cost(self, members: list[int]) -> float:
         g = np.asarray(members)
         t = self.t[g]
         if len(g) == 1:

@@ -176,7 +176,9 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
                 *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
                 z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None):
     """Every schedule to compare on this placement ({label: Schedule or why impossible}), the
-    placement's Clearance and the one-by-one order (None when sequential is impossible)."""
+    placement's Clearance, the one-by-one order (None when sequential is impossible) and the
+    placement's memo of :func:`build_schedule` (for more schedules on it)."""
+    memo: dict = {}
     clearance = Clearance(footprints, machine, ms.xy_margin_mm)
     bboxes = np.array([f.bounds for f in footprints])
     opts = strategy_options(bboxes, heights_mm, machine, names=names, z_clearance_mm=z_clearance_mm,
@@ -205,12 +207,12 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
         for dz in o:
             s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
                                cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm,
-                               order=seq_order)
+                               order=seq_order, memo=memo)
             candidates[s.label] = s
             if name == "band" and plan.cooling and machine.cooling.min_layer_time_s > 0:
                 # the same bands with cooling groups (small parts share their layers' cooling time)
                 s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
-                                   cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True)
+                                   cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True, memo=memo)
                 if any(len(g) > 1 for band in s.groups for g in band):    # else: the plain bands
                     candidates[s.label] = s
             if name == "sequential" and plan.cooling and machine.cooling.min_layer_time_s > 0:
@@ -219,7 +221,7 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
                                    tsp_solver=None, heights_mm=heights_mm, order=seq_order, groups=True)
                 if s.groups is not None and any(len(g) > 1 for band in s.groups for g in band):
                     candidates[s.label] = s
-    return candidates, clearance, seq_order
+    return candidates, clearance, seq_order, memo
 
 
 def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
@@ -235,7 +237,7 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         (:func:`hybridfab.gcode.plan_writer.slicer_states`), restored in the new order
     driver : the run's :class:`~hybridfab.driver.Driver` (default: one from ``plan``): the tsp
         and transition stages go through it, and its run log is the outcome's ``results``.
-    scored : (timings, z, candidates, clearance, seq_order) already computed for this plate with
+    scored : (timings, z, candidates, clearance, seq_order, memo) already computed for this plate with
         the same settings (:func:`score_layout`): not timed and sequenced again"""
     from hybridfab.driver import Driver
 
@@ -256,12 +258,12 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "sequencing")
     if scored is None:
-        candidates, clearance, seq_order = _candidates(timings, z, machine, footprints, names, heights_mm, plan,
-                                                       ms, requested=requested, compare=compare,
-                                                       band_height_mm=band_height_mm,
-                                                       z_clearance_mm=z_clearance_mm, allowed=allowed)
+        candidates, clearance, seq_order, memo = _candidates(timings, z, machine, footprints, names, heights_mm,
+                                                             plan, ms, requested=requested, compare=compare,
+                                                             band_height_mm=band_height_mm,
+                                                             z_clearance_mm=z_clearance_mm, allowed=allowed)
     else:
-        candidates, clearance, seq_order = dict(scored[2]), scored[3], scored[4]
+        candidates, clearance, seq_order, memo = dict(scored[2]), scored[3], scored[4], scored[5]
     feasible = [s for s in candidates.values() if isinstance(s, Schedule)]
     # a requested strategy means exactly it; auto may also take bands with cooling groups
     pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested and s.groups is None]
@@ -276,7 +278,7 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         again = build_schedule(timings, z, clearance, machine, ms, strategy=chosen.strategy,
                                band_height_mm=chosen.band_height_mm, cooling=plan.cooling,
                                heights_mm=heights_mm, groups=chosen.groups is not None, driver=driver,
-                               order=seq_order)
+                               order=seq_order, memo=memo)
         if again.total_s <= chosen.total_s + 1e-9:
             chosen = candidates[chosen.label] = again
     else:
@@ -584,9 +586,9 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
                                                       zip(timings0, _offsets(layouts[0], lay))]
         spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
         try:
-            cands, clearance, seq_order = _candidates(timings, z, machine, fps, names, heights, job.plan, ms,
-                                                      band_height_mm=lay.strategy.band_height_mm,
-                                                      z_clearance_mm=job.layout.z_clearance_mm)
+            cands, clearance, seq_order, memo = _candidates(timings, z, machine, fps, names, heights, job.plan,
+                                                            ms, band_height_mm=lay.strategy.band_height_mm,
+                                                            z_clearance_mm=job.layout.z_clearance_mm)
         except StrategyImpossible as exc:
             table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
                           "infeasible": str(exc)})
@@ -596,7 +598,7 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
                 table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
                               "transitions": v.transitions, "total_time_s": v.total_s})
                 if best is None or v.total_s < best[0] - 1e-9:
-                    best = (v.total_s, lay, (timings, z, cands, clearance, seq_order))
+                    best = (v.total_s, lay, (timings, z, cands, clearance, seq_order, memo))
             else:
                 table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
                               "infeasible": v})

@@ -216,11 +216,41 @@ class _BandCosts:
 
 
 def _band_orders(bands, timings, z, cur, orderer: _Orderer, use_stage: bool, clearance: Clearance,
-                 timer: MoveTimer, hop_mm: float, beam: int = 8) -> list[list[int]]:
+                 timer: MoveTimer, hop_mm: float, beam: int = 8, memo: dict | None = None,
+                 key=None) -> list[list[int]]:
     """Block order of every band, chosen over all bands at once (a dynamic programme on where
     each band ends): a band ends on a part that goes on in the next band (the band change is
     then no inter-part move) and its end is where the next band's path starts, so a band's
-    order is chosen for the cost of the following ones too. Arc costs: :class:`_BandCosts`."""
+    order is chosen for the cost of the following ones too. Arc costs: :class:`_BandCosts`.
+
+    memo, key : the programme's answer (before the tsp stage's pass) is kept in ``memo[key]``
+        and reused: the caller guarantees that the same key means the same bands, timings,
+        clearance and timer (the plain bands and the bands with cooling groups of one layout)"""
+    if memo is not None and key in memo:
+        out, costs = memo[key]
+        out = [list(o) for o in out]
+    else:
+        out, costs = _band_programme(bands, timings, z, cur, orderer, clearance, timer, hop_mm, beam)
+        if memo is not None:
+            memo[key] = ([list(o) for o in out], costs)
+    if use_stage and orderer.tsp_solver:
+        # the chosen order once more through the TSP stage, same start and end per band
+        for b, blocks in enumerate(bands):
+            if b == 0:
+                D = costs[0].matrix(cur, None)
+            else:
+                kp, jp = bands[b - 1][out[b - 1][-1]]
+                D = costs[b].matrix(timings[kp][jp[-1]].end, kp)
+            e = out[b][-1] if b + 1 < len(bands) else None
+            order, _ = orderer.order(costs[b].starts, costs[b].ends, None, True, end=e, matrix=D)
+            if sorted(order) == list(range(len(blocks))) and (e is None or order[-1] == e):
+                out[b] = order
+    return out
+
+
+def _band_programme(bands, timings, z, cur, orderer: _Orderer, clearance: Clearance, timer: MoveTimer,
+                    hop_mm: float, beam: int):
+    """:func:`_band_orders`' dynamic programme: (order per band, the bands' :class:`_BandCosts`)."""
     n = len(timings)
     H = np.zeros(n)
     costs = []
@@ -260,19 +290,7 @@ def _band_orders(bands, timings, z, cur, orderer: _Orderer, use_stage: bool, cle
         out.append(order)
         key = prev
     out.reverse()
-    if use_stage and orderer.tsp_solver:
-        # the chosen order once more through the TSP stage, same start and end per band
-        for b, blocks in enumerate(bands):
-            if b == 0:
-                D = costs[0].matrix(cur, None)
-            else:
-                kp, jp = bands[b - 1][out[b - 1][-1]]
-                D = costs[b].matrix(timings[kp][jp[-1]].end, kp)
-            e = out[b][-1] if b + 1 < len(bands) else None
-            order, _ = orderer.order(costs[b].starts, costs[b].ends, None, True, end=e, matrix=D)
-            if sorted(order) == list(range(len(blocks))) and (e is None or order[-1] == e):
-                out[b] = order
-    return out
+    return out, costs
 
 
 def descend_early(W: np.ndarray, clearance: Clearance, H: np.ndarray, hop_mm: float,
@@ -338,13 +356,15 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
                    band_height_mm: float | None = None, cooling: bool = True,
                    min_layer_time_s: float | None = None, tsp_solver: str | None = None,
                    time_limit_s: float = 2.0, start=None, heights_mm=None, groups: bool = False,
-                   driver=None, order=None) -> Schedule:
+                   driver=None, order=None, memo: dict | None = None) -> Schedule:
     """Order the layers of every part by ``strategy`` and time the result (see the module doc).
 
     groups : band strategy -- parts of a band may share their layers' cooling time
         (:mod:`hybridfab.additive.cooling_groups`); sequential -- runs of consecutive parts of
         the print order may be printed layer by layer among themselves
     order : sequential only -- the parts' print order (default: shortest first)
+    memo : a dict shared by the calls on one placement (same timings, clearance, machine and
+        settings): the band orders' programme is run once per band height and start
     driver : a :class:`~hybridfab.driver.Driver` whose tsp stage orders the bands (when there are
         at most ``STAGE_MAX_BANDS``); None with ``tsp_solver``: a driver of that one solver
         and ``time_limit_s``; neither: the fast evaluator only
@@ -371,7 +391,8 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
     grouping = None
     if strategy == "band" and len(bands) > 1:
         planned = _band_orders(bands, timings, z, cur, orderer, use_stage, clearance, timer,
-                               settings.z_hop_mm)
+                               settings.z_hop_mm, memo=memo,
+                               key=("band orders", band_height_mm, None if cur is None else tuple(cur)))
     if strategy == "band" and groups:
         from hybridfab.additive.cooling_groups import grouped_sequence
 

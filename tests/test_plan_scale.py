@@ -1,0 +1,176 @@
+"""What makes a 100-part plate plan fast must not change its answers: the verifier's footprint
+masks over their bounding box only and its running maximum, layer times shared by translated
+copies, the memoised cooling-group model and the band orders' programme run once per layout.
+Each is compared with the straightforward computation it replaces."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from matplotlib.path import Path as MplPath
+
+from hybridfab.additive.layer_timing import time_part, time_parts
+from hybridfab.additive.plan import move_settings, plan_plate, verify_plan
+from hybridfab.additive.sequence import build_schedule
+from hybridfab.additive.transitions import Clearance, MoveTimer
+from hybridfab.gcode import checks
+from hybridfab.gcode.parser import parse_gcode
+from hybridfab.gcode.plan_writer import write_schedule
+from hybridfab.gcode.verify import PartFootprint, Verifier, _Grid
+from hybridfab.machine import load_machine
+from tests.test_plan_sequence import FAST, SLICE, low_gantry, make_plate
+
+DESKTOP = load_machine("desktop")
+
+
+def _full_grid_masks(grid, parts, names):
+    """The footprint masks as the verifier first computed them: every cell centre of the grid
+    tested against every polygon (in the (mask, row, column) form the checks take)."""
+    ys = grid.y0 + (np.arange(grid.ny) + 0.5) * grid.cell
+    xs = grid.x0 + (np.arange(grid.nx) + 0.5) * grid.cell
+    cx, cy = np.meshgrid(xs, ys)
+    centres = np.c_[cx.ravel(), cy.ravel()]
+    out = {}
+    for fp in parts:
+        idx = checks._match_label(fp.name, names)
+        if idx is None:
+            continue
+        inside = MplPath(fp.polygon).contains_points(centres).reshape(grid.ny, grid.nx)
+        if inside.any():
+            out[idx] = (inside, 0, 0)
+    return out
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.floats(-40, 290), st.floats(-40, 250), st.floats(0.3, 60), st.floats(0.3, 60),
+                          st.floats(0, 3.1)), min_size=1, max_size=4),
+       st.sampled_from([0.5, 1.0, 2.0]))
+def test_footprint_masks_equal_the_full_grid_test(rects, cell):
+    # rotated rectangles anywhere, partly or wholly off the grid included
+    grid = _Grid(DESKTOP, cell)
+    parts = []
+    for i, (x, y, w, h, a) in enumerate(rects):
+        c, s = np.cos(a), np.sin(a)
+        corners = np.array([[-w, -h], [w, -h], [w, h], [-w, h]]) / 2 @ np.array([[c, s], [-s, c]]) + (x, y)
+        parts.append(PartFootprint(f"p{i}", corners))
+    names = [p.name for p in parts]
+    fast = checks._part_masks(grid, parts, names)
+    full = _full_grid_masks(grid, parts, names)
+    assert set(fast) == set(full)
+    for k, (sub, y0, x0) in fast.items():
+        whole = np.zeros((grid.ny, grid.nx), dtype=bool)
+        whole[y0:y0 + sub.shape[0], x0:x0 + sub.shape[1]] = sub
+        assert np.array_equal(whole, full[k][0])
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2 ** 31))
+def test_running_maximum_is_the_maps_maximum(seed):
+    rng = np.random.default_rng(seed)
+    grid = _Grid(DESKTOP, 2.0)
+    for _ in range(int(rng.integers(1, 10))):
+        if rng.random() < 0.5:
+            xy = rng.uniform([0, 0], [250, 210], (int(rng.integers(1, 30)), 2))
+            grid.raise_to(xy, rng.uniform(0, 50, len(xy)), np.zeros(len(xy), dtype=np.int64))
+        else:
+            sub = rng.random((int(rng.integers(1, 9)), int(rng.integers(1, 9)))) < 0.6
+            grid.raise_window(sub, int(rng.integers(0, grid.ny - 10)), int(rng.integers(0, grid.nx - 10)),
+                              float(rng.uniform(0, 50)), 1)
+        assert grid.hmax == grid.h.max()
+
+
+def _plate_gcode():
+    machine = low_gantry(2.0)
+    shapes = [("box", 8.0, 3.0, 50, 50), ("cyl", 8.0, 3.0, 90, 50), ("box", 6.0, 1.4, 130, 90)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    out = plan_plate(plate, machine, fps, names, heights, FAST, move_settings(FAST, SLICE), requested="band")
+    return machine, plate, names, fps, out
+
+
+def _verdicts(monkeypatch, text, machine, fps, names):
+    fast = verify_plan(parse_gcode(text), machine, fps, names).to_dict()
+    with monkeypatch.context() as mp:
+        mp.setattr(checks, "_part_masks", _full_grid_masks)
+        ref = verify_plan(parse_gcode(text), machine, fps, names).to_dict()
+    return fast, ref
+
+
+def test_planted_violation_verdict_unchanged(monkeypatch):
+    machine, plate, names, fps, out = _plate_gcode()
+    fast, ref = _verdicts(monkeypatch, out.gcode, machine, fps, names)
+    assert fast == ref and fast["ok"]
+    # plant a violation: the inter-part moves without their lift
+    s = out.schedule
+    for i in np.flatnonzero(s.inter):
+        W = s.waypoints[i].copy()
+        W[1:3, 2] = min(W[0, 2], W[3, 2])
+        s.waypoints[i] = W
+    bad = write_schedule(plate, s, machine, MoveTimer(machine, move_settings(FAST, SLICE)))
+    fast, ref = _verdicts(monkeypatch, bad, machine, fps, names)
+    assert not fast["ok"] and {"head_collision", "travel_through_part"} & set(fast["counts"])
+    assert fast == ref
+    # a travel through the inside of a part's footprint, low: only the footprint says it is material
+    lines = out.gcode.splitlines()
+    fp = np.asarray(fps[0].exterior.coords)
+    cx, cy = fp.mean(axis=0)
+    last_print = max(i for i, line in enumerate(lines) if line.startswith("G1") and " E" in line)
+    planted = lines[:last_print + 1] + ["G1 Z0.3 F600", f"G1 X{cx - 20:.3f} Y{cy:.3f} F9000",
+                                        f"G1 X{cx + 20:.3f} Y{cy:.3f} F9000"] + lines[last_print + 1:]
+    fast, ref = _verdicts(monkeypatch, "\n".join(planted) + "\n", machine, fps, names)
+    assert fast == ref
+    assert any(v["kind"] == "travel_through_part" and v["line"] == last_print + 4 for v in fast["violations"])
+
+
+def test_copies_share_the_layer_timing_of_the_part_they_were_moved_from():
+    machine = low_gantry(2.0)
+    plate, names, fps, heights = make_plate([("cyl", 8.0, 1.4, 50, 50)], machine)
+    base = plate.parts[0]
+    once = base.translated(30.0, 7.5)
+    twice = once.translated(-12.25, 40.0)
+    parts = [base, once, twice]
+    shared = time_parts(parts, machine)
+    for p, ts in zip(parts, shared):
+        own = time_part(p, machine)
+        assert len(own) == len(ts)
+        for a, b in zip(own, ts):
+            assert np.array_equal(a.start, b.start, equal_nan=True) and np.array_equal(a.end, b.end, equal_nan=True)
+            assert abs(a.time_s - b.time_s) <= 1e-9 * max(1.0, a.time_s)
+            assert np.allclose(a.print_row_s, b.print_row_s, rtol=1e-12, atol=1e-12)
+            assert np.array_equal(a.kmax, b.kmax)
+
+
+def test_band_orders_memo_and_cooling_model_memo_change_nothing():
+    from hybridfab.additive import cooling_groups
+
+    machine = low_gantry(2.0)
+    # small parts: alone their layers are shorter than the minimum layer time, grouped they share it
+    shapes = [("box", 4.0, 2.2, 40 + 45 * (c % 4), 40 + 45 * (c // 4)) for c in range(6)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    clearance = Clearance(fps, machine, ms.xy_margin_mm)
+    memo: dict = {}
+    kw = dict(strategy="band", band_height_mm=1.0, heights_mm=heights)
+    with_memo = [build_schedule(timings, z, clearance, machine, ms, memo=memo, groups=g, **kw) for g in (False, True)]
+    assert memo   # the programme ran once and was reused
+    original = cooling_groups._BandModel.cost
+    try:
+        cooling_groups._BandModel.cost = cooling_groups._BandModel._cost      # no memo of the model
+        without = [build_schedule(timings, z, clearance, machine, ms, groups=g, **kw) for g in (False, True)]
+    finally:
+        cooling_groups._BandModel.cost = original
+    assert with_memo[1].groups is not None and any(len(g) > 1 for band in with_memo[1].groups for g in band)
+    for a, b in zip(with_memo, without):
+        assert a.sequence == b.sequence and a.groups == b.groups
+        assert a.total_s == b.total_s and a.transitions == b.transitions
+
+
+def test_verifier_checks_are_timed():
+    machine, plate, names, fps, out = _plate_gcode()
+    v = Verifier(machine).verify(parse_gcode(out.gcode), [PartFootprint(n, np.asarray(f.exterior.coords)[:-1])
+                                                          for n, f in zip(names, fps)])
+    assert set(v.cpu_s) == {"limits", "extrusion", "collisions", "overhangs"}
+    assert all(t >= 0 for t in v.cpu_s.values()) and "cpu_s" not in v.to_dict()
+    assert {"verify", "verify.collisions", "parse", "gcode"} <= set(out.stage_cpu_s)
