@@ -174,3 +174,13 @@ def test_verifier_checks_are_timed():
     assert set(v.cpu_s) == {"limits", "extrusion", "collisions", "overhangs"}
     assert all(t >= 0 for t in v.cpu_s.values()) and "cpu_s" not in v.to_dict()
     assert {"verify", "verify.collisions", "parse", "gcode"} <= set(out.stage_cpu_s)
+
+
+def test_overhang_check_in_a_forked_process_gives_the_same_verdict():
+    machine, plate, names, fps, out = _plate_gcode()
+    parsed = parse_gcode(out.gcode)
+    parts = [PartFootprint(n, np.asarray(f.exterior.coords)[:-1]) for n, f in zip(names, fps)]
+    here = Verifier(machine, parallel_rows=10 ** 12).verify(parsed, parts)
+    forked = Verifier(machine, parallel_rows=0).verify(parsed, parts)
+    assert here.overhangs is not None and here.overhangs.extruded_path_mm > 0
+    assert forked.to_dict() == here.to_dict()

@@ -115,7 +115,7 @@ class PartFootprint:
 class Verifier:
     def __init__(self, machine: Machine, *, cell_mm: float = 0.5, max_violations: int = 200,
                  max_retract_mm: float = 20.0, max_area_factor: float = 8.0,
-                 overhang_deg: float | None = 45.0, strict_overhangs: bool = False):
+                 overhang_deg: float | None = 45.0, strict_overhangs: bool = False, parallel_rows: int = 200_000):
         """overhang_deg : the overhang check's threshold from vertical (None: no overhang check);
         strict_overhangs : unsupported extrusion is a violation (else only reported)"""
         if not cell_mm > 0:
@@ -129,6 +129,9 @@ class Verifier:
         self.max_violations = max_violations
         self.max_retract_mm = max_retract_mm
         self.max_area_factor = max_area_factor
+        #: files of at least this many rows have their overhang check run in a forked process
+        #: (when the machine has two cores) while the collision check runs here
+        self.parallel_rows = parallel_rows
 
     def verify(self, parsed: ParsedGCode, parts: list[PartFootprint] | None = None, *,
                placed: list | None = None, depth_mm: float | None = None) -> Verdict:
@@ -155,6 +158,13 @@ class Verifier:
             else:
                 verdict.notes.append(fc.NO_PARTS_NOTE)
         else:
+            overhangs = None
+            if self.overhang_deg is not None:
+                ex = self.machine.extrusion
+                # a large file's overhang check runs on the other core, beside the collision check
+                overhangs = _Background(check_overhangs, parsed, parallel=len(parsed.moves) >= self.parallel_rows,
+                                        threshold_deg=self.overhang_deg, filament_mm=ex.filament_diameter_mm,
+                                        nozzle_mm=ex.nozzle_diameter_mm)
             c0 = time.process_time()
             check_limits(self, parsed, out)
             c1 = time.process_time()
@@ -163,12 +173,9 @@ class Verifier:
             check_collisions(self, parsed, parts, out, verdict)
             c3 = time.process_time()
             verdict.cpu_s.update(limits=c1 - c0, extrusion=c2 - c1, collisions=c3 - c2)
-            if self.overhang_deg is not None:
-                ex = self.machine.extrusion
-                rep = verdict.overhangs = check_overhangs(parsed, threshold_deg=self.overhang_deg,
-                                                          filament_mm=ex.filament_diameter_mm,
-                                                          nozzle_mm=ex.nozzle_diameter_mm)
-                verdict.cpu_s["overhangs"] = time.process_time() - c3
+            if overhangs is not None:
+                rep, verdict.cpu_s["overhangs"] = overhangs.result()
+                verdict.overhangs = rep
                 if self.strict_overhangs:
                     for line, length in zip(rep.lines, rep.lengths_mm):
                         out.append(Violation(line, "overhang", f"{length:.2f} mm of extrusion rests on "
@@ -183,6 +190,46 @@ class Verifier:
             verdict.truncated = True
         verdict.violations = out[: self.max_violations]
         return verdict
+
+
+_BACKGROUND: list = []    # what a forked worker of _Background reads (inherited memory, not pickled)
+
+
+def _run_background() -> tuple:
+    fn, args, kw = _BACKGROUND[0]
+    c0 = time.process_time()
+    out = fn(*args, **kw)
+    return out, time.process_time() - c0
+
+
+class _Background:
+    """``fn(*args, **kw)`` in a forked process (the arguments inherited, the answer pickled back),
+    or here when ``parallel`` is false, the machine has one core or cannot fork.
+    :meth:`result` gives (answer, CPU seconds it took)."""
+
+    def __init__(self, fn, *args, parallel: bool = True, **kw):
+        import multiprocessing
+        import os
+
+        self._call = (fn, args, kw)
+        self._future = self._pool = None
+        if parallel and (os.cpu_count() or 1) >= 2 and "fork" in multiprocessing.get_all_start_methods():
+            from concurrent.futures import ProcessPoolExecutor
+
+            _BACKGROUND[:] = [self._call]
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
+            self._future = self._pool.submit(_run_background)
+
+    def result(self) -> tuple:
+        if self._future is None:
+            fn, args, kw = self._call
+            c0 = time.process_time()
+            return fn(*args, **kw), time.process_time() - c0
+        try:
+            return self._future.result()
+        finally:
+            self._pool.shutdown()
+            _BACKGROUND.clear()
 
 
 def load_parts(path: str | Path) -> list[PartFootprint]:
