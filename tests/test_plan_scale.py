@@ -184,3 +184,27 @@ def test_overhang_check_in_a_forked_process_gives_the_same_verdict():
     forked = Verifier(machine, parallel_rows=0).verify(parsed, parts)
     assert here.overhangs is not None and here.overhangs.extruded_path_mm > 0
     assert forked.to_dict() == here.to_dict()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from([0.0, 1.0, -3.5, 1e-4, 4.9e-4, 5.2e-4, 100.0, np.inf, -np.inf, np.nan]),
+                min_size=6, max_size=6), st.lists(st.floats(-1e-3, 1e-3), min_size=3, max_size=3))
+def test_writers_closeness_test_is_numpys(values, jitter):
+    from hybridfab.gcode.writer import _close
+
+    a = np.array(values[:3])
+    b = np.array(values[3:]) + np.array(jitter)
+    for x, y in ((a, b), (a, a), (a, a + np.array(jitter))):
+        assert _close(x, y) == bool(np.allclose(x, y, atol=5e-4, equal_nan=False))
+
+
+def test_batched_feeds_equal_one_move_at_a_time():
+    machine = load_machine("hybrid-gantry")
+    timer = MoveTimer(machine, move_settings(FAST, SLICE))
+    rng = np.random.default_rng(3)
+    W = rng.uniform(-50, 50, (40, 4, 3))
+    W[::5, 1] = W[::5, 0]            # zero-length segments
+    W[::7, :, 2] = 3.0                # flat moves
+    batch = timer.feeds(W)
+    for w, f in zip(W, batch):
+        assert np.array_equal(timer.feeds(w), f)

@@ -124,8 +124,9 @@ class MoveTimer:
         return t + np.where(retract, self.retract_pair_s, 0.0)
 
     def feeds(self, waypoints: np.ndarray) -> np.ndarray:
-        """(n - 1,) cruise speed of each segment (the feed rate to write), mm/s."""
-        _, v, _ = segment_limits(np.diff(waypoints, axis=0), self.vmax, self.amax, self.path_v, self.path_a)
+        """(n - 1,) cruise speed of each segment (the feed rate to write), mm/s; for (B, n, 3)
+        waypoints (B, n - 1), each move's the same as alone (the rows are independent)."""
+        _, v, _ = segment_limits(np.diff(waypoints, axis=-2), self.vmax, self.amax, self.path_v, self.path_a)
         return np.where(np.isfinite(v), v, self.path_v)
 
 

@@ -165,6 +165,19 @@ def _emit_switch(em: GCodeEmitter, W: np.ndarray, feeds: np.ndarray, retract: bo
         em.move(em.pos, em.retracted_mm, retract_speed)
 
 
+def _all_feeds(timer, waypoints) -> dict:
+    """{item: timer.feeds(W)} for every item with a move, the moves of one shape in one batch."""
+    out: dict = {}
+    by_shape: dict = {}
+    for i, W in enumerate(waypoints):
+        if W is not None:
+            by_shape.setdefault(np.shape(W), []).append(i)
+    for idx in by_shape.values():
+        f = timer.feeds(np.stack([waypoints[i] for i in idx]))
+        out.update(zip(idx, f))
+    return out
+
+
 def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: str | None = None,
                    header: list[str] | None = None, label_objects: bool = True, travel=None,
                    min_print_speed_mm_s: float | None = None, band_names=None, shaped=None,
@@ -192,6 +205,7 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
     for line in plate.start_lines if states is not None else ():
         _apply_state(cur_state, line)
     band = None
+    feeds = _all_feeds(timer, schedule.waypoints)
     for i, (k, j) in enumerate(schedule.sequence):
         part = plate.parts[k]
         lay = part.layers[j]
@@ -203,7 +217,7 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
         W = schedule.waypoints[i]
         zkey = round(lay.z_mm, 4)
         if W is not None and labels.open_k != k:
-            _emit_switch(em, W, timer.feeds(W), bool(schedule.retract[i]), s.retract_mm,
+            _emit_switch(em, W, feeds[i], bool(schedule.retract[i]), s.retract_mm,
                          timer.retract_speed_mm_s, labels.close, functools.partial(labels.open, k, lay),
                          None if shaped is None else shaped.get(i))
         else:
@@ -216,7 +230,7 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
                 em.layer_change(lay.z_mm, lay.height_mm)
                 labels.last_z = zkey
             if W is not None:
-                _emit_move(em, W, timer.feeds(W), bool(schedule.retract[i]), s.retract_mm,
+                _emit_move(em, W, feeds[i], bool(schedule.retract[i]), s.retract_mm,
                            timer.retract_speed_mm_s, None if shaped is None else shaped.get(i))
         em.comment(f"part {part.name} layer {j + 1}/{len(part.layers)} z={fmt(lay.z_mm, 3)}")
         if states is not None and id(lay) in states:

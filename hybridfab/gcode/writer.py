@@ -13,6 +13,8 @@ parser (and other tools) read the file back into the same parts, layers and feat
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from hybridfab.config.slicing import TravelSettings
@@ -28,6 +30,15 @@ def fmt(v: float, decimals: int) -> str:
     if s in ("-0", ""):
         s = "0"
     return s
+
+
+def _close(a, b, atol: float = 5e-4, rtol: float = 1e-5) -> bool:
+    """``np.allclose(a, b, atol=atol)`` (same rule: |a - b| <= atol + rtol |b|, equal infinities
+    close, NaN never) on two 3-vectors, without numpy's per-call cost (once per path written)."""
+    for x, y in zip(np.asarray(a, dtype=float).tolist(), np.asarray(b, dtype=float).tolist()):
+        if x != y and (not abs(x - y) <= atol + rtol * abs(y) or math.isinf(x) or math.isinf(y)):
+            return False
+    return True
 
 
 def fmt_list(values, decimals: int) -> list[str]:
@@ -193,7 +204,7 @@ class GCodeEmitter:
         """Write a path; a gap from the current position is bridged by :meth:`travel_to`."""
         for line in path.before:
             self.raw(line)
-        if not np.allclose(self.pos, path.start, atol=5e-4, equal_nan=False):
+        if not _close(self.pos, path.start):
             self.travel_to(path.start)
         if not path.is_travel:
             self.unretract()
