@@ -208,3 +208,21 @@ def test_batched_feeds_equal_one_move_at_a_time():
     batch = timer.feeds(W)
     for w, f in zip(W, batch):
         assert np.array_equal(timer.feeds(w), f)
+
+
+def test_translated_path_equals_the_checked_construction():
+    from dataclasses import replace
+
+    from hybridfab.toolpath import Feature, Path
+
+    p = Path.extrusion(np.array([[0.0, 0.0], [3.0, 1.0], [2.0, 5.0]]), 0.4, feature=Feature.PERIMETER,
+                       width_mm=0.45, height_mm=0.2, speed_mm_s=40.0)
+    q = p.translated(12.5, -3.25, 0.2)
+    ref = replace(p, xyz=p.xyz + (12.5, -3.25, 0.2), e_mm=p.e_mm.copy(), feed_mm_s=p.feed_mm_s.copy(),
+                  width_mm=p.width_mm.copy())
+    assert type(q) is Path and q.feature is ref.feature and q.label == ref.label and q.before == ref.before
+    for name in ("xyz", "e_mm", "feed_mm_s", "width_mm"):
+        a, b = getattr(q, name), getattr(ref, name)
+        assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+        assert not np.shares_memory(a, getattr(p, name))
+    assert q.height_mm == ref.height_mm

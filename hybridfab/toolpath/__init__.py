@@ -160,8 +160,13 @@ class Path:
                        feed_mm_s=self.feed_mm_s[::-1].copy(), width_mm=self.width_mm[::-1].copy())
 
     def translated(self, dx: float, dy: float, dz: float = 0.0) -> Path:
-        return replace(self, xyz=self.xyz + (dx, dy, dz), e_mm=self.e_mm.copy(),
-                       feed_mm_s=self.feed_mm_s.copy(), width_mm=self.width_mm.copy())
+        # the fields were checked when this path was made: a copy without __post_init__ (the
+        # plate of a 100-part plan translates ~300k paths)
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        out.xyz = self.xyz + (dx, dy, dz)
+        out.e_mm, out.feed_mm_s, out.width_mm = self.e_mm.copy(), self.feed_mm_s.copy(), self.width_mm.copy()
+        return out
 
     def with_speed_factor(self, factor: float, min_speed_mm_s: float = 0.0) -> Path:
         """Extrusion feed rates scaled by ``factor`` but not below ``min_speed_mm_s``."""
