@@ -226,3 +226,53 @@ def test_translated_path_equals_the_checked_construction():
         assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
         assert not np.shares_memory(a, getattr(p, name))
     assert q.height_mm == ref.height_mm
+
+
+def _required_reference(c: Clearance, p, q, H, hop_mm, skip=None) -> float:
+    """Clearance.required_mm as first written: every live part tested against every box's swept hull."""
+    import shapely
+
+    H = np.asarray(H, dtype=float)
+    live = H > 0
+    if skip is not None:
+        live[skip] = False
+    need = 0.0
+    y0, y1 = min(p[1], q[1]), max(p[1], q[1])
+    for box, (x0, x1, by0, by1) in c.boxes:
+        cand = live & (H + hop_mm - box.z_min_mm > need)
+        if not np.any(cand):
+            continue
+        if box.spans_x:
+            hit = cand & (c.ymax >= y0 + by0) & (c.ymin <= y1 + by1)
+        else:
+            corners = np.array([[x0, by0], [x1, by0], [x1, by1], [x0, by1]])
+            swept = shapely.MultiPoint(np.vstack([corners + p[:2], corners + q[:2]])).convex_hull
+            hit = cand & np.array([bool(swept.intersects(poly)) for poly in c.polys])
+        if np.any(hit):
+            need = max(need, float(np.max(H[hit])) + hop_mm - box.z_min_mm)
+    return need
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2 ** 31))
+def test_required_height_equals_the_hull_test_of_every_part(seed):
+    import shapely
+
+    rng = np.random.default_rng(seed)
+    machine = load_machine(["desktop", "hybrid-gantry"][seed % 2])
+    n = int(rng.integers(1, 9))
+    span = np.array([machine.bed.x_mm, machine.bed.y_mm]) / (1 if seed % 3 else 6)
+    fps = []
+    for _ in range(n):
+        c = rng.uniform(0, span)
+        w, h = rng.uniform(2, 40, 2)
+        fps.append(shapely.box(c[0] - w / 2, c[1] - h / 2, c[0] + w / 2, c[1] + h / 2)
+                   if rng.random() < 0.8 else shapely.Polygon())
+    clearance = Clearance(fps, machine, float(rng.uniform(0, 3)))
+    for _ in range(10):
+        H = np.where(rng.random(n) < 0.7, rng.uniform(0, 150, n), 0.0)
+        p, q = np.r_[rng.uniform(0, span), 1.0], np.r_[rng.uniform(0, span), 2.0]
+        hop = float(rng.choice([0.0, 0.6]))
+        skip = int(rng.integers(0, n)) if rng.random() < 0.3 else None
+        assert clearance.required_mm(p, q, H, hop, skip=skip) == _required_reference(clearance, p, q, H.copy(), hop,
+                                                                                      skip)

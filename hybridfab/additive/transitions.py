@@ -68,28 +68,33 @@ class Clearance:
         if skip is not None:
             live = live.copy()
             live[skip] = False
-        if not np.any(live):
+        idx_live = np.flatnonzero(live)       # the parts with material: the only candidates
+        if not len(idx_live):
             return 0.0
+        H_live = H[idx_live]
         need = 0.0
         y0, y1 = min(p[1], q[1]), max(p[1], q[1])
+        px, py, qx, qy = float(p[0]), float(p[1]), float(q[0]), float(q[1])
         for box, (x0, x1, by0, by1) in self.boxes:
-            cand = live & (H + hop_mm - box.z_min_mm > need)
-            if not np.any(cand):
+            ii = idx_live[H_live + hop_mm - box.z_min_mm > need]
+            if not len(ii):
                 continue
             if box.spans_x:
-                hit = cand & (self.ymax >= y0 + by0) & (self.ymin <= y1 + by1)
+                hit = ii[(self.ymax[ii] >= y0 + by0) & (self.ymin[ii] <= y1 + by1)]
             else:
+                # the swept region's bounding box (the hull of the box's corners at p and at q):
+                # only a part whose bounding box meets it can meet the region
+                xs = (x0 + px, x1 + px, x0 + qx, x1 + qx)
+                ys = (by0 + py, by1 + py, by0 + qy, by1 + qy)
+                lx, hx, ly, hy = min(xs), max(xs), min(ys), max(ys)
+                ii = ii[(self.xmin[ii] <= hx) & (self.xmax[ii] >= lx) & (self.ymin[ii] <= hy) & (self.ymax[ii] >= ly)]
+                if not len(ii):
+                    continue
                 corners = np.array([[x0, by0], [x1, by0], [x1, by1], [x0, by1]])
                 pts = np.vstack([corners + p[:2], corners + q[:2]])
-                lo, hi = pts.min(axis=0), pts.max(axis=0)
-                # only a part whose bounding box meets the swept box's can meet the swept region
-                idx = np.flatnonzero(cand & (self.xmin <= hi[0]) & (self.xmax >= lo[0]) &
-                                     (self.ymin <= hi[1]) & (self.ymax >= lo[1]))
-                hit = np.zeros(len(H), dtype=bool)
-                if len(idx):
-                    swept = shapely.convex_hull(shapely.multipoints(pts))
-                    hit[idx] = shapely.intersects(swept, self.polys[idx])
-            if np.any(hit):
+                swept = shapely.convex_hull(shapely.multipoints(pts))
+                hit = ii[shapely.intersects(swept, self.polys[ii])]
+            if len(hit):
                 need = max(need, float(np.max(H[hit])) + hop_mm - box.z_min_mm)
         return need
 
