@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridfab.additive.layer_timing import time_part
+from hybridfab.additive.layer_timing import shifted, time_parts
 from hybridfab.additive.sequence import STAGE_MAX_BANDS, Schedule, build_schedule, strategy_options
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
 from hybridfab.config.plan import PlanSettings
@@ -42,7 +42,16 @@ class PlanOutcome:
     result_parts: list = field(default_factory=list)
     stage_s: dict = field(default_factory=dict)
     reason: str = ""
+    stage_cpu_s: dict = field(default_factory=dict)   # CPU time per stage, s (this process and its workers)
     driver: object = None          # the run's hybridfab.driver.Driver: its run log has every call
+
+
+def cpu_time() -> float:
+    """CPU seconds used so far by this process and its waited-for children (the slicing workers)."""
+    import os
+
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def order_islands(part: PartToolpath) -> PartToolpath:
@@ -157,7 +166,8 @@ def _timed_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: P
 
 
 def _layer_timings(plate: Plate, machine: Machine, ms: MoveSettings):
-    timings = [time_part(p, machine, travel_speed_mm_s=ms.travel_speed_mm_s) for p in plate.parts]
+    """Layer timings of every part (once per distinct toolpath: copies share them) and layer heights."""
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
     z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
     return timings, z
 
@@ -166,7 +176,9 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
                 *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
                 z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None, prefer_order=None):
     """Every schedule to compare on this placement ({label: Schedule or why impossible}), the
-    placement's Clearance and the one-by-one order (None when sequential is impossible)."""
+    placement's Clearance, the one-by-one order (None when sequential is impossible) and the
+    placement's memo of :func:`build_schedule` (for more schedules on it)."""
+    memo: dict = {}
     clearance = Clearance(footprints, machine, ms.xy_margin_mm)
     bboxes = np.array([f.bounds for f in footprints])
     opts = strategy_options(bboxes, heights_mm, machine, names=names, z_clearance_mm=z_clearance_mm,
@@ -195,12 +207,12 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
         for dz in o:
             s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
                                cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm,
-                               order=seq_order)
+                               order=seq_order, memo=memo)
             candidates[s.label] = s
             if name == "band" and plan.cooling and machine.cooling.min_layer_time_s > 0:
                 # the same bands with cooling groups (small parts share their layers' cooling time)
                 s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
-                                   cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True)
+                                   cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True, memo=memo)
                 if any(len(g) > 1 for band in s.groups for g in band):    # else: the plain bands
                     candidates[s.label] = s
             if name == "sequential" and plan.cooling and machine.cooling.min_layer_time_s > 0:
@@ -209,14 +221,14 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
                                    tsp_solver=None, heights_mm=heights_mm, order=seq_order, groups=True)
                 if s.groups is not None and any(len(g) > 1 for band in s.groups for g in band):
                     candidates[s.label] = s
-    return candidates, clearance, seq_order
+    return candidates, clearance, seq_order, memo
 
 
 def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
                z_clearance_mm: float = 1.0, advance=None, stage_s=None,
                allowed: tuple[str, ...] | None = None, states: dict | None = None, driver=None,
-               scored: tuple | None = None, prefer_order=None) -> PlanOutcome:
+               scored: tuple | None = None, prefer_order=None, stage_cpu_s: dict | None = None) -> PlanOutcome:
     """Time, sequence, write and verify a plate; see the module doc.
 
     allowed : the strategies ``auto`` may choose from (default every one); the others are not
@@ -225,7 +237,7 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         (:func:`hybridfab.gcode.plan_writer.slicer_states`), restored in the new order
     driver : the run's :class:`~hybridfab.driver.Driver` (default: one from ``plan``): the tsp
         and transition stages go through it, and its run log is the outcome's ``results``.
-    scored : (timings, z, candidates, clearance, seq_order) already computed for this plate with
+    scored : (timings, z, candidates, clearance, seq_order, memo) already computed for this plate with
         the same settings (:func:`score_layout`): not timed and sequenced again
     prefer_order : a one-by-one print order to keep when every pair allows it (the layout's)"""
     from hybridfab.driver import Driver
@@ -234,24 +246,26 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     n_calls = len(driver.log.calls)
     advance = advance or (lambda n=1, description=None: None)
     stage_s = {} if stage_s is None else stage_s
-    t0 = time.perf_counter()
+    stage_cpu_s = {} if stage_cpu_s is None else stage_cpu_s
+    t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "timing layers")
     if scored is None:
         timings, z = _layer_timings(plate, machine, ms)
     else:
         timings, z = scored[0], scored[1]
     stage_s["timing"] = time.perf_counter() - t0
+    stage_cpu_s["timing"] = cpu_time() - c0
     advance(1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "sequencing")
     if scored is None:
-        candidates, clearance, seq_order = _candidates(timings, z, machine, footprints, names, heights_mm, plan,
-                                                       ms, requested=requested, compare=compare,
-                                                       band_height_mm=band_height_mm,
-                                                       z_clearance_mm=z_clearance_mm, allowed=allowed,
-                                                       prefer_order=prefer_order)
+        candidates, clearance, seq_order, memo = _candidates(timings, z, machine, footprints, names, heights_mm,
+                                                             plan, ms, requested=requested, compare=compare,
+                                                             band_height_mm=band_height_mm,
+                                                             z_clearance_mm=z_clearance_mm, allowed=allowed,
+                                                             prefer_order=prefer_order)
     else:
-        candidates, clearance, seq_order = dict(scored[2]), scored[3], scored[4]
+        candidates, clearance, seq_order, memo = dict(scored[2]), scored[3], scored[4], scored[5]
     feasible = [s for s in candidates.values() if isinstance(s, Schedule)]
     # a requested strategy means exactly it; auto may also take bands with cooling groups
     pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested and s.groups is None]
@@ -266,7 +280,7 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         again = build_schedule(timings, z, clearance, machine, ms, strategy=chosen.strategy,
                                band_height_mm=chosen.band_height_mm, cooling=plan.cooling,
                                heights_mm=heights_mm, groups=chosen.groups is not None, driver=driver,
-                               order=seq_order)
+                               order=seq_order, memo=memo)
         if again.total_s <= chosen.total_s + 1e-9:
             chosen = candidates[chosen.label] = again
     else:
@@ -275,13 +289,15 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
         driver.evaluated("tsp", "shortest_tour", label="band orders",
                          summary={"bands": n_bands, "why": why})
     stage_s["sequencing"] = time.perf_counter() - t0
+    stage_cpu_s["sequencing"] = cpu_time() - c0
     advance(1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "transitions")
     shaped = _timed_moves(chosen, machine, ms, plan, driver)
     stage_s["transitions"] = time.perf_counter() - t0
+    stage_cpu_s["transitions"] = cpu_time() - c0
     advance(1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_time()
     advance(0, "writing G-code")
     from hybridfab.gcode.plan_writer import write_schedule
 
@@ -289,33 +305,38 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
                           header=header_lines(chosen, machine, reason), label_objects=plan.label_objects,
                           shaped=shaped, states=states)
     stage_s["gcode"] = time.perf_counter() - t0
+    stage_cpu_s["gcode"] = cpu_time() - c0
     advance(1)
     verdict, est = None, None
     if plan.verify or plan.estimate:
         from hybridfab.gcode.parser import parse_gcode
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_time()
         parsed = parse_gcode(text)
         stage_s["parse"] = time.perf_counter() - t0
+        stage_cpu_s["parse"] = cpu_time() - c0
         if plan.verify:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), cpu_time()
             advance(0, "verifying")
             verdict = verify_plan(parsed, machine, footprints, names)
             stage_s["verify"] = time.perf_counter() - t0
+            stage_cpu_s["verify"] = cpu_time() - c0
+            stage_cpu_s.update({f"verify.{k}": v for k, v in verdict.cpu_s.items()})
         if plan.estimate:
             from hybridfab.gcode.estimate import estimate_parsed
 
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), cpu_time()
             e = estimate_parsed(parsed, machine, use_file_limits=False)
             est = {"total_s": e.total_s, "print_s": e.print_s, "travel_s": e.travel_s,
                    "transition_s": e.transition_s, "transitions": e.transitions,
                    "plan_total_s": chosen.total_s, "relative_difference": e.total_s / chosen.total_s - 1.0
                    if chosen.total_s > 0 else 0.0}
             stage_s["estimate"] = time.perf_counter() - t0
+            stage_cpu_s["estimate"] = cpu_time() - c0
     advance(1)
     results = [a for c in driver.log.calls[n_calls:] for a in c.attempts]
     return PlanOutcome(chosen, candidates, text, verdict, est, results, [""] * len(results), stage_s, reason,
-                       driver=driver)
+                       driver=driver, stage_cpu_s=stage_cpu_s)
 
 
 def _stop_check(s: Schedule, machine: Machine, ms: MoveSettings, driver) -> None:
@@ -455,13 +476,18 @@ def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int =
     return Plate(parts=parts, source="slicer")
 
 
-def _grow_footprints(footprints, plate: Plate):
+def _grow_footprints(footprints, plate: Plate, offsets=None):
     """Support material (PrusaSlicer's and ours: whole grid cells, a base flange on the bed) and
     an external slicer's skirt may reach beyond the layout's footprints: sequence and verify
-    against the union of both (convex hull), and say by how much."""
+    against the union of both (convex hull), and say by how much. ``offsets``: (dx, dy, 0) per
+    part when the footprints are those of another layout, the plate's parts moved by them."""
+    import shapely.affinity
+
     out, warnings = [], []
-    for f, tp in zip(footprints, plate.parts):
+    for k, (f, tp) in enumerate(zip(footprints, plate.parts)):
         real = tp.footprint()
+        if offsets is not None and not real.is_empty:
+            real = shapely.affinity.translate(real, offsets[k][0], offsets[k][1])
         if real.is_empty:
             out.append(f)
             continue
@@ -514,7 +540,7 @@ def plan_dict(outcome: PlanOutcome, machine: Machine, names, footprints, plate: 
         "transition_time_s": s.transition_s, "transitions": s.transitions, "total_time_s": s.total_s,
         "parts": parts, "comparison": comparison, "results": results,
         "verdict": outcome.verdict.to_dict() if outcome.verdict is not None else None,
-        "estimate": outcome.estimate, "stage_time_s": outcome.stage_s,
+        "estimate": outcome.estimate, "stage_time_s": outcome.stage_s, "stage_cpu_s": outcome.stage_cpu_s,
         "run_log": outcome.driver.to_dict() if outcome.driver is not None else None,
         "layout": layout.to_dict() if layout is not None else None,
     }
@@ -529,13 +555,21 @@ def _write_outputs(out_dir: Path, outcome: PlanOutcome, data: dict, plate: Plate
         report(out_dir / "report.html", data, outcome, plate, machine, footprints, names, layout)
 
 
+def _offsets(src, dst) -> list[tuple[float, float, float]]:
+    """How far each part of layout ``src`` moves to its place in layout ``dst`` (x, y, 0)."""
+    out = []
+    for a, b in zip(src.parts, dst.parts):
+        d = b.transform[:3, 3] - a.transform[:3, 3]
+        out.append((float(d[0]), float(d[1]), 0.0))
+    return out
+
+
 def _moved_plate(plate: Plate, src, dst) -> Plate:
     """The sliced plate of layout ``src`` moved to layout ``dst``: the same parts, each translated
     by the difference of its placements (the orientation is shared, only the packing differs)."""
     parts = []
-    for tp, a, b in zip(plate.parts, src.parts, dst.parts):
-        d = b.transform[:3, 3] - a.transform[:3, 3]
-        moved = tp.translated(float(d[0]), float(d[1]))
+    for tp, d in zip(plate.parts, _offsets(src, dst)):
+        moved = tp.translated(d[0], d[1], d[2])
         moved.name = tp.name
         parts.append(moved)
     import dataclasses
@@ -565,19 +599,24 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     import shapely
 
     table, best = [], None
+    # the layers are timed once, on the first layout's plate; on another layout the same parts
+    # are only moved: their timings are moved with them, and the plate is moved for the winner only
+    timings0, z = _layer_timings(plate0, machine, ms)
+    names = [tp.name for tp in plate0.parts]
+    heights = [tp.height_mm for tp in plate0.parts]
     for lay in layouts:
-        plate = plate0 if lay is layouts[0] else _moved_plate(plate0, layouts[0], lay)
-        names = [tp.name for tp in plate.parts]
         fps = [shapely.Polygon(p.footprint) for p in lay.parts]
-        fps, _ = _grow_footprints(fps, plate)
-        heights = [tp.height_mm for tp in plate.parts]
-        timings, z = _layer_timings(plate, machine, ms)
+        # support material and an external slicer's skirt may reach beyond the footprints: grown
+        # by the sliced parts (the first layout's, moved with them)
+        fps, _ = _grow_footprints(fps, plate0, _offsets(layouts[0], lay))
+        timings = timings0 if lay is layouts[0] else [shifted(t, d) for t, d in
+                                                      zip(timings0, _offsets(layouts[0], lay))]
         spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
         try:
-            cands, clearance, seq_order = _candidates(timings, z, machine, fps, names, heights, job.plan, ms,
-                                                      band_height_mm=lay.strategy.band_height_mm,
-                                                      z_clearance_mm=job.layout.z_clearance_mm,
-                                                      prefer_order=_layout_order(lay))
+            cands, clearance, seq_order, memo = _candidates(timings, z, machine, fps, names, heights, job.plan,
+                                                            ms, band_height_mm=lay.strategy.band_height_mm,
+                                                            z_clearance_mm=job.layout.z_clearance_mm,
+                                                            prefer_order=_layout_order(lay))
         except StrategyImpossible as exc:
             table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
                           "infeasible": str(exc)})
@@ -587,7 +626,7 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
                 table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
                               "transitions": v.transitions, "total_time_s": v.total_s})
                 if best is None or v.total_s < best[0] - 1e-9:
-                    best = (v.total_s, lay, plate, (timings, z, cands, clearance, seq_order))
+                    best = (v.total_s, lay, (timings, z, cands, clearance, seq_order, memo))
             else:
                 table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
                               "infeasible": v})
@@ -596,7 +635,8 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     if best is None:
         raise StrategyImpossible("no strategy is possible on any layout: "
                                  + "; ".join(f"{r['layout']} layout: {r['infeasible']}" for r in table))
-    _, lay, plate, scored = best
+    _, lay, scored = best
+    plate = plate0 if lay is layouts[0] else _moved_plate(plate0, layouts[0], lay)
     for r in table:
         r["chosen"] = r["layout"] == lay.strategy.name and r.get("total_time_s") == best[0]
     return lay, plate, scored, table
@@ -622,11 +662,12 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
     machine = job.load_machine()
     driver = Driver.for_job(job)
     stage_s: dict = {}
+    stage_cpu_s: dict = {}
     requested = job.plan.strategy or job.layout.strategy
     ms = move_settings(job.plan, job.slicing)
     table, scored = None, None
     with progress("layout", total=len(job.parts) + 1, quiet=quiet) as adv:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_time()
         if requested == "auto" and job.layout.strategy == "auto" and not job.layout.keep_placement:
             from hybridfab.additive.layout import plan_layouts
 
@@ -634,15 +675,18 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
         else:
             layouts, unpacked = [plan_layout(job, progress=adv, driver=driver)], {}
         stage_s["layout"] = time.perf_counter() - t0
+        stage_cpu_s["layout"] = cpu_time() - c0
     with progress("slicing", total=len(layouts[0].parts), quiet=quiet) as adv:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_time()
         plate = slice_layout(layouts[0], job.slicing, machine, adv, per_spec=part_settings(job))
         stage_s["slicing"] = time.perf_counter() - t0
+        stage_cpu_s["slicing"] = cpu_time() - c0
     layout = layouts[0]
     if len(layouts) > 1 or unpacked:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_time()
         layout, plate, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms)
         stage_s["layout_choice"] = time.perf_counter() - t0
+        stage_cpu_s["layout_choice"] = cpu_time() - c0
     import shapely
 
     names = [tp.name for tp in plate.parts]
@@ -653,12 +697,13 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,
                              z_clearance_mm=job.layout.z_clearance_mm, advance=adv, stage_s=stage_s,
-                             driver=driver, scored=scored, prefer_order=_layout_order(layout))
+                             driver=driver, scored=scored, prefer_order=_layout_order(layout),
+                             stage_cpu_s=stage_cpu_s)
     if table is not None:
         outcome.reason = (f"auto over {len(layouts)} layout{'s' if len(layouts) != 1 else ''} "
                           f"(one per strategy, each spaced for its own collision regions): "
                           f"least total time on the {layout.strategy.name} layout; " + outcome.reason)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_time()
     data = plan_dict(outcome, machine, names, footprints, plate, layout, source=job.path)
     data["slicing"] = slicing_record(job)
     if table is not None:
@@ -668,6 +713,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
                         + list(plate.warnings) + slice_warnings)
     _write_outputs(out, outcome, data, plate, machine, footprints, names, layout, report)
     stage_s["outputs"] = time.perf_counter() - t0
+    stage_cpu_s["outputs"] = cpu_time() - c0
     if keep is not None:
         keep.update(layout=layout, plate=plate, outcome=outcome, machine=machine, driver=driver,
                     footprints=footprints, names=names)
@@ -688,7 +734,8 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     if not p.is_file():
         raise missing_file(p, "G-code file")
     stage_s: dict = {}
-    t0 = time.perf_counter()
+    stage_cpu_s: dict = {}
+    t0, c0 = time.perf_counter(), cpu_time()
     parsed = parse_file(p)
     refuse_unreadable(parsed, p, "resequencing")
     odd = parsed.not_modelled
@@ -699,6 +746,7 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
                         f"remove them or move them to the start or end code")
     plate = import_gcode(parsed, name=str(p))
     stage_s["import"] = time.perf_counter() - t0
+    stage_cpu_s["import"] = cpu_time() - c0
     from hybridfab.gcode.plan_writer import slicer_states
 
     states = slicer_states(plate)      # by layer object: still right after parts are left out
@@ -714,7 +762,8 @@ def run_resequence(gcode_path, machine: Machine, out_dir, *, strategy: str = "ba
     ms = move_settings(plan, None, machine)
     with progress("resequence", total=6, quiet=quiet) as adv:
         outcome = plan_plate(plate, machine, footprints, names, heights, plan, ms, requested=strategy,
-                             compare=compare, advance=adv, stage_s=stage_s, states=states)
+                             compare=compare, advance=adv, stage_s=stage_s, states=states,
+                             stage_cpu_s=stage_cpu_s)
     data = plan_dict(outcome, machine, names, footprints, plate, None, source=str(p))
     data["warnings"] = warnings + [f"{tp.name}: {w}" for tp in plate.parts for w in tp.warnings]
     _write_outputs(out, outcome, data, plate, machine, footprints, names, None, report)

@@ -53,7 +53,7 @@ class Clearance:
         for p in self.polys:
             shapely.prepare(p)
         b = np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf) for p in self.polys])
-        self.ymin, self.ymax = b[:, 1], b[:, 3]
+        self.xmin, self.ymin, self.xmax, self.ymax = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
         tip = HeadBox(name="nozzle tip", z_min_mm=0.0)
         m = xy_margin_mm
         self.boxes = [(box, (box.x_min_mm - m, box.x_max_mm + m, box.y_min_mm - m, box.y_max_mm + m))
@@ -68,24 +68,33 @@ class Clearance:
         if skip is not None:
             live = live.copy()
             live[skip] = False
-        if not np.any(live):
+        idx_live = np.flatnonzero(live)       # the parts with material: the only candidates
+        if not len(idx_live):
             return 0.0
+        H_live = H[idx_live]
         need = 0.0
         y0, y1 = min(p[1], q[1]), max(p[1], q[1])
+        px, py, qx, qy = float(p[0]), float(p[1]), float(q[0]), float(q[1])
         for box, (x0, x1, by0, by1) in self.boxes:
-            cand = live & (H + hop_mm - box.z_min_mm > need)
-            if not np.any(cand):
+            ii = idx_live[H_live + hop_mm - box.z_min_mm > need]
+            if not len(ii):
                 continue
             if box.spans_x:
-                hit = cand & (self.ymax >= y0 + by0) & (self.ymin <= y1 + by1)
+                hit = ii[(self.ymax[ii] >= y0 + by0) & (self.ymin[ii] <= y1 + by1)]
             else:
+                # the swept region's bounding box (the hull of the box's corners at p and at q):
+                # only a part whose bounding box meets it can meet the region
+                xs = (x0 + px, x1 + px, x0 + qx, x1 + qx)
+                ys = (by0 + py, by1 + py, by0 + qy, by1 + qy)
+                lx, hx, ly, hy = min(xs), max(xs), min(ys), max(ys)
+                ii = ii[(self.xmin[ii] <= hx) & (self.xmax[ii] >= lx) & (self.ymin[ii] <= hy) & (self.ymax[ii] >= ly)]
+                if not len(ii):
+                    continue
                 corners = np.array([[x0, by0], [x1, by0], [x1, by1], [x0, by1]])
                 pts = np.vstack([corners + p[:2], corners + q[:2]])
-                swept = shapely.MultiPoint(pts).convex_hull
-                idx = np.flatnonzero(cand)
-                hit = np.zeros(len(H), dtype=bool)
-                hit[idx] = shapely.intersects(swept, self.polys[idx])
-            if np.any(hit):
+                swept = shapely.convex_hull(shapely.multipoints(pts))
+                hit = ii[shapely.intersects(swept, self.polys[ii])]
+            if len(hit):
                 need = max(need, float(np.max(H[hit])) + hop_mm - box.z_min_mm)
         return need
 
@@ -120,8 +129,9 @@ class MoveTimer:
         return t + np.where(retract, self.retract_pair_s, 0.0)
 
     def feeds(self, waypoints: np.ndarray) -> np.ndarray:
-        """(n - 1,) cruise speed of each segment (the feed rate to write), mm/s."""
-        _, v, _ = segment_limits(np.diff(waypoints, axis=0), self.vmax, self.amax, self.path_v, self.path_a)
+        """(n - 1,) cruise speed of each segment (the feed rate to write), mm/s; for (B, n, 3)
+        waypoints (B, n - 1), each move's the same as alone (the rows are independent)."""
+        _, v, _ = segment_limits(np.diff(waypoints, axis=-2), self.vmax, self.amax, self.path_v, self.path_a)
         return np.where(np.isfinite(v), v, self.path_v)
 
 

@@ -160,8 +160,13 @@ class Path:
                        feed_mm_s=self.feed_mm_s[::-1].copy(), width_mm=self.width_mm[::-1].copy())
 
     def translated(self, dx: float, dy: float, dz: float = 0.0) -> Path:
-        return replace(self, xyz=self.xyz + (dx, dy, dz), e_mm=self.e_mm.copy(),
-                       feed_mm_s=self.feed_mm_s.copy(), width_mm=self.width_mm.copy())
+        # the fields were checked when this path was made: a copy without __post_init__ (the
+        # plate of a 100-part plan translates ~300k paths)
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        out.xyz = self.xyz + (dx, dy, dz)
+        out.e_mm, out.feed_mm_s, out.width_mm = self.e_mm.copy(), self.feed_mm_s.copy(), self.width_mm.copy()
+        return out
 
     def with_speed_factor(self, factor: float, min_speed_mm_s: float = 0.0) -> Path:
         """Extrusion feed rates scaled by ``factor`` but not below ``min_speed_mm_s``."""
@@ -248,6 +253,10 @@ class PartToolpath:
     layers: list[Layer] = field(default_factory=list)
     source: str = ""                 # mesh file, or "gcode:<file>" for an import
     warnings: list[str] = field(default_factory=list)
+    #: set by :meth:`translated`: (the part this one was first translated from, the (dx, dy, dz)
+    #: offsets applied one after the other). Whatever depends only on relative positions (layer
+    #: times) is computed once on that part; toolpaths are not changed in place once translated
+    origin: tuple | None = field(default=None, compare=False, repr=False)
 
     @property
     def height_mm(self) -> float:
@@ -298,9 +307,11 @@ class PartToolpath:
         return out
 
     def translated(self, dx: float, dy: float, dz: float = 0.0) -> PartToolpath:
+        root, shifts = self.origin if self.origin is not None else (self, ())
         return PartToolpath(self.name, [Layer(lay.z_mm + dz, lay.height_mm,
                                               [i.translated(dx, dy, dz) for i in lay.islands], lay.index)
-                                        for lay in self.layers], self.source, list(self.warnings))
+                                        for lay in self.layers], self.source, list(self.warnings),
+                            origin=(root, (*shifts, (dx, dy, dz))))
 
 
 @dataclass
