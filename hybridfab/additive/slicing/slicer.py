@@ -242,10 +242,13 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             if s.perimeters == 0:
                 fill_solid, fill_sparse = inset(poly, sp / 2), inset(poly, sp / 2)
             elif len(shells) == s.perimeters:
-                # sparse lines reach a quarter width into the inner perimeter (PrusaSlicer's
-                # infill_overlap of 25 %), so that they bond to it; not at full density (solid)
-                overlap = 0.25 * w if s.infill_density < 0.999 else 0.0
-                fill_solid, fill_sparse = inset(inner, sp), inset(inner, sp / 2 - overlap)
+                # infill reaches a quarter width into the inner perimeter (PrusaSlicer's
+                # infill_overlap of 25 %), so that it bonds to it and leaves no gap along the
+                # perimeter (a gap there is a hole in the top surface a groove is cut into);
+                # sparse lines the same unless the sparse fill is itself solid
+                overlap = 0.25 * w
+                fill_solid = inset(inner, sp - overlap)
+                fill_sparse = inset(inner, sp / 2 - (overlap if s.infill_density < 0.999 else 0.0))
             else:
                 fill_solid = fill_sparse = shapely.Polygon()
             if s.perimeters > 0:
