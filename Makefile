@@ -4,7 +4,8 @@
 # requirements.txt pins every package (the project's dependencies and its test tools) with
 # their hashes. It is a plain pip requirements file, installed with pip alone; uv only writes it
 # (`make lock`, fast and platform-independent with --universal). Regenerate it whenever
-# pyproject.toml changes; tests/test_lock.py fails while the lock no longer satisfies it.
+# pyproject.toml changes; tests/test_lock.py fails while the lock no longer satisfies it, or
+# was written from another pyproject.toml (its first line holds the file's sha256).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -47,6 +48,9 @@ lock:
 	$(BIN)/python -m pip install --quiet 'uv==$(UV_VERSION)'
 	$(BIN)/uv pip compile pyproject.toml --extra test --generate-hashes --universal \
 	    --python-version 3.11 --quiet -o $(LOCK)
+	$(BIN)/python -c "import hashlib, pathlib; lock = pathlib.Path('$(LOCK)'); \
+	    digest = hashlib.sha256(pathlib.Path('pyproject.toml').read_bytes()).hexdigest(); \
+	    lock.write_text(f'# written from pyproject.toml sha256 {digest}\n' + lock.read_text())"
 
 # By hand, not in CI: the suite against the newest versions pyproject.toml allows, in a venv
 # of its own (.venv-latest), to see what the next `make lock` would bring.

@@ -52,3 +52,14 @@ def test_makefile_installs_from_the_lock_with_hashes():
     makefile = (ROOT / "Makefile").read_text()
     assert "--require-hashes -r $(LOCK)" in makefile
     assert "LOCK   := requirements.txt" in makefile
+
+
+def test_lock_was_written_from_this_pyproject():
+    """`make lock` records the sha256 of the pyproject.toml it read on the lock's first line: a
+    pyproject.toml edited since (dependencies, extras, tool settings) needs `make lock` again."""
+    import hashlib
+
+    first = (ROOT / "requirements.txt").read_text().splitlines()[0]
+    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
+    assert first == f"# written from pyproject.toml sha256 {digest}", (
+        "requirements.txt was written from another pyproject.toml: run `make lock`")
