@@ -110,7 +110,7 @@ def _widths(parsed: ParsedGCode, rows: np.ndarray, h: np.ndarray, filament_mm: f
         r = rows[missing]
         length = np.maximum(m.xy_length_mm[r], 1e-9)
         area = m.de[r] * math.pi * (filament_mm / 2) ** 2 / length
-        hh = h[missing]
+        hh = np.maximum(h[missing], 1e-6)       # a bead of no height (a file's odd Z): the clip below
         w[missing] = area / hh + hh * (1 - math.pi / 4)
     return np.clip(w, 0.25 * nozzle_mm, 4.0 * nozzle_mm)
 
