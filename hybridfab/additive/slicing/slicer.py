@@ -170,8 +170,12 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
     pos = None
-    # the previous layer's sparse infill: region, (k, 2, 2) lines, cache of its inside (_deep)
+    # the previous layer's sparse infill: region, (k, 2, 2) lines, cache of its inside (_deep);
+    # an internal bridge needs sparse infill under it through the bridge thread's height
+    # (PrusaSlicer intersects the sparse infill of every layer down to print z minus the bridge
+    # height): (top z, sparse region) of the layers printed so far, latest last
     sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
+    sparse_z: list = []
     for i in range(n):
         z, h = float(tops[i]), float(hs[i])
         first = i == 0
@@ -206,6 +210,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             if b.paths:
                 islands.append(Island(b.paths, outline=_union([body, iface])))
                 pos = b.pos
+        bridgeable = _bridgeable(sparse_z, z - w - 1e-6, w) if not first else shapely.Polygon()
         # islands in nearest-neighbour order from the nozzle
         sparse_here: list = []
         polys = polygons(region)
@@ -255,7 +260,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 _gap_fill(b, s, poly, shells, h)
             bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
             sparse_here.append(_fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle,
-                                     first, i, bridges, sparse_below))
+                                     first, i, bridges, sparse_below, bridgeable))
             if b.paths:
                 islands.append(Island(b.paths, outline=poly))
                 pos = b.pos
@@ -263,6 +268,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         sparse_below = (_union([f[0] for f in sparse_here]),
                         np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)), {})
         shapely.prepare(sparse_below[0])
+        sparse_z = [(zz, r) for zz, r in sparse_z if zz >= z - 2 * w] + [(z, sparse_below[0])]
         layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
         if cooling:
             layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
@@ -430,7 +436,7 @@ def _centre_lines(piece, w: float, h: float) -> list[tuple[np.ndarray, np.ndarra
 
 
 def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
-          angle: float, first: bool, i: int, bridges=(), sparse_below=None):
+          angle: float, first: bool, i: int, bridges=(), sparse_below=None, bridgeable=None):
     """Solid (top / bottom / internal) and sparse fill of one island; returns its sparse infill
     (region, (k, 2, 2) line segments) or None: for the layer above, solid fill over it is an
     internal bridge."""
@@ -471,10 +477,11 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
         for seg in fill_lines(zone, w, a):
             b.add(seg, Feature.BRIDGE_INFILL, flow=flow)
-    if sparse_below is not None and not sparse_below[0].is_empty:
-        zones = [rest, top]
-        _internal_bridge(b, s, sparse_below, angle, min_area, zones, fill_sparse)
-        rest, top = zones
+    if bridgeable is not None and not bridgeable.is_empty:
+        # internal solid fill only: a top surface over sparse infill stays a top surface
+        zones = [rest]
+        _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse)
+        rest, = zones
     for zone, feat in ((bottom, Feature.BOTTOM), (rest, Feature.SOLID_INFILL), (top, Feature.TOP)):
         zone = _clean(zone, min_area)
         if zone.is_empty:
@@ -493,9 +500,9 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
                                            if p.area >= s.solid_infill_below_area_mm2])
             for p in small:
                 zone = _clean(inset(p, sp / 2), min_area)
-                if sparse_below is not None and not sparse_below[0].is_empty:
+                if bridgeable is not None and not bridgeable.is_empty:
                     zones = [zone]                # over the sparse infill below: a bridge too
-                    _internal_bridge(b, s, sparse_below, angle, min_area, zones, fill_sparse)
+                    _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse)
                     zone = _clean(zones[0], min_area)
                 for pl in link_lines(fill_lines(zone, sp, angle), zone, 2.5 * sp, b.pos):
                     b.add(pl, Feature.SOLID_INFILL)
@@ -529,30 +536,62 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
 
 
-def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, min_area: float,
+def _bridgeable(sparse_z: list, bottom_z: float, w: float):
+    """Where an internal bridge may go: over the sparse infill of every layer whose top is at
+    or above ``bottom_z`` (the bridge thread, one width tall, reaches that deep), the
+    intersection of those layers' sparse regions ((top z, region) in ``sparse_z``)."""
+    import shapely
+
+    regs = [r for zz, r in sparse_z if zz >= bottom_z]
+    if not regs or any(r.is_empty for r in regs):
+        return shapely.Polygon()
+    out = regs[-1]
+    for r in regs[:-1]:
+        if not r.equals_exact(out, 0.0):
+            out = out.intersection(r)
+    return out
+
+
+def _opening(g, d: float):
+    """``g`` without its parts narrower than 2·d (shrunk by d, grown back, kept inside g)."""
+    import shapely
+
+    core = g.buffer(-d, quad_segs=2)
+    if core.is_empty:
+        return shapely.Polygon()
+    return core.buffer(d, quad_segs=2).intersection(g)
+
+
+def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, region, angle: float, min_area: float,
                      zones: list, fill_region) -> None:
-    """The solid fill over the sparse infill of the layer below, printed as a bridge (PrusaSlicer's
-    internal bridge): round threads one width apart at the bridge flow and speed, straight
+    """The internal solid fill over sparse infill, printed as a bridge (PrusaSlicer's
+    internal bridge): ``region`` is where the layers below have sparse infill through the
+    bridge thread's height (:func:`_bridgeable`); the solid fill over it, without the parts
+    narrower than six widths (PrusaSlicer opens it by three bridge widths: a narrow ring over
+    the sparse infill is plain solid fill), becomes round threads one width apart at the bridge flow and speed, straight
     across the sparse lines below (this layer's fill angle, perpendicular to the previous
     layer's rectilinear lines; across one of the two sets of a grid), each line reaching one
     spacing past the sparse region so that its ends rest on the perimeters or the solid fill
     below. A line end that still lies over the sparse infill (the inner edge of a ledge's solid
     ring) is carried on, inside ``fill_region``, to the next sparse line below it (at most two
-    sparse gaps), so that it is anchored there. ``zones`` (internal solid, top) lose the bridged
-    part, in place."""
+    sparse gaps), so that it is anchored there. ``zones`` (internal solid fill) lose the
+    bridged part, in place."""
 
-    region, lines, _ = sparse_below
+    _, lines, _ = sparse_below
     sp, w = s.spacing_mm, s.extrusion_width_mm
-    grow = deep = None
+    deep = None
     flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
     reach = w / 2                # well inside the check's w/2 + h: an end this close is anchored
     gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
     for k, zone in enumerate(zones):
         if zone.is_empty or not zone.intersects(region):
             continue
-        if grow is None:
-            grow, deep = region.buffer(sp, quad_segs=2), _deep(sparse_below, w)
-        part = _clean(zone.intersection(grow), min_area)
+        if deep is None:
+            deep = _deep(sparse_below, w)
+        core = _opening(_clean(zone.intersection(region), min_area), 3 * w)
+        if core.is_empty:
+            continue
+        part = _clean(zone.intersection(core.buffer(sp, quad_segs=2)), min_area)
         if part.is_empty:
             continue
         zones[k] = zone.difference(part)
