@@ -176,6 +176,9 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     # height): (top z, sparse region) of the layers printed so far, latest last
     sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
     sparse_z: list = []
+    # where each island's solid fill starts, inside its outline (see fill_solid below)
+    solid_inset = sp / 2 if s.perimeters == 0 else w / 2 + (s.perimeters - 1) * sp + sp - 0.25 * w
+    margins: dict = {}
     for i in range(n):
         z, h = float(tops[i]), float(hs[i])
         first = i == 0
@@ -210,6 +213,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             if b.paths:
                 islands.append(Island(b.paths, outline=_union([body, iface])))
                 pos = b.pos
+        grown = _grown_shells(regions, same, i, solid_inset, s, margins)
         bridgeable = _bridgeable(sparse_z, z - w - 1e-6, w) if not first else shapely.Polygon()
         # islands in nearest-neighbour order from the nozzle
         sparse_here: list = []
@@ -260,7 +264,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 _gap_fill(b, s, poly, shells, h)
             bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
             sparse_here.append(_fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle,
-                                     first, i, bridges, sparse_below, bridgeable))
+                                     first, i, bridges, sparse_below, bridgeable, grown))
             if b.paths:
                 islands.append(Island(b.paths, outline=poly))
                 pos = b.pos
@@ -436,7 +440,7 @@ def _centre_lines(piece, w: float, h: float) -> list[tuple[np.ndarray, np.ndarra
 
 
 def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
-          angle: float, first: bool, i: int, bridges=(), sparse_below=None, bridgeable=None):
+          angle: float, first: bool, i: int, bridges=(), sparse_below=None, bridgeable=None, grown=None):
     """Solid (top / bottom / internal) and sparse fill of one island; returns its sparse infill
     (region, (k, 2, 2) line segments) or None: for the layer above, solid fill over it is an
     internal bridge."""
@@ -451,11 +455,20 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     ex_below = shapely.Polygon() if below is False else _exposed(fill_solid, below)
     ex_above = shapely.Polygon() if above is False else _exposed(fill_solid, above)
     solid_zone = _union([ex_below, ex_above])
-    if (s.external_infill_margin_mm > 0 and not solid_zone.is_empty
-            and solid_zone.area < 0.999 * fill_solid.area):
-        # solid layers reach this far into the infill, to anchor them (PrusaSlicer's
-        # external_infill_margin)
-        solid_zone = solid_zone.buffer(s.external_infill_margin_mm, quad_segs=2).intersection(fill_solid)
+    if (grown is not None and not grown.is_empty and solid_zone.area < 0.999 * fill_solid.area
+            and grown.intersects(fill_solid)):
+        # the top and bottom surfaces in reach, grown into the infill to anchor them (PrusaSlicer's
+        # external_infill_margin): a shell band on a slope is not grown, only a surface wide
+        # enough to reach past the perimeters of its own layer
+        solid_zone = _union([solid_zone, grown.intersection(fill_solid)])
+    if not solid_zone.is_empty and solid_zone.area < 0.999 * fill_solid.area:
+        # the parts of the solid layers narrower than six widths (a shell band on a slope) grow
+        # three widths into the infill, so that they can be filled and hold (PrusaSlicer's
+        # discover_horizontal_shells grows its "too narrow" shells so)
+        m = 3 * s.extrusion_width_mm
+        narrow = solid_zone.difference(_opening(solid_zone, m))
+        if narrow.area > min_area:
+            solid_zone = _union([solid_zone, narrow.buffer(m, quad_segs=2).intersection(fill_solid)])
     if solid_zone.is_empty:
         top = bottom = rest = solid_zone
     else:
@@ -534,6 +547,51 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     for pl in link_lines(segs, sparse, link, b.pos, avoid):
         b.add(pl, Feature.SPARSE_INFILL)
     return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
+
+
+def _grown_shells(regions, same, i: int, solid_inset: float, s: SliceSettings, cache: dict):
+    """The top surfaces of layers i .. i + top_layers − 1 and the bottom surfaces of layers
+    i − bottom_layers + 1 .. i, each grown ``external_infill_margin_mm`` into its own layer's
+    fill area, united (None: no margin). A layer's own top (bottom) surface is the part of its
+    fill area (its outline inset by ``solid_inset``) outside the layer above (below); on a slope
+    steeper than the perimeters are wide it is empty, so the shell band there stays as it is,
+    as in PrusaSlicer, which grows only the top and bottom surfaces left inside the perimeters
+    and carries them down (up) through the solid layers."""
+    if s.external_infill_margin_mm <= 0:
+        return None
+    n = len(regions)
+    for k in [k for k in cache if k < i - s.bottom_layers]:
+        del cache[k]              # no longer in reach of this layer and the ones above
+    out = []
+    if s.top_layers > 0:
+        out += [_own_surfaces(regions, same, j, solid_inset, s, cache)[0] for j in range(i, min(n, i + s.top_layers))]
+    if s.bottom_layers > 0:
+        out += [_own_surfaces(regions, same, j, solid_inset, s, cache)[1]
+                for j in range(max(0, i - s.bottom_layers + 1), i + 1)]
+    return _union(out)
+
+
+def _own_surfaces(regions, same, j: int, solid_inset: float, s: SliceSettings, cache: dict):
+    """(top, bottom) surfaces of layer j inside its fill area, grown by the margin, cached."""
+    import shapely
+
+    if j not in cache:
+        n = len(regions)
+        fill = inset(regions[j], solid_inset)
+        empty = shapely.Polygon()
+        if fill.is_empty:
+            cache[j] = (empty, empty)
+        else:
+            min_area = max(s.min_feature_area_mm2, s.spacing_mm ** 2)
+            top = fill if j + 1 >= n else empty if same[j] else _exposed(fill, regions[j + 1])
+            bot = fill if j == 0 else empty if same[j - 1] else _exposed(fill, regions[j - 1])
+            m = s.external_infill_margin_mm
+            grown = []
+            for g in (top, bot):
+                g = _clean(g, min_area) if not g.is_empty else g
+                grown.append(empty if g.is_empty else g.buffer(m, quad_segs=2).intersection(fill))
+            cache[j] = tuple(grown)
+    return cache[j]
 
 
 def _bridgeable(sparse_z: list, bottom_z: float, w: float):
