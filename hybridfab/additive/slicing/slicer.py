@@ -4,11 +4,13 @@ Per layer (top at z, cut at mid-layer): islands of the section; N perimeters by 
 (external perimeter centred half a width inside the outline, the next ones one bead spacing
 apart); solid fill where the part has nothing above or below within ``top_layers`` /
 ``bottom_layers``; sparse rectilinear or grid fill elsewhere, the angle alternating per layer and
-the lines linked into few paths (infill regions under ``solid_infill_below_area_mm2`` solid, top
-and bottom areas grown ``external_infill_margin_mm`` into the infill); gap fill along walls too
-narrow for the external perimeter; internal bridges (the solid fill over the previous layer's
-sparse infill, at bridge flow and speed across the sparse lines, each end anchored on the
-perimeters, solid fill or a sparse line below); bridges across short anchored spans and support material
+the lines linked into few paths (infill regions under ``solid_infill_below_area_mm2`` solid; a
+layer's own top and bottom surfaces, where they reach past its perimeters, grown
+``external_infill_margin_mm`` into the infill and carried through the solid layers; solid bands
+narrower than six widths, as on a slope, grown three widths into the infill); gap fill along
+walls too narrow for the external perimeter; internal bridges (the internal solid fill over
+sparse infill two layers deep, where at least six widths wide, at bridge flow and speed across
+the sparse lines, each end anchored on the perimeters, solid fill or a sparse line below); bridges across short anchored spans and support material
 under the other overhangs (:mod:`~hybridfab.additive.slicing.support`), the support an island of
 the part's own layers; skirt or brim on the first layer. Extrusion per segment comes
 from the bead cross-section (w − h)·h + π(h/2)² over the filament area. Layers faster than the
