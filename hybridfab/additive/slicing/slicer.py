@@ -468,9 +468,10 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         # three widths into the infill, so that they can be filled and hold (PrusaSlicer's
         # discover_horizontal_shells grows its "too narrow" shells so)
         m = 3 * s.extrusion_width_mm
-        narrow = solid_zone.difference(_opening(solid_zone, m))
+        narrow = solid_zone.difference(_opening(solid_zone, m, mitre=True))
         if narrow.area > min_area:
-            solid_zone = _union([solid_zone, narrow.buffer(m, quad_segs=2).intersection(fill_solid)])
+            grow = narrow.buffer(m, join_style="mitre", mitre_limit=3.0)
+            solid_zone = _union([solid_zone, grow.intersection(fill_solid)])
     if solid_zone.is_empty:
         top = bottom = rest = solid_zone
     else:
@@ -612,14 +613,16 @@ def _bridgeable(sparse_z: list, bottom_z: float, w: float):
     return out
 
 
-def _opening(g, d: float):
-    """``g`` without its parts narrower than 2·d (shrunk by d, grown back, kept inside g)."""
+def _opening(g, d: float, mitre: bool = False):
+    """``g`` without its parts narrower than 2·d (shrunk by d, grown back, kept inside g);
+    mitre: sharp corners (a corner of ``g`` is not cut off as narrow)."""
     import shapely
 
-    core = g.buffer(-d, quad_segs=2)
+    kw = {"join_style": "mitre", "mitre_limit": 5.0} if mitre else {"quad_segs": 2}
+    core = g.buffer(-d, **kw)
     if core.is_empty:
         return shapely.Polygon()
-    return core.buffer(d, quad_segs=2).intersection(g)
+    return core.buffer(d, **kw).intersection(g)
 
 
 def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, region, angle: float, min_area: float,
