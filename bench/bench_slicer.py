@@ -1,6 +1,6 @@
 """Slicer benchmark: ours versus PrusaSlicer on every shipped model (/work/shared/data/models).
 
-Same settings for both: 2 perimeters, 3 top / 3 bottom layers, 17 % infill, 0.2 mm layers,
+Also the organic test meshes (tests/data/organic). Same settings for both: 2 perimeters, 3 top / 3 bottom layers, 17 % infill, 0.2 mm layers,
 0.4 mm width, automatic support material at 45 deg from vertical (PrusaSlicer:
 ``--support-material --support-material-auto --support-material-threshold 45``, the rest of its
 support at its own defaults: XY gap 50 % of the external perimeter width, 3 interface layers,
@@ -106,6 +106,8 @@ def main(out_dir: Path) -> None:
     models = sorted(SHARED.glob("*.stl")) if SHARED.is_dir() else []
     if not models:
         models = [p for p in (_model(n) for n in ("tower101.stl", "penholder.stl", "moai.stl")) if p]
+    # smooth organic parts (no flat face: solid shells on slopes, internal bridges)
+    models += sorted((ROOT / "tests" / "data" / "organic").glob("*.stl"))
     rows = []
     for path in models:
         name = path.name
