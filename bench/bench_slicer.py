@@ -1,7 +1,8 @@
 """Slicer benchmark: ours versus PrusaSlicer on every shipped model (/work/shared/data/models).
 
 Also the organic test meshes (tests/data/organic). Same settings for both: 2 perimeters,
-3 top / 3 bottom layers, 17 % infill, 0.2 mm layers, 0.4 mm width, automatic support material at 45 deg from vertical (PrusaSlicer:
+3 top / 3 bottom layers, 17 % infill, 0.2 mm layers, 0.4 mm width, automatic support material
+at 45 deg from vertical (PrusaSlicer:
 ``--support-material --support-material-auto --support-material-threshold 45``, the rest of its
 support at its own defaults: XY gap 50 % of the external perimeter width, 3 interface layers,
 2.5 mm between the lines; ours at the ``[slicing]`` defaults). ``--ps-same-support`` gives
