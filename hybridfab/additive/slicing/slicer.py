@@ -4,11 +4,13 @@ Per layer (top at z, cut at mid-layer): islands of the section; N perimeters by 
 (external perimeter centred half a width inside the outline, the next ones one bead spacing
 apart); solid fill where the part has nothing above or below within ``top_layers`` /
 ``bottom_layers``; sparse rectilinear or grid fill elsewhere, the angle alternating per layer and
-the lines linked into few paths (infill regions under ``solid_infill_below_area_mm2`` solid, top
-and bottom areas grown ``external_infill_margin_mm`` into the infill); gap fill along walls too
-narrow for the external perimeter; internal bridges (the solid fill over the previous layer's
-sparse infill, at bridge flow and speed across the sparse lines, each end anchored on the
-perimeters, solid fill or a sparse line below); bridges across short anchored spans and support material
+the lines linked into few paths (infill regions under ``solid_infill_below_area_mm2`` solid; a
+layer's own top and bottom surfaces, where they reach past its perimeters, grown
+``external_infill_margin_mm`` into the infill and carried through the solid layers; solid bands
+narrower than six widths, as on a slope, grown three widths into the infill); gap fill along
+walls too narrow for the external perimeter; internal bridges (the internal solid fill over
+sparse infill two layers deep, where at least six widths wide, at bridge flow and speed across
+the sparse lines, each end anchored on the perimeters, solid fill or a sparse line below); bridges across short anchored spans and support material
 under the other overhangs (:mod:`~hybridfab.additive.slicing.support`), the support an island of
 the part's own layers; skirt or brim on the first layer. Extrusion per segment comes
 from the bead cross-section (w − h)·h + π(h/2)² over the filament area. Layers faster than the
@@ -170,8 +172,15 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
     pos = None
-    # the previous layer's sparse infill: region, (k, 2, 2) lines, cache of its inside (_deep)
+    # the previous layer's sparse infill: region, (k, 2, 2) lines, cache of its inside (_deep);
+    # an internal bridge needs sparse infill under it through the bridge thread's height
+    # (PrusaSlicer intersects the sparse infill of every layer down to print z minus the bridge
+    # height): (top z, sparse region) of the layers printed so far, latest last
     sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
+    sparse_z: list = []
+    # where each island's solid fill starts, inside its outline (see fill_solid below)
+    solid_inset = sp / 2 if s.perimeters == 0 else w / 2 + (s.perimeters - 1) * sp + sp - 0.25 * w
+    margins: dict = {}
     for i in range(n):
         z, h = float(tops[i]), float(hs[i])
         first = i == 0
@@ -206,6 +215,8 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             if b.paths:
                 islands.append(Island(b.paths, outline=_union([body, iface])))
                 pos = b.pos
+        grown = _grown_shells(regions, same, i, solid_inset, s, margins)
+        bridgeable = _bridgeable(sparse_z, z - w - 1e-6, w) if not first else shapely.Polygon()
         # islands in nearest-neighbour order from the nozzle
         sparse_here: list = []
         polys = polygons(region)
@@ -255,7 +266,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                 _gap_fill(b, s, poly, shells, h)
             bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
             sparse_here.append(_fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle,
-                                     first, i, bridges, sparse_below))
+                                     first, i, bridges, sparse_below, bridgeable, grown))
             if b.paths:
                 islands.append(Island(b.paths, outline=poly))
                 pos = b.pos
@@ -263,6 +274,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         sparse_below = (_union([f[0] for f in sparse_here]),
                         np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)), {})
         shapely.prepare(sparse_below[0])
+        sparse_z = [(zz, r) for zz, r in sparse_z if zz >= z - 2 * w] + [(z, sparse_below[0])]
         layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
         if cooling:
             layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
@@ -430,7 +442,7 @@ def _centre_lines(piece, w: float, h: float) -> list[tuple[np.ndarray, np.ndarra
 
 
 def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
-          angle: float, first: bool, i: int, bridges=(), sparse_below=None):
+          angle: float, first: bool, i: int, bridges=(), sparse_below=None, bridgeable=None, grown=None):
     """Solid (top / bottom / internal) and sparse fill of one island; returns its sparse infill
     (region, (k, 2, 2) line segments) or None: for the layer above, solid fill over it is an
     internal bridge."""
@@ -445,11 +457,21 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     ex_below = shapely.Polygon() if below is False else _exposed(fill_solid, below)
     ex_above = shapely.Polygon() if above is False else _exposed(fill_solid, above)
     solid_zone = _union([ex_below, ex_above])
-    if (s.external_infill_margin_mm > 0 and not solid_zone.is_empty
-            and solid_zone.area < 0.999 * fill_solid.area):
-        # solid layers reach this far into the infill, to anchor them (PrusaSlicer's
-        # external_infill_margin)
-        solid_zone = solid_zone.buffer(s.external_infill_margin_mm, quad_segs=2).intersection(fill_solid)
+    if (grown is not None and not grown.is_empty and solid_zone.area < 0.999 * fill_solid.area
+            and grown.intersects(fill_solid)):
+        # the top and bottom surfaces in reach, grown into the infill to anchor them (PrusaSlicer's
+        # external_infill_margin): a shell band on a slope is not grown, only a surface wide
+        # enough to reach past the perimeters of its own layer
+        solid_zone = _union([solid_zone, grown.intersection(fill_solid)])
+    if not solid_zone.is_empty and solid_zone.area < 0.999 * fill_solid.area:
+        # the parts of the solid layers narrower than six widths (a shell band on a slope) grow
+        # three widths into the infill, so that they can be filled and hold (PrusaSlicer's
+        # discover_horizontal_shells grows its "too narrow" shells so)
+        m = 3 * s.extrusion_width_mm
+        narrow = solid_zone.difference(_opening(solid_zone, m, mitre=True))
+        if narrow.area > min_area:
+            grow = narrow.buffer(m, join_style="mitre", mitre_limit=3.0)
+            solid_zone = _union([solid_zone, grow.intersection(fill_solid)])
     if solid_zone.is_empty:
         top = bottom = rest = solid_zone
     else:
@@ -471,10 +493,11 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
         for seg in fill_lines(zone, w, a):
             b.add(seg, Feature.BRIDGE_INFILL, flow=flow)
-    if sparse_below is not None and not sparse_below[0].is_empty:
-        zones = [rest, top]
-        _internal_bridge(b, s, sparse_below, angle, min_area, zones, fill_sparse)
-        rest, top = zones
+    if bridgeable is not None and not bridgeable.is_empty:
+        # internal solid fill only: a top surface over sparse infill stays a top surface
+        zones = [rest]
+        _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse)
+        rest, = zones
     for zone, feat in ((bottom, Feature.BOTTOM), (rest, Feature.SOLID_INFILL), (top, Feature.TOP)):
         zone = _clean(zone, min_area)
         if zone.is_empty:
@@ -493,9 +516,9 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
                                            if p.area >= s.solid_infill_below_area_mm2])
             for p in small:
                 zone = _clean(inset(p, sp / 2), min_area)
-                if sparse_below is not None and not sparse_below[0].is_empty:
+                if bridgeable is not None and not bridgeable.is_empty:
                     zones = [zone]                # over the sparse infill below: a bridge too
-                    _internal_bridge(b, s, sparse_below, angle, min_area, zones, fill_sparse)
+                    _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse)
                     zone = _clean(zones[0], min_area)
                 for pl in link_lines(fill_lines(zone, sp, angle), zone, 2.5 * sp, b.pos):
                     b.add(pl, Feature.SOLID_INFILL)
@@ -529,30 +552,109 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
 
 
-def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, angle: float, min_area: float,
+def _grown_shells(regions, same, i: int, solid_inset: float, s: SliceSettings, cache: dict):
+    """The top surfaces of layers i .. i + top_layers − 1 and the bottom surfaces of layers
+    i − bottom_layers + 1 .. i, each grown ``external_infill_margin_mm`` into its own layer's
+    fill area, united (None: no margin). A layer's own top (bottom) surface is the part of its
+    fill area (its outline inset by ``solid_inset``) outside the layer above (below); on a slope
+    steeper than the perimeters are wide it is empty, so the shell band there stays as it is,
+    as in PrusaSlicer, which grows only the top and bottom surfaces left inside the perimeters
+    and carries them down (up) through the solid layers."""
+    if s.external_infill_margin_mm <= 0:
+        return None
+    n = len(regions)
+    for k in [k for k in cache if k < i - s.bottom_layers]:
+        del cache[k]              # no longer in reach of this layer and the ones above
+    out = []
+    if s.top_layers > 0:
+        out += [_own_surfaces(regions, same, j, solid_inset, s, cache)[0] for j in range(i, min(n, i + s.top_layers))]
+    if s.bottom_layers > 0:
+        out += [_own_surfaces(regions, same, j, solid_inset, s, cache)[1]
+                for j in range(max(0, i - s.bottom_layers + 1), i + 1)]
+    return _union(out)
+
+
+def _own_surfaces(regions, same, j: int, solid_inset: float, s: SliceSettings, cache: dict):
+    """(top, bottom) surfaces of layer j inside its fill area, grown by the margin, cached."""
+    import shapely
+
+    if j not in cache:
+        n = len(regions)
+        fill = inset(regions[j], solid_inset)
+        empty = shapely.Polygon()
+        if fill.is_empty:
+            cache[j] = (empty, empty)
+        else:
+            min_area = max(s.min_feature_area_mm2, s.spacing_mm ** 2)
+            top = fill if j + 1 >= n else empty if same[j] else _exposed(fill, regions[j + 1])
+            bot = fill if j == 0 else empty if same[j - 1] else _exposed(fill, regions[j - 1])
+            m = s.external_infill_margin_mm
+            grown = []
+            for g in (top, bot):
+                g = _clean(g, min_area) if not g.is_empty else g
+                grown.append(empty if g.is_empty else g.buffer(m, quad_segs=2).intersection(fill))
+            cache[j] = tuple(grown)
+    return cache[j]
+
+
+def _bridgeable(sparse_z: list, bottom_z: float, w: float):
+    """Where an internal bridge may go: over the sparse infill of every layer whose top is at
+    or above ``bottom_z`` (the bridge thread, one width tall, reaches that deep), the
+    intersection of those layers' sparse regions ((top z, region) in ``sparse_z``)."""
+    import shapely
+
+    regs = [r for zz, r in sparse_z if zz >= bottom_z]
+    if not regs or any(r.is_empty for r in regs):
+        return shapely.Polygon()
+    out = regs[-1]
+    for r in regs[:-1]:
+        if not r.equals_exact(out, 0.0):
+            out = out.intersection(r)
+    return out
+
+
+def _opening(g, d: float, mitre: bool = False):
+    """``g`` without its parts narrower than 2·d (shrunk by d, grown back, kept inside g);
+    mitre: sharp corners (a corner of ``g`` is not cut off as narrow)."""
+    import shapely
+
+    kw = {"join_style": "mitre", "mitre_limit": 5.0} if mitre else {"quad_segs": 2}
+    core = g.buffer(-d, **kw)
+    if core.is_empty:
+        return shapely.Polygon()
+    return core.buffer(d, **kw).intersection(g)
+
+
+def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, region, angle: float, min_area: float,
                      zones: list, fill_region) -> None:
-    """The solid fill over the sparse infill of the layer below, printed as a bridge (PrusaSlicer's
-    internal bridge): round threads one width apart at the bridge flow and speed, straight
+    """The internal solid fill over sparse infill, printed as a bridge (PrusaSlicer's
+    internal bridge): ``region`` is where the layers below have sparse infill through the
+    bridge thread's height (:func:`_bridgeable`); the solid fill over it, without the parts
+    narrower than six widths (PrusaSlicer opens it by three bridge widths: a narrow ring over
+    the sparse infill is plain solid fill), becomes round threads one width apart at the bridge flow and speed, straight
     across the sparse lines below (this layer's fill angle, perpendicular to the previous
     layer's rectilinear lines; across one of the two sets of a grid), each line reaching one
     spacing past the sparse region so that its ends rest on the perimeters or the solid fill
     below. A line end that still lies over the sparse infill (the inner edge of a ledge's solid
     ring) is carried on, inside ``fill_region``, to the next sparse line below it (at most two
-    sparse gaps), so that it is anchored there. ``zones`` (internal solid, top) lose the bridged
-    part, in place."""
+    sparse gaps), so that it is anchored there. ``zones`` (internal solid fill) lose the
+    bridged part, in place."""
 
-    region, lines, _ = sparse_below
+    _, lines, _ = sparse_below
     sp, w = s.spacing_mm, s.extrusion_width_mm
-    grow = deep = None
+    deep = None
     flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
     reach = w / 2                # well inside the check's w/2 + h: an end this close is anchored
     gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
     for k, zone in enumerate(zones):
         if zone.is_empty or not zone.intersects(region):
             continue
-        if grow is None:
-            grow, deep = region.buffer(sp, quad_segs=2), _deep(sparse_below, w)
-        part = _clean(zone.intersection(grow), min_area)
+        if deep is None:
+            deep = _deep(sparse_below, w)
+        core = _opening(_clean(zone.intersection(region), min_area), 3 * w)
+        if core.is_empty:
+            continue
+        part = _clean(zone.intersection(core.buffer(sp, quad_segs=2)), min_area)
         if part.is_empty:
             continue
         zones[k] = zone.difference(part)
