@@ -106,56 +106,50 @@ def carve_placed(cjob, printed, progress=None):
     return run_job(cjob, progress, surface=as_printed_mesh(printed), printed=printed, head_check=False)
 
 
-def carving_poses(spec, prepared, machine):
-    """Tool tips and axes a part's carvings may take, in the oriented part's frame before packing
-    (the prepared part's rotation, standing on z = 0): the reachable surface patch under each
-    carving, its faces' corners and the tool axis there (split at sharp edges, as the carving's
-    axis), (tips (n, 3), axes (n, 3)). For the layout's head room."""
-    from hybridfab.subtractive.carve import _BedFrame
+#: the surface reserved for the head around a carving reaches this far past the artwork's half
+#: diagonal, beyond the tool's radius, mm
+HEAD_ROOM_MARGIN_MM = 2.0
+
+
+def artwork_size_mm(spec, carve) -> tuple[float, float]:
+    """(w, h) of one ``[[parts.carve]]`` entry's artwork as the carve pipeline loads it; for a
+    text the largest over the part's copies (each copy carves its own string)."""
     from hybridfab.subtractive.image import load_paths
-    from hybridfab.subtractive.patch import default_radius_mm, extract_patch
     from hybridfab.subtractive.text import expand_text, text_paths
 
-    mesh = prepared.mesh
-    R = np.asarray(prepared.rotation, float)
-    pose = np.eye(4)
-    pose[:3, :3] = R
-    pose[2, 3] = -prepared.z_min_mm
-    frame = _BedFrame(pose)
-    v = frame.to_bed(np.asarray(mesh.vertices, float))
-    tips, axes = [], []
-    for c in spec.carve:
-        job = c.carve_job(mesh=spec.mesh, machine=machine.source or machine.name)
-        if job.text:
-            logo = text_paths(expand_text(job.text, copy=1, part=spec.label), job.height_mm, font=job.font)
-        else:
-            logo = load_paths(job.image, job.width_mm, mode=job.paths, threshold=job.threshold,
-                              invert=job.invert, simplify_mm=job.simplify_mm)
-        at = None if job.at is None else frame.to_bed(np.asarray(job.at, float)[None])[0]
-        radius = job.patch_radius_mm if job.patch_radius_mm is not None else 1.5 * default_radius_mm(logo.size_mm)
-        patch = extract_patch(v, np.asarray(mesh.faces), at, machine.subtractive.tilt_max_deg, radius or None)
-        t, a = patch.corner_poses()
-        tips.append(t)
-        axes.append(a)
-    return np.vstack(tips), np.vstack(axes)
+    job = carve.carve_job(mesh=spec.mesh)
+    if not job.text:
+        logo = load_paths(job.image, job.width_mm, mode=job.paths, threshold=job.threshold,
+                          invert=job.invert, simplify_mm=job.simplify_mm)
+        return tuple(float(x) for x in logo.size_mm)
+    sizes = [text_paths(expand_text(job.text, copy=k, part=spec.label), job.height_mm, font=job.font).size_mm
+             for k in range(1, spec.copies + 1)]
+    return float(max(s[0] for s in sizes)), float(max(s[1] for s in sizes))
 
 
-def carving_keepouts(job, machine):
-    """The layout's per-part keep-out hook: ``keepout(spec_index, prepared, tallest_mm=None)`` ->
-    the XY region (the oriented part's frame) the head's bodies cover while carving that part,
-    for the bodies lower than ``tallest_mm`` (the tallest part on the plate; default the bed's
-    height), or None for a part without carvings."""
-    from hybridfab.gcode.head_collision import head_keepout
+def carving_head_room(job, machine) -> dict:
+    """The layout's ``head_room`` input for a job's carvings: {[[parts]] index: [HeadRoomSpec]},
+    one entry per ``[[parts.carve]]`` table -- the reachable surface within the artwork's half
+    diagonal plus the tool's radius and :data:`HEAD_ROOM_MARGIN_MM` of the carving's ``at``
+    ("top" or a point in the mesh file's frame), to the carving's depth. The layout turns each
+    into the poses the head may take there (:func:`hybridfab.additive.layout.head_room_poses`, in
+    the mesh file's frame, after orienting the part) and keeps every neighbour out of the room
+    the head's bodies need at those poses."""
+    from hybridfab.config.job import HeadRoomSpec
 
-    def keepout(spec_index: int, prepared, tallest_mm: float | None = None):
-        spec = job.parts[spec_index]
-        if not spec.carve:
-            return None
-        tips, axes = carving_poses(spec, prepared, machine)
-        below = machine.bed.z_mm if tallest_mm is None else float(tallest_mm)
-        return head_keepout(tips, axes, machine, below_z_mm=below)
-
-    return keepout
+    if not has_carvings(job):
+        return {}
+    hybrid_settings(machine)                          # a UserError without a subtractive head
+    tool_r = machine.subtractive.bodies.tool_diameter_mm / 2
+    room: dict[int, list] = {}
+    for i, spec in enumerate(job.parts):
+        for c in spec.carve:
+            w, h = artwork_size_mm(spec, c)
+            radius = 0.5 * math.hypot(w, h) + tool_r + HEAD_ROOM_MARGIN_MM
+            at = c.at if isinstance(c.at, str) or c.at is None else tuple(float(x) / spec.scale for x in c.at)
+            room.setdefault(i, []).append(HeadRoomSpec(part=spec.label, at=at or "top", radius_mm=radius,
+                                                       depth_mm=float(c.depth_mm)))
+    return room
 
 
 # -- moves between carvings ------------------------------------------------------------------------
@@ -359,9 +353,14 @@ def _print_end(outcome, plate, offset) -> np.ndarray:
     return np.asarray(end, float)[:3] + np.asarray(offset, float)
 
 
-def run_hybrid(job, out_dir, *, compare: bool = False, quiet: bool = False, report=None) -> dict:
+def run_hybrid(job, out_dir, *, compare: bool = False, quiet: bool = False, report=None,
+               head_room: bool = True) -> dict:
     """``hybridfab plan`` on a job with carvings: the print plan, then the carvings; returns the
-    plan.json dict with its ``hybrid`` entry. See the module doc for what is written."""
+    plan.json dict with its ``hybrid`` entry. See the module doc for what is written.
+
+    ``head_room``: lay the parts out with room for the head around every carving
+    (:func:`carving_head_room`); False lays them out as a print-only plan (the head check of
+    each program still refuses an unsafe one)."""
     from hybridfab.additive.plan import run_plan
     from hybridfab.driver import Driver
     from hybridfab.gcode.head_collision import load_placed_meshes
@@ -373,9 +372,8 @@ def run_hybrid(job, out_dir, *, compare: bool = False, quiet: bool = False, repo
     hyb, note = hybrid_settings(machine)
     out = output_dir(out_dir)
     state: dict = {}
-    # head room: the layout's per-part keep-outs, once the layout takes them:
-    # run_plan(..., keepout=carving_keepouts(job, machine))
-    data = run_plan(job, out, compare=compare, quiet=quiet, report=None, keep=state)
+    room = carving_head_room(job, machine) if head_room else None
+    data = run_plan(job, out, compare=compare, quiet=quiet, report=None, keep=state, head_room=room)
     layout, plate, outcome = state["layout"], state["plate"], state["outcome"]
     driver = state.get("driver") or Driver.for_job(job)
     plan_json = out / "plan.json"
@@ -533,6 +531,6 @@ def timeline_lines(h: dict) -> list[str]:
     return out
 
 
-__all__ = ["CLEARANCE_MM", "Carving", "body_drop_mm", "carve_placed", "carving_keepouts", "carving_poses",
+__all__ = ["CLEARANCE_MM", "Carving", "body_drop_mm", "artwork_size_mm", "carve_placed", "carving_head_room",
            "carvings_of", "has_carvings", "hybrid_settings", "joined_program", "order_carvings", "run_hybrid",
            "run_list", "timeline_lines", "travel_joints"]

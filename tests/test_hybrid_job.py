@@ -440,27 +440,67 @@ def test_run_list_with_separate_controllers():
     assert run["controller"] == "separate" and run["programs"][1]["protocol"] == (hyb.subtractive_protocol or m.dnc.protocol)
 
 
-def test_carving_poses_in_the_oriented_frame(tmp_path):
-    """The head-room hook's carve poses are in the oriented part's frame before packing: a tag
-    tilted 60 deg (orient [60, 0, 0]) carved on its flat face has its tips on that face, as
-    turned, and its axes along the face's turned normal."""
-    from hybridfab.additive.layout import prepare_part
-    from hybridfab.driver import Driver
-    from hybridfab.hybrid import carving_poses
+def _dome_and_tower(d: Path) -> Path:
+    """A dome (sphere cap R 15, 15 mm tall) carved on top, and an 8 x 8 x 75 mm tower."""
+    cap = trimesh.creation.icosphere(subdivisions=3, radius=15.0).slice_plane([0, 0, 0], [0, 0, 1], cap=True)
+    cap.export(d / "dome.stl")
+    trimesh.creation.box((8, 8, 75)).apply_translation((0, 0, 37.5)).export(d / "tower.stl")
+    return write_job(d, '[[parts]]\nmesh = "dome.stl"\norient = "keep"\n[[parts.carve]]\ntext = "1"\n'
+                        'height_mm = 4\ndepth_mm = 0.3\n[[parts]]\nmesh = "tower.stl"\norient = "keep"\n'
+                        + FAST.replace("spacing_mm = 40", "spacing_mm = 0"))
 
-    p = write_job(tmp_path, '[[parts]]\nmesh = "tag.stl"\norient = [60, 0, 0]\n[[parts.carve]]\ntext = "5"\n'
-                            'height_mm = 3\nat = [0, 0, 3]\n')
+
+def test_head_room_of_a_carving_is_its_artwork_under_at(tmp_path):
+    """Each [[parts.carve]] table becomes one head-room entry of its part: at the carving's at
+    ("top" when none), radius the artwork's half diagonal plus the tool's radius and the margin,
+    the carving's depth; a text's size is the widest over the copies."""
+    from hybridfab.hybrid import HEAD_ROOM_MARGIN_MM, carving_head_room
+
+    p = write_job(tmp_path, '[[parts]]\nmesh = "tag.stl"\ncopies = 12\n[[parts.carve]]\ntext = "{copy}"\n'
+                            'height_mm = 3\nat = [0, 0, 3]\ndepth_mm = 0.2\n[[parts.carve]]\ntext = "A"\nheight_mm = 2\n'
+                            '[[parts]]\nmesh = "tag.stl"\n')
     job = load_job(p)
     m = load_machine("hybrid-gantry")
-    prep = prepare_part(job.parts[0], job, m, Driver.for_job(job))
-    tips, axes = carving_poses(job.parts[0], prep, m)
-    R = np.asarray(prep.rotation)
-    normal = R @ np.array([0.0, 0.0, 1.0])
-    assert normal[2] == pytest.approx(0.5, abs=1e-6)                  # the face tilted 60 deg
-    face = R @ np.array([0.0, 0.0, 3.0]) - [0, 0, prep.z_min_mm]
-    assert np.allclose((tips - face) @ normal, 0.0, atol=1e-6)        # on the turned face
-    assert np.all(axes @ normal > 0.99)
-    assert tips[:, 2].min() >= -1e-9 and len(tips) >= 10
+    room = carving_head_room(job, m)
+    assert sorted(room) == [0] and len(room[0]) == 2
+    first, second = room[0]
+    assert first.at == (0.0, 0.0, 3.0) and first.depth_mm == 0.2 and second.at == "top"
+    from hybridfab.subtractive.text import text_paths
+
+    w, h = text_paths("12", 3.0).size_mm                    # the widest copy's string
+    tool_r = m.subtractive.bodies.tool_diameter_mm / 2
+    assert first.radius_mm == pytest.approx(0.5 * math.hypot(w, h) + tool_r + HEAD_ROOM_MARGIN_MM)
+    assert second.radius_mm < first.radius_mm
+
+
+def test_a_carving_next_to_a_tall_tower_gets_room_for_the_head(tmp_path, capsys):
+    """A carved dome and a 75 mm tower packed with no spacing: laid out as a print-only plate the
+    tower stands next to the dome and the plan refuses the carving (line, body, part); with the
+    head room (the default) the tower is laid out of the head's reach, and the carving passes
+    the plan's head check and the independent FK check."""
+    from hybridfab.hybrid import run_hybrid
+
+    p = _dome_and_tower(tmp_path)
+    job = load_job(p)
+    with pytest.raises(UserError) as exc:
+        run_hybrid(job, tmp_path / "none", quiet=True, head_room=False)
+    msg = str(exc.value)
+    assert msg.startswith("carving dome-1-1: unsafe program not written: line ")
+    assert "'tower#1'" in msg and any(b in msg for b in ("holder", "spindle"))
+
+    assert run_cli(["plan", p, "--out", tmp_path / "room", "--quiet"]) == 0, capsys.readouterr().err
+    plan = json.loads((tmp_path / "room" / "plan.json").read_text())
+    (c,) = plan["hybrid"]["carvings"]
+    assert c["head_check"]["contacts"] == 0 and c["head_check"]["parts"] == 2
+    from tests.test_fk_check import fc                  # bench/fk_check.py, loaded once
+    m = load_machine("hybrid-gantry")
+    meshes = fc.placed_parts(tmp_path / "room" / "plan.json", m.subtractive.frame_offset_mm)
+    verdict = fc.check((tmp_path / "room" / c["file"]).read_text(), m, meshes, depth_mm=c["depth_mm"])
+    assert verdict.contacts == [], verdict.contacts[:3]
+    # the layout.json of the layout command keeps the same room
+    assert run_cli(["layout", p, "--out", tmp_path / "lay", "--quiet"]) == 0
+    lay = json.loads((tmp_path / "lay" / "layout.json").read_text())
+    assert lay["parts"][0].get("head_room") is not None
 
 
 def test_the_example_job_loads():

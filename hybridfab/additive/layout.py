@@ -22,7 +22,7 @@ from hybridfab.additive.collision import collision_rect
 from hybridfab.additive.footprint import Footprint, convex_hull_2d, footprint, min_area_rect
 from hybridfab.additive.orient import orient_part, orient_problem
 from hybridfab.additive.strategy import StrategyChoice, choose_strategy
-from hybridfab.config.job import Job
+from hybridfab.config.job import HeadRoomSpec, Job
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 from hybridfab.mesh import load_mesh
@@ -300,7 +300,8 @@ def part_keepout(prep: PreparedPart, poses, machine: Machine, below_z_mm: float,
 def _keepouts(job: Job, machine: Machine, prepared: list[PreparedPart], inst, head_room) -> None:
     """Set each carved part's ``keepout``: the head's bodies below the tallest other part on
     the plate (plus the vertical clearance), from ``[[layout.head_room]]`` and ``head_room``
-    ({[[parts]] index: CarvePoses or a list of them})."""
+    ({[[parts]] index: CarvePoses or HeadRoomSpec, or a list of them; a HeadRoomSpec is turned
+    into its poses on the oriented part, as a ``[[layout.head_room]]`` entry})."""
     poses: dict[int, list] = {}
     labels = {p.label: i for i, p in enumerate(prepared)}
     for k, spec in enumerate(job.layout.head_room):
@@ -312,7 +313,9 @@ def _keepouts(job: Job, machine: Machine, prepared: list[PreparedPart], inst, he
     for i, cp in (head_room or {}).items():
         if not 0 <= int(i) < len(prepared):
             raise ValueError(f"head_room: no [[parts]] entry {i} (the job has {len(prepared)})")
-        poses.setdefault(int(i), []).extend([cp] if isinstance(cp, CarvePoses) else list(cp))
+        for e in ([cp] if isinstance(cp, (CarvePoses, HeadRoomSpec)) else list(cp)):
+            poses.setdefault(int(i), []).append(head_room_poses(e, prepared[int(i)], machine)
+                                                if isinstance(e, HeadRoomSpec) else e)
     if not poses:
         return
     if machine.subtractive is None:
@@ -428,7 +431,7 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, dr
 
     driver : the run's :class:`~hybridfab.driver.Driver` (default: the job's); every orient and
         pack call goes through it and lands in its run log.
-    head_room : {[[parts]] index: :class:`CarvePoses` or a list of them}: parts carved in place;
+    head_room : {[[parts]] index: :class:`CarvePoses` or HeadRoomSpec, or a list of them}: parts carved in place;
         each copy's collision region also covers the XY region the subtractive head's bodies
         sweep below the tallest other part (:func:`part_keepout`), so no neighbour that could
         reach them is placed there. ``[[layout.head_room]]`` entries of the job add to it."""

@@ -643,7 +643,7 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
 
 
 def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report=None,
-             keep: dict | None = None) -> dict:
+             keep: dict | None = None, head_room=None) -> dict:
     """The whole pipeline for a job; returns the plan.json dict.
 
     ``keep``: a dict filled with what the plan was made of -- ``layout``, ``plate`` (the placed
@@ -653,6 +653,9 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
     ``report``: the writer of ``report.html``, called as ``report(path, data, outcome, plate, machine,
     footprints, names, layout)`` (the commands pass :func:`hybridfab.report.plan_report.write_report`,
     which sits above this layer); None writes no report.
+
+    ``head_room``: the layout's room for the subtractive head ({[[parts]] index: CarvePoses or
+    HeadRoomSpec, or a list of them}, :func:`hybridfab.additive.layout.plan_layout`).
     """
     from hybridfab.additive.layout import plan_layout
     from hybridfab.driver import Driver
@@ -671,9 +674,9 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
         if requested == "auto" and job.layout.strategy == "auto" and not job.layout.keep_placement:
             from hybridfab.additive.layout import plan_layouts
 
-            layouts, unpacked = plan_layouts(job, progress=adv, driver=driver)
+            layouts, unpacked = plan_layouts(job, progress=adv, driver=driver, head_room=head_room)
         else:
-            layouts, unpacked = [plan_layout(job, progress=adv, driver=driver)], {}
+            layouts, unpacked = [plan_layout(job, progress=adv, driver=driver, head_room=head_room)], {}
         stage_s["layout"] = time.perf_counter() - t0
         stage_cpu_s["layout"] = cpu_time() - c0
     with progress("slicing", total=len(layouts[0].parts), quiet=quiet) as adv:

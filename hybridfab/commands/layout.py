@@ -35,7 +35,10 @@ def run(args) -> int:
         raise UserError(f"--threads must be at least 1, got {args.threads}")
     out = output_dir(args.out)
     with progress("layout", total=len(job.parts) + 2, quiet=args.quiet) as advance:
-        layout = plan_layout(job, progress=advance, threads=args.threads)
+        from hybridfab.hybrid import carving_head_room
+
+        room = carving_head_room(job, job.load_machine())
+        layout = plan_layout(job, progress=advance, threads=args.threads, head_room=room or None)
         advance(0, "writing outputs")
         (out / "layout.json").write_text(json.dumps(layout.to_dict(), indent=1))
         plot_layout(layout, out / "layout.png")
@@ -46,8 +49,8 @@ def run(args) -> int:
         print(f"warning: {w}", file=sys.stderr)
     carved = sum(len(p.carve) * p.copies for p in job.parts)
     if carved:
-        print(f"warning: the job's {carved} carving(s) ([[parts.carve]]) are not cut by 'hybridfab layout'; "
-              f"'hybridfab plan' prints the plate and carves them", file=sys.stderr)
+        print(f"warning: the job's {carved} carving(s) ([[parts.carve]]) are not cut by 'hybridfab layout' (the "
+              f"layout keeps room for the head around them); 'hybridfab plan' prints the plate and carves them", file=sys.stderr)
     if not args.quiet:
         r = layout.pack_result
         print(f"{len(layout.parts)} parts, strategy {layout.strategy.name}: {layout.strategy.reason}")
