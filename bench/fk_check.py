@@ -215,7 +215,9 @@ def placed_parts(path, frame_offset_mm=(0.0, 0.0, 0.0)) -> list[tuple[str, objec
 
     p = Path(path)
     data = json.loads(p.read_text(encoding="utf-8"))
-    entries = data.get("parts") or (data.get("layout") or {}).get("parts") or []
+    # a plan.json's own parts[] are the printed parts (no mesh): the placed ones are layout.parts[]
+    cands = [data.get("parts") or [], (data.get("layout") or {}).get("parts") or []]
+    entries = next((c for c in cands if c and all("mesh" in e for e in c)), [])
     out = []
     for e in entries:
         mp = Path(e["mesh"]) if Path(e["mesh"]).is_absolute() else p.parent / e["mesh"]
