@@ -382,8 +382,12 @@ def test_programs_read_by_rs274(planned):
 
 def test_a_carving_next_to_a_tall_neighbour_is_refused(tmp_path, capsys):
     """A tower standing 35 mm from a tag's centre (21 mm between them): the spindle body over
-    the tag's top (80 mm wide, from 60 mm above the tip) reaches it. The plan stops at that carving with the line, the body and the part, and writes no
-    carving program."""
+    the tag's top (80 mm wide, from 60 mm above the tip) reaches it. Kept where the files put
+    them, the layout refuses the placement (the tag's region holds the head's room); laid out
+    without head room, the plan stops at that carving with the line, the body and the part,
+    and writes no carving program."""
+    from hybridfab.hybrid import run_hybrid
+
     tag_mesh().apply_translation((700, 900, 0)).export(tmp_path / "tag.stl")
     trimesh.creation.box((8, 8, 75)).apply_translation((735, 900, 37.5)).export(tmp_path / "tower.stl")
     p = tmp_path / "job.toml"
@@ -391,15 +395,18 @@ def test_a_carving_next_to_a_tall_neighbour_is_refused(tmp_path, capsys):
                  'text = "1"\nheight_mm = 3\nat = [700, 900, 3]\n[[parts]]\nmesh = "tower.stl"\norient = "keep"\n'
                  + FAST.replace('strategy = "layer"', 'strategy = "layer"\nkeep_placement = true')
                  .replace("spacing_mm = 40", "spacing_mm = 0"))
-    code = run_cli(["plan", p, "--out", tmp_path / "out", "--quiet"])
+    code = run_cli(["plan", p, "--out", tmp_path / "kept", "--quiet"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "Traceback" not in err, err
-    line = err.splitlines()[-1]
-    assert line.startswith("hybridfab: error: carving tag-1-1: unsafe program not written: line ")
+    assert "tag #1 and tower #1 overlap" in err and "room the subtractive head needs" in err
+    with pytest.raises(UserError) as exc:
+        run_hybrid(load_job(p), tmp_path / "out", quiet=True, head_room=False)
+    line = str(exc.value)
+    assert line.startswith("carving tag-1-1: unsafe program not written: line ")
     assert "'tower#1'" in line and any(b in line for b in ("holder", "spindle"))
     # checked once, by the plan, on the program as it would be written (the .ngc's own lines,
     # with the switch code and the move from where printing ended): the message says which part
-    assert err.count("unsafe") == 1
+    assert line.count("unsafe") == 1
     assert "(the carving)" in line or "(the move from the previous carving)" in line
     assert not (tmp_path / "out" / "carve").exists() and not (tmp_path / "out" / "run.json").exists()
 

@@ -394,6 +394,10 @@ def _pack_for(job: Job, machine: Machine, choice: StrategyChoice, prepared, inst
     why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
     if lay.keep_placement and chosen.extra.get("violations"):
         why = "; ".join(map(str, chosen.extra["violations"][:2]))
+        carved = sorted({prepared[i].label for i, _ in inst
+                         if prepared[i].keepout is not None and not prepared[i].keepout.is_empty})
+        if carved:
+            why += f" (the regions of carved {', '.join(carved)} include the room the subtractive head needs)"
     return f"{choice.name}: {chosen.status.value} ({why})"
 
 
