@@ -10,12 +10,13 @@ Reported per carving: the head check's verdict and the independent check's
 (``bench/fk_check.py``: forward kinematics of the profile, exact body solids against the
 placed meshes), the smallest distance from holder and spindle to any part (both checkers),
 rs274's verdict (LinuxCNC's interpreter, when installed), the program's estimated time, and
-the groove depth against the printed beads for both mappings when the as-printed depth
-measure exists (:func:`as_printed_depth`).
+the groove depth along the tool axis against the printed beads for both mappings.
 
-The job is written as a print job with ``[[parts.carve]]`` tables (``DIR/job.toml``);
-:func:`run_hybrid` drives it through the pieces that exist today (layout with head room, then
-``carve --layout`` per carving) and is the one place to switch to ``hybridfab plan`` on it.
+The job is written as a print job with ``[[parts.carve]]`` tables (``DIR/job.toml``) and
+planned by ``hybridfab plan`` (:func:`run_hybrid`): layout with room for the head around every
+carving, slicing, printing, then every carving in place on the as-printed surface, checked. The
+depth is plan.json's ``hybrid.carvings[].depth`` (both mappings against the printed beads); the
+times are the plan's (print, head switch, carve, total).
 
     PYTHONPATH=. python bench/bench_hybrid.py [OUT_DIR]
 """
@@ -29,10 +30,7 @@ import shutil
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
-
-import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -106,123 +104,39 @@ depth_mm = 0.3
     return jobs
 
 
-# -- the pieces that exist today -------------------------------------------------------------
-
-
-def _layout_job(data: dict, base: Path):
-    """The print job without its carvings (the layout's own keys)."""
-    from hybridfab.config.job import load_job
-
-    plain = {k: v for k, v in data.items() if k != "parts"}
-    plain["parts"] = [{k: v for k, v in p.items() if k != "carve"} for p in data["parts"]]
-    path = base / f".{id(data)}-layout.toml"
-    path.write_text(_toml(plain))
-    try:
-        return load_job(path)
-    finally:
-        path.unlink()
-
-
-def _toml(d: dict) -> str:
-    lines = []
-    for k, v in d.items():
-        if not isinstance(v, (dict, list)) or (isinstance(v, list) and v and not isinstance(v[0], dict)):
-            lines.append(f"{k} = {json.dumps(v)}")
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines.append(f"[{k}]")
-            lines += [f"{a} = {json.dumps(b)}" for a, b in v.items()]
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                lines.append(f"[[{k}]]")
-                lines += [f"{a} = {json.dumps(b)}" for a, b in item.items()]
-    return "\n".join(lines) + "\n"
-
-
-def _carve_job(spec: dict, carving: dict, base: Path, **extra):
-    from hybridfab.config.carve import CarveJob
-
-    kw = {k: v for k, v in carving.items() if k != "at"}
-    if isinstance(carving.get("at"), list):
-        kw["at"] = tuple(carving["at"])
-    for key in ("image",):
-        if key in kw:
-            kw[key] = str(base / kw[key])
-    return CarveJob(machine=MACHINE, spacing_mm=1.0, time_limit_s=5, **kw, **extra)
-
-
-def carve_poses(part: dict, carving: dict, base: Path):
-    """The carving's tool tips (on the surface) and axes in the part's mesh frame: the carve
-    mapped onto the part alone, moved to mid-bed (the tips and axes come back in its frame)."""
-    import trimesh
-
-    from hybridfab.additive.layout import CarvePoses
-    from hybridfab.machine import load_machine
-    from hybridfab.subtractive.carve import run_job
-
-    bed = load_machine(MACHINE).bed
-    lo, hi = trimesh.load(base / part["mesh"], force="mesh").bounds
-    pose = np.eye(4)                   # mid-bed, within the head's travel; the poses come back in the part frame
-    pose[:2, 3] = np.array([bed.x_mm / 2, bed.y_mm / 2]) - (lo[:2] + hi[:2]) / 2
-    out = run_job(_carve_job(part, carving, base, mesh=str(base / part["mesh"]),
-                             pose=tuple(tuple(float(v) for v in r) for r in pose)))
-    tp = out.toolpath
-    return CarvePoses(tp.part[tp.carve], tp.axis[tp.carve], float(carving.get("depth_mm", 0.3)))
+# -- the job through ``hybridfab plan`` -------------------------------------------------------
 
 
 def run_hybrid(job_path: Path, out: Path, head_room: bool = True) -> dict:
-    """Run a hybrid job file: today the layout (with the carvings' head room when asked) and
-    one ``carve --layout`` per carving; once ``hybridfab plan`` runs whole hybrid jobs, this is
-    the function to switch to it (its run.json lists the same programs)."""
-    from hybridfab.additive.layout import plan_layout, write_plate
-    from hybridfab.config.carve import PartRef
+    """``hybridfab plan`` on a hybrid job file (the contract job: print, then carve in place):
+    :func:`hybridfab.hybrid.run_hybrid`, with the layout's room for the head around every
+    carving (``head_room``; False lays the plate out as a print-only plan). A plan that refuses
+    (e.g. an unsafe carving: line, body and part) comes back as ``refused``."""
+    from hybridfab.config.job import load_job
     from hybridfab.errors import UserError
-    from hybridfab.subtractive.carve import run_job
+    from hybridfab.hybrid import run_hybrid as plan_hybrid
 
-    base = job_path.parent
-    data = tomllib.loads(job_path.read_text())
-    job = _layout_job(data, base)
     t = time.process_time()
-    room = {}
-    if head_room:
-        for i, p in enumerate(data["parts"]):
-            poses = [carve_poses(p, c, base) for c in p.get("carve", [])]
-            if poses:
-                room[i] = poses
-    t_room = time.process_time() - t
-    t = time.process_time()
-    layout = plan_layout(job, head_room=room)
-    t_layout = time.process_time() - t
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "layout.json").write_text(json.dumps(layout.to_dict(), indent=1))
-    write_plate(layout, out)
-    programs = []
-    for p in data["parts"]:
-        label = Path(p["mesh"]).stem
-        for copy in range(1, int(p.get("copies", 1)) + 1):
-            for k, c in enumerate(p.get("carve", []), start=1):
-                name = f"{label}-{copy}-{k}"
-                t = time.process_time()
-                try:
-                    res = run_job(_carve_job(p, c, base, part=PartRef(str(out / "layout.json"), label, copy)))
-                except UserError as exc:
-                    programs.append({"name": name, "refused": str(exc), "cpu_s": time.process_time() - t})
-                    continue
-                path = out / "carve" / f"{name}.ngc"
-                path.parent.mkdir(exist_ok=True)
-                path.write_text(res.gcode)
-                programs.append({"name": name, "file": str(path), "summary": res.summary,
-                                 "part": f"{label}#{copy}", "depth_mm": float(c.get("depth_mm", 0.3)),
-                                 "cpu_s": time.process_time() - t})
-    return {"layout": layout, "programs": programs, "cpu_s": {"head_room": t_room, "layout": t_layout}}
+    try:
+        data = plan_hybrid(load_job(job_path), out, quiet=True, head_room=head_room)
+    except UserError as exc:
+        return {"refused": str(exc), "cpu_s": time.process_time() - t, "programs": []}
+    cpu = time.process_time() - t
+    h = data["hybrid"]
+    programs = [{"name": c["name"], "file": str(out / c["file"]), "part": f"{c['part']}#{c['copy']}",
+                 "depth_mm": float(c["depth_mm"]), "head_check": c["head_check"], "depth": c.get("depth"),
+                 "time_s": float(c["time_s"])} for c in h["carvings"]]
+    times = {k: float(h[k]) for k in ("print_s", "switch_s", "carve_s", "total_s")}
+    strategy = (data.get("layout") or {}).get("strategy")
+    return {"plan_json": out / "plan.json", "programs": programs, "times": times, "cpu_s": cpu,
+            "strategy": strategy.get("name") if isinstance(strategy, dict) else strategy}
 
 
 def as_printed_depth(program: dict) -> dict | None:
-    """The groove depth against the printed beads, for the as-printed and the STL mapping
-    (``summary["depth"]`` of the carve run given the printed part, from
-    ``hybridfab.subtractive.as_printed``'s ``bead_depth`` / ``depth_stats``). None until the
-    carvings run with the plan's sliced toolpaths (``hybridfab plan`` on the hybrid job)."""
-    return program.get("summary", {}).get("depth")
+    """The groove depth along the tool axis against the printed beads, for the as-printed and
+    the STL mapping (plan.json ``hybrid.carvings[].depth``: mean, p5/p95, fraction within the
+    tolerance), or None when the plan did not measure it."""
+    return program.get("depth")
 
 
 def rs274_verdict(path: str) -> str:
@@ -240,12 +154,9 @@ def check_programs(run: dict, machine) -> list[dict]:
     """Both checkers and rs274 on every program of a run, against every placed part."""
     fc = _fk()
     sub = machine.subtractive
-    meshes = []
-    for name, m in run["layout"].placed_meshes():
-        m = m.copy()
-        m.apply_translation(np.asarray(sub.frame_offset_mm, float))
-        label, copy = name.rsplit("-", 1)
-        meshes.append((f"{label}#{copy}", m))
+    if "refused" in run:
+        return [{"name": "(plan)", "refused": run["refused"]}]
+    meshes = fc.placed_parts(run["plan_json"], sub.frame_offset_mm)
     parts = [fc.part(n, m, 1.0) for n, m in meshes]
     coarse = [fc.part(n, m, 2.0) for n, m in meshes]
     from hybridfab.gcode.head_collision import check_joints, head_bodies, placed_mesh, program_joints
@@ -265,7 +176,7 @@ def check_programs(run: dict, machine) -> list[dict]:
         others = [k for k, x in enumerate(parts) if x.name != p["part"]]
         nb = fc.check(text, machine, None, depth_mm=p["depth_mm"], parts=[parts[k] for k in others],
                       coarse=[coarse[k] for k in others], cap_mm=CAP_MM) if others else None
-        hc = p["summary"]["head_check"]
+        hc = p["head_check"]
         q, lines = program_joints(parse_gcode(text), machine)
         hc_clear = check_joints(q, lines, sub.tool_offset_mm, head_bodies(sub.bodies), placed,
                                 depth_mm=p["depth_mm"], clearance=True).clearance
@@ -275,8 +186,7 @@ def check_programs(run: dict, machine) -> list[dict]:
                      "independent_clearance": v.clearance, "independent_cpu_s": t_fk, "poses": v.poses,
                      "neighbour_clearance": None if nb is None else nb.clearance,
                      "rs274": rs274_verdict(p["file"]),
-                     "estimated_min": p["summary"].get("estimated_time_min"),
-                     "carve_cpu_s": p["cpu_s"], "depth": as_printed_depth(p)})
+                     "estimated_min": p["time_s"] / 60, "depth": as_printed_depth(p)})
     return rows
 
 
@@ -287,20 +197,48 @@ def _fmt_clear(c) -> str:
                      f"{'' if not d.get('part') else ' (' + d['part'] + ')'}" for b, d in c.items())
 
 
+def _fmt_depth(d: dict | None) -> str:
+    if not d or not d.get("count"):
+        return "no carve points"
+    if d.get("mean_mm") is None:
+        return f"{d['count']} points, none on material"
+    return (f"mean {d['mean_mm']:.3f} mm, p5-p95 {d['p5_mm']:.3f}-{d['p95_mm']:.3f} mm, "
+            f"{d['within']:.1%} within +-{d['tolerance_mm']:g} mm ({d['count']} points)")
+
+
 def _print_rows(rows) -> None:
     for r in rows:
         if "refused" in r:
-            print(f"  {r['name']:<12} REFUSED: {r['refused'][:160]}")
+            print(f"  {r['name']:<12} REFUSED: {r['refused'][:200]}")
             continue
-        depth = r["depth"]
-        dtxt = ("not measured (needs the as-printed depth: hybridfab.subtractive.as_printed via the plan's "
-                "sliced toolpaths)") if depth is None else json.dumps(depth)
+        depth = r["depth"] or {}
         print(f"  {r['name']:<12} head check {r['head_check']}; independent {r['independent']} "
               f"({r['poses']} poses, {r['independent_cpu_s']:.1f} s CPU); rs274 {r['rs274']}")
         print(f"  {'':<12} clearance (independent): {_fmt_clear(r['independent_clearance'])}; "
               f"(head check): {_fmt_clear(r['head_check_clearance'])}; to the neighbours (independent): "
               f"{_fmt_clear(r['neighbour_clearance'])}")
-        print(f"  {'':<12} estimated {r['estimated_min']:.2f} min, carve run {r['carve_cpu_s']:.1f} s CPU; depth: {dtxt}")
+        print(f"  {'':<12} estimated {r['estimated_min']:.2f} min")
+        print(f"  {'':<12} depth along the tool axis vs the printed beads, as-printed mapping: "
+              f"{_fmt_depth(depth.get('as_printed'))}")
+        print(f"  {'':<12} {'':<44} STL mapping: {_fmt_depth(depth.get('stl'))}")
+
+
+def _print_times(run: dict) -> None:
+    if "times" in run:
+        t = run["times"]
+        print(f"  times: print {t['print_s'] / 60:.2f} min, switch {t['switch_s'] / 60:.2f} min, carve "
+              f"{t['carve_s'] / 60:.2f} min, total {t['total_s'] / 60:.2f} min (plan {run['cpu_s']:.0f} s CPU, "
+              f"strategy {run.get('strategy')})")
+
+
+def _within(rows, key: str) -> float:
+    n = w = 0.0
+    for r in rows:
+        d = (r.get("depth") or {}).get(key) or {}
+        if d.get("count"):
+            n += d["count"]
+            w += (d["within"] or 0.0) * d["count"]
+    return w / n if n else float("nan")
 
 
 def main(out_dir=None) -> dict:
@@ -310,12 +248,11 @@ def main(out_dir=None) -> dict:
     machine = load_machine(MACHINE)
     jobs = write_jobs(out / "jobs")
     report = {}
-    print("(machine shared and loaded: times are CPU seconds)")
+    print("(machine shared and loaded: times are CPU seconds; program times are the estimator's)")
     print("plate 1: dome (logo on top), cylinder (logo on its side), 100 mm tower, 4 blocks with serials")
     run = run_hybrid(jobs["plate"], out / "plate")
     rows = check_programs(run, machine)
-    print(f"  layout {run['cpu_s']['layout']:.1f} s CPU, head-room poses {run['cpu_s']['head_room']:.1f} s CPU; "
-          f"strategy {run['layout'].strategy.name}")
+    _print_times(run)
     _print_rows(rows)
     report["plate"] = rows
     for room in (True, False):
@@ -323,15 +260,23 @@ def main(out_dir=None) -> dict:
         print(f"plate 2: the cylinder's side carving with the tower beside it, {tag}")
         run = run_hybrid(jobs["side"], out / f"side-{'room' if room else 'none'}", head_room=room)
         rows = check_programs(run, machine)
+        _print_times(run)
         _print_rows(rows)
         unsafe = [r for r in rows if "refused" not in r and r["independent"] != "clear"]
         print(f"  -> {'UNSAFE PROGRAM EMITTED' if unsafe else 'no unsafe program emitted'}")
         report[f"side_{'room' if room else 'none'}"] = rows
-    ok = all(r.get("independent", "clear") == "clear" for rs in report.values() for r in rs)
-    rs_ok = all(r.get("rs274", "accepted") in ("accepted",) or r.get("rs274", "").startswith("not run")
-                for rs in report.values() for r in rs)
-    print(f"targets: zero collisions by both checkers: {'PASS' if ok else 'FAIL'}; rs274 accepts every program: "
-          f"{'PASS' if rs_ok else 'FAIL'}; depth within +-0.05 mm for 95 %: not measured here yet")
+    checked = [r for rs in report.values() for r in rs if "refused" not in r]
+    ok = all(r["independent"] == "clear" and r["head_check"] == "clear" for r in checked)
+    rs_ok = all(r["rs274"] == "accepted" for r in checked)
+    planned = report["plate"] + report["side_room"]
+    share = _within(planned, "as_printed")
+    refused = [r["name"] for r in planned if "refused" in r]
+    print(f"as-printed depth within +-0.05 mm: {share:.1%} (STL mapping {_within(planned, 'stl'):.1%}) of the "
+          f"carve points of the plans with head room")
+    print(f"targets: >= 95 % within +-0.05 mm (as-printed): {'PASS' if share >= 0.95 and not refused else 'FAIL'}; "
+          f"zero collisions by both checkers ({len(checked)} programs): {'PASS' if ok and checked else 'FAIL'}; "
+          f"rs274 accepts every program: {'PASS' if rs_ok and checked else 'FAIL'}"
+          + (f"; plans with head room refused: {', '.join(refused)}" if refused else ""))
     (out / "bench_hybrid.json").write_text(json.dumps(report, indent=1, default=str))
     return report
 

@@ -499,7 +499,7 @@ def test_a_carving_next_to_a_tall_tower_gets_room_for_the_head(tmp_path, capsys)
     plan = json.loads((tmp_path / "room" / "plan.json").read_text())
     (c,) = plan["hybrid"]["carvings"]
     assert c["head_check"]["contacts"] == 0 and c["head_check"]["parts"] == 2
-    from tests.test_fk_check import fc                  # bench/fk_check.py, loaded once
+    from tests.test_fk_check import fc  # bench/fk_check.py, loaded once
     m = load_machine("hybrid-gantry")
     meshes = fc.placed_parts(tmp_path / "room" / "plan.json", m.subtractive.frame_offset_mm)
     verdict = fc.check((tmp_path / "room" / c["file"]).read_text(), m, meshes, depth_mm=c["depth_mm"])
