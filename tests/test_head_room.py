@@ -57,3 +57,32 @@ def test_bad_head_room_entries_are_one_line_errors(tmp_path, capsys, room, messa
     assert main(["layout", str(job), "--out", str(tmp_path / "lay")]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_head_room_poses_find_a_long_face_passing_under_at(tmp_path):
+    """A cylinder lying along X, 80 mm long, with few long side faces: a point on its side at
+    mid-length is 40 mm from every face corner but on the faces. The poses are the reachable
+    surface within the radius of that point (not the faces' whole length), with outward axes."""
+    import numpy as np
+    import trimesh
+
+    from hybridfab.additive.layout import head_room_poses, prepare_part
+    from hybridfab.config.job import HeadRoomSpec, load_job
+    from hybridfab.driver import Driver
+    from hybridfab.machine import load_machine
+
+    cyl = trimesh.creation.cylinder(radius=30, height=80, sections=24)
+    cyl.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    cyl.apply_translation((400, 600, 30))
+    cyl.export(tmp_path / "cyl.stl")
+    (tmp_path / "job.toml").write_text('machine = "hybrid-gantry"\n[[parts]]\nmesh = "cyl.stl"\norient = "keep"\n')
+    job = load_job(tmp_path / "job.toml")
+    m = load_machine("hybrid-gantry")
+    prep = prepare_part(job.parts[0], job, m, Driver.for_job(job))
+    at = np.array([400.0, 600 - 30 * np.cos(np.radians(25)), 30 + 30 * np.sin(np.radians(25))])
+    cp = head_room_poses(HeadRoomSpec(part="cyl", at=tuple(at), radius_mm=15.0), prep, m)
+    assert len(cp.tips) >= 50
+    assert np.linalg.norm(cp.tips - at, axis=1).max() <= 15.0 + 1e-6        # the patch, not the whole faces
+    radial = cp.tips[:, 1:] - [600, 30]
+    assert np.all(np.einsum("ij,ij->i", cp.axes[:, 1:], radial) > 0)          # outward
+    assert np.abs(np.linalg.norm(radial, axis=1) - 30).max() < 1.0            # on the side

@@ -264,7 +264,10 @@ def head_room_poses(spec, prep: PreparedPart, machine: Machine, spacing_mm: floa
         at = (np.asarray(spec.at, float) * prep.scale) @ rot.T
     m = trimesh.Trimesh(v, np.asarray(prep.mesh.faces), process=False)
     tilt = math.radians(machine.subtractive.tilt_max_deg) if machine.subtractive else math.pi / 2
-    near = np.linalg.norm(m.triangles - at, axis=2).min(axis=1) <= spec.radius_mm
+    # the faces' nearest points to at, not their corners: a long face (a cylinder's side) passes
+    # under at with its corners far away
+    closest = trimesh.triangles.closest_point(m.triangles, np.tile(at, (len(m.faces), 1)))
+    near = np.linalg.norm(closest - at, axis=1) <= spec.radius_mm
     ok = near & (m.face_normals[:, 2] >= math.cos(tilt) - 1e-9)
     if not ok.any():
         raise UserError(f"layout.head_room: no surface of part {prep.label!r} the head can reach lies within "
@@ -273,8 +276,10 @@ def head_room_poses(spec, prep: PreparedPart, machine: Machine, spacing_mm: floa
     sub = m.submesh([np.flatnonzero(ok)], append=True)
     count = int(min(max(sub.area / spacing_mm ** 2, 50), 20000))
     pts, face = trimesh.sample.sample_surface_even(sub, count, seed=0) if count else ([], [])
-    pts = np.r_[np.asarray(pts, float).reshape(-1, 3), sub.vertices]
-    normals = np.r_[sub.face_normals[np.asarray(face, np.int64)], sub.vertex_normals]
+    pts = np.r_[np.asarray(pts, float).reshape(-1, 3), sub.vertices, closest[ok]]
+    normals = np.r_[sub.face_normals[np.asarray(face, np.int64)], sub.vertex_normals, m.face_normals[ok]]
+    keep = np.linalg.norm(pts - at, axis=1) <= spec.radius_mm + 1e-9    # the faces' parts within reach
+    pts, normals = pts[keep], normals[keep]
     back = rot / prep.scale                              # rotated -> file: p = R^T q / s
     return CarvePoses(pts @ back, normals @ rot, spec.depth_mm)
 
