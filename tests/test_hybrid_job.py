@@ -448,10 +448,10 @@ def test_run_list_with_separate_controllers():
 
 
 def _dome_and_tower(d: Path) -> Path:
-    """A dome (sphere cap R 15, 15 mm tall) carved on top, and an 8 x 8 x 75 mm tower."""
+    """A dome (sphere cap R 15, 15 mm tall) carved on top, and an 8 x 8 x 45 mm tower."""
     cap = trimesh.creation.icosphere(subdivisions=3, radius=15.0).slice_plane([0, 0, 0], [0, 0, 1], cap=True)
     cap.export(d / "dome.stl")
-    trimesh.creation.box((8, 8, 75)).apply_translation((0, 0, 37.5)).export(d / "tower.stl")
+    trimesh.creation.box((8, 8, 45)).apply_translation((0, 0, 22.5)).export(d / "tower.stl")
     return write_job(d, '[[parts]]\nmesh = "dome.stl"\norient = "keep"\n[[parts.carve]]\ntext = "1"\n'
                         'height_mm = 4\ndepth_mm = 0.3\n[[parts]]\nmesh = "tower.stl"\norient = "keep"\n'
                         + FAST.replace("spacing_mm = 40", "spacing_mm = 0"))
@@ -481,7 +481,7 @@ def test_head_room_of_a_carving_is_its_artwork_under_at(tmp_path):
 
 
 def test_a_carving_next_to_a_tall_tower_gets_room_for_the_head(tmp_path, capsys):
-    """A carved dome and a 75 mm tower packed with no spacing: laid out as a print-only plate the
+    """A carved dome and a 45 mm tower packed with no spacing: laid out as a print-only plate the
     tower stands next to the dome and the plan refuses the carving (line, body, part); with the
     head room (the default) the tower is laid out of the head's reach, and the carving passes
     the plan's head check and the independent FK check."""
