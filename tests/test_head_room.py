@@ -86,3 +86,26 @@ def test_head_room_poses_find_a_long_face_passing_under_at(tmp_path):
     radial = cp.tips[:, 1:] - [600, 30]
     assert np.all(np.einsum("ij,ij->i", cp.axes[:, 1:], radial) > 0)          # outward
     assert np.abs(np.linalg.norm(radial, axis=1) - 30).max() < 1.0            # on the side
+
+
+def test_the_one_by_one_plate_is_not_laid_out_for_a_carved_part(tmp_path):
+    """Two 130 mm towers (above the hybrid gantry's 120 mm beam: printed one by one) with a side
+    carving on one: the one-by-one pack stage does not reserve head room, so the sequential
+    strategy is left out with its one-line reason and the other strategies are laid out."""
+    import numpy as np
+
+    from hybridfab.additive.layout import CarvePoses, plan_layouts
+    from hybridfab.config.job import load_job
+
+    src = Path(__file__).resolve().parents[1] / "examples" / "layout" / "two_towers.toml"
+    text = (src.read_text().replace('mesh = "', f'mesh = "{src.parent}/')
+            .replace('machine = "desktop"', 'machine = "hybrid-gantry"').replace("copies = 2", "copies = 2\nscale = 1.3"))
+    (tmp_path / "job.toml").write_text(text)
+    job = load_job(tmp_path / "job.toml")
+    side = CarvePoses(np.array([[17.0, 0.0, 50.0]]), np.array([[1.0, 0.0, 0.0]]), 0.3)   # the +X face, mid-height
+    lays, unpacked = plan_layouts(job, head_room={0: side})
+    assert "sequential" not in [lay.strategy.name for lay in lays] and lays
+    assert unpacked["sequential"].startswith("sequential: the one-by-one pack stage does not reserve room")
+    assert "\n" not in unpacked["sequential"]
+    plain, none = plan_layouts(job)                     # without the carving it is laid out one by one
+    assert "sequential" in [lay.strategy.name for lay in plain] and "sequential" not in none
