@@ -22,7 +22,7 @@ from hybridfab.additive.collision import collision_rect
 from hybridfab.additive.footprint import Footprint, convex_hull_2d, footprint, min_area_rect
 from hybridfab.additive.orient import orient_part, orient_problem
 from hybridfab.additive.strategy import StrategyChoice, choose_strategy
-from hybridfab.config.job import Job
+from hybridfab.config.job import HeadRoomSpec, Job
 from hybridfab.errors import UserError
 from hybridfab.machine import Machine
 from hybridfab.mesh import load_mesh
@@ -264,7 +264,10 @@ def head_room_poses(spec, prep: PreparedPart, machine: Machine, spacing_mm: floa
         at = (np.asarray(spec.at, float) * prep.scale) @ rot.T
     m = trimesh.Trimesh(v, np.asarray(prep.mesh.faces), process=False)
     tilt = math.radians(machine.subtractive.tilt_max_deg) if machine.subtractive else math.pi / 2
-    near = np.linalg.norm(m.triangles - at, axis=2).min(axis=1) <= spec.radius_mm
+    # the faces' nearest points to at, not their corners: a long face (a cylinder's side) passes
+    # under at with its corners far away
+    closest = trimesh.triangles.closest_point(m.triangles, np.tile(at, (len(m.faces), 1)))
+    near = np.linalg.norm(closest - at, axis=1) <= spec.radius_mm
     ok = near & (m.face_normals[:, 2] >= math.cos(tilt) - 1e-9)
     if not ok.any():
         raise UserError(f"layout.head_room: no surface of part {prep.label!r} the head can reach lies within "
@@ -273,8 +276,10 @@ def head_room_poses(spec, prep: PreparedPart, machine: Machine, spacing_mm: floa
     sub = m.submesh([np.flatnonzero(ok)], append=True)
     count = int(min(max(sub.area / spacing_mm ** 2, 50), 20000))
     pts, face = trimesh.sample.sample_surface_even(sub, count, seed=0) if count else ([], [])
-    pts = np.r_[np.asarray(pts, float).reshape(-1, 3), sub.vertices]
-    normals = np.r_[sub.face_normals[np.asarray(face, np.int64)], sub.vertex_normals]
+    pts = np.r_[np.asarray(pts, float).reshape(-1, 3), sub.vertices, closest[ok]]
+    normals = np.r_[sub.face_normals[np.asarray(face, np.int64)], sub.vertex_normals, m.face_normals[ok]]
+    keep = np.linalg.norm(pts - at, axis=1) <= spec.radius_mm + 1e-9    # the faces' parts within reach
+    pts, normals = pts[keep], normals[keep]
     back = rot / prep.scale                              # rotated -> file: p = R^T q / s
     return CarvePoses(pts @ back, normals @ rot, spec.depth_mm)
 
@@ -300,7 +305,8 @@ def part_keepout(prep: PreparedPart, poses, machine: Machine, below_z_mm: float,
 def _keepouts(job: Job, machine: Machine, prepared: list[PreparedPart], inst, head_room) -> None:
     """Set each carved part's ``keepout``: the head's bodies below the tallest other part on
     the plate (plus the vertical clearance), from ``[[layout.head_room]]`` and ``head_room``
-    ({[[parts]] index: CarvePoses or a list of them})."""
+    ({[[parts]] index: CarvePoses or HeadRoomSpec, or a list of them; a HeadRoomSpec is turned
+    into its poses on the oriented part, as a ``[[layout.head_room]]`` entry})."""
     poses: dict[int, list] = {}
     labels = {p.label: i for i, p in enumerate(prepared)}
     for k, spec in enumerate(job.layout.head_room):
@@ -312,7 +318,9 @@ def _keepouts(job: Job, machine: Machine, prepared: list[PreparedPart], inst, he
     for i, cp in (head_room or {}).items():
         if not 0 <= int(i) < len(prepared):
             raise ValueError(f"head_room: no [[parts]] entry {i} (the job has {len(prepared)})")
-        poses.setdefault(int(i), []).extend([cp] if isinstance(cp, CarvePoses) else list(cp))
+        for e in ([cp] if isinstance(cp, (CarvePoses, HeadRoomSpec)) else list(cp)):
+            poses.setdefault(int(i), []).append(head_room_poses(e, prepared[int(i)], machine)
+                                                if isinstance(e, HeadRoomSpec) else e)
     if not poses:
         return
     if machine.subtractive is None:
@@ -391,6 +399,10 @@ def _pack_for(job: Job, machine: Machine, choice: StrategyChoice, prepared, inst
     why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
     if lay.keep_placement and chosen.extra.get("violations"):
         why = "; ".join(map(str, chosen.extra["violations"][:2]))
+        carved = sorted({prepared[i].label for i, _ in inst
+                         if prepared[i].keepout is not None and not prepared[i].keepout.is_empty})
+        if carved:
+            why += f" (the regions of carved {', '.join(carved)} include the room the subtractive head needs)"
     return f"{choice.name}: {chosen.status.value} ({why})"
 
 
@@ -428,7 +440,7 @@ def plan_layout(job: Job, progress: Callable | None = None, threads: int = 1, dr
 
     driver : the run's :class:`~hybridfab.driver.Driver` (default: the job's); every orient and
         pack call goes through it and lands in its run log.
-    head_room : {[[parts]] index: :class:`CarvePoses` or a list of them}: parts carved in place;
+    head_room : {[[parts]] index: :class:`CarvePoses` or HeadRoomSpec, or a list of them}: parts carved in place;
         each copy's collision region also covers the XY region the subtractive head's bodies
         sweep below the tallest other part (:func:`part_keepout`), so no neighbour that could
         reach them is placed there. ``[[layout.head_room]]`` entries of the job add to it."""
