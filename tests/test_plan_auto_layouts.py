@@ -89,3 +89,50 @@ def test_the_summary_prints_the_table():
     rows = [ln for ln in lines if ln.startswith((" * ", "   "))]
     assert len(rows) == 3 and rows[1].startswith(" * band") and "36/36" in rows[1] and "9.00 min" in rows[1]
     assert "impossible: no room" in rows[2]
+
+
+def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkeypatch):
+    # the layouts are scored in forked workers: the table, the chosen layout, every schedule
+    # and the G-code written from the winner are the serial loop's
+    import os
+
+    import shapely
+
+    import hybridfab.additive.plan as plan_mod
+    from hybridfab.additive.layout import plan_layouts
+    from hybridfab.additive.plan import (
+        _best_layout,
+        _grow_footprints,
+        move_settings,
+        plan_plate,
+        slice_layout,
+    )
+    from hybridfab.config.job import load_job
+
+    trimesh.creation.box((12, 12, 3)).apply_translation((0, 0, 1.5)).export(tmp_path / "cube.stl")
+    (tmp_path / "job.toml").write_text(JOB.format(strategy="auto", machine="hybrid-gantry"))
+    job = load_job(tmp_path / "job.toml")
+    machine = job.load_machine()
+    ms = move_settings(job.plan, job.slicing)
+    layouts, unpacked = plan_layouts(job)
+    assert len(layouts) >= 2
+    plate = slice_layout(layouts[0], job.slicing, machine, workers=1)
+    score = plan_mod._score_layout
+
+    def traced(k):       # which process scored layout k
+        (tmp_path / f"scored-{k}-{os.getpid()}").touch()
+        return score(k)
+
+    monkeypatch.setattr(plan_mod, "_score_layout", traced)
+    answers = []
+    for workers in (1, 2):
+        lay, moved, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms, workers=workers)
+        fps, _ = _grow_footprints([shapely.Polygon(p.footprint) for p in lay.parts], moved)
+        out = plan_plate(moved, machine, fps, [tp.name for tp in moved.parts], [tp.height_mm for tp in moved.parts],
+                         job.plan, ms, band_height_mm=lay.strategy.band_height_mm, scored=scored)
+        summaries = {k: v.summary() if hasattr(v, "summary") else v for k, v in scored[2].items()}
+        answers.append((lay.strategy.name, table, json.dumps(summaries, default=str), out.gcode,
+                        out.verdict.ok, scored[4]))
+    assert answers[0] == answers[1]
+    pids = {p.name.split("-")[2] for p in tmp_path.glob("scored-*")}
+    assert str(os.getpid()) in pids and len(pids) >= 2     # the serial run here, the other in workers

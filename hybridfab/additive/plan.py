@@ -592,44 +592,86 @@ def layout_spacing_mm(layout, spacing_mm: float) -> list[float]:
     return [float(spacing_mm + 2 * g[0]), float(spacing_mm + 2 * g[1])]
 
 
-def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, ms: MoveSettings):
-    """``auto`` over layouts: every schedule on every layout (one per strategy) timed with the same
-    model; the layout of the least total time, its plate, its scored schedules (for
-    :func:`plan_plate`) and the table of every (layout, strategy) pair."""
+_SCORING: tuple = ()   # what forked layout-scoring workers read (inherited memory, not pickled)
+
+
+def _score_layout(k: int):
+    """One layout's rows of the auto table and its scored schedules (None when no strategy is
+    possible on it): every strategy's schedule on layout ``k`` of :data:`_SCORING`."""
     import shapely
 
+    layouts, plate0, timings0, z, names, heights, machine, job, ms = _SCORING
+    lay = layouts[k]
+    fps = [shapely.Polygon(p.footprint) for p in lay.parts]
+    # support material and an external slicer's skirt may reach beyond the footprints: grown
+    # by the sliced parts (the first layout's, moved with them)
+    fps, _ = _grow_footprints(fps, plate0, _offsets(layouts[0], lay))
+    timings = timings0 if k == 0 else [shifted(t, d) for t, d in zip(timings0, _offsets(layouts[0], lay))]
+    spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
+    try:
+        cands, clearance, seq_order, memo = _candidates(timings, z, machine, fps, names, heights, job.plan,
+                                                        ms, band_height_mm=lay.strategy.band_height_mm,
+                                                        z_clearance_mm=job.layout.z_clearance_mm,
+                                                        prefer_order=_layout_order(lay))
+    except StrategyImpossible as exc:
+        return [{"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
+                 "infeasible": str(exc)}], None
+    rows = []
+    for label, v in cands.items():
+        if isinstance(v, Schedule):
+            rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
+                         "transitions": v.transitions, "total_time_s": v.total_s})
+        else:
+            rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label, "infeasible": v})
+    return rows, (timings, z, cands, clearance, seq_order, memo)
+
+
+def _score_pending(k: int):
+    return _score_layout(k)     # looked up in the worker (the function is not pickled)
+
+
+def _score_layouts(n: int, workers: int) -> list:
+    """:func:`_score_layout` of layouts 0..n-1, in forked processes when ``workers`` >= 2 (the
+    layouts are independent: each is timed and sequenced alone; the answers come back pickled,
+    in layout order, the same as the serial loop's)."""
+    import multiprocessing
+
+    if workers < 2 or n < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return [_score_layout(k) for k in range(n)]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, n), mp_context=multiprocessing.get_context("fork")) as ex:
+        futures = [ex.submit(_score_pending, k) for k in range(n)]
+        return [f.result() for f in futures]
+
+
+def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, ms: MoveSettings,
+                 workers: int = 0):
+    """``auto`` over layouts: every schedule on every layout (one per strategy) timed with the same
+    model; the layout of the least total time, its plate, its scored schedules (for
+    :func:`plan_plate`) and the table of every (layout, strategy) pair.
+
+    workers : processes scoring different layouts at once (0: one per CPU, at most one per
+        layout; 1: no subprocess); the answer does not depend on it."""
+    import os
+
+    global _SCORING
     table, best = [], None
     # the layers are timed once, on the first layout's plate; on another layout the same parts
     # are only moved: their timings are moved with them, and the plate is moved for the winner only
     timings0, z = _layer_timings(plate0, machine, ms)
     names = [tp.name for tp in plate0.parts]
     heights = [tp.height_mm for tp in plate0.parts]
-    for lay in layouts:
-        fps = [shapely.Polygon(p.footprint) for p in lay.parts]
-        # support material and an external slicer's skirt may reach beyond the footprints: grown
-        # by the sliced parts (the first layout's, moved with them)
-        fps, _ = _grow_footprints(fps, plate0, _offsets(layouts[0], lay))
-        timings = timings0 if lay is layouts[0] else [shifted(t, d) for t, d in
-                                                      zip(timings0, _offsets(layouts[0], lay))]
-        spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
-        try:
-            cands, clearance, seq_order, memo = _candidates(timings, z, machine, fps, names, heights, job.plan,
-                                                            ms, band_height_mm=lay.strategy.band_height_mm,
-                                                            z_clearance_mm=job.layout.z_clearance_mm,
-                                                            prefer_order=_layout_order(lay))
-        except StrategyImpossible as exc:
-            table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
-                          "infeasible": str(exc)})
-            continue
-        for label, v in cands.items():
-            if isinstance(v, Schedule):
-                table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
-                              "transitions": v.transitions, "total_time_s": v.total_s})
-                if best is None or v.total_s < best[0] - 1e-9:
-                    best = (v.total_s, lay, (timings, z, cands, clearance, seq_order, memo))
-            else:
-                table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
-                              "infeasible": v})
+    _SCORING = (layouts, plate0, timings0, z, names, heights, machine, job, ms)
+    try:
+        scores = _score_layouts(len(layouts), workers or os.cpu_count() or 1)
+    finally:
+        _SCORING = ()
+    for lay, (rows, scored) in zip(layouts, scores):
+        table.extend(rows)
+        for r in rows:
+            if "total_time_s" in r and (best is None or r["total_time_s"] < best[0] - 1e-9):
+                best = (r["total_time_s"], lay, scored)
     for name, why in unpacked.items():
         table.append({"layout": name, "spacing_mm": None, "strategy": name, "infeasible": why})
     if best is None:

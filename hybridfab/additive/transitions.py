@@ -59,6 +59,15 @@ class Clearance:
         self.boxes = [(box, (box.x_min_mm - m, box.x_max_mm + m, box.y_min_mm - m, box.y_max_mm + m))
                       for box in (tip, *machine.head.boxes)]
 
+    def __setstate__(self, state):
+        # a Clearance sent back from a worker process: its outlines prepared again (the
+        # prepared index does not travel with a pickled geometry)
+        import shapely
+
+        self.__dict__.update(state)
+        for p in self.polys:
+            shapely.prepare(p)
+
     def required_mm(self, p, q, heights_mm: np.ndarray, hop_mm: float, skip: int | None = None) -> float:
         """Lowest travel height from ``p`` to ``q`` (xy) above parts printed to ``heights_mm``."""
         import shapely
