@@ -136,3 +136,38 @@ def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkey
     assert answers[0] == answers[1]
     pids = {p.name.split("-")[2] for p in tmp_path.glob("scored-*")}
     assert str(os.getpid()) in pids and len(pids) >= 2     # the serial run here, the other in workers
+
+
+def test_the_layouts_share_one_pack_budget(tmp_path, monkeypatch):
+    # [layout] time_limit_s is the budget of all the packings together: the first gets an even
+    # share, a packing that ends early leaves its time to the next ones, none gets more than
+    # the budget and all together stay within it (the solvers stop at their share)
+    import time
+
+    import hybridfab.additive.layout as layout_mod
+    from hybridfab.config.job import load_job
+
+    trimesh.creation.box((12, 12, 3)).apply_translation((0, 0, 1.5)).export(tmp_path / "cube.stl")
+    (tmp_path / "job.toml").write_text(JOB.format(strategy="auto", machine="hybrid-gantry")
+                                       .replace("time_limit_s = 0.5", "time_limit_s = 2"))
+    job = load_job(tmp_path / "job.toml")
+    pack = layout_mod._pack_for
+    shares, walls = [], []
+
+    def traced(*a, time_limit_s=None, **k):
+        shares.append(time_limit_s)
+        t0 = time.perf_counter()
+        out = pack(*a, time_limit_s=time_limit_s, **k)
+        walls.append(time.perf_counter() - t0)
+        return out
+
+    monkeypatch.setattr(layout_mod, "_pack_for", traced)
+    layouts, _ = layout_mod.plan_layouts(job)
+    n = len(shares)
+    assert n >= 2 and len(layouts) >= 2
+    assert abs(shares[0] - 2.0 / n) < 0.05
+    for k in range(1, n):   # what is left, over the packings still to run
+        left = 2.0 - sum(walls[:k])
+        assert abs(shares[k] - max(left / (n - k), 2.0 / n / 4)) < 0.05
+    assert all(s <= 2.0 + 1e-9 for s in shares)
+    assert sum(walls) <= 2.0 + 1.0

@@ -10,6 +10,7 @@ coordinates (before ``scale``) to the bed frame.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -360,8 +361,9 @@ def _prepare(job: Job, advance, driver, head_room=None):
 
 
 def _pack_for(job: Job, machine: Machine, choice: StrategyChoice, prepared, inst, names, sizes, driver,
-              threads: int) -> Layout | str:
-    """The layout packed for one strategy's collision regions, or why none was found."""
+              threads: int, time_limit_s: float | None = None) -> Layout | str:
+    """The layout packed for one strategy's collision regions, or why none was found
+    (``time_limit_s``: this packing's share of the budget, default the stage's own limit)."""
     lay = job.layout
     key = "place" if len(inst) == 1 else "pack"
     cost = driver.cost(key) or driver.cost("pack") or pack_cost(job, machine)   # cost.pack: one part too
@@ -378,14 +380,16 @@ def _pack_for(job: Job, machine: Machine, choice: StrategyChoice, prepared, inst
         if any(prepared[i].keepout is not None and not prepared[i].keepout.is_empty for i, _ in inst):
             return (f"{choice.name}: the one-by-one pack stage does not reserve room for the subtractive "
                     "head around carved parts; carve these parts on a layer-by-layer or band plate")
-        return _sequential(job, machine, choice, prepared, inst, names, sizes, problem.cost, driver, threads)
+        return _sequential(job, machine, choice, prepared, inst, names, sizes, problem.cost, driver, threads,
+                           time_limit_s)
     if lay.keep_placement:
         rc = np.array([(prepared[i].fp.rect_min + prepared[i].fp.rect_max) / 2 for i, _ in inst])
         chosen = _kept(problem, SolveOptions(time_limit_s=lay.time_limit_s, seed=lay.seed, threads=threads),
                        rc + shift - offset)
         driver.record(key, chosen, label=f"{key} ({choice.name}, placement kept from the file)")
     else:
-        chosen = driver.solve(key, problem, label=f"{key} ({choice.name})", threads=threads)
+        chosen = driver.solve(key, problem, label=f"{key} ({choice.name})", threads=threads,
+                              time_limit_s=time_limit_s)
     if chosen.status.has_solution:
         return _assemble(job, machine, choice, prepared, inst, names, problem, chosen, offset, shift, driver)
     why = chosen.log.splitlines()[0] if chosen.log else chosen.stop_reason
@@ -454,7 +458,13 @@ def plan_layouts(job: Job, progress: Callable | None = None, threads: int = 1,
     the orientation done once), best estimate first, and {strategy: why not} for the others
     (infeasible before packing, or no packing found). Strategies whose regions are the same share
     one packing (a copy of the layout names each). Raises UserError when none packs.
-    ``head_room``: as :func:`plan_layout`."""
+    ``head_room``: as :func:`plan_layout`.
+
+    The packings share one time budget, the job's pack time limit (``[layout] time_limit_s`` or
+    the stage's in ``[solvers]``; the largest of the stages used): each gets what is left of it
+    divided by the packings still to run, never more than its own stage's limit, never less than
+    a quarter of an even share. A packing that ends early (proven optimal, or proven infeasible)
+    leaves its time to the next ones."""
     from hybridfab.driver import Driver
 
     advance = progress or (lambda n=1, description=None: None)
@@ -463,14 +473,21 @@ def plan_layouts(job: Job, progress: Callable | None = None, threads: int = 1,
     layouts, why, tried = [], {}, []
     packed: dict = {}     # the same regions pack the same way: (growth, column gap) -> Layout
     advance(0, "packing")
-    for choice in choices:
-        same = (tuple(choice.growth_mm), choice.column_gap_mm if choice.name == "sequential" else None)
+    keys = [_same_regions(c) for c in choices]
+    todo = list(dict.fromkeys(keys))          # the distinct packings, in order
+    limits = {k: driver.plan(_pack_key(job, c, len(inst))).time_limit_s for k, c in zip(keys, choices)}
+    budget = max(limits.values(), default=0.0)
+    t_start = time.perf_counter()
+    for choice, same in zip(choices, keys):
         if same in packed:
             import dataclasses
 
             layouts.append(dataclasses.replace(packed[same], strategy=choice))
             continue
-        out = _pack_for(job, machine, choice, prepared, inst, names, sizes, driver, threads)
+        left = len(todo) - todo.index(same)
+        share = max((budget - (time.perf_counter() - t_start)) / left, budget / len(todo) / 4)
+        out = _pack_for(job, machine, choice, prepared, inst, names, sizes, driver, threads,
+                        time_limit_s=min(share, limits[same]))
         if isinstance(out, Layout):
             packed[same] = out
             layouts.append(out)
@@ -485,6 +502,20 @@ def plan_layouts(job: Job, progress: Callable | None = None, threads: int = 1,
         raise _no_layout(job, machine, len(inst), tried)
     advance(1)
     return layouts, why
+
+
+def _same_regions(choice: StrategyChoice) -> tuple:
+    """What makes two strategies' packings the same: their growth, and a one-by-one column gap."""
+    return (tuple(choice.growth_mm), choice.column_gap_mm if choice.name == "sequential" else None)
+
+
+def _pack_key(job: Job, choice: StrategyChoice, n: int) -> str:
+    """The driver stage that packs ``choice``'s layout of ``n`` parts (as :func:`_pack_for` picks it)."""
+    if n == 1:
+        return "place"
+    if choice.name == "sequential" and choice.column_gap_mm is not None and not job.layout.keep_placement:
+        return "sequential"
+    return "pack"
 
 
 def _kept(problem: PackProblem, opts, centres: np.ndarray) -> Result:
@@ -534,7 +565,8 @@ def sequential_problem(job: Job, machine: Machine, sizes, heights, names) -> Seq
                                  z_clearance_mm=lay.z_clearance_mm, cost=cost, names=tuple(names))
 
 
-def _sequential(job, machine, choice, prepared, inst, names, sizes, cost, driver, threads) -> Layout | str:
+def _sequential(job, machine, choice, prepared, inst, names, sizes, cost, driver, threads,
+                time_limit_s: float | None = None) -> Layout | str:
     """The one-by-one layout of a plate with parts above a head box: the sequential pack stage
     chooses positions and print order together (``[solvers] sequential``, default CP-SAT then
     the column heuristic); the layout keeps its order. Its regions are grown by half the least
@@ -544,7 +576,7 @@ def _sequential(job, machine, choice, prepared, inst, names, sizes, cost, driver
     heights = [prepared[i].height_mm for i, _ in inst]
     sp = sequential_problem(job, machine, sizes, heights, names)
     chosen = driver.solve("sequential", sp, label=f"pack ({choice.name}: positions and print order together)",
-                          threads=threads)
+                          threads=threads, time_limit_s=time_limit_s)
     if not chosen.status.has_solution:
         attempts = driver.log.calls[-1].attempts if driver.log.calls else [chosen]
         proof = next((a for a in attempts if a.status.value == "infeasible"), chosen)
