@@ -20,9 +20,10 @@ process and its slicing workers), the verifier's share (parse + checks), the cho
 inter-part moves and total time against layer by layer on its own tight layout, and the
 target's verdict: at most a tenth of the layer-by-layer moves, total no longer, planning
 <= 60 s. The machine is shared: the wall time is inflated by the load, the CPU time is the
-estimate of the unloaded wall time (the stages after slicing run in one process). The pack
-stage's time limit is set to 5 s per layout (the default, 30 s per layout, alone spends 60 s
-of wall on the two layouts).
+estimate of the unloaded wall time, except where a stage runs in two processes at once (the
+slicing, the scoring of the candidate layouts and the verifier's overhang check: there the
+CPU time adds both processes and the unloaded wall is shorter). The pack stage's time limit is
+set to 5 s: the budget all the layouts' packings share (the default is 30 s).
 
     PYTHONPATH=$PWD python bench/bench_plan.py [out_dir] [--no-prusa] [--farm-only | --no-farm]
 """
