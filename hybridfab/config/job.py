@@ -18,7 +18,7 @@ Minimal job::
     [layout]
     strategy = "auto"              # "auto" | "layer" | "band" | "sequential"
     solver = ["cpsat", "ga"]       # a name or a fallback chain, for the pack stage
-    time_limit_s = 30              # per stage: the pack stage here; [orient] has its own
+    time_limit_s = 30              # the pack stage's (shared by auto's layouts); [orient] has its own
     spacing_mm = 6                 # least gap between parts on top of what the head requires
 """
 
