@@ -92,8 +92,8 @@ def test_the_summary_prints_the_table():
 
 
 def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkeypatch):
-    # the layouts are scored in forked workers, a task per (layout, strategy): the table, the
-    # chosen layout, every schedule and the G-code written from the winner are the serial loop's
+    # the layouts are scored in forked workers: the table, the chosen layout, every schedule
+    # and the G-code written from the winner are the serial loop's
     import os
 
     import shapely
@@ -119,9 +119,9 @@ def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkey
     plate = slice_layout(layouts[0], job.slicing, machine, workers=1)
     score = plan_mod._score_layout
 
-    def traced(k, only=None):       # which process scored layout k
-        (tmp_path / f"scored-{k}-{os.getpid()}-{only}").touch()
-        return score(k, only)
+    def traced(k):       # which process scored layout k
+        (tmp_path / f"scored-{k}-{os.getpid()}").touch()
+        return score(k)
 
     monkeypatch.setattr(plan_mod, "_score_layout", traced)
     answers = []

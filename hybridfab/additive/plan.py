@@ -174,15 +174,10 @@ def _layer_timings(plate: Plate, machine: Machine, ms: MoveSettings):
 
 def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
                 *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
-                z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None, prefer_order=None,
-                only: tuple[str, ...] | None = None):
+                z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None, prefer_order=None):
     """Every schedule to compare on this placement ({label: Schedule or why impossible}), the
     placement's Clearance, the one-by-one order (None when sequential is impossible) and the
-    placement's memo of :func:`build_schedule` (for more schedules on it).
-
-    only : the strategies to build schedules for (default all that are compared): a part of
-        the answer, the same as that strategy's entries of the whole (what is impossible is
-        decided on every strategy first, as for the whole)"""
+    placement's memo of :func:`build_schedule` (for more schedules on it)."""
     memo: dict = {}
     clearance = Clearance(footprints, machine, ms.xy_margin_mm)
     bboxes = np.array([f.bounds for f in footprints])
@@ -203,8 +198,6 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
     if requested == "auto" and all(isinstance(v, str) for v in opts.values()):
         raise StrategyImpossible("no strategy is possible on this plate: "
                                  + "; ".join(f"{k}: {v}" for k, v in opts.items()))
-    if only is not None:
-        wanted = [w for w in wanted if w in only]
     candidates: dict = {}
     for name in wanted:
         o = opts[name]
@@ -602,14 +595,9 @@ def layout_spacing_mm(layout, spacing_mm: float) -> list[float]:
 _SCORING: tuple = ()   # what forked layout-scoring workers read (inherited memory, not pickled)
 
 
-#: the strategies in the order :func:`~hybridfab.additive.sequence.strategy_options` lists them
-_STRATEGIES = ("layer", "band", "sequential")
-
-
-def _score_layout(k: int, only: tuple[str, ...] | None = None):
+def _score_layout(k: int):
     """One layout's rows of the auto table and its scored schedules (None when no strategy is
-    possible on it): every strategy's schedule (or those in ``only``) on layout ``k`` of
-    :data:`_SCORING`."""
+    possible on it): every strategy's schedule on layout ``k`` of :data:`_SCORING`."""
     import shapely
 
     layouts, plate0, timings0, z, names, heights, machine, job, ms = _SCORING
@@ -624,7 +612,7 @@ def _score_layout(k: int, only: tuple[str, ...] | None = None):
         cands, clearance, seq_order, memo = _candidates(timings, z, machine, fps, names, heights, job.plan,
                                                         ms, band_height_mm=lay.strategy.band_height_mm,
                                                         z_clearance_mm=job.layout.z_clearance_mm,
-                                                        prefer_order=_layout_order(lay), only=only)
+                                                        prefer_order=_layout_order(lay))
     except StrategyImpossible as exc:
         return [{"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
                  "infeasible": str(exc)}], None
@@ -638,37 +626,23 @@ def _score_layout(k: int, only: tuple[str, ...] | None = None):
     return rows, (timings, z, cands, clearance, seq_order, memo)
 
 
-def _score_pending(k: int, only: tuple[str, ...]):
-    return _score_layout(k, only)     # looked up in the worker (the function is not pickled)
+def _score_pending(k: int):
+    return _score_layout(k)     # looked up in the worker (the function is not pickled)
 
 
 def _score_layouts(n: int, workers: int) -> list:
-    """:func:`_score_layout` of layouts 0..n-1, in forked processes when ``workers`` >= 2: one
-    task per (layout, strategy), as the strategies' schedules are independent (a strategy's
-    band heights share their programme, so they stay in one task); the answers come back
-    pickled and are joined per layout in the serial loop's order (the same table and schedules)."""
+    """:func:`_score_layout` of layouts 0..n-1, in forked processes when ``workers`` >= 2 (the
+    layouts are independent: each is timed and sequenced alone; the answers come back pickled,
+    in layout order, the same as the serial loop's)."""
     import multiprocessing
 
-    if workers < 2 or n < 1 or "fork" not in multiprocessing.get_all_start_methods():
+    if workers < 2 or n < 2 or "fork" not in multiprocessing.get_all_start_methods():
         return [_score_layout(k) for k in range(n)]
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork")) as ex:
-        futures = [[ex.submit(_score_pending, k, (s,)) for s in _STRATEGIES] for k in range(n)]
-        parts = [[f.result() for f in fs] for fs in futures]
-    out = []
-    for per in parts:
-        if any(scored is None for _, scored in per):     # no strategy possible: every task says so
-            out.append(per[0])
-            continue
-        rows = [r for rs, _ in per for r in rs]
-        timings, z, _, clearance, seq_order, _ = per[0][1]
-        cands, memo = {}, {}
-        for _, sc in per:
-            cands.update(sc[2])
-            memo.update(sc[5])
-        out.append((rows, (timings, z, cands, clearance, seq_order, memo)))
-    return out
+    with ProcessPoolExecutor(max_workers=min(workers, n), mp_context=multiprocessing.get_context("fork")) as ex:
+        futures = [ex.submit(_score_pending, k) for k in range(n)]
+        return [f.result() for f in futures]
 
 
 def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, ms: MoveSettings,
