@@ -22,6 +22,15 @@ def job_digest(lines: list[str]) -> str:
     return hashlib.sha256("\n".join(lines).encode()).hexdigest()
 
 
+def save_atomic(record, path: Path) -> None:
+    """Write a checkpoint dataclass as JSON, stamped with the time, through a temporary file and
+    a rename: a crash mid-write leaves the previous checkpoint, never half of one."""
+    record.time = time.time()
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(asdict(record), indent=1))
+    os.replace(tmp, path)
+
+
 @dataclass
 class Checkpoint:
     job: str
@@ -35,10 +44,7 @@ class Checkpoint:
     time: float = 0.0
 
     def save(self, path: Path) -> None:
-        self.time = time.time()
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(asdict(self), indent=1))
-        os.replace(tmp, path)
+        save_atomic(self, path)
 
     @classmethod
     def load(cls, path: Path) -> Checkpoint:

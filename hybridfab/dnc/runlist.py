@@ -30,14 +30,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import threading
-import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from hybridfab.dnc.checkpoint import Checkpoint, job_digest
+from hybridfab.dnc.checkpoint import Checkpoint, job_digest, save_atomic
 from hybridfab.dnc.framing import frame_marlin, frame_plain, load_job
 from hybridfab.dnc.link import Link, LinkLost, PortUnavailable
 from hybridfab.dnc.session import StreamConfig
@@ -243,10 +241,7 @@ class RunCheckpoint:
     time: float = 0.0
 
     def save(self, path: Path) -> None:
-        self.time = time.time()
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(asdict(self), indent=1))
-        os.replace(tmp, path)
+        save_atomic(self, path)
 
     @classmethod
     def load(cls, path: Path) -> RunCheckpoint:
