@@ -158,13 +158,17 @@ def _carve_spec_post_init(self):
     carve_driver(job)
 
 
+TEXT_PLACEHOLDERS = ("copy", "part", "date")
+
+
 def check_text(template: str) -> None:
     """A carving's text fills in {copy}, {part} and {date} per copy (the carve pipeline's
-    ``expand_text``): a bad placeholder fails when the job is read, not at the carving."""
+    ``expand_text``, which calls this first): a bad placeholder fails when the job is read, not at
+    the carving."""
     import difflib
     import string
 
-    names = ("copy", "part", "date")
+    names = TEXT_PLACEHOLDERS
     try:
         fields = [f for _, f, _, _ in string.Formatter().parse(template) if f is not None]
     except ValueError as exc:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import datetime
 import difflib
-import string
 
 import numpy as np
 
@@ -25,7 +24,6 @@ from hybridfab.errors import UserError
 from hybridfab.subtractive.image import Paths2D, polyline_length, simplify
 
 FONTS = ("single", "outline")
-PLACEHOLDERS = ("copy", "part", "date")
 HERSHEY_FONT = "futural"
 OUTLINE_FAMILY = "DejaVu Sans"
 
@@ -33,17 +31,10 @@ OUTLINE_FAMILY = "DejaVu Sans"
 def expand_text(template: str, *, copy: int = 1, part: str = "", date: str | None = None) -> str:
     """``template`` with ``{copy}``, ``{part}`` and ``{date}`` filled in (format specs allowed);
     an unknown placeholder or a bad spec is a UserError naming it."""
+    from hybridfab.config.carve import check_text
+
+    check_text(template)
     values = {"copy": int(copy), "part": part, "date": date or datetime.date.today().isoformat()}
-    try:
-        fields = [f for _, f, _, _ in string.Formatter().parse(template) if f is not None]
-    except ValueError as exc:
-        raise UserError(f"text {template!r}: {exc}; write a literal brace as {{{{ or }}}}") from None
-    for name in fields:
-        if name not in values:
-            close = difflib.get_close_matches(name, PLACEHOLDERS, n=1)
-            hint = f"did you mean {{{close[0]}}}? " if close else ""
-            raise UserError(f"text {template!r}: unknown placeholder {{{name}}}; {hint}use "
-                            f"{', '.join('{' + p + '}' for p in PLACEHOLDERS)}")
     try:
         return template.format(**values)
     except (ValueError, TypeError) as exc:
