@@ -176,7 +176,9 @@ def test_translation_does_not_change_the_measure(dx, dy, shift):
 
     a, b = build(0, 0), build(dx, dy)
     assert b.unsupported_mm == pytest.approx(a.unsupported_mm, abs=0.45)
-    assert b.extruded_path_mm == pytest.approx(a.extruded_path_mm, rel=1e-6)
+    # the G-code writes coordinates to 3 decimals: each of the 21 segments' length moves by up to
+    # ~1.4e-3 mm with the rounding of its ends (dx = 0.0625, shift = 0.0005: 165.002 vs 164.998)
+    assert b.extruded_path_mm == pytest.approx(a.extruded_path_mm, abs=21 * 1.5e-3)
 
 
 def _ledge_file(tmp_path):
