@@ -605,8 +605,9 @@ def _score_layout(k: int):
     fps = [shapely.Polygon(p.footprint) for p in lay.parts]
     # support material and an external slicer's skirt may reach beyond the footprints: grown
     # by the sliced parts (the first layout's, moved with them)
-    fps, _ = _grow_footprints(fps, plate0, _offsets(layouts[0], lay))
-    timings = timings0 if k == 0 else [shifted(t, d) for t, d in zip(timings0, _offsets(layouts[0], lay))]
+    moved = _offsets(layouts[0], lay)
+    fps, _ = _grow_footprints(fps, plate0, moved)
+    timings = timings0 if k == 0 else [shifted(t, d) for t, d in zip(timings0, moved)]
     spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
     try:
         cands, clearance, seq_order, memo = _candidates(timings, z, machine, fps, names, heights, job.plan,
