@@ -91,7 +91,9 @@ def test_the_mesh_is_closed_and_lies_on_the_beads_boundary(n_layers, r0, shrink,
     stacks = [[r.z_top - r.height, r.z_top, r.region.simplify(0.002)] for r in layer_regions(part, quad_segs=4)]
     united = _united_mesh(stacks)
     assert mesh.metadata["as_printed"]["built"] == "stacked"
-    np.testing.assert_allclose([mesh.volume, mesh.area], [united.volume, united.area], rtol=1e-7)
+    # the same surface up to rounding: manifold3d rebuilds the vertices in its own arithmetic
+    # (hypothesis found an area 1.2e-7 off, 8.7e-6 mm2 of 71.19 mm2)
+    np.testing.assert_allclose([mesh.volume, mesh.area], [united.volume, united.area], rtol=1e-6)
     pts, faces = trimesh.sample.sample_surface(mesh, 150, seed=seed)
     nz = mesh.face_normals[faces, 2]
     tol = 0.01   # arcs drawn with 4 segments a quarter, outlines simplified by 0.002 mm
