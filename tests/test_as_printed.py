@@ -46,7 +46,7 @@ def _disc_part(radii, n_sides, w, h, shift=0.0):
         centre = (shift * i, 0.3 * shift * (i % 2))
         paths = []
         k, r = 0, R
-        while r > 0.3 * w:
+        while r > 0.1 * w:      # the last loop within 0.9 w of the centre: the stub covers the rest
             feat = Feature.EXTERNAL_PERIMETER if k == 0 else Feature.PERIMETER
             paths.append(Path.extrusion(_loop(*centre, r, n_sides), z, feature=feat, width_mm=w, height_mm=h,
                                         speed_mm_s=20))
@@ -96,7 +96,10 @@ def test_the_mesh_is_closed_and_lies_on_the_beads_boundary(n_layers, r0, shrink,
     np.testing.assert_allclose([mesh.volume, mesh.area], [united.volume, united.area], rtol=1e-6)
     pts, faces = trimesh.sample.sample_surface(mesh, 150, seed=seed)
     nz = mesh.face_normals[faces, 2]
-    tol = 0.01   # arcs drawn with 4 segments a quarter, outlines simplified by 0.002 mm
+    # arcs drawn with 4 segments a quarter: GEOS rounds a corner's segment count, so one chord
+    # spans up to 1.5 of those 22.5 deg steps (an 11-gon's 32.7 deg corner: one chord, sag
+    # 0.0101 mm at w = 0.5); outlines simplified by 0.002 mm
+    tol = w / 2 * (1 - math.cos(1.5 * math.pi / 16)) + 0.002
     walls = np.abs(nz) < 1e-6
     for p in pts[walls]:
         # a wall stands where the external perimeter's bead ends: w/2 out from its centre line
