@@ -2,15 +2,24 @@
 
 Also the organic test meshes (tests/data/organic). Same settings for both: 2 perimeters,
 3 top / 3 bottom layers, 17 % infill, 0.2 mm layers, 0.4 mm width, automatic support material
-at 45 deg from vertical (PrusaSlicer:
-``--support-material --support-material-auto --support-material-threshold 45``, the rest of its
-support at its own defaults: XY gap 50 % of the external perimeter width, 3 interface layers,
-2.5 mm between the lines; ours at the ``[slicing]`` defaults). ``--ps-same-support`` gives
-PrusaSlicer our support settings too (XY gap 0.6 mm, Z gap 0.2 mm, 2 interface layers, lines 2 mm
-apart, through :func:`hybridfab.additive.prusaslicer.support_options`). Per model:
-support filament (mm of filament under ``;TYPE:Support material*`` in each G-code), extrusion
-resting on nothing (the verifier's overhang check run on both G-code files), total filament and
-slicing time, as ratios against the targets, PASS/FAIL per row:
+at 45 deg from vertical, and one support setting for both slicers:
+
+* default: PrusaSlicer's own support defaults (PrusaSlicer:
+  ``--support-material --support-material-auto --support-material-threshold 45``, the rest at its
+  defaults: XY gap 50 % of the external perimeter width, Z contact distance 0.2 mm, 3 interface
+  layers counting the contact layer, 2.5 mm between the lines), given to ours through the
+  ``[slicing]`` names a user would set: ``support_xy_gap_mm`` = half the external perimeter
+  width (0.2 mm: the external perimeters are ``extrusion_width_mm`` wide),
+  ``support_z_gap_mm = 0.2``, ``support_interface_layers = 3``, ``support_spacing_mm`` = 2.5 mm
+  plus the bead spacing (PrusaSlicer's spacing is the gap between the lines, ours their pitch);
+* ``--ps-same-support``: ours at the ``[slicing]`` defaults (XY gap 0.6 mm, Z gap 0.2 mm,
+  2 interface layers, lines 2 mm apart), given to PrusaSlicer too (through
+  :func:`hybridfab.additive.prusaslicer.support_options`).
+
+Both settings are printed with the report. Per model: support filament (mm of filament under
+``;TYPE:Support material*`` in each G-code), extrusion resting on nothing (the verifier's overhang
+check run on both G-code files), total filament and slicing time, as ratios against the targets,
+PASS/FAIL per row:
 
 * unsupported: ours <= PrusaSlicer's + 10 %  (path length resting on nothing)
 * support filament: ours <= 1.5 x PrusaSlicer's
@@ -20,8 +29,9 @@ slicing time, as ratios against the targets, PASS/FAIL per row:
   wall time on a loaded machine
 
 Also the parser's speed on a synthetic 200k-line file. Without prusa-slicer only our columns
-are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR] [--ps-same-support]`` or
-``python bench/run.py --only slicer``.
+are printed. Run: ``PYTHONPATH=$PWD python bench/bench_slicer.py [OUT_DIR] [--ps-same-support]
+[--only NAME[,NAME...]]`` (``--only``: the models whose file stem is one of the names, e.g.
+``--only B7,pawn``) or ``python bench/run.py --only slicer``.
 """
 
 from __future__ import annotations
@@ -29,7 +39,6 @@ from __future__ import annotations
 import json
 import resource
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -82,7 +91,28 @@ def _judge(row: dict) -> None:
     row["verdict"] = "PASS" if all(ok) else "FAIL"
 
 
-def main(out_dir: Path) -> None:
+def ps_default_support(settings):
+    """``settings`` with PrusaSlicer 2.5's support defaults in our ``[slicing]`` names: XY gap
+    50 % of the external perimeter width (ours is ``extrusion_width_mm``), contact distance 0.2 mm,
+    3 interface layers (PrusaSlicer counts the contact layer among them, as ours does), lines
+    2.5 mm apart (PrusaSlicer's spacing is the gap between the lines: our pitch is that plus the
+    bead spacing)."""
+    import dataclasses
+
+    return dataclasses.replace(settings, support_xy_gap_mm=0.5 * settings.extrusion_width_mm,
+                               support_z_gap_mm=0.2, support_interface_layers=3,
+                               support_spacing_mm=round(2.5 + settings.spacing_mm, 4))
+
+
+def _support_text(s) -> str:
+    return (f"threshold {s.support_threshold_deg:g} deg, XY gap {s.support_xy_gap_mm:g} mm, "
+            f"Z gap {s.support_z_gap_mm:g} mm, {s.support_interface_layers} interface layers, "
+            f"line pitch {s.support_spacing_mm:g} mm (gap {s.support_spacing_mm - s.spacing_mm:.4g} mm)")
+
+
+def main(out_dir: Path, *, ps_same: bool = False, only: list[str] | None = None) -> None:
+    """Run the comparison (``ps_same``: PrusaSlicer given our ``[slicing]`` support defaults;
+    otherwise ours given PrusaSlicer's; ``only``: the model stems to run)."""
     import trimesh
 
     from hybridfab.additive import prusaslicer
@@ -101,6 +131,17 @@ def main(out_dir: Path) -> None:
     ex = machine.extrusion
     settings = SliceSettings(perimeters=2, top_layers=3, bottom_layers=3, infill_density=0.17,
                              layer_height_mm=0.2, first_layer_height_mm=0.2, extrusion_width_mm=0.4)
+    if not ps_same:
+        settings = ps_default_support(settings)
+        mode = ("default: both at PrusaSlicer's support defaults; ours " + _support_text(settings)
+                + "; PrusaSlicer --support-material-auto --support-material-threshold 45, the rest at its "
+                "defaults (XY 50 % of the external perimeter width = "
+                f"{0.5 * settings.extrusion_width_mm:g} mm, contact distance 0.2 mm, 3 interface layers, "
+                "spacing 2.5 mm)")
+    else:
+        mode = ("--ps-same-support: both at our [slicing] support defaults; ours " + _support_text(settings)
+                + "; PrusaSlicer " + " ".join(prusaslicer.support_options(settings)))
+    print(mode, flush=True)
     has_ps = prusaslicer.available()
     if not has_ps:
         print("prusa-slicer not installed: only our columns (apt install prusa-slicer for the comparison)")
@@ -109,6 +150,10 @@ def main(out_dir: Path) -> None:
         models = [p for p in (_model(n) for n in ("tower101.stl", "penholder.stl", "moai.stl")) if p]
     # smooth organic parts (no flat face: solid shells on slopes, internal bridges)
     models += sorted((ROOT / "tests" / "data" / "organic").glob("*.stl"))
+    if only:
+        models = [m for m in models if m.stem in only]
+        if not models:
+            raise SystemExit(f"bench_slicer: no model named {', '.join(only)}")
     rows = []
     for path in models:
         name = path.name
@@ -128,7 +173,7 @@ def main(out_dir: Path) -> None:
                 stl = Path(tmp) / name
                 mesh.export(stl)
                 t, ru = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
-                if not PS_SAME:
+                if not ps_same:
                     g = Path(tmp) / "ps.gcode"
                     subprocess.run([prusaslicer.BINARY, "--export-gcode", "--merge", "--dont-arrange",
                                     *prusaslicer.command_line(settings, machine), "--support-material",
@@ -154,9 +199,10 @@ def main(out_dir: Path) -> None:
         print("note: our slicer wrote no support material on any model (no ;TYPE:Support material "
               "label): until supports land, the support and unsupported rows compare nothing against "
               "PrusaSlicer's supports")
-    (out_dir / "bench_slicer.json").write_text(json.dumps({"targets": TARGETS, "slicing": rows, "parser": parser},
-                                                          indent=1))
-    md = ["| part | faces | support mm ours / PS (ratio, <= 1.5x) | unsupported mm ours / PS (<= PS + 10 %) | "
+    (out_dir / "bench_slicer.json").write_text(json.dumps({"targets": TARGETS, "mode": mode, "slicing": rows,
+                                                           "parser": parser}, indent=1))
+    md = [f"Support settings: {mode}\n\n"
+          "| part | faces | support mm ours / PS (ratio, <= 1.5x) | unsupported mm ours / PS (<= PS + 10 %) | "
           "filament ratio (+-10 %) | time s ours / PS (ratio, <= 3x) | verdict |",
           "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -180,8 +226,14 @@ def main(out_dir: Path) -> None:
     print(text)
 
 
-PS_SAME = "--ps-same-support" in sys.argv
-
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if not a.startswith("--")]
-    main(Path(args[0]) if args else Path("out/bench"))
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", nargs="?", default="out/bench", help="output folder (default out/bench)")
+    ap.add_argument("--ps-same-support", action="store_true",
+                    help="PrusaSlicer given our [slicing] support defaults (default: ours given PrusaSlicer's)")
+    ap.add_argument("--only", help="comma-separated model file stems (e.g. B7,pawn)")
+    a = ap.parse_args()
+    main(Path(a.out), ps_same=a.ps_same_support,
+         only=[n.strip() for n in a.only.split(",") if n.strip()] if a.only else None)
