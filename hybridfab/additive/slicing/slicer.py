@@ -26,7 +26,7 @@ import numpy as np
 
 from hybridfab.additive.slicing.fill import fill_lines, inset, link_lines, loops, polygons, seam_start
 from hybridfab.additive.slicing.sections import layer_heights, sections
-from hybridfab.additive.slicing.support import overhangs, support_areas
+from hybridfab.additive.slicing.support import overhangs, support_areas, support_lines
 from hybridfab.config.slicing import SliceSettings
 from hybridfab.machine import Machine
 from hybridfab.toolpath import Island, Layer, PartToolpath, Path, bead_area_mm2, filament_area_mm2
@@ -349,35 +349,9 @@ def _at(ring: np.ndarray, cum: np.ndarray, d: float) -> np.ndarray:
 
 
 def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False) -> None:
-    """One layer of support: the interface solid (touching lines, as PrusaSlicer's default) and
-    the body as PrusaSlicer's base with a sheath: a loop round each body region (its outline is
-    where line centres may run), then, half a spacing inside it, lines ``support_spacing_mm``
-    apart along X (the same on every layer, so that they stack) across the interface's lines."""
-    # the first layer at 90 % (PrusaSlicer's first-layer density), for the columns to hold on the bed
-    sp = s.spacing_mm
-    for zone, feat, gap, ang in ((body, Feature.SUPPORT, sp / 0.9 if first else s.support_spacing_mm, 0.0),
-                                 (iface, Feature.SUPPORT_INTERFACE, sp, math.pi / 2)):
-        for inner in polygons(zone):
-            if feat is Feature.SUPPORT:
-                for lp in loops(inner):
-                    b.add(seam_start(lp, "nearest", b.pos), feat)
-                inner = _clean(inner.buffer(-0.4 * sp, join_style="mitre", mitre_limit=3.0), 0.5 * sp * sp)
-                if inner.is_empty:
-                    continue
-            for piece in polygons(inner):
-                segs = fill_lines(piece, gap, ang)
-                if not segs:                     # narrower than the spacing across the lines
-                    segs = fill_lines(piece, gap, ang + math.pi / 2)
-                avoid = None
-                if feat is Feature.SUPPORT and not first:
-                    # the body's lines are linked only along the region's edge, over the sheath
-                    # of the layer below: a connector across the inside would rest on nothing
-                    import shapely
-
-                    avoid = piece.buffer(-0.5 * s.extrusion_width_mm)
-                    shapely.prepare(avoid)
-                for pl in link_lines(segs, piece, 2.5 * gap, b.pos, avoid):
-                    b.add(pl, feat)
+    """One layer of support (:func:`~hybridfab.additive.slicing.support.support_lines`)."""
+    for xy, feat in support_lines(body, iface, s, first, b.pos):
+        b.add(xy, feat)
 
 
 def _gap_fill(b: _Builder, s: SliceSettings, poly, shells, h: float) -> None:

@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hybridfab.additive.slicing.fill import fill_lines, polygons
+from hybridfab.additive.slicing.fill import fill_lines, link_lines, loops, polygons, seam_start
 from hybridfab.config.slicing import SliceSettings
+from hybridfab.toolpath.features import Feature
 
 #: how far past h·tan(threshold) a layer must stick out to count as overhanging: below this, the
 #: steps come from the tessellation of a wall at the threshold angle
@@ -361,3 +362,99 @@ def support_reach_points(vertices, faces, s: SliceSettings) -> np.ndarray:
     ang = np.arange(8) * math.pi / 4
     ring = r / math.cos(math.pi / 8) * np.c_[np.cos(ang + math.pi / 8), np.sin(ang + math.pi / 8)]
     return (pts[:, None, :] + ring[None]).reshape(-1, 2)
+
+
+def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None) -> list[tuple]:
+    """One layer of support as (polyline (k, 2), feature) in print order, from ``start`` (the
+    nozzle's XY, or None): the interface solid (touching lines, as PrusaSlicer's default) and
+    the body as PrusaSlicer's base with a sheath: a loop round each body region (its outline is
+    where line centres may run), then, 0.4 spacings inside it, lines ``support_spacing_mm``
+    apart along X (the same on every layer, so that they stack, on the grid lines of
+    :func:`support_areas`' cells) across the interface's lines. The first layer's body is 90 %
+    dense (PrusaSlicer's first-layer density), for the columns to hold on the bed.
+
+    Where a body region borders the interface of its layer, the sheath leaves that edge out and
+    no connector runs along it: the interface there lies over the body of the layer below (the
+    interface under a surface reaches out farther layer by layer), whose lines cross the edge
+    only every ``support_spacing_mm``, so a loop or a connector along it would rest on nothing
+    between them. The body's lines end there, each over the line of the layer below."""
+    import shapely
+
+    out: list[tuple] = []
+    pos = None if start is None else np.asarray(start[:2], float)
+
+    def add(xy, feat):
+        nonlocal pos
+        if len(xy) >= 2:
+            out.append((xy, feat))
+            pos = xy[-1]
+
+    sp, w = s.spacing_mm, s.extrusion_width_mm
+    edge = None
+    if not iface.is_empty and not body.is_empty:
+        edge = iface.buffer(0.05 * w, quad_segs=2)       # the edge the two regions share
+        shapely.prepare(edge)
+    for zone, feat, gap, ang in ((body, Feature.SUPPORT, sp / 0.9 if first else s.support_spacing_mm, 0.0),
+                                 (iface, Feature.SUPPORT_INTERFACE, sp, math.pi / 2)):
+        for inner in polygons(zone):
+            avoid = None
+            if feat is Feature.SUPPORT:
+                for lp in loops(inner):
+                    ring = seam_start(lp, "nearest", pos)
+                    if edge is None or not edge.intersects(shapely.LineString(ring)):
+                        add(ring, feat)
+                        continue
+                    for piece in _runs_outside(ring, edge):
+                        add(piece, feat)
+                inner = _clean(inner.buffer(-0.4 * sp, join_style="mitre", mitre_limit=3.0), 0.5 * sp * sp)
+                if inner.is_empty:
+                    continue
+                if not first:
+                    # the body's lines are linked only along the region's edge, over the sheath
+                    # of the layer below: a connector across the inside, or along the edge with
+                    # the interface, would rest on nothing
+                    avoid = inner.buffer(-0.5 * w)
+                    if edge is not None:
+                        avoid = _union([avoid, iface.buffer(0.4 * sp + 0.5 * w, quad_segs=2)])
+                    shapely.prepare(avoid)
+            for piece in polygons(inner):
+                segs = fill_lines(piece, gap, ang)
+                if not segs:                     # narrower than the spacing across the lines
+                    segs = fill_lines(piece, gap, ang + math.pi / 2)
+                for pl in link_lines(segs, piece, 2.5 * gap, pos, avoid):
+                    add(pl, feat)
+    return out
+
+
+def _runs_outside(ring: np.ndarray, edge) -> list[np.ndarray]:
+    """The runs of the closed polyline ``ring`` outside ``edge`` (a prepared geometry), as open
+    polylines, the run through the ring's start joined to the one before it."""
+    import shapely
+
+    seg = shapely.segmentize(shapely.LineString(ring), 0.1)
+    pts = np.asarray(seg.coords)[:, :2]
+    mid = (pts[1:] + pts[:-1]) / 2
+    keep = ~shapely.contains_xy(edge, mid[:, 0], mid[:, 1])
+    if keep.all():
+        return [ring]
+    # start at a dropped segment, so that no kept run wraps round the ring's end
+    k = int(np.flatnonzero(~keep)[0])
+    keep = np.roll(keep, -k)
+    pts = np.vstack([np.roll(pts[:-1], -k, axis=0), np.roll(pts[:-1], -k, axis=0)[:1]])
+    out, run = [], None
+    for i, ok in enumerate(keep):
+        if ok:
+            run = [pts[i]] if run is None else run
+            run.append(pts[i + 1])
+        elif run is not None:
+            out.append(np.array(run))
+            run = None
+    if run is not None:
+        out.append(np.array(run))
+    return [np.asarray(shapely.simplify(shapely.LineString(r), 1e-4).coords) for r in out]
+
+
+def _clean(g, min_area: float):
+    import shapely
+
+    return shapely.MultiPolygon([p for p in polygons(g) if p.area >= min_area])
