@@ -33,12 +33,18 @@ def mushroom(stem=4.0, cap=14.0, h=4.0, t=1.6, dx=0.0, dy=0.0):
                                      block(cap, cap, h, h + t, (C[0] + dx, C[1] + dy))])
 
 
-def grid_cover(poly, pitch):
-    """The cells of the plate's grid of ``pitch`` (through the origin) that ``poly`` overlaps."""
+def centre(mesh):
+    """The XY centre of a mesh's bounding box: a node of its support's grid."""
+    return tuple((mesh.bounds[0][:2] + mesh.bounds[1][:2]) / 2)
+
+
+def grid_cover(poly, pitch, origin):
+    """The cells of the grid of ``pitch`` through ``origin`` that ``poly`` overlaps."""
     x0, y0, x1, y1 = poly.bounds
-    cells = [shapely.box(i * pitch, j * pitch, (i + 1) * pitch, (j + 1) * pitch)
-             for i in range(int(np.floor(x0 / pitch)), int(np.floor(x1 / pitch)) + 1)
-             for j in range(int(np.floor(y0 / pitch)), int(np.floor(y1 / pitch)) + 1)]
+    ox, oy = origin
+    cells = [shapely.box(ox + i * pitch, oy + j * pitch, ox + (i + 1) * pitch, oy + (j + 1) * pitch)
+             for i in range(int(np.floor((x0 - ox) / pitch)), int(np.floor((x1 - ox) / pitch)) + 1)
+             for j in range(int(np.floor((y0 - oy) / pitch)), int(np.floor((y1 - oy) / pitch)) + 1)]
     return shapely.unary_union([c for c in cells if c.intersection(poly).area > 1e-6])
 
 
@@ -78,7 +84,7 @@ def test_support_keeps_the_xy_gap_and_stays_in_the_footprint(capped):
     s = SliceSettings()
     stem = shapely.box(C[0] - 2, C[1] - 2, C[0] + 2, C[1] + 2)
     cap = shapely.box(C[0] - 7, C[1] - 7, C[0] + 7, C[1] + 7)
-    cover = grid_cover(cap, s.support_spacing_mm).buffer(s.extrusion_width_mm / 2 + 1e-4, join_style="mitre")
+    cover = grid_cover(cap, s.support_spacing_mm, C).buffer(s.extrusion_width_mm / 2 + 1e-4, join_style="mitre")
     for lay, p in paths_of(capped, SUPPORT):
         pts = shapely.points(p.xyz[:, :2])
         assert shapely.distance(stem, pts).min() >= s.support_xy_gap_mm + s.extrusion_width_mm / 2 - 1e-6
@@ -235,7 +241,8 @@ def test_labels_are_prusaslicers_and_support_is_in_the_parts_label_block(capped)
        gap=st.sampled_from([0.3, 0.6, 1.0]))
 def test_xy_gap_holds_for_any_mushroom(stem, cap, dx, dy, gap):
     s = SliceSettings(support_xy_gap_mm=gap)
-    part = slice_mesh(mushroom(stem, cap, 2.0, 0.8, dx, dy), s, MACHINE, name="m")
+    mesh = mushroom(stem, cap, 2.0, 0.8, dx, dy)
+    part = slice_mesh(mesh, s, MACHINE, name="m")
     sup = paths_of(part, SUPPORT)
     assert sup
     body = shapely.box(C[0] - stem / 2, C[1] - stem / 2, C[0] + stem / 2, C[1] + stem / 2)
@@ -244,7 +251,7 @@ def test_xy_gap_holds_for_any_mushroom(stem, cap, dx, dy, gap):
         pts = shapely.points(p.xyz[:, :2])
         assert shapely.distance(body, pts).min() >= gap + s.extrusion_width_mm / 2 - 1e-3
         if lay.index > 0:
-            cover = grid_cover(top, s.support_spacing_mm).buffer(s.extrusion_width_mm / 2 + 1e-3, join_style="mitre")
+            cover = grid_cover(top, s.support_spacing_mm, centre(mesh)).buffer(s.extrusion_width_mm / 2 + 1e-3, join_style="mitre")
             assert shapely.contains(cover, pts).all()
 
 
@@ -269,16 +276,40 @@ def _support_points(part, index=None):
 
 
 def test_support_fills_whole_grid_cells_beyond_the_overhang():
-    # a cap off the grid by half a millimetre: its support is stretched to the cells it touches,
-    # out past the cap's outline (PrusaSlicer's grid-style support), and the footprint grows with it
+    # the grid runs through the part's centre: a 14 mm cap (edges 7 mm from it) is off the 2 mm
+    # grid by a millimetre, so its support is stretched to the cells it touches, out past the
+    # cap's outline (PrusaSlicer's grid-style support), and the footprint grows with it
     s = SliceSettings(support_base_expansion_mm=0.0)
-    part = slice_mesh(mushroom(dx=0.5, dy=0.5), s, MACHINE, name="m")
-    cap = shapely.box(C[0] + 0.5 - 7, C[1] + 0.5 - 7, C[0] + 0.5 + 7, C[1] + 0.5 + 7)
+    part = slice_mesh(mushroom(), s, MACHINE, name="m")
     pts = _support_points(part, 10)
-    assert pts[:, 0].max() > cap.bounds[2] + 1.0 and pts[:, 1].max() > cap.bounds[3] + 1.0
+    assert pts[:, 0].max() > C[0] + 7 + 0.5 and pts[:, 1].max() > C[1] + 7 + 0.5
     assert part.footprint().buffer(1e-4).contains(shapely.MultiPoint(_support_points(part)))
-    snug = slice_mesh(mushroom(), s, MACHINE, name="m")        # on the grid: nothing sticks out
-    assert _support_points(snug, 10)[:, 0].max() <= C[0] + 7 + s.extrusion_width_mm / 2 + 1e-6
+    snug = slice_mesh(mushroom(cap=16.0), s, MACHINE, name="m")        # on the grid: nothing sticks out
+    assert _support_points(snug, 10)[:, 0].max() <= C[0] + 8 + s.extrusion_width_mm / 2 + 1e-6
+
+
+def test_the_support_moves_with_the_part():
+    # the grid is the part's own (through its centre): wherever the layout puts the part, its
+    # support is the same, moved with it (a grid fixed on the plate would stretch it differently)
+    s = SliceSettings()
+    mesh = mushroom(3.0, 8.0, 2.0, 0.8)
+    here = slice_mesh(mesh, s, MACHINE, name="m")
+    moved = mesh.copy()
+    moved.apply_translation((0.7, 1.3, 0.0))
+    there = slice_mesh(moved, s, MACHINE, name="m")
+    layers = 0
+    for la, lb in zip(here.layers, there.layers):
+        pa = [p for p in la.paths() if p.feature in SUPPORT]
+        pb = [p for p in lb.paths() if p.feature in SUPPORT]
+        assert sum(p.length_mm for p in pa) == pytest.approx(sum(p.length_mm for p in pb), rel=0.005)
+        if pa:
+            layers += 1
+            ga = shapely.affinity.translate(shapely.MultiLineString([p.xyz[:, :2] for p in pa]), 0.7, 1.3)
+            gb = shapely.MultiLineString([p.xyz[:, :2] for p in pb])
+            # within half a bead spacing: a line of the interface more or less where the region's
+            # edge falls on one, the base flange's rounded outline
+            assert shapely.hausdorff_distance(ga, gb, densify=0.1) < 0.5 * s.extrusion_width_mm
+    assert layers >= 5
 
 
 def test_the_first_support_layer_is_a_flange_on_the_bed():

@@ -167,7 +167,9 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     same = [_same(regions[j], regions[j + 1]) for j in range(n - 1)]
     cache: dict = {}
     oh = overhangs(regions, hs, s, same)
-    supports = support_areas(regions, oh.contact, s)
+    # the support's grid through the part's centre (PrusaSlicer slices an object about its centre)
+    grid_origin = tuple(float(v) for v in (mesh.bounds[0][:2] + mesh.bounds[1][:2]) / 2)
+    supports = support_areas(regions, oh.contact, s, grid_origin)
     part = PartToolpath(name=name, layers=[], warnings=list(warnings))
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
@@ -211,7 +213,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         body, iface = supports[i]
         if not (body.is_empty and iface.is_empty):
             b = _Builder(s, machine, z, h, first, pos)
-            _support(b, s, body, iface, first)
+            _support(b, s, body, iface, first, grid_origin)
             if b.paths:
                 islands.append(Island(b.paths, outline=_union([body, iface])))
                 pos = b.pos
@@ -348,9 +350,9 @@ def _at(ring: np.ndarray, cum: np.ndarray, d: float) -> np.ndarray:
     return ring[k] + (ring[k + 1] - ring[k]) * min(max(t, 0.0), 1.0)
 
 
-def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False) -> None:
+def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False, origin=(0.0, 0.0)) -> None:
     """One layer of support (:func:`~hybridfab.additive.slicing.support.support_lines`)."""
-    for xy, feat in support_lines(body, iface, s, first, b.pos):
+    for xy, feat in support_lines(body, iface, s, first, b.pos, origin):
         b.add(xy, feat)
 
 

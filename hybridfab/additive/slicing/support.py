@@ -158,8 +158,8 @@ def _solid(g, min_area: float):
     return shapely.MultiPolygon(out)
 
 
-def _cells(g, pitch: float):
-    """The cells of the plate's fixed square grid (``pitch`` apart, through the origin) that
+def _cells(g, pitch: float, origin=(0.0, 0.0)):
+    """The cells of the part's fixed square grid (``pitch`` apart, through ``origin``) that
     ``g`` touches, as one geometry (PrusaSlicer's grid-style support stretches every support
     island to whole cells of its pattern's grid)."""
     import shapely
@@ -167,10 +167,11 @@ def _cells(g, pitch: float):
     if g.is_empty:
         return _empty()
     x0, y0, x1, y1 = g.bounds
-    i = np.arange(math.floor(x0 / pitch), math.floor(x1 / pitch) + 1)
-    j = np.arange(math.floor(y0 / pitch), math.floor(y1 / pitch) + 1)
+    ox, oy = origin
+    i = np.arange(math.floor((x0 - ox) / pitch), math.floor((x1 - ox) / pitch) + 1)
+    j = np.arange(math.floor((y0 - oy) / pitch), math.floor((y1 - oy) / pitch) + 1)
     ii, jj = (a.ravel() for a in np.meshgrid(i, j))
-    boxes = shapely.box(ii * pitch, jj * pitch, (ii + 1) * pitch, (jj + 1) * pitch)
+    boxes = shapely.box(ox + ii * pitch, oy + jj * pitch, ox + (ii + 1) * pitch, oy + (jj + 1) * pitch)
     # a cell the geometry only touches (a shared edge, a cell filled before) is not hit
     core = g.buffer(-1e-4, quad_segs=1)
     if core.is_empty:
@@ -182,7 +183,7 @@ def _cells(g, pitch: float):
     return shapely.coverage_union_all(hit)
 
 
-def _gridded(g, trim, pitch: float):
+def _gridded(g, trim, pitch: float, origin=(0.0, 0.0)):
     """``g`` stretched to the grid cells it touches, minus ``trim`` (the part, with its gap), and
     only the pieces that hold some of ``g`` (a cell cut in two by a wall keeps the side with the
     overhang)."""
@@ -190,7 +191,7 @@ def _gridded(g, trim, pitch: float):
 
     if g.is_empty:
         return _empty()
-    cells = _cells(g, pitch)
+    cells = _cells(g, pitch, origin)
     if trim is not None and not trim.is_empty and trim.intersects(cells):
         cells = cells.difference(trim)
     pieces = [p for p in polygons(cells)]
@@ -202,7 +203,7 @@ def _gridded(g, trim, pitch: float):
     return _union(pieces)
 
 
-def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
+def support_areas(regions, contact, s: SliceSettings, origin=(0.0, 0.0)) -> list[tuple]:
     """Per layer (body, interface) support regions (shapely geometries, possibly empty), kept
     ``support_xy_gap_mm`` plus half an extrusion width away from the part: the regions where
     support lines may run (their centres).
@@ -215,6 +216,10 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
     interface: the layers within ``support_interface_layers`` under a *dense* contact -- where
     the surface overhangs the layer below by more than 0.6 extrusion widths (a slope just past
     the threshold rests on its own perimeters and gets sparse support only).
+
+    ``origin``: a node of the grid, the part's own (the centre of its bounding box, as
+    PrusaSlicer, which slices an object about its centre), so that the support moves with the part
+    wherever the layout puts it; :func:`support_lines` draws the body's lines on the same grid.
     """
     import shapely
 
@@ -240,13 +245,13 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
         # the contact stretched to the grid, minus the layer below grown by the overhang step
         # (or the XY gap, the smaller): PrusaSlicer's "slices margin"
         trim = below.buffer(min(s.layer_height_mm * tan, s.support_xy_gap_mm), quad_segs=2)
-        g = _gridded(c.difference(trim), trim, pitch)
+        g = _gridded(c.difference(trim), trim, pitch, origin)
         g = _union([g, c])                  # the overhang itself, snug to the part
         tops[j].append(g)
         d = c.difference(below.buffer(0.6 * w, quad_segs=8))
         d = _union([p for p in polygons(d) if p.area >= 0.1 * w * w])   # not the buffer's chords
         if not d.is_empty:
-            dense[j].append(_gridded(d, trim, pitch).intersection(g))
+            dense[j].append(_gridded(d, trim, pitch, origin).intersection(g))
     tops = [_union(t) for t in tops]
     dense = [_union(t) for t in dense]
     sup = [_empty() for _ in range(n)]
@@ -260,7 +265,7 @@ def support_areas(regions, contact, s: SliceSettings) -> list[tuple]:
         r = regions[j]
         if not r.is_empty and r.intersects(carried):
             carried = carried.difference(r)          # the column stops on the part
-            carried = _gridded(carried, r, pitch)    # and widens back round it, cell by cell
+            carried = _gridded(carried, r, pitch, origin)    # and widens back round it, cell by cell
         carried = _solid(carried, 0.25 * w * w)      # slivers between the unions' outlines
         if shapely.get_num_coordinates(carried) > 4000:
             # the union of many outlines grows; simplifying cuts corners inwards, so seldom
@@ -364,7 +369,8 @@ def support_reach_points(vertices, faces, s: SliceSettings) -> np.ndarray:
     return (pts[:, None, :] + ring[None]).reshape(-1, 2)
 
 
-def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None) -> list[tuple]:
+def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None,
+                  origin=(0.0, 0.0)) -> list[tuple]:
     """One layer of support as (polyline (k, 2), feature) in print order, from ``start`` (the
     nozzle's XY, or None): the interface solid (touching lines, as PrusaSlicer's default) and
     the body as PrusaSlicer's base with a sheath: a loop round each body region (its outline is
@@ -377,7 +383,9 @@ def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None
     no connector runs along it: the interface there lies over the body of the layer below (the
     interface under a surface reaches out farther layer by layer), whose lines cross the edge
     only every ``support_spacing_mm``, so a loop or a connector along it would rest on nothing
-    between them. The body's lines end there, each over the line of the layer below."""
+    between them. The body's lines end there, each over the line of the layer below.
+
+    ``origin``: the node of :func:`support_areas`' grid (the body's lines run along its lines)."""
     import shapely
 
     out: list[tuple] = []
@@ -418,12 +426,17 @@ def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None
                         avoid = _union([avoid, iface.buffer(0.4 * sp + 0.5 * w, quad_segs=2)])
                     shapely.prepare(avoid)
             for piece in polygons(inner):
-                segs = fill_lines(piece, gap, ang)
+                segs = fill_lines(piece, gap, ang, phase_mm=_phase(origin, ang, gap))
                 if not segs:                     # narrower than the spacing across the lines
-                    segs = fill_lines(piece, gap, ang + math.pi / 2)
+                    segs = fill_lines(piece, gap, ang + math.pi / 2, phase_mm=_phase(origin, ang + math.pi / 2, gap))
                 for pl in link_lines(segs, piece, 2.5 * gap, pos, avoid):
                     add(pl, feat)
     return out
+
+
+def _phase(origin, angle: float, gap: float) -> float:
+    """The phase of :func:`fill_lines`' lines at ``angle`` that puts one through ``origin``."""
+    return (-math.sin(angle) * origin[0] + math.cos(angle) * origin[1]) % gap
 
 
 def _runs_outside(ring: np.ndarray, edge) -> list[np.ndarray]:
