@@ -50,3 +50,22 @@ def test_targets_pass_and_fail(bench, change, failing):
     flags = {k: row[k] for k in ("unsupported_ok", "support_ok", "filament_ok", "time_ok")}
     assert row["verdict"] == ("PASS" if failing is None else "FAIL")
     assert [k for k, v in flags.items() if not v] == ([] if failing is None else [failing])
+
+
+def test_the_default_comparison_gives_ours_prusaslicers_support_defaults(bench):
+    from hybridfab.additive import prusaslicer
+    from hybridfab.config.slicing import SliceSettings
+
+    base = SliceSettings(extrusion_width_mm=0.4, layer_height_mm=0.2)
+    ps = bench.ps_default_support(base)
+    # XY 50 % of the external perimeter (our extrusion width), 3 interface layers, 2.5 mm between lines
+    assert (ps.support_xy_gap_mm, ps.support_z_gap_mm, ps.support_interface_layers) == (0.2, 0.2, 3)
+    assert ps.support_spacing_mm - ps.spacing_mm == pytest.approx(2.5, abs=1e-4)
+    # the same names PrusaSlicer is given in --ps-same-support: the translation round-trips
+    opts = prusaslicer.support_options(ps)
+    assert opts[opts.index("--support-material-spacing") + 1] == "2.5"
+    assert opts[opts.index("--support-material-xy-spacing") + 1] == "0.2"
+    assert opts[opts.index("--support-material-interface-layers") + 1] == "3"
+    # our [slicing] defaults stay as they are
+    d = SliceSettings()
+    assert (d.support_xy_gap_mm, d.support_spacing_mm, d.support_interface_layers) == (0.6, 2.0, 2)

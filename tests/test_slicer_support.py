@@ -415,3 +415,53 @@ def test_the_footprint_holds_the_support_it_will_get():
     # no overhang (a plain block) or no support: nothing to hold
     assert len(support_reach_points(block(6, 6, 0, 4).vertices, block(6, 6, 0, 4).faces, s)) == 0
     assert len(support_reach_points(m.vertices, m.faces, SliceSettings(support="none"))) == 0
+
+
+def test_prusaslicers_support_settings_are_kept():
+    # PrusaSlicer's defaults through our names: 3 interface layers, lines 2.5 mm apart (pitch 2.857),
+    # XY gap 0.2 mm: the top three support layers are interface, the body's lines are one pitch
+    # apart on the grid through the part's centre, and every bead keeps the gap from the stem
+    s = SliceSettings(support_interface_layers=3, support_spacing_mm=2.5 + SliceSettings().spacing_mm,
+                      support_xy_gap_mm=0.2, support_base_expansion_mm=0.0)
+    mesh = mushroom(3.0, 10.0, 2.4, 0.8)
+    part = slice_mesh(mesh, s, MACHINE, name="m")
+    sup = paths_of(part, SUPPORT)
+    by_z: dict = {}
+    for lay, p in sup:
+        by_z.setdefault(lay.index, set()).add(p.feature)
+    top = sorted(by_z)[-3:]
+    assert all(by_z[i] == {Feature.SUPPORT_INTERFACE} for i in top)
+    assert Feature.SUPPORT in by_z[top[0] - 1]
+    stem = shapely.box(C[0] - 1.5, C[1] - 1.5, C[0] + 1.5, C[1] + 1.5)
+    for _, p in sup:
+        assert shapely.distance(stem, shapely.points(p.xyz[:, :2])).min() >= 0.2 + s.extrusion_width_mm / 2 - 1e-6
+    # the body's lines along X (not the sheath): at y = centre + k pitch
+    lines = [p for lay, p in sup if p.feature is Feature.SUPPORT and 0 < lay.index < top[0]
+             and len(p.xyz) == 2 and abs(p.xyz[0, 1] - p.xyz[1, 1]) < 1e-9]
+    assert lines
+    k = (np.array([p.xyz[0, 1] for p in lines]) - centre(mesh)[1]) / s.support_spacing_mm
+    assert np.abs(k - np.round(k)).max() < 1e-6
+
+
+def test_the_sheath_leaves_out_the_edge_shared_with_the_interface():
+    # one layer's body next to its interface: no sheath or connector runs along the shared
+    # edge (it would rest between the lines of the body below), the rest of the outline is sheathed
+    from hybridfab.additive.slicing.support import support_lines
+
+    s = SliceSettings()
+    body, iface = shapely.box(100, 100, 110, 108), shapely.box(110, 100, 114, 108)
+    out = support_lines(shapely.MultiPolygon([body]), shapely.MultiPolygon([iface]), s, origin=(100.0, 100.0))
+    feats = {f for _, f in out}
+    assert feats == {Feature.SUPPORT, Feature.SUPPORT_INTERFACE}
+    edge = shapely.LineString([(110, 100.3), (110, 107.7)])
+    far = shapely.LineString([(100, 100.3), (100, 107.7)])
+    body_lines = shapely.MultiLineString([xy for xy, f in out if f is Feature.SUPPORT])
+    assert body_lines.intersection(edge.buffer(0.05)).length < 0.2        # crossed at most
+    assert body_lines.intersection(far.buffer(0.05)).length > 7.0         # sheathed along
+    # the interface's lines still fill the interface up to the edge
+    iface_lines = shapely.MultiLineString([xy for xy, f in out if f is Feature.SUPPORT_INTERFACE])
+    assert iface_lines.length > 0.8 * iface.area / s.spacing_mm
+    # without an interface the whole outline is a closed loop
+    alone = support_lines(shapely.MultiPolygon([body]), shapely.MultiPolygon(), s, origin=(100.0, 100.0))
+    rings = [xy for xy, f in alone if np.allclose(xy[0], xy[-1]) and len(xy) >= 4]
+    assert rings and shapely.Polygon(rings[0]).area == pytest.approx(80.0, abs=1e-6)
