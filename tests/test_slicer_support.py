@@ -331,6 +331,10 @@ def test_the_support_body_has_a_sheath(capped):
     ring = max((shapely.Polygon(p.xyz[:, :2]) for p in closed), key=lambda g: g.area)
     lines = [p for p in body if not any(p is c for c in closed)]
     assert lines and all(ring.buffer(1e-3).contains(shapely.LineString(p.xyz[:, :2])) for p in lines)
+    # no line doubles the sheath (one on a cell's edge would run half a width from it)
+    w = SliceSettings().extrusion_width_mm
+    inside = shapely.MultiLineString([p.xyz[:, :2] for p in lines])
+    assert shapely.distance(ring.exterior, inside) > 0.5 * w + 1e-3
 
 
 def test_a_slope_just_past_the_threshold_gets_no_interface():

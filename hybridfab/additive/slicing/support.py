@@ -374,9 +374,9 @@ def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None
     """One layer of support as (polyline (k, 2), feature) in print order, from ``start`` (the
     nozzle's XY, or None): the interface solid (touching lines, as PrusaSlicer's default) and
     the body as PrusaSlicer's base with a sheath: a loop round each body region (its outline is
-    where line centres may run), then, 0.4 spacings inside it, lines ``support_spacing_mm``
-    apart along X (the same on every layer, so that they stack, on the grid lines of
-    :func:`support_areas`' cells) across the interface's lines. The first layer's body is 90 %
+    where line centres may run), then, more than half a width inside it (no line doubles the
+    sheath), lines ``support_spacing_mm`` apart along X (the same on every layer, so that they
+    stack, on the grid lines of :func:`support_areas`' cells) across the interface's lines. The first layer's body is 90 %
     dense (PrusaSlicer's first-layer density), for the columns to hold on the bed.
 
     Where a body region borders the interface of its layer, the sheath leaves that edge out and
@@ -398,6 +398,7 @@ def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None
             pos = xy[-1]
 
     sp, w = s.spacing_mm, s.extrusion_width_mm
+    inset = 0.5 * w + 0.1 * sp           # from the sheath to where the body's lines may run
     edge = None
     if not iface.is_empty and not body.is_empty:
         edge = iface.buffer(0.05 * w, quad_segs=2)       # the edge the two regions share
@@ -414,7 +415,10 @@ def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None
                         continue
                     for piece in _runs_outside(ring, edge):
                         add(piece, feat)
-                inner = _clean(inner.buffer(-0.4 * sp, join_style="mitre", mitre_limit=3.0), 0.5 * sp * sp)
+                # the lines run inside the sheath, not along it: the region is the cells grown by
+                # half a width, so a line on a cell's edge would lie half a width from the sheath
+                # (PrusaSlicer's sheath lies on the cells' edges, its lines on the grid lines inside)
+                inner = _clean(inner.buffer(-inset, join_style="mitre", mitre_limit=3.0), 0.5 * sp * sp)
                 if inner.is_empty:
                     continue
                 if not first:
@@ -423,11 +427,14 @@ def support_lines(body, iface, s: SliceSettings, first: bool = False, start=None
                     # the interface, would rest on nothing
                     avoid = inner.buffer(-0.5 * w)
                     if edge is not None:
-                        avoid = _union([avoid, iface.buffer(0.4 * sp + 0.5 * w, quad_segs=2)])
+                        avoid = _union([avoid, iface.buffer(inset + 0.5 * w, quad_segs=2)])
                     shapely.prepare(avoid)
             for piece in polygons(inner):
                 segs = fill_lines(piece, gap, ang, phase_mm=_phase(origin, ang, gap))
-                if not segs:                     # narrower than the spacing across the lines
+                if not segs and feat is Feature.SUPPORT_INTERFACE:
+                    # narrower than the spacing across the lines (a body region no grid line
+                    # crosses is its sheath alone, as PrusaSlicer's one-cell columns: lines across
+                    # it would rest on the lines below only where they cross)
                     segs = fill_lines(piece, gap, ang + math.pi / 2, phase_mm=_phase(origin, ang + math.pi / 2, gap))
                 for pl in link_lines(segs, piece, 2.5 * gap, pos, avoid):
                     add(pl, feat)
