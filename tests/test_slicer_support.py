@@ -469,3 +469,19 @@ def test_the_sheath_leaves_out_the_edge_shared_with_the_interface():
     alone = support_lines(shapely.MultiPolygon([body]), shapely.MultiPolygon(), s, origin=(100.0, 100.0))
     rings = [xy for xy, f in alone if np.allclose(xy[0], xy[-1]) and len(xy) >= 4]
     assert rings and shapely.Polygon(rings[0]).area == pytest.approx(80.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("slope, supported", [(45.0, True), (42.0, False)])
+def test_the_threshold_is_inclusive_as_prusaslicers(slope, supported):
+    # an upside-down cone at the threshold itself gets support (PrusaSlicer's threshold is
+    # inclusive by a degree), one 3 degrees steeper does not
+    import math
+
+    h = 3.0
+    cone = trimesh.creation.cone(radius=h * math.tan(math.radians(slope)), height=h, sections=96)
+    cone.apply_transform(trimesh.transformations.rotation_matrix(math.pi, (1, 0, 0)))
+    cone.apply_translation((C[0], C[1], h))
+    cone = cone.slice_plane((0, 0, 0.6), (0, 0, 1), cap=True)
+    cone.apply_translation((0, 0, -0.6))
+    part = slice_mesh(cone, SliceSettings(), MACHINE, name="c")
+    assert bool(paths_of(part, SUPPORT)) == supported

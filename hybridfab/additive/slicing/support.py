@@ -1,7 +1,8 @@
 """Overhangs, bridges and support material for the built-in slicer.
 
 Overhang of layer i: where its section sticks out of the section of layer i − 1 by more than
-h·tan(threshold) (threshold measured from the vertical), the whole step counted (the wall
+h·tan(threshold − 1°) (threshold measured from the vertical; inclusive by a degree, as
+PrusaSlicer's), the whole step counted (the wall
 between the two outlines), so that the contact areas of a slope just past the threshold join
 from layer to layer into one surface. Each overhang piece is either a
 *bridge* -- fill lines in some direction start and end over the layer below (anchored on both
@@ -28,9 +29,10 @@ from hybridfab.additive.slicing.fill import fill_lines, link_lines, loops, polyg
 from hybridfab.config.slicing import SliceSettings
 from hybridfab.toolpath.features import Feature
 
-#: how far past h·tan(threshold) a layer must stick out to count as overhanging: below this, the
-#: steps come from the tessellation of a wall at the threshold angle
-_EPS_MM = 0.01
+#: the overhang is measured against the threshold less this: PrusaSlicer makes its threshold
+#: inclusive by a degree, so that a slope at the threshold itself (and the steps of its
+#: tessellation, a little past it on some layers) is supported as a whole
+_INCLUSIVE_DEG = 1.0
 
 
 def _empty():
@@ -64,6 +66,7 @@ def overhangs(regions, hs, s: SliceSettings, same) -> Overhangs:
     out = Overhangs([_empty() for _ in range(n)], [[] for _ in range(n)])
     w = s.extrusion_width_mm
     tan = math.tan(math.radians(s.support_threshold_deg))
+    tan_over = math.tan(math.radians(max(0.0, s.support_threshold_deg - _INCLUSIVE_DEG)))
     for i in range(1, n):
         r, below = regions[i], regions[i - 1]
         if r.is_empty or same[i - 1]:
@@ -75,8 +78,8 @@ def overhangs(regions, hs, s: SliceSettings, same) -> Overhangs:
             if raw.is_empty or raw.area < 0.01 * w * w:
                 continue
             # a wall steeper than the threshold leaves a strip of raw within h·tan of below;
-            # a little more than that marks a step past the threshold, which then counts whole
-            d = hs[i] * tan + _EPS_MM
+            # more than that marks a step at or past the threshold, which then counts whole
+            d = hs[i] * tan_over
             over = raw.difference(below.buffer(d, quad_segs=2))
             if over.is_empty or over.area < 0.01 * w * w:
                 continue
