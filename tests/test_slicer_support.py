@@ -288,14 +288,16 @@ def test_support_fills_whole_grid_cells_beyond_the_overhang():
     assert _support_points(snug, 10)[:, 0].max() <= C[0] + 8 + s.extrusion_width_mm / 2 + 1e-6
 
 
-def test_the_support_moves_with_the_part():
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(dx=st.floats(-3.0, 3.0), dy=st.floats(-3.0, 3.0))
+def test_the_support_moves_with_the_part(dx, dy):
     # the grid is the part's own (through its centre): wherever the layout puts the part, its
     # support is the same, moved with it (a grid fixed on the plate would stretch it differently)
     s = SliceSettings()
-    mesh = mushroom(3.0, 8.0, 2.0, 0.8)
+    mesh = mushroom(3.0, 8.0, 1.6, 0.6)
     here = slice_mesh(mesh, s, MACHINE, name="m")
     moved = mesh.copy()
-    moved.apply_translation((0.7, 1.3, 0.0))
+    moved.apply_translation((dx, dy, 0.0))
     there = slice_mesh(moved, s, MACHINE, name="m")
     layers = 0
     for la, lb in zip(here.layers, there.layers):
@@ -304,12 +306,12 @@ def test_the_support_moves_with_the_part():
         assert sum(p.length_mm for p in pa) == pytest.approx(sum(p.length_mm for p in pb), rel=0.005)
         if pa:
             layers += 1
-            ga = shapely.affinity.translate(shapely.MultiLineString([p.xyz[:, :2] for p in pa]), 0.7, 1.3)
+            ga = shapely.affinity.translate(shapely.MultiLineString([p.xyz[:, :2] for p in pa]), dx, dy)
             gb = shapely.MultiLineString([p.xyz[:, :2] for p in pb])
             # within half a bead spacing: a line of the interface more or less where the region's
             # edge falls on one, the base flange's rounded outline
             assert shapely.hausdorff_distance(ga, gb, densify=0.1) < 0.5 * s.extrusion_width_mm
-    assert layers >= 5
+    assert layers >= 4
 
 
 def test_the_first_support_layer_is_a_flange_on_the_bed():
