@@ -1,6 +1,7 @@
 """Slicer benchmark: ours versus PrusaSlicer on every shipped model (/work/shared/data/models).
 
-Also the organic test meshes (tests/data/organic). Same settings for both: 2 perimeters,
+Also the organic test meshes (tests/data/organic) and, where prusa-slicer is installed, its own
+sample scan (``BUNNY``, a decimated Stanford bunny) scaled to 50 mm. Same settings for both: 2 perimeters,
 3 top / 3 bottom layers, 17 % infill, 0.2 mm layers, 0.4 mm width, automatic support material
 at 45 deg from vertical, and one support setting for both slicers:
 
@@ -47,6 +48,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path("/work/shared/data/models")
+#: PrusaSlicer's sample shapes ship a decimated scan of the Stanford bunny (108 mm, 292 faces)
+BUNNY = Path("/usr/share/PrusaSlicer/shapes/bunny.stl")
+SCALED = {BUNNY: 50.0}           # largest extent, mm
 
 
 def _model(name: str) -> Path | None:
@@ -150,6 +154,8 @@ def main(out_dir: Path, *, ps_same: bool = False, only: list[str] | None = None)
         models = [p for p in (_model(n) for n in ("tower101.stl", "penholder.stl", "moai.stl")) if p]
     # smooth organic parts (no flat face: solid shells on slopes, internal bridges)
     models += sorted((ROOT / "tests" / "data" / "organic").glob("*.stl"))
+    if BUNNY.is_file():
+        models.append(BUNNY)
     if only:
         models = [m for m in models if m.stem in only]
         if not models:
@@ -157,7 +163,11 @@ def main(out_dir: Path, *, ps_same: bool = False, only: list[str] | None = None)
     rows = []
     for path in models:
         name = path.name
-        mesh = place_centred(trimesh.load(path), machine)
+        raw = trimesh.load(path)
+        if path in SCALED:
+            raw.apply_scale(SCALED[path] / max(raw.extents))
+            name = f"{path.name} ({SCALED[path]:g} mm)"
+        mesh = place_centred(raw, machine)
         t, c = time.perf_counter(), time.process_time()
         part = slice_mesh(mesh, settings, machine, name=path.stem)
         ours_s, ours_cpu = time.perf_counter() - t, time.process_time() - c
@@ -170,7 +180,7 @@ def main(out_dir: Path, *, ps_same: bool = False, only: list[str] | None = None)
                "ours_unsupported_mm": round(oh.unsupported_mm, 1)}
         if has_ps:
             with tempfile.TemporaryDirectory() as tmp:
-                stl = Path(tmp) / name
+                stl = Path(tmp) / path.name
                 mesh.export(stl)
                 t, ru = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
                 if not ps_same:
