@@ -454,8 +454,7 @@ def _runs_outside(ring: np.ndarray, edge) -> list[np.ndarray]:
     polylines, the run through the ring's start joined to the one before it."""
     import shapely
 
-    seg = shapely.segmentize(shapely.LineString(ring), 0.1)
-    pts = np.asarray(seg.coords)[:, :2]
+    pts = np.asarray(shapely.segmentize(shapely.LineString(ring), 0.1).coords)[:, :2]
     mid = (pts[1:] + pts[:-1]) / 2
     keep = ~shapely.contains_xy(edge, mid[:, 0], mid[:, 1])
     if keep.all():
@@ -463,18 +462,14 @@ def _runs_outside(ring: np.ndarray, edge) -> list[np.ndarray]:
     # start at a dropped segment, so that no kept run wraps round the ring's end
     k = int(np.flatnonzero(~keep)[0])
     keep = np.roll(keep, -k)
-    pts = np.vstack([np.roll(pts[:-1], -k, axis=0), np.roll(pts[:-1], -k, axis=0)[:1]])
-    out, run = [], None
-    for i, ok in enumerate(keep):
-        if ok:
-            run = [pts[i]] if run is None else run
-            run.append(pts[i + 1])
-        elif run is not None:
-            out.append(np.array(run))
-            run = None
-    if run is not None:
-        out.append(np.array(run))
-    return [np.asarray(shapely.simplify(shapely.LineString(r), 1e-4).coords) for r in out]
+    pts = np.roll(pts[:-1], -k, axis=0)
+    pts = np.vstack([pts, pts[:1]])
+    # runs of kept segments: segment i joins point i to point i + 1
+    flag = np.r_[False, keep, False].astype(np.int8)
+    starts = np.flatnonzero(np.diff(flag) == 1)
+    ends = np.flatnonzero(np.diff(flag) == -1)          # one past the run's last segment
+    lines = np.array([shapely.LineString(pts[a:b + 1]) for a, b in zip(starts, ends)], dtype=object)
+    return [np.asarray(g.coords) for g in shapely.simplify(lines, 1e-4)]
 
 
 def _clean(g, min_area: float):
