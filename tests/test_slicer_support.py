@@ -299,19 +299,25 @@ def test_the_support_moves_with_the_part(dx, dy):
     moved = mesh.copy()
     moved.apply_translation((dx, dy, 0.0))
     there = slice_mesh(moved, s, MACHINE, name="m")
-    layers = 0
+    body = 0
     for la, lb in zip(here.layers, there.layers):
-        pa = [p for p in la.paths() if p.feature in SUPPORT]
-        pb = [p for p in lb.paths() if p.feature in SUPPORT]
-        assert sum(p.length_mm for p in pa) == pytest.approx(sum(p.length_mm for p in pb), rel=0.005)
-        if pa:
-            layers += 1
+        for f in SUPPORT:
+            pa = [p for p in la.paths() if p.feature is f]
+            pb = [p for p in lb.paths() if p.feature is f]
+            assert bool(pa) == bool(pb)
+            if not pa:
+                continue
             ga = shapely.affinity.translate(shapely.MultiLineString([p.xyz[:, :2] for p in pa]), dx, dy)
             gb = shapely.MultiLineString([p.xyz[:, :2] for p in pb])
-            # within half a bead spacing: a line of the interface more or less where the region's
-            # edge falls on one, the base flange's rounded outline
-            assert shapely.hausdorff_distance(ga, gb, densify=0.1) < 0.5 * s.extrusion_width_mm
-    assert layers >= 4
+            d = shapely.hausdorff_distance(ga, gb, densify=0.1)
+            if f is Feature.SUPPORT and la.index > 0:
+                body += 1                      # the sparse body: the same lines, moved
+                assert d < 1e-4 and ga.length == pytest.approx(gb.length, rel=1e-6)
+            else:
+                # the flange and the interface are dense: a line more or less where the
+                # region's rounded edge falls on one, within the line spacing
+                assert d < s.spacing_mm / 0.9 + 1e-3 and ga.length == pytest.approx(gb.length, rel=0.005)
+    assert body >= 3
 
 
 def test_the_first_support_layer_is_a_flange_on_the_bed():
