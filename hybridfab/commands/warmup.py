@@ -46,6 +46,10 @@ def steps():
         from hybridfab.gcode.parser import parse_gcode
         estimate_parsed(parse_gcode(_TOY_GCODE))
 
+    def gcode_reader():
+        from hybridfab.gcode._parse_kernel import warm_up
+        warm_up()
+
     def orient_support():
         import trimesh
 
@@ -56,6 +60,7 @@ def steps():
 
     return [("TSP evaluator (Held-Karp, nearest neighbour, 2-opt)", tsp_fast),
             ("TSP local search (2-opt, Or-opt, kicks)", tsp_local_search),
+            ("G-code reader (plain G0/G1 lines)", gcode_reader),
             ("G-code motion planner", gcode_planner),
             ("orientation support estimate (landing search, bed contact)", orient_support)]
 

@@ -178,12 +178,15 @@ def _words(code: str) -> dict | None:
 
 
 def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
-                firmware_retract_mm: float = 1.0) -> ParsedGCode:
+                firmware_retract_mm: float = 1.0, fast: bool = True) -> ParsedGCode:
     """Parse G-code text (or an iterable of lines) into a :class:`ParsedGCode`.
 
     arc_tolerance_mm : maximum chord deviation of the linear pieces replacing a G2/G3 arc
     firmware_retract_mm : filament length of a G10/G11 firmware retraction unless the file
         sets it (M207 S, Klipper ``SET_RETRACTION RETRACT_LENGTH=``)
+    fast : read the plain G0/G1 lines (``G1 X.. Y.. E.. F..``, the bulk of a file) with the
+        compiled reader of :mod:`hybridfab.gcode._parse_kernel`, every other line line by line
+        in Python; False reads every line in Python. Both give the same result, to the bit.
     """
     lines = source.splitlines() if isinstance(source, str) else [s.rstrip("\r\n") for s in source]
     # the rows are hundreds of thousands of small tuples and no cycle: the cyclic garbage
@@ -191,10 +194,36 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
     enabled = gc.isenabled()
     gc.disable()
     try:
-        return _Parser(arc_tolerance_mm, firmware_retract_mm).run(lines)
+        parser = _Parser(arc_tolerance_mm, firmware_retract_mm)
+        text = _line_bytes(lines) if fast else None
+        return parser.run(lines) if text is None else parser.run_fast(lines, *text)
     finally:
         if enabled:
             gc.enable()
+
+
+def _line_bytes(lines: list[str]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(the UTF-8 bytes of ``lines``, a ``\\n`` after each; the offset of every line and the end)
+    for the compiled reader, or None when a line holds a ``\\n`` itself (lines given as an
+    iterable) and the bytes would not split into the same lines."""
+    if not lines:
+        return None
+    raw = ("\n".join(lines) + "\n").encode("utf-8", "surrogatepass")
+    buf = np.frombuffer(raw, np.uint8)
+    ends = np.flatnonzero(buf == 10)
+    if len(ends) != len(lines):
+        return None
+    starts = np.empty(len(lines) + 1, np.int64)
+    starts[0] = 0
+    starts[1:] = ends + 1
+    return buf, starts
+
+
+def _row_buffers(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Empty row buffers of the compiled reader for ``n`` rows: points, float and int columns."""
+    from hybridfab.gcode import _parse_kernel as K
+
+    return np.empty((2, n, 3)), np.empty((K.N_RF, n)), np.empty((K.N_RI, n), np.int32)
 
 
 _COLUMNS = ("line", "kind", "start", "end", "de", "e_register", "feed_mm_s", "dwell_s", "part", "layer",
@@ -216,6 +245,14 @@ class _Parser:
     def __init__(self, arc_tolerance_mm: float, firmware_retract_mm: float):
         self.arc_tolerance_mm = arc_tolerance_mm
         self.rows: list[tuple] = []       # one tuple per move-table row, in _COLUMNS order
+        # rows of the compiled reader (run_fast): its buffers hold every row at its place in the
+        # table (the Python rows go into the gaps at the end); how many it made, and its
+        # stretches (Python rows made before, fast rows made after it)
+        self.fast_p: np.ndarray | None = None
+        self.fast_f: np.ndarray | None = None
+        self.fast_i: np.ndarray | None = None
+        self.n_fast = 0
+        self.stretches: list[tuple[int, int]] = []
         self.warnings: list[GCodeWarning] = []
         self.objects: list[ObjectLabel] = []
         self.obj_by_name: dict[str, int] = {}
@@ -259,55 +296,142 @@ class _Parser:
     # -- the line loop -------------------------------------------------------------------------
 
     def run(self, lines: list[str]) -> ParsedGCode:
-        comment, move, klipper, word_cmd = self.comment, self.move, self.klipper, self.word_command
-        text_handlers = _TEXT_HANDLERS
+        """Every line in Python (the reference reader)."""
+        line = self.line
         for i, raw in enumerate(lines, 1):
-            line = raw.strip()
-            if not line:
-                continue
-            if line[0] == ";":
-                comment(i, raw, line[1:])
-                continue
-            k = line.find(";")
-            code = (line[:k] if k >= 0 else line).strip()
-            if "(" in code:
-                code = re.sub(r"\([^)]*\)", "", code).strip()
-                if not code:
-                    continue
-            if code[0] in "Nn" and code[1:2].isdigit():       # line numbers and checksums
-                code = code.split(None, 1)[1] if " " in code else ""
-                if "*" in code:
-                    code = code.split("*", 1)[0].strip()
-                if not code:
-                    continue
-            word = code.split(None, 1)[0]
-            word_u = word.upper()
-            g = _MOVE_WORDS.get(word_u)
-            if g is not None:
-                move(i, raw, code, g)
-                continue
-            m = _CODE.match(word_u)
-            if m is None:
-                klipper(i, raw, code, word_u)
-                continue
-            cmd = m.group(1) + str(float(m.group(2))).removesuffix(".0")
-            h = text_handlers.get(cmd)
-            if h is not None:
-                h(self, i, raw, cmd, code[len(word):].strip())
-            else:
-                word_cmd(i, raw, cmd, code)
+            line(i, raw)
         return self.result(lines)
+
+    def run_fast(self, lines: list[str], buf: np.ndarray, starts: np.ndarray) -> ParsedGCode:
+        """The plain G0/G1 lines with the compiled reader, every other line with :meth:`line`
+        (``buf``, ``starts``: :func:`_line_bytes`); the same rows as :meth:`run`.
+
+        Between two calls of the reader its state vectors hold the position, E register, feed
+        and first E mode; they come back into the attributes before a command line only: a
+        comment line reads none of them (it sets labels: part, layer, feature, width, height)."""
+        from hybridfab.gcode import _parse_kernel as K
+
+        n = len(lines)
+        self.fast_p, self.fast_f, self.fast_i = pts, rf, ri = _row_buffers(n)
+        fst = np.empty(K.N_F)
+        ist = np.empty(K.N_I, np.int64)
+        scan, line = K.scan_moves, self.line
+        i = 0
+        in_vectors = False           # the vectors hold the motion state, the attributes not
+        while i < n:
+            if not (self.five_axis or self.inverse_time):
+                r0 = self.n_rows()
+                if r0 + n - i > rf.shape[1]:      # arcs made many rows: room for one per line left
+                    pts, rf, ri = self.room(r0 + n - i + n // 8)
+                if in_vectors:
+                    self.labels_to(fst, ist)
+                else:
+                    self.state_to(fst, ist)
+                i, r = scan(buf, starts, i, n, fst, ist, pts, rf, ri, r0)
+                in_vectors = True
+                if r > r0:
+                    self.n_fast += r - r0
+                    self.stretches.append((len(self.rows), self.n_fast))
+                if i >= n:
+                    break
+            raw = lines[i]
+            if in_vectors and raw.lstrip()[:1] != ";":
+                self.state_from(fst, ist)
+                in_vectors = False
+            line(i + 1, raw)
+            i += 1
+            # a run of comment lines (labels, layer marks) needs no call of the reader
+            while i < n and lines[i][:1] == ";":
+                line(i + 1, lines[i])
+                i += 1
+        if in_vectors:
+            self.state_from(fst, ist)
+        return self.result(lines)
+
+    def room(self, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The compiled reader's row buffers, grown to ``rows`` rows if they are shorter."""
+        more = rows - self.fast_f.shape[1]
+        if more > 0:
+            self.fast_p, self.fast_f, self.fast_i = (np.concatenate([a, b], axis=1) for a, b in
+                                                     zip((self.fast_p, self.fast_f, self.fast_i), _row_buffers(more)))
+        return self.fast_p, self.fast_f, self.fast_i
+
+    def state_to(self, fst: np.ndarray, ist: np.ndarray) -> None:
+        """The modal state the compiled reader uses, into its vectors."""
+        fst[0:3] = self.pos
+        fst[3:6] = self.off
+        fst[6:] = (self.e_pos, self.unit, self.feed, self.feed_factor, self.flow_factor, self.width, self.height)
+        ist[:] = (self.rel_xyz, self.rel_e, -1 if self.rel_e_first is None else self.rel_e_first, self.part,
+                  self.layer, self.feat)
+
+    def labels_to(self, fst: np.ndarray, ist: np.ndarray) -> None:
+        """The labels a comment may have changed, into the reader's vectors."""
+        fst[11] = self.width
+        fst[12] = self.height
+        ist[3:] = (self.part, self.layer, self.feat)
+
+    def state_from(self, fst: np.ndarray, ist: np.ndarray) -> None:
+        """The modal state back from the compiled reader's vectors (it changes position, E
+        register, feed and the first extrusion's E mode only)."""
+        f = fst.tolist()
+        self.pos = f[0:3]
+        self.e_pos, self.feed = f[6], f[8]
+        first = int(ist[2])
+        self.rel_e_first = None if first < 0 else bool(first)
+
+    def n_rows(self) -> int:
+        """Rows made so far (the index of the next one)."""
+        return len(self.rows) + self.n_fast
+
+    def line(self, i: int, raw: str) -> None:
+        """Read line ``i`` (1-based): strip comments and line numbers, dispatch the command."""
+        line = raw.strip()
+        if not line:
+            return
+        if line[0] == ";":
+            self.comment(i, raw, line[1:])
+            return
+        k = line.find(";")
+        code = (line[:k] if k >= 0 else line).strip()
+        if "(" in code:
+            code = re.sub(r"\([^)]*\)", "", code).strip()
+            if not code:
+                return
+        if code[0] in "Nn" and code[1:2].isdigit():       # line numbers and checksums
+            code = code.split(None, 1)[1] if " " in code else ""
+            if "*" in code:
+                code = code.split("*", 1)[0].strip()
+            if not code:
+                return
+        word = code.split(None, 1)[0]
+        word_u = word.upper()
+        g = _MOVE_WORDS.get(word_u)
+        if g is not None:
+            self.move(i, raw, code, g)
+            return
+        m = _CODE.match(word_u)
+        if m is None:
+            self.klipper(i, raw, code, word_u)
+            return
+        cmd = m.group(1) + str(float(m.group(2))).removesuffix(".0")
+        h = _TEXT_HANDLERS.get(cmd)
+        if h is not None:
+            h(self, i, raw, cmd, code[len(word):].strip())
+        else:
+            self.word_command(i, raw, cmd, code)
 
     def result(self, lines: list[str]) -> ParsedGCode:
         cols = dict(zip(_COLUMNS, zip(*self.rows))) if self.rows else {c: [] for c in _COLUMNS}
         moves = MoveTable.from_lists(cols)
+        if self.n_fast:
+            moves = self.merge_fast(moves)
         marks = [LayerMark(**d) for d in self.layers]
         if marks:
             marks = _fill_layer_z(marks, moves)
         rel_e = bool(self.rel_e_first) if self.rel_e_first is not None else self.rel_e
         rotary = move_time = None
         if self.five_axis:
-            n = len(self.rows)
+            n = self.n_rows()
             rotary = np.zeros((n, 3))
             move_time = np.full(n, np.nan)
             if self.extra:
@@ -319,6 +443,34 @@ class _Parser:
                            feature_labels=self.feature_labels, arcs=self.arcs, commands=self.commands,
                            producer=self.producer, estimated_time_s=self.estimated, config=self.config,
                            relative_e=rel_e, rotary_deg=rotary, move_time_s=move_time)
+
+    def merge_fast(self, py: MoveTable) -> MoveTable:
+        """The move table of the compiled reader's rows (already in place: the columns are
+        views of its buffers) and the Python rows ``py``, each of those put at its index: its
+        own plus the fast rows made before it."""
+        from hybridfab.gcode import _parse_kernel as K
+
+        n = len(py) + self.n_fast
+        pts, rf, ri = (a[:, :n] for a in self.room(n))
+        py_made = np.array([0] + [s[0] for s in self.stretches], np.int64)
+        fast_made = np.array([0] + [s[1] for s in self.stretches], np.int64)
+        rows = np.arange(len(py))
+        py_at = rows + fast_made[np.searchsorted(py_made, rows, side="right") - 1]
+
+        def col(out, mine):
+            out[py_at] = mine
+            return out
+
+        de = col(rf[K.R_DE], py.de)
+        ri[K.R_CODE, py_at] = 0
+        code = np.array(["G0", "G1"], dtype=object)[ri[K.R_CODE]]
+        return MoveTable(line=col(ri[K.R_LINE], py.line), kind=col(ri[K.R_KIND].astype(np.int8), py.kind),
+                         start=col(pts[0], py.start), end=col(pts[1], py.end), de=de, e_total=np.cumsum(de),
+                         e_register=col(rf[K.R_EREG], py.e_register), feed_mm_s=col(rf[K.R_FEED], py.feed_mm_s),
+                         dwell_s=col(np.zeros(n), py.dwell_s), part=col(ri[K.R_PART], py.part),
+                         layer=col(ri[K.R_LAYER], py.layer), feature=col(ri[K.R_FEAT], py.feature),
+                         width_mm=col(rf[K.R_WIDTH], py.width_mm), height_mm=col(rf[K.R_HEIGHT], py.height_mm),
+                         arc=col(np.full(n, -1, np.int32), py.arc), code=col(code, py.code))
 
     # -- shared helpers ------------------------------------------------------------------------
 
@@ -338,11 +490,11 @@ class _Parser:
         self.rows.append((i, kind, start, end, de, self.e_pos, self.feed * self.feed_factor, dwell, self.part,
                           self.layer, self.feat, self.width, self.height, arc, code))
         if self.five_axis:
-            self.extra.append((len(self.rows) - 1, *self.rot, math.nan))
+            self.extra.append((self.n_rows() - 1, *self.rot, math.nan))
 
     def add_command(self, i, cmd, params, kind=Kind.OTHER, start=None, de=0.0, dwell=0.0) -> None:
         """A row for a non-move (or E-only) command and its :class:`Command` record."""
-        k = len(self.rows)
+        k = self.n_rows()
         here = tuple(self.pos)
         self.add_row(i, kind, here if start is None else start, here, de, cmd, dwell=dwell)
         self.commands.append(Command(k, i, cmd, params))
@@ -391,7 +543,7 @@ class _Parser:
         self.rows.append((i, _classify(start, end, de), start, end, de, self.e_pos, self.feed * self.feed_factor,
                           0.0, self.part, self.layer, self.feat, self.width, self.height, -1, g))
         if self.five_axis:       # G94 moves of a 5-axis program: their rotary positions too
-            self.extra.append((len(self.rows) - 1, *self.rot, math.nan))
+            self.extra.append((self.n_rows() - 1, *self.rot, math.nan))
 
     # -- RS274/NGC 5-axis moves ----------------------------------------------------------------
 
@@ -616,7 +768,7 @@ class _Parser:
         start = tuple(self.pos)
         seg = np.linalg.norm(np.diff(np.vstack([start, pts]), axis=0), axis=1)
         total = float(seg.sum()) or 1.0
-        first = len(self.rows)
+        first = self.n_rows()
         prev = start
         n_arc = len(self.arcs)
         for p, s in zip(pts, seg):
@@ -627,7 +779,7 @@ class _Parser:
         self.pos[0], self.pos[1], self.pos[2] = end
         self.arcs.append(ArcRecord(line=i, clockwise=cmd == "G2", start=start, end=tuple(end),
                                    center=(cx, cy), radius_mm=rad, sweep_rad=sweep, de=de,
-                                   rows=(first, len(self.rows))))
+                                   rows=(first, self.n_rows())))
 
     def g90(self, i, raw, cmd, w) -> None:
         self.rel_xyz = False
