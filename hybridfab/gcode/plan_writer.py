@@ -199,7 +199,8 @@ def write_schedule(plate: Plate, schedule, machine: Machine, timer, *, flavor: s
     if not imported:
         em.modes()
     em.start_code(plate.start_lines if imported else None, plate.start_position if imported else None)
-    em.define_objects([p.name for p in plate.parts], [p.footprint() for p in plate.parts])
+    em.define_objects([p.name for p in plate.parts],
+                      [p.footprint() for p in plate.parts] if em.wants_footprints else None)
     labels = _Labels(em)
     cur_state: dict = {}
     for line in plate.start_lines if states is not None else ():

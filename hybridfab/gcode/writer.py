@@ -13,6 +13,7 @@ parser (and other tools) read the file back into the same parts, layers and feat
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -20,6 +21,7 @@ import numpy as np
 from hybridfab.config.slicing import TravelSettings
 from hybridfab.machine import Machine
 from hybridfab.toolpath import Path, Plate
+from hybridfab.toolpath.features import Feature
 
 
 def fmt(v: float, decimals: int) -> str:
@@ -41,6 +43,14 @@ def _close(a, b, atol: float = 5e-4, rtol: float = 1e-5) -> bool:
     return True
 
 
+@functools.cache
+def _write_kernel():
+    """:mod:`hybridfab.gcode._write_kernel`, imported on first use (numba is heavy)."""
+    from hybridfab.gcode import _write_kernel
+
+    return _write_kernel
+
+
 def fmt_list(values, decimals: int) -> list[str]:
     """:func:`fmt` of every value of a list (the same strings, faster)."""
     spec = f".{decimals}f"
@@ -54,6 +64,8 @@ class GCodeEmitter:
     """Marlin-compatible G-code emitter (the base flavour)."""
 
     flavor = "marlin"
+    #: define_objects writes the parts' outlines (the plan then computes them)
+    wants_footprints = False
 
     def __init__(self, machine: Machine, *, relative_e: bool | None = None,
                  travel: TravelSettings | None = None, label_objects: bool = True):
@@ -61,7 +73,7 @@ class GCodeEmitter:
         self.relative_e = machine.gcode.relative_e if relative_e is None else relative_e
         self.travel_settings = travel or TravelSettings(speed_mm_s=machine.motion.travel_speed_mm_s)
         self.label_objects = label_objects
-        self.lines: list[str] = []
+        self.lines: list[str] = []      # the text's lines (a path's lines: one string)
         self.pos = np.array([np.nan, np.nan, np.nan])
         self.e = 0.0
         self.feed_mm_s: float | None = None
@@ -72,6 +84,7 @@ class GCodeEmitter:
         self._objects: list[str] = []
         self._m486_named: set[int] = set()
         self.auto_retract = True     # off for imported plates: their paths carry every retraction
+        self._buf = np.empty(0, np.uint8)     # the compiled path writer's output buffer
 
     # -- raw output ---------------------------------------------------------------------------
     def raw(self, line: str) -> None:
@@ -146,11 +159,14 @@ class GCodeEmitter:
     def move(self, xyz, de: float = 0.0, feed_mm_s: float | None = None) -> None:
         """One G1 to ``xyz`` feeding ``de`` mm of filament (only the words that change)."""
         words = ["G1"]
+        pos = self.pos
         for a, ax in enumerate("XYZ"):
             v = float(xyz[a])
-            if not np.isfinite(self.pos[a]) or fmt(v, 3) != fmt(self.pos[a], 3):
-                words.append(f"{ax}{fmt(v, 3)}")
-                self.pos[a] = v
+            s = fmt(v, 3)
+            p = float(pos[a])
+            if not math.isfinite(p) or s != fmt(p, 3):
+                words.append(ax + s)
+                pos[a] = v
         if de != 0.0:
             if self.relative_e:
                 words.append(f"E{fmt(de, 5)}")
@@ -215,13 +231,42 @@ class GCodeEmitter:
                 self._label = path.label
             # a bead thicker than the layer (PrusaSlicer's overhang perimeters: round threads)
             # says so, as PrusaSlicer writes it, and the layer's height comes back after it
-            h = float(np.max(path.height_mm)) if np.ndim(path.height_mm) else float(path.height_mm)
+            hm = path.height_mm
+            h = float(np.max(hm)) if isinstance(hm, np.ndarray) and hm.ndim else float(hm)
             if self._height is not None and abs(h - self._height) > 1e-6 and h > 0:
                 self.raw(f";HEIGHT:{fmt(h, 3)}")
                 self._height = h
         self._segments(path)
 
     def _segments(self, path: Path) -> None:
+        """The path's moves, as :meth:`_segments_py` writes them (to the character), by the
+        compiled writer of :mod:`hybridfab.gcode._write_kernel`; by :meth:`_segments_py` when
+        a number is not finite or too large for it."""
+        n = path.n_segments
+        if n == 0:
+            return
+        K = _write_kernel()
+        need = K.BYTES_PER_SEGMENT * n
+        if len(self._buf) < need:
+            self._buf = np.empty(max(need, 2 * len(self._buf)), np.uint8)
+        feed, width = self.feed_mm_s, self._width
+        m, e, feed, has_feed, width, has_width, retracted, *last = K.path_text(
+            path.xyz[1:], path.e_mm, path.feed_mm_s, path.width_mm, self.pos, path.feature is not Feature.TRAVEL,
+            bool(self.relative_e), float(self.e), 0.0 if feed is None else float(feed), feed is not None,
+            0.0 if width is None else float(width), width is not None, float(self.retracted_mm), self._buf)
+        if m < 0:
+            self._segments_py(path)
+            return
+        if m:
+            self.lines.append(self._buf[:m].tobytes().decode("ascii"))
+        self.e, self.retracted_mm = e, retracted
+        self.feed_mm_s = feed if has_feed else None
+        self._width = width if has_width else None
+        for a, k in enumerate(last):
+            if k >= 0:
+                self.pos[a] = path.xyz[k + 1, a]
+
+    def _segments_py(self, path: Path) -> None:
         """The path's moves: what :meth:`move` writes per segment, with the numbers formatted and
         the changing axes found for the whole path at once."""
         from itertools import accumulate
@@ -315,6 +360,7 @@ class KlipperEmitter(GCodeEmitter):
     """Klipper: ``EXCLUDE_OBJECT_*`` labels instead of M486."""
 
     flavor = "klipper"
+    wants_footprints = True
 
     def _kname(self, k: int) -> str:
         return self._knames[k] if k < len(getattr(self, "_knames", ())) else klipper_names(
