@@ -116,9 +116,8 @@ def _signatures() -> dict[str, int]:
 
 def test_warmup_compiles_what_real_calls_use():
     """`hybridfab warmup` (run by make after the install) leaves nothing to compile on first
-    use: after it, a real two_opt solve, the plan's tour evaluator, a G-code estimate and an
-    orientation add no
-    compiled signature to any kernel."""
+    use: after it, a real two_opt solve, the plan's tour evaluator, a G-code estimate (and its
+    parse), a path written as G-code and an orientation add no compiled signature to any kernel."""
     from formulations.tsp import TourProblem
     from formulations.tsp.fast import shortest_tour
     from hybridfab.commands.warmup import steps
@@ -138,6 +137,15 @@ def test_warmup_compiles_what_real_calls_use():
         shortest_tour(rng.random((n, n)) * 10)
     for path in sorted((REPO / "tests" / "data" / "gcode").glob("*.gcode"))[:3]:
         estimate_file(path)
+    from hybridfab.gcode.writer import GCodeEmitter
+    from hybridfab.machine import load_machine
+    from hybridfab.toolpath import Path
+    from hybridfab.toolpath.features import Feature
+
+    for relative_e in (True, False):     # the compiled path writer, as a plan's writer calls it
+        em = GCodeEmitter(load_machine("desktop"), relative_e=relative_e)
+        em.path(Path(np.array([[0.0, 0, 0.2], [10, 0, 0.2], [10, 10, 0.2]]), [0.3, 0.3], 30.0, Feature.PERIMETER,
+                     0.45, 0.2))
     import trimesh
 
     from hybridfab.additive.orient import orient_part

@@ -50,6 +50,10 @@ def steps():
         from hybridfab.gcode._parse_kernel import warm_up
         warm_up()
 
+    def gcode_writer():
+        from hybridfab.gcode._write_kernel import warm_up
+        warm_up()
+
     def orient_support():
         import trimesh
 
@@ -61,6 +65,7 @@ def steps():
     return [("TSP evaluator (Held-Karp, nearest neighbour, 2-opt)", tsp_fast),
             ("TSP local search (2-opt, Or-opt, kicks)", tsp_local_search),
             ("G-code reader (plain G0/G1 lines)", gcode_reader),
+            ("G-code writer (a path's G1 lines)", gcode_writer),
             ("G-code motion planner", gcode_planner),
             ("orientation support estimate (landing search, bed contact)", orient_support)]
 
