@@ -108,14 +108,14 @@ def path_text(xyz, e, f, w, pos, check_width, relative_e, e_reg, feed, has_feed,
     """The G1 lines of one path (``_segments_py``), as bytes in ``out``.
 
     xyz : (n, 3) the segments' end points; e, f, w : (n,) filament, feed, width; pos : (3,)
-    the emitter's position (nan: unknown); then the emitter's state: E register, feed rate
-    (``has_feed``: one was written), width (``has_width``: one was written), filament
-    retracted; out : uint8, at least ``BYTES_PER_SEGMENT * n`` long.
+    the emitter's position (nan: unknown), set to the last value written on each axis; then
+    the emitter's state: E register, feed rate (``has_feed``: one was written), width
+    (``has_width``: one was written), filament retracted; out : uint8, at least
+    ``BYTES_PER_SEGMENT * n`` long.
 
     Returns (length written: the lines joined by newlines, no newline at the end; the state
-    after them: E register, feed, has_feed, width, has_width, retracted; per axis, the index
-    of the last end point whose coordinate was written, -1 for none), or a length of -1 when
-    a value cannot be written here.
+    after them: E register, feed, has_feed, width, has_width, retracted), or a length of -1
+    when a value cannot be written here (and nothing changed).
     """
     n = len(e)
     q = np.empty((n, 3), np.int64)
@@ -123,7 +123,7 @@ def path_text(xyz, e, f, w, pos, check_width, relative_e, e_reg, feed, has_feed,
         for a in range(3):
             r, ok = scaled(xyz[k, a], 1000.0)
             if not ok:
-                return -1, e_reg, feed, has_feed, width, has_width, retracted, -1, -1, -1
+                return -1, e_reg, feed, has_feed, width, has_width, retracted
             q[k, a] = r
     prev = np.zeros(3, np.int64)
     known = np.zeros(3, np.bool_)
@@ -138,7 +138,7 @@ def path_text(xyz, e, f, w, pos, check_width, relative_e, e_reg, feed, has_feed,
         if check_width and wk > 0 and (not has_width or abs(wk - width) > 1e-6):
             r, ok = scaled(wk, 10000.0)
             if not ok:
-                return -1, e_reg, feed, has_feed, width, has_width, retracted, -1, -1, -1
+                return -1, e_reg, feed, has_feed, width, has_width, retracted
             m = put_text(out, m, _WIDTH)
             m = put_scaled(out, m, wk < 0, r, 10000)
             out[m] = 10
@@ -170,7 +170,7 @@ def path_text(xyz, e, f, w, pos, check_width, relative_e, e_reg, feed, has_feed,
                 retracted = x if x > 0.0 else 0.0
             r, ok = scaled(ev, 100000.0)
             if not ok:
-                return -1, e_reg, feed, has_feed, width, has_width, retracted, -1, -1, -1
+                return -1, e_reg, feed, has_feed, width, has_width, retracted
             out[m] = 32
             out[m + 1] = 69
             m = put_scaled(out, m + 2, ev < 0, r, 100000)
@@ -182,14 +182,17 @@ def path_text(xyz, e, f, w, pos, check_width, relative_e, e_reg, feed, has_feed,
             v = fk * 60.0
             r, ok = scaled(v, 1000.0)
             if not ok:
-                return -1, e_reg, feed, has_feed, width, has_width, retracted, -1, -1, -1
+                return -1, e_reg, feed, has_feed, width, has_width, retracted
             out[m] = 32
             out[m + 1] = 70
             m = put_scaled(out, m + 2, v < 0, r, 1000)
             feed, has_feed = fk, True
         out[m] = 10
         m += 1
-    return m - 1 if m > 0 else 0, e_reg, feed, has_feed, width, has_width, retracted, last[0], last[1], last[2]
+    for a in range(3):
+        if last[a] >= 0:
+            pos[a] = xyz[last[a], a]
+    return m - 1 if m > 0 else 0, e_reg, feed, has_feed, width, has_width, retracted
 
 
 @njit(nogil=True)

@@ -37,7 +37,9 @@ def fmt(v: float, decimals: int) -> str:
 def _close(a, b, atol: float = 5e-4, rtol: float = 1e-5) -> bool:
     """``np.allclose(a, b, atol=atol)`` (same rule: |a - b| <= atol + rtol |b|, equal infinities
     close, NaN never) on two 3-vectors, without numpy's per-call cost (once per path written)."""
-    for x, y in zip(np.asarray(a, dtype=float).tolist(), np.asarray(b, dtype=float).tolist()):
+    a = a.tolist() if isinstance(a, np.ndarray) and a.dtype == np.float64 else np.asarray(a, dtype=float).tolist()
+    b = b.tolist() if isinstance(b, np.ndarray) and b.dtype == np.float64 else np.asarray(b, dtype=float).tolist()
+    for x, y in zip(a, b):
         if x != y and (not abs(x - y) <= atol + rtol * abs(y) or math.isinf(x) or math.isinf(y)):
             return False
     return True
@@ -162,8 +164,10 @@ class GCodeEmitter:
         pos = self.pos
         for a, ax in enumerate("XYZ"):
             v = float(xyz[a])
-            s = fmt(v, 3)
             p = float(pos[a])
+            if v == p and math.isfinite(p):
+                continue            # the same number: the same text, no word
+            s = fmt(v, 3)
             if not math.isfinite(p) or s != fmt(p, 3):
                 words.append(ax + s)
                 pos[a] = v
@@ -222,9 +226,9 @@ class GCodeEmitter:
         """Write a path; a gap from the current position is bridged by :meth:`travel_to`."""
         for line in path.before:
             self.raw(line)
-        if not _close(self.pos, path.start):
-            self.travel_to(path.start)
-        if not path.is_travel:
+        if not _close(self.pos, path.xyz[0]):
+            self.travel_to(path.xyz[0])
+        if path.feature is not Feature.TRAVEL:
             self.unretract()
             if path.label != self._label:
                 self.comment(f"TYPE:{path.label}")
@@ -250,7 +254,7 @@ class GCodeEmitter:
         if len(self._buf) < need:
             self._buf = np.empty(max(need, 2 * len(self._buf)), np.uint8)
         feed, width = self.feed_mm_s, self._width
-        m, e, feed, has_feed, width, has_width, retracted, *last = K.path_text(
+        m, e, feed, has_feed, width, has_width, retracted = K.path_text(
             path.xyz[1:], path.e_mm, path.feed_mm_s, path.width_mm, self.pos, path.feature is not Feature.TRAVEL,
             bool(self.relative_e), float(self.e), 0.0 if feed is None else float(feed), feed is not None,
             0.0 if width is None else float(width), width is not None, float(self.retracted_mm), self._buf)
@@ -262,9 +266,6 @@ class GCodeEmitter:
         self.e, self.retracted_mm = e, retracted
         self.feed_mm_s = feed if has_feed else None
         self._width = width if has_width else None
-        for a, k in enumerate(last):
-            if k >= 0:
-                self.pos[a] = path.xyz[k + 1, a]
 
     def _segments_py(self, path: Path) -> None:
         """The path's moves: what :meth:`move` writes per segment, with the numbers formatted and
