@@ -175,3 +175,9 @@ def test_the_kernel_converts_numbers_as_python_float(x, e):
     digits = len((x + e).replace("-", "").replace("+", "").replace(".", "").lstrip("0"))
     if digits <= 15:
         assert fast_rows(text) == 1          # short decimals: the kernel's
+
+
+def test_arcs_making_more_rows_than_lines_grow_the_kernels_buffers():
+    text = "G1 X10 Y0 F600\n" + "G2 X10 Y0 I-10 J0 E1\nG1 X10.5 Y0 E0.1\n" * 20 + "G1 X0 Y0\n" * 5
+    parsed = assert_same(text, arc_tolerance_mm=0.001)
+    assert len(parsed.moves) > 4 * len(text.splitlines()) and fast_rows(text) == 26
