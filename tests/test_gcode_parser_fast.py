@@ -147,15 +147,19 @@ OTHER = st.sampled_from([
     'M486 S1 A"b"', "M486 S-1", "G2 X10 Y0 I5 J0 E1", "G3 X0 Y0 R5", "N10 G1 X1*33", "G1 X1 (c) Y2", "",
     "   ", "M104 S200", "EXCLUDE_OBJECT_START NAME=a", "EXCLUDE_OBJECT_END NAME=a", "M999", "G1 B5", "G93",
     "G94", "; TYPE:Skirt", ";WIDTH:x", "G17", "G18",
+    # what str.splitlines, str.split or float() read differently from ASCII: Python's lines and words
+    "G1 X1\x0c", "G1 X2 ; c\x1cG1 X3", "G1 X1\u00a0Y2", "G1 X1\x1f", "G1 X\u0663", "G1 X4\u2028G1 X5", "\x85G1 X6",
+    "G1 X7\rG1 X8", "; caf\u00e9", "G1 X9 ; \u00e9",
 ])
 
 
-@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")    # E words of inf
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.one_of(MOVE, MOVE, MOVE, OTHER), min_size=1, max_size=60),
-       st.sampled_from(["\n", "\r\n"]))
-def test_random_gcode_reads_the_same(lines, end):
-    assert_same(end.join(lines) + end)
+       st.sampled_from(["\n", "\r\n", "\r", "\x0c"]), st.booleans())
+def test_random_gcode_reads_the_same(lines, end, last):
+    text = end.join(lines) + (end if last else "")
+    assert_same(text)
+    assert not differences(parse_gcode(lines), parse_gcode(lines, fast=False))     # lines as given
 
 
 DECIMAL = st.tuples(st.sampled_from(["", "-", "+"]), st.text("0123456789", min_size=1, max_size=16),

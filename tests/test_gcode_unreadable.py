@@ -35,7 +35,8 @@ def _run(argv) -> int:
         return exc.code
 
 
-@pytest.mark.parametrize("odd", ["G1 X300.0.1 Y10 E5", "G1 X1.2.3", "G1 X", "G2 X10 Y10", "G4 S1.2.3"])
+@pytest.mark.parametrize("odd", ["G1 X300.0.1 Y10 E5", "G1 X1.2.3", "G1 X", "G2 X10 Y10", "G4 S1.2.3", "G1 Xinf",
+                                 "G1 X1 E-nan", "G92 Xinf", "G2 X10 Y10 I1e999 J0"])
 def test_parser_marks_what_it_cannot_read(odd):
     p = parse_gcode("\n".join(BASE).format(odd=odd))
     assert [w.line for w in p.unreadable] == [8]

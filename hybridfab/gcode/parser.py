@@ -195,20 +195,34 @@ def parse_gcode(source: str | Iterable[str], *, arc_tolerance_mm: float = 0.01,
     gc.disable()
     try:
         parser = _Parser(arc_tolerance_mm, firmware_retract_mm)
-        text = _line_bytes(lines) if fast else None
+        text = _line_bytes(lines, source if isinstance(source, str) else None) if fast else None
         return parser.run(lines) if text is None else parser.run_fast(lines, *text)
     finally:
         if enabled:
             gc.enable()
 
 
-def _line_bytes(lines: list[str]) -> tuple[np.ndarray, np.ndarray] | None:
+def _line_bytes(lines: list[str], text: str | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """(the UTF-8 bytes of ``lines``, a ``\\n`` after each; the offset of every line and the end)
     for the compiled reader, or None when a line holds a ``\\n`` itself (lines given as an
-    iterable) and the bytes would not split into the same lines."""
+    iterable) and the bytes would not split into the same lines.
+
+    text : the text ``lines`` were split from, used as it is when it has one ``\\n`` per line
+        and no ``\\r`` (its other line breaks, ``\\f``, ``\\x1c``, U+2028..., split a line
+        in two and so change the count, but at the very end of the text, where such a
+        character ends the last line: the kernel reads no byte of that kind outside a comment,
+        and hands the line to Python, which reads the line as split)."""
     if not lines:
         return None
-    raw = ("\n".join(lines) + "\n").encode("utf-8", "surrogatepass")
+    raw = None
+    if text is not None:
+        raw = text.encode("utf-8", "surrogatepass")
+        if not raw.endswith(b"\n"):
+            raw += b"\n"
+        if b"\r" in raw or raw.count(b"\n") != len(lines):
+            raw = None
+    if raw is None:
+        raw = ("\n".join(lines) + "\n").encode("utf-8", "surrogatepass")
     buf = np.frombuffer(raw, np.uint8)
     ends = np.flatnonzero(buf == 10)
     if len(ends) != len(lines):
@@ -508,7 +522,7 @@ class _Parser:
 
     def move(self, i: int, raw: str, code: str, g: str) -> None:
         w = _words(code.upper())
-        if w is None or any(v != v for v in w.values()):
+        if w is None or not all(map(math.isfinite, w.values())):      # a bare letter, nan, inf
             self.warn(i, raw, "malformed move (ignored)", True)
             return
         unit = self.unit
@@ -736,7 +750,7 @@ class _Parser:
 
     def word_command(self, i: int, raw: str, cmd: str, code: str) -> None:
         w = _words(code.upper())
-        if w is None:
+        if w is None or any(map(math.isinf, w.values())):      # (a bare letter is nan: G28 X)
             self.warn(i, raw, f"malformed {cmd} command (ignored)", True)
             return
         h = _WORD_HANDLERS.get(cmd)
@@ -875,6 +889,9 @@ def _arc(i, raw, cmd, w, pos, off, unit, rel_xyz, tol, warn):
     ex = sx + w["X"] * unit if rel_xyz and "X" in w else (w["X"] * unit + off[0] if "X" in w else sx)
     ey = sy + w["Y"] * unit if rel_xyz and "Y" in w else (w["Y"] * unit + off[1] if "Y" in w else sy)
     ez = sz + w["Z"] * unit if rel_xyz and "Z" in w else (w["Z"] * unit + off[2] if "Z" in w else sz)
+    if not all(map(math.isfinite, (sx, sy, sz, ex, ey, ez, *w.values()))):
+        warn(i, raw, f"{cmd} with a missing or infinite number (ignored)", True)
+        return None
     cw = cmd == "G2"
     if "I" in w or "J" in w:
         cx, cy = sx + w.get("I", 0.0) * unit, sy + w.get("J", 0.0) * unit
