@@ -254,10 +254,12 @@ class GCodeEmitter:
         if len(self._buf) < need:
             self._buf = np.empty(max(need, 2 * len(self._buf)), np.uint8)
         feed, width = self.feed_mm_s, self._width
+        # (contiguous points: the compiled signature of every call)
         m, e, feed, has_feed, width, has_width, retracted = K.path_text(
-            path.xyz[1:], path.e_mm, path.feed_mm_s, path.width_mm, self.pos, path.feature is not Feature.TRAVEL,
-            bool(self.relative_e), float(self.e), 0.0 if feed is None else float(feed), feed is not None,
-            0.0 if width is None else float(width), width is not None, float(self.retracted_mm), self._buf)
+            np.ascontiguousarray(path.xyz[1:]), path.e_mm, path.feed_mm_s, path.width_mm, self.pos,
+            path.feature is not Feature.TRAVEL, bool(self.relative_e), float(self.e),
+            0.0 if feed is None else float(feed), feed is not None, 0.0 if width is None else float(width),
+            width is not None, float(self.retracted_mm), self._buf)
         if m < 0:
             self._segments_py(path)
             return
