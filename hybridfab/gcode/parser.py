@@ -370,6 +370,7 @@ class _Parser:
                                                      zip((self.fast_p, self.fast_f, self.fast_i), _row_buffers(more)))
         return self.fast_p, self.fast_f, self.fast_i
 
+    # the state vectors' layout: hybridfab.gcode._parse_kernel's F_* and I_* indices
     def state_to(self, fst: np.ndarray, ist: np.ndarray) -> None:
         """The modal state the compiled reader uses, into its vectors."""
         fst[0:3] = self.pos
