@@ -122,10 +122,115 @@ def test_anchored_bridge_is_accepted():
     assert r.excused_bridge_mm == pytest.approx(20 - 5 - 2 * 0.425, abs=0.3)
 
 
-def test_the_same_line_not_labelled_bridge_is_flagged():
+def test_the_same_line_not_labelled_bridge_is_flagged_past_the_longest_span():
     p = _pillars(Program())
-    p.path([(42, 52), (62, 52)], label="Solid infill")
-    assert _check(p).unsupported_mm == pytest.approx(20 - 5 - 2 * 0.425, abs=0.3)
+    p.path([(42, 52), (62, 52)], label="Solid infill")        # 14.15 mm over air: longer than 10 mm
+    r = _check(p)
+    assert r.unsupported_mm == pytest.approx(20 - 5 - 2 * 0.425, abs=0.3)
+    assert r.excused_bridge_mm == 0
+    assert _check(p, bridge_span_mm=15).unsupported_mm == 0    # a slicer bridging 15 mm spans
+
+
+def _anchors(p, gap, x0=45.0, layers=3):
+    """Two short lines across x (at x0 and x0 + gap) on ``layers`` layers: a bridge's anchors."""
+    for _ in range(layers):
+        p.new_layer()
+        p.path([(x0, 47), (x0, 57)])
+        p.path([(x0 + gap, 57), (x0 + gap, 47)])
+    p.new_layer()
+    return p
+
+
+def test_a_short_anchored_span_of_any_feature_is_a_bridge():
+    for label in ("Solid infill", "Overhang perimeter", "Support material", "External perimeter"):
+        p = _anchors(Program(), 3.0)
+        p.path([(44.7, 52), (48.3, 52)], label=label)              # across a 3 mm gap, held on both sides
+        r = _check(p)
+        assert r.unsupported_mm == 0, (label, r.summary())
+        assert r.excused_bridge_mm == pytest.approx(3 - 2 * 0.425, abs=0.25)
+        assert r.excused_by_feature == {label: pytest.approx(r.excused_bridge_mm)}
+        assert r.to_dict()["excused_by_feature"] == {label: pytest.approx(r.excused_bridge_mm, abs=1e-3)}
+
+
+def test_a_span_with_one_end_in_air_is_flagged():
+    p = _anchors(Program(), 3.0)
+    p.path([(44.7, 52), (47, 52)], label="Solid infill")           # starts on an anchor, ends over the gap
+    r = _check(p)
+    assert r.unsupported_mm == pytest.approx(47 - 45.425, abs=0.25) and r.excused_bridge_mm == 0
+    q = _anchors(Program(), 3.0)
+    q.path([(47, 52), (48.3, 52)], label="Solid infill")           # starts in air
+    assert _check(q).unsupported_mm == pytest.approx(47.575 - 47, abs=0.25)
+
+
+def test_a_cantilevered_overhang_with_a_free_end_is_flagged():
+    p = _tower(Program(), 5)
+    p.new_layer()
+    p.square(50, 50, 10)
+    p.path([(60, 55), (63, 55)], label="Overhang perimeter")       # sticks out 3 mm from the tower's wall
+    r = _check(p)
+    assert r.unsupported_mm == pytest.approx(3 - 0.425, abs=0.25) and r.excused_bridge_mm == 0
+
+
+def test_a_curved_stretch_between_anchors_is_not_a_bridge():
+    # out from the tower's wall and back in a half circle: both ends anchored, but it turns 180 deg
+    p = _tower(Program(), 5)
+    p.new_layer()
+    t = np.linspace(-np.pi / 2, np.pi / 2, 25)
+    p.path([(60 + 2.5 * np.cos(a), 55 + 2.5 * np.sin(a)) for a in t], label="Overhang perimeter")
+    r = _check(p)
+    assert r.unsupported_mm > 4 and r.excused_bridge_mm < 0.5, r.summary()
+    # a U-turn over air between two anchors: each leg is straight, the stretch is not
+    q = _anchors(Program(), 3.0)
+    q.path([(44.7, 52), (46.5, 52), (46.5, 52.4), (44.7, 52.4)], label="Solid infill")
+    assert _check(q).unsupported_mm > 1.5
+
+
+def test_a_part_floating_above_the_bed_is_flagged():
+    p = Program()
+    p.layer = 10                                                   # 2 mm up, nothing under its first layer
+    p.new_layer()
+    first = [p.path([(50, 50 + y), (53, 50 + y)], label="Solid infill") for y in (0.0, 0.4, 0.8)]
+    for _ in range(3):                                             # the layers above rest on it
+        p.new_layer()
+        p.path([(50, 50), (53, 50)], label="Solid infill")
+    r = _check(p)
+    assert r.unsupported_mm == pytest.approx(9.0, abs=1e-6) and r.excused_bridge_mm == 0
+    assert r.lines == first
+    # the same straight lines on the bed rest on it
+    q = Program()
+    q.new_layer()
+    for y in (0.0, 0.4, 0.8):
+        q.path([(50, 50 + y), (53, 50 + y)], label="Solid infill")
+    assert _check(q).unsupported_mm == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(gap=st.floats(1.0, 16.0), span=st.floats(0.0, 14.0), yaw=st.floats(0, 180),
+       label=st.sampled_from(["Solid infill", "Perimeter", "Support material"]))
+def test_a_straight_line_over_two_anchors_is_excused_iff_its_span_is_short(gap, span, yaw, label):
+    """Anchors ``gap`` apart (lines across the bridge): the stretch over air is gap - 2 reach long,
+    excused iff at most ``span`` (the pieces of 0.2 mm blur the edge: values near it not drawn)."""
+    from hypothesis import assume
+
+    stretch = gap - 2 * (W / 2 + H)
+    assume(abs(stretch - span) > 0.45)
+    c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
+
+    def at(u, v):
+        return (80 + u * c - v * s, 80 + u * s + v * c)
+
+    p = Program()
+    for _ in range(3):
+        p.new_layer()
+        p.path([at(0, -4), at(0, 4)])
+        p.path([at(gap, 4), at(gap, -4)])
+    p.new_layer()
+    p.path([at(0.2, 0), at(gap - 0.2, 0)], label=label)         # its ends over the anchors
+    r = _check(p, bridge_span_mm=span)
+    if stretch <= span:
+        assert r.unsupported_mm == 0 and r.excused_bridge_mm == pytest.approx(stretch, abs=0.25), r.summary()
+    else:
+        assert r.unsupported_mm == pytest.approx(stretch, abs=0.25) and r.excused_bridge_mm == 0, r.summary()
 
 
 def test_cantilever_bridge_is_flagged():
@@ -262,7 +367,7 @@ def test_the_fast_measure_equals_brute_force(seed):
             p.path([tuple(a), tuple(b)])
             segs.append((tuple(a), tuple(b)))
         layers.append(segs)
-    r = _check(p)
+    r = _check(p, bridge_span_mm=0.0)          # the measure alone: no unlabelled bridge excused
     expected = _brute_force_unsupported(layers, W / 2 + H)
     assert r.unsupported_mm == pytest.approx(expected, abs=0.25), (r.unsupported_mm, expected)
 
@@ -305,3 +410,17 @@ def test_support_interface_spans_the_sparse_support_lines():
     q.new_layer()
     q.path([(50, 51), (56, 51)], label="Support material interface")
     assert _check(q).unsupported_mm == pytest.approx(6 - 0.425, abs=0.3)
+
+
+def test_verify_takes_the_longest_bridge_span(tmp_path, capsys):
+    p = _anchors(Program(), 3.0)
+    p.path([(44.7, 52), (48.3, 52)], label="Solid infill")          # 2.15 mm over air, anchored
+    f = tmp_path / "span.gcode"
+    f.write_text(p.text())
+    assert main(["verify", str(f), "--strict", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)["overhangs"]
+    assert d["unsupported_mm"] == 0 and d["excused_by_feature"] == {"Solid infill": pytest.approx(2.2, abs=0.25)}
+    assert main(["verify", str(f), "--strict", "--bridge-span-mm", "0"]) == 1
+    assert "overhang" in capsys.readouterr().out
+    assert main(["verify", str(f), "--bridge-span-mm", "-1"]) == 2
+    assert "bridge span" in capsys.readouterr().err

@@ -77,9 +77,13 @@ def test_bridge_ends_are_anchored_and_the_check_finds_nothing(box):
     r = check_overhangs(parse_gcode(text))
     assert r.unsupported_mm < 1.0, r.by_feature
     assert r.excused_bridge_mm > 50                      # the bridge does span the sparse gaps
-    # the same lines as plain solid infill would rest on nothing between the sparse lines
+    # the same lines as plain solid infill span the same gaps between the sparse lines: short
+    # straight anchored stretches, excused as bridges too; not once the longest span is 0
     plain = check_overhangs(parse_gcode(text.replace(";TYPE:Bridge infill", ";TYPE:Solid infill")))
-    assert plain.by_feature.get("Solid infill", 0) > 50
+    assert plain.excused_by_feature.get("Solid infill", 0) > 50
+    strict = check_overhangs(parse_gcode(text.replace(";TYPE:Bridge infill", ";TYPE:Solid infill")),
+                             bridge_span_mm=0.0)
+    assert strict.by_feature.get("Solid infill", 0) > 50
 
 
 def test_stepped_tower_has_no_unsupported_solid_or_bridge_infill():

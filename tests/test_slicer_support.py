@@ -384,3 +384,17 @@ def test_the_footprint_holds_the_support_it_will_get():
     # no overhang (a plain block) or no support: nothing to hold
     assert len(support_reach_points(block(6, 6, 0, 4).vertices, block(6, 6, 0, 4).faces, s)) == 0
     assert len(support_reach_points(m.vertices, m.faces, SliceSettings(support="none"))) == 0
+
+
+def test_the_overhang_check_flags_a_cap_without_support_and_passes_it_with(capped):
+    # the cap's underside sticks out 5 mm on every side of the stem: over 10 mm across, more
+    # than the longest bridge, and its outline turns at the corners; without support the check
+    # finds it, with support nothing rests on air
+    from hybridfab.gcode.overhang import check_overhangs
+    from hybridfab.gcode.parser import parse_gcode
+
+    bare = slice_mesh(mushroom(), SliceSettings(support="none"), MACHINE, name="bare")
+    r = check_overhangs(parse_gcode(write_plate(Plate([bare]), MACHINE)))
+    assert r.unsupported_mm > 100, r.summary()
+    held = check_overhangs(parse_gcode(write_plate(Plate([capped]), MACHINE)))
+    assert held.unsupported_mm == 0, held.summary()

@@ -30,6 +30,10 @@ def register(sub) -> None:
     p.add_argument("--overhang-deg", type=float, default=45.0,
                    help="overhang check: extrusion steeper than this from vertical with nothing below "
                         "(default 45)")
+    p.add_argument("--bridge-span-mm", type=float, default=10.0,
+                   help="overhang check: the longest straight stretch over air, anchored at both ends, "
+                        "that is a bridge when not labelled one (default 10, the slicer's "
+                        "bridge_max_span_mm)")
     p.add_argument("--no-overhangs", action="store_true", help="skip the overhang check")
     p.add_argument("--strict", action="store_true",
                    help="unsupported extrusion (overhangs) is a violation, not a warning")
@@ -51,7 +55,8 @@ def run(args) -> int:
     verdict, parsed = verify_file(args.gcode, machine, parts_path=args.parts, cell_mm=args.cell_mm,
                                   max_violations=args.max_violations,
                                   overhang_deg=None if args.no_overhangs else args.overhang_deg,
-                                  strict_overhangs=args.strict, depth_mm=args.depth_mm)
+                                  strict_overhangs=args.strict, depth_mm=args.depth_mm,
+                                  bridge_span_mm=args.bridge_span_mm)
     for line in warning_lines(parsed, args.gcode):
         print(line, file=sys.stderr)
     oh = verdict.overhangs

@@ -16,11 +16,21 @@ the previous printed height) and parts of different layer heights resting on eac
 Where Z rises along the moves (spiral vase, more distinct heights than 2000 or one per 20
 moves), heights are taken in steps of a quarter layer.
 
-A bridge (``;TYPE:Bridge infill``, PrusaSlicer's and ours; also ``;TYPE:Support material
-interface``, laid across the sparse support lines) is allowed to span air when both ends of its
-line are anchored (supported); a line is a run of consecutive bridge moves going on
-in the same direction (within ``BRIDGE_TURN_DEG``). A bridge line with a free end is a cantilever
-and its unsupported part counts.
+A *bridge* may span air: a bead held at both ends. Along a *path* (consecutive extrusion moves of
+one printed height, each starting where the previous one ended: the travel between two paths ends
+one), a *stretch* is a maximal run of unsupported pieces (below). A stretch is a bridge, and its
+length is excused (reported apart, per feature), when
+
+- both of its ends are anchored: on each side the path goes on over supported extrusion, or it
+  ends there on a supported point (a stretch reaching a free end of the path is a cantilever);
+- it is straight: the moves it runs along turn by at most ``BRIDGE_TURN_DEG`` in all (a curve
+  or a U-turn over air is an overhang, however held its ends);
+- it is at most ``bridge_span_mm`` long (the slicer's ``bridge_max_span_mm``, 10 mm by default),
+  unless all of it is labelled a bridge (``;TYPE:Bridge infill``, PrusaSlicer's and ours; also
+  ``;TYPE:Support material interface``, laid across the sparse support lines): the slicer printed
+  those with bridge flow, speed and fan, and chose their span itself.
+
+Every other unsupported piece counts: free ends, curves, long spans, a layer over nothing.
 
 The measure: extrusion moves are cut into pieces of at most ``QUERY_STEP_MM``; a piece whose
 midpoint is unsupported counts with its whole length. Distances are to the moves themselves:
@@ -41,9 +51,10 @@ from hybridfab.toolpath.features import Feature, feature_from_label
 
 SAMPLE_STEP_MM = 0.1     # spacing of the samples of the layer below
 QUERY_STEP_MM = 0.2      # longest piece of a move judged by one point
-BRIDGE_TURN_DEG = 10.0   # consecutive bridge moves turning more than this start a new line
-#: features that may span air between two anchors: bridges, and support interfaces (laid across the
-#: sparse lines of the support material below them)
+BRIDGE_TURN_DEG = 10.0   # a bridge's stretch over air turns at most this much (in all)
+BRIDGE_MAX_SPAN_MM = 10.0   # the longest stretch over air of an unlabelled bridge (the slicer's default)
+#: features labelled as bridging, with no limit on their span: bridges, and support interfaces
+#: (laid across the sparse lines of the support material below them)
 BRIDGING = frozenset({Feature.BRIDGE_INFILL, Feature.SUPPORT_INTERFACE})
 BED_FRACTION = 0.25      # a layer whose bottom (z - h) is within this many h of the bed rests on it
 
@@ -56,8 +67,9 @@ class OverhangReport:
     extruded_path_mm : length of all extrusion judged (first layer included)
     lines : source line of every move with unsupported extrusion, in file order
     lengths_mm : unsupported length of each of ``lines``' moves
-    excused_bridge_mm : bridge length over air with both ends anchored (allowed)
+    excused_bridge_mm : length over air of the bridges (module doc: allowed)
     by_feature : unsupported mm per ``;TYPE:`` label ("" for unlabelled moves)
+    excused_by_feature : ``excused_bridge_mm`` per ``;TYPE:`` label
     """
 
     threshold_deg: float
@@ -67,6 +79,7 @@ class OverhangReport:
     lengths_mm: list[float] = field(default_factory=list)
     excused_bridge_mm: float = 0.0
     by_feature: dict = field(default_factory=dict)
+    excused_by_feature: dict = field(default_factory=dict)
 
     @property
     def moves(self) -> int:
@@ -84,14 +97,15 @@ class OverhangReport:
                 "extruded_path_mm": round(self.extruded_path_mm, 3), "fraction": self.fraction,
                 "moves": self.moves, "first_lines": self.lines[:first],
                 "excused_bridge_mm": round(self.excused_bridge_mm, 3),
-                "by_feature": {k: round(v, 3) for k, v in sorted(self.by_feature.items())}}
+                "by_feature": {k: round(v, 3) for k, v in sorted(self.by_feature.items())},
+                "excused_by_feature": {k: round(v, 3) for k, v in sorted(self.excused_by_feature.items())}}
 
 
 def describe(d: dict, first: int = 5) -> str:
     """One line from :meth:`OverhangReport.to_dict` (plan.json's ``verdict.overhangs``)."""
     if not d["moves"]:
         return (f"overhangs: none (every extrusion within {d['threshold_deg']:g} deg of the layer below "
-                f"or a bridge anchored at both ends)")
+                f"or a short straight bridge anchored at both ends)")
     shown = ", ".join(str(n) for n in d["first_lines"][:first])
     more = f", ... ({d['moves'] - first} more)" if d["moves"] > first else ""
     return (f"overhangs: {d['unsupported_mm']:.1f} mm of extrusion ({100 * d['fraction']:.2f} %) in "
@@ -152,10 +166,14 @@ def _samples(a: np.ndarray, b: np.ndarray, step: float):
 
 
 def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm: float | None = None,
-                    filament_mm: float = 1.75, nozzle_mm: float = 0.4) -> OverhangReport:
-    """The overhang check of the module doc on a parsed file."""
+                    filament_mm: float = 1.75, nozzle_mm: float = 0.4,
+                    bridge_span_mm: float = BRIDGE_MAX_SPAN_MM) -> OverhangReport:
+    """The overhang check of the module doc on a parsed file; ``bridge_span_mm``: the longest
+    unsupported stretch of an unlabelled bridge (the slicer's ``bridge_max_span_mm``)."""
     if not 0.0 <= threshold_deg < 90.0:
         raise ValueError(f"overhang threshold must be in [0, 90) degrees from vertical, got {threshold_deg}")
+    if not bridge_span_mm >= 0:
+        raise ValueError(f"the longest bridge span must be >= 0 mm, got {bridge_span_mm}")
     report = OverhangReport(threshold_deg=threshold_deg)
     m = parsed.moves
     rows = np.flatnonzero((m.kind == Kind.PRINT) & (m.xy_length_mm > 1e-6) & (m.de > 0))
@@ -182,8 +200,8 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
     end_ok = np.stack([ok[nq:nq + n], ok[nq + n:]], axis=1)
 
     report.extruded_path_mm = float(q_len.sum())
-    bad_len = np.bincount(q_seg[~supported], weights=q_len[~supported], minlength=len(rows))
-    bad_len = _excuse_bridges(parsed, rows, a, b, np.unique(z, return_inverse=True)[1], end_ok, bad_len, report)
+    bad_len = _excuse_bridges(parsed, rows, a, b, np.unique(z, return_inverse=True)[1], end_ok, q_seg, q_len,
+                              supported, bridge_span_mm, report)
     hit = np.flatnonzero(bad_len > 1e-9)
     report.unsupported_mm = float(bad_len[hit].sum())
     report.lines = [int(n) for n in m.line[rows[hit]]]
@@ -285,32 +303,57 @@ def _supported(Q, Q_row, a, b, z, h, limit, typical, gap) -> np.ndarray:
     return ok
 
 
-def _excuse_bridges(parsed, rows, a, b, level_of, end_ok, bad_len, report) -> np.ndarray:
-    """Zero the unsupported length of bridge lines (``BRIDGING`` features) anchored at both ends
-    (module doc)."""
+def _excuse_bridges(parsed, rows, a, b, level_of, end_ok, q_seg, q_len, supported, max_span_mm,
+                    report) -> np.ndarray:
+    """Unsupported length per row once the bridges of the module doc are excused; fills
+    ``report.excused_bridge_mm`` and ``report.excused_by_feature``.
+
+    q_seg, q_len, supported : row, length and verdict of every piece (file order)
+    end_ok : (n, 2) whether each row's start and end points are supported
+    """
     m = parsed.moves
-    lut = np.array([feature_from_label(s) in BRIDGING for s in parsed.feature_labels] + [False])
-    bridge = lut[m.feature[rows]]
-    if not bridge.any():
-        return bad_len
+    n = len(rows)
+    bad = ~supported
+    out = np.bincount(q_seg[bad], weights=q_len[bad], minlength=n)
+    if not bad.any():
+        return out
+    # paths: consecutive judged rows of one printed height, each starting where the previous ended
+    join = np.zeros(n, dtype=bool)
+    join[1:] = (level_of[1:] == level_of[:-1]) & np.all(np.abs(a[1:] - b[:-1]) < 1e-3, axis=1)
     d = b - a
     ang = np.arctan2(d[:, 1], d[:, 0])
-    cos_turn = math.cos(math.radians(BRIDGE_TURN_DEG))
-    idx = np.flatnonzero(bridge)
-    # a new line where the previous judged row is not the previous bridge row of the same level,
-    # or the direction turns
-    new = np.ones(len(idx), dtype=bool)
-    if len(idx) > 1:
-        same = (np.diff(idx) == 1) & (level_of[idx[1:]] == level_of[idx[:-1]]) & \
-               (np.cos(np.diff(ang[idx])) >= cos_turn) & \
-               np.all(np.abs(a[idx[1:]] - b[idx[:-1]]) < 1e-3, axis=1)
-        new[1:] = ~same
-    line_id = np.cumsum(new) - 1
-    first = np.flatnonzero(new)
-    last = np.r_[first[1:] - 1, len(idx) - 1]
-    anchored = end_ok[idx[first], 0] & end_ok[idx[last], 1]
-    excused = anchored[line_id]
-    report.excused_bridge_mm = float(bad_len[idx[excused]].sum())
-    out = bad_len.copy()
-    out[idx[excused]] = 0.0
-    return out
+    turn = np.zeros(n)
+    turn[1:] = np.abs((np.diff(ang) + math.pi) % (2 * math.pi) - math.pi)
+    turn[~join] = 0.0
+    cum_turn = np.cumsum(turn)                     # turning of the path up to the start of each row
+    path = np.cumsum(~join) - 1
+    path_start = ~join                             # the row begins a path
+    path_end = np.r_[~join[1:], True]              # the row ends one
+    # stretches: maximal runs of unsupported pieces along one path
+    q_path = path[q_seg]
+    bi = np.flatnonzero(bad)
+    new = np.ones(len(bi), dtype=bool)
+    new[1:] = (np.diff(bi) != 1) | (q_path[bi[1:]] != q_path[bi[:-1]])
+    sid = np.cumsum(new) - 1
+    f = bi[new]                                    # first piece of each stretch
+    l = bi[np.r_[new[1:], True]]                   # its last piece
+    r0, r1 = q_seg[f], q_seg[l]
+    first_piece = np.searchsorted(q_seg, np.arange(n), side="left")
+    last_piece = np.searchsorted(q_seg, np.arange(n), side="right") - 1
+    # an end of the stretch is anchored where the path goes on, supported, beyond it (maximal
+    # stretch: the piece next to it is supported), or where the path ends on a supported point
+    free0 = (f == first_piece[r0]) & path_start[r0] & ~end_ok[r0, 0]
+    free1 = (l == last_piece[r1]) & path_end[r1] & ~end_ok[r1, 1]
+    straight = cum_turn[r1] - cum_turn[r0] <= math.radians(BRIDGE_TURN_DEG) + 1e-9
+    length = np.bincount(sid, weights=q_len[bi])
+    lut = np.array([feature_from_label(s) in BRIDGING for s in parsed.feature_labels] + [False])
+    labelled = np.bincount(sid, weights=~lut[m.feature[rows[q_seg[bi]]]]) == 0
+    excused = ~free0 & ~free1 & straight & (labelled | (length <= max_span_mm + 1e-9))
+    ex = bi[excused[sid]]
+    report.excused_bridge_mm = float(q_len[ex].sum())
+    labels = list(parsed.feature_labels) + [""]
+    fe = m.feature[rows[q_seg[ex]]]
+    per = np.bincount(np.where(fe < 0, len(labels) - 1, fe), weights=q_len[ex], minlength=len(labels))
+    report.excused_by_feature = {labels[k]: float(v) for k, v in enumerate(per) if v > 0}
+    keep = bi[~excused[sid]]
+    return np.bincount(q_seg[keep], weights=q_len[keep], minlength=n)

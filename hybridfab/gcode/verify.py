@@ -51,7 +51,7 @@ from hybridfab.gcode.checks import (  # noqa: F401
 )
 from hybridfab.gcode.heightmap import _dilate, _Dilations, _Grid, _window_max  # noqa: F401
 from hybridfab.gcode.moves import Kind, ParsedGCode
-from hybridfab.gcode.overhang import OverhangReport, check_overhangs
+from hybridfab.gcode.overhang import BRIDGE_MAX_SPAN_MM, OverhangReport, check_overhangs
 from hybridfab.machine import Machine
 
 
@@ -115,14 +115,19 @@ class PartFootprint:
 class Verifier:
     def __init__(self, machine: Machine, *, cell_mm: float = 0.5, max_violations: int = 200,
                  max_retract_mm: float = 20.0, max_area_factor: float = 8.0,
-                 overhang_deg: float | None = 45.0, strict_overhangs: bool = False, parallel_rows: int = 200_000):
+                 overhang_deg: float | None = 45.0, strict_overhangs: bool = False, parallel_rows: int = 200_000,
+                 bridge_span_mm: float = BRIDGE_MAX_SPAN_MM):
         """overhang_deg : the overhang check's threshold from vertical (None: no overhang check);
-        strict_overhangs : unsupported extrusion is a violation (else only reported)"""
+        strict_overhangs : unsupported extrusion is a violation (else only reported);
+        bridge_span_mm : the overhang check's longest unlabelled bridge over air"""
         if not cell_mm > 0:
             raise UserError(f"cell size must be positive, got {cell_mm}")
         if overhang_deg is not None and not 0 <= overhang_deg < 90:
             raise UserError(f"overhang threshold must be in [0, 90) degrees from vertical, got {overhang_deg}")
+        if not bridge_span_mm >= 0:
+            raise UserError(f"the longest bridge span must be >= 0 mm, got {bridge_span_mm}")
         self.overhang_deg = overhang_deg
+        self.bridge_span_mm = bridge_span_mm
         self.strict_overhangs = strict_overhangs
         self.machine = machine
         self.cell_mm = cell_mm
@@ -164,7 +169,7 @@ class Verifier:
                 # a large file's overhang check runs on the other core, beside the collision check
                 overhangs = _Background(check_overhangs, parsed, parallel=len(parsed.moves) >= self.parallel_rows,
                                         threshold_deg=self.overhang_deg, filament_mm=ex.filament_diameter_mm,
-                                        nozzle_mm=ex.nozzle_diameter_mm)
+                                        nozzle_mm=ex.nozzle_diameter_mm, bridge_span_mm=self.bridge_span_mm)
             c0 = time.process_time()
             check_limits(self, parsed, out)
             c1 = time.process_time()
