@@ -46,8 +46,11 @@ def test_slope_shell_is_a_band_not_grown_by_the_margin(cone):
         pts = points(lay, SOLID)
         assert len(pts), i                # the slope needs a shell
         depth = r - np.hypot(*(pts - C).T)
-        # three layers' steps plus the three widths a narrow band grows, not the 3 mm margin
-        assert depth.max() <= S.top_layers * d + 3 * w + S.spacing_mm + 0.1, (i, depth.max())
+        # three layers' steps plus the three widths a narrow band grows, and the line ends over
+        # the sparse infill below carried on to the next sparse line (at most one sparse gap),
+        # not the 3 mm margin (that and the carried ends: past 6 mm)
+        gap = S.spacing_mm / S.infill_density
+        assert depth.max() <= S.top_layers * d + 3 * w + S.spacing_mm + 0.1 + gap, (i, depth.max())
         assert len(points(lay, {Feature.SPARSE_INFILL})), i       # sparse inside the band
 
 
@@ -113,3 +116,19 @@ def test_internal_bridge_needs_sparse_infill_two_layers_deep():
     # the rest of that solid layer, out to the 20 x 20 block's perimeters, plain solid fill
     plain = cheb(points(part.layers[21], {Feature.SOLID_INFILL}))
     assert np.any((plain > solid19 + 0.5) & (plain < 9.5))
+
+
+def test_slope_bands_rest_on_the_sparse_lines_below(cone):
+    """The inner edge of a slope's solid band lies over the sparse infill below: each solid line
+    ending there is carried on to the next sparse line (or pulled back to the last one), so the
+    overhang check finds nothing, only short straight spans held at both ends (bridges); the
+    lines ending between two sparse lines, as before, left 87 mm of solid infill over air."""
+    from hybridfab.gcode.overhang import check_overhangs
+    from hybridfab.gcode.parser import parse_gcode
+    from hybridfab.gcode.writer import write_plate
+    from hybridfab.toolpath import Plate
+
+    _, part = cone
+    r = check_overhangs(parse_gcode(write_plate(Plate([part]), MACHINE)))
+    assert r.unsupported_mm == 0, r.summary()
+    assert r.excused_by_feature.get("Solid infill", 0) > 50         # it does span the gaps

@@ -502,9 +502,7 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         zone = _clean(zone, min_area)
         if zone.is_empty:
             continue
-        segs = fill_lines(zone, sp, angle)
-        for pl in link_lines(segs, zone, 2.5 * sp, b.pos):
-            b.add(pl, feat)
+        _solid_lines(b, s, zone, feat, angle, sparse_below, fill_sparse)
     sparse = _clean(sparse, min_area)
     if s.infill_density <= 0 or sparse.is_empty:
         return None
@@ -520,8 +518,7 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
                     zones = [zone]                # over the sparse infill below: a bridge too
                     _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse)
                     zone = _clean(zones[0], min_area)
-                for pl in link_lines(fill_lines(zone, sp, angle), zone, 2.5 * sp, b.pos):
-                    b.add(pl, Feature.SOLID_INFILL)
+                _solid_lines(b, s, zone, Feature.SOLID_INFILL, angle, sparse_below, fill_sparse)
             if sparse.is_empty:
                 return None
     if s.infill_density >= 0.999:
@@ -550,6 +547,39 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
     for pl in link_lines(segs, sparse, link, b.pos, avoid):
         b.add(pl, Feature.SPARSE_INFILL)
     return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
+
+
+def _solid_lines(b: _Builder, s: SliceSettings, zone, feat: Feature, angle: float, sparse_below,
+                 fill_region) -> None:
+    """Solid fill lines across ``zone``, linked into paths. Where the zone's edge lies over the
+    inside of the sparse infill below (a solid band on a slope, its inner edge over the sparse
+    region), a line ending there would end, or turn back, over the air between two sparse lines:
+    each such end is moved to the nearer of the next sparse line it would cross below (inside
+    ``fill_region``, within one sparse gap; or the edge of the sparse region) and the last one it
+    crossed (:func:`_anchor_ends`), so that the bead over the gap is a short bridge held at both ends; the
+    connectors between lines may then run along a sparse line below but not across a gap."""
+    import shapely
+
+    sp, w = s.spacing_mm, s.extrusion_width_mm
+    segs = fill_lines(zone, sp, angle)
+    region, avoid = zone, None
+    lines = sparse_below[1] if sparse_below is not None else np.zeros((0, 2, 2))
+    if segs and len(lines) and not sparse_below[0].is_empty and sparse_below[0].intersects(zone):
+        deep = _deep(sparse_below, w)
+        if not deep.is_empty and deep.intersects(zone.boundary):
+            gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
+            old = np.array(segs)
+            new = _anchor_ends(old, lines, deep, fill_region, w / 2, 1.05 * gap, w)
+            moved = np.any(np.abs(new - old) > 1e-9, axis=2)
+            if moved.any():
+                segs = list(new)
+                ext = shapely.linestrings(np.stack([old[moved], new[moved]], axis=1))
+                region = _union([zone, shapely.union_all(shapely.buffer(ext, 0.6 * sp, quad_segs=2))])
+                held = shapely.union_all(shapely.buffer(shapely.linestrings(lines), 0.25 * w, quad_segs=2))
+                avoid = deep.difference(held)
+                shapely.prepare(avoid)
+    for pl in link_lines(segs, region, 2.5 * sp, b.pos, avoid):
+        b.add(pl, feat)
 
 
 def _grown_shells(regions, same, i: int, solid_inset: float, s: SliceSettings, cache: dict):
@@ -686,11 +716,12 @@ def _deep(sparse_below, w: float):
 
 
 def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: float,
-                 longest: float, min_len: float) -> np.ndarray:
+                 longest: float, min_len: float, nearest: bool = False) -> np.ndarray:
     """Move each end of ``segs`` ((n, 2, 2)) that lies over ``deep`` (the inside of the sparse
     infill below) and farther than ``reach`` from its ``lines`` outwards along the segment to
-    the nearest crossing of one of those lines (within ``longest``, staying in ``fill_region``),
-    else back to the nearest crossing inwards (the segment keeping ``min_len``)."""
+    the nearest crossing of one of those lines or, if nearer, just past where it leaves ``deep``
+    (within ``longest``, staying in ``fill_region``), else back to the nearest crossing inwards
+    (the segment keeping ``min_len``); ``nearest``: whichever of the two moves the end less."""
     import shapely
 
     out = segs.copy()
@@ -714,18 +745,36 @@ def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: 
             u = np.where(ok, (r[:, 0] * e[:, 1] - r[:, 1] * e[:, 0]) / np.where(ok, den, 1), np.inf)
             v = np.where(ok, (r[:, 0] * d[j, 1] - r[:, 1] * d[j, 0]) / np.where(ok, den, 1), -1)
             hit = ok & (u > 0) & (u <= longest) & (v >= 0) & (v <= 1)
-            if hit.any():
-                new = a + d[j] * (u[hit].min() + 0.1)
-                if fill_region.contains(shapely.LineString([a, new])):
-                    out[j, end] = new
-                    continue
-            # no room to go on (the fill's edge comes first): end instead just past the last
-            # crossing before this end, if the line keeps at least ``min_len``
+            # the nearest crossing, or just past where the line leaves the inside of the sparse
+            # region (over its edge, by the perimeters below) if that comes first; within the fill
+            cross = float(u[hit].min()) if hit.any() else math.inf
+            ray = shapely.LineString([a, a + d[j] * (longest + 0.1)])
+            # (the fill may end first: 0.1 mm short of the sparse region's margin, the end lies
+            # within w/2 + 0.1 of the edge of the sparse lines below, by the perimeter or solid fill)
+            run_deep = _run_in(ray, deep)
+            stop = min(cross + 0.1, run_deep + 0.1, _run_in(ray, fill_region) - 0.01)
+            ahead = stop if stop > 0 and (stop >= cross or stop >= run_deep - 0.1) else None
+            # else (or, with ``nearest``, if nearer) end just past the last crossing before this
+            # end, if the line keeps at least ``min_len``
             length = float(np.hypot(*(segs[j, 1] - segs[j, 0])))
             back = ok & (u < -0.1) & (u >= -(length - min_len)) & (v >= 0) & (v <= 1)
-            if back.any():
-                out[j, end] = a + d[j] * (u[back].max() + 0.1)
+            behind = float(u[back].max()) + 0.1 if back.any() else None
+            if ahead is not None and (behind is None or not nearest or ahead <= -behind):
+                out[j, end] = a + d[j] * ahead
+            elif behind is not None:
+                out[j, end] = a + d[j] * behind
     return out
+
+
+def _run_in(ray, region) -> float:
+    """How far ``ray`` (a LineString) runs from its start inside ``region`` (0: it starts outside)."""
+    import shapely
+
+    a = shapely.Point(ray.coords[0])
+    for g in shapely.get_parts(shapely.intersection(ray, region)):
+        if g.geom_type == "LineString" and shapely.distance(g, a) < 1e-6:
+            return float(g.length)
+    return 0.0
 
 
 def _clean(g, min_area: float):
