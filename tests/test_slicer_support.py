@@ -398,3 +398,24 @@ def test_the_overhang_check_flags_a_cap_without_support_and_passes_it_with(cappe
     assert r.unsupported_mm > 100, r.summary()
     held = check_overhangs(parse_gcode(write_plate(Plate([capped]), MACHINE)))
     assert held.unsupported_mm == 0, held.summary()
+
+
+def test_an_overhang_within_the_z_gap_of_the_bed_rests_on_a_support_floor():
+    # a 4 mm foot one layer tall under a 10 mm plate: the plate's first layer overhangs the foot
+    # with no room for a column under the Z gap; the first layer is support there
+    from hybridfab.gcode.overhang import check_overhangs
+    from hybridfab.gcode.parser import parse_gcode
+
+    s = SliceSettings()
+    m = trimesh.util.concatenate([block(4, 4, 0, 0.2), block(10, 10, 0.2, 1.2)])
+    part = slice_mesh(m, s, MACHINE, name="plate")
+    floor = [p for p in part.layers[0].paths() if p.feature is Feature.SUPPORT]
+    assert floor and not paths_of(part, {Feature.SUPPORT_INTERFACE})
+    pts = np.vstack([p.xyz[:, :2] for p in floor])
+    d = shapely.distance(shapely.box(C[0] - 2, C[1] - 2, C[0] + 2, C[1] + 2), shapely.points(pts))
+    assert d.min() >= s.extrusion_width_mm / 2 + 0.05 - 1e-6           # clear of the foot
+    assert np.abs(pts - C).max() <= 5 + 1e-6                             # under the plate only
+    r = check_overhangs(parse_gcode(write_plate(Plate([part]), MACHINE)))
+    assert r.unsupported_mm == 0, r.summary()
+    bare = slice_mesh(m, SliceSettings(support="none"), MACHINE, name="bare")
+    assert check_overhangs(parse_gcode(write_plate(Plate([bare]), MACHINE))).unsupported_mm > 50

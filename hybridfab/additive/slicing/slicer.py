@@ -168,6 +168,9 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     cache: dict = {}
     oh = overhangs(regions, hs, s, same)
     supports = support_areas(regions, oh.contact, s)
+    floor = _bed_floor(regions, oh.contact, s)
+    if not floor.is_empty:
+        supports[0] = (_union([supports[0][0], floor]), supports[0][1].difference(floor))
     part = PartToolpath(name=name, layers=[], warnings=list(warnings))
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
@@ -288,6 +291,25 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         part.warnings.append(f"{thin} islands are thinner than two extrusion widths: printed with "
                              f"fewer perimeters, and gap fill where even one does not fit")
     return part
+
+
+def _bed_floor(regions, contact, s: SliceSettings):
+    """Support on the bed under the overhangs of the layers whose Z gap reaches the bed (layers
+    1 .. n_gap, n_gap = round(support_z_gap / h)): there is no room for a support column
+    under them, so the first layer is printed there as support (a flange the overhang rests
+    on), its lines' centres half a width and 0.05 mm clear of the part's own first layer."""
+    import shapely
+
+    if s.support == "none" or len(regions) < 2:
+        return shapely.Polygon()
+    w = s.extrusion_width_mm
+    n_gap = int(math.floor(s.support_z_gap_mm / s.layer_height_mm + 0.5))
+    over = _union([contact[i] for i in range(1, min(len(regions), n_gap + 1))])
+    if over.is_empty:
+        return over
+    if not regions[0].is_empty:
+        over = over.difference(regions[0].buffer(w / 2 + 0.05, quad_segs=2))
+    return shapely.MultiPolygon([p for p in polygons(over) if p.area >= w * w])
 
 
 def _perimeter(b: _Builder, s: SliceSettings, ring: np.ndarray, feat: Feature, lower) -> None:
