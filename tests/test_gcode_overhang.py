@@ -271,6 +271,12 @@ def test_support_below_counts_and_a_contact_gap_is_bridged():
 @settings(max_examples=15, deadline=None)
 @given(st.floats(-30, 30), st.floats(-30, 30), st.floats(0.0, 1.2))
 def test_translation_does_not_change_the_measure(dx, dy, shift):
+    from hypothesis import assume
+
+    # a piece (0.2 mm, midpoints 0.1, 0.3, ... from a corner) whose distance to the layer below's
+    # corner, shift - d, is the reach to within the G-code's 3-decimal rounding flips with the
+    # offset (shift 0.52553: 0.42553 vs 0.425); those shifts are not drawn
+    assume(min(abs(shift - (0.1 + 0.2 * m) - (W / 2 + H)) for m in range(8)) > 3e-3)
     def build(ox, oy):
         p = Program()
         for k in range(5):

@@ -340,11 +340,18 @@ def _excuse_bridges(parsed, rows, a, b, level_of, end_ok, q_seg, q_len, supporte
     r0, r1 = q_seg[f], q_seg[l]
     first_piece = np.searchsorted(q_seg, np.arange(n), side="left")
     last_piece = np.searchsorted(q_seg, np.arange(n), side="right") - 1
-    # an end of the stretch is anchored where the path goes on, supported, beyond it (maximal
-    # stretch: the piece next to it is supported), or where the path ends on a supported point
-    free0 = (f == first_piece[r0]) & path_start[r0] & ~end_ok[r0, 0]
-    free1 = (l == last_piece[r1]) & path_end[r1] & ~end_ok[r1, 1]
-    straight = cum_turn[r1] - cum_turn[r0] <= math.radians(BRIDGE_TURN_DEG) + 1e-9
+    # an end of the stretch is anchored where it ends on a supported point of a move (a corner
+    # or the path's end resting on the layer below), or where the path goes on straight over
+    # supported extrusion: within a move (maximal stretch: the next piece is supported) or past a
+    # joint, whose turn then counts in the stretch's straightness
+    at0, at1 = f == first_piece[r0], l == last_piece[r1]
+    via0 = at0 & ~end_ok[r0, 0] & ~path_start[r0]          # anchored past the joint before r0
+    via1 = at1 & ~end_ok[r1, 1] & ~path_end[r1]            # past the joint after r1
+    free0 = at0 & ~end_ok[r0, 0] & path_start[r0]
+    free1 = at1 & ~end_ok[r1, 1] & path_end[r1]
+    turned = cum_turn[r1] - cum_turn[r0] + np.where(via0, turn[r0], 0.0) \
+        + np.where(via1, turn[np.minimum(r1 + 1, n - 1)], 0.0)
+    straight = turned <= math.radians(BRIDGE_TURN_DEG) + 1e-9
     length = np.bincount(sid, weights=q_len[bi])
     lut = np.array([feature_from_label(s) in BRIDGING for s in parsed.feature_labels] + [False])
     labelled = np.bincount(sid, weights=~lut[m.feature[rows[q_seg[bi]]]]) == 0

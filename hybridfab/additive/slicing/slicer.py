@@ -171,6 +171,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     floor = _bed_floor(regions, oh.contact, s)
     if not floor.is_empty:
         supports[0] = (_union([supports[0][0], floor]), supports[0][1].difference(floor))
+    supports = _held_supports(supports, regions, hs, s)
     part = PartToolpath(name=name, layers=[], warnings=list(warnings))
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
@@ -291,6 +292,41 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         part.warnings.append(f"{thin} islands are thinner than two extrusion widths: printed with "
                              f"fewer perimeters, and gap fill where even one does not fit")
     return part
+
+
+def _held_supports(supports, regions, hs, s: SliceSettings) -> list:
+    """Each support layer's regions (body, interface: where the lines' centres run) kept within
+    reach of what holds them, from the bed up: the support regions of the layer below, grown by
+    a bead's overhang limit (w/2 + h·tan(threshold), less 0.05 mm), or the part's layers under
+    the Z gap. Where a column narrows round a part that narrows upwards, the trimmed grid cells'
+    tips otherwise reach farther out at each layer than the layer below, their sheath over air."""
+    import shapely
+
+    n = len(supports)
+    if s.support == "none" or n < 2:
+        return supports
+    w = s.extrusion_width_mm
+    tan = math.tan(math.radians(s.support_threshold_deg))
+    n_gap = int(math.floor(s.support_z_gap_mm / s.layer_height_mm + 0.5))
+    out = list(supports)
+    prev = _union(out[0])
+    for j in range(1, n):
+        body, iface = out[j]
+        if body.is_empty and iface.is_empty:
+            prev = shapely.Polygon()
+            continue
+        reach = w / 2 + float(hs[j]) * tan - 0.05
+        held = [prev.buffer(reach, quad_segs=2)] if not prev.is_empty else []
+        held += [regions[k].buffer(float(hs[j]) * tan, quad_segs=2)
+                 for k in range(max(0, j - 1 - n_gap), j) if not regions[k].is_empty]
+        held = _union(held)
+        here = _union([body, iface])
+        if held.is_empty or not held.contains(here):
+            body, iface = (shapely.MultiPolygon([p for p in polygons(g.intersection(held)) if p.area >= w * w])
+                           if not g.is_empty and not held.is_empty else shapely.Polygon() for g in (body, iface))
+            out[j] = (body, iface)
+        prev = _union([body, iface])
+    return out
 
 
 def _bed_floor(regions, contact, s: SliceSettings):
