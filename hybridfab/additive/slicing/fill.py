@@ -93,7 +93,8 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
     starts).
 
     segments : list of (2, 2) arrays; returns a list of (k, 2) polylines
-    avoid : optional (prepared) geometry no connector may enter
+    avoid : optional (prepared) geometry no connector may enter, or a callable taking (k, 2)
+        points and returning whether each is out of bounds
     """
     import shapely
 
@@ -125,7 +126,9 @@ def link_lines(segments: list[np.ndarray], region, max_link_mm: float,
         t = np.linspace(0.0, 1.0, 9)[None, :, None]
         pts = (a[:, None, :] + t * (b - a)[:, None, :]).reshape(-1, 2)
         inn = shapely.contains_xy(inside, pts[:, 0], pts[:, 1])
-        if avoid is not None and not avoid.is_empty:
+        if callable(avoid):
+            inn &= ~avoid(pts)
+        elif avoid is not None and not avoid.is_empty:
             inn &= ~shapely.contains_xy(avoid, pts[:, 0], pts[:, 1])
         ok = inn.reshape(len(cand), 9).all(axis=1)
         link[cand[ok]] = True

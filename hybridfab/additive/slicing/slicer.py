@@ -181,6 +181,9 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     # (PrusaSlicer intersects the sparse infill of every layer down to print z minus the bridge
     # height): (top z, sparse region) of the layers printed so far, latest last
     sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
+    # the previous layer's fill (inside its perimeters) and every fill line it printed (solid,
+    # bridge, sparse): what a solid line's end may rest on
+    fill_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
     sparse_z: list = []
     # where each island's solid fill starts, inside its outline (see fill_solid below)
     solid_inset = sp / 2 if s.perimeters == 0 else w / 2 + (s.perimeters - 1) * sp + sp - 0.25 * w
@@ -223,6 +226,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         bridgeable = _bridgeable(sparse_z, z - w - 1e-6, w) if not first else shapely.Polygon()
         # islands in nearest-neighbour order from the nozzle
         sparse_here: list = []
+        fill_here: list = []                 # (fill region, (k, 2, 2) fill lines) per island
         polys = polygons(region)
         order = []
         while polys:
@@ -269,8 +273,10 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
             if s.perimeters > 0:
                 _gap_fill(b, s, poly, shells, h)
             bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
+            emitted: list = []
             sparse_here.append(_fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle,
-                                     first, i, bridges, sparse_below, bridgeable, grown))
+                                     first, i, bridges, sparse_below, bridgeable, grown, fill_below, emitted))
+            fill_here.append((fill_sparse, emitted))
             if b.paths:
                 islands.append(Island(b.paths, outline=poly))
                 pos = b.pos
@@ -278,6 +284,9 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         sparse_below = (_union([f[0] for f in sparse_here]),
                         np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)), {})
         shapely.prepare(sparse_below[0])
+        drawn = [np.asarray(x).reshape(-1, 2, 2) for _, e in fill_here for x in e]
+        fill_below = (_union([f for f, _ in fill_here]),
+                      np.concatenate(drawn) if drawn else np.zeros((0, 2, 2)), {})
         sparse_z = [(zz, r) for zz, r in sparse_z if zz >= z - 2 * w] + [(z, sparse_below[0])]
         layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
         if cooling:
@@ -500,12 +509,16 @@ def _centre_lines(piece, w: float, h: float) -> list[tuple[np.ndarray, np.ndarra
 
 
 def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, above, under, over,
-          angle: float, first: bool, i: int, bridges=(), sparse_below=None, bridgeable=None, grown=None):
+          angle: float, first: bool, i: int, bridges=(), sparse_below=None, bridgeable=None, grown=None,
+          fill_below=None, emitted=None):
     """Solid (top / bottom / internal) and sparse fill of one island; returns its sparse infill
     (region, (k, 2, 2) line segments) or None: for the layer above, solid fill over it is an
-    internal bridge."""
+    internal bridge. ``emitted`` (a list) gets every fill line drawn ((k, 2, 2) arrays);
+    ``fill_below``: the layer below's fill region and lines (:func:`_solid_lines`)."""
     import shapely
 
+    if emitted is None:
+        emitted = []
     if fill_sparse.is_empty:
         return None
     sp = s.spacing_mm
@@ -551,16 +564,17 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
         flow = s.bridge_flow_ratio * math.pi * (w / 2) ** 2 / float(bead_area_mm2(w, b.h))
         for seg in fill_lines(zone, w, a):
             b.add(seg, Feature.BRIDGE_INFILL, flow=flow)
+            emitted.append(seg)
     if bridgeable is not None and not bridgeable.is_empty:
         # internal solid fill only: a top surface over sparse infill stays a top surface
         zones = [rest]
-        _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse)
+        _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse, emitted, fill_below)
         rest, = zones
     for zone, feat in ((bottom, Feature.BOTTOM), (rest, Feature.SOLID_INFILL), (top, Feature.TOP)):
         zone = _clean(zone, min_area)
         if zone.is_empty:
             continue
-        _solid_lines(b, s, zone, feat, angle, sparse_below, fill_sparse)
+        _solid_lines(b, s, zone, feat, angle, sparse_below, fill_below, fill_sparse, emitted)
     sparse = _clean(sparse, min_area)
     if s.infill_density <= 0 or sparse.is_empty:
         return None
@@ -574,9 +588,11 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
                 zone = _clean(inset(p, sp / 2), min_area)
                 if bridgeable is not None and not bridgeable.is_empty:
                     zones = [zone]                # over the sparse infill below: a bridge too
-                    _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse)
+                    _internal_bridge(b, s, sparse_below, bridgeable, angle, min_area, zones, fill_sparse,
+                                     emitted, fill_below)
                     zone = _clean(zones[0], min_area)
-                _solid_lines(b, s, zone, Feature.SOLID_INFILL, angle, sparse_below, fill_sparse)
+                _solid_lines(b, s, zone, Feature.SOLID_INFILL, angle, sparse_below, fill_below, fill_sparse,
+                             emitted)
             if sparse.is_empty:
                 return None
     if s.infill_density >= 0.999:
@@ -604,38 +620,64 @@ def _fill(b: _Builder, s: SliceSettings, poly, fill_solid, fill_sparse, below, a
             shapely.prepare(avoid)
     for pl in link_lines(segs, sparse, link, b.pos, avoid):
         b.add(pl, Feature.SPARSE_INFILL)
+    emitted.extend(segs)
     return (printed, np.array(segs).reshape(-1, 2, 2)) if printed is not None else None
 
 
-def _solid_lines(b: _Builder, s: SliceSettings, zone, feat: Feature, angle: float, sparse_below,
-                 fill_region) -> None:
-    """Solid fill lines across ``zone``, linked into paths. Where the zone's edge lies over the
-    inside of the sparse infill below (a solid band on a slope, its inner edge over the sparse
-    region), a line ending there would end, or turn back, over the air between two sparse lines:
-    each such end is moved to the nearer of the next sparse line it would cross below (inside
-    ``fill_region``, within one sparse gap; or the edge of the sparse region) and the last one it
-    crossed (:func:`_anchor_ends`), so that the bead over the gap is a short bridge held at both ends; the
-    connectors between lines may then run along a sparse line below but not across a gap."""
+def _solid_lines(b: _Builder, s: SliceSettings, zone, feat: Feature, angle: float, sparse_below, fill_below,
+                 fill_region, emitted: list) -> None:
+    """Solid fill lines across ``zone``, linked into paths; the lines drawn are appended to
+    ``emitted``. Where the zone's edge lies over the inside of the fill below (``fill_below``:
+    the layer below's fill region and fill lines) away from its lines -- the inner edge of a
+    slope's solid band over the sparse infill, or over the strip between the band below and its
+    sparse infill -- a line ending there would end, or turn back, over air: each such end is
+    carried on to the next line below it would cross (inside ``fill_region``, within one sparse
+    gap), or to the edge of the fill below (by its perimeters); if it cannot, back to the last
+    line it crossed below (:func:`_anchor_ends`; outside the sparse infill at most a width back:
+    more would leave a hole under the next layer), so that the bead over a gap is a short bridge held at
+    both ends; the connectors between lines may then run along a line below but not across a gap."""
     import shapely
 
     sp, w = s.spacing_mm, s.extrusion_width_mm
     segs = fill_lines(zone, sp, angle)
     region, avoid = zone, None
-    lines = sparse_below[1] if sparse_below is not None else np.zeros((0, 2, 2))
-    if segs and len(lines) and not sparse_below[0].is_empty and sparse_below[0].intersects(zone):
-        deep = _deep(sparse_below, w)
+    gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
+    old = np.array(segs).reshape(-1, 2, 2)
+    new = old
+    # over the inside of the sparse infill below: on to the next sparse line, or back to the last;
+    # then over the rest of the fill below (between a solid band's last line and the sparse
+    # infill): on to the next line below, or back by at most a width (more would leave a hole
+    # under the next layer there)
+    for below, pull_back in ((sparse_below, math.inf), (fill_below, w)):
+        if not len(new) or below is None or not len(below[1]) or below[0].is_empty or not below[0].intersects(zone):
+            continue
+        deep = _deep(below, w)
         if not deep.is_empty and deep.intersects(zone.boundary):
-            gap = sp / s.infill_density if 0 < s.infill_density < 0.999 else sp
-            old = np.array(segs)
-            new = _anchor_ends(old, lines, deep, fill_region, w / 2, 1.05 * gap, w)
-            moved = np.any(np.abs(new - old) > 1e-9, axis=2)
-            if moved.any():
-                segs = list(new)
-                ext = shapely.linestrings(np.stack([old[moved], new[moved]], axis=1))
-                region = _union([zone, shapely.union_all(shapely.buffer(ext, 0.6 * sp, quad_segs=2))])
-                held = shapely.union_all(shapely.buffer(shapely.linestrings(lines), 0.25 * w, quad_segs=2))
-                avoid = deep.difference(held)
-                shapely.prepare(avoid)
+            new = _anchor_ends(new, below[1], deep, fill_region, w / 2 + 0.5 * b.h, 1.05 * gap, w, pull_back)
+    moved = np.any(np.abs(new - old) > 1e-9, axis=2) if len(old) else np.zeros((0, 2), bool)
+    if moved.any():
+        segs = list(new)
+        lines = fill_below[1]
+        deep = _deep(fill_below, w)
+        ext = shapely.union_all(shapely.buffer(
+            shapely.linestrings(np.stack([old[moved], new[moved]], axis=1)), 0.6 * sp, quad_segs=2))
+        region = _union([zone, ext])
+        # round the carried ends, no connector over a gap between the lines below (a point within
+        # w/2 of a line rests on it; solid fill below, sp apart, is covered)
+        local = deep.intersection(ext.buffer(sp, quad_segs=2))
+        shapely.prepare(local)
+        if "tree" not in fill_below[2]:
+            fill_below[2]["tree"] = shapely.STRtree(shapely.linestrings(lines))
+        tree = fill_below[2]["tree"]
+
+        def avoid(pts):
+            out = shapely.contains_xy(local, pts[:, 0], pts[:, 1])
+            k = np.flatnonzero(out)
+            if len(k):
+                held = tree.query(shapely.points(pts[k]), predicate="dwithin", distance=w / 2)[0]
+                out[k[np.unique(held)]] = False
+            return out
+    emitted.extend(segs)
     for pl in link_lines(segs, region, 2.5 * sp, b.pos, avoid):
         b.add(pl, feat)
 
@@ -714,7 +756,7 @@ def _opening(g, d: float, mitre: bool = False):
 
 
 def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, region, angle: float, min_area: float,
-                     zones: list, fill_region) -> None:
+                     zones: list, fill_region, emitted: list | None = None, fill_below=None) -> None:
     """The internal solid fill over sparse infill, printed as a bridge (PrusaSlicer's
     internal bridge): ``region`` is where the layers below have sparse infill through the
     bridge thread's height (:func:`_bridgeable`); the solid fill over it, without the parts
@@ -758,12 +800,20 @@ def _internal_bridge(b: _Builder, s: SliceSettings, sparse_below, region, angle:
         segs = fill_lines(part, w, angle)
         if len(lines) and segs and not deep.is_empty:
             segs = _anchor_ends(np.array(segs), lines, deep, fill_region, reach, 2 * gap, w)
+        if segs is not None and len(segs) and fill_below is not None and len(fill_below[1]) \
+                and not fill_below[0].is_empty:
+            # an end over the rest of the fill below (past a solid band's last line): on to the
+            # next line below, or at most a width back (see _solid_lines)
+            segs = _anchor_ends(np.asarray(segs).reshape(-1, 2, 2), fill_below[1], _deep(fill_below, w),
+                                fill_region, reach, 1.05 * gap, w, pull_back=w)
+        if emitted is not None:
+            emitted.extend(segs)
         for pl in link_lines(list(segs), part, 2.5 * w, b.pos):
             b.add(pl, Feature.BRIDGE_INFILL, flow=flow)
 
 
 def _deep(sparse_below, w: float):
-    """The inside of the sparse infill region below (half a width in from its edge), cached."""
+    """The inside of the (sparse infill or fill) region below (half a width in from its edge), cached."""
     import shapely
 
     region, _, cache = sparse_below
@@ -774,28 +824,33 @@ def _deep(sparse_below, w: float):
 
 
 def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: float,
-                 longest: float, min_len: float, nearest: bool = False) -> np.ndarray:
-    """Move each end of ``segs`` ((n, 2, 2)) that lies over ``deep`` (the inside of the sparse
-    infill below) and farther than ``reach`` from its ``lines`` outwards along the segment to
-    the nearest crossing of one of those lines or, if nearer, just past where it leaves ``deep``
-    (within ``longest``, staying in ``fill_region``), else back to the nearest crossing inwards
-    (the segment keeping ``min_len``); ``nearest``: whichever of the two moves the end less."""
+                 longest: float, min_len: float, pull_back: float = math.inf) -> np.ndarray:
+    """Move each end of ``segs`` ((n, 2, 2)) that lies over ``deep`` (the inside of the region
+    below that ``lines`` fill) and farther than ``reach`` from its ``lines`` outwards along the
+    segment to the nearest crossing of one of those lines or, if nearer, just past where it
+    leaves ``deep`` (within ``longest``, staying in ``fill_region``), else back to the nearest
+    crossing inwards (at most ``pull_back`` back, the segment keeping ``min_len``)."""
     import shapely
 
     out = segs.copy()
-    p, q = lines[:, 0], lines[:, 1]
-    e = q - p
+    tree = shapely.STRtree(shapely.linestrings(lines))
     for end in (0, 1):
         pts = segs[:, end]
         d = segs[:, end] - segs[:, 1 - end]
         d = d / np.maximum(np.hypot(*d.T), 1e-12)[:, None]
         free = shapely.contains_xy(deep, pts[:, 0], pts[:, 1])
+        if free.any():
+            # not within reach of a line below
+            k = np.flatnonzero(free)
+            near = tree.query(shapely.points(pts[k]), predicate="dwithin", distance=reach)[0]
+            free[k[np.unique(near)]] = False
         for j in np.flatnonzero(free):
             a = pts[j]
-            # distance to the lines below
-            t = np.clip(np.einsum("ij,ij->i", a - p, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0, 1)
-            if np.hypot(*(p + e * t[:, None] - a).T).min() <= reach:
-                continue
+            # the lines below that a ray along the segment, either way, may cross
+            cand = tree.query(shapely.LineString([a - d[j] * (float(np.hypot(*(segs[j, 1] - segs[j, 0]))) + 0.2),
+                                                  a + d[j] * (longest + 0.2)]))
+            p, q = lines[cand, 0], lines[cand, 1]
+            e = q - p
             # ray a + u d against the segments p + v e
             den = d[j, 0] * e[:, 1] - d[j, 1] * e[:, 0]
             ok = np.abs(den) > 1e-9
@@ -812,12 +867,12 @@ def _anchor_ends(segs: np.ndarray, lines: np.ndarray, deep, fill_region, reach: 
             run_deep = _run_in(ray, deep)
             stop = min(cross + 0.1, run_deep + 0.1, _run_in(ray, fill_region) - 0.01)
             ahead = stop if stop > 0 and (stop >= cross or stop >= run_deep - 0.1) else None
-            # else (or, with ``nearest``, if nearer) end just past the last crossing before this
-            # end, if the line keeps at least ``min_len``
+            # else end just past the last crossing before this end, if the line keeps at least
+            # ``min_len``
             length = float(np.hypot(*(segs[j, 1] - segs[j, 0])))
-            back = ok & (u < -0.1) & (u >= -(length - min_len)) & (v >= 0) & (v <= 1)
+            back = ok & (u < -0.1) & (u >= -min(length - min_len, pull_back - 0.1)) & (v >= 0) & (v <= 1)
             behind = float(u[back].max()) + 0.1 if back.any() else None
-            if ahead is not None and (behind is None or not nearest or ahead <= -behind):
+            if ahead is not None:
                 out[j, end] = a + d[j] * ahead
             elif behind is not None:
                 out[j, end] = a + d[j] * behind
