@@ -430,3 +430,15 @@ def test_verify_takes_the_longest_bridge_span(tmp_path, capsys):
     assert "overhang" in capsys.readouterr().out
     assert main(["verify", str(f), "--bridge-span-mm", "-1"]) == 2
     assert "bridge span" in capsys.readouterr().err
+
+
+def test_the_summary_line_gives_the_bridges_apart():
+    p = _anchors(Program(), 3.0)
+    p.path([(44.7, 52), (48.3, 52)], label="Solid infill")
+    r = _check(p)
+    assert r.summary().startswith("overhangs: none") and "2 mm of bridges span air" in r.summary()
+    q = _anchors(Program(), 3.0)
+    q.path([(44.7, 52), (48.3, 52)], label="Solid infill")
+    q.path([(47, 55), (50, 55)], label="Solid infill")             # from over the gap, off the anchor
+    r = _check(q)
+    assert r.summary().startswith("overhangs: 2.") and r.summary().endswith("2 mm of bridges span air, anchored at both ends")
