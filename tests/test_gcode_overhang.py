@@ -442,3 +442,16 @@ def test_the_summary_line_gives_the_bridges_apart():
     q.path([(47, 55), (50, 55)], label="Solid infill")             # from over the gap, off the anchor
     r = _check(q)
     assert r.summary().startswith("overhangs: 2.") and r.summary().endswith("2 mm of bridges span air, anchored at both ends")
+
+
+def test_a_loop_goes_on_through_its_seam():
+    # a loop round two anchors 3 mm apart, its seam over the gap: the span through the seam is a
+    # bridge; the same path not closed (its last move stopping short) has two free ends
+    p = _anchors(Program(), 3.0)
+    p.path([(46.5, 50), (48, 50), (48, 54), (45, 54), (45, 50), (46.5, 50)], label="Support material")
+    r = _check(p)
+    assert r.unsupported_mm == 0, r.summary()
+    assert r.excused_bridge_mm == pytest.approx(2 * (3 - 2 * 0.425), abs=0.3)
+    q = _anchors(Program(), 3.0)
+    q.path([(46.5, 50), (48, 50), (48, 54), (45, 54), (45, 50), (46.2, 50)], label="Support material")
+    assert _check(q).unsupported_mm == pytest.approx(3 - 2 * 0.425 - 0.3, abs=0.3)

@@ -21,8 +21,10 @@ one printed height, each starting where the previous one ended: the travel betwe
 one), a *stretch* is a maximal run of unsupported pieces (below). A stretch is a bridge, and its
 length is excused (reported apart, per feature), when
 
-- both of its ends are anchored: on each side the path goes on over supported extrusion, or it
-  ends there on a supported point (a stretch reaching a free end of the path is a cantilever);
+- both of its ends are anchored: on each side it ends on a supported point of a move (a corner,
+  or the path's end, resting on the layer below), or the path goes on straight over supported
+  extrusion (a closed loop goes on through its seam); a stretch reaching a free end of the path
+  is a cantilever;
 - it is straight: the moves it runs along turn by at most ``BRIDGE_TURN_DEG`` in all (a curve
   or a U-turn over air is an overhang, however held its ends);
 - it is at most ``bridge_span_mm`` long (the slicer's ``bridge_max_span_mm``, 10 mm by default),
@@ -353,10 +355,29 @@ def _excuse_bridges(parsed, rows, a, b, level_of, end_ok, q_seg, q_len, supporte
     free1 = at1 & ~end_ok[r1, 1] & path_end[r1]
     turned = cum_turn[r1] - cum_turn[r0] + np.where(via0, turn[r0], 0.0) \
         + np.where(via1, turn[np.minimum(r1 + 1, n - 1)], 0.0)
-    straight = turned <= math.radians(BRIDGE_TURN_DEG) + 1e-9
     length = np.bincount(sid, weights=q_len[bi])
     lut = np.array([feature_from_label(s) in BRIDGING for s in parsed.feature_labels] + [False])
     labelled = np.bincount(sid, weights=~lut[m.feature[rows[q_seg[bi]]]]) == 0
+    # a closed path (a loop ending where it started) goes on through its seam: a stretch at its
+    # end and one at its start are one stretch, anchored at their far ends
+    p_first = np.flatnonzero(path_start)
+    p_last = np.r_[p_first[1:] - 1, n - 1]
+    closed = (p_last > p_first) & np.all(np.abs(b[p_last] - a[p_first]) < 1e-3, axis=1)
+    pa, pb = p_first[closed], p_last[closed]                  # loops: first and last row
+    s_first = np.searchsorted(f, first_piece[pa])             # the stretch starting the loop, if any
+    s_last = np.searchsorted(l, last_piece[pb])               # the stretch ending it
+    ok = (s_first < len(f)) & (s_last < len(l))
+    ok[ok] &= (f[s_first[ok]] == first_piece[pa[ok]]) & (l[s_last[ok]] == last_piece[pb[ok]]) \
+        & (s_first[ok] != s_last[ok])
+    sb, se = s_first[ok], s_last[ok]                          # sb continues se through the seam
+    seam = np.abs((ang[pa[ok]] - ang[pb[ok]] + math.pi) % (2 * math.pi) - math.pi)
+    inner = cum_turn[r1] - cum_turn[r0]
+    turned[se] = turned[sb] = (inner[se] + np.where(via0[se], turn[r0[se]], 0.0) + seam + inner[sb]
+                               + np.where(via1[sb], turn[np.minimum(r1[sb] + 1, n - 1)], 0.0))
+    free0[sb], free1[se] = free0[se], free1[sb]
+    length[se] = length[sb] = length[se] + length[sb]
+    labelled[se] = labelled[sb] = labelled[se] & labelled[sb]
+    straight = turned <= math.radians(BRIDGE_TURN_DEG) + 1e-9
     excused = ~free0 & ~free1 & straight & (labelled | (length <= max_span_mm + 1e-9))
     ex = bi[excused[sid]]
     report.excused_bridge_mm = float(q_len[ex].sum())
