@@ -436,12 +436,14 @@ def test_the_summary_line_gives_the_bridges_apart():
     p = _anchors(Program(), 3.0)
     p.path([(44.7, 52), (48.3, 52)], label="Solid infill")
     r = _check(p)
-    assert r.summary().startswith("overhangs: none") and "2 mm of bridges span air" in r.summary()
+    assert r.summary() == ("overhangs: none (every extrusion within 45 deg of the layer below, or one of "
+                           "2 mm of straight bridges anchored at both ends)")
     q = _anchors(Program(), 3.0)
     q.path([(44.7, 52), (48.3, 52)], label="Solid infill")
     q.path([(47, 55), (50, 55)], label="Solid infill")             # from over the gap, off the anchor
     r = _check(q)
-    assert r.summary().startswith("overhangs: 2.") and r.summary().endswith("2 mm of bridges span air, anchored at both ends")
+    assert r.summary().startswith("overhangs: 2.") and r.summary().endswith("; 2 mm of straight bridges anchored "
+                                                                           "at both ends allowed")
 
 
 def test_a_loop_goes_on_through_its_seam():

@@ -106,12 +106,12 @@ class OverhangReport:
 def describe(d: dict, first: int = 5) -> str:
     """One line from :meth:`OverhangReport.to_dict` (plan.json's ``verdict.overhangs``)."""
     ex = d.get("excused_bridge_mm", 0.0)
-    bridges = f"; {ex:.0f} mm of bridges span air, anchored at both ends" if ex >= 0.5 else ""
     if not d["moves"]:
-        return (f"overhangs: none (every extrusion within {d['threshold_deg']:g} deg of the layer below "
-                f"or a short straight bridge anchored at both ends{bridges})")
+        bridges = f", or one of {ex:.0f} mm of straight bridges anchored at both ends" if ex >= 0.5 else ""
+        return f"overhangs: none (every extrusion within {d['threshold_deg']:g} deg of the layer below{bridges})"
     shown = ", ".join(str(n) for n in d["first_lines"][:first])
     more = f", ... ({d['moves'] - first} more)" if d["moves"] > first else ""
+    bridges = f"; {ex:.0f} mm of straight bridges anchored at both ends allowed" if ex >= 0.5 else ""
     return (f"overhangs: {d['unsupported_mm']:.1f} mm of extrusion ({100 * d['fraction']:.2f} %) in "
             f"{d['moves']} moves rests on nothing (steeper than {d['threshold_deg']:g} deg from vertical, "
             f"no support below); first at lines {shown}{more}{bridges}")
