@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hybridfab.gcode.heightmap import _blocks, _Dilations, _Grid, _samples
+from hybridfab.gcode.heightmap import MAX_PER_MOVE, _blocks, _Dilations, _Grid
 from hybridfab.gcode.moves import Kind, ParsedGCode
 from hybridfab.machine import HeadBox
 
@@ -100,6 +100,8 @@ def check_extrusion(verifier: Verifier, parsed: ParsedGCode, out: list[Violation
 
 def check_collisions(verifier: Verifier, parsed: ParsedGCode, parts: list[PartFootprint] | None,
                 out: list[Violation], verdict: Verdict) -> None:
+    from hybridfab.gcode import _verify_kernels as kern
+
     m = parsed.moves
     grid = _Grid(verifier.machine, verifier.cell_mm)
     names = [o.name for o in parsed.objects]
@@ -108,58 +110,72 @@ def check_collisions(verifier: Verifier, parsed: ParsedGCode, parts: list[PartFo
     verdict.blocks = int(blocks[-1] + 1) if len(blocks) else 0
     boxes = list(verifier.machine.head.boxes)
     tip = HeadBox(name="nozzle tip", z_min_mm=0.0)
-    motion = (m.kind != Kind.OTHER) & (np.linalg.norm(m.end - m.start, axis=1) > 0)
+    start, end = np.ascontiguousarray(m.start, dtype=float), np.ascontiguousarray(m.end, dtype=float)
+    part_of = np.ascontiguousarray(m.part, dtype=np.int32)
+    motion = (m.kind != Kind.OTHER) & (np.linalg.norm(end - start, axis=1) > 0)
+    is_print = m.kind == Kind.PRINT
+    zlow_all = np.minimum(start[:, 2], end[:, 2])
     step = verifier.cell_mm / 2
     bounds = np.flatnonzero(np.diff(blocks)) + 1
     starts = np.r_[0, bounds]
-    ends = np.r_[bounds, len(m)]
+    # per block: its motion rows, its lowest motion and its printing rows, as slices of two lists
+    motion_rows = np.flatnonzero(motion)
+    print_rows = np.flatnonzero(is_print)
+    mot_cut = np.searchsorted(motion_rows, np.r_[starts, len(m)])
+    pr_cut = np.searchsorted(print_rows, np.r_[starts, len(m)])
+    zlow_min = np.full(len(starts), np.inf)
+    has = mot_cut[1:] > mot_cut[:-1]
+    if motion_rows.size:
+        zlow_min[has] = np.minimum.reduceat(zlow_all[motion_rows], mot_cut[:-1][has])
+    pr_top = np.full(len(starts), -np.inf)
+    has_pr = pr_cut[1:] > pr_cut[:-1]
+    if print_rows.size:
+        pr_top[has_pr] = np.maximum.reduceat(end[print_rows, 2], pr_cut[:-1][has_pr])
     dilations = _Dilations(grid)
     hmax = 0.0
     reported: set[int] = set()
-    for a, b in zip(starts, ends):
-        sel = np.flatnonzero(motion[a:b]) + a
-        if len(sel) and hmax > 0:
-            zlow = np.minimum(m.start[sel, 2], m.end[sel, 2])
+    hits_pos = np.empty(0, dtype=np.int64)
+    hits_pts = np.empty((0, 4))
+    for b_i in range(len(starts)):
+        sel = motion_rows[mot_cut[b_i]:mot_cut[b_i + 1]]
+        if len(sel) and hmax > 0 and zlow_min[b_i] + min(0.0, *(bx.z_min_mm for bx in boxes)) < hmax:
+            zlow = zlow_all[sel]
             for box in [tip] + boxes:
+                if not zlow_min[b_i] + box.z_min_mm < hmax - HEIGHT_TOL_MM:
+                    continue
                 cand = sel[zlow + box.z_min_mm < hmax - HEIGHT_TOL_MM]
-                if not len(cand):
-                    continue
                 dmap = grid.h if box is tip else dilations.get(box)
-                rows, xy, z = _samples(m.start[cand], m.end[cand], step)
-                iy, ix = grid.cells(xy)
-                under = dmap[iy] if box.spans_x else dmap[iy, ix]
-                hit = under > z + box.z_min_mm + HEIGHT_TOL_MM
-                if not np.any(hit):
-                    continue
-                first = {}
-                for s in np.flatnonzero(hit):
-                    first.setdefault(int(rows[s]), s)
-                for ri, s in first.items():
+                if dmap.ndim == 1:
+                    dmap = dmap.reshape(-1, 1)
+                if len(hits_pos) < len(cand):
+                    hits_pos = np.empty(len(cand), dtype=np.int64)
+                    hits_pts = np.empty((len(cand), 4))
+                nh = kern.first_hits(start, end, cand, step, MAX_PER_MOVE, dmap, box.spans_x, grid.x0,
+                                     grid.y0, grid.cell, box.z_min_mm, HEIGHT_TOL_MM, hits_pos, hits_pts)
+                for ri, (x, y, z, under) in zip(hits_pos[:nh].tolist(), hits_pts[:nh].tolist()):
                     r = int(cand[ri])
                     if r in reported:
                         continue
                     reported.add(r)
-                    owner = _owner_name(grid, box, xy[s], z[s], names, parts)
+                    owner = _owner_name(grid, box, (x, y), z, names, parts)
                     kind = "travel_through_part" if box is tip else "head_collision"
                     what = "the nozzle" if box is tip else f"head box {box.name!r} " \
                         f"({box.z_min_mm:g} mm above the tip)"
                     out.append(Violation(int(m.line[r]), kind,
-                                         f"{what} at X{xy[s, 0]:.1f} Y{xy[s, 1]:.1f} Z{z[s]:.2f} "
-                                         f"passes over printed material {under[s]:.2f} mm high"
+                                         f"{what} at X{x:.1f} Y{y:.1f} Z{z:.2f} "
+                                         f"passes over printed material {under:.2f} mm high"
                                          f"{owner}"))
                     if len(out) >= 4 * verifier.max_violations:
                         verdict.truncated = True
                         return
-        pr = np.flatnonzero(m.kind[a:b] == Kind.PRINT) + a
+        pr = print_rows[pr_cut[b_i]:pr_cut[b_i + 1]]
         if len(pr):
-            rows, xy, z = _samples(m.start[pr], m.end[pr], step)
-            part = m.part[pr][rows]
-            grid.raise_to(xy, z, part)
-            for p in np.unique(m.part[pr]):
-                mask = part_masks.get(int(p))
-                if mask is not None:
-                    grid.raise_window(mask[0], mask[1], mask[2], float(m.end[pr][m.part[pr] == p, 2].max()),
-                                      int(p))
+            # one block prints one part (a block ends where the part changes)
+            grid.raise_moves(start, end, pr, step, part_of)
+            p = int(part_of[pr[0]])
+            mask = part_masks.get(p)
+            if mask is not None:
+                grid.raise_window(mask[0], mask[1], mask[2], float(pr_top[b_i]), p)
             hmax = grid.hmax
     verdict.max_height_mm = hmax
 

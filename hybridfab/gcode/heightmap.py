@@ -68,6 +68,22 @@ class _Grid:
         self.hmax = max(self.hmax, float(z[higher].max()))
         self._touched(iy[higher], ix[higher])
 
+    def raise_moves(self, start: np.ndarray, end: np.ndarray, rows: np.ndarray, step: float,
+                    part: np.ndarray) -> None:
+        """:meth:`raise_to` the points of :func:`_samples` (every ``step`` mm) of the moves
+        ``rows`` (all of one part, ``part[rows]``), compiled: the same cells get the same values."""
+        from hybridfab.gcode import _verify_kernels as kern
+
+        if not len(rows):
+            return
+        box = np.empty(4, dtype=np.int64)
+        top = kern.raise_moves(start, end, rows, step, MAX_PER_MOVE, self.h, self.owner, part,
+                               self.x0, self.y0, self.cell, box)
+        if top > -math.inf:
+            self.hmax = max(self.hmax, float(top))
+            self.version += 1
+            self._dirty.append((self.version, int(box[0]), int(box[1]), int(box[2]), int(box[3])))
+
     def raise_mask(self, mask: np.ndarray, z: float, part: int) -> None:
         """Raise to ``z`` the cells of a boolean mask of the whole grid."""
         bb = self._mask_boxes.get(id(mask))
@@ -127,43 +143,74 @@ def _dilate(grid: _Grid, box: HeadBox) -> np.ndarray:
 
 
 class _Dilations:
-    """:func:`_dilate` of every head box, kept up to date where the grid was raised since."""
+    """:func:`_dilate` of every head box, kept up to date where the grid was raised since.
+
+    Heights only go up, so a map is brought up to date from the cells raised since it was last
+    exact: a box's 2-D map takes, where a raised rectangle meets its window, the max of its old
+    value and the rectangle's highest cell in the window (:func:`dilate_raised`); the row
+    maxima that the maps of boxes spanning X are made of take the max with the raised rows.
+    Both are exact (a max has no round-off)."""
 
     def __init__(self, grid: _Grid):
         self.grid = grid
         self.maps: dict[str, list] = {}
+        self._rows: list | None = None     # [version, h.max(axis=1)]
 
     def get(self, box: HeadBox) -> np.ndarray:
         g = self.grid
         ent = self.maps.get(box.name)
-        if ent is None or box.spans_x:      # a spanning box's map is 1-D: cheap to redo
+        if box.spans_x:                     # a spanning box's map is 1-D: cheap to redo from the rows
             if ent is None or ent[0] != g.version:
-                ent = self.maps[box.name] = [g.version, _dilate(g, box)]
+                ya, yb = g.window(box.y_min_mm, box.y_max_mm)
+                ent = self.maps[box.name] = [g.version, _window_max(self._row_max(), ya, yb, axis=0)]
             return ent[1]
+        if ent is None:     # the map of an empty grid, brought up to date below
+            ent = self.maps[box.name] = [0, np.zeros_like(g.h)]
         if ent[0] != g.version:
-            r = g.dirty_since(ent[0])
-            if r is not None:
+            for r in self._raised_since(ent[0]):
                 self._update(box, ent[1], r)
             ent[0] = g.version
         return ent[1]
 
+    def _row_max(self) -> np.ndarray:
+        g = self.grid
+        if self._rows is None:
+            self._rows = [0, np.zeros(g.ny)]
+        if self._rows[0] != g.version:
+            rows = self._rows[1]
+            for y0, y1, x0, x1 in self._raised_since(self._rows[0]):
+                np.maximum(rows[y0:y1], g.h[y0:y1, x0:x1].max(axis=1), out=rows[y0:y1])
+            self._rows[0] = g.version
+        return self._rows[1]
+
+    def _raised_since(self, version: int) -> list[tuple[int, int, int, int]]:
+        """Rectangles covering the cells raised after ``version``: each one raised, or their
+        bounding box when that is no bigger than their sum."""
+        import bisect
+
+        d = self.grid._dirty
+        tail = [r[1:] for r in d[bisect.bisect_right(d, (version, math.inf)):]]
+        if len(tail) < 2:
+            return tail
+        union = self.grid.dirty_since(version)
+        area = sum((y1 - y0) * (x1 - x0) for y0, y1, x0, x1 in tail)
+        return [union] if (union[1] - union[0]) * (union[3] - union[2]) <= area else tail
+
     def _update(self, box: HeadBox, dmap: np.ndarray, r) -> None:
-        """Recompute ``dmap`` on the cells whose box window meets the raised box ``r``."""
+        """Bring ``dmap`` up to date for the cells of the raised rectangle ``r``."""
+        from hybridfab.gcode import _verify_kernels as kern
+
         g = self.grid
         ya, yb = g.window(box.y_min_mm, box.y_max_mm)
         xa, xb = g.window(box.x_min_mm, box.x_max_mm)
-        y0, y1, x0, x1 = r
-        qy0, qy1 = max(0, y0 - yb), min(g.ny, y1 - ya)     # affected outputs (end exclusive)
-        qx0, qx1 = max(0, x0 - xb), min(g.nx, x1 - xa)
-        if qy0 >= qy1 or qx0 >= qx1:
-            return
-        iy0, iy1 = max(0, qy0 + min(ya, 0)), min(g.ny, qy1 + max(yb, 0))   # their inputs
-        ix0, ix1 = max(0, qx0 + min(xa, 0)), min(g.nx, qx1 + max(xb, 0))
-        sub = _window_max(_window_max(g.h[iy0:iy1, ix0:ix1], ya, yb, axis=0), xa, xb, axis=1)
-        dmap[qy0:qy1, qx0:qx1] = sub[qy0 - iy0:qy1 - iy0, qx0 - ix0:qx1 - ix0]
+        kern.dilate_raised(g.h, dmap, r[0], r[1], r[2], r[3], ya, yb, xa, xb)
 
 
-def _samples(start: np.ndarray, end: np.ndarray, step: float, max_per_move: int = 20000):
+#: most points one move is cut into by :func:`_samples`
+MAX_PER_MOVE = 20000
+
+
+def _samples(start: np.ndarray, end: np.ndarray, step: float, max_per_move: int = MAX_PER_MOVE):
     """Points along each segment every ``step`` mm: (row index, xy (k, 2), z (k,))."""
     d = np.linalg.norm(end[:, :2] - start[:, :2], axis=1)
     k = np.clip(np.ceil(d / step).astype(np.int64) + 1, 2, max_per_move)  # both ends always
