@@ -175,3 +175,238 @@ def dilate_raised(h, dmap, y0, y1, x0, x1, ya, yb, xa, xb):
         for j in range(ry):
             if line[j] > dmap[qy0 + j, qx0 + i]:
                 dmap[qy0 + j, qx0 + i] = line[j]
+
+
+# -- the overhang check (:func:`hybridfab.gcode.overhang._supported_fast`) ---------------------
+
+#: a distance this close to a bound is judged by the reference code (cKDTree, numpy) instead
+_BAND = 1e-12
+
+
+@_jit
+def piece_point(a, b, r, k, n_r):
+    """Midpoint of piece k of the n_r pieces of move r: ``overhang._pieces``' point."""
+    t = (k + 0.5) / n_r
+    return a[r, 0] + (b[r, 0] - a[r, 0]) * t, a[r, 1] + (b[r, 1] - a[r, 1]) * t
+
+
+@_jit
+def pieces_min(a, b, n_p):
+    """Lowest x and y of every piece midpoint."""
+    mx, my = np.inf, np.inf
+    for r in range(len(n_p)):
+        for k in range(n_p[r]):
+            x, y = piece_point(a, b, r, k, n_p[r])
+            mx, my = min(mx, x), min(my, y)
+    return mx, my
+
+
+@_jit
+def level_samples(a, b, d_row, rows, step):
+    """``overhang._samples(a[rows], b[rows], step)``: (points (k, 2), their move)."""
+    cnt = np.empty(len(rows), dtype=np.int64)
+    tot = 0
+    for i in range(len(rows)):
+        cnt[i] = max(1, math.ceil(d_row[rows[i]] / step)) + 1
+        tot += cnt[i]
+    pts = np.empty((tot, 2))
+    srow = np.empty(tot, dtype=np.int64)
+    s = 0
+    for i in range(len(rows)):
+        r = rows[i]
+        n = cnt[i]
+        ax, ay = a[r, 0], a[r, 1]
+        dx, dy = b[r, 0] - ax, b[r, 1] - ay
+        for k in range(n):
+            t = k / (n - 1)
+            pts[s, 0], pts[s, 1] = ax + dx * t, ay + dy * t
+            srow[s] = r
+            s += 1
+    return pts, srow
+
+
+@_jit
+def _fcell(v, origin, c):
+    return int(math.floor((v - origin) / c))
+
+
+@_jit
+def _segment_distance(px, py, ax, ay, bx, by):
+    """``overhang._segment_distance`` of one point."""
+    dx, dy = bx - ax, by - ay
+    L2 = dx * dx + dy * dy
+    t = ((px - ax) * dx + (py - ay) * dy) / max(L2, 1e-18)
+    t = min(max(t, 0.0), 1.0)
+    return math.hypot(ax + dx * t - px, ay + dy * t - py)
+
+
+@_jit
+def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_j0,
+                pts, srow, lv_start, ok, amb):
+    """The check of ``overhang._supported`` for the points of one printed height: the piece
+    midpoints and both ends of the moves ``rows`` (their index in ``ok``: piece k of move r at
+    ``p_off[r] + k``, its ends at ``nq + r`` and ``nq + n + r``), against the samples ``pts``
+    of the heights below (moves ``srow``; height i from ``lv_start[i]``, in the reference's
+    order).
+
+    First the raster: a point whose cell (``c`` from ``(ox, oy)``; ``raster`` a cleared work
+    grid of zeros whose cell (0, 0) is ``(r_i0, r_j0)``, covering every point's cell) holds a
+    sample is supported. Then, height by
+    height, the 4 samples nearest to each other point within the bound ``G`` (``cKDTree.query``
+    with ``k=4, distance_upper_bound=G``: squared distance below G², ties at the 4th place
+    broken as the tree would, so reported) within ``limit + step/2`` of it, and the exact
+    distance to their moves. A point whose answer could depend on a tie or on round-off is
+    written into ``amb`` (its index in ``ok``) for the reference code; returns (their number,
+    G)."""
+    n = len(n_p)
+    nq = p_off[n - 1] + n_p[n - 1] if n else 0
+    ri, rj = raster.shape
+    # the raster: mark the samples' cells, settle the points, unmark
+    for s in range(len(pts)):
+        i, j = _fcell(pts[s, 0], ox, c) - r_i0, _fcell(pts[s, 1], oy, c) - r_j0
+        if 0 <= i < ri and 0 <= j < rj:
+            raster[i, j] = True
+    # the points left: (index in ok, x, y, limit)
+    m_pts = 0
+    for r in rows:
+        m_pts += n_p[r] + 2
+    rest_id = np.empty(m_pts, dtype=np.int64)
+    rest_xy = np.empty((m_pts, 2))
+    rest_lim = np.empty(m_pts)
+    nr = 0
+    lim_max = -np.inf
+    for r in rows:
+        for k in range(n_p[r] + 2):
+            if k < n_p[r]:
+                x, y = piece_point(a, b, r, k, n_p[r])
+                q = p_off[r] + k
+            elif k == n_p[r]:
+                x, y, q = a[r, 0], a[r, 1], nq + r
+            else:
+                x, y, q = b[r, 0], b[r, 1], nq + n + r
+            i, j = _fcell(x, ox, c) - r_i0, _fcell(y, oy, c) - r_j0
+            if 0 <= i < ri and 0 <= j < rj and raster[i, j]:
+                ok[q] = True
+                continue
+            rest_id[nr], rest_xy[nr, 0], rest_xy[nr, 1], rest_lim[nr] = q, x, y, limit[r]
+            lim_max = max(lim_max, limit[r])
+            nr += 1
+    if nr == 0:
+        return 0, 0.0
+    G = lim_max + step / 2
+    G2 = G * G
+    # the samples in buckets of side >= G: a point's neighbours within G are in the 3 x 3 around
+    mnx, mny, mxx, mxy = np.inf, np.inf, -np.inf, -np.inf
+    for s in range(len(pts)):
+        mnx, mny = min(mnx, pts[s, 0]), min(mny, pts[s, 1])
+        mxx, mxy = max(mxx, pts[s, 0]), max(mxy, pts[s, 1])
+    B = G
+    bx = int((mxx - mnx) / B) + 1
+    by = int((mxy - mny) / B) + 1
+    while bx * by > 4 * len(pts) + 4096:
+        B *= 2.0
+        bx = int((mxx - mnx) / B) + 1
+        by = int((mxy - mny) / B) + 1
+    head = np.zeros(bx * by + 1, dtype=np.int64)
+    key = np.empty(len(pts), dtype=np.int64)
+    for s in range(len(pts)):
+        key[s] = min(int((pts[s, 1] - mny) / B), by - 1) * bx + min(int((pts[s, 0] - mnx) / B), bx - 1)
+        head[key[s] + 1] += 1
+    for u in range(bx * by):
+        head[u + 1] += head[u]
+    fill = head[:-1].copy()
+    order = np.empty(len(pts), dtype=np.int64)
+    for s in range(len(pts)):
+        order[fill[key[s]]] = s
+        fill[key[s]] += 1
+    n_lv = len(lv_start)
+    lv_of = np.empty(len(pts), dtype=np.int64)
+    for lv in range(n_lv):
+        e = lv_start[lv + 1] if lv + 1 < n_lv else len(pts)
+        lv_of[lv_start[lv]:e] = lv
+    top_d = np.empty((n_lv, 5))
+    top_s = np.empty((n_lv, 5), dtype=np.int64)
+    cnt = np.empty(n_lv, dtype=np.int64)
+    n_amb = 0
+    for t in range(nr):
+        x, y, lim = rest_xy[t, 0], rest_xy[t, 1], rest_lim[t]
+        bound = lim + step / 2
+        cnt[:] = 0
+        # the buckets of the square x +- G, y +- G, widened by far more than round-off
+        gx = G + 1e-9 * (1.0 + abs(x) + G)
+        gy = G + 1e-9 * (1.0 + abs(y) + G)
+        u0 = max(int((x - gx - mnx) / B), 0) if x - gx > mnx else 0
+        u1 = min(int((x + gx - mnx) / B), bx - 1) if x + gx >= mnx else -1
+        v0 = max(int((y - gy - mny) / B), 0) if y - gy > mny else 0
+        v1 = min(int((y + gy - mny) / B), by - 1) if y + gy >= mny else -1
+        for v in range(v0, v1 + 1):
+            for u in range(u0, u1 + 1):
+                kb = v * bx + u
+                for w in range(head[kb], head[kb + 1]):
+                    s = order[w]
+                    ddx, ddy = pts[s, 0] - x, pts[s, 1] - y
+                    d2 = ddx * ddx + ddy * ddy
+                    if not d2 < G2:
+                        continue
+                    lv = lv_of[s]
+                    kc = cnt[lv]
+                    if kc == 5 and d2 >= top_d[lv, 4]:
+                        continue
+                    pos = kc if kc < 5 else 4
+                    while pos > 0 and top_d[lv, pos - 1] > d2:
+                        if pos < 5:
+                            top_d[lv, pos], top_s[lv, pos] = top_d[lv, pos - 1], top_s[lv, pos - 1]
+                        pos -= 1
+                    top_d[lv, pos], top_s[lv, pos] = d2, s
+                    if kc < 5:
+                        cnt[lv] = kc + 1
+        found, unsure = False, False
+        for lv in range(n_lv):
+            kk = min(4, cnt[lv])
+            for col in range(kk):
+                d = math.sqrt(top_d[lv, col])
+                if not d <= bound:
+                    break
+                if cnt[lv] == 5 and top_d[lv, col] == top_d[lv, 4]:
+                    unsure = True            # tied with the 5th: the tree keeps some of the tied
+                    break
+                r = srow[top_s[lv, col]]
+                e = _segment_distance(x, y, a[r, 0], a[r, 1], b[r, 0], b[r, 1])
+                if abs(e - lim) <= _BAND * max(1.0, lim):
+                    unsure = True
+                    break
+                if e <= lim:
+                    found = True
+                    break
+            if found or unsure:
+                break
+        if unsure:
+            amb[n_amb] = rest_id[t]
+            n_amb += 1
+        ok[rest_id[t]] = found
+    return n_amb, G
+
+
+@_jit
+def set_level(ok, n_p, p_off, rows, value):
+    """``ok`` of every point (pieces, then ends) of the moves ``rows``."""
+    n = len(n_p)
+    nq = p_off[n - 1] + n_p[n - 1]
+    for r in rows:
+        for k in range(n_p[r]):
+            ok[p_off[r] + k] = value
+        ok[nq + r] = value
+        ok[nq + n + r] = value
+
+
+@_jit
+def unsupported_length(ok, n_p, p_off, piece_len):
+    """Each move's length of pieces not ``ok``, summed in piece order (``np.bincount``'s)."""
+    out = np.zeros(len(n_p))
+    for r in range(len(n_p)):
+        acc = 0.0
+        for k in range(n_p[r]):
+            if not ok[p_off[r] + k]:
+                acc += piece_len[r]
+        out[r] = acc
+    return out

@@ -172,17 +172,10 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
         # Z rising along the moves (spiral vase, non-planar): printed heights in steps of h/4
         step = typical / 4
         z = np.ceil(z / step - 1e-6) * step
-    q_seg, q_pt, q_len = _pieces(a, b, QUERY_STEP_MM)
-    n, nq = len(rows), len(q_seg)
-    # the judged points: piece midpoints, then both ends of every row (bridge anchors)
-    Q = np.vstack([q_pt, a, b])
-    Q_row = np.r_[q_seg, np.arange(n), np.arange(n)]
-    ok = _supported(Q, Q_row, a, b, z, h, reach, typical, gap)
-    supported = ok[:nq]
+    n = len(rows)
+    ok, bad_len, report.extruded_path_mm = _judge(a, b, z, h, reach, typical, gap)
+    nq = len(ok) - 2 * n
     end_ok = np.stack([ok[nq:nq + n], ok[nq + n:]], axis=1)
-
-    report.extruded_path_mm = float(q_len.sum())
-    bad_len = np.bincount(q_seg[~supported], weights=q_len[~supported], minlength=len(rows))
     bad_len = _excuse_bridges(parsed, rows, a, b, np.unique(z, return_inverse=True)[1], end_ok, bad_len, report)
     hit = np.flatnonzero(bad_len > 1e-9)
     report.unsupported_mm = float(bad_len[hit].sum())
@@ -194,6 +187,32 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
         key = labels[lab]
         report.by_feature[key] = report.by_feature.get(key, 0.0) + float(length)
     return report
+
+
+def _judge(a, b, z, h, reach, typical, gap, *, fast: bool = True):
+    """The moves a->b cut into pieces of at most ``QUERY_STEP_MM``; the judged points are the
+    piece midpoints, then both ends of every move (bridge anchors). Returns (whether each point
+    is supported, each move's unsupported length, the total length). ``fast``: the compiled
+    :func:`_supported_fast`, else the numpy :func:`_supported`; the same answer."""
+    n = len(a)
+    if not fast:
+        q_seg, q_pt, q_len = _pieces(a, b, QUERY_STEP_MM)
+        Q = np.vstack([q_pt, a, b])
+        Q_row = np.r_[q_seg, np.arange(n), np.arange(n)]
+        ok = _supported(Q, Q_row, a, b, z, h, reach, typical, gap)
+        supported = ok[:len(q_seg)]
+        bad = np.bincount(q_seg[~supported], weights=q_len[~supported], minlength=n)
+        return ok, bad, float(q_len.sum())
+    from hybridfab.gcode import _verify_kernels as kern
+
+    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+    d = np.hypot(*(b - a).T)                                  # as _pieces cuts them
+    n_p = np.maximum(1, np.ceil(d / QUERY_STEP_MM).astype(np.int64))
+    p_off = np.cumsum(n_p) - n_p
+    piece_len = d / n_p
+    ok = _supported_fast(a, b, z, h, reach, typical, gap, d, n_p, p_off)
+    bad = kern.unsupported_length(ok, n_p, p_off, piece_len)
+    return ok, bad, float(np.repeat(piece_len, n_p).sum())
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -266,22 +285,107 @@ def _supported(Q, Q_row, a, b, z, h, limit, typical, gap) -> np.ndarray:
         if not len(rest):
             continue
         lim = limit[Q_row[rest]]
-        found = np.zeros(len(rest), dtype=bool)
-        for _, tree, srow in below:
-            todo = np.flatnonzero(~found)
-            if not len(todo):
+        ok[rest] = _tree_found(Q[rest], lim, [(tree, srow) for _, tree, srow in below], a, b,
+                               float(lim.max()) + step / 2)
+    return ok
+
+
+def _tree_found(P, lim, below, a, b, bound) -> np.ndarray:
+    """Whether each point P (limit ``lim``) is within its limit of the move (a->b) of one of
+    its 4 nearest samples within ``bound`` (and ``lim + SAMPLE_STEP_MM / 2``) of one of the
+    heights ``below`` ([(cKDTree of the samples, their moves)], tried in order)."""
+    step = SAMPLE_STEP_MM
+    found = np.zeros(len(P), dtype=bool)
+    for tree, srow in below:
+        todo = np.flatnonzero(~found)
+        if not len(todo):
+            break
+        kk = min(4, tree.n)
+        d, idx = tree.query(P[todo], k=kk, distance_upper_bound=bound)
+        d, idx = d.reshape(len(todo), kk), idx.reshape(len(todo), kk)
+        for col in range(kk):
+            hit = np.flatnonzero(d[:, col] <= lim[todo] + step / 2)
+            if not len(hit):
                 break
-            kk = min(4, tree.n)
-            d, idx = tree.query(Q[rest[todo]], k=kk, distance_upper_bound=float(lim.max()) + step / 2)
-            d, idx = d.reshape(len(todo), kk), idx.reshape(len(todo), kk)
-            for col in range(kk):
-                hit = np.flatnonzero(d[:, col] <= lim[todo] + step / 2)
-                if not len(hit):
-                    break
-                r = srow[idx[hit, col]]
-                near = _segment_distance(Q[rest[todo[hit]]], a[r], b[r]) <= lim[todo[hit]]
-                found[todo[hit[near]]] = True
-        ok[rest] = found
+            r = srow[idx[hit, col]]
+            near = _segment_distance(P[todo[hit]], a[r], b[r]) <= lim[todo[hit]]
+            found[todo[hit[near]]] = True
+    return found
+
+
+def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off) -> np.ndarray:
+    """:func:`_supported` of the piece midpoints (``n_p`` pieces per move, move r's first at
+    ``p_off[r]``, ``d`` the moves' lengths) and then both ends of every move, compiled
+    (:func:`hybridfab.gcode._verify_kernels.judge_level`): the same points, samples, raster
+    and comparisons. A point whose answer could hang on how cKDTree breaks a tie, or on
+    round-off in a distance right at its limit, is judged by the numpy code
+    (:func:`_tree_found`) instead: the answer is the reference's, point for point."""
+    from scipy.spatial import cKDTree
+
+    from hybridfab.gcode import _verify_kernels as kern
+
+    n = len(a)
+    nq = int(n_p.sum())
+    ok = np.ones(nq + 2 * n, dtype=bool)
+    step = SAMPLE_STEP_MM
+    c = float(np.clip(0.99 * limit.min() / math.sqrt(2), 0.01, 2 * step))     # raster cell
+    px, py = kern.pieces_min(a, b, n_p)
+    origin = np.minimum(np.minimum(a.min(axis=0), b.min(axis=0)), [px, py]) - 1.0
+    ox, oy = float(origin[0]), float(origin[1])
+    cell_a = np.floor((a - origin) / c).astype(np.int64)
+    cell_b = np.floor((b - origin) / c).astype(np.int64)
+    levels, level_of = np.unique(z, return_inverse=True)
+    r_order = np.argsort(level_of, kind="stable")
+    r_bounds = np.searchsorted(level_of[r_order], np.arange(len(levels) + 1))
+    cache: dict[int, tuple] = {}
+    trees: dict[int, object] = {}
+    limit = np.ascontiguousarray(limit, dtype=float)
+
+    def level_samples(k):
+        if k not in cache:
+            cache[k] = kern.level_samples(a, b, d, r_order[r_bounds[k]:r_bounds[k + 1]], min(step, c))
+        return cache[k]
+
+    amb = np.empty(0, dtype=np.int64)
+    for j, zj in enumerate(levels):
+        rr = r_order[r_bounds[j]:r_bounds[j + 1]]
+        hq = h[rr]
+        hj = float(hq.min())
+        if zj - hj <= BED_FRACTION * hj:
+            continue                                              # on the bed
+        lo = zj - max(float(hq.max()), typical) - gap - BED_FRACTION * hj
+        hi = zj - 0.5 * hj
+        k0, k1 = (int(k) for k in np.searchsorted(levels, [lo, hi], side="left"))
+        for k in [k for k in cache if k < k0]:
+            del cache[k]                                          # no later window reaches down there
+            trees.pop(k, None)
+        if k1 <= k0:
+            kern.set_level(ok, n_p, p_off, rr, False)
+            continue
+        below = [level_samples(k) for k in range(k0, k1)]
+        pts = below[0][0] if len(below) == 1 else np.concatenate([p for p, _ in below])
+        srow = below[0][1] if len(below) == 1 else np.concatenate([s for _, s in below])
+        lv_start = np.cumsum([0] + [len(p) for p, _ in below[:-1]]).astype(np.int64)
+        # a raster over the cells of the points (midpoints lie between the ends: one cell spare)
+        lo_ij = np.minimum(cell_a[rr].min(axis=0), cell_b[rr].min(axis=0)) - 1
+        hi_ij = np.maximum(cell_a[rr].max(axis=0), cell_b[rr].max(axis=0)) + 2
+        raster = np.zeros(tuple(hi_ij - lo_ij), dtype=np.bool_)
+        if len(amb) < len(rr) * 2 + int(n_p[rr].sum()):
+            amb = np.empty(len(rr) * 2 + int(n_p[rr].sum()), dtype=np.int64)
+        n_amb, bound = kern.judge_level(a, b, n_p, p_off, rr, limit, step, ox, oy, c, raster,
+                                        int(lo_ij[0]), int(lo_ij[1]), pts, srow, lv_start, ok, amb)
+        if n_amb:
+            ids = amb[:n_amb].copy()
+            row = np.where(ids < nq, np.searchsorted(p_off, ids, side="right") - 1,
+                           np.where(ids < nq + n, ids - nq, ids - nq - n))
+            P = np.where((ids < nq)[:, None],
+                         a[row] + (b - a)[row] * ((ids - p_off[row] + 0.5) / n_p[row])[:, None],
+                         np.where((ids < nq + n)[:, None], a[row], b[row]))
+            for k in range(k0, k1):
+                if k not in trees:
+                    trees[k] = cKDTree(level_samples(k)[0])
+            ok[ids] = _tree_found(P, limit[row], [(trees[k], level_samples(k)[1]) for k in range(k0, k1)],
+                                  a, b, bound)
     return ok
 
 
