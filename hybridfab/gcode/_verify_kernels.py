@@ -241,6 +241,37 @@ def _segment_distance(px, py, ax, ay, bx, by):
 
 
 @_jit
+def _near(x, y, lim, r, a, b):
+    """1 when move r passes within ``lim`` of (x, y), 0 when not, -1 when too close to tell."""
+    e = _segment_distance(x, y, a[r, 0], a[r, 1], b[r, 0], b[r, 1])
+    if abs(e - lim) <= _BAND * max(1.0, lim):
+        return -1
+    return 1 if e <= lim else 0
+
+
+@_jit
+def _tied(x, y, lim, d2, lv, a, b, pts, srow, lv_of, head, order, bx, u0, u1, v0, v1):
+    """:func:`_near` of every sample of height ``lv`` at squared distance ``d2`` from (x, y) in
+    the buckets u0..u1, v0..v1: their common answer, -1 when they differ."""
+    res = -2
+    for v in range(v0, v1 + 1):
+        for u in range(u0, u1 + 1):
+            kb = v * bx + u
+            for w in range(head[kb], head[kb + 1]):
+                s = order[w]
+                if lv_of[s] != lv:
+                    continue
+                ddx, ddy = pts[s, 0] - x, pts[s, 1] - y
+                if ddx * ddx + ddy * ddy != d2:
+                    continue
+                k = _near(x, y, lim, srow[s], a, b)
+                if k == -1 or (res != -2 and k != res):
+                    return -1
+                res = k
+    return res
+
+
+@_jit
 def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_j0,
                 pts, srow, lv_start, ok, amb):
     """The check of ``overhang._supported`` for the points of one printed height: the piece
@@ -362,21 +393,18 @@ def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_
                         cnt[lv] = kc + 1
         found, unsure = False, False
         for lv in range(n_lv):
-            kk = min(4, cnt[lv])
-            for col in range(kk):
-                d = math.sqrt(top_d[lv, col])
-                if not d <= bound:
+            for col in range(min(4, cnt[lv])):
+                if not math.sqrt(top_d[lv, col]) <= bound:
                     break
                 if cnt[lv] == 5 and top_d[lv, col] == top_d[lv, 4]:
-                    unsure = True            # tied with the 5th: the tree keeps some of the tied
-                    break
-                r = srow[top_s[lv, col]]
-                e = _segment_distance(x, y, a[r, 0], a[r, 1], b[r, 0], b[r, 1])
-                if abs(e - lim) <= _BAND * max(1.0, lim):
-                    unsure = True
-                    break
-                if e <= lim:
-                    found = True
+                    # tied with the 5th: the tree keeps some of the tied samples; the answer is
+                    # theirs when they all agree
+                    res = _tied(x, y, lim, top_d[lv, col], lv, a, b, pts, srow, lv_of, head, order,
+                                bx, u0, u1, v0, v1)
+                else:
+                    res = _near(x, y, lim, srow[top_s[lv, col]], a, b)
+                if res != 0:
+                    found, unsure = res == 1, res == -1
                     break
             if found or unsure:
                 break
