@@ -179,8 +179,8 @@ def dilate_raised(h, dmap, y0, y1, x0, x1, ya, yb, xa, xb):
 
 # -- the overhang check (:func:`hybridfab.gcode.overhang._supported_fast`) ---------------------
 
-#: a distance this close to a bound is judged by the reference code (cKDTree, numpy) instead
-_BAND = 1e-12
+#: a distance this close to its limit (relative) is judged by the reference code (cKDTree, numpy)
+BAND = 1e-12
 
 
 @_jit
@@ -241,16 +241,16 @@ def _segment_distance(px, py, ax, ay, bx, by):
 
 
 @_jit
-def _near(x, y, lim, r, a, b):
+def _near(x, y, lim, r, a, b, band):
     """1 when move r passes within ``lim`` of (x, y), 0 when not, -1 when too close to tell."""
     e = _segment_distance(x, y, a[r, 0], a[r, 1], b[r, 0], b[r, 1])
-    if abs(e - lim) <= _BAND * max(1.0, lim):
+    if abs(e - lim) <= band * max(1.0, lim):
         return -1
     return 1 if e <= lim else 0
 
 
 @_jit
-def _tied(x, y, lim, d2, lv, a, b, pts, srow, lv_of, head, order, bx, u0, u1, v0, v1):
+def _tied(x, y, lim, d2, lv, a, b, band, pts, srow, lv_of, head, order, bx, u0, u1, v0, v1):
     """:func:`_near` of every sample of height ``lv`` at squared distance ``d2`` from (x, y) in
     the buckets u0..u1, v0..v1: their common answer, -1 when they differ."""
     res = -2
@@ -264,7 +264,7 @@ def _tied(x, y, lim, d2, lv, a, b, pts, srow, lv_of, head, order, bx, u0, u1, v0
                 ddx, ddy = pts[s, 0] - x, pts[s, 1] - y
                 if ddx * ddx + ddy * ddy != d2:
                     continue
-                k = _near(x, y, lim, srow[s], a, b)
+                k = _near(x, y, lim, srow[s], a, b, band)
                 if k == -1 or (res != -2 and k != res):
                     return -1
                 res = k
@@ -273,26 +273,26 @@ def _tied(x, y, lim, d2, lv, a, b, pts, srow, lv_of, head, order, bx, u0, u1, v0
 
 @_jit
 def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_j0,
-                pts, srow, lv_start, ok, amb):
+                pts, srow, lv_start, band, ok, amb):
     """The check of ``overhang._supported`` for the points of one printed height: the piece
     midpoints and both ends of the moves ``rows`` (their index in ``ok``: piece k of move r at
     ``p_off[r] + k``, its ends at ``nq + r`` and ``nq + n + r``), against the samples ``pts``
     of the heights below (moves ``srow``; height i from ``lv_start[i]``, in the reference's
     order).
 
-    First the raster: a point whose cell (``c`` from ``(ox, oy)``; ``raster`` a cleared work
-    grid of zeros whose cell (0, 0) is ``(r_i0, r_j0)``, covering every point's cell) holds a
-    sample is supported. Then, height by
-    height, the 4 samples nearest to each other point within the bound ``G`` (``cKDTree.query``
-    with ``k=4, distance_upper_bound=G``: squared distance below G², ties at the 4th place
-    broken as the tree would, so reported) within ``limit + step/2`` of it, and the exact
-    distance to their moves. A point whose answer could depend on a tie or on round-off is
-    written into ``amb`` (its index in ``ok``) for the reference code; returns (their number,
-    G)."""
+    First the raster: a point whose cell (side ``c`` from ``(ox, oy)``) holds a sample is
+    supported (``raster``: zeros covering every point's cell, its cell (0, 0) at
+    ``(r_i0, r_j0)``). Then, height by height, what ``cKDTree.query(k=4,
+    distance_upper_bound=G)`` gives the others: the 4 samples nearest to the point among those
+    at a squared distance below G², those within ``limit + step/2`` of it, and the exact
+    distance to their moves. Samples tied with the 5th nearest are the tree's choice: when they
+    do not all give the same answer, or a distance lies within ``band`` (relative) of its
+    limit, the point's index goes into ``amb`` for the reference code. Returns (the number of
+    such points, G)."""
     n = len(n_p)
     nq = p_off[n - 1] + n_p[n - 1] if n else 0
     ri, rj = raster.shape
-    # the raster: mark the samples' cells, settle the points, unmark
+    # the raster: mark the samples' cells, settle the points
     for s in range(len(pts)):
         i, j = _fcell(pts[s, 0], ox, c) - r_i0, _fcell(pts[s, 1], oy, c) - r_j0
         if 0 <= i < ri and 0 <= j < rj:
@@ -399,10 +399,10 @@ def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_
                 if cnt[lv] == 5 and top_d[lv, col] == top_d[lv, 4]:
                     # tied with the 5th: the tree keeps some of the tied samples; the answer is
                     # theirs when they all agree
-                    res = _tied(x, y, lim, top_d[lv, col], lv, a, b, pts, srow, lv_of, head, order,
-                                bx, u0, u1, v0, v1)
+                    res = _tied(x, y, lim, top_d[lv, col], lv, a, b, band, pts, srow, lv_of, head,
+                                order, bx, u0, u1, v0, v1)
                 else:
-                    res = _near(x, y, lim, srow[top_s[lv, col]], a, b)
+                    res = _near(x, y, lim, srow[top_s[lv, col]], a, b, band)
                 if res != 0:
                     found, unsure = res == 1, res == -1
                     break

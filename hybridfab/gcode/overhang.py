@@ -189,11 +189,12 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
     return report
 
 
-def _judge(a, b, z, h, reach, typical, gap, *, fast: bool = True):
+def _judge(a, b, z, h, reach, typical, gap, *, fast: bool = True, band: float | None = None):
     """The moves a->b cut into pieces of at most ``QUERY_STEP_MM``; the judged points are the
     piece midpoints, then both ends of every move (bridge anchors). Returns (whether each point
     is supported, each move's unsupported length, the total length). ``fast``: the compiled
-    :func:`_supported_fast`, else the numpy :func:`_supported`; the same answer."""
+    :func:`_supported_fast` (``band``: its doubt band, tests widen it), else the numpy
+    :func:`_supported`; the same answer."""
     n = len(a)
     if not fast:
         q_seg, q_pt, q_len = _pieces(a, b, QUERY_STEP_MM)
@@ -210,7 +211,7 @@ def _judge(a, b, z, h, reach, typical, gap, *, fast: bool = True):
     n_p = np.maximum(1, np.ceil(d / QUERY_STEP_MM).astype(np.int64))
     p_off = np.cumsum(n_p) - n_p
     piece_len = d / n_p
-    ok = _supported_fast(a, b, z, h, reach, typical, gap, d, n_p, p_off)
+    ok = _supported_fast(a, b, z, h, reach, typical, gap, d, n_p, p_off, kern.BAND if band is None else band)
     bad = kern.unsupported_length(ok, n_p, p_off, piece_len)
     return ok, bad, float(np.repeat(piece_len, n_p).sum())
 
@@ -313,12 +314,12 @@ def _tree_found(P, lim, below, a, b, bound) -> np.ndarray:
     return found
 
 
-def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off) -> np.ndarray:
+def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off, band) -> np.ndarray:
     """:func:`_supported` of the piece midpoints (``n_p`` pieces per move, move r's first at
     ``p_off[r]``, ``d`` the moves' lengths) and then both ends of every move, compiled
     (:func:`hybridfab.gcode._verify_kernels.judge_level`): the same points, samples, raster
     and comparisons. A point whose answer could hang on how cKDTree breaks a tie, or on
-    round-off in a distance right at its limit, is judged by the numpy code
+    round-off in a distance within ``band`` (relative) of its limit, is judged by the numpy code
     (:func:`_tree_found`) instead: the answer is the reference's, point for point."""
     from scipy.spatial import cKDTree
 
@@ -373,7 +374,7 @@ def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off) -> np.ndarra
         if len(amb) < len(rr) * 2 + int(n_p[rr].sum()):
             amb = np.empty(len(rr) * 2 + int(n_p[rr].sum()), dtype=np.int64)
         n_amb, bound = kern.judge_level(a, b, n_p, p_off, rr, limit, step, ox, oy, c, raster,
-                                        int(lo_ij[0]), int(lo_ij[1]), pts, srow, lv_start, ok, amb)
+                                        int(lo_ij[0]), int(lo_ij[1]), pts, srow, lv_start, band, ok, amb)
         if n_amb:
             ids = amb[:n_amb].copy()
             row = np.where(ids < nq, np.searchsorted(p_off, ids, side="right") - 1,
