@@ -116,9 +116,8 @@ def _signatures() -> dict[str, int]:
 
 def test_warmup_compiles_what_real_calls_use():
     """`hybridfab warmup` (run by make after the install) leaves nothing to compile on first
-    use: after it, a real two_opt solve, the plan's tour evaluator, a G-code estimate and an
-    orientation add no
-    compiled signature to any kernel."""
+    use: after it, a real two_opt solve, the plan's tour evaluator, a G-code estimate, an
+    orientation and a verification add no compiled signature to any kernel."""
     from formulations.tsp import TourProblem
     from formulations.tsp.fast import shortest_tour
     from hybridfab.commands.warmup import steps
@@ -144,6 +143,11 @@ def test_warmup_compiles_what_real_calls_use():
     from hybridfab.config.job import OrientSection
 
     orient_part(trimesh.creation.cylinder(radius=8.0, height=30.0, sections=24), "auto", OrientSection())
+    from hybridfab.gcode.verify import verify_file
+    from hybridfab.machine import load_machine
+
+    for path in sorted((REPO / "tests" / "data" / "gcode").glob("prusa_*.gcode"))[:2]:
+        verify_file(path, load_machine("desktop"))
     after = _signatures()
     new = {k: after[k] - before.get(k, 0) for k in after if after[k] != before.get(k, 0)}
     assert not new, f"compiled on first use, after the warm-up: {new}"

@@ -21,6 +21,14 @@ G1 X20 Y20 E0.5
 G0 X0 Y0
 """
 
+# two square layers of a labelled part, a third far above (no layer below it: an overhang
+# check with nothing to look at), then travels down through it (every collision kernel)
+_TOY_PLATE = "\n".join(
+    ["G90", "M83", "; printing object toy"]
+    + [f";HEIGHT:0.2\nG1 Z{z} F600\nG1 X10 Y10 F6000\nG1 X20 Y10 E0.5 F1200\nG1 X20 Y20 E0.5\nG1 X10 Y20 E0.5\n"
+       f"G1 X10 Y10.2 E0.5\nG1 X19.8 Y19.8 E0.5" for z in (0.2, 0.4, 25.0)]
+    + ["; stop printing object toy", "G1 Z0.5 F600", "G1 X30 Y30 F6000", "G1 X0 Y0", ""])
+
 
 def register(sub) -> None:
     p = sub.add_parser("warmup", help="compile the numba kernels into their cache (make runs it)",
@@ -54,10 +62,21 @@ def steps():
 
         orient_part(trimesh.creation.icosphere(subdivisions=1, radius=10.0), "auto", OrientSection())
 
+    def verifier():
+        import numpy as np
+
+        from hybridfab.gcode.parser import parse_gcode
+        from hybridfab.gcode.verify import PartFootprint, Verifier
+        from hybridfab.machine import load_machine
+
+        square = np.array([(10.0, 10.0), (20.0, 10.0), (20.0, 20.0), (10.0, 20.0)])
+        Verifier(load_machine("desktop")).verify(parse_gcode(_TOY_PLATE), [PartFootprint("toy", square)])
+
     return [("TSP evaluator (Held-Karp, nearest neighbour, 2-opt)", tsp_fast),
             ("TSP local search (2-opt, Or-opt, kicks)", tsp_local_search),
             ("G-code motion planner", gcode_planner),
-            ("orientation support estimate (landing search, bed contact)", orient_support)]
+            ("orientation support estimate (landing search, bed contact)", orient_support),
+            ("G-code verifier (height map, head boxes, overhang support)", verifier)]
 
 
 def run(args) -> int:
