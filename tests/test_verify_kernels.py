@@ -211,8 +211,13 @@ def test_overhang_kernel_points_are_the_numpy_points(pts, step):
     d = np.hypot(*(b - a).T)
     rows = np.arange(len(a))[::-1].copy()
     seg, ref = overhang._samples(a[rows], b[rows], step)
-    got, srow = kern.level_samples(a, b, d, rows, step)
+    got, srow, cells, grid, head, order = kern.level_samples(a, b, d, rows, step, -501.0, -502.0, 0.2, 0.5)
     assert np.array_equal(got, ref) and np.array_equal(srow, rows[seg])
+    assert np.array_equal(cells, np.floor((ref - [-501.0, -502.0]) / 0.2).astype(np.int64))
+    # every point once in the buckets, each in the bucket of its coordinates
+    assert sorted(order.tolist()) == list(range(len(ref))) and head[-1] == len(ref)
+    key = np.minimum(((ref - grid[:2]) / grid[2]).astype(np.int64), grid[3:5].astype(np.int64) - 1)
+    assert np.array_equal(np.repeat(np.arange(len(head) - 1), np.diff(head)), (key[:, 1] * grid[3] + key[:, 0])[order])
     seg, mid, _ = overhang._pieces(a, b, 0.2)
     n_p = np.maximum(1, np.ceil(d / 0.2).astype(np.int64))
     k = np.arange(len(seg)) - (np.cumsum(n_p) - n_p)[seg]

@@ -21,12 +21,13 @@ G1 X20 Y20 E0.5
 G0 X0 Y0
 """
 
-# two square layers of a labelled part, a third far above (no layer below it: an overhang
-# check with nothing to look at), then travels down through it (every collision kernel)
+# two square layers of a labelled part with a line sticking out (an overhang on the second), a
+# third layer far above (nothing below it to look at), then travels down through it (every
+# collision kernel)
 _TOY_PLATE = "\n".join(
     ["G90", "M83", "; printing object toy"]
     + [f";HEIGHT:0.2\nG1 Z{z} F600\nG1 X10 Y10 F6000\nG1 X20 Y10 E0.5 F1200\nG1 X20 Y20 E0.5\nG1 X10 Y20 E0.5\n"
-       f"G1 X10 Y10.2 E0.5\nG1 X19.8 Y19.8 E0.5" for z in (0.2, 0.4, 25.0)]
+       f"G1 X10 Y10.2 E0.5\nG1 X19.8 Y19.8 E0.5\nG1 X{20 + 25 * z:g} Y19.8 E0.5" for z in (0.2, 0.4, 25.0)]
     + ["; stop printing object toy", "G1 Z0.5 F600", "G1 X30 Y30 F6000", "G1 X0 Y0", ""])
 
 

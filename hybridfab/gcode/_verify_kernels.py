@@ -202,8 +202,12 @@ def pieces_min(a, b, n_p):
 
 
 @_jit
-def level_samples(a, b, d_row, rows, step):
-    """``overhang._samples(a[rows], b[rows], step)``: (points (k, 2), their move)."""
+def level_samples(a, b, d_row, rows, step, ox, oy, c, bucket):
+    """``overhang._samples(a[rows], b[rows], step)`` of one printed height, with what the
+    checks of the heights above need of them: (points (k, 2), their move, their raster cell
+    (k, 2) of side ``c`` from (ox, oy), and the points in buckets of side ``bucket``: the
+    bucket grid's corner, its shape, the first point of every bucket and the points in bucket
+    order)."""
     cnt = np.empty(len(rows), dtype=np.int64)
     tot = 0
     for i in range(len(rows)):
@@ -211,6 +215,7 @@ def level_samples(a, b, d_row, rows, step):
         tot += cnt[i]
     pts = np.empty((tot, 2))
     srow = np.empty(tot, dtype=np.int64)
+    cells = np.empty((tot, 2), dtype=np.int64)
     s = 0
     for i in range(len(rows)):
         r = rows[i]
@@ -219,10 +224,34 @@ def level_samples(a, b, d_row, rows, step):
         dx, dy = b[r, 0] - ax, b[r, 1] - ay
         for k in range(n):
             t = k / (n - 1)
-            pts[s, 0], pts[s, 1] = ax + dx * t, ay + dy * t
+            x, y = ax + dx * t, ay + dy * t
+            pts[s, 0], pts[s, 1] = x, y
+            cells[s, 0], cells[s, 1] = _fcell(x, ox, c), _fcell(y, oy, c)
             srow[s] = r
             s += 1
-    return pts, srow
+    mnx, mny, mxx, mxy = np.inf, np.inf, -np.inf, -np.inf
+    for s in range(tot):
+        mnx, mny = min(mnx, pts[s, 0]), min(mny, pts[s, 1])
+        mxx, mxy = max(mxx, pts[s, 0]), max(mxy, pts[s, 1])
+    B = bucket
+    bx, by = int((mxx - mnx) / B) + 1, int((mxy - mny) / B) + 1
+    while bx * by > 4 * tot + 4096:          # a sparse plate: fewer, larger buckets
+        B *= 2.0
+        bx, by = int((mxx - mnx) / B) + 1, int((mxy - mny) / B) + 1
+    head = np.zeros(bx * by + 1, dtype=np.int64)
+    key = np.empty(tot, dtype=np.int64)
+    for s in range(tot):
+        key[s] = min(int((pts[s, 1] - mny) / B), by - 1) * bx + min(int((pts[s, 0] - mnx) / B), bx - 1)
+        head[key[s] + 1] += 1
+    for u in range(bx * by):
+        head[u + 1] += head[u]
+    fill = head[:-1].copy()
+    order = np.empty(tot, dtype=np.int64)
+    for s in range(tot):
+        order[fill[key[s]]] = s
+        fill[key[s]] += 1
+    grid = np.array([mnx, mny, B, bx, by])
+    return pts, srow, cells, grid, head, order
 
 
 @_jit
@@ -250,54 +279,27 @@ def _near(x, y, lim, r, a, b, band):
 
 
 @_jit
-def _tied(x, y, lim, d2, lv, a, b, band, pts, srow, lv_of, head, order, bx, u0, u1, v0, v1):
-    """:func:`_near` of every sample of height ``lv`` at squared distance ``d2`` from (x, y) in
-    the buckets u0..u1, v0..v1: their common answer, -1 when they differ."""
-    res = -2
-    for v in range(v0, v1 + 1):
-        for u in range(u0, u1 + 1):
-            kb = v * bx + u
-            for w in range(head[kb], head[kb + 1]):
-                s = order[w]
-                if lv_of[s] != lv:
-                    continue
-                ddx, ddy = pts[s, 0] - x, pts[s, 1] - y
-                if ddx * ddx + ddy * ddy != d2:
-                    continue
-                k = _near(x, y, lim, srow[s], a, b, band)
-                if k == -1 or (res != -2 and k != res):
-                    return -1
-                res = k
-    return res
+def mark_raster(raster, cells, r_i0, r_j0):
+    """Mark the raster cells of samples (``raster``'s cell (0, 0) is (r_i0, r_j0))."""
+    ri, rj = raster.shape
+    for s in range(len(cells)):
+        i, j = cells[s, 0] - r_i0, cells[s, 1] - r_j0
+        if 0 <= i < ri and 0 <= j < rj:
+            raster[i, j] = True
 
 
 @_jit
-def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_j0,
-                pts, srow, lv_start, band, ok, amb):
-    """The check of ``overhang._supported`` for the points of one printed height: the piece
-    midpoints and both ends of the moves ``rows`` (their index in ``ok``: piece k of move r at
-    ``p_off[r] + k``, its ends at ``nq + r`` and ``nq + n + r``), against the samples ``pts``
-    of the heights below (moves ``srow``; height i from ``lv_start[i]``, in the reference's
-    order).
-
-    First the raster: a point whose cell (side ``c`` from ``(ox, oy)``) holds a sample is
-    supported (``raster``: zeros covering every point's cell, its cell (0, 0) at
-    ``(r_i0, r_j0)``). Then, height by height, what ``cKDTree.query(k=4,
-    distance_upper_bound=G)`` gives the others: the 4 samples nearest to the point among those
-    at a squared distance below G², those within ``limit + step/2`` of it, and the exact
-    distance to their moves. Samples tied with the 5th nearest are the tree's choice: when they
-    do not all give the same answer, or a distance lies within ``band`` (relative) of its
-    limit, the point's index goes into ``amb`` for the reference code. Returns (the number of
-    such points, G)."""
+def settle_level(a, b, n_p, p_off, rows, limit, ox, oy, c, raster, r_i0, r_j0, ok):
+    """The raster step of ``overhang._supported`` for the points of one printed height: the
+    piece midpoints and both ends of the moves ``rows`` (their index in ``ok``: piece k of move
+    r at ``p_off[r] + k``, its ends at ``nq + r`` and ``nq + n + r``). A point whose raster
+    cell (side ``c`` from (ox, oy)) holds a sample of a height below (marked by
+    :func:`mark_raster`; ``raster`` covers every point's cell, its cell (0, 0) at
+    ``(r_i0, r_j0)``) is supported. Returns the other points: (their index in ``ok``, (x, y),
+    limit)."""
     n = len(n_p)
-    nq = p_off[n - 1] + n_p[n - 1] if n else 0
+    nq = p_off[n - 1] + n_p[n - 1]
     ri, rj = raster.shape
-    # the raster: mark the samples' cells, settle the points
-    for s in range(len(pts)):
-        i, j = _fcell(pts[s, 0], ox, c) - r_i0, _fcell(pts[s, 1], oy, c) - r_j0
-        if 0 <= i < ri and 0 <= j < rj:
-            raster[i, j] = True
-    # the points left: (index in ok, x, y, limit)
     m_pts = 0
     for r in rows:
         m_pts += n_p[r] + 2
@@ -305,7 +307,6 @@ def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_
     rest_xy = np.empty((m_pts, 2))
     rest_lim = np.empty(m_pts)
     nr = 0
-    lim_max = -np.inf
     for r in rows:
         for k in range(n_p[r] + 2):
             if k < n_p[r]:
@@ -320,56 +321,42 @@ def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_
                 ok[q] = True
                 continue
             rest_id[nr], rest_xy[nr, 0], rest_xy[nr, 1], rest_lim[nr] = q, x, y, limit[r]
-            lim_max = max(lim_max, limit[r])
             nr += 1
-    if nr == 0:
-        return 0, 0.0
-    G = lim_max + step / 2
+    return rest_id[:nr], rest_xy[:nr], rest_lim[:nr]
+
+
+@_jit
+def _buckets(x, y, G, grid):
+    """Range of buckets (u0, u1, v0, v1) covering the square (x, y) +- G (widened by far more
+    than round-off)."""
+    mnx, mny, B, bx, by = grid[0], grid[1], grid[2], int(grid[3]), int(grid[4])
+    gx = G + 1e-9 * (1.0 + abs(x) + G)
+    gy = G + 1e-9 * (1.0 + abs(y) + G)
+    u0 = max(int((x - gx - mnx) / B), 0) if x - gx > mnx else 0
+    u1 = min(int((x + gx - mnx) / B), bx - 1) if x + gx >= mnx else -1
+    v0 = max(int((y - gy - mny) / B), 0) if y - gy > mny else 0
+    v1 = min(int((y + gy - mny) / B), by - 1) if y + gy >= mny else -1
+    return u0, u1, v0, v1, bx
+
+
+@_jit
+def nearest_level(rest_xy, rest_lim, state, G, step, band, a, b, pts, srow, grid, head, order):
+    """The tree step of ``overhang._supported`` against the samples of one height below, for
+    the points whose ``state`` is 0 (not settled): what ``cKDTree.query(k=4,
+    distance_upper_bound=G)`` gives, the 4 samples nearest to the point among those at a
+    squared distance below G², then those within ``limit + step/2`` of it, and the exact
+    distance to their moves. ``state`` becomes 1 for a supported point; -1 for one whose answer
+    is the tree's choice among samples tied with the 5th nearest that do not all give the same
+    answer, or has a distance within ``band`` (relative) of its limit."""
     G2 = G * G
-    # the samples in buckets of side >= G: a point's neighbours within G are in the 3 x 3 around
-    mnx, mny, mxx, mxy = np.inf, np.inf, -np.inf, -np.inf
-    for s in range(len(pts)):
-        mnx, mny = min(mnx, pts[s, 0]), min(mny, pts[s, 1])
-        mxx, mxy = max(mxx, pts[s, 0]), max(mxy, pts[s, 1])
-    B = G
-    bx = int((mxx - mnx) / B) + 1
-    by = int((mxy - mny) / B) + 1
-    while bx * by > 4 * len(pts) + 4096:
-        B *= 2.0
-        bx = int((mxx - mnx) / B) + 1
-        by = int((mxy - mny) / B) + 1
-    head = np.zeros(bx * by + 1, dtype=np.int64)
-    key = np.empty(len(pts), dtype=np.int64)
-    for s in range(len(pts)):
-        key[s] = min(int((pts[s, 1] - mny) / B), by - 1) * bx + min(int((pts[s, 0] - mnx) / B), bx - 1)
-        head[key[s] + 1] += 1
-    for u in range(bx * by):
-        head[u + 1] += head[u]
-    fill = head[:-1].copy()
-    order = np.empty(len(pts), dtype=np.int64)
-    for s in range(len(pts)):
-        order[fill[key[s]]] = s
-        fill[key[s]] += 1
-    n_lv = len(lv_start)
-    lv_of = np.empty(len(pts), dtype=np.int64)
-    for lv in range(n_lv):
-        e = lv_start[lv + 1] if lv + 1 < n_lv else len(pts)
-        lv_of[lv_start[lv]:e] = lv
-    top_d = np.empty((n_lv, 5))
-    top_s = np.empty((n_lv, 5), dtype=np.int64)
-    cnt = np.empty(n_lv, dtype=np.int64)
-    n_amb = 0
-    for t in range(nr):
+    top_d = np.empty(5)
+    top_s = np.empty(5, dtype=np.int64)
+    for t in range(len(rest_xy)):
+        if state[t] != 0:
+            continue
         x, y, lim = rest_xy[t, 0], rest_xy[t, 1], rest_lim[t]
-        bound = lim + step / 2
-        cnt[:] = 0
-        # the buckets of the square x +- G, y +- G, widened by far more than round-off
-        gx = G + 1e-9 * (1.0 + abs(x) + G)
-        gy = G + 1e-9 * (1.0 + abs(y) + G)
-        u0 = max(int((x - gx - mnx) / B), 0) if x - gx > mnx else 0
-        u1 = min(int((x + gx - mnx) / B), bx - 1) if x + gx >= mnx else -1
-        v0 = max(int((y - gy - mny) / B), 0) if y - gy > mny else 0
-        v1 = min(int((y + gy - mny) / B), by - 1) if y + gy >= mny else -1
+        u0, u1, v0, v1, bx = _buckets(x, y, G, grid)
+        cnt = 0
         for v in range(v0, v1 + 1):
             for u in range(u0, u1 + 1):
                 kb = v * bx + u
@@ -377,42 +364,36 @@ def judge_level(a, b, n_p, p_off, rows, limit, step, ox, oy, c, raster, r_i0, r_
                     s = order[w]
                     ddx, ddy = pts[s, 0] - x, pts[s, 1] - y
                     d2 = ddx * ddx + ddy * ddy
-                    if not d2 < G2:
+                    if not d2 < G2 or (cnt == 5 and d2 >= top_d[4]):
                         continue
-                    lv = lv_of[s]
-                    kc = cnt[lv]
-                    if kc == 5 and d2 >= top_d[lv, 4]:
-                        continue
-                    pos = kc if kc < 5 else 4
-                    while pos > 0 and top_d[lv, pos - 1] > d2:
-                        if pos < 5:
-                            top_d[lv, pos], top_s[lv, pos] = top_d[lv, pos - 1], top_s[lv, pos - 1]
+                    pos = cnt if cnt < 5 else 4
+                    while pos > 0 and top_d[pos - 1] > d2:
+                        top_d[pos], top_s[pos] = top_d[pos - 1], top_s[pos - 1]
                         pos -= 1
-                    top_d[lv, pos], top_s[lv, pos] = d2, s
-                    if kc < 5:
-                        cnt[lv] = kc + 1
-        found, unsure = False, False
-        for lv in range(n_lv):
-            for col in range(min(4, cnt[lv])):
-                if not math.sqrt(top_d[lv, col]) <= bound:
-                    break
-                if cnt[lv] == 5 and top_d[lv, col] == top_d[lv, 4]:
-                    # tied with the 5th: the tree keeps some of the tied samples; the answer is
-                    # theirs when they all agree
-                    res = _tied(x, y, lim, top_d[lv, col], lv, a, b, band, pts, srow, lv_of, head,
-                                order, bx, u0, u1, v0, v1)
-                else:
-                    res = _near(x, y, lim, srow[top_s[lv, col]], a, b, band)
-                if res != 0:
-                    found, unsure = res == 1, res == -1
-                    break
-            if found or unsure:
+                    top_d[pos], top_s[pos] = d2, s
+                    cnt = min(cnt + 1, 5)
+        bound = lim + step / 2
+        for col in range(min(4, cnt)):
+            if not math.sqrt(top_d[col]) <= bound:
                 break
-        if unsure:
-            amb[n_amb] = rest_id[t]
-            n_amb += 1
-        ok[rest_id[t]] = found
-    return n_amb, G
+            if cnt == 5 and top_d[col] == top_d[4]:
+                # tied with the 5th: the tree keeps some of the tied samples; the answer is
+                # theirs when they all agree
+                res = -2
+                for v in range(v0, v1 + 1):
+                    for u in range(u0, u1 + 1):
+                        kb = v * bx + u
+                        for w in range(head[kb], head[kb + 1]):
+                            s = order[w]
+                            ddx, ddy = pts[s, 0] - x, pts[s, 1] - y
+                            if ddx * ddx + ddy * ddy == top_d[col] and res != -1:
+                                k = _near(x, y, lim, srow[s], a, b, band)
+                                res = k if res == -2 or k == res else -1
+            else:
+                res = _near(x, y, lim, srow[top_s[col]], a, b, band)
+            if res != 0:
+                state[t] = res
+                break
 
 
 @_jit

@@ -317,10 +317,11 @@ def _tree_found(P, lim, below, a, b, bound) -> np.ndarray:
 def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off, band) -> np.ndarray:
     """:func:`_supported` of the piece midpoints (``n_p`` pieces per move, move r's first at
     ``p_off[r]``, ``d`` the moves' lengths) and then both ends of every move, compiled
-    (:func:`hybridfab.gcode._verify_kernels.judge_level`): the same points, samples, raster
-    and comparisons. A point whose answer could hang on how cKDTree breaks a tie, or on
-    round-off in a distance within ``band`` (relative) of its limit, is judged by the numpy code
-    (:func:`_tree_found`) instead: the answer is the reference's, point for point."""
+    (:mod:`hybridfab.gcode._verify_kernels`): the same points, samples, raster and comparisons,
+    the samples of each height kept in buckets instead of a cKDTree. A point whose answer could
+    hang on how cKDTree breaks a tie, or on round-off in a distance within ``band`` (relative)
+    of its limit, is judged by the numpy code (:func:`_tree_found`) instead: the answer is the
+    reference's, point for point."""
     from scipy.spatial import cKDTree
 
     from hybridfab.gcode import _verify_kernels as kern
@@ -335,6 +336,7 @@ def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off, band) -> np.
     ox, oy = float(origin[0]), float(origin[1])
     cell_a = np.floor((a - origin) / c).astype(np.int64)
     cell_b = np.floor((b - origin) / c).astype(np.int64)
+    bucket = float(limit.max()) + step / 2          # no bound G below is larger
     levels, level_of = np.unique(z, return_inverse=True)
     r_order = np.argsort(level_of, kind="stable")
     r_bounds = np.searchsorted(level_of[r_order], np.arange(len(levels) + 1))
@@ -344,10 +346,10 @@ def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off, band) -> np.
 
     def level_samples(k):
         if k not in cache:
-            cache[k] = kern.level_samples(a, b, d, r_order[r_bounds[k]:r_bounds[k + 1]], min(step, c))
+            cache[k] = kern.level_samples(a, b, d, r_order[r_bounds[k]:r_bounds[k + 1]], min(step, c),
+                                          ox, oy, c, bucket)
         return cache[k]
 
-    amb = np.empty(0, dtype=np.int64)
     for j, zj in enumerate(levels):
         rr = r_order[r_bounds[j]:r_bounds[j + 1]]
         hq = h[rr]
@@ -364,29 +366,31 @@ def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off, band) -> np.
             kern.set_level(ok, n_p, p_off, rr, False)
             continue
         below = [level_samples(k) for k in range(k0, k1)]
-        pts = below[0][0] if len(below) == 1 else np.concatenate([p for p, _ in below])
-        srow = below[0][1] if len(below) == 1 else np.concatenate([s for _, s in below])
-        lv_start = np.cumsum([0] + [len(p) for p, _ in below[:-1]]).astype(np.int64)
         # a raster over the cells of the points (midpoints lie between the ends: one cell spare)
         lo_ij = np.minimum(cell_a[rr].min(axis=0), cell_b[rr].min(axis=0)) - 1
         hi_ij = np.maximum(cell_a[rr].max(axis=0), cell_b[rr].max(axis=0)) + 2
         raster = np.zeros(tuple(hi_ij - lo_ij), dtype=np.bool_)
-        if len(amb) < len(rr) * 2 + int(n_p[rr].sum()):
-            amb = np.empty(len(rr) * 2 + int(n_p[rr].sum()), dtype=np.int64)
-        n_amb, bound = kern.judge_level(a, b, n_p, p_off, rr, limit, step, ox, oy, c, raster,
-                                        int(lo_ij[0]), int(lo_ij[1]), pts, srow, lv_start, band, ok, amb)
-        if n_amb:
-            ids = amb[:n_amb].copy()
-            row = np.where(ids < nq, np.searchsorted(p_off, ids, side="right") - 1,
-                           np.where(ids < nq + n, ids - nq, ids - nq - n))
-            P = np.where((ids < nq)[:, None],
-                         a[row] + (b - a)[row] * ((ids - p_off[row] + 0.5) / n_p[row])[:, None],
-                         np.where((ids < nq + n)[:, None], a[row], b[row]))
+        for smp in below:
+            kern.mark_raster(raster, smp[2], int(lo_ij[0]), int(lo_ij[1]))
+        rest_id, rest_xy, rest_lim = kern.settle_level(a, b, n_p, p_off, rr, limit, ox, oy, c, raster,
+                                                       int(lo_ij[0]), int(lo_ij[1]), ok)
+        if not len(rest_id):
+            continue
+        bound = float(rest_lim.max()) + step / 2
+        state = np.zeros(len(rest_id), dtype=np.int8)
+        for pts, srow, _, grid, head, order in below:
+            kern.nearest_level(rest_xy, rest_lim, state, bound, step, band, a, b, pts, srow, grid, head, order)
+            if not (state == 0).any():
+                break
+        ok[rest_id] = state == 1
+        unsure = np.flatnonzero(state == -1)
+        if len(unsure):
             for k in range(k0, k1):
                 if k not in trees:
                     trees[k] = cKDTree(level_samples(k)[0])
-            ok[ids] = _tree_found(P, limit[row], [(trees[k], level_samples(k)[1]) for k in range(k0, k1)],
-                                  a, b, bound)
+            ok[rest_id[unsure]] = _tree_found(rest_xy[unsure], rest_lim[unsure],
+                                              [(trees[k], level_samples(k)[1]) for k in range(k0, k1)],
+                                              a, b, bound)
     return ok
 
 
