@@ -223,3 +223,30 @@ def test_overhang_kernel_points_are_the_numpy_points(pts, step):
     k = np.arange(len(seg)) - (np.cumsum(n_p) - n_p)[seg]
     assert np.array_equal(np.array([kern.piece_point(a, b, s, j, n_p[s]) for s, j in zip(seg, k)]), mid)
     assert kern.pieces_min(a, b, n_p) == tuple(mid.min(axis=0))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 31), st.sampled_from([0.05, 0.3, 1.0]))
+def test_nearest_samples_on_a_lattice_are_the_trees(seed, bucket):
+    """Samples and points on a lattice of 1/8 mm (distances tie exactly, samples repeat), each
+    sample standing for a random move: the kernel's search of the 4 nearest samples, with its
+    doubtful points handed to cKDTree, answers as cKDTree does for every point."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    pts = rng.integers(0, 16, (int(rng.integers(1, 60)), 2)) / 8.0
+    a = rng.integers(0, 16, (8, 2)) / 8.0
+    b = a + rng.integers(-4, 5, (8, 2)) / 8.0
+    srow = rng.integers(0, 8, len(pts))
+    xy = rng.integers(-2, 18, (200, 2)) / 8.0
+    lim = rng.choice([0.125, 0.25, 0.3, 0.375], len(xy))
+    bound = float(lim.max()) + overhang.SAMPLE_STEP_MM / 2
+    ref = overhang._tree_found(xy, lim, [(cKDTree(pts), srow)], a, b, bound)
+    state = np.zeros(len(xy), dtype=np.int8)
+    kern.nearest_level(xy, lim, state, bound, overhang.SAMPLE_STEP_MM, kern.BAND, a, b, pts, srow,
+                       *kern.bucket_points(pts, bucket))
+    unsure = state == -1
+    got = state == 1
+    got[unsure] = overhang._tree_found(xy[unsure], lim[unsure], [(cKDTree(pts), srow)], a, b, bound)
+    assert np.array_equal(got, ref)
+    assert unsure.mean() < 0.5          # ties settled by the kernel when the tied samples agree

@@ -205,9 +205,7 @@ def pieces_min(a, b, n_p):
 def level_samples(a, b, d_row, rows, step, ox, oy, c, bucket):
     """``overhang._samples(a[rows], b[rows], step)`` of one printed height, with what the
     checks of the heights above need of them: (points (k, 2), their move, their raster cell
-    (k, 2) of side ``c`` from (ox, oy), and the points in buckets of side ``bucket``: the
-    bucket grid's corner, its shape, the first point of every bucket and the points in bucket
-    order)."""
+    (k, 2) of side ``c`` from (ox, oy), and :func:`bucket_points`)."""
     cnt = np.empty(len(rows), dtype=np.int64)
     tot = 0
     for i in range(len(rows)):
@@ -229,6 +227,15 @@ def level_samples(a, b, d_row, rows, step, ox, oy, c, bucket):
             cells[s, 0], cells[s, 1] = _fcell(x, ox, c), _fcell(y, oy, c)
             srow[s] = r
             s += 1
+    grid, head, order = bucket_points(pts, bucket)
+    return pts, srow, cells, grid, head, order
+
+
+@_jit
+def bucket_points(pts, bucket):
+    """Points in buckets of side ``bucket`` (larger on a sparse plate): (the grid's corner,
+    bucket side and shape, the first point of every bucket, the points in bucket order)."""
+    tot = len(pts)
     mnx, mny, mxx, mxy = np.inf, np.inf, -np.inf, -np.inf
     for s in range(tot):
         mnx, mny = min(mnx, pts[s, 0]), min(mny, pts[s, 1])
@@ -250,8 +257,7 @@ def level_samples(a, b, d_row, rows, step, ox, oy, c, bucket):
     for s in range(tot):
         order[fill[key[s]]] = s
         fill[key[s]] += 1
-    grid = np.array([mnx, mny, B, bx, by])
-    return pts, srow, cells, grid, head, order
+    return np.array([mnx, mny, B, bx, by]), head, order
 
 
 @_jit
