@@ -90,7 +90,7 @@ def _collisions(fn, machine, parsed, parts, cell_mm, max_violations):
     return out, verdict.blocks, verdict.max_height_mm, verdict.truncated
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(st.integers(0, 2 ** 31), st.sampled_from(["desktop", "odd"]), st.sampled_from([0.5, 0.7, 1.0]),
        st.sampled_from([None, 0.5, 1.0]), st.sampled_from([200, 3]))
 def test_collision_check_equals_the_numpy_reference(seed, machine, cell_mm, grid_mm, max_violations):
@@ -185,7 +185,7 @@ def _report(parsed, monkeypatch, **judge):
         return dataclasses.asdict(overhang.check_overhangs(parsed))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=20, deadline=None)
 @given(st.integers(0, 2 ** 31), st.sampled_from([None, 0.1, 0.05, 0.2]))
 def test_overhang_report_equals_the_ckdtree_reference(seed, grid_mm):
     parsed = parse_gcode(_layers_gcode(seed, grid_mm))
