@@ -25,8 +25,11 @@ and its unsupported part counts.
 The measure: extrusion moves are cut into pieces of at most ``QUERY_STEP_MM``; a piece whose
 midpoint is unsupported counts with its whole length. Distances are to the moves themselves:
 those of the 4 samples of the layer below nearest to a point (samples every ``SAMPLE_STEP_MM``;
-a raster settles the points right above material, a ``scipy.spatial.cKDTree`` per printed
-height the others). A single part takes about a second, an 11-object PrusaSlicer plate (370k moves) about 7 s of CPU.
+a raster settles the points right above material, the nearest samples of a height below the
+others). Compiled (:mod:`hybridfab.gcode._verify_kernels`, the samples of each height in
+buckets); the few points whose answer hangs on how a ``scipy.spatial.cKDTree`` breaks a tie
+go through the tree, so the answer is the numpy reference's (``_judge(fast=False)``). A
+plate of 100 parts (1.9M moves) takes about 5 s of CPU.
 """
 
 from __future__ import annotations
