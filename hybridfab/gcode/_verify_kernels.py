@@ -104,6 +104,21 @@ def raise_moves(start, end, rows, step, max_per_move, h, owner, part, x0, y0, ce
 
 
 @_jit
+def raise_mask(h, owner, sub, y0, x0, z, part, box):
+    """``_Grid.raise_window``: the cells of the mask ``sub`` (its corner at cell (y0, x0)) lower
+    than z go up to z, owned by ``part``; their bounding box into ``box``. Whether any did."""
+    by0, by1, bx0, bx1 = h.shape[0], -1, h.shape[1], -1
+    for i in range(sub.shape[0]):
+        for j in range(sub.shape[1]):
+            if sub[i, j] and h[y0 + i, x0 + j] < z:
+                h[y0 + i, x0 + j] = z
+                owner[y0 + i, x0 + j] = part
+                by0, by1, bx0, bx1 = min(by0, y0 + i), max(by1, y0 + i), min(bx0, x0 + j), max(bx1, x0 + j)
+    box[0], box[1], box[2], box[3] = by0, by1 + 1, bx0, bx1 + 1
+    return by1 >= 0
+
+
+@_jit
 def _window_max_line(src, L, lo_off, w, n_out, out, pre, suf, fwd, bwd):
     """out[j] = max of src[k] over k in [j + lo_off, j + lo_off + w - 1] and [0, L), for
     j < n_out (-inf where they do not meet). A window clipped at an end of ``src`` is a prefix

@@ -175,7 +175,7 @@ def check_collisions(verifier: Verifier, parsed: ParsedGCode, parts: list[PartFo
             p = int(part_of[pr[0]])
             mask = part_masks.get(p)
             if mask is not None:
-                grid.raise_window(mask[0], mask[1], mask[2], float(pr_top[b_i]), p)
+                grid.raise_footprint(mask[0], mask[1], mask[2], float(pr_top[b_i]), p)
             hmax = grid.hmax
     verdict.max_height_mm = hmax
 

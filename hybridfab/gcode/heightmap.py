@@ -108,6 +108,16 @@ class _Grid:
             iy, ix = np.nonzero(higher)
             self._touched(iy + y0, ix + x0)
 
+    def raise_footprint(self, sub: np.ndarray, y0: int, x0: int, z: float, part: int) -> None:
+        """:meth:`raise_window`, compiled."""
+        from hybridfab.gcode import _verify_kernels as kern
+
+        box = np.empty(4, dtype=np.int64)
+        if kern.raise_mask(self.h, self.owner, sub, y0, x0, z, part, box):
+            self.hmax = max(self.hmax, float(z))
+            self.version += 1
+            self._dirty.append((self.version, int(box[0]), int(box[1]), int(box[2]), int(box[3])))
+
     def window(self, lo_mm: float, hi_mm: float) -> tuple[int, int]:
         """Cell offsets [a, b] whose centres lie within [lo, hi] mm of a point's cell centre."""
         a = int(math.ceil(lo_mm / self.cell - 1e-9))
