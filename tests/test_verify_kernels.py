@@ -153,13 +153,16 @@ def test_cells_of_odd_values_are_numpys():
 
 def _layers_gcode(seed: int, grid_mm: float | None) -> str:
     """Random polylines on a few layers (shared ends: samples at equal distances), some
-    labelled as bridges or support, some without a ;WIDTH: label."""
+    labelled as bridges or support, some without a ;WIDTH: label; sometimes no ;HEIGHT: labels
+    and a last layer floating mm above the others (a bead height, and so a reach, of mm)."""
     rng = np.random.default_rng(seed)
     h = float(rng.choice([0.2, 0.3]))
+    labels = rng.random() < 0.7
     lines = ["G21", "G90", "M83"]
-    for k in range(int(rng.integers(2, 6))):
-        z = round(h * (k + 1), 3)
-        lines += [";LAYER_CHANGE", f";Z:{z:g}", f";HEIGHT:{h:g}", f"G1 Z{z:g} F600"]
+    n = int(rng.integers(2, 6))
+    for k in range(n):
+        z = round(h * (k + 1) + (float(rng.uniform(1, 4)) if k == n - 1 and rng.random() < 0.3 else 0), 3)
+        lines += [";LAYER_CHANGE", f";Z:{z:g}"] + ([f";HEIGHT:{h:g}"] if labels else []) + [f"G1 Z{z:g} F600"]
         for _ in range(int(rng.integers(1, 4))):
             label = rng.choice(["External perimeter", "Solid infill", "Bridge infill", "Support material"])
             lines.append(f";TYPE:{label}")

@@ -366,7 +366,8 @@ def nearest_level(rest_xy, rest_lim, state, G, step, band, a, b, pts, srow, grid
     the points whose ``state`` is 0 (not settled): what ``cKDTree.query(k=4,
     distance_upper_bound=G)`` gives, the 4 samples nearest to the point among those at a
     squared distance below G², then those within ``limit + step/2`` of it, and the exact
-    distance to their moves. ``state`` becomes 1 for a supported point; -1 for one whose answer
+    distance to their moves (the search spans the point's own bound, not G: a large limit
+    somewhere costs only its own points). ``state`` becomes 1 for a supported point; -1 for one whose answer
     is the tree's choice among samples tied with the 5th nearest that do not all give the same
     answer, or has a distance within ``band`` (relative) of its limit."""
     G2 = G * G
@@ -376,7 +377,10 @@ def nearest_level(rest_xy, rest_lim, state, G, step, band, a, b, pts, srow, grid
         if state[t] != 0:
             continue
         x, y, lim = rest_xy[t, 0], rest_xy[t, 1], rest_lim[t]
-        u0, u1, v0, v1, bx = _buckets(x, y, G, grid)
+        # only samples within the point's own bound count (a 5th nearest beyond it cannot tie
+        # with a 4th within it): search that square, not G's
+        bound = lim + step / 2
+        u0, u1, v0, v1, bx = _buckets(x, y, bound, grid)
         cnt = 0
         for v in range(v0, v1 + 1):
             for u in range(u0, u1 + 1):
@@ -385,7 +389,7 @@ def nearest_level(rest_xy, rest_lim, state, G, step, band, a, b, pts, srow, grid
                     s = order[w]
                     ddx, ddy = pts[s, 0] - x, pts[s, 1] - y
                     d2 = ddx * ddx + ddy * ddy
-                    if not d2 < G2 or (cnt == 5 and d2 >= top_d[4]):
+                    if not d2 < G2 or (cnt == 5 and d2 >= top_d[4]) or not math.sqrt(d2) <= bound:
                         continue
                     pos = cnt if cnt < 5 else 4
                     while pos > 0 and top_d[pos - 1] > d2:
@@ -393,10 +397,7 @@ def nearest_level(rest_xy, rest_lim, state, G, step, band, a, b, pts, srow, grid
                         pos -= 1
                     top_d[pos], top_s[pos] = d2, s
                     cnt = min(cnt + 1, 5)
-        bound = lim + step / 2
         for col in range(min(4, cnt)):
-            if not math.sqrt(top_d[col]) <= bound:
-                break
             if cnt == 5 and top_d[col] == top_d[4]:
                 # tied with the 5th: the tree keeps some of the tied samples; the answer is
                 # theirs when they all agree

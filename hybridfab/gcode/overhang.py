@@ -339,7 +339,7 @@ def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off, band) -> np.
     ox, oy = float(origin[0]), float(origin[1])
     cell_a = np.floor((a - origin) / c).astype(np.int64)
     cell_b = np.floor((b - origin) / c).astype(np.int64)
-    bucket = float(limit.max()) + step / 2          # no bound G below is larger
+    bucket = float(np.quantile(limit, 0.9)) + step / 2     # about one point's search square
     levels, level_of = np.unique(z, return_inverse=True)
     r_order = np.argsort(level_of, kind="stable")
     r_bounds = np.searchsorted(level_of[r_order], np.arange(len(levels) + 1))
