@@ -2,7 +2,8 @@
 
 ``check_collisions`` is the collision check written with whole-array numpy operations: every
 move cut into points by ``_samples``, the height map raised by ``_Grid.raise_to`` and each head
-box's map recomputed in full (``_dilate``) whenever the grid changed. The overhang check's
+box's map recomputed with scipy's running maximum over the cells a raise can change
+(:class:`Dilations`; a spanning box's map in full, ``_dilate``). The overhang check's
 reference is :func:`hybridfab.gcode.overhang._judge` with ``fast=False`` (cKDTree and numpy).
 """
 
@@ -11,9 +12,45 @@ from __future__ import annotations
 import numpy as np
 
 from hybridfab.gcode.checks import HEIGHT_TOL_MM, Violation, _owner_name, _part_masks
-from hybridfab.gcode.heightmap import _blocks, _dilate, _Grid, _samples
+from hybridfab.gcode.heightmap import _blocks, _dilate, _Grid, _samples, _window_max
 from hybridfab.gcode.moves import Kind
 from hybridfab.machine import HeadBox
+
+
+class Dilations:
+    """:func:`_dilate` of every head box, recomputed where the grid was raised since."""
+
+    def __init__(self, grid: _Grid):
+        self.grid = grid
+        self.maps: dict[str, list] = {}
+
+    def get(self, box: HeadBox) -> np.ndarray:
+        g = self.grid
+        ent = self.maps.get(box.name)
+        if ent is None or box.spans_x:
+            if ent is None or ent[0] != g.version:
+                ent = self.maps[box.name] = [g.version, _dilate(g, box)]
+            return ent[1]
+        if ent[0] != g.version:
+            r = g.dirty_since(ent[0])
+            if r is not None:
+                self._update(box, ent[1], r)
+            ent[0] = g.version
+        return ent[1]
+
+    def _update(self, box: HeadBox, dmap: np.ndarray, r) -> None:
+        g = self.grid
+        ya, yb = g.window(box.y_min_mm, box.y_max_mm)
+        xa, xb = g.window(box.x_min_mm, box.x_max_mm)
+        y0, y1, x0, x1 = r
+        qy0, qy1 = max(0, y0 - yb), min(g.ny, y1 - ya)     # outputs whose window meets r
+        qx0, qx1 = max(0, x0 - xb), min(g.nx, x1 - xa)
+        if qy0 >= qy1 or qx0 >= qx1:
+            return
+        iy0, iy1 = max(0, qy0 + min(ya, 0)), min(g.ny, qy1 + max(yb, 0))   # their inputs
+        ix0, ix1 = max(0, qx0 + min(xa, 0)), min(g.nx, qx1 + max(xb, 0))
+        sub = _window_max(_window_max(g.h[iy0:iy1, ix0:ix1], ya, yb, axis=0), xa, xb, axis=1)
+        dmap[qy0:qy1, qx0:qx1] = sub[qy0 - iy0:qy1 - iy0, qx0 - ix0:qx1 - ix0]
 
 
 def check_collisions(verifier, parsed, parts, out, verdict) -> None:
@@ -28,7 +65,7 @@ def check_collisions(verifier, parsed, parts, out, verdict) -> None:
     motion = (m.kind != Kind.OTHER) & (np.linalg.norm(m.end - m.start, axis=1) > 0)
     step = verifier.cell_mm / 2
     bounds = np.flatnonzero(np.diff(blocks)) + 1
-    maps: dict[str, tuple] = {}
+    dilations = Dilations(grid)
     hmax = 0.0
     reported: set[int] = set()
     for a, b in zip(np.r_[0, bounds], np.r_[bounds, len(m)]):
@@ -39,12 +76,7 @@ def check_collisions(verifier, parsed, parts, out, verdict) -> None:
                 cand = sel[zlow + box.z_min_mm < hmax - HEIGHT_TOL_MM]
                 if not len(cand):
                     continue
-                if box is tip:
-                    dmap = grid.h
-                else:
-                    if box.name not in maps or maps[box.name][0] != grid.version:
-                        maps[box.name] = (grid.version, _dilate(grid, box))
-                    dmap = maps[box.name][1]
+                dmap = grid.h if box is tip else dilations.get(box)
                 rows, xy, z = _samples(m.start[cand], m.end[cand], step)
                 iy, ix = grid.cells(xy)
                 under = dmap[iy] if box.spans_x else dmap[iy, ix]
