@@ -32,7 +32,7 @@ DESKTOP = load_machine("desktop")
 #: nozzle's cell), a low gantry spanning X, a small box at the tip
 ODD = dataclasses.replace(DESKTOP, head=dataclasses.replace(DESKTOP.head, boxes=(
     HeadBox(name="side", z_min_mm=0.5, x_min_mm=3.0, x_max_mm=9.0, y_min_mm=-2.0, y_max_mm=4.0),
-    HeadBox(name="gantry", z_min_mm=1.5, y_min_mm=-6.0, y_max_mm=-1.0, spans_x=True),
+    HeadBox(name="gantry", z_min_mm=0.3, y_min_mm=-25.0, y_max_mm=-1.0, spans_x=True),
     HeadBox(name="skirt", z_min_mm=0.0, x_min_mm=-1.0, x_max_mm=1.0, y_min_mm=-1.0, y_max_mm=1.0))))
 
 
@@ -103,15 +103,16 @@ def test_collision_check_equals_the_numpy_reference(seed, machine, cell_mm, grid
 
 
 def test_the_random_plates_do_collide():
-    """The plates above are not all clean: most seeds plant a dive through a printed part."""
-    hits = 0
+    """The plates above are not all clean: many seeds plant a dive through a printed part, and
+    the nozzle, a box beside it and the spanning box all hit something."""
+    hits, what = 0, set()
     for seed in range(30):
         text, parts = _plate(seed)
         out, *_ = _collisions(check_collisions, ODD, parse_gcode(text), parts, 0.5, 200)
         hits += bool(out)
-        kinds = {v.kind for v in out}
-        assert kinds <= {"travel_through_part", "head_collision"}
+        what |= {v.message.split(" at X")[0] for v in out}
     assert hits >= 10
+    assert {"the nozzle", "head box 'side' (0.5 mm above the tip)", "head box 'gantry' (0.3 mm above the tip)"} <= what
 
 
 @settings(max_examples=60, deadline=None)
