@@ -132,13 +132,14 @@ def check_collisions(verifier: Verifier, parsed: ParsedGCode, parts: list[PartFo
     if print_rows.size:
         pr_top[has_pr] = np.maximum.reduceat(end[print_rows, 2], pr_cut[:-1][has_pr])
     dilations = _Dilations(grid)
+    lowest_box = min(0.0, *(bx.z_min_mm for bx in boxes))
     hmax = 0.0
     reported: set[int] = set()
     hits_pos = np.empty(0, dtype=np.int64)
     hits_pts = np.empty((0, 4))
     for b_i in range(len(starts)):
         sel = motion_rows[mot_cut[b_i]:mot_cut[b_i + 1]]
-        if len(sel) and hmax > 0 and zlow_min[b_i] + min(0.0, *(bx.z_min_mm for bx in boxes)) < hmax:
+        if len(sel) and hmax > 0 and zlow_min[b_i] + lowest_box < hmax:
             zlow = zlow_all[sel]
             for box in [tip] + boxes:
                 if not zlow_min[b_i] + box.z_min_mm < hmax - HEIGHT_TOL_MM:
