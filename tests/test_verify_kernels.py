@@ -35,6 +35,8 @@ ODD = dataclasses.replace(DESKTOP, head=dataclasses.replace(DESKTOP.head, boxes=
     HeadBox(name="gantry", z_min_mm=0.3, y_min_mm=-25.0, y_max_mm=-1.0, spans_x=True),
     HeadBox(name="skirt", z_min_mm=0.0, x_min_mm=-1.0, x_max_mm=1.0, y_min_mm=-1.0, y_max_mm=1.0))))
 
+BARE = dataclasses.replace(DESKTOP, head=dataclasses.replace(DESKTOP.head, boxes=()))     # the nozzle alone
+
 
 def _plate(seed: int, grid_mm: float | None = None) -> tuple[str, list[PartFootprint]]:
     """Random parts (rectangles printed as outlines plus a few infill lines) and travels, some
@@ -91,12 +93,12 @@ def _collisions(fn, machine, parsed, parts, cell_mm, max_violations):
 
 
 @settings(max_examples=15, deadline=None)
-@given(st.integers(0, 2 ** 31), st.sampled_from(["desktop", "odd"]), st.sampled_from([0.5, 0.7, 1.0]),
+@given(st.integers(0, 2 ** 31), st.sampled_from(["desktop", "odd", "bare"]), st.sampled_from([0.5, 0.7, 1.0]),
        st.sampled_from([None, 0.5, 1.0]), st.sampled_from([200, 3]))
 def test_collision_check_equals_the_numpy_reference(seed, machine, cell_mm, grid_mm, max_violations):
     text, parts = _plate(seed, grid_mm)
     parsed = parse_gcode(text)
-    m = DESKTOP if machine == "desktop" else ODD
+    m = {"desktop": DESKTOP, "odd": ODD, "bare": BARE}[machine]
     fast = _collisions(check_collisions, m, parsed, parts, cell_mm, max_violations)
     ref = _collisions(verify_reference.check_collisions, m, parsed, parts, cell_mm, max_violations)
     assert fast == ref

@@ -132,7 +132,7 @@ def check_collisions(verifier: Verifier, parsed: ParsedGCode, parts: list[PartFo
     if print_rows.size:
         pr_top[has_pr] = np.maximum.reduceat(end[print_rows, 2], pr_cut[:-1][has_pr])
     dilations = _Dilations(grid)
-    lowest_box = min(0.0, *(bx.z_min_mm for bx in boxes))
+    lowest_box = min([0.0] + [bx.z_min_mm for bx in boxes])
     hmax = 0.0
     reported: set[int] = set()
     hits_pos = np.empty(0, dtype=np.int64)
