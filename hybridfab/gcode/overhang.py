@@ -37,8 +37,11 @@ Every other unsupported piece counts: free ends, curves, long spans, a layer ove
 The measure: extrusion moves are cut into pieces of at most ``QUERY_STEP_MM``; a piece whose
 midpoint is unsupported counts with its whole length. Distances are to the moves themselves:
 those of the 4 samples of the layer below nearest to a point (samples every ``SAMPLE_STEP_MM``;
-a raster settles the points right above material, a ``scipy.spatial.cKDTree`` per printed
-height the others). A single part takes about a second, an 11-object PrusaSlicer plate (370k moves) about 7 s of CPU.
+a raster settles the points right above material, the nearest samples of a height below the
+others). Compiled (:mod:`hybridfab.gcode._verify_kernels`, the samples of each height in
+buckets); the few points whose answer hangs on how a ``scipy.spatial.cKDTree`` breaks a tie
+go through the tree, so the answer is the numpy reference's (``_judge(fast=False)``). A
+plate of 100 parts (1.9M moves) takes about 5 s of CPU.
 """
 
 from __future__ import annotations
@@ -147,11 +150,18 @@ def _layer_heights(parsed: ParsedGCode, rows: np.ndarray, z: np.ndarray) -> np.n
     return h
 
 
+def _piece_count(d: np.ndarray, step: float) -> np.ndarray:
+    """Pieces of at most ``step`` per move of length ``d``, blind to float noise in the length: a
+    move from x = 62.742 to 70.742 (8.000000000000007 in floats) is 40 pieces of 0.2 mm, as its
+    translate 64.742 -> 72.742 (8.0), not 41, so translating a file does not change the measure."""
+    return np.maximum(1, np.ceil(d / step - 1e-9).astype(np.int64))
+
+
 def _pieces(a: np.ndarray, b: np.ndarray, step: float):
     """Cut segments a->b into n pieces of at most ``step``: (segment of each piece, its midpoint,
     its length)."""
     d = np.hypot(*(b - a).T)
-    n = np.maximum(1, np.ceil(d / step).astype(np.int64))
+    n = _piece_count(d, step)
     seg = np.repeat(np.arange(len(a)), n)
     k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
     t = (k + 0.5) / np.repeat(n, n)
@@ -194,18 +204,12 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
         # Z rising along the moves (spiral vase, non-planar): printed heights in steps of h/4
         step = typical / 4
         z = np.ceil(z / step - 1e-6) * step
-    q_seg, q_pt, q_len = _pieces(a, b, QUERY_STEP_MM)
-    n, nq = len(rows), len(q_seg)
-    # the judged points: piece midpoints, then both ends of every row (bridge anchors)
-    Q = np.vstack([q_pt, a, b])
-    Q_row = np.r_[q_seg, np.arange(n), np.arange(n)]
-    ok = _supported(Q, Q_row, a, b, z, h, reach, typical, gap)
-    supported = ok[:nq]
+    n = len(rows)
+    ok, q_seg, q_len, report.extruded_path_mm = _judge(a, b, z, h, reach, typical, gap)
+    nq = len(q_seg)
     end_ok = np.stack([ok[nq:nq + n], ok[nq + n:]], axis=1)
-
-    report.extruded_path_mm = float(q_len.sum())
     bad_len = _excuse_bridges(parsed, rows, a, b, np.unique(z, return_inverse=True)[1], end_ok, q_seg, q_len,
-                              supported, bridge_span_mm, report)
+                              ok[:nq], bridge_span_mm, report)
     hit = np.flatnonzero(bad_len > 1e-9)
     report.unsupported_mm = float(bad_len[hit].sum())
     report.lines = [int(n) for n in m.line[rows[hit]]]
@@ -216,6 +220,31 @@ def check_overhangs(parsed: ParsedGCode, *, threshold_deg: float = 45.0, gap_mm:
         key = labels[lab]
         report.by_feature[key] = report.by_feature.get(key, 0.0) + float(length)
     return report
+
+
+def _judge(a, b, z, h, reach, typical, gap, *, fast: bool = True, band: float | None = None):
+    """The moves a->b cut into pieces of at most ``QUERY_STEP_MM``; the judged points are the
+    piece midpoints, then both ends of every move (bridge anchors). Returns (whether each point
+    is supported, the move of each piece, its length, the total length). ``fast``: the compiled
+    :func:`_supported_fast` (``band``: its doubt band, tests widen it), else the numpy
+    :func:`_supported`; the same answer."""
+    n = len(a)
+    if not fast:
+        q_seg, q_pt, q_len = _pieces(a, b, QUERY_STEP_MM)
+        Q = np.vstack([q_pt, a, b])
+        Q_row = np.r_[q_seg, np.arange(n), np.arange(n)]
+        ok = _supported(Q, Q_row, a, b, z, h, reach, typical, gap)
+        return ok, q_seg, q_len, float(q_len.sum())
+    from hybridfab.gcode import _verify_kernels as kern
+
+    a, b = np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(b, dtype=float)
+    d = np.hypot(*(b - a).T)                                  # as _pieces cuts them
+    n_p = _piece_count(d, QUERY_STEP_MM)
+    p_off = np.cumsum(n_p) - n_p
+    piece_len = d / n_p
+    ok = _supported_fast(a, b, z, h, reach, typical, gap, d, n_p, p_off, kern.BAND if band is None else band)
+    q_len = np.repeat(piece_len, n_p)
+    return ok, np.repeat(np.arange(n), n_p), q_len, float(q_len.sum())
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -288,22 +317,111 @@ def _supported(Q, Q_row, a, b, z, h, limit, typical, gap) -> np.ndarray:
         if not len(rest):
             continue
         lim = limit[Q_row[rest]]
-        found = np.zeros(len(rest), dtype=bool)
-        for _, tree, srow in below:
-            todo = np.flatnonzero(~found)
-            if not len(todo):
+        ok[rest] = _tree_found(Q[rest], lim, [(tree, srow) for _, tree, srow in below], a, b,
+                               float(lim.max()) + step / 2)
+    return ok
+
+
+def _tree_found(P, lim, below, a, b, bound) -> np.ndarray:
+    """Whether each point P (limit ``lim``) is within its limit of the move (a->b) of one of
+    its 4 nearest samples within ``bound`` (and ``lim + SAMPLE_STEP_MM / 2``) of one of the
+    heights ``below`` ([(cKDTree of the samples, their moves)], tried in order)."""
+    step = SAMPLE_STEP_MM
+    found = np.zeros(len(P), dtype=bool)
+    for tree, srow in below:
+        todo = np.flatnonzero(~found)
+        if not len(todo):
+            break
+        kk = min(4, tree.n)
+        d, idx = tree.query(P[todo], k=kk, distance_upper_bound=bound)
+        d, idx = d.reshape(len(todo), kk), idx.reshape(len(todo), kk)
+        for col in range(kk):
+            hit = np.flatnonzero(d[:, col] <= lim[todo] + step / 2)
+            if not len(hit):
                 break
-            kk = min(4, tree.n)
-            d, idx = tree.query(Q[rest[todo]], k=kk, distance_upper_bound=float(lim.max()) + step / 2)
-            d, idx = d.reshape(len(todo), kk), idx.reshape(len(todo), kk)
-            for col in range(kk):
-                hit = np.flatnonzero(d[:, col] <= lim[todo] + step / 2)
-                if not len(hit):
-                    break
-                r = srow[idx[hit, col]]
-                near = _segment_distance(Q[rest[todo[hit]]], a[r], b[r]) <= lim[todo[hit]]
-                found[todo[hit[near]]] = True
-        ok[rest] = found
+            r = srow[idx[hit, col]]
+            near = _segment_distance(P[todo[hit]], a[r], b[r]) <= lim[todo[hit]]
+            found[todo[hit[near]]] = True
+    return found
+
+
+def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off, band) -> np.ndarray:
+    """:func:`_supported` of the piece midpoints (``n_p`` pieces per move, move r's first at
+    ``p_off[r]``, ``d`` the moves' lengths) and then both ends of every move, compiled
+    (:mod:`hybridfab.gcode._verify_kernels`): the same points, samples, raster and comparisons,
+    the samples of each height kept in buckets instead of a cKDTree. A point whose answer could
+    hang on how cKDTree breaks a tie, or on round-off in a distance within ``band`` (relative)
+    of its limit, is judged by the numpy code (:func:`_tree_found`) instead: the answer is the
+    reference's, point for point."""
+    from scipy.spatial import cKDTree
+
+    from hybridfab.gcode import _verify_kernels as kern
+
+    n = len(a)
+    nq = int(n_p.sum())
+    ok = np.ones(nq + 2 * n, dtype=bool)
+    step = SAMPLE_STEP_MM
+    c = float(np.clip(0.99 * limit.min() / math.sqrt(2), 0.01, 2 * step))     # raster cell
+    px, py = kern.pieces_min(a, b, n_p)
+    origin = np.minimum(np.minimum(a.min(axis=0), b.min(axis=0)), [px, py]) - 1.0
+    ox, oy = float(origin[0]), float(origin[1])
+    cell_a = np.floor((a - origin) / c).astype(np.int64)
+    cell_b = np.floor((b - origin) / c).astype(np.int64)
+    bucket = float(np.quantile(limit, 0.9)) + step / 2     # about one point's search square
+    levels, level_of = np.unique(z, return_inverse=True)
+    r_order = np.argsort(level_of, kind="stable")
+    r_bounds = np.searchsorted(level_of[r_order], np.arange(len(levels) + 1))
+    cache: dict[int, tuple] = {}
+    trees: dict[int, object] = {}
+    limit = np.ascontiguousarray(limit, dtype=float)
+
+    def level_samples(k):
+        if k not in cache:
+            cache[k] = kern.level_samples(a, b, d, r_order[r_bounds[k]:r_bounds[k + 1]], min(step, c),
+                                          ox, oy, c, bucket)
+        return cache[k]
+
+    for j, zj in enumerate(levels):
+        rr = r_order[r_bounds[j]:r_bounds[j + 1]]
+        hq = h[rr]
+        hj = float(hq.min())
+        if zj - hj <= BED_FRACTION * hj:
+            continue                                              # on the bed
+        lo = zj - max(float(hq.max()), typical) - gap - BED_FRACTION * hj
+        hi = zj - 0.5 * hj
+        k0, k1 = (int(k) for k in np.searchsorted(levels, [lo, hi], side="left"))
+        for k in [k for k in cache if k < k0]:
+            del cache[k]                                          # no later window reaches down there
+            trees.pop(k, None)
+        if k1 <= k0:
+            kern.set_level(ok, n_p, p_off, rr, False)
+            continue
+        below = [level_samples(k) for k in range(k0, k1)]
+        # a raster over the cells of the points (midpoints lie between the ends: one cell spare)
+        lo_ij = np.minimum(cell_a[rr].min(axis=0), cell_b[rr].min(axis=0)) - 1
+        hi_ij = np.maximum(cell_a[rr].max(axis=0), cell_b[rr].max(axis=0)) + 2
+        raster = np.zeros(tuple(hi_ij - lo_ij), dtype=np.bool_)
+        for smp in below:
+            kern.mark_raster(raster, smp[2], int(lo_ij[0]), int(lo_ij[1]))
+        rest_id, rest_xy, rest_lim = kern.settle_level(a, b, n_p, p_off, rr, limit, ox, oy, c, raster,
+                                                       int(lo_ij[0]), int(lo_ij[1]), ok)
+        if not len(rest_id):
+            continue
+        bound = float(rest_lim.max()) + step / 2
+        state = np.zeros(len(rest_id), dtype=np.int8)
+        for pts, srow, _, grid, head, order in below:
+            kern.nearest_level(rest_xy, rest_lim, state, bound, step, band, a, b, pts, srow, grid, head, order)
+            if not (state == 0).any():
+                break
+        ok[rest_id] = state == 1
+        unsure = np.flatnonzero(state == -1)
+        if len(unsure):
+            for k in range(k0, k1):
+                if k not in trees:
+                    trees[k] = cKDTree(level_samples(k)[0])
+            ok[rest_id[unsure]] = _tree_found(rest_xy[unsure], rest_lim[unsure],
+                                              [(trees[k], level_samples(k)[1]) for k in range(k0, k1)],
+                                              a, b, bound)
     return ok
 
 
