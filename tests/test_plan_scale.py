@@ -276,3 +276,32 @@ def test_required_height_equals_the_hull_test_of_every_part(seed):
         skip = int(rng.integers(0, n)) if rng.random() < 0.3 else None
         assert clearance.required_mm(p, q, H, hop, skip=skip) == _required_reference(clearance, p, q, H.copy(), hop,
                                                                                       skip)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2 ** 31), st.integers(1, 40), st.sampled_from(["random", "grid", "line"]))
+def test_footprint_equals_the_hull_of_the_extrusion_points(seed, n, shape):
+    # the footprint reads the vertices as one line string: the same hull as the MultiPoint of
+    # them (GEOS reads the same coordinates in the same order), collinear and repeated ones too
+    import shapely
+
+    from hybridfab.toolpath import Feature, Island, Layer, Path, PartToolpath
+
+    rng = np.random.default_rng(seed)
+    layers = []
+    for k in range(int(rng.integers(1, 4))):
+        if shape == "random":
+            xy = rng.uniform(-20, 20, (n + 1, 2))
+        elif shape == "grid":
+            xy = rng.integers(0, 3, (n + 1, 2)).astype(float)
+        else:
+            xy = np.outer(rng.integers(0, 5, n + 1), [1.0, 2.0])
+        p = Path.extrusion(xy, 0.2 * (k + 1), feature=Feature.PERIMETER, width_mm=0.45, height_mm=0.2,
+                           speed_mm_s=40.0)
+        layers.append(Layer(0.2 * (k + 1), 0.2, [Island([p])]))
+    part = PartToolpath("p", layers)
+    pts = np.vstack([lay.xy_points() for lay in layers])
+    ref = shapely.MultiPoint(pts).convex_hull
+    got = part.footprint()
+    assert got.geom_type == ref.geom_type and got.equals_exact(ref, 0.0)
+    assert part.footprint(1).equals_exact(shapely.MultiPoint(layers[0].xy_points()).convex_hull, 0.0)

@@ -278,7 +278,13 @@ class PartToolpath:
         pts = [p for p in pts if len(p)]
         if not pts:
             return shapely.Polygon()
-        return shapely.MultiPoint(np.vstack(pts)).convex_hull
+        pts = np.vstack(pts)
+        if len(pts) < 2:
+            return shapely.MultiPoint(pts).convex_hull
+        # the hull of the vertices as one line string: GEOS reads the same coordinates in the
+        # same order as from a MultiPoint (same hull), without making a Point per vertex (a
+        # 100-part plate has ~10^7 of them: 8 s as points, 0.5 s as a line)
+        return shapely.convex_hull(shapely.linestrings(pts))
 
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of the extrusion, mm."""
