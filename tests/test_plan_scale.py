@@ -285,7 +285,7 @@ def test_footprint_equals_the_hull_of_the_extrusion_points(seed, n, shape):
     # them (GEOS reads the same coordinates in the same order), collinear and repeated ones too
     import shapely
 
-    from hybridfab.toolpath import Feature, Island, Layer, Path, PartToolpath
+    from hybridfab.toolpath import Feature, Island, Layer, PartToolpath, Path
 
     rng = np.random.default_rng(seed)
     layers = []

@@ -217,24 +217,78 @@ def _length(C, t):
 
 
 @njit
-def _local_search(C, t):
+def _successors(t, succ):
+    N = t.size
+    for k in range(N - 1):
+        succ[t[k]] = t[k + 1]
+    succ[t[N - 1]] = t[0]
+
+
+@njit
+def _note_changes(t, succ, stamp, now, log_node, log_time, n_log):
+    """Successors read again from ``t``: each node whose successor changed gets stamp ``now``
+    and an entry in the log. Returns the log's new length, -1 when it is full."""
+    N = t.size
+    for k in range(N):
+        u = t[k]
+        v = t[(k + 1) % N]
+        if succ[u] != v:
+            succ[u] = v
+            stamp[u] = now
+            if n_log >= 0:
+                if n_log < log_node.size:
+                    log_node[n_log] = u
+                    log_time[n_log] = now
+                    n_log += 1
+                else:
+                    n_log = -1
+    return n_log
+
+
+@njit
+def _search(C, t, row_t, seg_t, stamp, succ, now, log_node, log_time, n_log):
     """2-opt + Or-opt (segments of 1-3, both orientations) to a local optimum, t[0] fixed.
 
-    Deltas are exact for asymmetric C (the reversed segment's inner arcs are summed). Kept apart
-    from ``solvers._tsp_ls.local_search`` (the tsp/two_opt search), which assumes a symmetric
-    metric, works on neighbour lists and forced pairs, and may not be imported from here."""
+    First improvement in a fixed scan order, the whole scan again after every move. Deltas are
+    exact for asymmetric C (the reversed segment's inner arcs are summed). Kept apart from
+    ``solvers._tsp_ls.local_search`` (the tsp/two_opt search), which assumes a symmetric
+    metric, works on neighbour lists and forced pairs, and may not be imported from here.
+
+    What is known is not evaluated again, so the moves (and the tour) are those of the full
+    scans: ``stamp[u]`` is the time (move count) node u's successor last changed;
+    ``row_t[a]`` the time every 2-opt pair of the row after node a was last seen not to
+    improve (-1: never); ``seg_t[a, L - 1]`` the same for the Or-opt segment of L nodes from a.
+    A pair (a segment with its neighbours) whose arcs all have stamps up to that time is the
+    same as then, its delta the same number, and it is skipped; a known segment is only tried
+    at the insertion arcs changed since (the log's later entries: ``log_node``/``log_time``,
+    ``n_log`` long), and scanned in full when one of them improves, for the same best place.
+    """
     N = t.size
     eps = 1e-10
+    sufmax = np.empty(N + 1, dtype=np.int64)
     improved = True
     while improved:
         improved = False
         # 2-opt: reverse t[i..j], 1 <= i < j <= N-1
+        sufmax[N] = -1
+        for k in range(N - 1, -1, -1):
+            s = stamp[t[k]]
+            sufmax[k] = s if s > sufmax[k + 1] else sufmax[k + 1]
         for i in range(1, N - 1):
             a, b = t[i - 1], t[i]
+            known = row_t[a]
+            if known >= 0 and sufmax[i - 1] <= known:
+                row_t[a] = now          # the whole row is unchanged
+                continue
+            changed = known < 0 or stamp[a] > known or stamp[b] > known
             inner = 0.0  # reversed-minus-forward cost of the arcs inside t[i..j]
             for j in range(i + 1, N):
                 c = t[j]
                 inner += C[c, t[j - 1]] - C[t[j - 1], c]
+                if not changed:
+                    if stamp[c] <= known:
+                        continue
+                    changed = True
                 d = t[(j + 1) % N]
                 delta = C[a, c] + C[b, d] - C[a, b] - C[c, d] + inner
                 if delta < -eps:
@@ -247,52 +301,111 @@ def _local_search(C, t):
                     break
             if improved:
                 break
-        if improved:
-            continue
-        # Or-opt: move t[i..i+L-1] between t[k] and t[k+1], optionally reversed
-        for L in range(1, 4):
-            for i in range(1, N - L + 1):
-                j = i + L - 1
-                p, a, z, q = t[i - 1], t[i], t[j], t[(j + 1) % N]
-                fwd = 0.0
-                rev = 0.0
-                for k in range(i, j):
-                    fwd += C[t[k], t[k + 1]]
-                    rev += C[t[k + 1], t[k]]
-                removal = C[p, a] + C[z, q] - C[p, q]
-                best, bk, brev = -eps, -1, False
-                for k in range(N):
-                    if k >= i - 1 and k <= j:
+            row_t[a] = now
+        if not improved:
+            # Or-opt: move t[i..i+L-1] between t[k] and t[k+1], optionally reversed
+            for L in range(1, 4):
+                for i in range(1, N - L + 1):
+                    j = i + L - 1
+                    p, a, z, q = t[i - 1], t[i], t[j], t[(j + 1) % N]
+                    fwd = 0.0
+                    rev = 0.0
+                    for k in range(i, j):
+                        fwd += C[t[k], t[k + 1]]
+                        rev += C[t[k + 1], t[k]]
+                    removal = C[p, a] + C[z, q] - C[p, q]
+                    known = seg_t[a, L - 1]
+                    full = known < 0
+                    for k in range(i - 1, j + 1):
+                        if full:
+                            break
+                        full = stamp[t[k]] > known
+                    if not full:
+                        # only the arcs changed since: the log entries after ``known``
+                        lo, hi = 0, n_log
+                        while lo < hi:
+                            mid = (lo + hi) // 2
+                            if log_time[mid] <= known:
+                                lo = mid + 1
+                            else:
+                                hi = mid
+                        full = n_log - lo > N
+                        for e in range(lo, n_log if not full else lo):
+                            u = log_node[e]
+                            v = succ[u]
+                            if (C[u, a] + C[z, v] - C[u, v] - removal < -eps
+                                    or C[u, z] + C[a, v] - C[u, v] - removal + rev - fwd < -eps):
+                                full = True
+                                break
+                    if not full:
+                        seg_t[a, L - 1] = now
                         continue
-                    u, v = t[k], t[(k + 1) % N]
-                    d1 = C[u, a] + C[z, v] - C[u, v] - removal
-                    d2 = C[u, z] + C[a, v] - C[u, v] - removal + rev - fwd
-                    if d1 < best:
-                        best, bk, brev = d1, k, False
-                    if d2 < best:
-                        best, bk, brev = d2, k, True
-                if bk >= 0:
-                    seg = t[i:j + 1].copy()
-                    if brev:
-                        seg = seg[::-1].copy()
-                    rest = np.concatenate((t[:i], t[j + 1:]))
-                    kk = bk if bk < i else bk - L  # position of u in ``rest``
-                    t[:] = np.concatenate((rest[:kk + 1], seg, rest[kk + 1:]))
-                    improved = True
+                    best, bk, brev = -eps, -1, False
+                    for k in range(N):
+                        if k >= i - 1 and k <= j:
+                            continue
+                        u, v = t[k], t[(k + 1) % N]
+                        d1 = C[u, a] + C[z, v] - C[u, v] - removal
+                        d2 = C[u, z] + C[a, v] - C[u, v] - removal + rev - fwd
+                        if d1 < best:
+                            best, bk, brev = d1, k, False
+                        if d2 < best:
+                            best, bk, brev = d2, k, True
+                    if bk >= 0:
+                        seg = t[i:j + 1].copy()
+                        if brev:
+                            seg = seg[::-1].copy()
+                        rest = np.concatenate((t[:i], t[j + 1:]))
+                        kk = bk if bk < i else bk - L  # position of u in ``rest``
+                        t[:] = np.concatenate((rest[:kk + 1], seg, rest[kk + 1:]))
+                        improved = True
+                        break
+                    seg_t[a, L - 1] = now
+                if improved:
                     break
-            if improved:
-                break
+        if improved:
+            now += 1
+            n_log = _note_changes(t, succ, stamp, now, log_node, log_time, n_log)
+            if n_log < 0:       # the log is full: forget what is known, from here on
+                row_t[:] = -1
+                seg_t[:, :] = -1
+                n_log = 0
     return t
+
+
+@njit
+def _local_search(C, t, ref):
+    """:func:`_search` from ``t``; ``ref``: a local optimum that ``t`` was made from (a kick
+    of it: every pair and segment of ``ref`` known not to improve), or an empty array."""
+    N = t.size
+    row_t = np.full(N, -1, dtype=np.int64)
+    seg_t = np.full((N, 3), -1, dtype=np.int64)
+    stamp = np.zeros(N, dtype=np.int64)
+    succ = np.empty(N, dtype=np.int64)
+    log_node = np.empty(64 * N, dtype=np.int64)
+    log_time = np.empty(64 * N, dtype=np.int64)
+    if ref.size != N:
+        _successors(t, succ)
+        return _search(C, t, row_t, seg_t, stamp, succ, 0, log_node, log_time, 0)
+    for k in range(N - 2):          # the rows i = 1..N-2 start after ref[i - 1]
+        row_t[ref[k]] = 0
+    for L in range(1, 4):
+        for i in range(1, N - L + 1):
+            seg_t[ref[i], L - 1] = 0
+    _successors(ref, succ)
+    n_log = _note_changes(t, succ, stamp, 1, log_node, log_time, 0)
+    return _search(C, t, row_t, seg_t, stamp, succ, 1, log_node, log_time, n_log)
 
 
 @njit
 def _dense_search(C, n_starts, seed):
     """Best of ``n_starts`` NN+local-search runs, then double-bridge ILS; t[0] == 0 always."""
     N = C.shape[0]
-    best = _local_search(C, _nn_tour(C, 0))
+    none = np.zeros(0, dtype=np.int64)
+    best = _local_search(C, _nn_tour(C, 0), none)
     best_len = _length(C, best)
     for k in range(1, n_starts):
-        t = _local_search(C, _nn_tour(C, k))
+        t = _local_search(C, _nn_tour(C, k), none)
         ln = _length(C, t)
         if ln < best_len - 1e-12:
             best, best_len = t, ln
@@ -314,7 +427,7 @@ def _dense_search(C, n_starts, seed):
         if p1 == p2 or p2 == p3:
             continue
         t = np.concatenate((cur[:p1], cur[p2:p3], cur[p1:p2], cur[p3:]))
-        t = _local_search(C, t)
+        t = _local_search(C, t, cur)     # cur: a local optimum, t: three arcs changed
         ln = _length(C, t)
         if ln < best_len - 1e-12:
             best, best_len = t.copy(), ln
