@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import trimesh
 
 from hybridfab.cli import main
@@ -92,7 +93,7 @@ def test_the_summary_prints_the_table():
 
 
 def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkeypatch):
-    # the layouts are scored in forked workers: the table, the chosen layout, every schedule
+    # the schedules are built in forked workers: the table, the chosen layout, every schedule
     # and the G-code written from the winner are the serial loop's
     import os
 
@@ -117,13 +118,13 @@ def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkey
     layouts, unpacked = plan_layouts(job)
     assert len(layouts) >= 2
     plate = slice_layout(layouts[0], job.slicing, machine, workers=1)
-    score = plan_mod._score_layout
+    build = plan_mod._build_task
 
-    def traced(k):       # which process scored layout k
+    def traced(k):       # which process built task k
         (tmp_path / f"scored-{k}-{os.getpid()}").touch()
-        return score(k)
+        return build(k)
 
-    monkeypatch.setattr(plan_mod, "_score_layout", traced)
+    monkeypatch.setattr(plan_mod, "_build_task", traced)
     answers = []
     for workers in (1, 2):
         lay, moved, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms, workers=workers)
@@ -171,3 +172,77 @@ def test_the_layouts_share_one_pack_budget(tmp_path, monkeypatch):
         assert abs(shares[k] - max(left / (n - k), 2.0 / n / 4)) < 0.05
     assert all(s <= 2.0 + 1e-9 for s in shares)
     assert sum(walls) <= 2.0 + 1.0
+
+
+def test_layouts_sharing_a_packing_share_their_schedules_and_keep_the_per_layout_answer(tmp_path, monkeypatch):
+    # layouts of one packing (same placements) build each (strategy, band height) once; the
+    # table, the chosen layout and every schedule are those of timing and sequencing each layout
+    # alone (the per-layout loop: _candidates on its own footprints and moved timings)
+    import shapely
+
+    import hybridfab.additive.plan as plan_mod
+    from hybridfab.additive.layer_timing import shifted
+    from hybridfab.additive.layout import plan_layouts
+    from hybridfab.additive.plan import (
+        _best_layout,
+        _candidates,
+        _grow_footprints,
+        _layer_timings,
+        _layout_order,
+        _offsets,
+        _placement_key,
+        layout_spacing_mm,
+        move_settings,
+        slice_layout,
+    )
+    from hybridfab.config.job import load_job
+
+    trimesh.creation.box((12, 12, 3)).apply_translation((0, 0, 1.5)).export(tmp_path / "cube.stl")
+    trimesh.creation.box((8, 8, 9)).apply_translation((0, 0, 4.5)).export(tmp_path / "tall.stl")
+    (tmp_path / "job.toml").write_text(JOB.format(strategy="auto", machine="hybrid-gantry")
+                                       .replace("band_divisors = [1]", "band_divisors = [1, 2, 3]")
+                                       .replace("copies = 4", "copies = 5\n[[parts]]\nmesh = \"tall.stl\"\n"
+                                                              "orient = \"keep\"\ncopies = 4"))
+    job = load_job(tmp_path / "job.toml")
+    machine = job.load_machine()
+    ms = move_settings(job.plan, job.slicing)
+    layouts, unpacked = plan_layouts(job)
+    keys = [_placement_key(lay) for lay in layouts]
+    assert len(set(keys)) < len(keys)            # two layouts share one packing
+    plate = slice_layout(layouts[0], job.slicing, machine, workers=1)
+    calls = []
+    real = plan_mod.build_schedule
+    monkeypatch.setattr(plan_mod, "build_schedule", lambda *a, **k: calls.append(1) or real(*a, **k))
+    lay, _, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms, workers=1)
+    shared_calls = len(calls)
+
+    timings0, z = _layer_timings(plate, machine, ms)
+    names = [tp.name for tp in plate.parts]
+    heights = [tp.height_mm for tp in plate.parts]
+    ref_rows, ref_cands = [], {}
+    for k, lk in enumerate(layouts):
+        moved = _offsets(layouts[0], lk)
+        fps, _ = _grow_footprints([shapely.Polygon(p.footprint) for p in lk.parts], plate, moved)
+        timings = timings0 if k == 0 else [shifted(t, d) for t, d in zip(timings0, moved)]
+        cands = _candidates(timings, z, machine, fps, names, heights, job.plan, ms,
+                            band_height_mm=lk.strategy.band_height_mm, z_clearance_mm=job.layout.z_clearance_mm,
+                            prefer_order=_layout_order(lk))[0]
+        ref_cands[lk.strategy.name] = cands
+        spacing = layout_spacing_mm(lk, job.layout.spacing_mm)
+        for label, v in cands.items():
+            ref_rows.append({"layout": lk.strategy.name, "spacing_mm": spacing, "strategy": label,
+                             **({"infeasible": v} if isinstance(v, str) else
+                                {"transitions": v.transitions, "total_time_s": v.total_s})})
+    assert [{k: v for k, v in r.items() if k != "chosen"} for r in table[:len(ref_rows)]] == ref_rows
+    assert shared_calls < len(calls) - shared_calls      # fewer builds than the per-layout loop
+    best = min((r for r in ref_rows if "total_time_s" in r), key=lambda r: r["total_time_s"])
+    assert lay.strategy.name == best["layout"]
+    ref = ref_cands[lay.strategy.name]
+    got = scored[2]
+    assert list(got) == list(ref)
+    for label, v in ref.items():
+        if isinstance(v, str):
+            assert got[label] == v
+        else:
+            assert got[label].summary() == v.summary() and got[label].sequence == v.sequence
+            assert np.array_equal(got[label].move_s, v.move_s)

@@ -172,15 +172,12 @@ def _layer_timings(plate: Plate, machine: Machine, ms: MoveSettings):
     return timings, z
 
 
-def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
-                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
-                z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None, prefer_order=None):
-    """Every schedule to compare on this placement ({label: Schedule or why impossible}), the
-    placement's Clearance, the one-by-one order (None when sequential is impossible) and the
-    placement's memo of :func:`build_schedule` (for more schedules on it)."""
-    memo: dict = {}
-    clearance = Clearance(footprints, machine, ms.xy_margin_mm)
-    bboxes = np.array([f.bounds for f in footprints])
+def _options(machine: Machine, bboxes, names, heights_mm, plan: PlanSettings, ms: MoveSettings, *,
+             requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
+             z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None, prefer_order=None):
+    """The strategies to build on a placement: ({name: band heights to try, or why impossible},
+    the names wanted, in order, and the one-by-one order (None when sequential is impossible));
+    raises :class:`StrategyImpossible` as :func:`_candidates` says."""
     opts = strategy_options(bboxes, heights_mm, machine, names=names, z_clearance_mm=z_clearance_mm,
                             band_height_mm=band_height_mm, divisors=plan.band_divisors,
                             xy_margin_mm=ms.xy_margin_mm)
@@ -198,6 +195,45 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
     if requested == "auto" and all(isinstance(v, str) for v in opts.values()):
         raise StrategyImpossible("no strategy is possible on this plate: "
                                  + "; ".join(f"{k}: {v}" for k, v in opts.items()))
+    return opts, wanted, seq_order
+
+
+def _strategy_schedules(timings, z, clearance: Clearance, machine: Machine, heights_mm, plan: PlanSettings,
+                        ms: MoveSettings, name: str, dz, seq_order, memo: dict) -> list:
+    """The schedules of one strategy and band height on a placement, in the order the
+    comparison lists them: the plain one, then (cooling on) the same with cooling groups when
+    some group has several parts. ``memo``: the placement's :func:`build_schedule` memo (the
+    plain bands and the bands with groups share their orders' programme)."""
+    out = [build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
+                          cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm,
+                          order=seq_order, memo=memo)]
+    if name == "band" and plan.cooling and machine.cooling.min_layer_time_s > 0:
+        # the same bands with cooling groups (small parts share their layers' cooling time)
+        s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
+                           cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True, memo=memo)
+        if any(len(g) > 1 for band in s.groups for g in band):    # else: the plain bands
+            out.append(s)
+    if name == "sequential" and plan.cooling and machine.cooling.min_layer_time_s > 0:
+        # runs of consecutive parts of the order printed layer by layer (shared cooling)
+        s = build_schedule(timings, z, clearance, machine, ms, strategy=name, cooling=True,
+                           tsp_solver=None, heights_mm=heights_mm, order=seq_order, groups=True)
+        if s.groups is not None and any(len(g) > 1 for band in s.groups for g in band):
+            out.append(s)
+    return out
+
+
+def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, plan: PlanSettings, ms: MoveSettings,
+                *, requested: str = "auto", compare: bool = False, band_height_mm: float | None = None,
+                z_clearance_mm: float = 1.0, allowed: tuple[str, ...] | None = None, prefer_order=None):
+    """Every schedule to compare on this placement ({label: Schedule or why impossible}), the
+    placement's Clearance, the one-by-one order (None when sequential is impossible) and the
+    placement's memo of :func:`build_schedule` (for more schedules on it)."""
+    memo: dict = {}
+    clearance = Clearance(footprints, machine, ms.xy_margin_mm)
+    bboxes = np.array([f.bounds for f in footprints])
+    opts, wanted, seq_order = _options(machine, bboxes, names, heights_mm, plan, ms, requested=requested,
+                                       compare=compare, band_height_mm=band_height_mm,
+                                       z_clearance_mm=z_clearance_mm, allowed=allowed, prefer_order=prefer_order)
     candidates: dict = {}
     for name in wanted:
         o = opts[name]
@@ -205,22 +241,9 @@ def _candidates(timings, z, machine: Machine, footprints, names, heights_mm, pla
             candidates[name] = o
             continue
         for dz in o:
-            s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
-                               cooling=plan.cooling, tsp_solver=None, heights_mm=heights_mm,
-                               order=seq_order, memo=memo)
-            candidates[s.label] = s
-            if name == "band" and plan.cooling and machine.cooling.min_layer_time_s > 0:
-                # the same bands with cooling groups (small parts share their layers' cooling time)
-                s = build_schedule(timings, z, clearance, machine, ms, strategy=name, band_height_mm=dz,
-                                   cooling=True, tsp_solver=None, heights_mm=heights_mm, groups=True, memo=memo)
-                if any(len(g) > 1 for band in s.groups for g in band):    # else: the plain bands
-                    candidates[s.label] = s
-            if name == "sequential" and plan.cooling and machine.cooling.min_layer_time_s > 0:
-                # runs of consecutive parts of the order printed layer by layer (shared cooling)
-                s = build_schedule(timings, z, clearance, machine, ms, strategy=name, cooling=True,
-                                   tsp_solver=None, heights_mm=heights_mm, order=seq_order, groups=True)
-                if s.groups is not None and any(len(g) > 1 for band in s.groups for g in band):
-                    candidates[s.label] = s
+            for s in _strategy_schedules(timings, z, clearance, machine, heights_mm, plan, ms, name, dz,
+                                         seq_order, memo):
+                candidates[s.label] = s
     return candidates, clearance, seq_order, memo
 
 
@@ -476,22 +499,23 @@ def slice_layout(layout, slicing, machine: Machine, advance=None, workers: int =
     return Plate(parts=parts, source="slicer")
 
 
-def _grow_footprints(footprints, plate: Plate, offsets=None):
+def _grow_footprints(footprints, plate: Plate, offsets=None, real=None):
     """Support material (PrusaSlicer's and ours: whole grid cells, a base flange on the bed) and
     an external slicer's skirt may reach beyond the layout's footprints: sequence and verify
     against the union of both (convex hull), and say by how much. ``offsets``: (dx, dy, 0) per
-    part when the footprints are those of another layout, the plate's parts moved by them."""
+    part when the footprints are those of another layout, the plate's parts moved by them;
+    ``real``: the plate's parts' own footprints when already computed."""
     import shapely.affinity
 
     out, warnings = [], []
     for k, (f, tp) in enumerate(zip(footprints, plate.parts)):
-        real = tp.footprint()
-        if offsets is not None and not real.is_empty:
-            real = shapely.affinity.translate(real, offsets[k][0], offsets[k][1])
-        if real.is_empty:
+        own = tp.footprint() if real is None else real[k]
+        if offsets is not None and not own.is_empty:
+            own = shapely.affinity.translate(own, offsets[k][0], offsets[k][1])
+        if own.is_empty:
             out.append(f)
             continue
-        grown = f.union(real).convex_hull
+        grown = f.union(own).convex_hull
         reach = f.hausdorff_distance(grown) if not grown.equals(f) else 0.0
         if reach > 0.5:
             warnings.append(f"{tp.name}: the sliced part (support material included) reaches {reach:.1f} mm "
@@ -592,58 +616,59 @@ def layout_spacing_mm(layout, spacing_mm: float) -> list[float]:
     return [float(spacing_mm + 2 * g[0]), float(spacing_mm + 2 * g[1])]
 
 
-_SCORING: tuple = ()   # what forked layout-scoring workers read (inherited memory, not pickled)
+_SCORING: tuple = ()   # what forked schedule-building workers read (inherited memory, not pickled)
 
 
-def _score_layout(k: int):
-    """One layout's rows of the auto table and its scored schedules (None when no strategy is
-    possible on it): every strategy's schedule on layout ``k`` of :data:`_SCORING`."""
-    import shapely
-
-    layouts, plate0, timings0, z, names, heights, machine, job, ms = _SCORING
-    lay = layouts[k]
-    fps = [shapely.Polygon(p.footprint) for p in lay.parts]
-    # support material and an external slicer's skirt may reach beyond the footprints: grown
-    # by the sliced parts (the first layout's, moved with them)
-    moved = _offsets(layouts[0], lay)
-    fps, _ = _grow_footprints(fps, plate0, moved)
-    timings = timings0 if k == 0 else [shifted(t, d) for t, d in zip(timings0, moved)]
-    spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
-    try:
-        cands, clearance, seq_order, memo = _candidates(timings, z, machine, fps, names, heights, job.plan,
-                                                        ms, band_height_mm=lay.strategy.band_height_mm,
-                                                        z_clearance_mm=job.layout.z_clearance_mm,
-                                                        prefer_order=_layout_order(lay))
-    except StrategyImpossible as exc:
-        return [{"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
-                 "infeasible": str(exc)}], None
-    rows = []
-    for label, v in cands.items():
-        if isinstance(v, Schedule):
-            rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
-                         "transitions": v.transitions, "total_time_s": v.total_s})
-        else:
-            rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label, "infeasible": v})
-    return rows, (timings, z, cands, clearance, seq_order, memo)
+def _placement_key(lay) -> bytes:
+    """What a layout's schedules depend on besides the job: its parts' placements and
+    footprints (layouts that share one packing have the same)."""
+    return b"".join(np.ascontiguousarray(p.transform, dtype=float).tobytes()
+                    + np.ascontiguousarray(p.footprint, dtype=float).tobytes() for p in lay.parts)
 
 
-def _score_pending(k: int):
-    return _score_layout(k)     # looked up in the worker (the function is not pickled)
+def _task_cost(timings, z, name: str, dz) -> float:
+    """A rough count of the fast TSP evaluations a strategy's schedules take (for handing the
+    heaviest to the workers first): one per layer height by layers; bands: one, or the band
+    orders' programme over several bands (the first band's candidate ends, then a beam of 8)."""
+    n = len(z)
+    if name == "layer":
+        return float(len({round(float(v), 4) for zk in z for v in zk}))
+    if name == "band" and dz:
+        top = max((float(zk.max()) for zk in z if len(zk)), default=0.0)
+        nb = int(np.ceil(top / dz - 1e-9))
+        return 1.0 if nb <= 1 else float(n + 8 * n * max(nb - 2, 0) + 8)
+    return 0.5
 
 
-def _score_layouts(n: int, workers: int) -> list:
-    """:func:`_score_layout` of layouts 0..n-1, in forked processes when ``workers`` >= 2 (the
-    layouts are independent: each is timed and sequenced alone; the answers come back pickled,
-    in layout order, the same as the serial loop's)."""
+def _build_task(i: int):
+    """The schedules of task ``i`` of :data:`_SCORING` (one strategy and band height on one
+    placement) and the memo they filled."""
+    placements, tasks, machine, plan, ms, heights = _SCORING
+    key, name, dz, seq_order = tasks[i]
+    timings, z, _, clearance = placements[key]
+    memo: dict = {}
+    return _strategy_schedules(timings, z, clearance, machine, heights, plan, ms, name, dz, seq_order, memo), memo
+
+
+def _build_pending(i: int):
+    return _build_task(i)     # looked up in the worker (the function is not pickled)
+
+
+def _build_tasks(tasks: list, costs: list, workers: int) -> list:
+    """:func:`_build_task` of every task, in forked processes when ``workers`` >= 2: the tasks are
+    independent (each builds its own schedules on a placement), handed out heaviest first to
+    whichever worker is free; the answers come back pickled, in task order, the serial loop's."""
     import multiprocessing
 
+    n = len(tasks)
     if workers < 2 or n < 2 or "fork" not in multiprocessing.get_all_start_methods():
-        return [_score_layout(k) for k in range(n)]
+        return [_build_task(i) for i in range(n)]
     from concurrent.futures import ProcessPoolExecutor
 
+    order = sorted(range(n), key=lambda i: -costs[i])
     with ProcessPoolExecutor(max_workers=min(workers, n), mp_context=multiprocessing.get_context("fork")) as ex:
-        futures = [ex.submit(_score_pending, k) for k in range(n)]
-        return [f.result() for f in futures]
+        futures = {i: ex.submit(_build_pending, i) for i in order}
+        return [futures[i].result() for i in range(n)]
 
 
 def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, ms: MoveSettings,
@@ -652,9 +677,15 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     model; the layout of the least total time, its plate, its scored schedules (for
     :func:`plan_plate`) and the table of every (layout, strategy) pair.
 
-    workers : processes scoring different layouts at once (0: one per CPU, at most one per
-        layout; 1: no subprocess); the answer does not depend on it."""
+    Layouts that share one packing (same placements and footprints) share their schedules: a
+    strategy and band height is built once per placement, whichever layouts list it (each
+    layout still has its own band limit and one-by-one order, so its own list).
+
+    workers : processes building schedules at once (0: one per CPU; 1: no subprocess); the
+        answer does not depend on it."""
     import os
+
+    import shapely
 
     global _SCORING
     table, best = [], None
@@ -663,13 +694,76 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     timings0, z = _layer_timings(plate0, machine, ms)
     names = [tp.name for tp in plate0.parts]
     heights = [tp.height_mm for tp in plate0.parts]
-    _SCORING = (layouts, plate0, timings0, z, names, heights, machine, job, ms)
+    real = [tp.footprint() for tp in plate0.parts]
+    placements: dict = {}     # key -> (timings, z, grown footprints, Clearance)
+    plans = []                # per layout: (key, [(name, why) or (name, dz, task)], seq_order) or why not
+    tasks: list = []
+    task_of: dict = {}
+    for k, lay in enumerate(layouts):
+        key = _placement_key(lay)
+        if key not in placements:
+            # support material and an external slicer's skirt may reach beyond the footprints:
+            # grown by the sliced parts (the first layout's, moved with them)
+            moved = _offsets(layouts[0], lay)
+            fps, _ = _grow_footprints([shapely.Polygon(p.footprint) for p in lay.parts], plate0, moved,
+                                      real=real)
+            timings = timings0 if k == 0 else [shifted(t, d) for t, d in zip(timings0, moved)]
+            placements[key] = (timings, z, fps, Clearance(fps, machine, ms.xy_margin_mm))
+        fps = placements[key][2]
+        try:
+            opts, wanted, seq_order = _options(machine, np.array([f.bounds for f in fps]), names, heights,
+                                               job.plan, ms, band_height_mm=lay.strategy.band_height_mm,
+                                               z_clearance_mm=job.layout.z_clearance_mm,
+                                               prefer_order=_layout_order(lay))
+        except StrategyImpossible as exc:
+            plans.append(str(exc))
+            continue
+        items = []
+        for name in wanted:
+            if isinstance(opts[name], str):
+                items.append((name, opts[name]))
+                continue
+            for dz in opts[name]:
+                t = (key, name, dz, tuple(seq_order) if name == "sequential" and seq_order is not None else None)
+                if t not in task_of:
+                    task_of[t] = len(tasks)
+                    tasks.append(t)
+                items.append((name, dz, task_of[t]))
+        plans.append((key, items, seq_order))
+    costs = [_task_cost(placements[t[0]][0], placements[t[0]][1], t[1], t[2]) for t in tasks]
+    _SCORING = (placements, [(t[0], t[1], t[2], list(t[3]) if t[3] is not None else None) for t in tasks],
+                machine, job.plan, ms, heights)
     try:
-        scores = _score_layouts(len(layouts), workers or os.cpu_count() or 1)
+        built = _build_tasks(tasks, costs, workers or os.cpu_count() or 1)
     finally:
         _SCORING = ()
-    for lay, (rows, scored) in zip(layouts, scores):
+    for lay, plan in zip(layouts, plans):
+        spacing = layout_spacing_mm(lay, job.layout.spacing_mm)
+        if isinstance(plan, str):
+            table.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": None,
+                          "infeasible": plan})
+            continue
+        key, items, seq_order = plan
+        cands: dict = {}
+        memo: dict = {}
+        for item in items:
+            if len(item) == 2:
+                cands[item[0]] = item[1]
+                continue
+            schedules, m = built[item[2]]
+            memo.update(m)
+            for sch in schedules:
+                cands[sch.label] = sch
+        rows = []
+        for label, v in cands.items():
+            if isinstance(v, Schedule):
+                rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
+                             "transitions": v.transitions, "total_time_s": v.total_s})
+            else:
+                rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label, "infeasible": v})
         table.extend(rows)
+        timings, _, _, clearance = placements[key]
+        scored = (timings, z, cands, clearance, seq_order, memo)
         for r in rows:
             if "total_time_s" in r and (best is None or r["total_time_s"] < best[0] - 1e-9):
                 best = (r["total_time_s"], lay, scored)
