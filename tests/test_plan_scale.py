@@ -305,3 +305,92 @@ def test_footprint_equals_the_hull_of_the_extrusion_points(seed, n, shape):
     got = part.footprint()
     assert got.geom_type == ref.geom_type and got.equals_exact(ref, 0.0)
     assert part.footprint(1).equals_exact(shapely.MultiPoint(layers[0].xy_points()).convex_hull, 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2 ** 31))
+def test_required_heights_of_many_moves_equal_one_move_at_a_time(seed):
+    # the batch (the sequencer's band costs and moves) gives every move's own number: boxes
+    # and hulls, empty outlines, touching moves, per-move heights, hops and skipped parts
+    import shapely
+
+    rng = np.random.default_rng(seed)
+    machine = load_machine(["desktop", "hybrid-gantry"][seed % 2])
+    n = int(rng.integers(1, 12))
+    span = np.array([machine.bed.x_mm, machine.bed.y_mm]) / (1 if seed % 3 else 6)
+    fps = []
+    for _ in range(n):
+        c = rng.uniform(0, span)
+        r = rng.random()
+        if r < 0.5:
+            w, h = rng.uniform(2, 40, 2)
+            fps.append(shapely.box(c[0] - w / 2, c[1] - h / 2, c[0] + w / 2, c[1] + h / 2))
+        elif r < 0.9:
+            fps.append(shapely.MultiPoint(c + rng.normal(0, 8, (12, 2))).convex_hull)
+        else:
+            fps.append(shapely.Polygon())
+    clearance = Clearance(fps, machine, float(rng.uniform(0, 3)))
+    K = 30
+    P = np.c_[rng.uniform(0, span, (K, 2)), rng.uniform(0, 5, K)]
+    Q = np.c_[rng.uniform(0, span, (K, 2)), rng.uniform(0, 5, K)]
+    Q[::7] = P[::7]                                     # moves that stay put
+    H = np.where(rng.random((K, n)) < 0.7, rng.uniform(0, 150, (K, n)), 0.0)
+    hop = rng.choice([0.0, 0.6, 1.0], K)
+    skip = np.where(rng.random(K) < 0.3, rng.integers(0, n, K), -1)
+    got = clearance.required_many(P, Q, H, hop, skip=skip)
+    for k in range(K):
+        one = clearance.required_mm(P[k], Q[k], H[k], float(hop[k]), skip=int(skip[k]) if skip[k] >= 0 else None)
+        assert got[k] == one
+    same = clearance.required_many(P, Q, H[0], 0.6)     # one set of heights and one hop for all
+    assert all(same[k] == clearance.required_mm(P[k], Q[k], H[0], 0.6) for k in range(K))
+
+
+def _moves_reference(seq, timings, z, clearance, settings, n, start, descend):
+    """The moves of a schedule as the sequencer first computed them, one item at a time."""
+    from hybridfab.additive.sequence import descend_early
+    from hybridfab.additive.transitions import move_waypoints
+
+    H = np.zeros(n)
+    W = np.zeros((len(seq), 4, 3))
+    retract, inter, has_move = (np.zeros(len(seq), dtype=bool) for _ in range(3))
+    prev = None if start is None else (None, np.asarray(start, dtype=float))
+    for i, (k, j) in enumerate(seq):
+        q = timings[k][j].start
+        if prev is not None:
+            kp, p = prev
+            same = kp == k
+            req = clearance.required_mm(p, q, H, settings.z_hop_mm if not same else 0.0, skip=k if same else None)
+            if same:
+                req = max(req, H[k])
+            W[i] = move_waypoints(p, q, max(req, p[2], q[2]))
+            if descend and not same:
+                W[i] = descend_early(W[i], clearance, H, settings.z_hop_mm)
+            has_move[i] = True
+            retract[i] = (not same) or np.hypot(*(q[:2] - p[:2])) >= settings.retract_min_travel_mm
+            inter[i] = kp is not None and not same
+        H[k] = max(H[k], z[k][j])
+        prev = (k, timings[k][j].end)
+    return W, retract, inter, has_move
+
+
+def test_moves_of_a_schedule_equal_one_item_at_a_time():
+    # every strategy's moves in chunks of items (the heights the running maximum), small
+    # chunks too, with and without a start point: the item-by-item loop's waypoints exactly
+    from hybridfab.additive.layer_timing import time_parts
+    from hybridfab.additive.sequence import _moves_along
+
+    machine = low_gantry(2.0)
+    shapes = [("box", 8, 3, 30, 40), ("cyl", 6, 5, 60, 45), ("box", 5, 2, 40, 90), ("cyl", 9, 4, 90, 100)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    clearance = Clearance(fps, machine, ms.xy_margin_mm)
+    for strategy, dz in (("layer", None), ("band", 1.0), ("sequential", None)):
+        s = build_schedule(timings, z, clearance, machine, ms, strategy=strategy, band_height_mm=dz, cooling=True,
+                           heights_mm=heights, order=[2, 0, 3, 1] if strategy == "sequential" else None)
+        for start, chunk in ((None, 2048), (None, 7), (np.array([5.0, 5.0, 0.0]), 5)):
+            ref = _moves_reference(s.sequence, timings, z, clearance, ms, len(shapes), start, strategy == "sequential")
+            got = _moves_along(s.sequence, timings, z, clearance, ms, len(shapes), start, strategy == "sequential",
+                               chunk=chunk)
+            assert s.transitions > 0 and all(np.array_equal(a, b) for a, b in zip(got, ref))

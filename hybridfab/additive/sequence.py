@@ -34,7 +34,7 @@ from formulations.transition import rest_to_rest_time
 from formulations.tsp.fast import shortest_tour, tour_length
 from hybridfab.additive.layer_timing import LayerTiming
 from hybridfab.additive.strategy import band_infeasible, band_limit_mm, sequential_order
-from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer, move_waypoints
+from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer, move_waypoints_many
 from hybridfab.machine import Machine
 
 STRATEGIES = ("layer", "band", "sequential")
@@ -180,20 +180,21 @@ class _BandCosts:
         H_top = self.H_before.copy()
         for k, js in blocks:
             H_top[k] = max(H_top[k], float(z[k][js[-1]]))
+        # every move i -> j at once: the others at their band tops, j at its height before
+        ii, jj = np.nonzero(~np.eye(m, dtype=bool))
+        H = np.repeat(H_top[None], len(ii), axis=0)
+        pj = np.asarray(self.parts, dtype=int)[jj]
+        H[np.arange(len(ii)), pj] = self.H_before[pj]
         W = np.zeros((m, m, 4, 3))
-        for j in range(m):
-            H = H_top.copy()
-            H[self.parts[j]] = self.H_before[self.parts[j]]
-            for i in range(m):
-                if i != j:
-                    W[i, j] = self._move(self.ends[i], self.starts[j], H)
+        W[ii, jj] = self._moves(self.ends[ii], self.starts[jj], H)
         t = timer.times(W.reshape(-1, 4, 3), np.ones(m * m, dtype=bool)).reshape(m, m)
         np.fill_diagonal(t, 0.0)
         self.inner = t
 
-    def _move(self, p, q, H) -> np.ndarray:
-        req = self.clearance.required_mm(p, q, H, self.hop)
-        return move_waypoints(p, q, max(req, p[2], q[2]))
+    def _moves(self, P, Q, H) -> np.ndarray:
+        """(K, 4, 3) safe moves P[k] -> Q[k] above heights H ((K, n) or (n,))."""
+        req = self.clearance.required_many(P, Q, H, self.hop)
+        return move_waypoints_many(P, Q, np.maximum(np.maximum(req, P[:, 2]), Q[:, 2]))
 
     def matrix(self, pos, prev_part) -> np.ndarray:
         """(m + 1, m + 1) cost matrix with row 0 from ``pos`` (None: the first block's start)."""
@@ -204,7 +205,7 @@ class _BandCosts:
             d = np.linalg.norm(self.starts[:, :2] - self.starts[0, :2], axis=1)
             D[0, 1:] = rest_to_rest_time(d, self.timer.path_v, self.timer.path_a)
             return D
-        W = np.array([self._move(pos, q, self.H_before) for q in self.starts])
+        W = self._moves(np.repeat(np.asarray(pos, dtype=float)[None], m, axis=0), self.starts, self.H_before)
         inter = np.array([k != prev_part for k in self.parts])
         t = self.timer.times(W, inter)
         same = ~inter
@@ -351,6 +352,63 @@ def _bands(z: list[np.ndarray], live: list[np.ndarray], strategy: str, dz: float
     return [b for b in bands if b]
 
 
+def _moves_along(seq, timings, z, clearance: Clearance, settings: MoveSettings, n: int, start,
+                 descend: bool, chunk: int = 2048):
+    """The move into every item of ``seq`` (waypoints, retract, inter-part, has a move): from
+    where the previous item ended (or ``start``), as high as the parts printed so far require
+    (another part: a hop above them; the own part: above its last layer, the others as they
+    stand), lowered early on one-by-one plans (``descend``: :func:`descend_early`). All moves
+    of a chunk of items at once (:meth:`Clearance.required_many`), the heights before each item
+    the running maximum of the layers printed."""
+    N = len(seq)
+    W = np.zeros((N, 4, 3))
+    retract = np.zeros(N, dtype=bool)
+    inter = np.zeros(N, dtype=bool)
+    has_move = np.zeros(N, dtype=bool)
+    if not N:
+        return W, retract, inter, has_move
+    ks = np.array([k for k, _ in seq], dtype=int)
+    zs = np.array([z[k][j] for k, j in seq], dtype=float)
+    Q = np.array([timings[k][j].start for k, j in seq], dtype=float)
+    E = np.array([timings[k][j].end for k, j in seq], dtype=float)
+    P = np.empty_like(Q)
+    P[1:] = E[:-1]
+    kp = np.empty(N, dtype=int)
+    kp[1:] = ks[:-1]
+    kp[0] = -1
+    first = 0 if start is not None else 1
+    if start is not None:
+        P[0] = np.asarray(start, dtype=float)
+    H_run = np.zeros(n)
+    for c0 in range(0, N, chunk):
+        c1 = min(N, c0 + chunk)
+        M = np.zeros((c1 - c0 + 1, n))
+        M[0] = H_run
+        M[np.arange(1, c1 - c0 + 1), ks[c0:c1]] = zs[c0:c1]
+        cum = np.maximum.accumulate(M, axis=0)
+        H_before, H_run = cum[:-1], cum[-1]
+        lo = max(c0, first)
+        if lo >= c1:
+            continue
+        rows = np.arange(lo, c1)
+        Hb = H_before[lo - c0:]
+        same = kp[rows] == ks[rows]
+        hop = np.where(same, 0.0, settings.z_hop_mm)
+        req = clearance.required_many(P[rows], Q[rows], Hb, hop, skip=np.where(same, ks[rows], -1))
+        # the own part only needs the nozzle above its last layer
+        own = Hb[np.arange(len(rows)), ks[rows]]
+        req = np.where(same, np.maximum(req, own), req)
+        W[rows] = move_waypoints_many(P[rows], Q[rows], np.maximum(np.maximum(req, P[rows, 2]), Q[rows, 2]))
+        if descend:
+            for r in np.flatnonzero(~same):
+                W[rows[r]] = descend_early(W[rows[r]], clearance, Hb[r], settings.z_hop_mm)
+        has_move[rows] = True
+        d = Q[rows, :2] - P[rows, :2]
+        retract[rows] = ~same | (np.hypot(d[:, 0], d[:, 1]) >= settings.retract_min_travel_mm)
+        inter[rows] = (kp[rows] >= 0) & ~same
+    return W, retract, inter, has_move
+
+
 def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], clearance: Clearance,
                    machine: Machine, settings: MoveSettings, *, strategy: str,
                    band_height_mm: float | None = None, cooling: bool = True,
@@ -418,29 +476,8 @@ def build_schedule(timings: list[list[LayerTiming]], z: list[np.ndarray], cleara
             band_of.extend([b] * len(js))
             cur = timings[k][js[-1]].end
     # pass 1: moves (heights depend on the order only)
-    H = np.zeros(n)
-    W = np.zeros((len(seq), 4, 3))
-    retract = np.zeros(len(seq), dtype=bool)
-    inter = np.zeros(len(seq), dtype=bool)
-    has_move = np.zeros(len(seq), dtype=bool)
-    prev = None if start is None else (None, np.asarray(start, dtype=float))
-    for i, (k, j) in enumerate(seq):
-        q = timings[k][j].start
-        if prev is not None:
-            kp, p = prev
-            same = kp == k
-            req = clearance.required_mm(p, q, H, settings.z_hop_mm if not same else 0.0,
-                                        skip=k if same else None)
-            if same:     # the own part only needs the nozzle above its last layer
-                req = max(req, H[k])
-            W[i] = move_waypoints(p, q, max(req, p[2], q[2]))
-            if strategy == "sequential" and not same:
-                W[i] = descend_early(W[i], clearance, H, settings.z_hop_mm)
-            has_move[i] = True
-            retract[i] = (not same) or np.hypot(*(q[:2] - p[:2])) >= settings.retract_min_travel_mm
-            inter[i] = kp is not None and not same
-        H[k] = max(H[k], z[k][j])
-        prev = (k, timings[k][j].end)
+    W, retract, inter, has_move = _moves_along(seq, timings, z, clearance, settings, n, start,
+                                               strategy == "sequential")
     move_s = np.zeros(len(seq))
     if has_move.any():
         move_s[has_move] = timer.times(W[has_move], retract[has_move])

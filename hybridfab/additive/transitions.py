@@ -101,10 +101,59 @@ class Clearance:
                     continue
                 corners = np.array([[x0, by0], [x1, by0], [x1, by1], [x0, by1]])
                 pts = np.vstack([corners + p[:2], corners + q[:2]])
-                swept = shapely.convex_hull(shapely.multipoints(pts))
+                swept = shapely.convex_hull(shapely.linestrings(pts))   # the hull of the 8 corners
                 hit = ii[shapely.intersects(swept, self.polys[ii])]
             if len(hit):
                 need = max(need, float(np.max(H[hit])) + hop_mm - box.z_min_mm)
+        return need
+
+    def required_many(self, P, Q, heights_mm, hop_mm, skip=None) -> np.ndarray:
+        """:meth:`required_mm` of many moves at once, the same numbers: (K,) heights for the
+        moves ``P[k] -> Q[k]`` (xy) above parts printed to ``heights_mm[k]`` ((K, n), or (n,)
+        for all), with ``hop_mm`` a float or (K,) and ``skip`` None or (K,) part indices (-1:
+        none); the parts tested as there, box by box, only those that can raise the height found."""
+        import shapely
+
+        P = np.asarray(P, dtype=float)
+        Q = np.asarray(Q, dtype=float)
+        K, n = len(P), len(self.polys)
+        H = np.broadcast_to(np.asarray(heights_mm, dtype=float), (K, n))
+        hop = np.broadcast_to(np.asarray(hop_mm, dtype=float), (K,))
+        live = H > 0
+        if skip is not None:
+            live = live.copy()
+            rows = np.flatnonzero(np.asarray(skip) >= 0)
+            live[rows, np.asarray(skip)[rows]] = False
+        need = np.zeros(K)
+        if not K or not n:
+            return need
+        y0, y1 = np.minimum(P[:, 1], Q[:, 1]), np.maximum(P[:, 1], Q[:, 1])
+        for box, (x0, x1, by0, by1) in self.boxes:
+            val = H + hop[:, None] - box.z_min_mm
+            cand = live & (val > need[:, None])     # only a part that can raise the height
+            if box.spans_x:
+                hit = cand & (self.ymax[None] >= (y0 + by0)[:, None]) & (self.ymin[None] <= (y1 + by1)[:, None])
+                mk, pk = np.nonzero(hit)
+            else:
+                xs = np.stack([x0 + P[:, 0], x1 + P[:, 0], x0 + Q[:, 0], x1 + Q[:, 0]])
+                ys = np.stack([by0 + P[:, 1], by1 + P[:, 1], by0 + Q[:, 1], by1 + Q[:, 1]])
+                lx, hx, ly, hy = xs.min(axis=0), xs.max(axis=0), ys.min(axis=0), ys.max(axis=0)
+                cand &= ((self.xmin[None] <= hx[:, None]) & (self.xmax[None] >= lx[:, None])
+                         & (self.ymin[None] <= hy[:, None]) & (self.ymax[None] >= ly[:, None]))
+                mk, pk = np.nonzero(cand)
+                if not len(mk):
+                    continue
+                corners = np.array([[x0, by0], [x1, by0], [x1, by1], [x0, by1]])
+                rows, inv = np.unique(mk, return_inverse=True)
+                pts = np.concatenate([corners[None] + P[rows, None, :2], corners[None] + Q[rows, None, :2]], axis=1)
+                swept = shapely.convex_hull(shapely.linestrings(pts))   # the hull of the 8 corners
+                # the prepared outline first: GEOS's prepared test (the same answer, faster)
+                ok = shapely.intersects(self.polys[pk], swept[inv])
+                mk, pk = mk[ok], pk[ok]
+            if len(mk):
+                top = np.full(K, -np.inf)
+                np.maximum.at(top, mk, val[mk, pk])
+                need = np.maximum(need, top)
         return need
 
 
@@ -115,6 +164,19 @@ def move_waypoints(p, q, z_travel_mm: float) -> np.ndarray:
     z1 = max(z_travel_mm, p[2])
     z2 = max(z_travel_mm, q[2])
     return np.array([p, [p[0], p[1], z1], [q[0], q[1], z2], q])
+
+
+def move_waypoints_many(P, Q, z_travel_mm) -> np.ndarray:
+    """(K, 4, 3): :func:`move_waypoints` of every row of P, Q ((K, 3)) at the heights (K,)."""
+    P = np.asarray(P, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    z = np.asarray(z_travel_mm, dtype=float)
+    W = np.empty((len(P), 4, 3))
+    W[:, 0], W[:, 3] = P, Q
+    W[:, 1, :2], W[:, 2, :2] = P[:, :2], Q[:, :2]
+    W[:, 1, 2] = np.maximum(z, P[:, 2])
+    W[:, 2, 2] = np.maximum(z, Q[:, 2])
+    return W
 
 
 class MoveTimer:
