@@ -17,9 +17,10 @@ Print-farm scale (``FARM``): 100 parts (40 cubes of 20 mm, 30 B2, 30 pawns, orie
 ``auto``) and a 30-part plate of the same mix on ``hybrid-gantry`` (1.5 x 1.8 m), ``strategy =
 "auto"`` choosing layout and strategy together. Per plate: planning wall and CPU time (this
 process and its slicing workers), the verifier's share (parse + checks), the chosen plan's
-inter-part moves and total time against layer by layer on its own tight layout, and the
-target's verdict: at most a tenth of the layer-by-layer moves, total no longer, planning
-<= 60 s. The machine is shared: the wall time is inflated by the load, the CPU time is the
+inter-part moves and total time against layer by layer on its own tight layout (">=": auto
+did not build that schedule, its proven lower bounds exceed the best total; the bounds stand
+in, so a target met against them is met against the real schedule), and the target's verdict:
+at most a tenth of the layer-by-layer moves, total no longer, planning <= 60 s. The machine is shared: the wall time is inflated by the load, the CPU time is the
 estimate of the unloaded wall time, except where a stage runs in two processes at once (the
 slicing, the scoring of the candidate layouts and the verifier's overhang check: there the
 CPU time adds both processes and the unloaded wall is shorter). The pack stage's time limit is
@@ -129,6 +130,9 @@ def _row(plate: str, source: str, data: dict, plan_s: float) -> list[dict]:
         if "infeasible" in v:
             rows.append({"plate": plate, "source": source, "strategy": label, "infeasible": v["infeasible"]})
             continue
+        if "not_built" in v:
+            rows.append({"plate": plate, "source": source, "strategy": label, "not_built": v["not_built"]})
+            continue
         rows.append({"plate": plate, "source": source, "strategy": label, "transitions": v["transitions"],
                      "transition_s": v["transition_s"], "print_s": v["print_s"], "cooling_s": v["cooling_s"],
                      "total_s": v["total_s"], "chosen": label == data["strategy"]["label"]})
@@ -170,8 +174,14 @@ def farm_rows(out_dir: Path) -> list[dict]:
             data = run_plan(job, out_dir / name.replace(" ", "_"), quiet=True, report=None)
             wall, cpu = time.perf_counter() - t0, cpu_time() - c0
         table = data["auto_table"]
-        layer = [r for r in table if r["layout"] == "layer" and r["strategy"] == "layer" and "transitions" in r]
+        layer = [r for r in table if r["layout"] == "layer" and r["strategy"] == "layer"
+                 and ("transitions" in r or "not_built" in r)]
         ref = layer[0] if layer else None
+        if ref is not None and "not_built" in ref:
+            # auto skipped it (its proven lower bound exceeds the best total): the bounds stand
+            # for it, and the targets checked against them hold against its real numbers too
+            ref = {"transitions": ref["transitions_lower_bound"], "total_time_s": ref["lower_bound_s"],
+                   "bound": True}
         st, sc = data["stage_time_s"], data["stage_cpu_s"]
         row = {"plate": name, "parts": cubes + b2 + pawns, "machine": "hybrid-gantry", "chosen": data["strategy"]["label"],
                "layout": data["layout"]["strategy"]["name"], "transitions": data["transitions"],
@@ -182,6 +192,7 @@ def farm_rows(out_dir: Path) -> list[dict]:
                "stage_time_s": st, "stage_cpu_s": sc}
         if ref is not None:
             row.update(layer_transitions=ref["transitions"], layer_total_s=ref["total_time_s"],
+                       layer_is_bound=ref.get("bound", False),
                        moves_ok=data["transitions"] <= ref["transitions"] / 10,
                        total_ok=data["total_time_s"] <= ref["total_time_s"] + 1e-6)
         row["time_ok_cpu"] = cpu <= TARGET_S
@@ -196,8 +207,10 @@ def farm_table(rows: list[dict]) -> str:
     for r in rows:
         yes = {True: "yes", False: "NO", None: "-"}
         lines.append(
-            f"| {r['plate']} | {r['chosen']} ({r['layout']}) | {r['transitions']} ({r.get('layer_transitions', '-')}) | "
-            f"{r['total_s'] / 3600:.2f} ({r.get('layer_total_s', float('nan')) / 3600:.2f}) | "
+            f"| {r['plate']} | {r['chosen']} ({r['layout']}) | {r['transitions']} "
+            f"({'>= ' if r.get('layer_is_bound') else ''}{r.get('layer_transitions', '-')}) | "
+            f"{r['total_s'] / 3600:.2f} ({'>= ' if r.get('layer_is_bound') else ''}"
+            f"{r.get('layer_total_s', float('nan')) / 3600:.2f}) | "
             f"{r['planning_wall_s']:.1f} / {r['planning_cpu_s']:.1f} | {r['verifier_wall_s']:.1f} / "
             f"{r['verifier_cpu_s']:.1f} | {'OK' if r['verified'] else 'FAILED'} | "
             f"{yes[r.get('moves_ok')]}, {yes[r.get('total_ok')]}, {yes[r['time_ok_cpu']]} |")
@@ -295,6 +308,8 @@ def main(out_dir: Path, use_prusa: bool = True, farm: str = "yes") -> None:
                          f"{r['cooling_s'] / 60:.2f} | {r['total_s'] / 60:.2f} | {vs} |")
         elif "infeasible" in r:
             lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']} | impossible: {r['infeasible'][:160]} |||||| ")
+        elif "not_built" in r:
+            lines.append(f"| {r['plate']} | {r['source']} | {r['strategy']} | {r['not_built']} |||||| ")
         elif "planning_s" in r:
             lines.append(f"| {r['plate']} | {r['source']} | plan: {r['chosen_label']}, verified "
                          f"{'OK' if r['verified'] else 'FAILED'}, planning {r['planning_s']:.1f} s |||||||")

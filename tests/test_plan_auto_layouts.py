@@ -184,6 +184,7 @@ def test_layouts_sharing_a_packing_share_their_schedules_and_keep_the_per_layout
     from hybridfab.additive.layer_timing import shifted
     from hybridfab.additive.layout import plan_layouts
     from hybridfab.additive.plan import (
+        NotBuilt,
         _best_layout,
         _candidates,
         _grow_footprints,
@@ -233,7 +234,15 @@ def test_layouts_sharing_a_packing_share_their_schedules_and_keep_the_per_layout
             ref_rows.append({"layout": lk.strategy.name, "spacing_mm": spacing, "strategy": label,
                              **({"infeasible": v} if isinstance(v, str) else
                                 {"transitions": v.transitions, "total_time_s": v.total_s})})
-    assert [{k: v for k, v in r.items() if k != "chosen"} for r in table[:len(ref_rows)]] == ref_rows
+    got_rows = [{k: v for k, v in r.items() if k != "chosen"} for r in table[:len(ref_rows)]]
+    best_s = min(r["total_time_s"] for r in ref_rows if "total_time_s" in r)
+    for g, r in zip(got_rows, ref_rows):
+        if "not_built" in g:
+            # skipped by its lower bound: the bound is below the real schedule, above the best
+            assert g["strategy"] == r["strategy"] == "layer" and r["total_time_s"] >= g["lower_bound_s"] > best_s
+            assert r["transitions"] >= g["transitions_lower_bound"]
+        else:
+            assert g == r
     assert shared_calls < len(calls) - shared_calls      # fewer builds than the per-layout loop
     best = min((r for r in ref_rows if "total_time_s" in r), key=lambda r: r["total_time_s"])
     assert lay.strategy.name == best["layout"]
@@ -241,8 +250,28 @@ def test_layouts_sharing_a_packing_share_their_schedules_and_keep_the_per_layout
     got = scored[2]
     assert list(got) == list(ref)
     for label, v in ref.items():
-        if isinstance(v, str):
+        if isinstance(got[label], NotBuilt):
+            assert got[label].lower_bound_s <= v.total_s
+        elif isinstance(v, str):
             assert got[label] == v
         else:
             assert got[label].summary() == v.summary() and got[label].sequence == v.sequence
             assert np.array_equal(got[label].move_s, v.move_s)
+
+
+def test_layer_by_layer_is_not_built_when_its_lower_bound_exceeds_the_best(tmp_path):
+    # hybrid-gantry, small cubes: bands / one by one beat layer by layer by far; its schedule is
+    # not built, the table says so with the bound, the plan and its summary say why
+    from hybridfab.commands.plan import auto_table_lines
+
+    d = _plan(tmp_path, "auto")
+    rows = [r for r in d["auto_table"] if r["strategy"] == "layer"]
+    best = min(r["total_time_s"] for r in d["auto_table"] if "total_time_s" in r)
+    skipped = [r for r in rows if "not_built" in r]
+    assert skipped and all(r["lower_bound_s"] > best for r in skipped)
+    assert all(r["not_built"].startswith("not built: lower bound ") for r in skipped)
+    assert all(r["transitions_lower_bound"] > 0 for r in skipped)
+    comp = d["comparison"]["layer"]
+    assert comp["not_built"] and comp["lower_bound_s"] > d["total_time_s"]
+    assert "layer: not built: lower bound" in d["strategy"]["reason"]
+    assert any("not built: lower bound" in ln for ln in auto_table_lines(d["auto_table"]))

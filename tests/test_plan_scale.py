@@ -6,6 +6,7 @@ Each is compared with the straightforward computation it replaces."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
@@ -394,3 +395,27 @@ def test_moves_of_a_schedule_equal_one_item_at_a_time():
             got = _moves_along(s.sequence, timings, z, clearance, ms, len(shapes), start, strategy == "sequential",
                                chunk=chunk)
             assert s.transitions > 0 and all(np.array_equal(a, b) for a, b in zip(got, ref))
+
+
+@pytest.mark.parametrize("machine_name, shapes", [
+    ("desktop", [("box", 8, 3, 30, 40), ("cyl", 6, 5, 60, 45), ("box", 5, 2, 40, 90), ("cyl", 9, 4, 90, 100)]),
+    ("low", [("box", 8, 3, 30, 40), ("cyl", 6, 5, 45, 45), ("box", 5, 2, 40, 60), ("box", 12, 1.5, 70, 30),
+             ("cyl", 4, 4.5, 80, 80)]),
+    ("hybrid-gantry", [("box", 10, 3, 100, 100), ("box", 10, 3, 116, 100), ("cyl", 8, 2.5, 100, 118)]),
+])
+def test_layer_lower_bound_is_below_the_layer_schedule(machine_name, shapes):
+    # the bound auto uses to skip layer by layer: never above the schedule's total or moves
+    from hybridfab.additive.layer_timing import time_parts
+    from hybridfab.additive.sequence import layer_lower_bound
+
+    machine = low_gantry(2.0) if machine_name == "low" else load_machine(machine_name)
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    clearance = Clearance(fps, machine, ms.xy_margin_mm)
+    s = build_schedule(timings, z, clearance, machine, ms, strategy="layer", cooling=True, heights_mm=heights)
+    lb, moves = layer_lower_bound(timings, z, clearance, machine, ms)
+    assert s.print_s < lb <= s.total_s + 1e-9 * s.total_s and moves <= s.transitions
+    # and it is close: the moves' share of it is most of the schedule's
+    assert lb - s.print_s >= 0.5 * (s.transition_s)

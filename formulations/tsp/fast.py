@@ -266,9 +266,15 @@ def _search(C, t, row_t, seg_t, stamp, succ, now, log_node, log_time, n_log):
     N = t.size
     eps = 1e-10
     sufmax = np.empty(N + 1, dtype=np.int64)
+    fw = np.empty(N)        # fw[k] = C[t[k], t[k + 1]] and bw[k] = C[t[k + 1], t[k]] (k + 1 mod N):
+    bw = np.empty(N)        # the arcs along the tour read once per scan, in order
+    CT = np.ascontiguousarray(C.T)   # CT[x, u] = C[u, x]: the arcs into x, one row
     improved = True
     while improved:
         improved = False
+        for k in range(N):
+            fw[k] = C[t[k], t[(k + 1) % N]]
+            bw[k] = C[t[(k + 1) % N], t[k]]
         # 2-opt: reverse t[i..j], 1 <= i < j <= N-1
         sufmax[N] = -1
         for k in range(N - 1, -1, -1):
@@ -282,15 +288,16 @@ def _search(C, t, row_t, seg_t, stamp, succ, now, log_node, log_time, n_log):
                 continue
             changed = known < 0 or stamp[a] > known or stamp[b] > known
             inner = 0.0  # reversed-minus-forward cost of the arcs inside t[i..j]
+            Ca, Cb, ab = C[a], C[b], C[a, b]
             for j in range(i + 1, N):
                 c = t[j]
-                inner += C[c, t[j - 1]] - C[t[j - 1], c]
+                inner += bw[j - 1] - fw[j - 1]          # C[c, t[j - 1]] - C[t[j - 1], c]
                 if not changed:
                     if stamp[c] <= known:
                         continue
                     changed = True
                 d = t[(j + 1) % N]
-                delta = C[a, c] + C[b, d] - C[a, b] - C[c, d] + inner
+                delta = Ca[c] + Cb[d] - ab - fw[j] + inner
                 if delta < -eps:
                     lo, hi = i, j
                     while lo < hi:
@@ -311,8 +318,8 @@ def _search(C, t, row_t, seg_t, stamp, succ, now, log_node, log_time, n_log):
                     fwd = 0.0
                     rev = 0.0
                     for k in range(i, j):
-                        fwd += C[t[k], t[k + 1]]
-                        rev += C[t[k + 1], t[k]]
+                        fwd += fw[k]
+                        rev += bw[k]
                     removal = C[p, a] + C[z, q] - C[p, q]
                     known = seg_t[a, L - 1]
                     full = known < 0
@@ -341,12 +348,13 @@ def _search(C, t, row_t, seg_t, stamp, succ, now, log_node, log_time, n_log):
                         seg_t[a, L - 1] = now
                         continue
                     best, bk, brev = -eps, -1, False
+                    Ia, Iz, Oz, Oa = CT[a], CT[z], C[z], C[a]
                     for k in range(N):
                         if k >= i - 1 and k <= j:
                             continue
                         u, v = t[k], t[(k + 1) % N]
-                        d1 = C[u, a] + C[z, v] - C[u, v] - removal
-                        d2 = C[u, z] + C[a, v] - C[u, v] - removal + rev - fwd
+                        d1 = Ia[u] + Oz[v] - fw[k] - removal
+                        d2 = Iz[u] + Oa[v] - fw[k] - removal + rev - fwd
                         if d1 < best:
                             best, bk, brev = d1, k, False
                         if d2 < best:

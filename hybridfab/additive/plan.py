@@ -18,7 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from hybridfab.additive.layer_timing import shifted, time_parts
-from hybridfab.additive.sequence import STAGE_MAX_BANDS, Schedule, build_schedule, strategy_options
+from hybridfab.additive.sequence import (
+    STAGE_MAX_BANDS,
+    Schedule,
+    build_schedule,
+    layer_lower_bound,
+    strategy_options,
+)
 from hybridfab.additive.transitions import Clearance, MoveSettings, MoveTimer
 from hybridfab.config.plan import PlanSettings
 from hybridfab.errors import UserError, missing_file
@@ -29,6 +35,38 @@ from hybridfab.toolpath import Island, Layer, PartToolpath, Plate
 
 class StrategyImpossible(UserError):
     """The requested strategy (or every allowed one) cannot print this plate; says why."""
+
+
+class NotBuilt(str):
+    """A candidate ``auto`` did not build: a proven lower bound on its total time
+    (:func:`~hybridfab.additive.sequence.layer_lower_bound`) exceeds the best total found. The
+    text says so; ``lower_bound_s`` and ``transitions_lower_bound`` are the bounds."""
+
+    lower_bound_s: float
+    transitions_lower_bound: int
+
+    def __new__(cls, lower_bound_s: float, best_s: float, transitions_lower_bound: int):
+        out = super().__new__(cls, f"not built: lower bound {lower_bound_s / 60:.2f} min > best {best_s / 60:.2f} min")
+        out.lower_bound_s = float(lower_bound_s)
+        out.transitions_lower_bound = int(transitions_lower_bound)
+        return out
+
+    def __reduce__(self):
+        return (_not_built, (str(self), self.lower_bound_s, self.transitions_lower_bound))
+
+
+def _not_built(text: str, lower_bound_s: float, transitions_lower_bound: int) -> NotBuilt:
+    out = str.__new__(NotBuilt, text)
+    out.lower_bound_s, out.transitions_lower_bound = lower_bound_s, transitions_lower_bound
+    return out
+
+
+def _candidate_row(v) -> dict:
+    """plan.json's entry for a candidate that is not a schedule."""
+    if isinstance(v, NotBuilt):
+        return {"not_built": str(v), "lower_bound_s": v.lower_bound_s,
+                "transitions_lower_bound": v.transitions_lower_bound}
+    return {"infeasible": v}
 
 
 @dataclass
@@ -293,7 +331,8 @@ def plan_plate(plate: Plate, machine: Machine, footprints, names, heights_mm, pl
     # a requested strategy means exactly it; auto may also take bands with cooling groups
     pool = feasible if requested == "auto" else [s for s in feasible if s.strategy == requested and s.groups is None]
     chosen = min(pool, key=lambda s: s.total_s)
-    comp = "; ".join(f"{k} {v.total_s / 60:.2f} min" if isinstance(v, Schedule) else f"{k}: impossible"
+    comp = "; ".join(f"{k} {v.total_s / 60:.2f} min" if isinstance(v, Schedule)
+                     else f"{k}: {v}" if isinstance(v, NotBuilt) else f"{k}: impossible"
                      for k, v in candidates.items())
     reason = (f"{'auto: least estimated total time' if requested == 'auto' else 'requested'} "
               f"({comp})")
@@ -544,7 +583,7 @@ def plan_dict(outcome: PlanOutcome, machine: Machine, names, footprints, plate: 
                       "layers": len(plate.parts[k].layers)})
     comparison = {}
     for k, v in outcome.candidates.items():
-        comparison[k] = v.summary() if isinstance(v, Schedule) else {"infeasible": v}
+        comparison[k] = v.summary() if isinstance(v, Schedule) else _candidate_row(v)
     results = []
     if layout is not None:
         for r, part in zip(layout.results, layout.result_parts):
@@ -654,21 +693,22 @@ def _build_pending(i: int):
     return _build_task(i)     # looked up in the worker (the function is not pickled)
 
 
-def _build_tasks(tasks: list, costs: list, workers: int) -> list:
-    """:func:`_build_task` of every task, in forked processes when ``workers`` >= 2: the tasks are
-    independent (each builds its own schedules on a placement), handed out heaviest first to
-    whichever worker is free; the answers come back pickled, in task order, the serial loop's."""
+def _build_tasks(indices: list, costs: list, workers: int) -> dict:
+    """{i: :func:`_build_task` (i)} for the given tasks, in forked processes when ``workers`` >= 2:
+    the tasks are independent (each builds its own schedules on a placement), handed out
+    heaviest first to whichever worker is free; the answers come back pickled, the same as the
+    serial loop's."""
     import multiprocessing
 
-    n = len(tasks)
-    if workers < 2 or n < 2 or "fork" not in multiprocessing.get_all_start_methods():
-        return [_build_task(i) for i in range(n)]
+    if workers < 2 or len(indices) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return {i: _build_task(i) for i in indices}
     from concurrent.futures import ProcessPoolExecutor
 
-    order = sorted(range(n), key=lambda i: -costs[i])
-    with ProcessPoolExecutor(max_workers=min(workers, n), mp_context=multiprocessing.get_context("fork")) as ex:
+    order = sorted(indices, key=lambda i: -costs[i])
+    with ProcessPoolExecutor(max_workers=min(workers, len(indices)),
+                             mp_context=multiprocessing.get_context("fork")) as ex:
         futures = {i: ex.submit(_build_pending, i) for i in order}
-        return [futures[i].result() for i in range(n)]
+        return {i: futures[i].result() for i in indices}
 
 
 def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, ms: MoveSettings,
@@ -733,8 +773,20 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     costs = [_task_cost(placements[t[0]][0], placements[t[0]][1], t[1], t[2]) for t in tasks]
     _SCORING = (placements, [(t[0], t[1], t[2], list(t[3]) if t[3] is not None else None) for t in tasks],
                 machine, job.plan, ms, heights)
+    workers = workers or os.cpu_count() or 1
+    # layer by layer last: it is built only when its proven lower bound does not exceed the
+    # best total of the others (it cannot win then, and its schedule costs the most)
+    bounded = [i for i, t in enumerate(tasks) if t[1] == "layer"]
     try:
-        built = _build_tasks(tasks, costs, workers or os.cpu_count() or 1)
+        built = _build_tasks([i for i in range(len(tasks)) if i not in bounded], costs, workers)
+        totals = [sch.total_s for out, _ in built.values() for sch in out]
+        best_s = min(totals) if totals else None
+        for i in bounded:
+            timings, _, _, clearance = placements[tasks[i][0]]
+            lb, moves = layer_lower_bound(timings, z, clearance, machine, ms) if best_s is not None else (0.0, 0)
+            if best_s is not None and lb > best_s * (1 + 1e-9) + 1e-6:
+                built[i] = NotBuilt(lb, best_s, moves)
+        built.update(_build_tasks([i for i in bounded if i not in built], costs, workers))
     finally:
         _SCORING = ()
     for lay, plan in zip(layouts, plans):
@@ -750,6 +802,9 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
             if len(item) == 2:
                 cands[item[0]] = item[1]
                 continue
+            if isinstance(built[item[2]], NotBuilt):
+                cands[item[0]] = built[item[2]]     # the plain layer schedule's label
+                continue
             schedules, m = built[item[2]]
             memo.update(m)
             for sch in schedules:
@@ -760,7 +815,7 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
                 rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label,
                              "transitions": v.transitions, "total_time_s": v.total_s})
             else:
-                rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label, "infeasible": v})
+                rows.append({"layout": lay.strategy.name, "spacing_mm": spacing, "strategy": label, **_candidate_row(v)})
         table.extend(rows)
         timings, _, _, clearance = placements[key]
         scored = (timings, z, cands, clearance, seq_order, memo)

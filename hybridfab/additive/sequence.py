@@ -352,6 +352,51 @@ def _bands(z: list[np.ndarray], live: list[np.ndarray], strategy: str, dz: float
     return [b for b in bands if b]
 
 
+def layer_lower_bound(timings, z, clearance: Clearance, machine: Machine, settings: MoveSettings
+                      ) -> tuple[float, int]:
+    """(s, moves): a proven lower bound on the total time of the ``layer`` schedule on this
+    placement, whatever order its bands get, and on its inter-part moves -- without ordering.
+
+    Total = printing + cooling + travel + transitions; cooling and travel are >= 0 and the
+    printing is the same sum in any order. A band of m parts has m - 1 inter-part moves inside
+    (each part one block), and each block but the first is entered from another block of the
+    band: at least the cheapest such move into it, summed over the band's blocks, less the
+    largest. A move from block i (part A) to block j is timed as the schedule times it
+    (:class:`MoveTimer`, retract included) at a travel height no higher than the schedule's:
+    the height the boxes require standing still over where i ends, with only A printed (to
+    the end of its block), not below either end. The schedule's height is at least that (the
+    swept region holds the boxes at the start; more printed parts only raise it), and the
+    time grows with the height (the travel stays level, the lift and the descent get longer).
+    """
+    n = len(timings)
+    live = [np.array([np.isfinite(t.start[0]) for t in tk], dtype=bool) for tk in timings]
+    z = [np.asarray(zk, dtype=float) for zk in z]
+    bands = _bands(z, live, "layer", None)
+    timer = MoveTimer(machine, settings)
+    total = float(sum(t.time_s for tk, lv in zip(timings, live) for t, ok in zip(tk, lv) if ok))
+    moves = 0
+    H = np.zeros(n)
+    for blocks in bands:
+        m = len(blocks)
+        if m >= 2:
+            parts = np.array([k for k, _ in blocks])
+            ends = np.array([timings[k][js[-1]].end for k, js in blocks])
+            starts = np.array([timings[k][js[0]].start for k, js in blocks])
+            own = np.zeros((m, n))
+            own[np.arange(m), parts] = [max(H[k], float(z[k][js[-1]])) for k, js in blocks]
+            still = clearance.required_many(ends, ends, own, settings.z_hop_mm)
+            ii, jj = np.nonzero(~np.eye(m, dtype=bool))
+            zt = np.maximum(np.maximum(still[ii], ends[ii, 2]), starts[jj, 2])
+            C = np.full((m, m), np.inf)
+            C[ii, jj] = timer.times(move_waypoints_many(ends[ii], starts[jj], zt), np.ones(len(ii), dtype=bool))
+            into = C.min(axis=0)
+            total += float(into.sum() - into.max())
+            moves += m - 1
+        for k, js in blocks:
+            H[k] = max(H[k], float(z[k][js[-1]]))
+    return total, moves
+
+
 def _moves_along(seq, timings, z, clearance: Clearance, settings: MoveSettings, n: int, start,
                  descend: bool, chunk: int = 2048):
     """The move into every item of ``seq`` (waypoints, retract, inter-part, has a move): from

@@ -59,6 +59,8 @@ def run(args) -> int:
         for k, v in comparison.items():
             if "infeasible" in v:
                 print(f"   {k:{w}s} impossible: {v['infeasible']}")
+            elif "not_built" in v:
+                print(f"   {k:{w}s} {v['not_built']}")
             else:
                 print(f"   {k:{w}s} printing {v['print_s'] / 60:7.2f} min  cooling {v['cooling_s'] / 60:5.2f} min  "
                       f"transitions {v['transitions']:5d} / {v['transition_s'] / 60:6.3f} min  "

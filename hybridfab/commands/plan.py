@@ -65,7 +65,7 @@ def auto_table_lines(table) -> list[str]:
     for r in table:
         sp = "-" if r.get("spacing_mm") is None else "/".join(f"{v:g}" for v in r["spacing_mm"])
         what = (f"{r['transitions']:>7} {r['total_time_s'] / 60:10.2f} min" if "total_time_s" in r
-                else f"impossible: {r['infeasible']}")
+                else r["not_built"] if "not_built" in r else f"impossible: {r['infeasible']}")
         mark = "*" if r.get("chosen") else " "
         out.append(f" {mark} {r['layout']:<10} {sp:>11}  {str(r['strategy'] or '-'):<28} {what}")
     return out

@@ -160,6 +160,9 @@ def _table(comparison: dict, chosen: str) -> str:
         if "infeasible" in v:
             rows.append(f"<tr><td>{html.escape(k)}</td><td colspan=7>impossible: {html.escape(v['infeasible'])}</td></tr>")
             continue
+        if "not_built" in v:
+            rows.append(f"<tr><td>{html.escape(k)}</td><td colspan=7>{html.escape(v['not_built'])}</td></tr>")
+            continue
         mark = " <b>(chosen)</b>" if k == chosen else ""
         share = v["transition_s"] / v["total_s"] if v["total_s"] else 0.0
         rows.append(f"<tr><td>{html.escape(k)}{mark}</td><td>{v['print_s'] / 60:.2f}</td>"
