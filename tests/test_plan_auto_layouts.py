@@ -132,8 +132,13 @@ def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkey
         out = plan_plate(moved, machine, fps, [tp.name for tp in moved.parts], [tp.height_mm for tp in moved.parts],
                          job.plan, ms, band_height_mm=lay.strategy.band_height_mm, scored=scored)
         summaries = {k: v.summary() if hasattr(v, "summary") else v for k, v in scored[2].items()}
+        # the band orders' memo came back from the workers with its placement put back: the
+        # same orders and the same cost matrices from the same point as the serial run's
+        memo = {k: (orders, [c.clearance is scored[3] for c in costs],
+                    [c.matrix(c.starts[0], c.parts[0]).round(12).tolist() for c in costs])
+                for k, (orders, costs) in scored[5].items()}
         answers.append((lay.strategy.name, table, json.dumps(summaries, default=str), out.gcode,
-                        out.verdict.ok, scored[4]))
+                        out.verdict.ok, scored[4], json.dumps(memo, default=str)))
     assert answers[0] == answers[1]
     pids = {p.name.split("-")[2] for p in tmp_path.glob("scored-*")}
     assert str(os.getpid()) in pids and len(pids) >= 2     # the serial run here, the other in workers

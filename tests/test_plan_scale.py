@@ -419,3 +419,42 @@ def test_layer_lower_bound_is_below_the_layer_schedule(machine_name, shapes):
     assert s.print_s < lb <= s.total_s + 1e-9 * s.total_s and moves <= s.transitions
     # and it is close: the moves' share of it is most of the schedule's
     assert lb - s.print_s >= 0.5 * (s.transition_s)
+
+
+def test_part_heights_of_copies_equal_their_own():
+    from hybridfab.additive.plan import part_heights
+    from hybridfab.toolpath import Plate
+
+    machine = load_machine("desktop")
+    plate, _, _, _ = make_plate([("box", 8, 3, 30, 40), ("cyl", 6, 5, 60, 45)], machine)
+    a, b = plate.parts
+    copies = [a, b, a.translated(20.0, 0.0), b.translated(0.0, 15.0).translated(3.0, 1.0), a.translated(1.0, 2.0, 0.6)]
+    heights = part_heights(Plate(parts=copies))
+    assert heights == [p.height_mm for p in copies] and heights[4] == a.height_mm + 0.6
+
+
+def test_band_costs_travel_without_their_placement_and_get_it_back():
+    # a worker's band orders' memo is pickled without the clearance and timings (the receiver
+    # has them): after rebind the cost matrices are the ones it was built with
+    import pickle
+
+    from hybridfab.additive.layer_timing import time_parts
+
+    machine = low_gantry(2.0)
+    plate, names, fps, heights = make_plate([("box", 8, 3, 30, 40), ("cyl", 6, 5, 60, 45), ("box", 5, 4, 40, 90)],
+                                            machine)
+    ms = move_settings(FAST, SLICE)
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    clearance = Clearance(fps, machine, ms.xy_margin_mm)
+    memo: dict = {}
+    build_schedule(timings, z, clearance, machine, ms, strategy="band", band_height_mm=1.0, heights_mm=heights,
+                   memo=memo)
+    (orders, costs), = memo.values()
+    back = pickle.loads(pickle.dumps(costs))
+    assert len(costs) >= 2 and all(getattr(c, "clearance", None) is None for c in back)
+    for c, b in zip(costs, back):
+        b.rebind(timings, clearance)
+        p = timings[c.parts[-1]][0].end
+        assert np.array_equal(b.matrix(p, c.parts[-1]), c.matrix(p, c.parts[-1]))
+        assert np.array_equal(b.inner, c.inner)

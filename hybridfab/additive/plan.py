@@ -203,6 +203,23 @@ def _timed_moves(schedule: Schedule, machine: Machine, ms: MoveSettings, plan: P
     return out
 
 
+def part_heights(plate: Plate) -> list[float]:
+    """Every part's height (:attr:`PartToolpath.height_mm`), once per distinct toolpath: a
+    translated copy has its origin's height plus its vertical offsets (the same number: the
+    highest layer moved, as every layer is)."""
+    roots: dict = {}
+    out = []
+    for tp in plate.parts:
+        root, shifts = tp.origin if tp.origin is not None else (tp, ())
+        if id(root) not in roots:
+            roots[id(root)] = (root, root.height_mm)
+        h = roots[id(root)][1]
+        if any(d[2] != 0.0 for d in shifts):
+            h = tp.height_mm
+        out.append(h)
+    return out
+
+
 def _layer_timings(plate: Plate, machine: Machine, ms: MoveSettings):
     """Layer timings of every part (once per distinct toolpath: copies share them) and layer heights."""
     timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
@@ -672,6 +689,8 @@ def _task_cost(timings, z, name: str, dz) -> float:
     n = len(z)
     if name == "layer":
         return float(len({round(float(v), 4) for zk in z for v in zk}))
+    if name == "layer bound":       # a few moves' times per layer, no ordering
+        return float(len({round(float(v), 4) for zk in z for v in zk})) / 8
     if name == "band" and dz:
         top = max((float(zk.max()) for zk in z if len(zk)), default=0.0)
         nb = int(np.ceil(top / dz - 1e-9))
@@ -685,6 +704,8 @@ def _build_task(i: int):
     placements, tasks, machine, plan, ms, heights = _SCORING
     key, name, dz, seq_order = tasks[i]
     timings, z, _, clearance = placements[key]
+    if name == "layer bound":
+        return layer_lower_bound(timings, z, clearance, machine, ms)
     memo: dict = {}
     return _strategy_schedules(timings, z, clearance, machine, heights, plan, ms, name, dz, seq_order, memo), memo
 
@@ -733,7 +754,7 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     # are only moved: their timings are moved with them, and the plate is moved for the winner only
     timings0, z = _layer_timings(plate0, machine, ms)
     names = [tp.name for tp in plate0.parts]
-    heights = [tp.height_mm for tp in plate0.parts]
+    heights = part_heights(plate0)
     real = [tp.footprint() for tp in plate0.parts]
     placements: dict = {}     # key -> (timings, z, grown footprints, Clearance)
     plans = []                # per layout: (key, [(name, why) or (name, dz, task)], seq_order) or why not
@@ -770,20 +791,24 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
                     tasks.append(t)
                 items.append((name, dz, task_of[t]))
         plans.append((key, items, seq_order))
+    # layer by layer last: it is built only when its proven lower bound does not exceed the
+    # best total of the others (it cannot win then, and its schedule costs the most); the
+    # bounds are computed with the others
+    bounded = [i for i, t in enumerate(tasks) if t[1] == "layer"]
+    bound_of = {}
+    for i in bounded:
+        bound_of[i] = len(tasks)
+        tasks.append((tasks[i][0], "layer bound", None, None))
     costs = [_task_cost(placements[t[0]][0], placements[t[0]][1], t[1], t[2]) for t in tasks]
     _SCORING = (placements, [(t[0], t[1], t[2], list(t[3]) if t[3] is not None else None) for t in tasks],
                 machine, job.plan, ms, heights)
     workers = workers or os.cpu_count() or 1
-    # layer by layer last: it is built only when its proven lower bound does not exceed the
-    # best total of the others (it cannot win then, and its schedule costs the most)
-    bounded = [i for i, t in enumerate(tasks) if t[1] == "layer"]
     try:
         built = _build_tasks([i for i in range(len(tasks)) if i not in bounded], costs, workers)
-        totals = [sch.total_s for out, _ in built.values() for sch in out]
+        totals = [sch.total_s for i, (out, _) in built.items() if tasks[i][1] != "layer bound" for sch in out]
         best_s = min(totals) if totals else None
         for i in bounded:
-            timings, _, _, clearance = placements[tasks[i][0]]
-            lb, moves = layer_lower_bound(timings, z, clearance, machine, ms) if best_s is not None else (0.0, 0)
+            lb, moves = built[bound_of[i]]
             if best_s is not None and lb > best_s * (1 + 1e-9) + 1e-6:
                 built[i] = NotBuilt(lb, best_s, moves)
         built.update(_build_tasks([i for i in bounded if i not in built], costs, workers))
@@ -806,6 +831,10 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
                 cands[item[0]] = built[item[2]]     # the plain layer schedule's label
                 continue
             schedules, m = built[item[2]]
+            for _, band_costs in m.values():
+                for c in band_costs:
+                    if getattr(c, "clearance", None) is None:    # unpickled: its placement back
+                        c.rebind(placements[key][0], placements[key][3])
             memo.update(m)
             for sch in schedules:
                 cands[sch.label] = sch
@@ -887,7 +916,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
     names = [tp.name for tp in plate.parts]
     footprints = [shapely.Polygon(p.footprint) for p in layout.parts]
     footprints, slice_warnings = _grow_footprints(footprints, plate)
-    heights = [tp.height_mm for tp in plate.parts]
+    heights = part_heights(plate)
     with progress("plan", total=6, quiet=quiet) as adv:
         outcome = plan_plate(plate, machine, footprints, names, heights, job.plan, ms, requested=requested,
                              compare=compare, band_height_mm=layout.strategy.band_height_mm,

@@ -191,6 +191,16 @@ class _BandCosts:
         np.fill_diagonal(t, 0.0)
         self.inner = t
 
+    def __getstate__(self):
+        # sent back from a worker without the placement it was built on (the receiver has it
+        # and puts it back with :meth:`rebind`): the clearance's outlines cost more to unpickle
+        # than the matrices
+        return {k: v for k, v in self.__dict__.items() if k not in ("timings", "clearance")}
+
+    def rebind(self, timings, clearance: Clearance) -> None:
+        """The placement this was built on, after unpickling."""
+        self.timings, self.clearance = timings, clearance
+
     def _moves(self, P, Q, H) -> np.ndarray:
         """(K, 4, 3) safe moves P[k] -> Q[k] above heights H ((K, n) or (n,))."""
         req = self.clearance.required_many(P, Q, H, self.hop)
