@@ -219,8 +219,15 @@ def test_layouts_sharing_a_packing_share_their_schedules_and_keep_the_per_layout
     calls = []
     real = plan_mod.build_schedule
     monkeypatch.setattr(plan_mod, "build_schedule", lambda *a, **k: calls.append(1) or real(*a, **k))
-    lay, _, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms, workers=1)
+    lay, lay_plate, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms, workers=1)
     shared_calls = len(calls)
+    # the winner on the first layout's packing keeps the sliced plate (no zero move); another
+    # packing's gets it moved by its offsets
+    assert (lay_plate is plate) == (_placement_key(lay) == keys[0])
+    if lay_plate is not plate:
+        d = _offsets(layouts[0], lay)
+        assert np.allclose(lay_plate.parts[0].layers[0].islands[0].paths[0].xyz[:, :2],
+                           plate.parts[0].layers[0].islands[0].paths[0].xyz[:, :2] + d[0][:2])
 
     timings0, z = _layer_timings(plate, machine, ms)
     names = [tp.name for tp in plate.parts]

@@ -857,7 +857,9 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
         raise StrategyImpossible("no strategy is possible on any layout: "
                                  + "; ".join(f"{r['layout']} layout: {r['infeasible']}" for r in table))
     _, lay, scored = best
-    plate = plate0 if lay is layouts[0] else _moved_plate(plate0, layouts[0], lay)
+    # the sliced plate stands on the first layout; another packing's winner gets it moved
+    same = lay is layouts[0] or _placement_key(lay) == _placement_key(layouts[0])
+    plate = plate0 if same else _moved_plate(plate0, layouts[0], lay)
     for r in table:
         r["chosen"] = r["layout"] == lay.strategy.name and r.get("total_time_s") == best[0]
     return lay, plate, scored, table
