@@ -287,3 +287,11 @@ def test_layer_by_layer_is_not_built_when_its_lower_bound_exceeds_the_best(tmp_p
     assert comp["not_built"] and comp["lower_bound_s"] > d["total_time_s"]
     assert "layer: not built: lower bound" in d["strategy"]["reason"]
     assert any("not built: lower bound" in ln for ln in auto_table_lines(d["auto_table"]))
+    # --compare builds every schedule: the same table with the real numbers, above the bounds
+    assert main(["plan", str(tmp_path / "job.toml"), "--out", str(tmp_path / "c"), "--quiet", "--compare"]) == 0
+    full = json.loads((tmp_path / "c" / "plan.json").read_text())["auto_table"]
+    assert not any("not_built" in r for r in full)
+    built = {(r["layout"], r["strategy"]): r for r in full}
+    for r in skipped:
+        assert built[(r["layout"], "layer")]["total_time_s"] >= r["lower_bound_s"]
+        assert built[(r["layout"], "layer")]["transitions"] >= r["transitions_lower_bound"]

@@ -733,7 +733,7 @@ def _build_tasks(indices: list, costs: list, workers: int) -> dict:
 
 
 def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, ms: MoveSettings,
-                 workers: int = 0):
+                 workers: int = 0, bound: bool = True):
     """``auto`` over layouts: every schedule on every layout (one per strategy) timed with the same
     model; the layout of the least total time, its plate, its scored schedules (for
     :func:`plan_plate`) and the table of every (layout, strategy) pair.
@@ -743,7 +743,9 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     layout still has its own band limit and one-by-one order, so its own list).
 
     workers : processes building schedules at once (0: one per CPU; 1: no subprocess); the
-        answer does not depend on it."""
+        answer does not depend on it.
+    bound : skip layer by layer when its lower bound exceeds the best total (False: build
+        every schedule, for a comparison of them all)."""
     import os
 
     import shapely
@@ -794,7 +796,7 @@ def _best_layout(layouts, unpacked: dict, plate0: Plate, machine: Machine, job, 
     # layer by layer last: it is built only when its proven lower bound does not exceed the
     # best total of the others (it cannot win then, and its schedule costs the most); the
     # bounds are computed with the others
-    bounded = [i for i, t in enumerate(tasks) if t[1] == "layer"]
+    bounded = [i for i, t in enumerate(tasks) if t[1] == "layer"] if bound else []
     bound_of = {}
     for i in bounded:
         bound_of[i] = len(tasks)
@@ -910,7 +912,7 @@ def run_plan(job, out_dir, *, compare: bool = False, quiet: bool = False, report
     layout = layouts[0]
     if len(layouts) > 1 or unpacked:
         t0, c0 = time.perf_counter(), cpu_time()
-        layout, plate, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms)
+        layout, plate, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms, bound=not compare)
         stage_s["layout_choice"] = time.perf_counter() - t0
         stage_cpu_s["layout_choice"] = cpu_time() - c0
     import shapely

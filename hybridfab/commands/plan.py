@@ -23,7 +23,7 @@ def register(sub) -> None:
     add_job_arguments(p)
     p.add_argument("--out", required=True, help="output folder (created if needed)")
     p.add_argument("--compare", action="store_true",
-                   help="evaluate every feasible strategy and tabulate them (auto always compares)")
+                   help="evaluate every feasible strategy and tabulate them (auto always compares, but skips layer by layer when a lower bound shows it cannot win; --compare builds it too)")
     p.add_argument("--strategy", choices=["auto", "layer", "band", "sequential"],
                    help="override the job's strategy")
     p.add_argument("--quiet", action="store_true", help="no progress bars or summary (warnings still shown)")
