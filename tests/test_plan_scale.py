@@ -209,6 +209,11 @@ def test_batched_feeds_equal_one_move_at_a_time():
     batch = timer.feeds(W)
     for w, f in zip(W, batch):
         assert np.array_equal(timer.feeds(w), f)
+    # and the times (the cooling-group model prices its moves in batches)
+    retract = np.arange(len(W)) % 3 == 0
+    times = timer.times(W, retract)
+    for w, r, t in zip(W, retract, times):
+        assert timer.times(w[None], np.array([r]))[0] == t
 
 
 def test_translated_path_equals_the_checked_construction():

@@ -73,6 +73,27 @@ class _BandModel:
             t = self._moves[key] = float(self.timer.times(W[None], np.array([True]))[0])
         return t
 
+    def _group_d(self, g: np.ndarray) -> float:
+        """The model's move length inside a group: the mean distance to the nearest member."""
+        return float(np.mean(np.min(self.dist[np.ix_(g, g)], axis=1)))
+
+    def prefetch(self, groups: list[list[int]]) -> None:
+        """The moves of these groups' costs timed in one batch (the same times as one by one:
+        the rows are independent), so that pricing them one by one finds them memoised."""
+        keys = []
+        for members in groups:
+            if len(members) > 1 and tuple(members) not in self._costs:
+                key = (self._group_d(np.asarray(members)), 0.0, 0.0)
+                if key not in self._moves:
+                    keys.append(key)
+        keys = list(dict.fromkeys(keys))
+        if not keys:
+            return
+        W = np.array([move_waypoints(np.array([0.0, 0.0, z_from]), np.array([d_mm, 0.0, z_to]),
+                                     max(z_from, z_to) + self.hop) for d_mm, z_from, z_to in keys])
+        for key, t in zip(keys, self.timer.times(W, np.ones(len(keys), dtype=bool))):
+            self._moves[key] = float(t)
+
     def cost(self, members: list[int]) -> float:
         """The model's time of a group (memoised: the greedy merges price the same groups again)."""
         key = tuple(members)
@@ -88,8 +109,7 @@ class _BandModel:
             own = t[0] + self.c_self[g[0]]
             slow = np.minimum(np.maximum(0.0, self.t_min - own), self.stretch[g[0]])
             return float(np.sum(np.where(self.present[g[0]], own + slow, 0.0)))
-        d = float(np.mean(np.min(self.dist[np.ix_(g, g)], axis=1)))
-        c_move = self._move(d, 0.0, 0.0)
+        c_move = self._move(self._group_d(g), 0.0, 0.0)
         m = self.present[g].sum(axis=0)
         period = t.sum(axis=0) + m * c_move
         slow = np.minimum(np.maximum(0.0, self.t_min - period), self.stretch[g].sum(axis=0))
@@ -102,6 +122,7 @@ def choose_groups(model: _BandModel) -> list[list[int]]:
     cost = [model.cost(g) for g in groups]
     while len(groups) > 1:
         best = None
+        model.prefetch([groups[a] + groups[b] for a in range(len(groups)) for b in range(a + 1, len(groups))])
         for a in range(len(groups)):
             for b in range(a + 1, len(groups)):
                 merged = model.cost(groups[a] + groups[b])
