@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import trimesh
 
 from hybridfab.cli import main
@@ -92,7 +93,7 @@ def test_the_summary_prints_the_table():
 
 
 def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkeypatch):
-    # the layouts are scored in forked workers: the table, the chosen layout, every schedule
+    # the schedules are built in forked workers: the table, the chosen layout, every schedule
     # and the G-code written from the winner are the serial loop's
     import os
 
@@ -117,13 +118,13 @@ def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkey
     layouts, unpacked = plan_layouts(job)
     assert len(layouts) >= 2
     plate = slice_layout(layouts[0], job.slicing, machine, workers=1)
-    score = plan_mod._score_layout
+    build = plan_mod._build_task
 
-    def traced(k):       # which process scored layout k
+    def traced(k):       # which process built task k
         (tmp_path / f"scored-{k}-{os.getpid()}").touch()
-        return score(k)
+        return build(k)
 
-    monkeypatch.setattr(plan_mod, "_score_layout", traced)
+    monkeypatch.setattr(plan_mod, "_build_task", traced)
     answers = []
     for workers in (1, 2):
         lay, moved, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms, workers=workers)
@@ -131,8 +132,13 @@ def test_layouts_scored_in_two_processes_give_the_serial_answer(tmp_path, monkey
         out = plan_plate(moved, machine, fps, [tp.name for tp in moved.parts], [tp.height_mm for tp in moved.parts],
                          job.plan, ms, band_height_mm=lay.strategy.band_height_mm, scored=scored)
         summaries = {k: v.summary() if hasattr(v, "summary") else v for k, v in scored[2].items()}
+        # the band orders' memo came back from the workers with its placement put back: the
+        # same orders and the same cost matrices from the same point as the serial run's
+        memo = {k: (orders, [c.clearance is scored[3] for c in costs],
+                    [c.matrix(c.starts[0], c.parts[0]).round(12).tolist() for c in costs])
+                for k, (orders, costs) in scored[5].items()}
         answers.append((lay.strategy.name, table, json.dumps(summaries, default=str), out.gcode,
-                        out.verdict.ok, scored[4]))
+                        out.verdict.ok, scored[4], json.dumps(memo, default=str)))
     assert answers[0] == answers[1]
     pids = {p.name.split("-")[2] for p in tmp_path.glob("scored-*")}
     assert str(os.getpid()) in pids and len(pids) >= 2     # the serial run here, the other in workers
@@ -171,3 +177,121 @@ def test_the_layouts_share_one_pack_budget(tmp_path, monkeypatch):
         assert abs(shares[k] - max(left / (n - k), 2.0 / n / 4)) < 0.05
     assert all(s <= 2.0 + 1e-9 for s in shares)
     assert sum(walls) <= 2.0 + 1.0
+
+
+def test_layouts_sharing_a_packing_share_their_schedules_and_keep_the_per_layout_answer(tmp_path, monkeypatch):
+    # layouts of one packing (same placements) build each (strategy, band height) once; the
+    # table, the chosen layout and every schedule are those of timing and sequencing each layout
+    # alone (the per-layout loop: _candidates on its own footprints and moved timings)
+    import shapely
+
+    import hybridfab.additive.plan as plan_mod
+    from hybridfab.additive.layer_timing import shifted
+    from hybridfab.additive.layout import plan_layouts
+    from hybridfab.additive.plan import (
+        NotBuilt,
+        _best_layout,
+        _candidates,
+        _grow_footprints,
+        _layer_timings,
+        _layout_order,
+        _offsets,
+        _placement_key,
+        layout_spacing_mm,
+        move_settings,
+        slice_layout,
+    )
+    from hybridfab.config.job import load_job
+
+    trimesh.creation.box((12, 12, 3)).apply_translation((0, 0, 1.5)).export(tmp_path / "cube.stl")
+    trimesh.creation.box((8, 8, 9)).apply_translation((0, 0, 4.5)).export(tmp_path / "tall.stl")
+    (tmp_path / "job.toml").write_text(JOB.format(strategy="auto", machine="hybrid-gantry")
+                                       .replace("band_divisors = [1]", "band_divisors = [1, 2, 3]")
+                                       .replace("copies = 4", "copies = 5\n[[parts]]\nmesh = \"tall.stl\"\n"
+                                                              "orient = \"keep\"\ncopies = 4"))
+    job = load_job(tmp_path / "job.toml")
+    machine = job.load_machine()
+    ms = move_settings(job.plan, job.slicing)
+    layouts, unpacked = plan_layouts(job)
+    keys = [_placement_key(lay) for lay in layouts]
+    assert len(set(keys)) < len(keys)            # two layouts share one packing
+    plate = slice_layout(layouts[0], job.slicing, machine, workers=1)
+    calls = []
+    real = plan_mod.build_schedule
+    monkeypatch.setattr(plan_mod, "build_schedule", lambda *a, **k: calls.append(1) or real(*a, **k))
+    lay, lay_plate, scored, table = _best_layout(layouts, unpacked, plate, machine, job, ms, workers=1)
+    shared_calls = len(calls)
+    # the winner on the first layout's packing keeps the sliced plate (no zero move); another
+    # packing's gets it moved by its offsets
+    assert (lay_plate is plate) == (_placement_key(lay) == keys[0])
+    if lay_plate is not plate:
+        d = _offsets(layouts[0], lay)
+        assert np.allclose(lay_plate.parts[0].layers[0].islands[0].paths[0].xyz[:, :2],
+                           plate.parts[0].layers[0].islands[0].paths[0].xyz[:, :2] + d[0][:2])
+
+    timings0, z = _layer_timings(plate, machine, ms)
+    names = [tp.name for tp in plate.parts]
+    heights = [tp.height_mm for tp in plate.parts]
+    ref_rows, ref_cands = [], {}
+    for k, lk in enumerate(layouts):
+        moved = _offsets(layouts[0], lk)
+        fps, _ = _grow_footprints([shapely.Polygon(p.footprint) for p in lk.parts], plate, moved)
+        timings = timings0 if k == 0 else [shifted(t, d) for t, d in zip(timings0, moved)]
+        cands = _candidates(timings, z, machine, fps, names, heights, job.plan, ms,
+                            band_height_mm=lk.strategy.band_height_mm, z_clearance_mm=job.layout.z_clearance_mm,
+                            prefer_order=_layout_order(lk))[0]
+        ref_cands[lk.strategy.name] = cands
+        spacing = layout_spacing_mm(lk, job.layout.spacing_mm)
+        for label, v in cands.items():
+            ref_rows.append({"layout": lk.strategy.name, "spacing_mm": spacing, "strategy": label,
+                             **({"infeasible": v} if isinstance(v, str) else
+                                {"transitions": v.transitions, "total_time_s": v.total_s})})
+    got_rows = [{k: v for k, v in r.items() if k != "chosen"} for r in table[:len(ref_rows)]]
+    best_s = min(r["total_time_s"] for r in ref_rows if "total_time_s" in r)
+    for g, r in zip(got_rows, ref_rows):
+        if "not_built" in g:
+            # skipped by its lower bound: the bound is below the real schedule, above the best
+            assert g["strategy"] == r["strategy"] == "layer" and r["total_time_s"] >= g["lower_bound_s"] > best_s
+            assert r["transitions"] >= g["transitions_lower_bound"]
+        else:
+            assert g == r
+    assert shared_calls < len(calls) - shared_calls      # fewer builds than the per-layout loop
+    best = min((r for r in ref_rows if "total_time_s" in r), key=lambda r: r["total_time_s"])
+    assert lay.strategy.name == best["layout"]
+    ref = ref_cands[lay.strategy.name]
+    got = scored[2]
+    assert list(got) == list(ref)
+    for label, v in ref.items():
+        if isinstance(got[label], NotBuilt):
+            assert got[label].lower_bound_s <= v.total_s
+        elif isinstance(v, str):
+            assert got[label] == v
+        else:
+            assert got[label].summary() == v.summary() and got[label].sequence == v.sequence
+            assert np.array_equal(got[label].move_s, v.move_s)
+
+
+def test_layer_by_layer_is_not_built_when_its_lower_bound_exceeds_the_best(tmp_path):
+    # hybrid-gantry, small cubes: bands / one by one beat layer by layer by far; its schedule is
+    # not built, the table says so with the bound, the plan and its summary say why
+    from hybridfab.commands.plan import auto_table_lines
+
+    d = _plan(tmp_path, "auto")
+    rows = [r for r in d["auto_table"] if r["strategy"] == "layer"]
+    best = min(r["total_time_s"] for r in d["auto_table"] if "total_time_s" in r)
+    skipped = [r for r in rows if "not_built" in r]
+    assert skipped and all(r["lower_bound_s"] > best for r in skipped)
+    assert all(r["not_built"].startswith("not built: lower bound ") for r in skipped)
+    assert all(r["transitions_lower_bound"] > 0 for r in skipped)
+    comp = d["comparison"]["layer"]
+    assert comp["not_built"] and comp["lower_bound_s"] > d["total_time_s"]
+    assert "layer: not built: lower bound" in d["strategy"]["reason"]
+    assert any("not built: lower bound" in ln for ln in auto_table_lines(d["auto_table"]))
+    # --compare builds every schedule: the same table with the real numbers, above the bounds
+    assert main(["plan", str(tmp_path / "job.toml"), "--out", str(tmp_path / "c"), "--quiet", "--compare"]) == 0
+    full = json.loads((tmp_path / "c" / "plan.json").read_text())["auto_table"]
+    assert not any("not_built" in r for r in full)
+    built = {(r["layout"], r["strategy"]): r for r in full}
+    for r in skipped:
+        assert built[(r["layout"], "layer")]["total_time_s"] >= r["lower_bound_s"]
+        assert built[(r["layout"], "layer")]["transitions"] >= r["transitions_lower_bound"]

@@ -6,6 +6,7 @@ Each is compared with the straightforward computation it replaces."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
@@ -208,6 +209,11 @@ def test_batched_feeds_equal_one_move_at_a_time():
     batch = timer.feeds(W)
     for w, f in zip(W, batch):
         assert np.array_equal(timer.feeds(w), f)
+    # and the times (the cooling-group model prices its moves in batches)
+    retract = np.arange(len(W)) % 3 == 0
+    times = timer.times(W, retract)
+    for w, r, t in zip(W, retract, times):
+        assert timer.times(w[None], np.array([r]))[0] == t
 
 
 def test_translated_path_equals_the_checked_construction():
@@ -276,3 +282,184 @@ def test_required_height_equals_the_hull_test_of_every_part(seed):
         skip = int(rng.integers(0, n)) if rng.random() < 0.3 else None
         assert clearance.required_mm(p, q, H, hop, skip=skip) == _required_reference(clearance, p, q, H.copy(), hop,
                                                                                       skip)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2 ** 31), st.integers(1, 40), st.sampled_from(["random", "grid", "line"]))
+def test_footprint_equals_the_hull_of_the_extrusion_points(seed, n, shape):
+    # the footprint reads the vertices as one line string: the same hull as the MultiPoint of
+    # them (GEOS reads the same coordinates in the same order), collinear and repeated ones too
+    import shapely
+
+    from hybridfab.toolpath import Feature, Island, Layer, PartToolpath, Path
+
+    rng = np.random.default_rng(seed)
+    layers = []
+    for k in range(int(rng.integers(1, 4))):
+        if shape == "random":
+            xy = rng.uniform(-20, 20, (n + 1, 2))
+        elif shape == "grid":
+            xy = rng.integers(0, 3, (n + 1, 2)).astype(float)
+        else:
+            xy = np.outer(rng.integers(0, 5, n + 1), [1.0, 2.0])
+        p = Path.extrusion(xy, 0.2 * (k + 1), feature=Feature.PERIMETER, width_mm=0.45, height_mm=0.2,
+                           speed_mm_s=40.0)
+        layers.append(Layer(0.2 * (k + 1), 0.2, [Island([p])]))
+    part = PartToolpath("p", layers)
+    pts = np.vstack([lay.xy_points() for lay in layers])
+    ref = shapely.MultiPoint(pts).convex_hull
+    got = part.footprint()
+    assert got.geom_type == ref.geom_type and got.equals_exact(ref, 0.0)
+    assert part.footprint(1).equals_exact(shapely.MultiPoint(layers[0].xy_points()).convex_hull, 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2 ** 31))
+def test_required_heights_of_many_moves_equal_one_move_at_a_time(seed):
+    # the batch (the sequencer's band costs and moves) gives every move's own number: boxes
+    # and hulls, empty outlines, touching moves, per-move heights, hops and skipped parts
+    import shapely
+
+    rng = np.random.default_rng(seed)
+    machine = load_machine(["desktop", "hybrid-gantry"][seed % 2])
+    n = int(rng.integers(1, 12))
+    span = np.array([machine.bed.x_mm, machine.bed.y_mm]) / (1 if seed % 3 else 6)
+    fps = []
+    for _ in range(n):
+        c = rng.uniform(0, span)
+        r = rng.random()
+        if r < 0.5:
+            w, h = rng.uniform(2, 40, 2)
+            fps.append(shapely.box(c[0] - w / 2, c[1] - h / 2, c[0] + w / 2, c[1] + h / 2))
+        elif r < 0.9:
+            fps.append(shapely.MultiPoint(c + rng.normal(0, 8, (12, 2))).convex_hull)
+        else:
+            fps.append(shapely.Polygon())
+    clearance = Clearance(fps, machine, float(rng.uniform(0, 3)))
+    K = 30
+    P = np.c_[rng.uniform(0, span, (K, 2)), rng.uniform(0, 5, K)]
+    Q = np.c_[rng.uniform(0, span, (K, 2)), rng.uniform(0, 5, K)]
+    Q[::7] = P[::7]                                     # moves that stay put
+    H = np.where(rng.random((K, n)) < 0.7, rng.uniform(0, 150, (K, n)), 0.0)
+    hop = rng.choice([0.0, 0.6, 1.0], K)
+    skip = np.where(rng.random(K) < 0.3, rng.integers(0, n, K), -1)
+    got = clearance.required_many(P, Q, H, hop, skip=skip)
+    for k in range(K):
+        one = clearance.required_mm(P[k], Q[k], H[k], float(hop[k]), skip=int(skip[k]) if skip[k] >= 0 else None)
+        assert got[k] == one
+    same = clearance.required_many(P, Q, H[0], 0.6)     # one set of heights and one hop for all
+    assert all(same[k] == clearance.required_mm(P[k], Q[k], H[0], 0.6) for k in range(K))
+
+
+def _moves_reference(seq, timings, z, clearance, settings, n, start, descend):
+    """The moves of a schedule as the sequencer first computed them, one item at a time."""
+    from hybridfab.additive.sequence import descend_early
+    from hybridfab.additive.transitions import move_waypoints
+
+    H = np.zeros(n)
+    W = np.zeros((len(seq), 4, 3))
+    retract, inter, has_move = (np.zeros(len(seq), dtype=bool) for _ in range(3))
+    prev = None if start is None else (None, np.asarray(start, dtype=float))
+    for i, (k, j) in enumerate(seq):
+        q = timings[k][j].start
+        if prev is not None:
+            kp, p = prev
+            same = kp == k
+            req = clearance.required_mm(p, q, H, settings.z_hop_mm if not same else 0.0, skip=k if same else None)
+            if same:
+                req = max(req, H[k])
+            W[i] = move_waypoints(p, q, max(req, p[2], q[2]))
+            if descend and not same:
+                W[i] = descend_early(W[i], clearance, H, settings.z_hop_mm)
+            has_move[i] = True
+            retract[i] = (not same) or np.hypot(*(q[:2] - p[:2])) >= settings.retract_min_travel_mm
+            inter[i] = kp is not None and not same
+        H[k] = max(H[k], z[k][j])
+        prev = (k, timings[k][j].end)
+    return W, retract, inter, has_move
+
+
+def test_moves_of_a_schedule_equal_one_item_at_a_time():
+    # every strategy's moves in chunks of items (the heights the running maximum), small
+    # chunks too, with and without a start point: the item-by-item loop's waypoints exactly
+    from hybridfab.additive.layer_timing import time_parts
+    from hybridfab.additive.sequence import _moves_along
+
+    machine = low_gantry(2.0)
+    shapes = [("box", 8, 3, 30, 40), ("cyl", 6, 5, 60, 45), ("box", 5, 2, 40, 90), ("cyl", 9, 4, 90, 100)]
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    clearance = Clearance(fps, machine, ms.xy_margin_mm)
+    for strategy, dz in (("layer", None), ("band", 1.0), ("sequential", None)):
+        s = build_schedule(timings, z, clearance, machine, ms, strategy=strategy, band_height_mm=dz, cooling=True,
+                           heights_mm=heights, order=[2, 0, 3, 1] if strategy == "sequential" else None)
+        for start, chunk in ((None, 2048), (None, 7), (np.array([5.0, 5.0, 0.0]), 5)):
+            ref = _moves_reference(s.sequence, timings, z, clearance, ms, len(shapes), start, strategy == "sequential")
+            got = _moves_along(s.sequence, timings, z, clearance, ms, len(shapes), start, strategy == "sequential",
+                               chunk=chunk)
+            assert s.transitions > 0 and all(np.array_equal(a, b) for a, b in zip(got, ref))
+
+
+@pytest.mark.parametrize("machine_name, shapes", [
+    ("desktop", [("box", 8, 3, 30, 40), ("cyl", 6, 5, 60, 45), ("box", 5, 2, 40, 90), ("cyl", 9, 4, 90, 100)]),
+    ("low", [("box", 8, 3, 30, 40), ("cyl", 6, 5, 45, 45), ("box", 5, 2, 40, 60), ("box", 12, 1.5, 70, 30),
+             ("cyl", 4, 4.5, 80, 80)]),
+    ("hybrid-gantry", [("box", 10, 3, 100, 100), ("box", 10, 3, 116, 100), ("cyl", 8, 2.5, 100, 118)]),
+])
+def test_layer_lower_bound_is_below_the_layer_schedule(machine_name, shapes):
+    # the bound auto uses to skip layer by layer: never above the schedule's total or moves
+    from hybridfab.additive.layer_timing import time_parts
+    from hybridfab.additive.sequence import layer_lower_bound
+
+    machine = low_gantry(2.0) if machine_name == "low" else load_machine(machine_name)
+    plate, names, fps, heights = make_plate(shapes, machine)
+    ms = move_settings(FAST, SLICE)
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    clearance = Clearance(fps, machine, ms.xy_margin_mm)
+    s = build_schedule(timings, z, clearance, machine, ms, strategy="layer", cooling=True, heights_mm=heights)
+    lb, moves = layer_lower_bound(timings, z, clearance, machine, ms)
+    assert s.print_s < lb <= s.total_s + 1e-9 * s.total_s and moves <= s.transitions
+    # and it is close: the moves' share of it is most of the schedule's
+    assert lb - s.print_s >= 0.5 * (s.transition_s)
+
+
+def test_part_heights_of_copies_equal_their_own():
+    from hybridfab.additive.plan import part_heights
+    from hybridfab.toolpath import Plate
+
+    machine = load_machine("desktop")
+    plate, _, _, _ = make_plate([("box", 8, 3, 30, 40), ("cyl", 6, 5, 60, 45)], machine)
+    a, b = plate.parts
+    copies = [a, b, a.translated(20.0, 0.0), b.translated(0.0, 15.0).translated(3.0, 1.0), a.translated(1.0, 2.0, 0.6)]
+    heights = part_heights(Plate(parts=copies))
+    assert heights == [p.height_mm for p in copies] and heights[4] == a.height_mm + 0.6
+
+
+def test_band_costs_travel_without_their_placement_and_get_it_back():
+    # a worker's band orders' memo is pickled without the clearance and timings (the receiver
+    # has them): after rebind the cost matrices are the ones it was built with
+    import pickle
+
+    from hybridfab.additive.layer_timing import time_parts
+
+    machine = low_gantry(2.0)
+    plate, names, fps, heights = make_plate([("box", 8, 3, 30, 40), ("cyl", 6, 5, 60, 45), ("box", 5, 4, 40, 90)],
+                                            machine)
+    ms = move_settings(FAST, SLICE)
+    timings = time_parts(plate.parts, machine, travel_speed_mm_s=ms.travel_speed_mm_s)
+    z = [np.array([lay.z_mm for lay in p.layers]) for p in plate.parts]
+    clearance = Clearance(fps, machine, ms.xy_margin_mm)
+    memo: dict = {}
+    build_schedule(timings, z, clearance, machine, ms, strategy="band", band_height_mm=1.0, heights_mm=heights,
+                   memo=memo)
+    (orders, costs), = memo.values()
+    back = pickle.loads(pickle.dumps(costs))
+    assert len(costs) >= 2 and all(getattr(c, "clearance", None) is None for c in back)
+    for c, b in zip(costs, back):
+        b.rebind(timings, clearance)
+        p = timings[c.parts[-1]][0].end
+        assert np.array_equal(b.matrix(p, c.parts[-1]), c.matrix(p, c.parts[-1]))
+        assert np.array_equal(b.inner, c.inner)

@@ -23,7 +23,7 @@ def register(sub) -> None:
     add_job_arguments(p)
     p.add_argument("--out", required=True, help="output folder (created if needed)")
     p.add_argument("--compare", action="store_true",
-                   help="evaluate every feasible strategy and tabulate them (auto always compares)")
+                   help="evaluate every feasible strategy and tabulate them (auto always compares, but skips layer by layer when a lower bound shows it cannot win; --compare builds it too)")
     p.add_argument("--strategy", choices=["auto", "layer", "band", "sequential"],
                    help="override the job's strategy")
     p.add_argument("--quiet", action="store_true", help="no progress bars or summary (warnings still shown)")
@@ -65,7 +65,7 @@ def auto_table_lines(table) -> list[str]:
     for r in table:
         sp = "-" if r.get("spacing_mm") is None else "/".join(f"{v:g}" for v in r["spacing_mm"])
         what = (f"{r['transitions']:>7} {r['total_time_s'] / 60:10.2f} min" if "total_time_s" in r
-                else f"impossible: {r['infeasible']}")
+                else r["not_built"] if "not_built" in r else f"impossible: {r['infeasible']}")
         mark = "*" if r.get("chosen") else " "
         out.append(f" {mark} {r['layout']:<10} {sp:>11}  {str(r['strategy'] or '-'):<28} {what}")
     return out
