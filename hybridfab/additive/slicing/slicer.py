@@ -26,7 +26,7 @@ import numpy as np
 
 from hybridfab.additive.slicing.fill import fill_lines, inset, link_lines, loops, polygons, seam_start
 from hybridfab.additive.slicing.sections import layer_heights, sections
-from hybridfab.additive.slicing.support import overhangs, support_areas, support_lines
+from hybridfab.additive.slicing.support import held_lines, overhangs, support_areas, support_lines
 from hybridfab.config.slicing import SliceSettings
 from hybridfab.machine import Machine
 from hybridfab.toolpath import Island, Layer, PartToolpath, Path, bead_area_mm2, filament_area_mm2
@@ -174,6 +174,7 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     if not floor.is_empty:
         supports[0] = (_union([supports[0][0], floor]), supports[0][1].difference(floor))
     supports = _held_supports(supports, regions, hs, s)
+    supports_any = any(not (bd.is_empty and fc.is_empty) for bd, fc in supports)
     part = PartToolpath(name=name, layers=[], warnings=list(warnings))
     thin = 0
     angle0 = math.radians(s.infill_angle_deg)
@@ -190,6 +191,10 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
     # where each island's solid fill starts, inside its outline (see fill_solid below)
     solid_inset = sp / 2 if s.perimeters == 0 else w / 2 + (s.perimeters - 1) * sp + sp - 0.25 * w
     margins: dict = {}
+    # the extrusion of the layers printed so far, latest last: ((k, 2, 2) segments of the support,
+    # of the part); what a support line rests on (:func:`_support`)
+    drawn_below: list = []
+    n_gap = int(math.floor(s.support_z_gap_mm / s.layer_height_mm + 0.5))
     for i in range(n):
         z, h = float(tops[i]), float(hs[i])
         first = i == 0
@@ -220,7 +225,8 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         body, iface = supports[i]
         if not (body.is_empty and iface.is_empty):
             b = _Builder(s, machine, z, h, first, pos)
-            _support(b, s, body, iface, first, grid_origin)
+            _support(b, s, body, iface, first, grid_origin,
+                     None if first else _below_segments(drawn_below, n_gap), h)
             if b.paths:
                 islands.append(Island(b.paths, outline=_union([body, iface])))
                 pos = b.pos
@@ -291,6 +297,8 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
                       np.concatenate(drawn) if drawn else np.zeros((0, 2, 2)), {})
         sparse_z = [(zz, r) for zz, r in sparse_z if zz >= z - 2 * w] + [(z, sparse_below[0])]
         layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
+        if supports_any:
+            drawn_below = (drawn_below + [_segments(islands)])[-(n_gap + 1):]
         if cooling:
             layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
                                          else machine.cooling.min_layer_time_s,
@@ -417,10 +425,43 @@ def _at(ring: np.ndarray, cum: np.ndarray, d: float) -> np.ndarray:
     return ring[k] + (ring[k + 1] - ring[k]) * min(max(t, 0.0), 1.0)
 
 
-def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False, origin=(0.0, 0.0)) -> None:
-    """One layer of support (:func:`~hybridfab.additive.slicing.support.support_lines`)."""
-    for xy, feat in support_lines(body, iface, s, first, b.pos, origin):
+def _support(b: _Builder, s: SliceSettings, body, iface, first: bool = False, origin=(0.0, 0.0),
+             below=None, h: float | None = None) -> None:
+    """One layer of support (:func:`~hybridfab.additive.slicing.support.support_lines`);
+    ``below`` ((k, 2, 2) segments of what the layers below printed, see :func:`_below_segments`;
+    None on the bed): the lines are cut to what it holds, within a bead's overhang limit
+    (w/2 + h·tan(threshold), less 0.06 mm) (:func:`~hybridfab.additive.slicing.support.held_lines`)."""
+    lines = support_lines(body, iface, s, first, b.pos, origin)
+    if below is not None:
+        w = s.extrusion_width_mm
+        reach = w / 2 + (b.h if h is None else h) * math.tan(math.radians(s.support_threshold_deg)) - 0.06
+        lines = held_lines(lines, below, reach, s.bridge_max_span_mm, w)
+    for xy, feat in lines:
         b.add(xy, feat)
+
+
+def _segments(islands) -> tuple:
+    """The extrusion of one layer as ((k, 2, 2) support segments, (k, 2, 2) part segments)."""
+    sup, part = [], []
+    for isl in islands:
+        for p in isl.paths:
+            if p.is_travel or len(p.xyz) < 2:
+                continue
+            xy = p.xyz[:, :2]
+            seg = np.stack([xy[:-1], xy[1:]], axis=1)
+            (sup if p.feature in (Feature.SUPPORT, Feature.SUPPORT_INTERFACE) else part).append(seg)
+    return tuple(np.concatenate(x) if x else np.zeros((0, 2, 2)) for x in (sup, part))
+
+
+def _below_segments(drawn: list, n_gap: int) -> np.ndarray:
+    """What a support line of the next layer may rest on: everything the layer below printed,
+    and the part's extrusion of the layer under the Z gap (the support stands on the part)."""
+    if not drawn:
+        return np.zeros((0, 2, 2))
+    out = list(drawn[-1])
+    if n_gap >= 1 and len(drawn) > n_gap:
+        out.append(drawn[-1 - n_gap][1])
+    return np.concatenate(out)
 
 
 def _gap_fill(b: _Builder, s: SliceSettings, poly, shells, h: float) -> None:

@@ -476,3 +476,83 @@ def _clean(g, min_area: float):
     import shapely
 
     return shapely.MultiPolygon([p for p in polygons(g) if p.area >= min_area])
+
+
+#: a support line's stretch over air may turn by at most this much in all to count as a bridge
+#: (the verifier's rule for a bridge: straight, held at both ends)
+_BRIDGE_TURN_DEG = 10.0
+
+
+def held_lines(lines: list[tuple], below: np.ndarray, reach: float, max_span: float,
+               min_len: float) -> list[tuple]:
+    """Support ``lines`` ((polyline (k, 2), feature) in print order) cut to what the layer below
+    holds: ``below`` ((m, 2, 2) segments, the extrusion of the layers under it, support and part),
+    ``reach`` the farthest a bead may lie from one of them (w/2 + h·tan(threshold), less a margin).
+
+    The support regions are already kept within reach of the regions below them; this settles
+    what the regions cannot: the tip of a sheath that cuts a corner of the region below, a
+    line's end past the last line below. A stretch of a line over air between two held points
+    stays when it is a bridge (straight, at most ``max_span`` long: an interface line across
+    the body's lines); any other (a free end, a curve, a corner) is cut out, and the pieces
+    shorter than ``min_len`` are dropped."""
+    import shapely
+
+    if not lines:
+        return lines
+    if not len(below):
+        return []
+    step = 0.1
+    pts_all = np.vstack([xy for xy, _ in lines])
+    lo, hi = pts_all.min(axis=0) - reach - 1.0, pts_all.max(axis=0) + reach + 1.0
+    seg = below.reshape(-1, 2, 2)
+    keep = np.all((seg.max(axis=1) >= lo) & (seg.min(axis=1) <= hi), axis=1)
+    seg = seg[keep]
+    if not len(seg):
+        return []
+    tree = shapely.STRtree(shapely.linestrings(seg))
+    out: list[tuple] = []
+    for xy, feat in lines:
+        xy = np.asarray(xy, float)
+        d = np.hypot(*np.diff(xy, axis=0).T)
+        n = np.maximum(1, np.ceil(d / step - 1e-9)).astype(int)
+        # the polyline densified: each segment cut into n pieces
+        t = np.concatenate([np.arange(k) / k for k in n])
+        k_seg = np.repeat(np.arange(len(d)), n)
+        dense = np.vstack([xy[k_seg] + (xy[k_seg + 1] - xy[k_seg]) * t[:, None], xy[-1:]])
+        held = np.zeros(len(dense), bool)
+        hit = tree.query(shapely.points(dense), predicate="dwithin", distance=reach)[0]
+        held[np.unique(hit)] = True
+        if held.all():
+            out.append((xy, feat))
+            continue
+        if not held.any():
+            continue
+        closed = len(xy) > 2 and np.allclose(xy[0], xy[-1])
+        if closed:
+            # start at a held point, so that no stretch over air wraps round the seam
+            s0 = int(np.flatnonzero(held)[0])
+            dense = np.vstack([dense[s0:-1], dense[:s0 + 1]])
+            held = np.r_[held[s0:-1], held[:s0 + 1]]
+        ok = held.copy()
+        flag = np.r_[False, ~held, False].astype(np.int8)
+        for a, b in zip(np.flatnonzero(np.diff(flag) == 1), np.flatnonzero(np.diff(flag) == -1)):
+            # points a .. b-1 over air; a - 1 and b held, if there
+            if a == 0 or b == len(dense):
+                continue                      # a free end: cut
+            run = dense[a - 1:b + 1]
+            step_v = np.diff(run, axis=0)
+            span = float(np.hypot(*step_v.T).sum())
+            ang = np.unwrap(np.arctan2(step_v[:, 1], step_v[:, 0]))
+            turn = float(np.abs(np.diff(ang)).sum()) if len(ang) > 1 else 0.0
+            if span <= max_span and math.degrees(turn) <= _BRIDGE_TURN_DEG:
+                ok[a:b] = True                # a straight bridge, held at both ends
+        flag = np.r_[False, ok, False].astype(np.int8)
+        for a, b in zip(np.flatnonzero(np.diff(flag) == 1), np.flatnonzero(np.diff(flag) == -1)):
+            piece = dense[a:b]
+            if len(piece) < 2:
+                continue
+            g = shapely.simplify(shapely.LineString(piece), 1e-4)
+            piece = np.asarray(g.coords)[:, :2]
+            if float(np.hypot(*np.diff(piece, axis=0).T).sum()) >= min_len:
+                out.append((piece, feat))
+    return out
