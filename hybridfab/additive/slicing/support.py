@@ -33,6 +33,8 @@ from hybridfab.toolpath.features import Feature
 #: inclusive by a degree, so that a slope at the threshold itself (and the steps of its
 #: tessellation, a little past it on some layers) is supported as a whole
 _INCLUSIVE_DEG = 1.0
+#: the gap between support and the part's walls where the XY gap leaves no room for a column
+_NARROW_GAP_MM = 0.1
 
 
 def _empty():
@@ -95,10 +97,31 @@ def overhangs(regions, hs, s: SliceSettings, same) -> Overhangs:
                 sup.append(p)
             else:
                 out.bridges[i].append((p, angle))
+                # a hole of the layer inside the bridge (a hole closing in over a wider one
+                # below): the perimeters round it would curve over air, so the band they take
+                # round it gets support
+                sup.extend(_hole_bands(p, r, s))
         out.contact[i] = _union(sup)
         if not out.contact[i].is_empty:
             shapely.prepare(out.contact[i])
     return out
+
+
+def _hole_bands(piece, region, s: SliceSettings) -> list:
+    """The bands round the holes of ``region`` (the layer) that lie inside the bridge ``piece``,
+    as wide as the perimeters and one width more (where the fill's lines end), within the piece."""
+    import shapely
+
+    holes = []
+    for ring in piece.interiors:
+        hole = shapely.Polygon(ring)
+        if hole.area > 1e-6 and not region.contains(hole.representative_point()):
+            holes.append(hole)
+    if not holes:
+        return []
+    d = (max(s.perimeters, 1) + 1) * s.extrusion_width_mm
+    band = shapely.unary_union(holes).buffer(d, quad_segs=4).intersection(piece)
+    return [g for g in polygons(band) if g.area >= 0.05 * s.extrusion_width_mm ** 2]
 
 
 def _bridge_angle(piece, below, s: SliceSettings, d: float) -> float | None:
@@ -284,9 +307,18 @@ def support_areas(regions, contact, s: SliceSettings, origin=(0.0, 0.0)) -> list
             # support lines are clipped to the region: their centres keep the gap plus half a width
             # from the part at this layer and in the Z gap above it (the chords of a 2-segment
             # quarter circle, pushed out to circumscribe it)
-            near = _union(near).buffer((s.support_xy_gap_mm + w / 2) / math.cos(math.pi / 8), quad_segs=2)
-            if near.intersects(here):
-                here = here.difference(near)
+            near = _union(near)
+            wide = near.buffer((s.support_xy_gap_mm + w / 2) / math.cos(math.pi / 8), quad_segs=2)
+            if wide.intersects(here):
+                full = _solid(here.difference(wide), min_area)
+                # where no column fits under the XY gap (a pocket narrower than two gaps, a
+                # hole closing in above), the support is printed close to the part, its beads
+                # _NARROW_GAP_MM from the walls, rather than not at all
+                tight = here.difference(near.buffer((_NARROW_GAP_MM + w / 2) / math.cos(math.pi / 8),
+                                                    quad_segs=2))
+                alone = [p for p in polygons(_solid(tight, min_area))
+                         if full.is_empty or not p.intersects(full)]
+                here = _union([full] + alone)
         sup[j] = _solid(shapely.simplify(here, 0.1 * w), min_area)
     reach = w / 2 + s.layer_height_mm * tan     # how far a bead may stick out past the lines below
     if s.support == "buildplate":
