@@ -278,6 +278,10 @@ def support_areas(regions, contact, s: SliceSettings, origin=(0.0, 0.0)) -> list
         d = _union([p for p in polygons(d) if p.area >= 0.1 * w * w])   # not the buffer's chords
         if not d.is_empty:
             dense[j].append(_gridded(d, trim, pitch, origin).intersection(g))
+    # the overhangs themselves, per support top layer: under them the support may come as
+    # close to the walls as a narrow gap (below)
+    served = [_union([c for c in contact[j + 1 + n_gap:j + 2 + n_gap]]) if j + 1 + n_gap < n else _empty()
+              for j in range(n)]
     tops = [_union(t) for t in tops]
     dense = [_union(t) for t in dense]
     sup = [_empty() for _ in range(n)]
@@ -318,7 +322,11 @@ def support_areas(regions, contact, s: SliceSettings, origin=(0.0, 0.0)) -> list
                                                     quad_segs=2))
                 alone = [p for p in polygons(_solid(tight, min_area))
                          if full.is_empty or not p.intersects(full)]
-                here = _union([full] + alone)
+                if not served[j].is_empty and served[j].intersects(tight):
+                    # and under an overhang the gap would leave unsupported (a ledge narrower
+                    # than the gap along a wall): the support reaches under it
+                    alone.append(tight.intersection(served[j].buffer(w / 2, quad_segs=2)))
+                here = _solid(_union([full] + alone), min_area)
         sup[j] = _solid(shapely.simplify(here, 0.1 * w), min_area)
     reach = w / 2 + s.layer_height_mm * tan     # how far a bead may stick out past the lines below
     if s.support == "buildplate":
