@@ -19,19 +19,17 @@ from hybridfab.toolpath import Plate
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 JOBS = {"five_parts": EXAMPLES / "plan" / "five_parts.toml", "hybrid": EXAMPLES / "hybrid" / "job.toml"}
 
-#: the extrusion over air each part may keep, in all and per feature, and what it is (each
-#: measured, then a little room; before bridges were judged for every feature and the slicer
-#: anchored its line ends and held its support, the check found 59 / 89 / 212 mm on the pawn, B2
-#: and moai)
+#: the extrusion over air each part may keep, in all and per feature (measured; before bridges
+#: were judged for every feature and the slicer anchored its line ends, held its support lines
+#: on the layer below and brought support close to the walls where the XY gap left none, the
+#: check found 59 / 89 / 212 mm on the pawn, B2 and moai)
 RESIDUE = {
-    # the tips of support columns trimmed round the pawn's narrowing neck
-    ("five_parts", "pawn"): (2.0, {"Support material": 2.0}),
-    # a 0.68 mm step of the web at z = 3 (70 deg from vertical) along 12 mm, too narrow for a
-    # support column beside the web under the XY gap: the external perimeter over it
-    ("five_parts", "B2"): (25.0, {"Overhang perimeter": 24.5, "Solid infill": 0.5}),
-    # small holes in the head's base closing in over the layer below (no room for support in
-    # them), bridge lines' ends there, and support column tips
-    ("five_parts", "moai"): (13.0, {"Overhang perimeter": 9.0, "Bridge infill": 2.0, "Support material": 2.5}),
+    # the support lines round the narrowing neck end on the layer below
+    ("five_parts", "pawn"): (0.0, {}),
+    # the 0.68 mm step of the web at z = 3 (70 deg from vertical) has support 0.1 mm from the web
+    ("five_parts", "B2"): (0.0, {}),
+    # the small holes in the head's base closing in over wider ones below have support round them
+    ("five_parts", "moai"): (0.0, {}),
     # nothing: the solid bands on their slopes end on the lines below
     ("hybrid", "dome"): (0.0, {}),
     ("hybrid", "tag"): (0.0, {}),

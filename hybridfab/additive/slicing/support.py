@@ -107,6 +107,17 @@ def overhangs(regions, hs, s: SliceSettings, same) -> Overhangs:
     return out
 
 
+def _narrow(g, d: float):
+    """The parts of ``g`` narrower than ``2 d`` (what an opening by ``d`` removes)."""
+    if g.is_empty:
+        return g
+    core = g.buffer(-d, quad_segs=2)
+    if core.is_empty:
+        return g
+    rest = g.difference(core.buffer(d, quad_segs=2))
+    return _union([p for p in polygons(rest) if p.area > 1e-4])
+
+
 def _hole_bands(piece, region, s: SliceSettings) -> list:
     """The bands round the holes of ``region`` (the layer) that lie inside the bridge ``piece``,
     as wide as the perimeters and one width more (where the fill's lines end), within the piece."""
@@ -278,9 +289,10 @@ def support_areas(regions, contact, s: SliceSettings, origin=(0.0, 0.0)) -> list
         d = _union([p for p in polygons(d) if p.area >= 0.1 * w * w])   # not the buffer's chords
         if not d.is_empty:
             dense[j].append(_gridded(d, trim, pitch, origin).intersection(g))
-    # the overhangs themselves, per support top layer: under them the support may come as
-    # close to the walls as a narrow gap (below)
-    served = [_union([c for c in contact[j + 1 + n_gap:j + 2 + n_gap]]) if j + 1 + n_gap < n else _empty()
+    # per support top layer, the overhangs it holds that are narrower than twice the XY gap and
+    # a width (a ledge along a wall, a narrow web): under them the support may come as close to
+    # the walls as a narrow gap (below), or the gap would leave them on nothing
+    served = [_narrow(contact[j + 1 + n_gap], s.support_xy_gap_mm + w) if j + 1 + n_gap < n else _empty()
               for j in range(n)]
     tops = [_union(t) for t in tops]
     dense = [_union(t) for t in dense]
@@ -323,8 +335,8 @@ def support_areas(regions, contact, s: SliceSettings, origin=(0.0, 0.0)) -> list
                 alone = [p for p in polygons(_solid(tight, min_area))
                          if full.is_empty or not p.intersects(full)]
                 if not served[j].is_empty and served[j].intersects(tight):
-                    # and under an overhang the gap would leave unsupported (a ledge narrower
-                    # than the gap along a wall): the support reaches under it
+                    # and under a narrow overhang (a ledge along a wall, which the gap would
+                    # leave on nothing): the support reaches under it
                     alone.append(tight.intersection(served[j].buffer(w / 2, quad_segs=2)))
                 here = _solid(_union([full] + alone), min_area)
         sup[j] = _solid(shapely.simplify(here, 0.1 * w), min_area)
