@@ -7,13 +7,17 @@ between the two outlines), so that the contact areas of a slope just past the th
 from layer to layer into one surface. Each overhang piece is either a
 *bridge* -- fill lines in some direction start and end over the layer below (anchored on both
 sides) and the longest is at most ``bridge_max_span_mm`` -- printed straight across without
-support, or a *contact* area that gets support.
+support, or a *contact* area that gets support. A hole of the layer inside a bridge (a hole
+closing in over a wider one below) gets support round it: its perimeters would curve over air.
 
 Support: the contact areas of layer i are carried down from layer i − 1 − n_gap (n_gap layers
 of Z gap, n_gap = round(z_gap / h)) towards the bed; a column stops where it meets the part
 ("auto", standing on the part n_gap layers above it) or is removed altogether ("buildplate":
 only what stands on the bed is kept). Each support layer keeps ``support_xy_gap_mm`` away from
-the part's section. The top ``support_interface_layers`` layers of every support column (where
+the part's section, except where that leaves no room for a column (a pocket narrower than two
+gaps) or under an overhang narrower than two gaps and a width (a ledge along a wall, which the
+gap would leave on nothing): there the support comes within ``_NARROW_GAP_MM`` of the walls. The
+lines of each layer are then cut to what the layer below printed (:func:`held_lines`). The top ``support_interface_layers`` layers of every support column (where
 the support ends within that many layers above) are printed dense (the interface), the rest as sparse parallel lines ``support_spacing_mm`` apart in one
 direction, stacked from layer to layer into thin walls that break away easily.
 """
