@@ -247,9 +247,17 @@ def test_xy_gap_holds_for_any_mushroom(stem, cap, dx, dy, gap):
     assert sup
     body = shapely.box(C[0] - stem / 2, C[1] - stem / 2, C[0] + stem / 2, C[1] + stem / 2)
     top = shapely.box(C[0] + dx - cap / 2, C[1] + dy - cap / 2, C[0] + dx + cap / 2, C[1] + dy + cap / 2)
+    w = s.extrusion_width_mm
+    # the cap's overhang where narrower than twice the gap and a width (a ledge the gap would
+    # leave on nothing): support may come closer to the stem under it
+    over = top.difference(body)
+    narrow = over.difference(over.buffer(-(gap + w), quad_segs=2).buffer(gap + w, quad_segs=2))
     for lay, p in sup:
         pts = shapely.points(p.xyz[:, :2])
-        assert shapely.distance(body, pts).min() >= gap + s.extrusion_width_mm / 2 - 1e-3
+        d = shapely.distance(body, pts)
+        assert d.min() >= w / 2 - 1e-3                        # never on the stem
+        close = d < gap + w / 2 - 1e-3
+        assert (shapely.distance(narrow, pts[close]) <= w / 2 + s.layer_height_mm + 1e-3).all()
         if lay.index > 0:
             cover = grid_cover(top, s.support_spacing_mm, centre(mesh)).buffer(s.extrusion_width_mm / 2 + 1e-3, join_style="mitre")
             assert shapely.contains(cover, pts).all()
