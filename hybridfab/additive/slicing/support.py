@@ -7,13 +7,17 @@ between the two outlines), so that the contact areas of a slope just past the th
 from layer to layer into one surface. Each overhang piece is either a
 *bridge* -- fill lines in some direction start and end over the layer below (anchored on both
 sides) and the longest is at most ``bridge_max_span_mm`` -- printed straight across without
-support, or a *contact* area that gets support.
+support, or a *contact* area that gets support. A hole of the layer inside a bridge (a hole
+closing in over a wider one below) gets support round it: its perimeters would curve over air.
 
 Support: the contact areas of layer i are carried down from layer i − 1 − n_gap (n_gap layers
 of Z gap, n_gap = round(z_gap / h)) towards the bed; a column stops where it meets the part
 ("auto", standing on the part n_gap layers above it) or is removed altogether ("buildplate":
 only what stands on the bed is kept). Each support layer keeps ``support_xy_gap_mm`` away from
-the part's section. The top ``support_interface_layers`` layers of every support column (where
+the part's section, except where that leaves no room for a column (a pocket narrower than two
+gaps) or under an overhang narrower than two gaps and a width (a ledge along a wall, which the
+gap would leave on nothing): there the support comes within ``_NARROW_GAP_MM`` of the walls. The
+lines of each layer are then cut to what the layer below printed (:func:`held_lines`). The top ``support_interface_layers`` layers of every support column (where
 the support ends within that many layers above) are printed dense (the interface), the rest as sparse parallel lines ``support_spacing_mm`` apart in one
 direction, stacked from layer to layer into thin walls that break away easily.
 """
@@ -33,6 +37,8 @@ from hybridfab.toolpath.features import Feature
 #: inclusive by a degree, so that a slope at the threshold itself (and the steps of its
 #: tessellation, a little past it on some layers) is supported as a whole
 _INCLUSIVE_DEG = 1.0
+#: the gap between support and the part's walls where the XY gap leaves no room for a column
+_NARROW_GAP_MM = 0.1
 
 
 def _empty():
@@ -95,10 +101,42 @@ def overhangs(regions, hs, s: SliceSettings, same) -> Overhangs:
                 sup.append(p)
             else:
                 out.bridges[i].append((p, angle))
+                # a hole of the layer inside the bridge (a hole closing in over a wider one
+                # below): the perimeters round it would curve over air, so the band they take
+                # round it gets support
+                sup.extend(_hole_bands(p, r, s))
         out.contact[i] = _union(sup)
         if not out.contact[i].is_empty:
             shapely.prepare(out.contact[i])
     return out
+
+
+def _narrow(g, d: float):
+    """The parts of ``g`` narrower than ``2 d`` (what an opening by ``d`` removes)."""
+    if g.is_empty:
+        return g
+    core = g.buffer(-d, quad_segs=2)
+    if core.is_empty:
+        return g
+    rest = g.difference(core.buffer(d, quad_segs=2))
+    return _union([p for p in polygons(rest) if p.area > 1e-4])
+
+
+def _hole_bands(piece, region, s: SliceSettings) -> list:
+    """The bands round the holes of ``region`` (the layer) that lie inside the bridge ``piece``,
+    as wide as the perimeters and one width more (where the fill's lines end), within the piece."""
+    import shapely
+
+    holes = []
+    for ring in piece.interiors:
+        hole = shapely.Polygon(ring)
+        if hole.area > 1e-6 and not region.contains(hole.representative_point()):
+            holes.append(hole)
+    if not holes:
+        return []
+    d = (max(s.perimeters, 1) + 1) * s.extrusion_width_mm
+    band = shapely.unary_union(holes).buffer(d, quad_segs=4).intersection(piece)
+    return [g for g in polygons(band) if g.area >= 0.05 * s.extrusion_width_mm ** 2]
 
 
 def _bridge_angle(piece, below, s: SliceSettings, d: float) -> float | None:
@@ -255,6 +293,11 @@ def support_areas(regions, contact, s: SliceSettings, origin=(0.0, 0.0)) -> list
         d = _union([p for p in polygons(d) if p.area >= 0.1 * w * w])   # not the buffer's chords
         if not d.is_empty:
             dense[j].append(_gridded(d, trim, pitch, origin).intersection(g))
+    # per support top layer, the overhangs it holds that are narrower than twice the XY gap and
+    # a width (a ledge along a wall, a narrow web): under them the support may come as close to
+    # the walls as a narrow gap (below), or the gap would leave them on nothing
+    served = [_narrow(contact[j + 1 + n_gap], s.support_xy_gap_mm + w) if j + 1 + n_gap < n else _empty()
+              for j in range(n)]
     tops = [_union(t) for t in tops]
     dense = [_union(t) for t in dense]
     sup = [_empty() for _ in range(n)]
@@ -284,9 +327,22 @@ def support_areas(regions, contact, s: SliceSettings, origin=(0.0, 0.0)) -> list
             # support lines are clipped to the region: their centres keep the gap plus half a width
             # from the part at this layer and in the Z gap above it (the chords of a 2-segment
             # quarter circle, pushed out to circumscribe it)
-            near = _union(near).buffer((s.support_xy_gap_mm + w / 2) / math.cos(math.pi / 8), quad_segs=2)
-            if near.intersects(here):
-                here = here.difference(near)
+            near = _union(near)
+            wide = near.buffer((s.support_xy_gap_mm + w / 2) / math.cos(math.pi / 8), quad_segs=2)
+            if wide.intersects(here):
+                full = _solid(here.difference(wide), min_area)
+                # where no column fits under the XY gap (a pocket narrower than two gaps, a
+                # hole closing in above), the support is printed close to the part, its beads
+                # _NARROW_GAP_MM from the walls, rather than not at all
+                tight = here.difference(near.buffer((_NARROW_GAP_MM + w / 2) / math.cos(math.pi / 8),
+                                                    quad_segs=2))
+                alone = [p for p in polygons(_solid(tight, min_area))
+                         if full.is_empty or not p.intersects(full)]
+                if not served[j].is_empty and served[j].intersects(tight):
+                    # and under a narrow overhang (a ledge along a wall, which the gap would
+                    # leave on nothing): the support reaches under it
+                    alone.append(tight.intersection(served[j].buffer(w / 2, quad_segs=2)))
+                here = _solid(_union([full] + alone), min_area)
         sup[j] = _solid(shapely.simplify(here, 0.1 * w), min_area)
     reach = w / 2 + s.layer_height_mm * tan     # how far a bead may stick out past the lines below
     if s.support == "buildplate":
@@ -476,3 +532,83 @@ def _clean(g, min_area: float):
     import shapely
 
     return shapely.MultiPolygon([p for p in polygons(g) if p.area >= min_area])
+
+
+#: a support line's stretch over air may turn by at most this much in all to count as a bridge
+#: (the verifier's rule for a bridge: straight, held at both ends)
+_BRIDGE_TURN_DEG = 10.0
+
+
+def held_lines(lines: list[tuple], below: np.ndarray, reach: float, max_span: float,
+               min_len: float) -> list[tuple]:
+    """Support ``lines`` ((polyline (k, 2), feature) in print order) cut to what the layer below
+    holds: ``below`` ((m, 2, 2) segments, the extrusion of the layers under it, support and part),
+    ``reach`` the farthest a bead may lie from one of them (w/2 + h·tan(threshold), less a margin).
+
+    The support regions are already kept within reach of the regions below them; this settles
+    what the regions cannot: the tip of a sheath that cuts a corner of the region below, a
+    line's end past the last line below. A stretch of a line over air between two held points
+    stays when it is a bridge (straight, at most ``max_span`` long: an interface line across
+    the body's lines); any other (a free end, a curve, a corner) is cut out, and the pieces
+    shorter than ``min_len`` are dropped."""
+    import shapely
+
+    if not lines:
+        return lines
+    if not len(below):
+        return []
+    step = 0.1
+    pts_all = np.vstack([xy for xy, _ in lines])
+    lo, hi = pts_all.min(axis=0) - reach - 1.0, pts_all.max(axis=0) + reach + 1.0
+    seg = below.reshape(-1, 2, 2)
+    keep = np.all((seg.max(axis=1) >= lo) & (seg.min(axis=1) <= hi), axis=1)
+    seg = seg[keep]
+    if not len(seg):
+        return []
+    tree = shapely.STRtree(shapely.linestrings(seg))
+    out: list[tuple] = []
+    for xy, feat in lines:
+        xy = np.asarray(xy, float)
+        d = np.hypot(*np.diff(xy, axis=0).T)
+        n = np.maximum(1, np.ceil(d / step - 1e-9)).astype(int)
+        # the polyline densified: each segment cut into n pieces
+        t = np.concatenate([np.arange(k) / k for k in n])
+        k_seg = np.repeat(np.arange(len(d)), n)
+        dense = np.vstack([xy[k_seg] + (xy[k_seg + 1] - xy[k_seg]) * t[:, None], xy[-1:]])
+        held = np.zeros(len(dense), bool)
+        hit = tree.query(shapely.points(dense), predicate="dwithin", distance=reach)[0]
+        held[np.unique(hit)] = True
+        if held.all():
+            out.append((xy, feat))
+            continue
+        if not held.any():
+            continue
+        closed = len(xy) > 2 and np.allclose(xy[0], xy[-1])
+        if closed:
+            # start at a held point, so that no stretch over air wraps round the seam
+            s0 = int(np.flatnonzero(held)[0])
+            dense = np.vstack([dense[s0:-1], dense[:s0 + 1]])
+            held = np.r_[held[s0:-1], held[:s0 + 1]]
+        ok = held.copy()
+        flag = np.r_[False, ~held, False].astype(np.int8)
+        for a, b in zip(np.flatnonzero(np.diff(flag) == 1), np.flatnonzero(np.diff(flag) == -1)):
+            # points a .. b-1 over air; a - 1 and b held, if there
+            if a == 0 or b == len(dense):
+                continue                      # a free end: cut
+            run = dense[a - 1:b + 1]
+            step_v = np.diff(run, axis=0)
+            span = float(np.hypot(*step_v.T).sum())
+            ang = np.unwrap(np.arctan2(step_v[:, 1], step_v[:, 0]))
+            turn = float(np.abs(np.diff(ang)).sum()) if len(ang) > 1 else 0.0
+            if span <= max_span and math.degrees(turn) <= _BRIDGE_TURN_DEG:
+                ok[a:b] = True                # a straight bridge, held at both ends
+        flag = np.r_[False, ok, False].astype(np.int8)
+        for a, b in zip(np.flatnonzero(np.diff(flag) == 1), np.flatnonzero(np.diff(flag) == -1)):
+            piece = dense[a:b]
+            if len(piece) < 2:
+                continue
+            g = shapely.simplify(shapely.LineString(piece), 1e-4)
+            piece = np.asarray(g.coords)[:, :2]
+            if float(np.hypot(*np.diff(piece, axis=0).T).sum()) >= min_len:
+                out.append((piece, feat))
+    return out
