@@ -255,6 +255,18 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray
     return np.hypot(*(a + d * t[:, None] - p).T)
 
 
+def _below(levels: np.ndarray, zj: float, hq: np.ndarray, typical: float, gap: float):
+    """The printed heights ``levels[k0:k1]`` that are "the layer below" (module doc) of the
+    extrusion at height ``zj`` whose bead heights are ``hq``; None when it rests on the bed."""
+    hj = float(hq.min())
+    if zj - hj <= BED_FRACTION * hj:
+        return None
+    lo = zj - max(float(hq.max()), typical) - gap - BED_FRACTION * hj
+    hi = zj - 0.5 * hj
+    k0, k1 = (int(k) for k in np.searchsorted(levels, [lo, hi], side="left"))
+    return k0, k1
+
+
 def _supported(Q, Q_row, a, b, z, h, limit, typical, gap) -> np.ndarray:
     """Whether each point ``Q`` (of row ``Q_row``) has extrusion of the layer below within
     ``limit[row]`` (exact distance to the moves).
@@ -294,13 +306,10 @@ def _supported(Q, Q_row, a, b, z, h, limit, typical, gap) -> np.ndarray:
         qq = q_order[q_bounds[j]:q_bounds[j + 1]]
         if not len(qq):
             continue
-        hq = h[Q_row[qq]]
-        hj = float(hq.min())
-        if zj - hj <= BED_FRACTION * hj:
+        window = _below(levels, zj, h[Q_row[qq]], typical, gap)
+        if window is None:
             continue                                              # on the bed
-        lo = zj - max(float(hq.max()), typical) - gap - BED_FRACTION * hj
-        hi = zj - 0.5 * hj
-        k0, k1 = (int(k) for k in np.searchsorted(levels, [lo, hi], side="left"))
+        k0, k1 = window
         for k in [k for k in cache if k < k0]:
             del cache[k]                                          # no later window reaches down there
         if k1 <= k0:
@@ -383,13 +392,10 @@ def _supported_fast(a, b, z, h, limit, typical, gap, d, n_p, p_off, band) -> np.
 
     for j, zj in enumerate(levels):
         rr = r_order[r_bounds[j]:r_bounds[j + 1]]
-        hq = h[rr]
-        hj = float(hq.min())
-        if zj - hj <= BED_FRACTION * hj:
+        window = _below(levels, zj, h[rr], typical, gap)
+        if window is None:
             continue                                              # on the bed
-        lo = zj - max(float(hq.max()), typical) - gap - BED_FRACTION * hj
-        hi = zj - 0.5 * hj
-        k0, k1 = (int(k) for k in np.searchsorted(levels, [lo, hi], side="left"))
+        k0, k1 = window
         for k in [k for k in cache if k < k0]:
             del cache[k]                                          # no later window reaches down there
             trees.pop(k, None)
