@@ -453,13 +453,17 @@ _PENDING: list = []   # what forked slicing workers read (inherited memory, not 
 
 
 def _slice_pending(i: int) -> PartToolpath:
+    import multiprocessing
+
     mesh, slicing, machine, name = _PENDING[i]
     if slicing.engine == "prusaslicer":
         from hybridfab.additive.prusaslicer import slice_part
 
         return slice_part(mesh, slicing, machine, name)   # PrusaSlicer orders its own islands
-    from hybridfab.additive.slicing import slice_mesh
+    from hybridfab.additive.slicing import slice_mesh, slicer
 
+    if multiprocessing.parent_process() is not None:
+        slicer.PARALLEL_LAYERS = False      # a worker of a pool of parts: the other CPUs are busy
     return order_islands(slice_mesh(mesh, slicing, machine, name=name, cooling=False))
 
 

@@ -175,142 +175,244 @@ def slice_mesh(mesh, settings: SliceSettings, machine: Machine, *, name: str = "
         supports[0] = (_union([supports[0][0], floor]), supports[0][1].difference(floor))
     supports = _held_supports(supports, regions, hs, s)
     supports_any = any(not (bd.is_empty and fc.is_empty) for bd, fc in supports)
-    part = PartToolpath(name=name, layers=[], warnings=list(warnings))
-    thin = 0
     angle0 = math.radians(s.infill_angle_deg)
-    pos = None
-    # the previous layer's sparse infill: region, (k, 2, 2) lines, cache of its inside (_deep);
-    # an internal bridge needs sparse infill under it through the bridge thread's height
-    # (PrusaSlicer intersects the sparse infill of every layer down to print z minus the bridge
-    # height): (top z, sparse region) of the layers printed so far, latest last
-    sparse_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
-    # the previous layer's fill (inside its perimeters) and every fill line it printed (solid,
-    # bridge, sparse): what a solid line's end may rest on
-    fill_below = (shapely.Polygon(), np.zeros((0, 2, 2)), {})
-    sparse_z: list = []
     # where each island's solid fill starts, inside its outline (see fill_solid below)
     solid_inset = sp / 2 if s.perimeters == 0 else w / 2 + (s.perimeters - 1) * sp + sp - 0.25 * w
     margins: dict = {}
-    # the extrusion of the layers printed so far, latest last: ((k, 2, 2) segments of the support,
-    # of the part); what a support line rests on (:func:`_support`)
-    drawn_below: list = []
     n_gap = int(math.floor(s.support_z_gap_mm / s.layer_height_mm + 0.5))
-    for i in range(n):
-        z, h = float(tops[i]), float(hs[i])
-        first = i == 0
-        region = regions[i]
-        below = (_window_intersection(regions, same, i - s.bottom_layers, i, cache)
-                 if i >= s.bottom_layers and s.bottom_layers > 0 else None if s.bottom_layers else False)
-        above = (_window_intersection(regions, same, i + 1, i + 1 + s.top_layers, cache)
-                 if i + s.top_layers < n and s.top_layers > 0 else None if s.top_layers else False)
-        under = regions[i - 1] if i > 0 else None
-        # PrusaSlicer's overhang perimeters: the perimeter runs farther than half a nozzle
-        # outside the layer below are round threads at bridge flow and speed
-        lower = None
-        if under is not None and not under.is_empty and not same[i - 1]:   # a prism has none
-            lower = under.buffer(machine.extrusion.nozzle_diameter_mm / 2, quad_segs=4)
-            shapely.prepare(lower)
-        over = regions[i + 1] if i + 1 < n else None
-        angle = angle0 if i % 2 == 0 else -angle0
-        islands: list[Island] = []
-        if first and s.skirt_loops > 0 and not region.is_empty:
-            b = _Builder(s, machine, z, h, first, pos)
-            hull = region.convex_hull
-            for k in range(s.skirt_loops):
-                ring = hull.buffer(s.skirt_distance_mm + w / 2 + k * sp, join_style="round")
-                for lp in loops(ring)[:1]:
-                    b.add(seam_start(lp, s.seam, b.pos), Feature.SKIRT)
-            islands.append(Island(b.paths))
-            pos = b.pos
-        body, iface = supports[i]
-        if not (body.is_empty and iface.is_empty):
-            b = _Builder(s, machine, z, h, first, pos)
-            _support(b, s, body, iface, first, grid_origin,
-                     None if first else _below_segments(drawn_below, n_gap), h)
-            if b.paths:
-                islands.append(Island(b.paths, outline=_union([body, iface])))
+
+    def run(i0: int, i1: int, state, report: bool, keep: tuple = (0, 0)):
+        """Layers i0 .. i1 - 1 from ``state``, as layer i0 - 1 left it (:func:`_fresh_state`
+        before the first layer): the layers, each one's count of thin islands, and the state each
+        one leaves (only of the layers ``keep[0] .. keep[1] - 1``: None for the others). The state:
+
+        - pos: the nozzle's position;
+        - sparse_below: the layer below's sparse infill: region, (k, 2, 2) lines, cache of its
+          inside (_deep);
+        - fill_below: the layer below's fill (inside its perimeters) and every fill line it
+          printed (solid, bridge, sparse): what a solid line's end may rest on;
+        - sparse_z: (top z, sparse region) of the layers printed so far, latest last (an
+          internal bridge needs sparse infill under it through the bridge thread's height:
+          PrusaSlicer intersects the sparse infill of every layer down to print z minus the
+          bridge height);
+        - drawn_below: the extrusion of the layers printed so far, latest last ((k, 2, 2)
+          segments of the support, of the part): what a support line rests on (:func:`_support`).
+        """
+        pos, sparse_below, fill_below, sparse_z, drawn_below = state
+        layers, thins, states = [], [], []
+        for i in range(i0, i1):
+            thin = 0
+            z, h = float(tops[i]), float(hs[i])
+            first = i == 0
+            region = regions[i]
+            below = (_window_intersection(regions, same, i - s.bottom_layers, i, cache)
+                     if i >= s.bottom_layers and s.bottom_layers > 0 else None if s.bottom_layers else False)
+            above = (_window_intersection(regions, same, i + 1, i + 1 + s.top_layers, cache)
+                     if i + s.top_layers < n and s.top_layers > 0 else None if s.top_layers else False)
+            under = regions[i - 1] if i > 0 else None
+            # PrusaSlicer's overhang perimeters: the perimeter runs farther than half a nozzle
+            # outside the layer below are round threads at bridge flow and speed
+            lower = None
+            if under is not None and not under.is_empty and not same[i - 1]:   # a prism has none
+                lower = under.buffer(machine.extrusion.nozzle_diameter_mm / 2, quad_segs=4)
+                shapely.prepare(lower)
+            over = regions[i + 1] if i + 1 < n else None
+            angle = angle0 if i % 2 == 0 else -angle0
+            islands: list[Island] = []
+            if first and s.skirt_loops > 0 and not region.is_empty:
+                b = _Builder(s, machine, z, h, first, pos)
+                hull = region.convex_hull
+                for k in range(s.skirt_loops):
+                    ring = hull.buffer(s.skirt_distance_mm + w / 2 + k * sp, join_style="round")
+                    for lp in loops(ring)[:1]:
+                        b.add(seam_start(lp, s.seam, b.pos), Feature.SKIRT)
+                islands.append(Island(b.paths))
                 pos = b.pos
-        grown = _grown_shells(regions, same, i, solid_inset, s, margins)
-        bridgeable = _bridgeable(sparse_z, z - w - 1e-6, w) if not first else shapely.Polygon()
-        # islands in nearest-neighbour order from the nozzle
-        sparse_here: list = []
-        fill_here: list = []                 # (fill region, (k, 2, 2) fill lines) per island
-        polys = polygons(region)
-        order = []
-        while polys:
-            if pos is None:
-                k = 0
-            else:
-                k = int(np.argmin([p.exterior.distance(shapely.Point(pos[:2])) for p in polys]))
-            order.append(polys.pop(k))
-        for poly in order:
-            b = _Builder(s, machine, z, h, first, pos)
-            if first and s.brim_width_mm > 0:
-                for k in reversed(range(max(1, int(round(s.brim_width_mm / sp))))):
-                    ring = poly.buffer(w / 2 + k * sp, join_style="round")
-                    for lp in loops(polygons(ring)[0])[:1]:
-                        b.add(seam_start(lp, s.seam, b.pos), Feature.BRIM)
-            shells = []
-            inner = poly
-            for k in range(s.perimeters):
-                g = inset(poly, w / 2 + k * sp)
-                if g.is_empty or g.area < s.min_feature_area_mm2:
-                    if k < 2:
-                        thin += 1
-                    break
-                shells.append((k, g))
-                inner = g
-            seq = shells if s.perimeter_order == "outside_in" else shells[::-1]
-            for k, g in seq:
-                feat = Feature.EXTERNAL_PERIMETER if k == 0 else Feature.PERIMETER
-                for pg in polygons(g):
-                    for lp in loops(pg):
-                        _perimeter(b, s, seam_start(lp, s.seam, b.pos), feat, lower)
-            if s.perimeters == 0:
-                fill_solid, fill_sparse = inset(poly, sp / 2), inset(poly, sp / 2)
-            elif len(shells) == s.perimeters:
-                # infill reaches a quarter width into the inner perimeter (PrusaSlicer's
-                # infill_overlap of 25 %), so that it bonds to it and leaves no gap along the
-                # perimeter (a gap there is a hole in the top surface a groove is cut into);
-                # sparse lines the same unless the sparse fill is itself solid
-                overlap = 0.25 * w
-                fill_solid = inset(inner, sp - overlap)
-                fill_sparse = inset(inner, sp / 2 - (overlap if s.infill_density < 0.999 else 0.0))
-            else:
-                fill_solid = fill_sparse = shapely.Polygon()
-            if s.perimeters > 0:
-                _gap_fill(b, s, poly, shells, h)
-            bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
-            emitted: list = []
-            sparse_here.append(_fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle,
-                                     first, i, bridges, sparse_below, bridgeable, grown, fill_below, emitted))
-            fill_here.append((fill_sparse, emitted))
-            if b.paths:
-                islands.append(Island(b.paths, outline=poly))
-                pos = b.pos
-        sparse_here = [f for f in sparse_here if f is not None]
-        sparse_below = (_union([f[0] for f in sparse_here]),
-                        np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)), {})
-        shapely.prepare(sparse_below[0])
-        drawn = [np.asarray(x).reshape(-1, 2, 2) for _, e in fill_here for x in e]
-        fill_below = (_union([f for f, _ in fill_here]),
-                      np.concatenate(drawn) if drawn else np.zeros((0, 2, 2)), {})
-        sparse_z = [(zz, r) for zz, r in sparse_z if zz >= z - 2 * w] + [(z, sparse_below[0])]
-        layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
-        if supports_any:
-            drawn_below = (drawn_below + [_segments(islands)])[-(n_gap + 1):]
-        if cooling:
-            layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
-                                         else machine.cooling.min_layer_time_s,
-                                         s.min_print_speed_mm_s if s.min_print_speed_mm_s is not None
-                                         else machine.cooling.min_print_speed_mm_s)
-        part.layers.append(layer)
-        if progress:
-            progress(1)
+            body, iface = supports[i]
+            if not (body.is_empty and iface.is_empty):
+                b = _Builder(s, machine, z, h, first, pos)
+                _support(b, s, body, iface, first, grid_origin,
+                         None if first else _below_segments(drawn_below, n_gap), h)
+                if b.paths:
+                    islands.append(Island(b.paths, outline=_union([body, iface])))
+                    pos = b.pos
+            grown = _grown_shells(regions, same, i, solid_inset, s, margins)
+            bridgeable = _bridgeable(sparse_z, z - w - 1e-6, w) if not first else shapely.Polygon()
+            # islands in nearest-neighbour order from the nozzle
+            sparse_here: list = []
+            fill_here: list = []                 # (fill region, (k, 2, 2) fill lines) per island
+            polys = polygons(region)
+            order = []
+            while polys:
+                if pos is None:
+                    k = 0
+                else:
+                    k = int(np.argmin([p.exterior.distance(shapely.Point(pos[:2])) for p in polys]))
+                order.append(polys.pop(k))
+            for poly in order:
+                b = _Builder(s, machine, z, h, first, pos)
+                if first and s.brim_width_mm > 0:
+                    for k in reversed(range(max(1, int(round(s.brim_width_mm / sp))))):
+                        ring = poly.buffer(w / 2 + k * sp, join_style="round")
+                        for lp in loops(polygons(ring)[0])[:1]:
+                            b.add(seam_start(lp, s.seam, b.pos), Feature.BRIM)
+                shells = []
+                inner = poly
+                for k in range(s.perimeters):
+                    g = inset(poly, w / 2 + k * sp)
+                    if g.is_empty or g.area < s.min_feature_area_mm2:
+                        if k < 2:
+                            thin += 1
+                        break
+                    shells.append((k, g))
+                    inner = g
+                seq = shells if s.perimeter_order == "outside_in" else shells[::-1]
+                for k, g in seq:
+                    feat = Feature.EXTERNAL_PERIMETER if k == 0 else Feature.PERIMETER
+                    for pg in polygons(g):
+                        for lp in loops(pg):
+                            _perimeter(b, s, seam_start(lp, s.seam, b.pos), feat, lower)
+                if s.perimeters == 0:
+                    fill_solid, fill_sparse = inset(poly, sp / 2), inset(poly, sp / 2)
+                elif len(shells) == s.perimeters:
+                    # infill reaches a quarter width into the inner perimeter (PrusaSlicer's
+                    # infill_overlap of 25 %), so that it bonds to it and leaves no gap along the
+                    # perimeter (a gap there is a hole in the top surface a groove is cut into);
+                    # sparse lines the same unless the sparse fill is itself solid
+                    overlap = 0.25 * w
+                    fill_solid = inset(inner, sp - overlap)
+                    fill_sparse = inset(inner, sp / 2 - (overlap if s.infill_density < 0.999 else 0.0))
+                else:
+                    fill_solid = fill_sparse = shapely.Polygon()
+                if s.perimeters > 0:
+                    _gap_fill(b, s, poly, shells, h)
+                bridges = [(g, a) for g, a in oh.bridges[i] if g.intersects(poly)]
+                emitted: list = []
+                sparse_here.append(_fill(b, s, poly, fill_solid, fill_sparse, below, above, under, over, angle,
+                                         first, i, bridges, sparse_below, bridgeable, grown, fill_below, emitted))
+                fill_here.append((fill_sparse, emitted))
+                if b.paths:
+                    islands.append(Island(b.paths, outline=poly))
+                    pos = b.pos
+            sparse_here = [f for f in sparse_here if f is not None]
+            sparse_below = (_union([f[0] for f in sparse_here]),
+                            np.concatenate([f[1] for f in sparse_here]) if sparse_here else np.zeros((0, 2, 2)), {})
+            shapely.prepare(sparse_below[0])
+            drawn = [np.asarray(x).reshape(-1, 2, 2) for _, e in fill_here for x in e]
+            fill_below = (_union([f for f, _ in fill_here]),
+                          np.concatenate(drawn) if drawn else np.zeros((0, 2, 2)), {})
+            sparse_z = [(zz, r) for zz, r in sparse_z if zz >= z - 2 * w] + [(z, sparse_below[0])]
+            layer = Layer(z_mm=z, height_mm=h, islands=islands, index=i)
+            if supports_any:
+                drawn_below = (drawn_below + [_segments(islands)])[-(n_gap + 1):]
+            if cooling:
+                layer = apply_min_layer_time(layer, s.min_layer_time_s if s.min_layer_time_s is not None
+                                             else machine.cooling.min_layer_time_s,
+                                             s.min_print_speed_mm_s if s.min_print_speed_mm_s is not None
+                                             else machine.cooling.min_print_speed_mm_s)
+            layers.append(layer)
+            thins.append(thin)
+            states.append((pos, sparse_below, fill_below, sparse_z, drawn_below) if keep[0] <= i < keep[1]
+                          else None)
+            if report:
+                progress(1)
+        return layers, thins, states
+
+    # the layers a fresh start needs to reach a layer's state: the sparse regions two widths deep
+    # and the support's rest below the Z gap
+    warm = max(n_gap + 1, int(math.ceil(2 * w / float(hs.min()))) + 2)
+    layers, thins = _run_layers(run, n, _fresh_state(), progress, warm, supports_any)
+    thin = sum(thins)
+    part = PartToolpath(name=name, layers=layers, warnings=list(warnings))
     if thin:
         part.warnings.append(f"{thin} islands are thinner than two extrusion widths: printed with "
                              f"fewer perimeters, and gap fill where even one does not fit")
     return part
+
+
+
+#: layers above which one part's layers are sliced in two halves at once (two processes)
+SPLIT_MIN_LAYERS = 80
+#: whether :func:`slice_mesh` may slice a part's halves in two processes (a caller that already
+#: slices several parts in a pool of processes turns it off)
+PARALLEL_LAYERS = True
+#: layers the second half's process slices twice: before its half, to reach the state the first
+#: half leaves there (the first half the same number past its end, to find where they agree)
+SPLIT_OVERLAP = 8
+_SPLIT: tuple = ()        # what the forked process reads (inherited memory, not pickled)
+#: how the last part was sliced: "one run", "joined at layer J" or "halves did not agree"
+LAST_SPLIT = ""
+
+
+def _fresh_state():
+    import shapely
+
+    return (None, (shapely.Polygon(), np.zeros((0, 2, 2)), {}), (shapely.Polygon(), np.zeros((0, 2, 2)), {}), [], [])
+
+
+def _state_key(state) -> tuple:
+    """A layer's leftover state, exactly (geometry as WKB, arrays as bytes): two runs that leave
+    equal states print the same layers from there on."""
+    import shapely
+
+    pos, sparse_below, fill_below, sparse_z, drawn_below = state
+    return (None if pos is None else np.asarray(pos, dtype=float).tobytes(),
+            shapely.to_wkb(sparse_below[0]), np.asarray(sparse_below[1]).tobytes(),
+            shapely.to_wkb(fill_below[0]), np.asarray(fill_below[1]).tobytes(),
+            tuple((float(zz), shapely.to_wkb(r)) for zz, r in sparse_z),
+            tuple(tuple(np.asarray(a).tobytes() for a in d) for d in drawn_below))
+
+
+def _split_pending(args):
+    run, = _SPLIT
+    i0, i1, keep, compare_to = args
+    layers, thins, states = run(i0, i1, _fresh_state(), False, (keep, compare_to))
+    k = keep - i0
+    return layers[k:], thins[k:], [_state_key(st) for st in states[k:compare_to - i0]]
+
+
+def _run_layers(run, n: int, fresh, progress, warm: int, supported: bool = False):
+    """Every layer of a part, the same as ``run(0, n, fresh)``: with two CPUs and more than
+    :data:`SPLIT_MIN_LAYERS` layers, the second half is sliced at once in a forked process,
+    starting ``SPLIT_OVERLAP + warm`` layers early from a fresh state; the first half runs
+    ``SPLIT_OVERLAP`` layers past the middle, and the halves are joined after the first layer
+    where both leave the same state (from there on both compute the same layers). When they
+    never agree there, the first half goes on alone (the answer never depends on the split).
+
+    A part with support material is sliced in one run: each layer's support lines are cut to what
+    the support below holds, down to the bed, so no fresh start reaches their state."""
+    import multiprocessing
+    import os
+
+    global _SPLIT, LAST_SPLIT
+    report = progress is not None
+    LAST_SPLIT = "one run"
+    if (supported or not PARALLEL_LAYERS or n < SPLIT_MIN_LAYERS or (os.cpu_count() or 1) < 2
+            or "fork" not in multiprocessing.get_all_start_methods()
+            or multiprocessing.current_process().daemon):
+        layers, thins, _ = run(0, n, fresh, report)
+        return layers, thins
+    from concurrent.futures import ProcessPoolExecutor
+
+    m = n // 2
+    j1 = min(n, m + SPLIT_OVERLAP)
+    _SPLIT = (run,)
+    try:
+        with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork")) as ex:
+            job = ex.submit(_split_pending, (max(0, m - SPLIT_OVERLAP - warm), n, m, j1))
+            layers, thins, states = run(0, j1, fresh, report, (m, j1))
+            upper, upper_thins, upper_keys = job.result()
+    finally:
+        _SPLIT = ()
+    for j in range(m, j1):
+        if _state_key(states[j]) == upper_keys[j - m]:
+            LAST_SPLIT = f"joined at layer {j}"
+            if report:
+                progress(n - j1)
+            return layers[:j + 1] + upper[j + 1 - m:], thins[:j + 1] + upper_thins[j + 1 - m:]
+    LAST_SPLIT = "halves did not agree"
+    rest, rest_thins, _ = run(j1, n, states[j1 - 1], report)
+    return layers + rest, thins + rest_thins
 
 
 def _held_supports(supports, regions, hs, s: SliceSettings) -> list:
