@@ -139,15 +139,20 @@ def test_a_reset_in_program_two_resumes_in_program_two_at_the_right_line(tmp_pat
     assert in_order(executed_job_lines(sub).lines, CARVE_A + CARVE_B)    # each line once, in order
 
 
-def test_an_interrupt_in_program_two_resumes_there_exactly(tmp_path):
-    """A stop request (Ctrl-C) in the middle of program 2: the lines in flight finish, the
-    checkpoint is exact, and resuming runs the rest of program 2 then program 3, each line once."""
+def _print_and_two_carvings(tmp_path):
+    """A run list of a plate and two carvings, all on Marlin: its path."""
     write_program(tmp_path / "p1.gcode", PLATE)
     write_program(tmp_path / "p2.gcode", CARVE_A)
     write_program(tmp_path / "p3.gcode", CARVE_B)
-    run_path = make_run(tmp_path, [entry("p1", "p1.gcode", "additive", "marlin", 10.0),
-                                   entry("p2", "p2.gcode", "subtractive", "marlin", 10.0),
-                                   entry("p3", "p3.gcode", "subtractive", "marlin", 10.0)])
+    return make_run(tmp_path, [entry("p1", "p1.gcode", "additive", "marlin", 10.0),
+                               entry("p2", "p2.gcode", "subtractive", "marlin", 10.0),
+                               entry("p3", "p3.gcode", "subtractive", "marlin", 10.0)])
+
+
+def test_an_interrupt_in_program_two_resumes_there_exactly(tmp_path):
+    """A stop request (Ctrl-C) in the middle of program 2: the lines in flight finish, the
+    checkpoint is exact, and resuming runs the rest of program 2 then program 3, each line once."""
+    run_path = _print_and_two_carvings(tmp_path)
     run = load_runlist(run_path)
     cfg = StreamConfig(settle_s=0.05, quiet_s=0.3, handshake_s=0.3, drain_wait_s=5)
     sim = ControllerSim(SimConfig(move_s=0.002))
@@ -318,12 +323,7 @@ def test_grbl_lines_are_numbered_on_so_the_previous_programs_ln_is_not_read_as_e
 
 
 def test_an_uncertain_point_asks_for_the_line_and_the_program(tmp_path, capsys):
-    write_program(tmp_path / "p1.gcode", PLATE)
-    write_program(tmp_path / "p2.gcode", CARVE_A)
-    write_program(tmp_path / "p3.gcode", CARVE_B)
-    run_path = make_run(tmp_path, [entry("p1", "p1.gcode", "additive", "marlin", 10.0),
-                                   entry("p2", "p2.gcode", "subtractive", "marlin", 10.0),
-                                   entry("p3", "p3.gcode", "subtractive", "marlin", 10.0)])
+    run_path = _print_and_two_carvings(tmp_path)
     run = load_runlist(run_path)
     progs = prepare(run, lambda protocol: StreamConfig(protocol=protocol), {None: "loop://"})
     streamer = RunStreamer(run, progs, checkpoint=checkpoint_path(run_path))
